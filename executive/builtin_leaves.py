@@ -7,7 +7,8 @@ from __future__ import annotations
 import py_trees
 from py_trees.common import Status
 
-from executive.registry import LeafSpec, Param, Registry
+from executive.registry import LeafSpec, Registry
+from skills.params import Param
 
 
 class Wait(py_trees.behaviour.Behaviour):

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from executive.registry import Param, Registry, resolve_params
+from executive.registry import Registry, resolve_params
+from skills.params import Param
 from lowlevel.config_files import ConfigError, KeyPath, LoadedYaml, parse_yaml, read_yaml
 
 SCHEMA_VERSION = 1

@@ -7,82 +7,15 @@ writes; the mission loader checks them before anything moves. It stores specs; i
 """
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Literal
 
-from executive.units import UNITS, UnitError, to_unit
+from skills.params import REQUIRED, Param
 
 ENTRY_POINT_GROUP = "hubo_drc.nodes"
-REQUIRED: Any = object()
-ParamType = Literal["float", "int", "bool", "str", "choice"]
 LeafKind = Literal["skill", "condition", "action"]
-
-
-@dataclass(frozen=True)
-class Param:
-    name: str
-    type: ParamType
-    doc: str
-    unit: str | None = None
-    default: Any = REQUIRED
-    min: float | None = None
-    max: float | None = None
-    choices: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.unit is not None and self.unit not in UNITS:
-            raise ValueError(f"parameter {self.name}: unknown unit {self.unit!r}")
-
-    @property
-    def required(self) -> bool:
-        return self.default is REQUIRED
-
-    def describe(self) -> str:
-        rng = ""
-        if self.min is not None or self.max is not None:
-            rng = f" in [{'' if self.min is None else f'{self.min:g}'}, {'' if self.max is None else f'{self.max:g}'}]"
-        unit = f" {self.unit}" if self.unit else ""
-        if self.type == "choice":
-            return f"one of {', '.join(self.choices)}"
-        return f"{self.type}{unit}{rng}"
-
-    def convert(self, value: Any) -> Any:
-        """The value in this parameter's type and unit; ValueError saying what was expected."""
-        if self.type == "bool":
-            if not isinstance(value, bool):
-                raise ValueError(f"expected true or false, got {value!r}")
-            return value
-        if self.type == "str":
-            if not isinstance(value, str):
-                raise ValueError(f"expected a string, got {value!r}")
-            return value
-        if self.type == "choice":
-            if value not in self.choices:
-                raise ValueError(f"expected one of {', '.join(self.choices)}, got {value!r}")
-            return value
-        if self.type == "int":
-            if isinstance(value, bool) or not isinstance(value, int):
-                raise ValueError(f"expected an integer, got {value!r}")
-            number: float = value
-        else:
-            try:
-                number = to_unit(value, self.unit) if self.unit else _plain_number(value)
-            except UnitError as err:
-                raise ValueError(str(err)) from None
-        if self.min is not None and number < self.min:
-            raise ValueError(f"{number:g}{' ' + self.unit if self.unit else ''} is below the minimum {self.min:g}")
-        if self.max is not None and number > self.max:
-            raise ValueError(f"{number:g}{' ' + self.unit if self.unit else ''} is above the maximum {self.max:g}")
-        return number
-
-
-def _plain_number(value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise UnitError(f"expected a number, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)

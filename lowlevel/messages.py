@@ -263,3 +263,9 @@ def validate_board_cmd(message: np.ndarray | np.void) -> BoardCommand:
     if not all(math.isfinite(p) for p in params):
         raise MessageError(f"{where}: {command.name} parameters must be finite, got {params}")
     return command
+
+
+def read_state(channel) -> np.ndarray | None:
+    """The newest hubo-state on `channel` (a copy), or None before the daemon has published one."""
+    got = channel.get(last=True, copy=True)
+    return None if got.data is None else from_bytes(got.data, HUBO_STATE_DTYPE).copy()

@@ -18,7 +18,7 @@ from lowlevel.channel import Channel, MemoryNamespace
 from lowlevel.daemon import DaemonConfig, HuboDaemon, create_channels
 from lowlevel.joint_limits import read_joint_limits
 from lowlevel.joints import JOINT_SLOTS
-from lowlevel.messages import HUBO_BOARD_CMD, HUBO_REF, HUBO_REF_DTYPE, HUBO_STATE, HUBO_STATE_DTYPE, REF_FILTER, from_bytes, to_bytes
+from lowlevel.messages import HUBO_BOARD_CMD, HUBO_REF, HUBO_REF_DTYPE, HUBO_STATE, REF_FILTER, to_bytes
 from lowlevel.simcan import BusFaults, SimCanBus, SimCanHub
 from sim_worlds.boards import BoardRack
 from sim_worlds.lockstep import ORDER_ACTUATION, ORDER_LOWLEVEL, LockstepRunner
@@ -103,9 +103,3 @@ class PostureReference:
         self._msg["seq"] += 1
         self._msg["time"] = now_s
         self._ch.put(to_bytes(self._msg))
-
-
-def read_state(channel: Channel) -> np.ndarray | None:
-    """The newest hubo-state, or None before the daemon has published one."""
-    got = channel.get(last=True, copy=True)
-    return None if got.data is None else from_bytes(got.data, HUBO_STATE_DTYPE).copy()

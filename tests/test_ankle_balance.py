@@ -26,7 +26,8 @@ from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from lowlevel.messages import HUBO_REF_DTYPE, IMU_BODY, REF, to_bytes
 from sim_worlds.lockstep import ORDER_SUPERVISOR
 from sim_worlds.physics import Push
-from sim_worlds.robot_stack import CONTROL_PERIOD_S, SimulatedLowLevel, read_state
+from lowlevel.messages import read_state
+from sim_worlds.robot_stack import CONTROL_PERIOD_S, SimulatedLowLevel
 from sim_worlds.scene import ROBOT_MJCF
 from sim_worlds.world_file import world_from_text
 from supervisor.ankle_balance import AnkleBalanceController, AnkleGains, AnkleOffsets, reference_tilt

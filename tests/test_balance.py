@@ -12,7 +12,7 @@ from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE
 from lowlevel.messages import FT_LEFT_FOOT, FT_RIGHT_FOOT
 from sim_worlds.physics import Push
-from sim_worlds.robot_stack import read_state
+from lowlevel.messages import read_state
 from sim_worlds.scene import FLOOR_GEOM, ROBOT_MJCF
 from sim_worlds.world_file import world_from_text
 from supervisor.balance import GRAVITY_M_S2, BalanceConfig, BalanceGuard, signed_distance

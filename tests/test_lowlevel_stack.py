@@ -8,7 +8,8 @@ from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from lowlevel.messages import HUBO_BOARD_CMD_DTYPE, ALL_JOINTS, BoardCommand, JointStatus, to_bytes
 from sim_worlds.lockstep import ORDER_SUPERVISOR
-from sim_worlds.robot_stack import CONTROL_PERIOD_S, PostureReference, SimulatedLowLevel, read_state
+from lowlevel.messages import read_state
+from sim_worlds.robot_stack import CONTROL_PERIOD_S, PostureReference, SimulatedLowLevel
 from sim_worlds.world_file import World, world_from_text
 
 

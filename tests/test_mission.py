@@ -9,7 +9,8 @@ from py_trees.common import Status
 
 from executive import builtin_leaves
 from executive.mission import mission_from_text
-from executive.registry import LeafSpec, Param, Registry
+from executive.registry import LeafSpec, Registry
+from skills.params import Param
 from executive.tree import BuildContext, build_tree
 from lowlevel.config_files import ConfigError
 

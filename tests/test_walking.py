@@ -22,7 +22,8 @@ from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from lowlevel.messages import HUBO_REF_DTYPE, HUBO_STATE_DTYPE, REF, to_bytes
 from sim_worlds.lockstep import ORDER_OBSERVER, ORDER_SUPERVISOR
-from sim_worlds.robot_stack import CONTROL_PERIOD_S, read_state
+from lowlevel.messages import read_state
+from sim_worlds.robot_stack import CONTROL_PERIOD_S
 from sim_worlds.scene import FLOOR_GEOM, ROBOT_MJCF
 from sim_worlds.world_file import world_from_text
 from skills.footsteps import Footstep, FootstepLimits, Stance, feet_of, stance_of, wrap_angle
