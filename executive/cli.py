@@ -18,7 +18,8 @@ EXIT_USAGE = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from executive import run_cli, validate_cli
+    from executive import launch_cli, run_cli, validate_cli
+    from executive import process as executive_process
     from lowlevel import ach_cli, console, daemon_cli
     from sim_worlds import realtime_sim, world_cli
     from supervisor import process as supervisor_process
@@ -30,6 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     run_cli.register(sub)
     validate_cli.register(sub)
+    launch_cli.register(sub)
+    executive_process.register(sub)
     world_cli.register(sub)
     ach_cli.register(sub)
     realtime_sim.register(sub)

@@ -1,7 +1,8 @@
 """The run's rerun recording: one explicit RecordingStream saved to an .rrd file, with a blueprint.
 
-The blueprint shows, at a glance: the 3D world (robot and valve), the run's metrics as time series,
-and a text log of events. Other modules log into `Recording.stream`; this module owns only the
+The blueprint shows, at a glance: the 3D world (robot, valve, balance on the floor), the behaviour
+tree coloured by status, the head camera with its detection, the run's figures as time series, and
+the logs of events, tree transitions and supervisor decisions. Other modules log into `Recording.stream`; this module owns only the
 stream's life cycle, the layout and the small helpers for scalars and events.
 """
 from __future__ import annotations
@@ -18,21 +19,30 @@ APP_ID = "hubo-drc"
 
 
 def blueprint() -> rrb.Blueprint:
-    # The camera starts behind and to the left of the robot, looking past it at the valve, so the
-    # robot, the valve and the floor between them are all in view when the recording opens.
+    # Left: the 3D world (robot, valve, COM/ZMP/support polygon on the floor), seen from behind and
+    # to the left of the robot so the robot, the valve and the floor between them are in view.
+    # Middle: the behaviour tree coloured by status above the head camera with its detection.
+    # Right: the figures a person checks (valve angle, balance margins, tracking error, bus load)
+    # and the logs (events, tree transitions, supervisor decisions).
     eye = rrb.EyeControls3D(position=[-1.6, 1.8, 1.7], look_target=[0.9, 0.0, 0.7], eye_up=[0, 0, 1])
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="World", origin="world", eye_controls=eye,
-                              background=[40, 44, 52]),
+            rrb.Spatial3DView(name="World", origin="world", eye_controls=eye, background=[40, 44, 52]),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="Torso tilt (deg)", origin="metrics/tilt_deg"),
-                rrb.TimeSeriesView(name="Pelvis height (m)", origin="metrics/height_m"),
-                rrb.TimeSeriesView(name="Valve angle (deg)", origin="metrics/valve_deg"),
-                rrb.TextLogView(name="Events", origin="log"),
-                row_shares=[1, 1, 1, 2],
+                rrb.GraphView(name="Behaviour tree", origin="tree"),
+                rrb.Spatial2DView(name="Head camera", origin="camera/image"),
+                rrb.TextLogView(name="Tree and supervisor", origin="log", contents=["log/tree", "log/supervisor"]),
+                row_shares=[3, 2, 2],
             ),
-            column_shares=[3, 2],
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Valve angle (deg)", origin="metrics/valve_deg"),
+                rrb.TimeSeriesView(name="Balance margins (m)", origin="metrics/margin_m"),
+                rrb.TimeSeriesView(name="Torso tilt (deg)", origin="metrics/tilt_deg"),
+                rrb.TimeSeriesView(name="Tracking error (deg)", origin="metrics/tracking_error_deg"),
+                rrb.TimeSeriesView(name="CAN bus load (%)", origin="metrics/bus_utilisation_pct"),
+                rrb.TextLogView(name="Events", origin="log", contents=["log"]),
+            ),
+            column_shares=[4, 3, 2],
         ),
         collapse_panels=True,
     )

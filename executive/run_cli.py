@@ -1,8 +1,10 @@
-"""`hubo-drc run`: run the default mission in simulation, headless, leaving a recording and a result.
+"""`hubo-drc run MISSION`: run a mission in the lock-step simulation, headless, leaving a recording and a result.
 
-Until the executive runs mission files, the mission is "stand": build the world, stand the robot
-in its home posture for `--duration` s of simulated time, log it, report. Exit code 0 on success,
-1 on failure (a fall), 2 on bad input. It parses arguments and reports; the work is in sim_session.
+The mission (default `missions/valve_wheel.yaml`) is checked before anything is built; its world
+is the mission's unless `--world` or `--seed` says otherwise. Exit code 0 when the mission
+succeeds, 1 when it fails or is stopped (budget, Ctrl-C, a fall), 2 on bad input. `--realtime`
+runs the same mission as separate processes on the wall clock (see `hubo-drc launch`). It parses
+arguments and reports; the work is in mission_run.
 """
 from __future__ import annotations
 
@@ -10,40 +12,62 @@ import argparse
 import datetime as dt
 from pathlib import Path
 
+import yaml
+
+from executive.mission import Mission, load_mission
 from lowlevel.errors import UserError
 from sim_worlds.random_world import random_world
-from sim_worlds.world_file import DEFAULT_WORLD_PATH, World, load_world
+from sim_worlds.world_file import World, load_world, world_from_text
 
-DEFAULT_DURATION_S = 10.0
+DEFAULT_MISSION = Path("missions/valve_wheel.yaml")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run the default mission in simulation (headless)",
-                       description="Run the default mission in the lock-step simulation and write "
-                                   "OUT/recording.rrd and OUT/result.json.")
-    p.add_argument("--world", type=Path, help=f"world file (default: {DEFAULT_WORLD_PATH.name})")
-    p.add_argument("--seed", type=int, help="without --world: a random world with this seed; "
-                                            "with --world: overrides the world's seed")
-    p.add_argument("--out", type=Path, help="output directory (default: runs/<timestamp>)")
-    p.add_argument("--duration", type=float, default=DEFAULT_DURATION_S, metavar="S",
-                   help=f"simulated seconds to stand (default {DEFAULT_DURATION_S:g})")
-    p.add_argument("--spawn", action="store_true", help="also stream to a live rerun viewer")
+    p = sub.add_parser("run", help="run a mission in simulation (headless, lock-step by default)",
+                       description="Run a mission and write OUT/recording.rrd and OUT/result.json.")
+    add_mission_arguments(p)
+    p.add_argument("--realtime", action="store_true",
+                   help="run sim, daemon, supervisor and executive as processes on the wall clock")
     p.set_defaults(handler=run_command)
 
 
-def resolve_world(world_path: Path | None, seed: int | None) -> tuple[World, str]:
-    """The world a run uses, and a short description of where it came from."""
+def add_mission_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", type=Path, nargs="?", default=DEFAULT_MISSION,
+                   help=f"mission file (default: {DEFAULT_MISSION})")
+    p.add_argument("--world", type=Path, help="world file instead of the mission's")
+    p.add_argument("--seed", type=int, help="without --world: a random world with this seed; "
+                                            "with --world or the mission's world: overrides its seed")
+    p.add_argument("--out", type=Path, help="output directory (default: runs/<timestamp>)")
+    p.add_argument("--rrd", type=Path, help="recording file (default: OUT/recording.rrd)")
+    p.add_argument("--spawn", action="store_true", help="also stream to a live rerun viewer")
+
+
+def _check_seed(seed: int | None) -> None:
+    if seed is not None and seed < 0:
+        raise UserError(f"--seed must be >= 0, got {seed}")
+
+
+def resolve_world(mission: Mission, world_path: Path | None, seed: int | None) -> tuple[World, str]:
+    """The world a run uses (command line over mission), and where it came from."""
+    _check_seed(seed)
     if world_path is None and seed is not None:
-        if seed < 0:
-            raise UserError(f"--seed must be >= 0, got {seed}")
         return random_world(seed), f"random_world({seed})"
-    path = world_path or DEFAULT_WORLD_PATH
-    world = load_world(path)
+    if world_path is not None:
+        world, source = load_world(world_path), str(world_path)
+    elif isinstance(mission.world, dict):
+        world, source = world_from_text(yaml.safe_dump(mission.world), source=f"{mission.source}: world"), \
+            f"{mission.source} (inline world)"
+    elif isinstance(mission.world, str):
+        path = Path(mission.world)
+        if not path.is_absolute():  # relative to the mission file, as includes are; else to the working directory
+            beside = Path(mission.source).parent / path
+            path = beside if beside.exists() else path
+        world, source = load_world(path), str(path)
+    else:
+        raise UserError(f"{mission.source}: the mission names no world; give one with --world FILE or --seed N")
     if seed is not None:
-        if seed < 0:
-            raise UserError(f"--seed must be >= 0, got {seed}")
         world = world.model_copy(update={"seed": seed})
-    return world, str(path)
+    return world, source
 
 
 def default_out_dir(root: Path = Path("runs")) -> Path:
@@ -56,16 +80,35 @@ def default_out_dir(root: Path = Path("runs")) -> Path:
     return out
 
 
-def run_command(args: argparse.Namespace) -> int:
-    from executive.sim_session import stand
+def load_checked(path: Path):
+    """The mission and the registry it was checked against (ConfigError, exit 2, when it is bad)."""
+    from executive.validate_cli import default_registry
 
-    if not (0.0 < args.duration <= 3600.0):
-        raise UserError(f"--duration must be in (0, 3600] s, got {args.duration}")
-    world, source = resolve_world(args.world, args.seed)
+    if not path.exists():
+        raise UserError(f"{path}: no such mission file")
+    registry = default_registry()
+    return load_mission(path, registry), registry
+
+
+def run_command(args: argparse.Namespace) -> int:
+    from executive.mission_run import RunOptions, run_mission
+    from executive.sim_session import terminal_progress
+
+    if args.realtime:
+        from executive.launch_cli import launch
+        return launch(args)
+    mission, registry = load_checked(args.mission)
+    world, source = resolve_world(mission, args.world, args.seed)
     out = args.out or default_out_dir()
-    result = stand(world, source, args.duration, out, spawn=args.spawn)
+    result = run_mission(mission, registry, world, source, RunOptions(out, args.rrd, args.spawn),
+                         terminal_progress(mission.budget_s, mission.name))
     print(f"{result.outcome}: {result.reason} ({result.sim_time_s:.1f} s simulated in "
           f"{result.wall_time_s:.1f} s, {result.realtime_factor:.1f}x real time)")
-    print(f"recording: {out / 'recording.rrd'}  (open with: rerun {out / 'recording.rrd'})")
+    valve = result.extra.get("valve", {})
+    if valve.get("requested_deg") is not None:
+        print(f"valve:     turned {valve['turned_deg']:.1f} deg of {valve['requested_deg']:.0f} requested")
+    print(f"recording: {result.recording}  (open with: rerun {result.recording})")
     print(f"result:    {out / 'result.json'}")
     return 0 if result.outcome == "success" else 1
+
+

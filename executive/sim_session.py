@@ -1,8 +1,9 @@
-"""A lock-step simulation session: the world, the runner and the observers every run has.
+"""A lock-step simulation session: the world, the runner and the components every run has.
 
-It wires the components (physics at 1 kHz, the posture hold at 200 Hz, fall detection, rerun
-logging) onto one `LockstepRunner`. Later layers (daemon, supervisor, executive tick) plug into the
-same runner. It owns no robot behaviour: what the robot does comes from the components added.
+It wires onto one `LockstepRunner` the physics at 1 kHz, fall detection and rerun logging, and on
+request the low level (boards, buses, hubo-daemon), the supervisor, and what skills need (head
+camera, perception, walker). The executive and tests add their own components to the same runner.
+It owns no robot behaviour: what the robot does comes from the components added.
 """
 from __future__ import annotations
 
@@ -10,28 +11,39 @@ import math
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
-from pathlib import Path
+from typing import TYPE_CHECKING
 
 from executive.recording import Recording
-from executive.result import RunResult
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.fall_detector import FallDetector, tilt_deg
-from sim_worlds.lockstep import ORDER_ACTUATION, ORDER_OBSERVER, ORDER_PHYSICS, ORDER_SUPERVISOR, LockstepRunner
+from sim_worlds.lockstep import (ORDER_ACTUATION, ORDER_EXECUTIVE, ORDER_OBSERVER, ORDER_PHYSICS, ORDER_SUPERVISOR,
+                                LockstepRunner)
 from sim_worlds.physics import Physics, PostureHold
 from sim_worlds.rerun_bodies import BodyPoseLogger
 from sim_worlds.robot_stack import PostureReference, SimulatedLowLevel
 from sim_worlds.scene import VALVE_JOINT, build_scene
 from sim_worlds.world_file import World
 
+if TYPE_CHECKING:
+    from perception.valve_detector import ValveTarget
+    from skills.context import SkillContext
+
 CONTROL_PERIOD_S = 0.005  # 200 Hz, Hubo-Ach's cycle
 LOG_PERIOD_S = 1.0 / 25.0  # poses and metrics in the recording
 
 
-@dataclass(frozen=True)
-class SessionInfo:
-    world: World
-    world_source: str
+def valve_target(world: World) -> "ValveTarget":
+    """What the mission tells perception to look for in this world: the valve's colour and kind.
+
+    The task description an operator gives (as DRC teams gave their fitters the expected radius),
+    never the valve's pose. A world without a valve still gets a target: the default red wheel.
+    """
+    from perception.valve_detector import ValveTarget
+
+    valve = world.valve
+    if valve is None:
+        return ValveTarget((0.80, 0.08, 0.06), kind="wheel")
+    return ValveTarget(tuple(valve.color), kind=valve.type)
 
 
 class MetricsLogger:
@@ -73,6 +85,8 @@ class SimSession:
 
         self.low_level: SimulatedLowLevel | None = None
         self.supervisor = None
+        self.camera = None
+        self.skills = None
 
     def hold_home_posture(self) -> None:
         """Hold home by writing the actuators directly (physics tests that need no electronics)."""
@@ -102,6 +116,35 @@ class SimSession:
         self.supervisor = Supervisor(RobotModel(ROBOT_MJCF), channels, config or SupervisorConfig())
         self.runner.add(self.supervisor, CONTROL_PERIOD_S, ORDER_SUPERVISOR)
         return self.supervisor
+
+    def attach_skills(self, target: "ValveTarget | None" = None, log=None) -> "SkillContext":
+        """Everything a skill needs (the supervisor too, if not attached yet), stepped on this runner.
+
+        The head camera answers frame requests on its channels; perception asks for frames and
+        tracks the valve in the odometry frame; the walker streams leg references at 200 Hz. The
+        target (what to look for) is the world's valve colour and kind unless given: the mission's
+        description of the task, never the valve's pose.
+        """
+        import numpy as np
+
+        from sim_worlds.camera import CAMERA_FRAME_PERIOD_S, CameraComponent, HeadCamera, create_camera_channels
+        from skills.context import build_context
+
+        if self.supervisor is None:
+            self.attach_supervisor()
+        if target is None:
+            target = valve_target(self.world)
+        camera = HeadCamera(self.physics.model, self.physics.data, self.world.sensors,
+                            np.random.default_rng(self.world.seed + 1000))
+        frames, requests = create_camera_channels(self.namespace, camera.intrinsics)
+        self.camera = CameraComponent(camera, frames, requests)
+        self.runner.add(self.camera, CAMERA_FRAME_PERIOD_S, ORDER_OBSERVER)
+        ctx = build_context(self.supervisor.robot, self.namespace, target, lambda: self.runner.now_s,
+                            log or (lambda level, message: None))
+        self.runner.add(ctx.perception, ctx.perception.period_s, ORDER_EXECUTIVE)
+        self.runner.add(ctx.walker, CONTROL_PERIOD_S, ORDER_EXECUTIVE)
+        self.skills = ctx
+        return ctx
 
     @property
     def namespace(self):
@@ -155,36 +198,3 @@ def terminal_progress(total_s: float, label: str) -> Callable[[float], None] | N
             sys.stderr.write("\n")
 
     return show
-
-
-def stand(world: World, world_source: str, duration_s: float, out_dir: Path,
-          spawn: bool = False) -> RunResult:
-    """The default run until the executive exists: stand in the home posture and report."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rrd = out_dir / "recording.rrd"
-    recording = Recording(rrd, spawn=spawn)
-    session = SimSession(world, recording)
-    session.command_home_posture()
-    recording.event(0.0, f"stand {duration_s:g} s in world {world.name!r} ({Path(world_source).name})")
-    wall0 = time.monotonic()
-    sim_time = session.run(duration_s, terminal_progress(duration_s, "stand"))
-    wall = time.monotonic() - wall0
-    fall = session.falls.fall
-    if fall is not None:
-        recording.event(fall.time_s, f"FALL: {fall.reason}", level="ERROR")
-    outcome = "failure" if fall else "success"
-    reason = f"fell at {fall.time_s:.2f} s: {fall.reason}" if fall else f"stood {sim_time:.1f} s without falling"
-    recording.event(sim_time, f"{outcome}: {reason}", level="ERROR" if fall else "INFO")
-    result = RunResult(
-        outcome=outcome, reason=reason, fell=fall is not None, sim_time_s=round(sim_time, 6),
-        wall_time_s=round(wall, 3), mission="stand", world=world_source, seed=world.seed,
-        fall={"time_s": fall.time_s, "reason": fall.reason} if fall else None,
-        realtime_factor=round(sim_time / wall, 2) if wall > 0 else 0.0,
-        valve_angle_deg=session.valve_angle_deg(),
-        max_tilt_deg=round(session.falls.max_tilt_seen_deg, 3),
-        min_pelvis_height_m=round(session.falls.min_pelvis_height_seen_m, 4),
-        recording=str(rrd),
-    )
-    session.close()
-    result.write(out_dir / "result.json")
-    return result

@@ -3,7 +3,7 @@
 schema_version: 1
 name: wait_and_look
 description: Wait, then succeed unless the (fixed) condition says no; retried twice.
-world: sim_worlds/worlds/valve_wheel.yaml
+world: ../sim_worlds/worlds/valve_wheel.yaml
 tick_hz: 20
 budget: 2 min
 parameters:

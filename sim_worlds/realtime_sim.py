@@ -1,7 +1,9 @@
 """`hubo-drc sim`: the simulated robot as its own real-time process, on the wall clock.
 
 Physics at 1 kHz with the motor and sensor boards on the shared-memory CAN buses, so hubo-daemon,
-in its own process, drives it exactly as it would drive the robot. Ticks run on absolute
+in its own process, drives it exactly as it would drive the robot; the head camera answers frame
+requests on its shared-memory channels (rendering on the CPU takes tens of ms, which the physics
+then catches up). Ticks run on absolute
 deadlines; when a tick is late the physics catches up (the world does not wait), at most a few
 steps at a time, and the late ticks are counted. At the end it writes a result (fall or not).
 It parses arguments and runs the loop; the parts are `sim_worlds.scene/physics/boards`.
@@ -12,12 +14,15 @@ import argparse
 import time
 from pathlib import Path
 
+import numpy as np
+
 from lowlevel import board_map as bm
-from lowlevel.channel import DEFAULT_PREFIX
+from lowlevel.channel import DEFAULT_PREFIX, ShmNamespace
 from lowlevel.errors import UserError
 from lowlevel.periodic import report_figures, stop_on_signals
 from lowlevel.simcan import SimCanBus
 from sim_worlds.boards import BoardRack
+from sim_worlds.camera import CAMERA_FRAME_PERIOD_S, CameraComponent, HeadCamera, create_camera_channels
 from sim_worlds.fall_detector import FallDetector
 from sim_worlds.physics import Physics
 from sim_worlds.robot_stack import bus_faults
@@ -51,8 +56,12 @@ def sim_command(args: argparse.Namespace) -> int:
     racks = [BoardRack(SimCanBus(channel=name, shm_prefix=args.prefix, faults=bus_faults(world, i)), i, physics,
                        sensors) for i, name in enumerate(bm.BUS_NAMES)]
     falls = FallDetector(physics)
+    camera = HeadCamera(physics.model, physics.data, world.sensors, np.random.default_rng(world.seed + 1000))
+    camera_component = CameraComponent(camera, *create_camera_channels(ShmNamespace(prefix=args.prefix),
+                                                                       camera.intrinsics))
     stop = stop_on_signals()
     dt = physics.timestep_s
+    camera_every = round(CAMERA_FRAME_PERIOD_S / dt)
     start = time.monotonic()
     steps = late = 0
     try:
@@ -71,6 +80,8 @@ def sim_command(args: argparse.Namespace) -> int:
                 physics.step(t)
                 if steps % 5 == 0:
                     falls.step(t)
+                if steps % camera_every == 0:
+                    camera_component.step(t)
                 steps += 1
             next_tick = start + steps * dt
             pause = next_tick - time.monotonic()
@@ -79,11 +90,12 @@ def sim_command(args: argparse.Namespace) -> int:
     finally:
         for rack in racks:
             rack.bus.shutdown()
+        camera.close()
     wall = time.monotonic() - start
     fall = falls.fall
     result = {"outcome": "failure" if fall else "success", "fell": fall is not None,
               "fall": {"time_s": fall.time_s, "reason": fall.reason} if fall else None,
               "sim_time_s": round(steps * dt, 3), "wall_time_s": round(wall, 3), "late_ticks": late,
-              "max_tilt_deg": round(falls.max_tilt_seen_deg, 3)}
+              "max_tilt_deg": round(falls.max_tilt_seen_deg, 3), "camera_frames": camera_component.captures}
     report_figures(result, args.out)
     return 1 if fall else 0

@@ -14,7 +14,10 @@ import numpy as np
 from lowlevel.ach_status import AchStatus
 from lowlevel.channel import Channel
 from supervisor.requests import (ANSWERS, REQUESTS, STATUS, STATUS_DTYPE, Answer, MotionRequest, RequestKind,
-                                 posture_vector)
+                                 StreamPlan, posture_vector)
+
+#: A stream's default lease: four 5 ms cycles, so a streamer that misses a few cycles is held at once.
+STREAM_LEASE_S = 0.02
 
 
 class SupervisorClient:
@@ -33,9 +36,10 @@ class SupervisorClient:
         return cls(requester, namespace.open(REQUESTS), namespace.open(ANSWERS), namespace.open(STATUS), clock)
 
     def _send(self, kind: RequestKind, group: str | None = None, times=None, postures=None,
-              speed_scale: float = 1.0, lease_s: float = 0.5) -> int:
+              speed_scale: float = 1.0, lease_s: float = 0.5, plan: StreamPlan | None = None) -> int:
         self._seq += 1
-        req = MotionRequest(self.requester, kind, group, times, postures, speed_scale, lease_s, self._seq, self._clock())
+        req = MotionRequest(self.requester, kind, group, times, postures, speed_scale, lease_s, self._seq, self._clock(),
+                            plan)
         status = self._requests.put(req.to_bytes())
         if status is not AchStatus.OK:
             raise RuntimeError(f"{REQUESTS}: put failed ({status.name})")
@@ -51,6 +55,15 @@ class SupervisorClient:
         """A timed sequence of postures (times in s from the start, increasing)."""
         return self._send(RequestKind.TRAJECTORY, group, np.asarray(times, float),
                           np.array([posture_vector(dict(p)) for p in postures]), 1.0, lease_s)
+
+    def stream(self, group: str, joints: Mapping[str, float], plan: StreamPlan | None = None,
+               lease_s: float = STREAM_LEASE_S) -> int:
+        """This cycle's posture for a group, the reference for the supervisor's next cycle.
+
+        `plan` (the planned ZMP and support polygon) makes the supervisor judge balance as a walk.
+        """
+        return self._send(RequestKind.STREAM, group, np.zeros(1), posture_vector(dict(joints))[None, :],
+                          1.0, lease_s, plan)
 
     def cancel(self, group: str) -> int:
         return self._send(RequestKind.CANCEL, group)

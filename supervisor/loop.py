@@ -7,11 +7,20 @@ or the thesis's TMP: position, velocity, acceleration, jerk), checks the new ref
 motion to it against self-collision, balance (COM, ZMP, capture point) and torque, adds the ankle
 balance controller's offsets, writes `hubo-ref` and publishes its status. A reference that fails a
 check is not sent: the robot holds the last good one and the motion that caused it is stopped.
+
+A streamed group (a walk) skips the limiter: its posture is the next reference, its velocity and
+acceleration clamped (SHAPED, naming the joint). A walking stream carries its plan, and balance is
+then judged as a walk, not as a stance: the planned ZMP inside the planned support polygon shrunk
+by the ZMP margin, and the measured (foot FT) ZMP inside the soles in contact, within a tolerance;
+the static COM and capture-point margins, which normal single support breaks, are not applied. The
+ankle balance controller then holds the pelvis tilt the walk plans, not the one the (sag-corrected)
+leg references imply.
 The same object runs in lock-step (`step`) and in its own process (`supervisor.process`).
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -23,12 +32,13 @@ from lowlevel.joints import HUBO2PLUS_JOINTS, HUBO_JOINT_COUNT, JOINT_SLOTS
 from lowlevel.messages import (FT_LEFT_FOOT, FT_RIGHT_FOOT, HUBO_REF_DTYPE, HUBO_STATE_DTYPE, IMU_BODY, REF,
                                MessageError, from_bytes, to_bytes)
 from supervisor.ankle_balance import AnkleBalanceController, AnkleGains, reference_tilt
-from supervisor.balance import BalanceConfig, BalanceGuard
+from supervisor.balance import BalanceConfig, BalanceGuard, signed_distance
+from supervisor.finger_drive import FINGER_INDEX, finger_duties
 from supervisor.limiters import make_limiter
 from supervisor.otg import limits_from_mjcf
 from supervisor.requests import (GROUP_NAMES, GROUPS, MAX_POINTS, STATUS_DTYPE, Answer, Guarantee, MotionRequest,
-                                 RequestKind, Verdict)
-from supervisor.robot_model import RobotModel
+                                 RequestKind, StreamPlan, Verdict)
+from supervisor.robot_model import RobotModel, shrink_polygon
 from supervisor.self_collision import SelfCollisionGuard
 from supervisor.torque_guard import TorqueGuard, TorqueRefusal
 
@@ -44,6 +54,21 @@ class SupervisorConfig:
     ankle_balance: bool = True
     distance_every: int = 10  # cycles between full self-distance computations (status only)
     motion_check_step_rad: float = 0.02
+    # A stream shapes its own motion and the torque check judges its dynamics, so its acceleration
+    # bound is a jump guard, not the limiter's comfort limits (4 rad/s^2 for legs): a walk peaks at
+    # 35 rad/s^2 (hip roll as the weight shifts onto the stance foot).
+    stream_accel_max_rad_s2: float = 60.0
+    # How far the foot-FT ZMP may be outside the soles in contact: sensor noise and the landing
+    # impact's transient; beyond it the foot is rolling over its edge.
+    measured_zmp_tolerance_m: float = 0.015
+    # A walk's references carry its servo-sag correction (joint += load torque / servo stiffness),
+    # which switches within a cycle as a foot lands or lifts: a step of an offset the servo absorbs,
+    # not a motion of the limb. Judged cycle by cycle it reads as hundreds of rad/s^2 of the whole
+    # body pivoting on the stance ankle (8x the ankle's torque in the torque check). The torque
+    # check of a walking stream takes the reference's acceleration over this window instead: the
+    # walk's own motion (0.8 s swings, the COM's preview) counts in full, a one-cycle offset step at
+    # 1/16 (the 0.5 m walk then peaks at 0.57 of the allowed torque, against 0.91 over 40 ms).
+    walk_torque_window_s: float = 0.08
 
 
 @dataclass
@@ -63,6 +88,10 @@ class _Group:
     postures: np.ndarray | None = None  # (n, 38) in HUBO2PLUS order
     started: float = 0.0
     scale: float = 1.0
+    stream: np.ndarray | None = None  # this cycle's streamed posture, the group's joints
+    plan: StreamPlan | None = None
+    stream_seq: int = 0
+    stream_note: tuple = ()  # what the stream was last answered, so it is answered on changes only
 
 
 @dataclass
@@ -97,6 +126,10 @@ class Supervisor:
         self._v = np.zeros(len(HUBO2PLUS_JOINTS))
         self._a = np.zeros(len(HUBO2PLUS_JOINTS))
         self._tilt = (0.0, 0.0)
+        self._measured_q: np.ndarray | None = None
+        self._v_history: deque[np.ndarray] = deque(maxlen=max(1, round(config.walk_torque_window_s / config.period_s)))
+        self._measured_zmp: np.ndarray | None = None
+        self._walk_zmp_margin = math.nan  # the last walking stream's planned ZMP margin
         self._cycle = 0
         self._answer_seq = 0
         self._ref = np.zeros((), HUBO_REF_DTYPE)
@@ -104,6 +137,11 @@ class Supervisor:
         self._status = np.zeros((), STATUS_DTYPE)
         self._status["min_self_distance_m"] = math.nan
         self._q_idx = [robot.joints[j].q_indices for j in HUBO2PLUS_JOINTS]
+
+    @property
+    def status(self) -> np.ndarray:
+        """The status it last published (what `supervisor-status` carries)."""
+        return self._status.copy()
 
     # --- the model's view of a posture -----------------------------------------------------------
 
@@ -139,9 +177,11 @@ class Supervisor:
             self._cmd, self._goal = measured.copy(), measured.copy()
             self.limiter.reset(self._cmd)
         ft = state["ft"]
-        zmp = self.balance.measured_zmp(self.configuration(measured),
+        self._measured_q = self.configuration(measured)
+        zmp = self.balance.measured_zmp(self._measured_q,
                                         [float(ft[FT_RIGHT_FOOT][k]) for k in ("mx", "my", "fz")],
                                         [float(ft[FT_LEFT_FOOT][k]) for k in ("mx", "my", "fz")])
+        self._measured_zmp = zmp
         self._status["zmp_measured_xy"] = zmp if zmp is not None else (math.nan, math.nan)
         self._status["zmp_disagreement_m"] = float(np.linalg.norm(zmp - self._status["zmp_model_xy"])) \
             if zmp is not None else math.nan
@@ -153,6 +193,7 @@ class Supervisor:
         else:
             scale = min([g.scale for g in self.groups.values() if g.owner] or [1.0])
             q_next, v, a = self.limiter.step(self._goal, time_scale=scale)
+            q_next, v, a = self._apply_streams(now_s, q_next, v, a)
             veto = self._check_reference(q_next, v, a)
             if veto is not None:
                 self._veto(now_s, veto)
@@ -160,14 +201,20 @@ class Supervisor:
                 self.limiter.reset(self._cmd)
         self._cmd, self._v, self._a = np.asarray(q_next, float), np.asarray(v, float), np.asarray(a, float)
         out = self._cmd.copy()
+        self._status["reference"][_SLOTS] = self._cmd
         if self.ankle is not None and not self.estop:
             # The tilt the leg references mean to hold: the controller must not fight a lean or crouch.
-            desired = reference_tilt({j: out[_INDEX[j]] for j in GROUPS["legs"]})
+            # A walk's references carry its servo-sag correction, so it says the tilt it plans.
+            walk = self._walk_plan()
+            desired = walk.tilt if walk is not None else reference_tilt({j: out[_INDEX[j]] for j in GROUPS["legs"]})
             offsets = self.ankle.offsets(float(imu["ax"]), float(imu["ay"]), float(imu["wx"]), float(imu["wy"]),
                                          desired_tilt=desired)
             adjusted = self.ankle.apply({j: out[_INDEX[j]] for j in ("RAP", "LAP", "RAR", "LAR")}, offsets)
+            self._status["ankle_offset_rad"] = (offsets.pitch_rad, offsets.roll_rad)
             for j, value in adjusted.items():
                 out[_INDEX[j]] = value
+        # The hand boards take duties: the fingers' position references become the duty that drives them there.
+        out[FINGER_INDEX] = finger_duties(self._cmd[FINGER_INDEX], measured[FINGER_INDEX])
         self._write_ref(now_s, out)
         self._publish_status(now_s)
         self._cycle += 1
@@ -192,16 +239,29 @@ class Supervisor:
         if pair is not None:
             return Answer(0, "", Verdict.REFUSED, Guarantee.SELF_COLLISION, f"{pair[0]}-{pair[1]}",
                           detail=f"reference would bring {pair[0]} and {pair[1]} into contact")
-        vq, aq = self.balance.supported_motion(q1, self._velocity_vector(v), self._velocity_vector(a), self.feet)
-        report = self.balance.check(q1, vq, aq, self.feet)
-        self._status["com_margin_m"], self._status["zmp_margin_m"] = report.com_margin_m, report.zmp_margin_m
-        self._status["zmp_model_xy"] = report.zmp_xy if report.zmp_xy is not None else (math.nan, math.nan)
-        self._status["capture_margin_m"] = report.capture_margin_m
-        refusal = self.balance.refusal(report)
-        if refusal is not None and self._makes_balance_worse(report):
-            return Answer(0, "", Verdict.REFUSED, Guarantee.BALANCE, "support polygon",
-                          min(report.com_margin_m, report.zmp_margin_m), refusal)
-        torque = self.torque.torques(q1, vq, aq, self.feet)
+        walk = self._walk_plan()
+        # A walk knows which foot it swings: the FT threshold still counts a lifting foot as support.
+        feet = walk.support if walk is not None else self.feet
+        self._v_history.append(np.asarray(v, float))
+        if walk is not None and len(self._v_history) == self._v_history.maxlen:
+            a = (self._v_history[-1] - self._v_history[0]) / ((len(self._v_history) - 1) * self.config.period_s)
+        vq, aq = self.balance.supported_motion(q1, self._velocity_vector(v), self._velocity_vector(a), feet)
+        if walk is None:
+            report = self.balance.check(q1, vq, aq, feet)
+            self._status["com_margin_m"], self._status["zmp_margin_m"] = report.com_margin_m, report.zmp_margin_m
+            self._status["zmp_model_xy"] = report.zmp_xy if report.zmp_xy is not None else (math.nan, math.nan)
+            self._status["capture_margin_m"] = report.capture_margin_m
+            refusal = self.balance.refusal(report)
+            if refusal is not None and self._makes_balance_worse(report):
+                return Answer(0, "", Verdict.REFUSED, Guarantee.BALANCE, "support polygon",
+                              min(report.com_margin_m, report.zmp_margin_m), refusal)
+        else:
+            # A walk's balance was judged on its plan and the measured ZMP as the posture was streamed;
+            # the stance margins mean nothing in single support.
+            self._status["com_margin_m"] = self._status["capture_margin_m"] = math.nan
+            self._status["zmp_margin_m"] = self._walk_zmp_margin
+            self._status["zmp_model_xy"] = (math.nan, math.nan)
+        torque = self.torque.torques(q1, vq, aq, feet)
         self._status["max_torque_ratio"] = torque.max_ratio
         self._status["torque_joint"] = torque.joint.encode()
         if not torque.within_limits:
@@ -229,10 +289,14 @@ class Supervisor:
         self.stats.last_veto = answer.detail
         self._goal = self._cmd.copy()
         for name, g in self.groups.items():
-            if g.owner and (g.times is not None or np.any(np.abs(self._v[_GROUP_IDX[name]]) > 1e-6)):
-                self._answer(now_s, Answer(0, g.owner, answer.verdict, answer.guarantee, answer.subject,
-                                           answer.amount, f"motion of {name} stopped: {answer.detail}"))
+            if g.owner and (g.times is not None or g.stream is not None
+                            or np.any(np.abs(self._v[_GROUP_IDX[name]]) > 1e-6)):
+                self._answer(now_s, Answer(g.stream_seq if g.stream is not None else 0, g.owner, answer.verdict,
+                                           answer.guarantee, answer.subject, answer.amount,
+                                           f"motion of {name} stopped: {answer.detail}"))
                 g.times = g.postures = None
+                g.stream = g.plan = None
+                g.stream_note = ()
 
     # --- requests --------------------------------------------------------------------------------
 
@@ -246,9 +310,11 @@ class Supervisor:
             except MessageError as err:
                 self._answer(now_s, Answer(0, "?", Verdict.REFUSED, Guarantee.INPUT, detail=str(err)))
                 continue
-            self._answer(now_s, self._decide(now_s, req))
+            answer = self._decide(now_s, req)
+            if answer is not None:
+                self._answer(now_s, answer)
 
-    def _decide(self, now_s: float, req: MotionRequest) -> Answer:
+    def _decide(self, now_s: float, req: MotionRequest) -> Answer | None:
         def refuse(guarantee: Guarantee, detail: str, subject: str = "", amount: float = 0.0) -> Answer:
             return Answer(req.seq, req.requester, Verdict.REFUSED, guarantee, subject, amount, detail)
 
@@ -279,17 +345,22 @@ class Supervisor:
             return refuse(Guarantee.ESTOP, "the supervisor is e-stopped; send RESET first")
         problem = self._validate_points(req)
         if problem is not None:
+            if req.kind is RequestKind.STREAM:
+                self._end_stream(req.group)
             return problem
+        if req.kind is RequestKind.STREAM:
+            return self._take_stream(now_s, req, g)
         idx = _GROUP_IDX[req.group]
         slots = _SLOTS[idx]
         postures = req.postures[:, slots]
         if req.kind is RequestKind.TARGET:
             final = self._goal.copy()
             final[idx] = postures[-1]
-            verdict = self._check_path(req, [self._cmd, final])
+            verdict = self._check_path(req, [self._cmd, final], static_balance=self._walk_plan() is None)
             if verdict is not None:
                 return verdict
             g.times = g.postures = None
+            g.stream = g.plan = None
             self._goal[idx] = postures[-1]
             g.scale = req.speed_scale
             detail = f"{req.group} to target at {req.speed_scale:.2f}x speed"
@@ -300,7 +371,7 @@ class Supervisor:
                 full = self._goal.copy()
                 full[idx] = p
                 path.append(full)
-            verdict = self._check_path(req, [self._cmd, *path])
+            verdict = self._check_path(req, [self._cmd, *path], static_balance=self._walk_plan() is None)
             if verdict is not None:
                 return verdict
             scale = self._trajectory_time_scale(req.times, np.array(path))
@@ -308,6 +379,7 @@ class Supervisor:
                 return Answer(req.seq, req.requester, scale.verdict, scale.guarantee, scale.subject, scale.amount,
                               scale.detail)
             g.times, g.postures, g.started, g.scale = req.times.copy(), np.array(path), now_s, scale
+            g.stream = g.plan = None
             detail = f"{req.group}: {len(path)} points over {req.times[-1]:.2f} s"
             shaped = scale if scale < 1.0 else None
         g.owner, g.lease_until = req.requester, now_s + max(0.05, req.lease_s)
@@ -322,8 +394,8 @@ class Supervisor:
 
         if req.postures is None or len(req.postures) == 0:
             return refuse(Guarantee.INPUT, f"{req.kind.name} needs at least one posture")
-        if req.kind is RequestKind.TARGET and len(req.postures) != 1:
-            return refuse(Guarantee.INPUT, f"TARGET takes one posture, got {len(req.postures)}")
+        if req.kind in (RequestKind.TARGET, RequestKind.STREAM) and len(req.postures) != 1:
+            return refuse(Guarantee.INPUT, f"{req.kind.name} takes one posture, got {len(req.postures)}")
         if not (0.0 < req.speed_scale <= 1.0) or not math.isfinite(req.speed_scale):
             return refuse(Guarantee.INPUT, f"speed_scale must be in (0, 1], got {req.speed_scale}")
         idx = _GROUP_IDX[req.group]
@@ -349,8 +421,109 @@ class Supervisor:
                 return refuse(Guarantee.INPUT, f"at most {MAX_POINTS} points")
         return None
 
-    def _check_path(self, req: MotionRequest, path: list[np.ndarray]) -> Answer | None:
-        """Self-collision on every posture and between them, static balance and torque at each."""
+    # --- streams -----------------------------------------------------------------------------------
+
+    def _walk_plan(self) -> StreamPlan | None:
+        """The plan of the walk streaming the legs now, if one is."""
+        legs = self.groups["legs"]
+        return legs.plan if legs.stream is not None else None
+
+    def _end_stream(self, name: str) -> None:
+        if self.groups[name].stream is not None:
+            self._stop_group(name)
+
+    def _take_stream(self, now_s: float, req: MotionRequest, g: _Group) -> Answer | None:
+        """Check this cycle's streamed posture; it becomes the group's reference from the next cycle."""
+        def refuse(guarantee: Guarantee, detail: str, subject: str = "", amount: float = 0.0) -> Answer:
+            self._end_stream(req.group)
+            g.stream_note = ()
+            return Answer(req.seq, req.requester, Verdict.REFUSED, guarantee, subject, amount, detail)
+
+        idx = _GROUP_IDX[req.group]
+        posture = req.postures[0, _SLOTS[idx]]
+        plan = req.plan
+        if plan is not None:
+            values = np.concatenate([np.ravel(plan.zmp_xy), np.ravel(plan.polygon), np.ravel(plan.tilt)])
+            if not np.all(np.isfinite(values)):
+                return refuse(Guarantee.INPUT, "the stream plan's ZMP, support polygon or tilt is not finite")
+        full = self._goal.copy()
+        full[idx] = posture
+        pair = self.collision.first_collision(self.configuration(full))
+        if pair is not None:
+            return refuse(Guarantee.SELF_COLLISION, f"streamed {req.group} posture brings {pair[0]} and {pair[1]} "
+                          f"into contact", f"{pair[0]}-{pair[1]}")
+        if plan is not None:
+            margin = self.balance.config.zmp_margin_m
+            planned = signed_distance(shrink_polygon(np.asarray(plan.polygon, float), margin), plan.zmp_xy)
+            self._walk_zmp_margin = planned
+            if planned < 0.0:
+                return refuse(Guarantee.BALANCE, f"planned ZMP {-planned:.3f} m outside the planned support polygon "
+                              f"shrunk by {margin:g} m", "planned support polygon", -planned)
+            if not self.feet or self._measured_zmp is None:
+                return refuse(Guarantee.BALANCE, "no foot in contact (foot FT below "
+                              f"{self.balance.config.contact_force_n:g} N): the walk has no support", "support")
+            real = self.robot.support_polygon(self._measured_q, self.feet)
+            measured = signed_distance(real, self._measured_zmp)
+            tol = self.config.measured_zmp_tolerance_m
+            if measured < -tol:
+                return refuse(Guarantee.BALANCE, f"measured ZMP (foot FT) {-measured:.3f} m outside the soles in "
+                              f"contact ({' and '.join(self.feet)}; tolerance {tol:g} m)", "measured ZMP", -measured)
+        first = g.stream is None
+        g.times = g.postures = None
+        g.stream, g.plan, g.stream_seq, g.scale = posture.copy(), plan, req.seq, 1.0
+        self._goal[idx] = posture
+        g.owner, g.lease_until = req.requester, now_s + max(self.config.period_s, req.lease_s)
+        if first:
+            g.stream_note = ("accepted",)
+            kind = "a walk (planned ZMP checked)" if plan is not None else "a posture stream"
+            return Answer(req.seq, req.requester, Verdict.ACCEPTED, detail=f"{req.group} streaming {kind}")
+        return None
+
+    def _apply_streams(self, now_s: float, q: np.ndarray, v: np.ndarray,
+                       a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Put each streamed posture in the reference, its velocity and acceleration clamped.
+
+        The limiter's own state for those joints is set at rest, so when the stream ends it holds
+        them where they are instead of braking from the walk's speed at its comfort limits.
+        """
+        streamed = [name for name, g in self.groups.items() if g.stream is not None]
+        if not streamed:
+            return q, v, a
+        q, v, a = np.array(q, float), np.array(v, float), np.array(a, float)
+        dt, a_max = self.config.period_s, self.config.stream_accel_max_rad_s2
+        rest_v, rest_a = v.copy(), a.copy()
+        for name in streamed:
+            g, idx = self.groups[name], _GROUP_IDX[name]
+            want_v = (g.stream - self._cmd[idx]) / dt
+            v_max = np.asarray(self.limits.v_max)[idx]
+            new_v = np.clip(np.clip(want_v, self._v[idx] - a_max * dt, self._v[idx] + a_max * dt), -v_max, v_max)
+            q[idx] = np.clip(self._cmd[idx] + new_v * dt, self.lower[idx], self.upper[idx])
+            a[idx] = (new_v - self._v[idx]) / dt
+            v[idx] = new_v
+            rest_v[idx] = rest_a[idx] = 0.0
+            off = np.abs(new_v - want_v)
+            if off.max() > 1e-9:
+                j = int(np.argmax(off))
+                joint = GROUPS[name][j]
+                by = "velocity" if abs(new_v[j]) >= v_max[j] - 1e-9 else "acceleration"
+                note = ("shaped", joint, by)
+                if g.stream_note != note:
+                    g.stream_note = note
+                    self._answer(now_s, Answer(g.stream_seq, g.owner, Verdict.SHAPED, Guarantee.JOINT_LIMITS, joint,
+                                               float(off[j] * dt),
+                                               f"{name} stream: {joint} {by} clamped "
+                                               f"({want_v[j]:.2f} rad/s asked, {new_v[j]:.2f} rad/s sent)"))
+            else:
+                g.stream_note = ("accepted",)
+        self.limiter.reset(q, rest_v, rest_a)
+        return q, v, a
+
+    def _check_path(self, req: MotionRequest, path: list[np.ndarray], static_balance: bool = True) -> Answer | None:
+        """Self-collision on every posture and between them, static balance and torque at each.
+
+        While a walk streams the legs the static margins fail in every single support: another
+        group's motion is then judged by the walk's measured-ZMP check as the walk goes on.
+        """
         qs = [self.configuration(p) for p in path]
         for k, q in enumerate(qs[1:], start=1):
             pair = self.collision.first_collision(q)
@@ -365,7 +538,7 @@ class Supervisor:
                               f"{pair[0]} and {pair[1]} would collide {where}")
             zero = np.zeros(self.robot.model.nv)
             report = self.balance.check(q, zero, zero, self.feet)
-            refusal = self.balance.refusal(report)
+            refusal = self.balance.refusal(report) if static_balance else None
             if refusal is not None:
                 return Answer(req.seq, req.requester, Verdict.REFUSED, Guarantee.BALANCE, "support polygon",
                               report.com_margin_m, f"{refusal} at point {k - 1}")
@@ -393,6 +566,7 @@ class Supervisor:
     def _stop_group(self, name: str) -> None:
         g = self.groups[name]
         g.times = g.postures = None
+        g.stream = g.plan = None
         idx = _GROUP_IDX[name]
         self._goal[idx] = self._cmd[idx]
 

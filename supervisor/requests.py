@@ -3,6 +3,12 @@
 A request (channel `supervisor-requests`) is a header plus its points, one fixed binary layout:
 - TARGET: one posture for a joint group, reached at `speed_scale` x the joints' limits;
 - TRAJECTORY: up to MAX_POINTS timed postures for a group (times from the start, increasing);
+- STREAM: this cycle's posture for a group, taken as the next reference after the checks, with a
+  short lease (a pattern generator streaming at 200 Hz, e.g. walking); it carries a `StreamPlan`
+  block: the planned ZMP, the planned support polygon and the pelvis tilt the posture means to
+  hold, which the balance check of a walking stream uses instead of the static margins. A stream
+  is answered when its verdict or reason changes (its first posture, a shaping, a refusal), not
+  at every posture;
 - CANCEL: stop the group's motion and release it; KEEPALIVE: renew the lease on a group;
 - ESTOP / RESET: freeze everything in place / allow motion again.
 Joint values are indexed by Hubo-Ach slot; only the group's joints are read. Every request names
@@ -20,6 +26,7 @@ import numpy as np
 
 from lowlevel.joints import HUBO_JOINT_COUNT, JOINT_SLOTS
 from lowlevel.messages import MessageError
+from supervisor.robot_model import FEET
 
 REQUESTS: Final = "supervisor-requests"
 ANSWERS: Final = "supervisor-answers"
@@ -48,6 +55,7 @@ class RequestKind(enum.IntEnum):
     KEEPALIVE = 4
     ESTOP = 5
     RESET = 6
+    STREAM = 7
 
 
 class Verdict(enum.IntEnum):
@@ -77,6 +85,17 @@ REQUEST_HEADER_DTYPE: Final = np.dtype([
 
 POINT_DTYPE: Final = np.dtype([("t", "<f8"), ("q", "<f8", (HUBO_JOINT_COUNT,))], align=True)
 
+#: Vertices a streamed support polygon may have (two soles' hull has at most 8).
+MAX_POLYGON: Final = 16
+
+#: A STREAM request's balance plan, after its one point. n_vertices 0: no plan (static checks apply).
+STREAM_PLAN_DTYPE: Final = np.dtype([
+    ("zmp_xy", "<f8", (2,)),  # planned ZMP, in the plan's own floor frame
+    ("tilt", "<f8", (2,)),  # (roll, pitch) of the pelvis the posture means to hold (rad)
+    ("n_vertices", "<u2"), ("support", "<u2"), ("_pad", "<u2", (2,)),  # support: bit 0 right foot, bit 1 left
+    ("polygon", "<f8", (MAX_POLYGON, 2)),  # planned support polygon (CCW), same frame as zmp_xy
+], align=True)
+
 ANSWER_DTYPE: Final = np.dtype([
     ("seq", "<u8"), ("time", "<f8"),
     ("request_seq", "<u8"), ("requester", f"S{NAME_BYTES}"),
@@ -92,11 +111,56 @@ STATUS_DTYPE: Final = np.dtype([
     ("min_self_distance_m", "<f8"), ("max_torque_ratio", "<f8"),
     ("zmp_model_xy", "<f8", (2,)), ("zmp_measured_xy", "<f8", (2,)),  # the FT sensors' centre of pressure
     ("zmp_disagreement_m", "<f8"),  # |measured - model|, NaN while either is undefined
+    ("ankle_offset_rad", "<f8", (2,)),  # (pitch, roll) the ankle balance controller adds to both ankles
+    ("reference", "<f8", (HUBO_JOINT_COUNT,)),  # the last reference by slot, before the ankle offsets
     ("torque_joint", f"S{NAME_BYTES}"),
     ("owners", f"S{NAME_BYTES}", (len(GROUPS),)),
     ("estop", "u1"), ("ankle_balance", "u1"), ("feet", "u1"), ("_pad", "u1", (5,)),
     ("refusals", "<u8"), ("last_refusal", f"S{TEXT_BYTES}"),
 ], align=True)
+
+
+@dataclass(frozen=True)
+class StreamPlan:
+    """What a streamed walking posture plans for balance: the ZMP, the support it must stay in, the tilt.
+
+    zmp_xy and polygon share one floor frame (the walker's odometry frame); the supervisor only
+    compares them with each other, never with its own frame.
+    """
+
+    zmp_xy: np.ndarray  # (2,)
+    polygon: np.ndarray  # (n, 2), 3 <= n <= MAX_POLYGON, counter-clockwise
+    tilt: tuple[float, float] = (0.0, 0.0)
+    support: tuple[str, ...] = FEET  # the feet planned on the floor: foot frames, FEET order
+
+    def to_record(self) -> np.ndarray:
+        poly = np.asarray(self.polygon, float)
+        if poly.ndim != 2 or poly.shape[1] != 2 or not 3 <= len(poly) <= MAX_POLYGON:
+            raise MessageError(f"{REQUESTS}: a stream plan's polygon needs 3-{MAX_POLYGON} (x, y) vertices, "
+                               f"got shape {poly.shape}")
+        rec = np.zeros((), STREAM_PLAN_DTYPE)
+        rec["zmp_xy"], rec["tilt"] = self.zmp_xy, self.tilt
+        unknown = [f for f in self.support if f not in FEET]
+        if unknown or not self.support:
+            raise MessageError(f"{REQUESTS}: a stream plan's support must name some of {FEET}, got {self.support!r}")
+        rec["n_vertices"] = len(poly)
+        rec["support"] = sum(1 << FEET.index(f) for f in self.support)
+        rec["polygon"][: len(poly)] = poly
+        return rec
+
+    @classmethod
+    def from_record(cls, rec: np.ndarray) -> "StreamPlan | None":
+        n = int(rec["n_vertices"])
+        if n == 0:
+            return None
+        if n > MAX_POLYGON:
+            raise MessageError(f"{REQUESTS}: a stream plan claims {n} vertices, at most {MAX_POLYGON}")
+        bits = int(rec["support"])
+        support = tuple(f for i, f in enumerate(FEET) if bits & (1 << i))
+        if not support or bits >> len(FEET):
+            raise MessageError(f"{REQUESTS}: a stream plan's support bits {bits:#x} name no foot or an unknown one")
+        return cls(rec["zmp_xy"].copy(), rec["polygon"][:n].copy(), (float(rec["tilt"][0]), float(rec["tilt"][1])),
+                   support)
 
 
 @dataclass(frozen=True)
@@ -110,6 +174,7 @@ class MotionRequest:
     lease_s: float = 0.5
     seq: int = 0
     time: float = 0.0
+    plan: StreamPlan | None = None  # STREAM only
 
     def to_bytes(self) -> bytes:
         n = 0 if self.postures is None else len(self.postures)
@@ -125,7 +190,10 @@ class MotionRequest:
         if n:
             points["t"] = self.times
             points["q"] = self.postures
-        return head.tobytes() + points.tobytes()
+        tail = b""
+        if self.kind is RequestKind.STREAM:
+            tail = (self.plan.to_record() if self.plan is not None else np.zeros((), STREAM_PLAN_DTYPE)).tobytes()
+        return head.tobytes() + points.tobytes() + tail
 
     @classmethod
     def from_bytes(cls, buf: bytes) -> "MotionRequest":
@@ -135,22 +203,25 @@ class MotionRequest:
             raise MessageError(f"{REQUESTS}: {len(buf)} bytes, shorter than the {hsize}-byte header")
         head = np.frombuffer(buf[:hsize], REQUEST_HEADER_DTYPE)[0]
         n = int(head["n_points"])
-        if len(buf) != hsize + n * POINT_DTYPE.itemsize:
-            raise MessageError(f"{REQUESTS} seq {int(head['seq'])}: {len(buf)} bytes for {n} points, "
-                               f"expected {hsize + n * POINT_DTYPE.itemsize}")
         try:
             kind = RequestKind(int(head["kind"]))
         except ValueError:
             raise MessageError(f"{REQUESTS} seq {int(head['seq'])}: unknown request kind {int(head['kind'])}") from None
+        tail = STREAM_PLAN_DTYPE.itemsize if kind is RequestKind.STREAM else 0
+        end = hsize + n * POINT_DTYPE.itemsize
+        if len(buf) != end + tail:
+            raise MessageError(f"{REQUESTS} seq {int(head['seq'])}: {len(buf)} bytes for {n} points"
+                               f"{' and a stream plan' if tail else ''}, expected {end + tail}")
         g = int(head["group"])
-        points = np.frombuffer(buf[hsize:], POINT_DTYPE) if n else None
+        points = np.frombuffer(buf[hsize:end], POINT_DTYPE) if n else None
+        plan = StreamPlan.from_record(np.frombuffer(buf[end:], STREAM_PLAN_DTYPE)[0]) if tail else None
         return cls(
             requester=bytes(head["requester"]).decode(errors="replace"), kind=kind,
             group=GROUP_NAMES[g] if 0 <= g < len(GROUP_NAMES) else (None if g == -1 else f"#{g}"),
             times=None if points is None else points["t"].copy(),
             postures=None if points is None else points["q"].copy(),
             speed_scale=float(head["speed_scale"]), lease_s=float(head["lease_s"]),
-            seq=int(head["seq"]), time=float(head["time"]))
+            seq=int(head["seq"]), time=float(head["time"]), plan=plan)
 
 
 def posture_vector(joints: dict[str, float]) -> np.ndarray:

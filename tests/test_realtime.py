@@ -174,3 +174,23 @@ def test_killing_the_requester_leaves_the_robot_standing(tmp_path):
     assert not sim["fell"], sim
     assert stats["held_stale"] >= 1
     assert stats["vetoed_references"] == 0
+
+
+@pytest.mark.slow
+def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_path):
+    """`hubo-drc launch`: four processes; the executive SIGKILLed mid-mission is restarted and finishes."""
+    mission = tmp_path / "stand.yaml"
+    mission.write_text(f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
+                       "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 6 s}}\n")
+    out = tmp_path / "launch"
+    proc = subprocess.run([sys.executable, "-m", "executive.cli", "launch", str(mission), "--out", str(out),
+                           "--kill-executive-after", "2"], cwd=REPO, capture_output=True, text=True, timeout=240,
+                          env=dict(os.environ, MUJOCO_GL="egl"))
+    assert proc.returncode == 0, proc.stdout + proc.stderr + (out / "executive.log").read_text()
+    summary = json.loads((out / "launch.json").read_text())
+    assert summary["outcome"] == "success" and summary["fell"] is False
+    assert summary["executive_starts"] == 2 and summary["executive_exits"][0] == -signal.SIGKILL
+    assert all(code is not None for code in summary["exit_codes"].values())
+    result = json.loads((out / "result.json").read_text())
+    assert result["outcome"] == "success" and result["nodes"]
+    assert not list(Path("/dev/shm").glob(f"{summary['prefix']}*")), "channel files left behind"

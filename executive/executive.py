@@ -1,0 +1,166 @@
+"""The executive: ticks a mission's py_trees tree on the run's clock and keeps its history.
+
+`Executive.step(now)` is a runner component at the mission's tick rate: it ticks the tree once,
+records every node's status transitions (time, node, from, to, the node's feedback) and the time
+each node spent RUNNING, and ends the run when the root succeeds or fails, or when the mission's
+budget is spent. `stop(reason)` is the safe stop (budget overrun, Ctrl-C, a fall, a crashed
+skill): the whole tree is halted, so every running skill halts and leaves the robot safe, and the
+supervisor holds the posture it was left in. It ticks and records; the skills move the robot.
+"""
+from __future__ import annotations
+
+import math
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import py_trees
+from py_trees.common import Status
+
+Outcome = Literal["success", "failure", "aborted"]
+
+
+@dataclass(frozen=True)
+class Transition:
+    time_s: float
+    node: str
+    old: str
+    new: str
+    message: str
+
+
+@dataclass
+class NodeRecord:
+    kind: str
+    parent: str | None
+    status: str = "INVALID"
+    running_s: float = 0.0
+    ticks: int = 0
+    _since: float = math.nan
+
+    def to_json(self) -> dict:
+        return {"kind": self.kind, "parent": self.parent, "final_status": self.status.lower(),
+                "running_s": round(self.running_s, 3), "ticks": self.ticks}
+
+
+@dataclass
+class ExecutiveResult:
+    outcome: Outcome | None = None
+    reason: str = ""
+    end_s: float = math.nan
+
+
+def _walk(root: py_trees.behaviour.Behaviour):
+    stack = [(root, None)]
+    while stack:
+        node, parent = stack.pop()
+        yield node, parent
+        stack.extend((c, node) for c in reversed(list(node.children)))
+
+
+class Executive:
+    name = "executive"
+
+    def __init__(self, root: py_trees.behaviour.Behaviour, budget_s: float, clock: Callable[[], float],
+                 on_transition: Callable[[Transition], None] | None = None,
+                 on_end: Callable[[ExecutiveResult], None] | None = None):
+        self.root, self.budget_s, self._clock = root, budget_s, clock
+        self._on_transition, self._on_end = on_transition, on_end
+        self.nodes: dict[str, NodeRecord] = {}
+        self._behaviours: list[tuple[py_trees.behaviour.Behaviour, str]] = []
+        for node, parent in _walk(root):
+            # Leaves say what they are (a skill's registry name); composites are known by their class.
+            kind = getattr(node, "leaf_type", type(node).__name__)
+            self.nodes[node.name] = NodeRecord(kind, parent.name if parent else None)
+            self._behaviours.append((node, node.name))
+        self.history: list[Transition] = []
+        self.result = ExecutiveResult()
+        self.started_s: float | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.result.outcome is not None
+
+    def step(self, now_s: float) -> None:
+        if self.done:
+            return
+        if self.started_s is None:
+            self.started_s = now_s
+        if now_s - self.started_s >= self.budget_s:
+            self.stop(f"the mission's budget of {self.budget_s:g} s is spent", now_s)
+            return
+        try:
+            self.root.tick_once()
+        except Exception as err:  # a skill's bug must not leave the robot half-commanded
+            self.stop(f"{type(err).__name__} in the tree: {err}\n{traceback.format_exc(limit=4)}", now_s)
+            return
+        self._record(now_s)
+        if self.root.status is Status.SUCCESS:
+            self._end("success", f"{self.root.name} succeeded", now_s)
+        elif self.root.status is Status.FAILURE:
+            self._end("failure", self._failure_reason(), now_s)
+
+    def stop(self, reason: str, now_s: float | None = None) -> None:
+        """Halt the whole tree (every running skill halts safely) and end the run as aborted."""
+        if self.done:
+            return
+        now = self._clock() if now_s is None else now_s
+        self.root.stop(Status.INVALID)
+        self._record(now)
+        self._end("aborted", reason, now)
+
+    def _end(self, outcome: Outcome, reason: str, now_s: float) -> None:
+        self.result = ExecutiveResult(outcome, reason, now_s)
+        for rec in self.nodes.values():
+            if not math.isnan(rec._since):
+                rec.running_s += now_s - rec._since
+                rec._since = math.nan
+        if self._on_end is not None:
+            self._on_end(self.result)
+
+    def _failure_reason(self) -> str:
+        """The deepest failed node's feedback: the skill that said why."""
+        failed = [(n, name) for n, name in self._behaviours if n.status is Status.FAILURE]
+        for node, name in reversed(failed):
+            if node.feedback_message:
+                return f"{name}: {node.feedback_message}"
+        return f"{self.root.name} failed"
+
+    def _record(self, now_s: float) -> None:
+        for node, name in self._behaviours:
+            rec = self.nodes[name]
+            new = node.status.name
+            if node.status is Status.RUNNING:
+                rec.ticks += 1
+            if new == rec.status:
+                continue
+            if rec.status == "RUNNING" and not math.isnan(rec._since):
+                rec.running_s += now_s - rec._since
+                rec._since = math.nan
+            if new == "RUNNING":
+                rec._since = now_s
+            t = Transition(now_s, name, rec.status, new, node.feedback_message or "")
+            rec.status = new
+            self.history.append(t)
+            if self._on_transition is not None:
+                self._on_transition(t)
+
+    def node_report(self) -> dict[str, dict]:
+        return {name: rec.to_json() for name, rec in self.nodes.items()}
+
+    def attempts(self) -> list[dict]:
+        """Every run of a node from RUNNING to SUCCESS or FAILURE: node, kind, outcome, duration."""
+        started: dict[str, float] = {}
+        out = []
+        for t in self.history:
+            if t.new == "RUNNING":
+                started[t.node] = t.time_s
+            elif t.old == "RUNNING" and t.node in started:
+                out.append({"node": t.node, "kind": self.nodes[t.node].kind, "outcome": t.new.lower(),
+                            "duration_s": round(t.time_s - started.pop(t.node), 3), "message": t.message})
+        return out
+
+    def history_json(self) -> list[dict]:
+        return [{"t": round(t.time_s, 3), "node": t.node, "from": t.old.lower(), "to": t.new.lower(),
+                 **({"message": t.message} if t.message else {})} for t in self.history]

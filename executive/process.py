@@ -1,0 +1,107 @@
+"""`hubo-drc executive MISSION`: the executive as its own real-time process, joined to the rest by channels.
+
+It checks the mission, opens the shared-memory channels the supervisor and the simulated camera
+created (waiting for them a while), and runs one 200 Hz loop on the wall clock: the walker every
+cycle, perception at its period, the tree at the mission's tick rate. SIGINT/SIGTERM, the
+mission's budget or the end of the tree stop it; a stop halts the tree (the skills release their
+groups) and the supervisor holds the robot. If this process dies instead, its leases expire and
+the supervisor holds the robot standing just the same. It writes result.json when given --out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+from executive.executive import Executive, Transition
+from executive.run_cli import load_checked, resolve_world
+from executive.sim_session import CONTROL_PERIOD_S, valve_target
+from executive.tree import BuildContext, build_tree
+from lowlevel.channel import DEFAULT_PREFIX, ShmNamespace
+from lowlevel.errors import UserError
+from lowlevel.messages import HUBO_STATE
+from lowlevel.periodic import LoopStats, run_periodic, stop_on_signals
+from skills.context import build_context
+from supervisor.process import DEFAULT_MODEL
+from supervisor.requests import REQUESTS
+from supervisor.robot_model import RobotModel
+
+CHANNEL_WAIT_S = 20.0
+_NEEDED = (HUBO_STATE, REQUESTS, "camera-head", "camera-head-request")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("executive", help="run a mission's executive (real time, its own process)",
+                       description="Run a mission's behaviour tree on the wall clock against the shared-memory "
+                                   "channels of a running supervisor and simulated (or real) robot.")
+    p.add_argument("mission", type=Path, help="mission file")
+    p.add_argument("--world", type=Path, help="world file (for what the valve looks like)")
+    p.add_argument("--seed", type=int, help="random world seed (as for `hubo-drc run`)")
+    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"channel file prefix (default {DEFAULT_PREFIX})")
+    p.add_argument("--out", type=Path, help="write result.json here (a directory)")
+    p.set_defaults(handler=executive_command)
+
+
+def wait_for_channels(ns: ShmNamespace, names: tuple[str, ...], timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    missing = list(names)
+    while missing and time.monotonic() < deadline:
+        missing = [n for n in missing if not Path(ns.path(n)).exists()]
+        if missing:
+            time.sleep(0.1)
+    if missing:
+        raise UserError(f"channels {', '.join(missing)} do not exist after {timeout_s:g} s: "
+                        f"start the sim, daemon and supervisor first (or use `hubo-drc launch`)")
+
+
+def executive_command(args: argparse.Namespace) -> int:
+    mission, registry = load_checked(args.mission)
+    world, _ = resolve_world(mission, args.world, args.seed)
+    ns = ShmNamespace(prefix=args.prefix)
+    wait_for_channels(ns, _NEEDED, CHANNEL_WAIT_S)
+    start = time.monotonic()
+    clock = lambda: time.monotonic() - start  # noqa: E731
+    events: list[dict] = []
+
+    def log(level: str, message: str) -> None:
+        events.append({"t": round(clock(), 3), "level": level, "message": message})
+        print(f"[{clock():7.2f} s] {level}: {message}", file=sys.stderr, flush=True)
+
+    def on_transition(t: Transition) -> None:
+        if t.new in ("SUCCESS", "FAILURE"):
+            log("INFO", f"{t.node}: {t.new.lower()}" + (f" ({t.message})" if t.message else ""))
+
+    ctx = build_context(RobotModel(DEFAULT_MODEL), ns, valve_target(world), clock, log)
+    root = build_tree(mission, registry, BuildContext(clock=clock, services={"skills": ctx}))
+    executive = Executive(root, mission.budget_s, clock, on_transition=on_transition)
+    stop = stop_on_signals()
+    perception_every = max(1, round(ctx.perception.period_s / CONTROL_PERIOD_S))
+    tick_every = max(1, round(1.0 / mission.tick_hz / CONTROL_PERIOD_S))
+    cycle = [0]
+
+    def step(_: float) -> None:
+        now = clock()
+        ctx.walker.step(now)
+        if cycle[0] % perception_every == 0:
+            ctx.perception.step(now)
+        if cycle[0] % tick_every == 0:
+            executive.step(now)
+        cycle[0] += 1
+        if executive.done:
+            stop.set()
+
+    log("INFO", f"mission {mission.name!r}: budget {mission.budget_s:g} s, {mission.tick_hz:g} Hz")
+    loop = run_periodic(step, CONTROL_PERIOD_S, stop, stats=LoopStats())
+    if not executive.done:
+        executive.stop("stopped by a signal", clock())
+    outcome, reason = executive.result.outcome, executive.result.reason
+    log("INFO" if outcome == "success" else "ERROR", f"{outcome}: {reason}")
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "result.json").write_text(json.dumps({
+            "outcome": outcome, "reason": reason, "mission": mission.name, "wall_time_s": round(clock(), 3),
+            "loop": loop.figures(), "nodes": executive.node_report(), "history": executive.history_json(),
+            "events": events}, indent=2) + "\n")
+    return 0 if outcome == "success" else 1

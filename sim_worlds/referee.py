@@ -1,0 +1,117 @@
+"""The run's referee: ground-truth balance, self-collision and torque figures, from the simulator.
+
+Every control cycle it reads MuJoCo's state and keeps: the whole-body centre of mass, the centre of
+pressure of the floor contacts and the support polygon of the soles that carry load (the figures a
+person checks balance with), the margin of the CoP in that polygon, contacts between two robot
+bodies (self-collisions), and actuators at their force limit (torque-limit events). It is how a
+test or a result file judges a run; skills never see it. It only observes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from sim_worlds.physics import Physics
+from sim_worlds.scene import FLOOR_GEOM, ROOT_BODY
+from supervisor.robot_model import convex_hull, polygon_margin
+
+_SOLES = ("rightFoot", "leftFoot")
+_LOADED_N = 10.0  # a sole carrying less than this is not part of the support polygon
+_SATURATED = 0.999  # of the actuator's force range
+
+
+@dataclass
+class BalanceTruth:
+    com: np.ndarray  # (3,) world
+    cop: np.ndarray | None  # (2,) world, None when nothing touches the floor
+    support_polygon: np.ndarray | None  # (k, 2) world, counter-clockwise
+    cop_margin_m: float  # inside the polygon (negative outside), NaN without support
+
+
+class Referee:
+    name = "referee"
+
+    def __init__(self, physics: Physics):
+        m = physics.model
+        self._m, self._d = m, physics.data
+        self._floor = m.geom(FLOOR_GEOM).id
+        self._root = m.body(ROOT_BODY).id
+        self._robot = np.array([m.body_rootid[m.geom_bodyid[g]] == self._root for g in range(m.ngeom)])
+        self._soles = {m.body(b).id: b for b in _SOLES}
+        self._sole_geoms = {b: [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(b).id] for b in _SOLES}
+        self._limited = np.array([bool(m.actuator_forcelimited[a]) for a in range(m.nu)])
+        self._force = np.zeros(6)
+        self.latest: BalanceTruth | None = None
+        self.min_cop_margin_m = math.inf
+        self.self_collision_cycles = 0
+        self.self_collision_pairs: dict[str, int] = {}
+        self.torque_limit_cycles = 0
+        self.torque_limit_actuators: dict[str, int] = {}
+        self.cycles = 0
+
+    def step(self, now_s: float) -> None:
+        m, d = self._m, self._d
+        self.cycles += 1
+        total, moment, load = 0.0, np.zeros(2), dict.fromkeys(_SOLES, 0.0)
+        pairs = set()
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = int(c.geom1), int(c.geom2)
+            if self._robot[g1] and self._robot[g2]:
+                pairs.add("-".join(sorted((m.body(m.geom_bodyid[g1]).name, m.body(m.geom_bodyid[g2]).name))))
+                continue
+            if self._floor not in (g1, g2):
+                continue
+            body = self._soles.get(int(m.geom_bodyid[g2 if g1 == self._floor else g1]))
+            if body is None:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._force)
+            total += self._force[0]
+            moment += self._force[0] * c.pos[:2]
+            load[body] += self._force[0]
+        if pairs:
+            self.self_collision_cycles += 1
+            for p in pairs:
+                self.self_collision_pairs[p] = self.self_collision_pairs.get(p, 0) + 1
+        saturated = self._limited & (np.abs(d.actuator_force) >= _SATURATED * np.abs(m.actuator_forcerange[:, 1]))
+        if saturated.any():
+            self.torque_limit_cycles += 1
+            for a in np.flatnonzero(saturated):
+                name = m.actuator(int(a)).name
+                self.torque_limit_actuators[name] = self.torque_limit_actuators.get(name, 0) + 1
+        com = d.subtree_com[self._root].copy()
+        if total < 1.0:
+            self.latest = BalanceTruth(com, None, None, math.nan)
+            return
+        cop = moment / total
+        corners = [self._sole_corners(b) for b, fz in load.items() if fz >= _LOADED_N]
+        polygon = convex_hull(np.vstack(corners)) if corners else None
+        margin = polygon_margin(polygon, cop) if polygon is not None else math.nan
+        if math.isfinite(margin):
+            self.min_cop_margin_m = min(self.min_cop_margin_m, margin)
+        self.latest = BalanceTruth(com, cop, polygon, margin)
+
+    def _sole_corners(self, body: str) -> np.ndarray:
+        """The sole boxes' bottom corners, world x-y."""
+        m, d = self._m, self._d
+        pts = []
+        for g in self._sole_geoms[body]:
+            if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
+                continue
+            half, rot, pos = m.geom_size[g], d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
+            for sx in (-1, 1):
+                for sy in (-1, 1):
+                    pts.append((pos + rot @ (half * np.array([sx, sy, -1.0])))[:2])
+        return np.array(pts) if pts else d.body(body).xpos[None, :2].copy()
+
+    def figures(self) -> dict[str, object]:
+        return {
+            "min_cop_margin_m": round(self.min_cop_margin_m, 4) if math.isfinite(self.min_cop_margin_m) else None,
+            "self_collision_cycles": self.self_collision_cycles,
+            "self_collision_pairs": dict(sorted(self.self_collision_pairs.items())),
+            "torque_limit_cycles": self.torque_limit_cycles,
+            "torque_limit_actuators": dict(sorted(self.torque_limit_actuators.items())),
+        }

@@ -1,0 +1,205 @@
+"""`approach`: walk up to the valve under visual servoing at the footstep level, the head on the valve.
+
+It reads the valve estimate (perception, odometry frame), chooses where to stand with the sparse
+reachable map of the right arm (the hand that turns the valve: the stance from which most of the
+rim path or the lever arc is reachable), and walks there. The stance is kept relative to the valve
+(standoff, lateral offset, yaw offset in the valve's floor frame), so as walking drift shows up in
+the estimate the target moves with the valve: at every new step of the walk it re-reads the
+estimate and retargets the footsteps if the stance moved by more than a threshold. The head
+points at the estimate all the while. When the walk stops it compares the stance (odometry) with
+the one the newest estimate asks for and takes small correction walks until it is within the
+tolerance. It fails with a reason if the valve is lost for too long, a walk is refused or fails,
+or the budget runs out.
+
+It never reads the simulator and never writes hubo-ref: the valve is what perception says, the legs
+move through the walker, the head by `head` group requests.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from perception.tracker import ValveEstimate
+from skills.footsteps import Footstep, Stance, stance_of
+from skills.leg_ik import FOOT_FRAMES
+from skills.params import param
+from skills.skill import Skill, SkillStatus
+from skills.srm import build_srm, choose_stance, lever_arc_path, wheel_rim_path
+from skills.walker import stance_error
+from skills.walking import WalkStatus
+
+_NECK_FRAME = "Body_NKY"
+
+
+@dataclass(frozen=True)
+class ApproachParams:
+    standoff_min: float = param(0.3, "nearest the pelvis may stand to the valve's face", unit="m", min=0.2, max=1.0)
+    standoff_max: float = param(0.7, "farthest the pelvis may stand from the valve's face", unit="m", min=0.3, max=1.5)
+    position_tolerance: float = param(0.03, "done when the stance is this close to the chosen one", unit="m",
+                                        min=0.005, max=0.2)
+    yaw_tolerance: float = param(3.0, "done when the heading is this close to the chosen one", unit="deg",
+                                     min=0.5, max=20.0)
+    retarget_distance: float = param(0.02, "retarget the footsteps when the chosen stance moves this far", unit="m",
+                              min=0.005, max=0.5)
+    retarget_angle: float = param(2.0, "retarget the footsteps when the chosen heading turns this far", unit="deg",
+                                min=0.5, max=30.0)
+    lost_timeout: float = param(3.0, "fail when no fresh valve estimate has come for this long", unit="s",
+                                  min=0.2, max=60.0)
+    corrections: int = param(3, "small correction walks allowed after the walk stops", min=0, max=10)
+    budget: float = param(90.0, "fail when not done within this time", unit="s", min=1.0, max=600.0)
+
+
+class Approach(Skill):
+    name = "approach"
+    doc = "Walk to the stance in front of the valve from which the right hand reaches its path, servoing on the estimate."
+    Params = ApproachParams
+    writes = ("stance",)
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        p = self.params
+        if p.standoff_min >= p.standoff_max:
+            raise ValueError(f"approach: standoff_min ({p.standoff_min}) must be below standoff_max "
+                             f"({p.standoff_max})")
+        if goal:
+            raise ValueError(f"approach takes no goal keys, got {sorted(goal)}")
+        self._srm = build_srm(self.ctx.robot, "right_arm")
+        self._head = self.ctx.client("approach")
+        self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame
+        self._target: Stance | None = None
+        self._last_seen = self.started_s
+        self._last_step = -2
+        self._corrections = 0
+        self._head_sent = (math.inf, math.inf)
+        self._head_sent_s = -math.inf
+        self._start_stance = self.ctx.odometry.stance
+
+    # --- geometry ------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _valve_frame(est: ValveEstimate) -> Stance:
+        """The valve on the floor: at its centre, x out of its face (toward the robot's side)."""
+        n = np.asarray(est.normal, float)
+        return Stance(float(est.centre[0]), float(est.centre[1]), math.atan2(n[1], n[0]))
+
+    def _feet_offset(self) -> Stance:
+        """The walking stance (between the soles) in the pelvis's floor frame, at the measured posture."""
+        state = self.ctx.state()
+        model_stance = self.ctx.odometry.frame_pose(state, "Body_Hip")
+        feet = {side: self.ctx.odometry.frame_pose(state, frame) for side, frame in FOOT_FRAMES.items()}
+        steps = {s: Footstep(s, float(m.translation[0]), float(m.translation[1]),
+                             math.atan2(m.rotation[1, 0], m.rotation[0, 0])) for s, m in feet.items()}
+        here = stance_of(steps["right"], steps["left"])
+        pelvis = Stance(float(model_stance.translation[0]), float(model_stance.translation[1]),
+                        math.atan2(model_stance.rotation[1, 0], model_stance.rotation[0, 0]))
+        return Stance(*pelvis.relative(here))
+
+    def _choose(self, est: ValveEstimate) -> tuple[float, float, float]:
+        """Where to stand, by the SRM, as (dx, dy, dyaw) in the valve's floor frame."""
+        if est.kind == "lever":
+            n = np.asarray(est.normal, float)
+            handle = np.cross(np.array([0.0, 0.0, 1.0]), n)  # the DRC lever starts horizontal
+            path = lever_arc_path(est.centre, n, handle, est.size_m)
+        else:
+            path = wheel_rim_path(est.centre, est.normal, est.size_m)
+        p = self.params
+        pelvis = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
+        if pelvis.score <= 0.0:
+            raise _NoStance(f"no stance within {p.standoff_min:g}-{p.standoff_max:g} m reaches the valve's path")
+        offset = self._feet_offset()
+        stance = Stance(pelvis.x, pelvis.y, pelvis.yaw).compose(offset.x, offset.y, offset.yaw)
+        self.figures["srm_score"] = round(pelvis.score, 3)
+        return self._valve_frame(est).relative(stance)
+
+    # --- the head ------------------------------------------------------------------------------------
+
+    def _look_at(self, now_s: float, est: ValveEstimate) -> None:
+        state = self.ctx.state()
+        if state is None:
+            return
+        torso = self.ctx.odometry.frame_pose(state, "Body_Torso")
+        neck = self.ctx.odometry.frame_pose(state, _NECK_FRAME)
+        d = torso.rotation.T @ (np.asarray(est.centre, float) - neck.translation)
+        yaw = math.atan2(d[1], d[0])
+        pitch = math.atan2(-d[2], math.hypot(d[0], d[1]))  # positive tilts the camera down
+        # NK1 and NK2 turn about the two diagonals: equal angles make a pure pitch.
+        each = float(np.clip(pitch / math.sqrt(2.0), -0.5, 0.5))
+        yaw = float(np.clip(yaw, -1.2, 1.2))
+        moved = max(abs(yaw - self._head_sent[0]), abs(each - self._head_sent[1]))
+        if moved > math.radians(1.0) or now_s - self._head_sent_s > 1.0:
+            self._head.target("head", {"NKY": yaw, "NK1": each, "NK2": each}, speed_scale=0.5, lease_s=2.0)
+            self._head_sent, self._head_sent_s = (yaw, each), now_s
+
+    # --- the loop ------------------------------------------------------------------------------------
+
+    def on_tick(self, now_s: float) -> SkillStatus:
+        p, walker = self.params, self.ctx.walker
+        if now_s - self.started_s > p.budget:
+            return self._give_up(f"not at the valve after the {p.budget:g} s budget")
+        if walker.error:
+            return self._give_up(f"walk failed: {walker.error}")
+        est = self.ctx.perception.estimate(now_s)
+        if est is None:
+            if now_s - self._last_seen > p.lost_timeout:
+                return self._give_up(f"valve lost: no fresh estimate for {now_s - self._last_seen:.1f} s "
+                                     f"(timeout {p.lost_timeout:g} s)")
+            return SkillStatus.RUNNING
+        self._last_seen = now_s
+        self._look_at(now_s, est)
+        try:
+            if self._relative is None:
+                self._relative = self._choose(est)
+        except _NoStance as err:
+            return self._give_up(str(err))
+        wanted = self._valve_frame(est).compose(*self._relative)
+        step = walker.step_index
+        if walker.status is WalkStatus.STOPPED:
+            here = self.ctx.odometry.stance
+            dist, dyaw = stance_error(here, wanted)
+            self.figures.update(final_error_m=round(dist, 4), final_error_deg=round(dyaw, 2))
+            if dist <= p.position_tolerance and dyaw <= p.yaw_tolerance:
+                self.outputs["stance"] = wanted
+                moved = math.hypot(here.x - self._start_stance.x, here.y - self._start_stance.y)
+                self.figures.update(walked_m=round(moved, 3), corrections=self._corrections)
+                self._release_head()
+                return self.succeed(f"at the valve: {1000 * dist:.0f} mm, {dyaw:.1f} deg from the chosen stance")
+            if self._target is not None:
+                if self._corrections >= p.corrections:
+                    return self._give_up(f"still {1000 * dist:.0f} mm, {dyaw:.1f} deg off after "
+                                         f"{self._corrections} correction walks")
+                self._corrections += 1
+            return self._walk(wanted)
+        if step != self._last_step:
+            self._last_step = step
+            dist, dyaw = stance_error(wanted, self._target)
+            if dist > p.retarget_distance or dyaw > p.retarget_angle:
+                self.figures["retargets"] = int(self.figures.get("retargets", 0)) + 1
+                return self._walk(wanted)
+        return SkillStatus.RUNNING
+
+    def _walk(self, stance: Stance) -> SkillStatus:
+        try:
+            self.ctx.walker.walk_to(stance)
+        except ValueError as err:
+            return self._give_up(f"cannot walk to {stance}: {err}")
+        self._target = stance
+        return SkillStatus.RUNNING
+
+    def _give_up(self, reason: str) -> SkillStatus:
+        self.on_halt()
+        return self.fail(reason)
+
+    def _release_head(self) -> None:
+        if hasattr(self, "_head"):
+            self._head.cancel("head")
+
+    def on_halt(self) -> None:
+        if self.ctx.walker.status is not WalkStatus.STOPPED:
+            self.ctx.walker.stop()
+        self._release_head()
+
+
+class _NoStance(Exception):
+    """The reachable map finds no stance for the estimate."""

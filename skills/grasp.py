@@ -1,0 +1,272 @@
+"""The `grasp` skill: the right hand onto the handwheel's rim by position-based visual servoing, held
+by the fingers' friction, and checked.
+
+Sequence, per attempt: the hand to a pre-grasp pose standing off the rim at the grasp point (an IK
+posture sent as targets); then PBVS to the grasp pose: s is the grasp site's pose, measured from
+the joints in the odometry frame, s* the grasp pose on the rim, e = s - s* as (t, theta u), and the
+commanded pose moves by v = -lambda e (L = I for a pose error in the same frame, so L+ e = e), its
+speed capped. The head keeps the valve in view through the IK's gaze task. Then the fingers close,
+and a gentle pull along the rim's tangent must load the wrist's FT sensor (fz, along the rim
+there): that is the check. The fingers' positions cannot tell a held rim from air: the 28 mm tube
+slips past the fingertips into the curl of the medial phalanges, and a hand closed on it ends at
+the same knuckle angles as an empty one. A miss goes back to pre-grasp, opens the hand there and
+tries again.
+
+The rim s* is taken from perception while the arm is still out of the camera's view (the first
+confident estimate, before the first pre-grasp motion) and then held for every attempt: once the
+arm rises in front of the face it hides part of the rim, and the estimate fitted to what is left
+creeps by a centimetre or two, enough to put the fingers beside the tube. The robot does not walk
+while it grasps, so a frozen estimate loses nothing to odometry drift. A caller that saw the wheel
+before the arm rose (turn_valve's regrasps) hands its rim over with `aim_at`.
+
+The pre-grasp stands 0.1 m off the rim, not the 0.3 m a textbook approach would use: from one
+stance, with the palm facing the wheel, the Hubo's arm cannot reach both a 0.3 m stand-off and the
+rim (the IK runs out of shoulder and elbow range); 0.1-0.15 m it reaches.
+
+What it must not do: read the simulator (only perception says where the wheel is), attach or weld
+anything (the rim is held by contact friction only), or write hubo-ref (targets go to the
+supervisor, which may refuse them: a refusal fails the attempt and is reported).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from perception.tracker import ValveEstimate
+from skills.hand import (FINGERS_CLOSED, FINGERS_OPEN, Manipulator, Rim, finger_positions, hand_ft, pose_error,
+                         rim_angle_clear_of_spokes)
+from skills.params import param
+from skills.skill import Skill, SkillStatus
+
+#: Goal keys the skill takes (all optional): the blackboard's valve (used when perception has no
+#: estimate of its own at the start) and where on the rim to grasp.
+GOAL_KEYS = ("valve", "rim_angle_deg")
+
+
+def rim_of(estimate: ValveEstimate) -> Rim:
+    return Rim.of(estimate.centre, estimate.normal, estimate.size_m)
+
+
+@dataclass(frozen=True)
+class GraspParams:
+    rim_angle: float = param(-45.0, "where on the rim to grasp: counter-clockwise from the face's right as the "
+                             "robot sees it (-45 deg leaves the arm room for a counter-clockwise turn); moved by up to "
+                             "35 deg to clear the spokes perception sees",
+                             unit="deg", min=-120.0, max=120.0)
+    attempts: int = param(3, "grasp attempts before giving up", min=1, max=10)
+    pregrasp: float = param(0.1, "pre-grasp stand-off from the rim, out of the face (with the palm facing the "
+                            "wheel, the arm reaches 0.1-0.15 m off a rim it can also grasp)", unit="m", min=0.03, max=0.4)
+    first_offset: float = param(0.0, "the first attempt's grasp point this far short of the rim, out of the face "
+                                "(a depth error: a deliberate miss, for testing the retry; 0 in missions)",
+                                unit="m", min=0.0, max=0.15)
+    servo_gain: float = param(2.0, "PBVS gain lambda (v = -lambda e), in 1/s", unit="Hz", min=0.1, max=10.0)
+    max_speed: float = param(0.12, "the servoed hand's top speed", unit="m/s", min=0.01, max=0.5)
+    position_tolerance: float = param(0.006, "servo converged within this distance", unit="m", min=0.001, max=0.05)
+    angle_tolerance: float = param(4.0, "servo converged within this angle", unit="deg", min=0.5, max=20.0)
+    close_time: float = param(1.2, "time the fingers get to close on the rim", unit="s", min=0.3, max=5.0)
+    pull: float = param(0.02, "the gentle pull along the rim that checks the grip", unit="m", min=0.005, max=0.05)
+    min_pull_force: float = param(6.0, "FT force the pull must show for a held rim (a held rim shows 15-30 N, "
+                                  "an empty hand 1-2.5 N from its own acceleration)", unit="N", min=0.5, max=50.0)
+    phase_timeout: float = param(10.0, "longest any one phase may take", unit="s", min=1.0, max=60.0)
+
+
+class Grasp(Skill):
+    name = "grasp"
+    doc = ("Grasp the handwheel's rim with the right hand: pre-grasp, PBVS onto the rim, close the fingers, "
+           "verify by finger positions and a gentle pull (wrist FT); retry a miss from pre-grasp.")
+    Params = GraspParams
+    writes = ("grasp",)
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        unknown = sorted(set(goal) - set(GOAL_KEYS))
+        if unknown:
+            raise ValueError(f"grasp: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)}")
+        phi = goal.get("rim_angle_deg", self.params.rim_angle)
+        if isinstance(phi, bool) or not isinstance(phi, (int, float)) or not math.isfinite(phi) or abs(phi) > 120:
+            raise ValueError(f"grasp: goal rim_angle_deg must be a number of degrees in [-120, 120], got {phi!r}")
+        self.phi = math.radians(float(phi))
+        valve = goal.get("valve")
+        if valve is not None and not isinstance(valve, ValveEstimate):
+            raise ValueError(f"grasp: goal valve must be a perception ValveEstimate, got {type(valve).__name__}")
+        self.rim: Rim | None = None
+        self.fallback_rim = rim_of(valve) if valve is not None and valve.kind == "wheel" else None
+        self.aimed = False  # True once the rim is fixed for every attempt
+        self.seed_hint: dict[str, float] | None = None
+        self.pregrasp_joints: dict[str, float] | None = None  # the last pre-grasp posture sent
+        self.m = Manipulator(self.ctx)
+        state = self.ctx.state()
+        self.first_posture = None if state is None else dict(self.m.start_seed(state))
+        self.attempt = 0
+        self.miss_reasons: list[str] = []
+        self._begin_attempt(self.ctx.clock())
+
+    def aim_at(self, rim: Rim, rim_angle_rad: float, seed: dict[str, float] | None = None) -> None:
+        """Grasp this rim (seen by the caller before the arm hid it) at this rim angle instead of
+        perception's estimate; `seed`, a posture near the pre-grasp (an earlier grasp's
+        `pregrasp_joints`), helps the IK out of wherever the arm is now."""
+        self.rim, self.phi, self.aimed = rim, rim_angle_rad, True
+        self.seed_hint = seed
+
+    # --- phases --------------------------------------------------------------------------------------
+
+    def _enter(self, phase: str, now_s: float) -> None:
+        self.phase, self.phase_s = phase, now_s
+
+    def _begin_attempt(self, now_s: float) -> None:
+        self.attempt += 1
+        self.offset = self.params.first_offset if self.attempt == 1 else 0.0
+        self.cmd: pin.SE3 | None = None
+        self._enter("look", now_s)
+
+    def on_tick(self, now_s: float) -> SkillStatus:
+        refused = self.m.poll()
+        if refused:
+            return self._give_up(f"the supervisor refused the {self.phase} motion: {refused[0]}")
+        state = self.ctx.state()
+        if state is None:
+            return SkillStatus.RUNNING
+        if now_s - self.phase_s > self.params.phase_timeout:
+            return self._miss(f"{self.phase} took longer than {self.params.phase_timeout:g} s", now_s)
+        if not self.aimed:
+            est = self.ctx.perception.estimate(now_s)
+            if est is not None and est.kind != "wheel":
+                return self._give_up(f"the valve is a {est.kind}, not a handwheel")
+            if est is not None:
+                self.rim = rim_of(est)
+                if est.spoke_count:
+                    self.phi = rim_angle_clear_of_spokes(self.phi, est.angle_rad, est.spoke_count)
+            elif self.fallback_rim is not None and now_s - self.phase_s > 1.0:
+                self.rim = self.fallback_rim  # perception has nothing now: the blackboard's sighting
+            else:
+                return SkillStatus.RUNNING  # nothing seen yet: wait for the wheel (phase timeout)
+            self.aimed = True  # from here the arm rises into the camera's view
+            self.figures["rim_centre_m"] = str(np.round(self.rim.centre, 3).tolist())
+        return getattr(self, f"_tick_{self.phase}")(now_s, state)
+
+    def _grasp_target(self) -> pin.SE3:
+        return self.rim.grasp_pose(self.phi, standoff_m=self.offset)
+
+    def _tick_look(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        T = self.m.ik.robot_from_odom(state)
+        seeds = [self.m.start_seed(state), self.first_posture, self.seed_hint]
+        res = None
+        # the IK is local: where a miss or a turn left the arm it may be stuck against a limit, and
+        # the pre-grasp is near the edge of the reach; start over from the grasp's first posture or
+        # the caller's hint, and at last half as far off the rim
+        for seed, share, iterations in ((seeds[0], 1.0, 150), (seeds[1], 1.0, 300), (seeds[2], 1.0, 300),
+                                        (seeds[1], 0.5, 300), (seeds[2], 0.5, 300)):
+            if seed is None:
+                continue
+            self.standoff = max(self.offset, self.params.pregrasp * share)
+            pre = self.rim.grasp_pose(self.phi, standoff_m=self.standoff)
+            res = self.m.ik.solve(seed, pre, T, self.rim.centre, max_iterations=iterations)
+            if res is not None:
+                break
+        if res is None:
+            return self._give_up(f"the pre-grasp pose at rim angle {math.degrees(self.phi):.0f} deg, "
+                                 f"{self.params.pregrasp:g} m off the rim, is out of the arm's reach")
+        self.pregrasp_joints = dict(res.joints)
+        self.m.send_posture(res, speed_scale=0.6)
+        self._enter("pregrasp", now_s)
+        return SkillStatus.RUNNING
+
+    def _tick_pregrasp(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        pre = self.rim.grasp_pose(self.phi, standoff_m=self.standoff)
+        e = pose_error(self.m.site_pose(state), pre)
+        if np.linalg.norm(e[:3]) < 0.03 and np.linalg.norm(e[3:]) < math.radians(8.0):
+            # the fingers open only here, clear of the rim: a hand that closed on air behind the
+            # rim would sweep it on opening there
+            if float(np.max(finger_positions(state))) < 0.3:
+                self.cmd = self.m.site_pose(state)
+                self._enter("servo", now_s)
+            else:
+                self.m.fingers(FINGERS_OPEN)
+        return SkillStatus.RUNNING
+
+    def _tick_servo(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        measured = self.m.site_pose(state)
+        e = pose_error(measured, self._grasp_target())
+        p = self.params
+        if np.linalg.norm(e[:3]) < p.position_tolerance and np.linalg.norm(e[3:]) < math.radians(p.angle_tolerance):
+            self.figures["servo_error_mm"] = round(float(np.linalg.norm(e[:3])) * 1e3, 2)
+            self.figures["servo_error_deg"] = round(math.degrees(float(np.linalg.norm(e[3:]))), 2)
+            self.figures.setdefault("servo_s", round(now_s - self.phase_s, 2))
+            self.m.fingers(FINGERS_CLOSED)
+            self._enter("close", now_s)
+            return SkillStatus.RUNNING
+        self._servo_step(e, state)
+        return SkillStatus.RUNNING
+
+    def _servo_step(self, e: np.ndarray, state: np.ndarray) -> None:
+        """v = -lambda e, integrated into the commanded pose (the integration takes up the arm's
+        sag under gravity, which a command from the measured pose would never close)."""
+        dt = 1.0 / 20.0
+        v = -self.params.servo_gain * e
+        speed = float(np.linalg.norm(v[:3]))
+        if speed > self.params.max_speed:
+            v = v * (self.params.max_speed / speed)
+        self.cmd = pin.SE3(pin.exp3(v[3:] * dt) @ self.cmd.rotation, self.cmd.translation + v[:3] * dt)
+        self._send_cmd(state)
+
+    def _send_cmd(self, state: np.ndarray) -> bool:
+        res = self.m.ik.solve(self.m.start_seed(state), self.cmd, self.m.ik.robot_from_odom(state), self.rim.centre,
+                              max_iterations=60)
+        if res is not None:
+            self.m.send_posture(res)
+        return res is not None
+
+    def _tick_close(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        if now_s - self.phase_s < self.params.close_time:
+            return SkillStatus.RUNNING
+        self.figures["finger_positions_rad"] = str(np.round(finger_positions(state), 2).tolist())
+        self.fz0 = hand_ft(state)[2]
+        self.fz_peak = 0.0
+        base = self.m.site_pose(state)
+        self.cmd = pin.SE3(base.rotation, base.translation + self.params.pull * self.rim.tangent(self.phi))
+        self._send_cmd(state)
+        self._enter("pull", now_s)
+        return SkillStatus.RUNNING
+
+    def _tick_pull(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
+        if now_s - self.phase_s < 0.8:
+            return SkillStatus.RUNNING
+        self.figures["pull_force_n"] = round(self.fz_peak, 2)
+        if self.fz_peak < self.params.min_pull_force:
+            return self._miss(f"the fingers closed on nothing: the pull did not load the wrist "
+                              f"({self.fz_peak:.1f} N < {self.params.min_pull_force:g} N)", now_s)
+        fingers = finger_positions(state)
+        self.figures["attempts"] = self.attempt
+        self.figures["grasp_s"] = round(self.elapsed(now_s), 2)
+        site = self.m.site_pose(state)
+        self.outputs["grasp"] = {
+            "hand": self.m.hand, "rim_angle_deg": math.degrees(self.phi),
+            "measured_rim_angle_deg": math.degrees(self.rim.angle_of(site.translation)),
+            **self.rim.as_dict(), "finger_positions_rad": fingers.tolist(), "pull_force_n": self.fz_peak,
+            "attempts": self.attempt,
+        }
+        return self.succeed(f"rim held at {math.degrees(self.phi):.0f} deg after {self.attempt} attempt(s), "
+                            f"pull {self.fz_peak:.1f} N")
+
+    # --- endings -------------------------------------------------------------------------------------
+
+    def _miss(self, why: str, now_s: float) -> SkillStatus:
+        self.miss_reasons.append(f"attempt {self.attempt}: {why}")
+        self.ctx.log("WARN", f"grasp: attempt {self.attempt} missed: {why}")
+        self.figures["misses"] = len(self.miss_reasons)
+        if self.attempt >= self.params.attempts:
+            return self._give_up(f"no grasp in {self.attempt} attempts ({'; '.join(self.miss_reasons)})")
+        self._begin_attempt(now_s)  # back to pre-grasp with the hand still closed, then open it there
+        return SkillStatus.RUNNING
+
+    def _give_up(self, why: str) -> SkillStatus:
+        self.m.release_all()
+        return self.fail(why)
+
+    def on_halt(self) -> None:
+        if hasattr(self, "m"):
+            self.m.release_all()

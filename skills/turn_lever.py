@@ -1,0 +1,509 @@
+"""Push a lever valve down with the whole body: the thesis's "jump on the valve", compliance faked.
+
+`PushLever` ("push_lever") turns a lever valve (a handle on a hinge, horizontal at 0 deg, pushed
+down to 90 deg) the way the thesis planned it for a stiff, position-controlled Hubo: the right
+hand's edge rests on top of the handle near its end, and the whole body pushes it down along its
+arc, the pelvis lowering (legs: hip/knee/ankle pitch, feet held) while the arm and waist follow
+the arc (whole-body IK). Compliance is faked with an admittance law on the wrist force/torque
+sensor: the hand's commanded place along the arc yields to the measured push force,
+
+    s_cmd += K_a (F_des - F_meas) dt,     K_a = push_speed / push_force,
+
+so the force on the handle stays near `push_force` whatever the lever's resistance, and a stiff
+lever stalls the hand instead of pushing the robot over. A stalled lever gets more force, step by
+step up to `force_limit`; if it still does not move, the skill fails. The angle turned comes from
+perception (the lever's estimated angle) and, cross-checked, from the hand's measured arc.
+
+Phases: look (a confident lever estimate) -> over (hand pulled back above the handle) -> above
+(hand over the contact point) -> descend (until the wrist FT sees contact) -> push -> lift (hand
+off along the push line) -> retreat (hand back towards the robot) -> stand (the start posture),
+then SUCCESS. Any failure after the hand moved goes through lift, retreat and stand before
+FAILURE, so the robot is left standing, the hand off the valve.
+
+It moves the robot only through the supervisor (groups legs, waist, right_arm; the right hand's
+fingers stay as they are) and knows the valve only from `ctx.perception`: it must not read the
+simulator, write hubo-ref, or walk.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from lowlevel.joints import JOINT_SLOTS
+from lowlevel.messages import FT_RIGHT_HAND
+from perception.tracker import ValveEstimate
+from skills.ik import IKError, WholeBodyIK
+from skills.params import param
+from skills.skill import Skill, SkillStatus
+from supervisor.requests import GROUPS, Verdict
+
+#: The groups the push moves: the legs lower the pelvis, the waist and the arm follow the arc, the
+#: head keeps the lever in the camera's view (the only way to see it turn).
+PUSH_GROUPS: tuple[str, ...] = ("legs", "waist", "right_arm", "head")
+#: Where the head looks for the lever: down and to the right, where a lever within the right hand's
+#: reach is (a level gaze sees over it, and its handle runs out of a straight-ahead image).
+LOOK_YAW_RAD = math.radians(-26.0)
+LOOK_PITCH_RAD = math.radians(26.0)
+PALM_FRAME = "rightPalm"
+PELVIS_FRAME = "Body_Hip"
+#: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
+#: and this thick (radius of the grip): the hand lands on its top, not on its axis.
+HANDLE_OFFSET_M = 0.03
+HANDLE_RADIUS_M = 0.02
+#: The point of the hand that touches the handle, in the palm frame: the little finger's edge (palm
+#: -z side), out along the fingers (+x). The push runs along the palm's z axis, the one force axis
+#: Hubo's three-axis wrist FT measures (fz), so the force on the handle is the force it reads.
+#: The sign: pushing along -palm z (the pinky side leads) keeps the forearm forward and the elbow
+#: low over the whole arc for a hand reaching forward (the other sign needs a raised elbow).
+CONTACT_IN_PALM = np.array([0.06, -0.011, -0.036])
+PUSH_AXIS_SIGN = -1.0  # palm z = PUSH_AXIS_SIGN x (push direction, tilted)
+#: hubo-state's fz for a press on the hand along +palm z, as the wrist FT reports it (the sign of
+#: the simulated sensor, sim_worlds/sensors.py, the same as the real Hubo's).
+FZ_SIGN = 1.0
+#: The fingers lead the wrist onto the handle: tilted this much, the wrist's box (the widest part of
+#: the hand, which the palm FT does not see) stays above the handle while the fingers touch it.
+HAND_TILT_RAD = math.radians(20.0)
+#: The hand's roll about the push line: the fingers point into the valve's face turned this much
+#: towards the robot's right, the posture the IK reaches over the whole arc from a frontal stance.
+HAND_ROLL_RAD = math.radians(30.0)
+STANDING_BACK = ("lift", "retreat", "clear", "stand")
+LOOK_TIMEOUT_S = 3.0  # how long to wait for perception before failing with nothing moved
+ARRIVE_TOLERANCE_RAD = 0.03  # a posture is reached when every joint is this close
+MOVE_TIMEOUT_S = 12.0  # a posture not reached in this long: the supervisor is holding it back
+FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noise is ~0.5 N)
+STALL_PROGRESS_RAD = math.radians(1.5)  # less progress than this over stall_time: stalled
+FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force more, up to the limit
+FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
+#: How far the hand backs off towards the robot before standing up: the fingers, pointing into the
+#: valve's face, must be clear of the handle before the hand drops past it.
+RETREAT_M = 0.20
+#: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
+CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
+
+
+@dataclass(frozen=True)
+class PushLeverParams:
+    angle: float = param(90.0, "Angle to push the lever down to, from horizontal", unit="deg", min=5.0, max=90.0)
+    push_force: float = param(30.0, "Push force the admittance keeps on the handle", unit="N", min=5.0, max=100.0)
+    force_limit: float = param(70.0, "Most force a stalled lever gets before the skill gives up", unit="N",
+                               min=10.0, max=150.0)
+    push_speed: float = param(0.06, "Hand speed along the arc with no resistance (the admittance's top speed)",
+                              unit="m/s", min=0.005, max=0.15)
+    pelvis_drop: float = param(0.08, "How far the pelvis lowers over the whole push", unit="m", min=0.0, max=0.15)
+    grip_fraction: float = param(0.7, "Where along the handle the hand pushes (fraction of its length)",
+                                 unit="1", min=0.6, max=1.0)
+    contact_force: float = param(6.0, "Wrist force that means the hand touched the handle", unit="N",
+                                 min=2.0, max=30.0)
+    clearance: float = param(0.06, "Height of the hand above the handle before it descends", unit="m",
+                             min=0.02, max=0.15)
+    descend_speed: float = param(0.03, "Hand speed down onto the handle", unit="m/s", min=0.005, max=0.1)
+    angle_tolerance: float = param(4.0, "Done when the lever is this close to the requested angle", unit="deg",
+                                   min=0.5, max=15.0)
+    stall_time: float = param(2.0, "Time without progress at full force that counts as a stall", unit="s",
+                              min=0.5, max=10.0)
+    speed_scale: float = param(0.3, "Fraction of the joints' speed limits for the approach and stand-up moves",
+                               unit="1", min=0.05, max=1.0)
+    timeout: float = param(60.0, "Longest the whole skill may take", unit="s", min=5.0, max=300.0)
+
+
+@dataclass(frozen=True)
+class LeverGeometry:
+    """The lever as the skill plans on it, in the IK's robot frame (m, unit vectors)."""
+
+    pivot: np.ndarray  # on the hinge axis
+    normal: np.ndarray  # out of the face, towards the robot (horizontal)
+    zero: np.ndarray  # the handle's direction at angle 0 (horizontal, to the robot's right)
+    down: np.ndarray  # the handle's direction at 90 deg (the hinge turns zero into down)
+    length_m: float
+
+    @classmethod
+    def from_estimate(cls, est: ValveEstimate, T_robot_odom: pin.SE3) -> "LeverGeometry":
+        R, t = T_robot_odom.rotation, T_robot_odom.translation
+        n = R @ np.asarray(est.normal, float)
+        n[2] = 0.0  # a lever's face is vertical; a tilted normal is the estimate's noise
+        n /= np.linalg.norm(n)
+        axis = -n  # the hinge turns the handle from the robot's right towards the floor about -normal
+        d = R @ np.asarray(est.direction, float)
+        d -= (d @ n) * n
+        d /= np.linalg.norm(d)
+        side = np.cross(axis, d)
+        a = est.angle_rad
+        zero = math.cos(a) * d - math.sin(a) * side  # undo the estimated turn
+        return cls(R @ np.asarray(est.centre, float) + t, n, zero, np.cross(axis, zero), float(est.size_m))
+
+    def handle(self, angle: float) -> np.ndarray:
+        return math.cos(angle) * self.zero + math.sin(angle) * self.down
+
+    def push_direction(self, angle: float) -> np.ndarray:
+        """Where the handle's tip moves as the angle grows (the arc's tangent)."""
+        return -math.sin(angle) * self.zero + math.cos(angle) * self.down
+
+    def contact_point(self, angle: float, radius_m: float, depth_m: float) -> np.ndarray:
+        """The top of the handle's bar at `radius_m` from the pivot, `depth_m` into it (negative: above)."""
+        p = self.push_direction(angle)
+        return (self.pivot + HANDLE_OFFSET_M * self.normal + radius_m * self.handle(angle)
+                + (depth_m - HANDLE_RADIUS_M) * p)
+
+    def angle_of(self, point: np.ndarray, radius_m: float, depth_m: float) -> float:
+        """The lever angle at which `point` would be the hand's contact point (its arc, inverted)."""
+        v = np.asarray(point, float) - self.pivot
+        raw = math.atan2(float(v @ self.down), float(v @ self.zero))
+        return raw + math.atan2(HANDLE_RADIUS_M - depth_m, radius_m)
+
+    def hand_pose(self, angle: float, radius_m: float, depth_m: float) -> pin.SE3:
+        """The palm frame whose contact point sits on the handle, pushing along the arc."""
+        p = self.push_direction(angle)
+        e1 = -self.normal
+        e2 = np.cross(p, e1)
+        x = math.cos(HAND_ROLL_RAD) * e1 + math.sin(HAND_ROLL_RAD) * e2
+        xt = math.cos(HAND_TILT_RAD) * x + math.sin(HAND_TILT_RAD) * p
+        zt = PUSH_AXIS_SIGN * (-math.sin(HAND_TILT_RAD) * x + math.cos(HAND_TILT_RAD) * p)
+        R = np.column_stack([xt, np.cross(zt, xt), zt])
+        return pin.SE3(R, self.contact_point(angle, radius_m, depth_m) - R @ CONTACT_IN_PALM)
+
+
+def _measured_joints(state: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
+    return {n: float(state["joint"]["pos"][JOINT_SLOTS[n]]) for n in names}
+
+
+class PushLever(Skill):
+    name = "push_lever"
+    doc = ("Push a lever valve down to `angle` with the right hand's edge, lowering the pelvis, the push "
+           "force held near `push_force` by an admittance on the wrist FT; lifts off and stands back up.")
+    Params = PushLeverParams
+    writes = ("lever_angle_deg",)
+
+    # --- life cycle ------------------------------------------------------------------------------
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        self._client = self.ctx.client(self.name)
+        self._client.answers()  # only answers to this run's requests
+        self._ik: WholeBodyIK | None = None
+        self._phase = "look"
+        self._phase_s = self.started_s
+        self._moved = False
+        self._looking = False
+        self._failure: str | None = None
+        self._start_posture: dict[str, float] = {}
+        self._targets: dict[str, float] = {}
+        self._fz_tare = 0.0
+        self._force = 0.0
+        self._force_sum, self._force_n, self._force_max = 0.0, 0, 0.0
+        self._desired_force = self.params.push_force
+        self._pelvis_z0 = math.nan
+        self._pelvis_min = math.inf
+        self._angle_cmd = 0.0
+        self._angle_start = 0.0
+        self._depth = 0.0
+        self._progress = (0.0, 0.0)  # (time, angle) of the last progress
+        self._last_tick = self.started_s
+        self._angle_seen = math.nan  # perception's
+        self._angle_arc = math.nan  # the hand's
+        self._seen_fresh = False
+        self._seen_s = -math.inf
+        self._push_end_s = math.inf
+        unknown = sorted(set(goal) - {"valve"})  # the blackboard's estimate: perception's own is fresher
+        if unknown:
+            self._failure = f"push_lever takes only a 'valve' goal key, got {unknown}"
+        if self.params.force_limit < self.params.push_force:
+            self._failure = (f"force_limit {self.params.force_limit:g} N is below push_force "
+                             f"{self.params.push_force:g} N")
+
+    def on_halt(self) -> None:
+        if getattr(self, "_moved", False):
+            for g in PUSH_GROUPS:
+                self._client.cancel(g)
+            self._moved = False
+
+    def on_tick(self, now_s: float) -> SkillStatus:
+        dt, self._last_tick = now_s - self._last_tick, now_s
+        if self._phase == "look" and self._failure is not None:
+            return self.fail(self._failure)
+        state = self.ctx.state()
+        if state is None:
+            return SkillStatus.RUNNING
+        refusal = self._refusal()
+        if refusal is not None:
+            if self._phase in STANDING_BACK:
+                self.on_halt()
+                return self._finish_failed(f"{self._failure + '; ' if self._failure else ''}while standing back: "
+                                           f"{refusal}")
+            self._abort(now_s, f"the supervisor {refusal}")
+        if self._phase not in ("look", *STANDING_BACK) and self.elapsed(now_s) > self.params.timeout:
+            self._abort(now_s, f"timed out after {self.params.timeout:g} s at {math.degrees(self._angle()):.1f} deg")
+        self._sense(state)
+        try:
+            return getattr(self, f"_tick_{self._phase}")(now_s, dt, state)
+        except IKError as err:
+            if self._phase in STANDING_BACK:
+                self.on_halt()
+                return self._finish_failed(f"whole-body IK failed while standing back: {err}")
+            self._abort(now_s, f"whole-body IK failed: {err}")
+            return SkillStatus.RUNNING
+
+    # --- phases ----------------------------------------------------------------------------------
+
+    def _tick_look(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        est = self.ctx.perception.estimate(now_s)
+        if est is None or est.kind != "lever" or est.direction is None:
+            if not self._looking:
+                # Only the head moves to look: an arm or a leg moves once the lever is seen.
+                half = LOOK_PITCH_RAD / math.sqrt(2.0)
+                self._client.target("head", {"NKY": LOOK_YAW_RAD, "NK1": half, "NK2": half}, lease_s=LOOK_TIMEOUT_S + 1.0)
+                self._looking = True
+            if now_s - self._phase_s > LOOK_TIMEOUT_S:
+                self._client.cancel("head")
+                seen = "no confident valve estimate" if est is None else f"the valve seen is a {est.kind}, not a lever"
+                return self.fail(f"{seen} after {LOOK_TIMEOUT_S:g} s: nothing moved")
+            return SkillStatus.RUNNING
+        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME)
+        yaw = math.atan2(pelvis.rotation[1, 0], pelvis.rotation[0, 0])
+        T_odom_robot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, yaw), np.array([*pelvis.translation[:2], 0.0]))
+        self._T_odom_robot = T_odom_robot
+        self._lever = LeverGeometry.from_estimate(est, T_odom_robot.inverse())
+        self._radius = self.params.grip_fraction * self._lever.length_m
+        self._angle_start = self._angle_cmd = float(np.clip(est.angle_rad, 0.0, math.pi / 2))
+        self._angle_seen = est.angle_rad
+        goal = math.radians(self.params.angle)
+        if self._angle_start >= goal - math.radians(self.params.angle_tolerance):
+            self.figures["angle_turned_deg"] = 0.0
+            return self.succeed(f"the lever is already at {math.degrees(est.angle_rad):.1f} deg "
+                                f"(asked {self.params.angle:g} deg): nothing to push")
+        self._start_posture = _measured_joints(state, tuple(j for g in PUSH_GROUPS for j in GROUPS[g]))
+        self._ik = WholeBodyIK(self.ctx.robot, groups=PUSH_GROUPS)
+        self._ik.reset({**_measured_joints(state, tuple(self.ctx.robot.joints)), **self._start_posture})
+        self._pelvis_ik0 = self._ik.configuration.get_transform_frame_to_world(PELVIS_FRAME)
+        self._pelvis_z0 = float(pelvis.translation[2])
+        self._figure("lever_seen_deg", math.degrees(est.angle_rad))
+        self._figure("lever_length_m", self._lever.length_m)
+        # Over the handle from the robot's side first: a hand swinging up from the hip straight to
+        # the contact point would sweep through the handle from below.
+        above = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance)
+        back = pin.SE3(above.rotation, above.translation + RETREAT_M * self._lever.normal)
+        self._solve(back, 0.0)
+        return self._go("over", now_s)
+
+    def _tick_over(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        self._solve(self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance), 0.0)
+        return self._go("above", now_s)
+
+    def _tick_above(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        self._fz_tare = float(state["ft"][FT_RIGHT_HAND]["fz"])
+        self._force = 0.0
+        self._depth = -self.params.clearance
+        return self._go("descend", now_s)
+
+    def _tick_descend(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._force >= self.params.contact_force:
+            self._figure("contact_depth_mm", 1000.0 * self._depth)
+            self._progress = (now_s, self._angle())
+            return self._go("push", now_s)
+        if self._depth > 0.04:
+            self._abort(now_s, f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
+                               f"down (wrist force {self._force:.1f} N)")
+            return SkillStatus.RUNNING
+        self._depth += self.params.descend_speed * dt
+        self._stream(self._angle_cmd)
+        return SkillStatus.RUNNING
+
+    def _tick_push(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        p = self.params
+        goal = math.radians(p.angle)
+        angle = self._angle()
+        if angle >= goal - math.radians(p.angle_tolerance):
+            self._figure("angle_turned_deg", math.degrees(angle - self._angle_start))
+            return self._go_lift(now_s, None)
+        if self._force > 1.5 * p.force_limit:
+            self._abort(now_s, f"wrist force {self._force:.0f} N beyond 1.5 x the limit {p.force_limit:g} N")
+            return SkillStatus.RUNNING
+        if angle - self._progress[1] > STALL_PROGRESS_RAD:
+            self._progress = (now_s, angle)
+        elif now_s - self._progress[0] > p.stall_time and self._force > 0.8 * self._desired_force:
+            if self._desired_force >= p.force_limit:
+                self._abort(now_s, f"the lever did not move at the force limit {p.force_limit:g} N "
+                                   f"(measured {self._force:.0f} N, stuck at {math.degrees(angle):.1f} deg)")
+                return SkillStatus.RUNNING
+            self._desired_force = min(p.force_limit, self._desired_force + FORCE_STEP_FRACTION * p.push_force)
+            self._progress = (now_s, angle)
+        # The admittance: the commanded place on the arc yields to the measured force.
+        k_a = p.push_speed / p.push_force
+        speed = float(np.clip(k_a * (self._desired_force - self._force), -p.push_speed, p.push_speed))
+        self._angle_cmd = float(np.clip(self._angle_cmd + speed * dt / self._radius,
+                                        self._angle_start, goal + math.radians(2.0)))
+        self._force_sum += self._force
+        self._force_n += 1
+        self._force_max = max(self._force_max, self._force)
+        self._stream(self._angle_cmd)
+        return SkillStatus.RUNNING
+
+    def _tick_lift(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        # Away from the handle (back along the push line) and towards the robot, still crouched.
+        pose = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance)
+        away = RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(self._angle_cmd))
+        self._solve(pin.SE3(pose.rotation, pose.translation + away), self._drop())
+        return self._go("retreat", now_s)
+
+    def _tick_retreat(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        # The hand out to the side while the pelvis rises: from there the arm drops to the start
+        # posture without sweeping the wrist across the torso.
+        self._solve(pin.SE3(np.eye(3), CLEAR_HAND_M), 0.0, orient=False)
+        return self._go("clear", now_s)
+
+    def _tick_clear(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        self._targets = dict(self._start_posture)
+        self._send()
+        return self._go("stand", now_s)
+
+    def _tick_stand(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        self.on_halt()  # release the groups: the supervisor holds the standing posture
+        self._report(now_s)
+        if self._failure is not None:
+            return self.fail(self._failure)
+        return self.succeed(f"lever pushed to {self.figures['lever_angle_deg']:.1f} deg (asked {self.params.angle:g}), "
+                            f"mean push {self.figures.get('push_force_mean_n', 0.0):.0f} N, "
+                            f"pelvis down {self.figures.get('pelvis_drop_mm', 0.0):.0f} mm, standing again")
+
+    # --- helpers ---------------------------------------------------------------------------------
+
+    def _go(self, phase: str, now_s: float) -> SkillStatus:
+        self._phase, self._phase_s = phase, now_s
+        return SkillStatus.RUNNING
+
+    def _go_lift(self, now_s: float, failure: str | None) -> SkillStatus:
+        self._push_end_s = min(self._push_end_s, now_s)
+        if failure is not None and self._failure is None:
+            self._failure = failure
+        self._solve(self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance), self._drop())
+        return self._go("lift", now_s)
+
+    def _abort(self, now_s: float, reason: str) -> None:
+        """Fail safely: with the hand near the valve, lift off and stand first; else just stop."""
+        if self._phase in ("look",):
+            self._failure = reason
+            return
+        if self._phase in ("over", "above"):
+            self._failure = self._failure or reason
+            self._targets = dict(self._start_posture)
+            self._send()
+            self._go("stand", now_s)
+            return
+        self._go_lift(now_s, reason)
+
+    def _finish_failed(self, reason: str) -> SkillStatus:
+        self._report(self.ctx.clock())
+        return self.fail(reason)
+
+    def _drop(self) -> float:
+        span = math.radians(self.params.angle) - self._angle_start
+        frac = (self._angle_cmd - self._angle_start) / span if span > 0 else 0.0
+        return self.params.pelvis_drop * float(np.clip(frac, 0.0, 1.0))
+
+    def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
+        """Whole-body IK for the hand pose (its position only, unless `orient`) with the pelvis `drop`
+        lower (feet held); sends the targets."""
+        ik = self._ik
+        ik.set_hand_target("right", hand.translation, hand.rotation if orient else None)
+        ik.set_frame_target(PELVIS_FRAME, self._pelvis_ik0.translation - np.array([0.0, 0.0, drop]),
+                            self._pelvis_ik0.rotation, position_cost=0.3, orientation_cost=0.3)
+        ik.set_gaze_target(self._lever.pivot + 0.5 * self._radius * self._lever.handle(math.pi / 4))
+        res = ik.reach(max_iterations=iterations)
+        if res.position_error_m > 0.02:
+            raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
+        self._targets = {j: v for g in PUSH_GROUPS for j, v in res.group_targets()[g].items()}
+        self._send()
+
+    def _stream(self, angle: float) -> None:
+        """One step of a followed path: the IK warm-started from the last step, a few iterations."""
+        self._solve(self._lever.hand_pose(angle, self._radius, self._depth), self._drop(), iterations=30)
+
+    def _send(self) -> None:
+        for g in PUSH_GROUPS:
+            self._client.target(g, {j: self._targets[j] for j in GROUPS[g]}, speed_scale=self.params.speed_scale)
+        self._moved = True
+
+    def _hold(self, now_s: float, state: np.ndarray) -> bool:
+        """True while the last posture is still on its way (its lease renewed); a posture the
+        supervisor does not get to in MOVE_TIMEOUT_S is a failure."""
+        q = state["joint"]["pos"]
+        err = max(abs(float(q[JOINT_SLOTS[j]]) - v) for j, v in self._targets.items())
+        if err <= ARRIVE_TOLERANCE_RAD:
+            return False
+        if now_s - self._phase_s > MOVE_TIMEOUT_S:
+            if self._phase in STANDING_BACK:
+                # Standing back must end: what the supervisor holds now is where the robot stays.
+                return False
+            self._abort(now_s, f"the {self._phase} posture was not reached in {MOVE_TIMEOUT_S:g} s "
+                               f"(worst joint {err:.3f} rad off)")
+            return True
+        for g in PUSH_GROUPS:
+            self._client.keepalive(g)
+        return True
+
+    def _refusal(self) -> str | None:
+        for a in self._client.answers():
+            if a.verdict is Verdict.REFUSED:
+                return str(a)
+        return None
+
+    def _sense(self, state: np.ndarray) -> None:
+        """Filtered push force (N, positive pressing the handle), pelvis height, and the two angles."""
+        fz = float(state["ft"][FT_RIGHT_HAND]["fz"]) - self._fz_tare
+        push = -PUSH_AXIS_SIGN * fz / math.cos(HAND_TILT_RAD) * FZ_SIGN
+        self._force += FORCE_FILTER * (push - self._force)
+        if self._phase == "look":
+            return
+        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME)
+        self._pelvis_min = min(self._pelvis_min, float(pelvis.translation[2]))
+        palm = self._T_odom_robot.inverse() * self.ctx.odometry.frame_pose(state, PALM_FRAME)
+        if self._phase in ("push", "descend"):
+            contact = palm.translation + palm.rotation @ CONTACT_IN_PALM
+            self._angle_arc = self._lever.angle_of(contact, self._radius, self._depth)
+        est = self.ctx.perception.estimate(self.ctx.clock())
+        self._seen_fresh = est is not None and est.kind == "lever" and est.age_s < FRESH_S
+        if self._seen_fresh:
+            self._angle_seen, self._seen_s = est.angle_rad, self.ctx.clock()
+
+    def _angle(self) -> float:
+        """The lever's angle: perception's while it sees the lever, else the hand's arc (the hand
+        hides the handle from the head camera for much of the push)."""
+        if self._seen_fresh or not math.isfinite(self._angle_arc):
+            return self._angle_seen if math.isfinite(self._angle_seen) else self._angle_start
+        return self._angle_arc
+
+    def _figure(self, key: str, value: float) -> None:
+        self.figures[key] = round(float(value), 4)
+
+    def _report(self, now_s: float) -> None:
+        # The lever's final angle: perception's look after the hand let go (nothing hides the
+        # handle then), else the last measure during the push.
+        final = self._angle_seen if self._seen_s >= self._push_end_s else self._angle()
+        self._figure("lever_angle_deg", math.degrees(final))
+        if math.isfinite(self._angle_seen):
+            self._figure("lever_angle_seen_deg", math.degrees(self._angle_seen))
+        if math.isfinite(self._angle_arc):
+            self._figure("lever_angle_arc_deg", math.degrees(self._angle_arc))
+        if self._force_n:
+            self._figure("push_force_mean_n", self._force_sum / self._force_n)
+            self._figure("push_force_max_n", self._force_max)
+        self._figure("force_reached_n", self._desired_force)
+        if math.isfinite(self._pelvis_z0) and math.isfinite(self._pelvis_min):
+            self._figure("pelvis_drop_mm", 1000.0 * (self._pelvis_z0 - self._pelvis_min))
+        self._figure("sim_time_s", now_s - self.started_s)
+        self.outputs["lever_angle_deg"] = self.figures["lever_angle_deg"]
+

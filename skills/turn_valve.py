@@ -1,0 +1,313 @@
+"""The `turn_valve` skill: turn a handwheel counter-clockwise by a requested angle in grasp - turn -
+release - regrasp cycles (a lever is handed to `skills.turn_lever.PushLever`).
+
+Each turn step moves the held grasp site along the rim's circle, as far as the waist and the arm
+reach (the whole-body IK, solved point by point along the arc, stops where it cannot follow) or
+what is left to turn; the postures go to the supervisor as one timed trajectory per group. The
+angle turned is what perception sees: the tracker's spoke angle, unwrapped over its spoke
+symmetry; the hand's travel along the rim is the cross-check. A hand that travels while the wheel
+does not is slipping: the skill lets go and regrasps. A wheel that holds the hand back (too stiff
+for the arm and wrist) fails the skill safely: the motion is stopped, the hand opened, and the
+reason says how far it got and what the supervisor reported about the torques.
+
+What it must not do: read the simulator (the valve angle is perception's), hold the rim by
+anything but the fingers' friction, or write hubo-ref.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+
+from perception.tracker import ValveEstimate
+from skills.grasp import Grasp, rim_of
+from skills.hand import (FINGERS_CLOSED, FINGERS_OPEN, Manipulator, Rim, finger_positions, hand_ft,
+                         rim_angle_clear_of_spokes)
+from skills.params import param
+from skills.skill import Skill, SkillStatus
+from skills.turn_lever import PushLever
+
+ARC_STEP_RAD = math.radians(3.0)  # IK points along the arc
+#: Goal keys (all optional): the blackboard's valve, and grasp's output when the rim is held already.
+GOAL_KEYS = ("valve", "grasp")
+HELD_KEYS = ("centre", "normal", "radius_m", "rim_angle_deg")
+#: Back-offs tried after letting go, as shares of regrasp_standoff: as far as the arm reaches from
+#: where the turn left it (at the end of a long arc the elbow is near its range).
+BACKOFF_SHARES = (1.0, 0.6, 0.3)
+
+
+def _wrap(angle: float, period: float) -> float:
+    return (angle + period / 2.0) % period - period / 2.0
+
+
+@dataclass(frozen=True)
+class TurnValveParams:
+    angle: float = param(360.0, "how far to turn, counter-clockwise as seen from the front", unit="deg",
+                         min=1.0, max=1080.0)
+    step: float = param(80.0, "the most one grasp turns the wheel (the arm may stop it sooner)", unit="deg",
+                        min=10.0, max=150.0)
+    grasp_angle: float = param(-45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0)
+    turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
+    tolerance: float = param(4.0, "turned when within this of the requested angle", unit="deg", min=0.5, max=30.0)
+    slip_ratio: float = param(0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1",
+                              min=0.05, max=0.95)
+    max_cycles: int = param(10, "grasp-turn-release cycles before giving up", min=1, max=30)
+    regrasp_standoff: float = param(0.07, "pre-grasp stand-off for the regrasps", unit="m", min=0.03, max=0.3)
+    finger_force_scale: float = param(1.0, "the fingers' target while turning, as a share of closed: below 1 the "
+                                      "finger drive holds them part-open on the rim, a loose grip (for testing "
+                                      "slip)", unit="1", min=0.3, max=1.0)
+
+
+class TurnValve(Skill):
+    name = "turn_valve"
+    doc = ("Turn the handwheel counter-clockwise by `angle` in grasp-turn-release-regrasp cycles, the angle "
+           "measured by perception (spokes) and cross-checked by the hand's travel; slip -> regrasp; "
+           "a lever is pushed by push_lever.")
+    Params = TurnValveParams
+    reads = ("grasp",)
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        unknown = sorted(set(goal) - set(GOAL_KEYS))
+        if unknown:
+            raise ValueError(f"turn_valve: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)} (optional)")
+        self.valve = goal.get("valve")
+        if self.valve is not None and not isinstance(self.valve, ValveEstimate):
+            raise ValueError(f"turn_valve: goal valve must be a perception ValveEstimate, got {type(self.valve).__name__}")
+        self.held = goal.get("grasp")
+        self.rim: Rim | None = None
+        self.m = Manipulator(self.ctx)
+        if self.held is not None:
+            missing = [k for k in HELD_KEYS if k not in self.held] if isinstance(self.held, Mapping) else list(HELD_KEYS)
+            if missing:
+                raise ValueError(f"turn_valve: goal grasp must be grasp's output, missing {', '.join(missing)}")
+            self.rim = Rim.of(self.held["centre"], self.held["normal"], self.held["radius_m"])
+            # the grasp's groups pass to this skill at once: their leases run out a second after
+            # the grasp's last word, and a hand left to its lease stops gripping
+            self.m.held |= set(self.m.arm_groups)
+            self._grip()
+        self.delegate: Skill | None = None
+        self.child: Grasp | None = None
+        self.pregrasp_joints: dict[str, float] | None = None  # the first grasp's, the regrasps' IK seed
+        self.turned = 0.0  # rad, by perception
+        self.hand_turned = 0.0  # rad, by the hand's travel
+        self.cycles = 0
+        self.slips = 0
+        self.last_angle: float | None = None
+        self._last_update_s = -math.inf
+        self.unwrapped = 0.0
+        self.fz_peak = 0.0
+        self.efficiency = 1.0
+        self.phase, self.phase_s = "look", self.ctx.clock()
+        self.figures.update(cycles=0, slips=0, regrasps=0)
+
+    def _grip(self) -> None:
+        self.m.fingers(FINGERS_CLOSED * self.params.finger_force_scale)
+
+    # --- perception's angle, unwrapped -------------------------------------------------------------
+
+    def _track_angle(self, now_s: float) -> None:
+        """The spoke angle, unwrapped over the spoke symmetry. Only the angle: the rim's place stays
+        what was seen before the arm rose in front of it (see grasp)."""
+        est = self.ctx.perception.estimate(now_s)
+        if est is None or est.kind != "wheel" or est.last_update_s <= self._last_update_s:
+            return
+        self._last_update_s = est.last_update_s
+        period = 2.0 * math.pi / max(est.spoke_count or 1, 1)
+        if self.last_angle is not None:
+            self.unwrapped += _wrap(est.angle_rad - self.last_angle, period)
+        self.last_angle = est.angle_rad
+
+    # --- the cycle ----------------------------------------------------------------------------------
+
+    def on_tick(self, now_s: float) -> SkillStatus:
+        if self.delegate is not None:
+            status = self.delegate.tick(now_s)
+            if status is not SkillStatus.RUNNING:
+                self.figures.update(self.delegate.figures)
+                self.outputs.update(self.delegate.outputs)
+                return self.succeed(self.delegate.reason) if status is SkillStatus.SUCCESS else self.fail(self.delegate.reason)
+            return SkillStatus.RUNNING
+        self._track_angle(now_s)
+        if self.phase == "grasp":
+            self.m.keepalive()  # the grasp reads the answers; the groups it has not taken yet stay ours
+            return self._tick_grasp(now_s)
+        refused = self.m.poll()
+        if refused:
+            return self._stop(f"the supervisor refused the {self.phase} motion: {refused[0]}")
+        if self.phase == "look":
+            return self._tick_look(now_s)
+        state = self.ctx.state()
+        if state is None:
+            return SkillStatus.RUNNING
+        return getattr(self, f"_tick_{self.phase}")(now_s, state)
+
+    def _tick_look(self, now_s: float) -> SkillStatus:
+        est = self.ctx.perception.estimate(now_s)
+        if est is None:
+            if now_s - self.phase_s > 5.0:
+                return self._stop("no valve in view: perception has no estimate to measure the turn by")
+            return SkillStatus.RUNNING
+        if est.kind == "lever":
+            return self._delegate_lever()
+        if self.rim is None:
+            self.rim = rim_of(est)  # seen before the arm rises in front of it
+        if self.held is not None:
+            self.phase, self.phase_s = "plan", now_s
+        else:
+            self._start_grasp(now_s, None)
+        return SkillStatus.RUNNING
+
+    def _delegate_lever(self) -> SkillStatus:
+        self.m.release_all()
+        self.delegate = PushLever(self.ctx, {"angle": min(self.params.angle, 90.0)})
+        self.delegate.start({} if self.valve is None else {"valve": self.valve})
+        return SkillStatus.RUNNING
+
+    def _start_grasp(self, now_s: float, standoff: float | None) -> None:
+        params: dict[str, float] = {"rim_angle": self.params.grasp_angle}
+        if standoff is not None:
+            params["pregrasp"] = standoff
+        self.child = Grasp(self.ctx, params)
+        self.child.start({})
+        phi = math.radians(self.params.grasp_angle)
+        est = self.ctx.perception.estimate(now_s)
+        if est is not None and est.kind == "wheel" and est.spoke_count:
+            phi = rim_angle_clear_of_spokes(phi, est.angle_rad, est.spoke_count)
+        self.child.aim_at(self.rim, phi, self.pregrasp_joints)
+        self.phase, self.phase_s = "grasp", now_s
+
+    def _tick_grasp(self, now_s: float) -> SkillStatus:
+        status = self.child.tick(now_s)
+        if status is SkillStatus.RUNNING:
+            return status
+        if status is SkillStatus.FAILURE:
+            return self.fail(f"grasp failed after {math.degrees(self.turned):.0f} deg turned: {self.child.reason}")
+        self.held = self.child.outputs["grasp"]
+        self.pregrasp_joints = self.pregrasp_joints or self.child.pregrasp_joints
+        self.m.seed = dict(self.child.m.seed)
+        self.m.held |= self.child.m.held
+        if self.params.finger_force_scale < 1.0:
+            self._grip()
+        self.phase, self.phase_s = "plan", now_s
+        return SkillStatus.RUNNING
+
+    def _tick_plan(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        site = self.m.site_pose(state)
+        phi0 = math.radians(self.held["rim_angle_deg"])
+        remaining = math.radians(self.params.angle) - self.turned
+        # the grip's compliance loses part of the hand's travel (about 20 % measured): aim for what
+        # is left divided by the share of travel that reached the wheel last cycle
+        want = min(math.radians(self.params.step), remaining / self.efficiency + math.radians(1.0))
+        seed = self.m.start_seed(state)
+        T = self.m.ik.robot_from_odom(state)
+        results, times, t = [], [], 0.0
+        n = max(2, int(math.ceil(want / ARC_STEP_RAD)))
+        for k in range(1, n + 1):
+            phi = phi0 + want * k / n
+            res = self.m.ik.solve(seed, self.rim.grasp_pose(phi), T, self.rim.centre, max_iterations=80)
+            if res is None:
+                break
+            seed = {**seed, **res.joints}
+            t += (want / n) / math.radians(self.params.turn_rate)
+            results.append(res)
+            times.append(t)
+        arc = want * len(results) / n
+        if arc < math.radians(8.0):
+            return self._stop(f"the arm cannot turn the rim from {math.degrees(phi0):.0f} deg "
+                              f"(IK stops after {math.degrees(arc):.0f} deg)")
+        self.m.send_trajectory(times, results)
+        self.plan = {"phi0": phi0, "arc": arc, "duration": times[-1],
+                     "site_angle0": self.rim.angle_of(site.translation), "unwrapped0": self.unwrapped}
+        self.fz0 = hand_ft(state)[2]
+        self.cycles += 1
+        self.figures["cycles"] = self.cycles
+        self.phase, self.phase_s = "turning", now_s
+        return SkillStatus.RUNNING
+
+    def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
+        if now_s - self.phase_s < self.plan["duration"] + 0.6:
+            return SkillStatus.RUNNING
+        site = self.m.site_pose(state)
+        hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
+        valve = self.unwrapped - self.plan["unwrapped0"]
+        self.turned += valve
+        self.hand_turned += hand
+        if hand > math.radians(5.0):
+            self.efficiency = min(max(valve / hand, 0.5), 1.0)
+        self.figures.update(turned_deg=round(math.degrees(self.turned), 1),
+                            hand_turned_deg=round(math.degrees(self.hand_turned), 1),
+                            peak_turn_force_n=round(self.fz_peak, 1))
+        self.ctx.log("INFO", f"turn_valve: cycle {self.cycles}: planned {math.degrees(self.plan['arc']):.0f} deg, "
+                             f"hand {math.degrees(hand):.0f} deg, valve {math.degrees(valve):.0f} deg")
+        if hand < 0.3 * self.plan["arc"]:
+            status = self.m.client.status()
+            torque = "" if status is None else (f"; peak torque {float(status['max_torque_ratio']):.2f}x of "
+                                                 f"{bytes(status['torque_joint']).decode(errors='replace') or 'a joint'}'s limit")
+            return self._stop(f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
+                              f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
+                              f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg")
+        if valve < self.params.slip_ratio * hand:
+            self.slips += 1
+            self.figures["slips"] = self.slips
+            self.ctx.log("WARN", f"turn_valve: slip: the hand moved {math.degrees(hand):.0f} deg, "
+                                 f"the wheel {math.degrees(valve):.0f} deg; regrasping")
+        if self.turned >= math.radians(self.params.angle - self.params.tolerance):
+            self.figures["turn_s"] = round(self.elapsed(now_s), 2)
+            return self.succeed(f"turned {math.degrees(self.turned):.0f} deg (hand {math.degrees(self.hand_turned):.0f} deg) "
+                                f"in {self.cycles} cycle(s), {self.slips} slip(s)")
+        if self.cycles >= self.params.max_cycles:
+            return self._stop(f"turned only {math.degrees(self.turned):.0f} of {self.params.angle:g} deg "
+                              f"in {self.cycles} cycles")
+        self.m.fingers(FINGERS_OPEN)
+        self.phase, self.phase_s = "letgo", now_s
+        return SkillStatus.RUNNING
+
+    def _tick_letgo(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        if float(np.max(finger_positions(state))) > 0.3 and now_s - self.phase_s < 1.5:
+            return SkillStatus.RUNNING
+        site = self.m.site_pose(state)
+        T = self.m.ik.robot_from_odom(state)
+        for share in BACKOFF_SHARES:
+            # the palm's y faces into the wheel while it holds the rim: back off against it
+            back = pin.SE3(site.rotation, site.translation - share * self.params.regrasp_standoff * site.rotation[:, 1])
+            res = self.m.ik.solve(self.m.start_seed(state), back, T, self.rim.centre)
+            if res is not None:
+                break
+        else:
+            return self._stop("the hand cannot back off the rim (out of reach); the hand is open")
+        self.m.send_posture(res, speed_scale=0.6)
+        self.phase, self.phase_s = "backoff", now_s
+        return SkillStatus.RUNNING
+
+    def _tick_backoff(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        if now_s - self.phase_s < 1.0:
+            return SkillStatus.RUNNING
+        self.figures["regrasps"] = self.figures.get("regrasps", 0) + 1
+        self._start_grasp(now_s, self.params.regrasp_standoff)
+        return SkillStatus.RUNNING
+
+    def _stop(self, why: str) -> SkillStatus:
+        """Fail safely: stop the arm where it is, open the hand, give the groups back (the hand's
+        lease runs out a second later, time enough for the drive to open it off the rim)."""
+        for g in self.m.arm_groups:
+            if g in self.m.held:
+                self.m.client.cancel(g)
+        self.m.held -= set(self.m.arm_groups)
+        if self.m.hand_group in self.m.held:
+            self.m.fingers(FINGERS_OPEN)
+            self.m.held.discard(self.m.hand_group)
+        self.figures["refusals"] = len(self.m.refusals)
+        return self.fail(why)
+
+    def on_halt(self) -> None:
+        if self.delegate is not None:
+            self.delegate.halt()
+        if self.child is not None:
+            self.child.halt()
+        if hasattr(self, "m"):
+            self.m.release_all()

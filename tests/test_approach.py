@@ -1,0 +1,113 @@
+"""`approach` and `retreat` on the whole lock-step stack: perception in the loop, walking through the supervisor.
+
+The skills see only perception and odometry; the referee (sim.truth) judges where the robot really
+ended against where the skill chose to stand and against the real valve.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skills.approach import Approach
+from skills.footsteps import Stance
+from skills.retreat import Retreat
+from skills.walker import stance_error
+
+WORLD = """
+name: {name}
+seed: 0
+valve:
+  type: wheel
+  position: [{x}, {y}, 1.02]
+  yaw_deg: {yaw}
+  radius_m: 0.19
+  resistance_n: 15
+  color: [0.80, 0.08, 0.06]
+  mount: wall
+robot:
+  start: {{x: 0.0, y: 0.0, yaw_deg: 0.0}}
+"""
+
+
+def valve_world(x: float, y: float = 0.0, yaw_deg: float = 180.0, name: str = "approach_test") -> str:
+    return WORLD.format(name=name, x=x, y=y, yaw=yaw_deg)
+
+
+def judged(sim, run) -> dict[str, float]:
+    """Ground truth against the chosen stance, and the valve as the robot really stands to it."""
+    chosen = run.outputs["stance"]
+    truth = sim.truth.stance()
+    dist, yaw = stance_error(truth, sim.truth.odom_to_world(chosen))
+    # Visual servoing: the real valve in the real stance's frame against the perceived valve in the odometry one.
+    valve = sim.truth.valve_position()
+    est = sim.ctx.perception.estimate(sim.now_s)
+    odom = sim.ctx.odometry.stance
+    real = truth.relative(Stance(float(valve[0]), float(valve[1]), 0.0))
+    seen = odom.relative(Stance(float(est.centre[0]), float(est.centre[1]), 0.0))
+    return {"stance_error_m": dist, "stance_error_deg": yaw,
+            "valve_relative_error_m": math.hypot(real[0] - seen[0], real[1] - seen[1])}
+
+
+def test_approach_the_default_valve(skill_sim):
+    sim = skill_sim(world="sim_worlds/worlds/valve_wheel.yaml")
+    run = sim.run(Approach(sim.ctx), timeout_s=90)
+    assert run.succeeded, run.reason
+    f = judged(sim, run)
+    assert f["stance_error_m"] < 0.03 and f["stance_error_deg"] < 3.0, f
+    assert not run.refusals, run.refusals
+    print(f"default valve: {run.reason}; truth {1000 * f['stance_error_m']:.1f} mm {f['stance_error_deg']:.2f} deg, "
+          f"valve seen within {1000 * f['valve_relative_error_m']:.1f} mm; {run.sim_time_s:.1f} s sim, "
+          f"{run.wall_time_s:.0f} s wall; figures {run.figures}")
+
+
+def test_approach_a_valve_off_to_the_side_and_turned(skill_sim):
+    sim = skill_sim(text=valve_world(1.5, 0.5, -160.0))
+    run = sim.run(Approach(sim.ctx), timeout_s=120)
+    assert run.succeeded, run.reason
+    f = judged(sim, run)
+    assert f["stance_error_m"] < 0.03 and f["stance_error_deg"] < 3.0, f
+    chosen = run.outputs["stance"]
+    # Facing the turned valve (20 deg), give or take the SRM's 30 deg of yaw for the right hand's reach.
+    assert chosen.y > 0.2 and abs(math.degrees(chosen.yaw) - 20.0) <= 31.0
+    print(f"side valve: {run.reason}; truth {1000 * f['stance_error_m']:.1f} mm {f['stance_error_deg']:.2f} deg; "
+          f"{run.sim_time_s:.1f} s sim, {run.wall_time_s:.0f} s wall; figures {run.figures}")
+
+
+@pytest.mark.slow
+def test_a_valve_out_of_reach_is_walked_to(skill_sim):
+    sim = skill_sim(text=valve_world(2.3))
+    run = sim.run(Approach(sim.ctx), timeout_s=150)
+    assert run.succeeded, run.reason
+    assert run.figures["walked_m"] >= 1.0
+    f = judged(sim, run)
+    assert f["stance_error_m"] < 0.04 and f["stance_error_deg"] < 3.0, f
+
+
+def test_no_valve_in_view_fails_as_lost(skill_sim):
+    sim = skill_sim(text="valve: null\n")
+    run = sim.run(Approach(sim.ctx, {"lost_timeout": "1.5 s"}), timeout_s=20)
+    assert not run.succeeded and not run.fell
+    assert run.reason.startswith("valve lost: no fresh estimate for 1.")
+    assert run.sim_time_s < 3.0
+
+
+def test_bad_parameters_are_refused_before_anything_moves(skill_sim):
+    sim = skill_sim(text="valve: null\n")
+    with pytest.raises(ValueError, match="lost_timeout"):
+        Approach(sim.ctx, {"lost_timeout": "-1 s"})
+    skill = Approach(sim.ctx, {"standoff_min": "0.8 m", "standoff_max": "0.5 m"})
+    with pytest.raises(ValueError, match="standoff_min"):
+        skill.start({})
+
+
+def test_retreat_steps_back(skill_sim):
+    sim = skill_sim(text="valve: null\n")
+    start = sim.truth.stance()
+    run = sim.run(Retreat(sim.ctx), timeout_s=30)
+    assert run.succeeded, run.reason
+    end = sim.truth.stance()
+    back = start.relative(end)
+    assert back[0] == pytest.approx(-0.3, abs=0.02) and abs(back[1]) < 0.02
+    assert np.isclose(run.figures["stepped_back_m"], 0.3, atol=1e-3)

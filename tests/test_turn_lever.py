@@ -1,0 +1,134 @@
+"""push_lever: a lever valve pushed down with the whole body, through the real lock-step stack.
+
+The robot stands in front of the lever (robot.start in the world text) so no walking is needed:
+at (1.05, 0.15) the pivot at (1.5, 0.1, 1.0) is 0.45 m ahead and the handle runs to the robot's
+right, where the whole-body IK reaches the whole 90 deg arc with the waist, the arm and a
+lowered pelvis. The referee (sim.truth) judges the valve's angle; the skill only sees perception.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lowlevel.joints import JOINT_SLOTS
+from skills.turn_lever import LeverGeometry, PushLever, PushLeverParams
+from supervisor.requests import GROUPS
+
+STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
+
+
+def lever_world(resistance_n: float = 12.0, valve: bool = True) -> str:
+    lever = ("{type: lever, position: [1.5, 0.1, 1.0], yaw_deg: 180, handle_length_m: 0.33, "
+             f"resistance_n: {resistance_n}, color: [0.95, 0.55, 0.05], mount: stand}}")
+    return f"""
+name: lever_in_reach
+seed: 1
+valve: {lever if valve else "null"}
+robot: {{start: {{x: 1.05, y: 0.15, yaw_deg: 0}}}}
+"""
+
+
+def body_joints(sim) -> np.ndarray:
+    state = sim.ctx.state()
+    names = [j for g in ("legs", "waist", "left_arm", "right_arm") for j in GROUPS[g]]
+    return np.array([state["joint"]["pos"][JOINT_SLOTS[j]] for j in names])
+
+
+def pelvis_height(sim) -> float:
+    return float(sim.session.physics.data.body("Body_Hip").xpos[2])
+
+
+def hand_to_handle_m(sim) -> float:
+    """Referee: the right palm's distance to the handle's grip and bar centres (MuJoCo)."""
+    d = sim.session.physics.data
+    palm = d.body("rightPalm").xpos
+    return float(min(np.linalg.norm(palm - d.geom(g).xpos) for g in ("valve_grip", "valve_handle")))
+
+
+# --- fast: parameters and the lever's geometry -----------------------------------------------------
+
+def test_bad_parameters_name_the_parameter():
+    with pytest.raises(ValueError, match="angle"):
+        PushLever(None, {"angle": "120 deg"})
+    with pytest.raises(ValueError, match="push_force"):
+        PushLever(None, {"push_force": "3 m"})
+    with pytest.raises(ValueError, match="grip"):
+        PushLever(None, {"grip": 0.5})
+
+
+def test_the_hand_arc_inverts_to_the_lever_angle():
+    """The cross-check measure: a contact point on the arc gives back the angle it was made at."""
+    geom = LeverGeometry(np.array([0.45, -0.05, 1.0]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, -1.0, 0.0]),
+                         np.array([0.0, 0.0, -1.0]), 0.33)
+    for deg in (0.0, 30.0, 60.0, 90.0):
+        a = math.radians(deg)
+        for depth in (-0.05, 0.0, 0.006):
+            point = geom.contact_point(a, 0.23, depth)
+            assert abs(geom.angle_of(point, 0.23, depth) - a) < 1e-9
+        # The hand pushes along the arc: the push direction is the handle's tangent, down at 0 deg.
+        assert abs(geom.push_direction(a) @ geom.handle(a)) < 1e-12
+    assert np.allclose(geom.push_direction(0.0), [0.0, 0.0, -1.0])
+
+
+# --- lock-step runs ----------------------------------------------------------------------------------
+
+def test_no_lever_estimate_fails_and_nothing_moves(skill_sim):
+    sim = skill_sim(text=lever_world(valve=False))
+    before = body_joints(sim)
+    run = sim.run(PushLever(sim.ctx, {}), timeout_s=10)
+    assert run.status.value == "failure"
+    assert "no confident valve estimate" in run.reason and "nothing moved" in run.reason
+    sim.advance(0.5)
+    assert np.max(np.abs(body_joints(sim) - before)) < 0.01  # only the head looked
+    assert not run.fell
+
+
+def test_a_goal_it_does_not_take_fails_before_anything_moves(skill_sim):
+    sim = skill_sim(text=lever_world())
+    before = body_joints(sim)
+    run = sim.run(PushLever(sim.ctx, {}), goal={"angle": 90}, timeout_s=5)
+    assert run.status.value == "failure" and "goal" in run.reason
+    assert np.max(np.abs(body_joints(sim) - before)) < 0.01
+
+
+@pytest.mark.slow
+def test_push_the_default_lever_down_90_deg(skill_sim):
+    sim = skill_sim(text=lever_world())
+    run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
+    truth = sim.truth.valve_angle_deg()
+    f = run.figures
+    print(f"\npush_lever 90 deg: truth {truth:.1f} deg, skill says {f['lever_angle_deg']:.1f} "
+          f"(seen {f.get('lever_angle_seen_deg', float('nan')):.1f}, arc {f.get('lever_angle_arc_deg', float('nan')):.1f}), "
+          f"mean push {f.get('push_force_mean_n', 0):.1f} N (max {f.get('push_force_max_n', 0):.1f}), "
+          f"pelvis drop {f.get('pelvis_drop_mm', 0):.0f} mm, sim {run.sim_time_s:.1f} s, wall {run.wall_time_s:.0f} s, "
+          f"torque ratio {run.max_torque_ratio:.2f}")
+    assert run.succeeded, run.reason
+    assert abs(truth - 90.0) <= 10.0
+    assert abs(f["lever_angle_deg"] - truth) <= 5.0  # the skill's own measure agrees with the referee
+    assert not run.fell and run.max_torque_ratio < 1.0
+    assert run.refusals == []
+    assert f["pelvis_drop_mm"] > 40.0  # the whole body pushed, not the arm alone
+    assert 5.0 < f["push_force_mean_n"] < PushLeverParams().force_limit
+    assert run.outputs["lever_angle_deg"] == f["lever_angle_deg"]
+    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
+
+
+@pytest.mark.slow
+def test_a_stiff_lever_is_turned_or_given_up_safely(skill_sim):
+    sim = skill_sim(text=lever_world(resistance_n=60.0))
+    run = sim.run(PushLever(sim.ctx, {"force_limit": "60 N"}), timeout_s=120)
+    truth = sim.truth.valve_angle_deg()
+    print(f"\nstiff lever: {run.status.value}: {run.reason}; truth {truth:.1f} deg, figures {run.figures}, "
+          f"sim {run.sim_time_s:.1f} s, wall {run.wall_time_s:.0f} s")
+    assert not run.fell and run.max_torque_ratio < 1.0
+    if run.succeeded:
+        assert abs(truth - 90.0) <= 10.0
+        assert run.figures["push_force_max_n"] < 1.5 * 60.0
+    else:
+        assert "force limit" in run.reason or "refused" in run.reason, run.reason
+        assert abs(truth - run.figures["lever_angle_deg"]) <= 5.0  # it says where it left the lever
+    sim.advance(1.0)
+    assert not sim.session.falls.fell
+    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
