@@ -156,9 +156,11 @@ class Executive:
         for t in self.history:
             if t.new == "RUNNING":
                 started[t.node] = t.time_s
-            elif t.old == "RUNNING" and t.node in started:
+            elif t.new in ("SUCCESS", "FAILURE"):
+                # Straight from INVALID: it finished on its first tick (e.g. approach already there).
+                t0 = started.pop(t.node, t.time_s)
                 out.append({"node": t.node, "kind": self.nodes[t.node].kind, "outcome": t.new.lower(),
-                            "duration_s": round(t.time_s - started.pop(t.node), 3), "message": t.message})
+                            "duration_s": round(t.time_s - t0, 3), "message": t.message})
         return out
 
     def history_json(self) -> list[dict]:

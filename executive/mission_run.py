@@ -104,6 +104,17 @@ def run_mission(mission: Mission, registry: Registry, world: World, world_source
     rrd = options.rrd or out / "recording.rrd"
     recording = Recording(rrd, spawn=options.spawn)
     session = SimSession(world, recording)
+    try:
+        result = _execute(mission, registry, session, world_source, rrd, progress)
+    finally:
+        session.close()
+    result.write(out / "result.json")
+    return result
+
+
+def _execute(mission: Mission, registry: Registry, session: SimSession, world_source: str, rrd: Path,
+             progress: Callable[[float], None] | None) -> RunResult:
+    recording, world = session.recording, session.world
 
     def log(level: str, message: str) -> None:
         recording.event(session.runner.now_s, message, level=level)
@@ -174,8 +185,6 @@ def run_mission(mission: Mission, registry: Registry, world: World, world_source
             "interrupted": interrupted,
         },
     )
-    session.close()
-    result.write(out / "result.json")
     return result
 
 

@@ -20,29 +20,40 @@ APP_ID = "hubo-drc"
 
 def blueprint() -> rrb.Blueprint:
     # Left: the 3D world (robot, valve, COM/ZMP/support polygon on the floor), seen from behind and
-    # to the left of the robot so the robot, the valve and the floor between them are in view.
-    # Middle: the behaviour tree coloured by status above the head camera with its detection.
-    # Right: the figures a person checks (valve angle, balance margins, tracking error, bus load)
-    # and the logs (events, tree transitions, supervisor decisions).
-    eye = rrb.EyeControls3D(position=[-1.6, 1.8, 1.7], look_target=[0.9, 0.0, 0.7], eye_up=[0, 0, 1])
+    # to the left so the robot and the valve are of a size, over the events and detection verdicts.
+    # Middle: the behaviour tree coloured by status, the head camera with its detection, the tree's
+    # transitions and the supervisor's decisions. Right: the figures a person checks.
+    eye = rrb.EyeControls3D(position=[-2.4, 2.4, 2.0], look_target=[0.8, 0.0, 0.8], eye_up=[0, 0, 1])
+    corner = rrb.PlotLegend(corner="RightTop")
+    alone = rrb.PlotLegend(visible=False)
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(name="World", origin="world", eye_controls=eye, background=[40, 44, 52]),
             rrb.Vertical(
-                rrb.GraphView(name="Behaviour tree", origin="tree"),
-                rrb.Spatial2DView(name="Head camera", origin="camera/image"),
-                rrb.TextLogView(name="Tree and supervisor", origin="log", contents=["log/tree", "log/supervisor"]),
-                row_shares=[3, 2, 2],
+                rrb.Spatial3DView(name="World", origin="world", eye_controls=eye, background=[40, 44, 52]),
+                rrb.TextLogView(name="Events and detections", origin="/", contents=["log", "camera/verdict"]),
+                row_shares=[4, 1],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(name="Valve angle (deg)", origin="metrics/valve_deg"),
-                rrb.TimeSeriesView(name="Balance margins (m)", origin="metrics/margin_m"),
-                rrb.TimeSeriesView(name="Torso tilt (deg)", origin="metrics/tilt_deg"),
-                rrb.TimeSeriesView(name="Tracking error (deg)", origin="metrics/tracking_error_deg"),
-                rrb.TimeSeriesView(name="CAN bus load (%)", origin="metrics/bus_utilisation_pct"),
-                rrb.TextLogView(name="Events", origin="log", contents=["log"]),
+                rrb.GraphView(name="Behaviour tree (yellow running, green success, red failure, grey not run)",
+                              origin="tree"),
+                rrb.Spatial2DView(name="Head camera and detection", origin="camera/image"),
+                rrb.TextLogView(name="Tree transitions and supervisor decisions", origin="log",
+                                contents=["log/tree", "log/supervisor"]),
+                row_shares=[3, 3, 2],
             ),
-            column_shares=[4, 3, 2],
+            rrb.Vertical(
+                rrb.TimeSeriesView(name="Valve angle (deg)", origin="metrics/valve_deg", plot_legend=alone),
+                rrb.TimeSeriesView(name="Balance margins (m)", origin="metrics/margin_m", plot_legend=corner),
+                rrb.Tabs(
+                    rrb.TimeSeriesView(name="Torso tilt (deg)", origin="metrics/tilt_deg", plot_legend=alone),
+                    rrb.TimeSeriesView(name="Pelvis height (m)", origin="metrics/height_m", plot_legend=alone),
+                ),
+                rrb.TimeSeriesView(name="Joint tracking error (deg)", origin="metrics/tracking_error_deg",
+                                   plot_legend=corner, axis_y=rrb.ScalarAxis(range=(0.0, 5.0))),
+                rrb.TimeSeriesView(name="CAN bus load (%)", origin="metrics/bus_utilisation_pct", plot_legend=corner,
+                                   axis_y=rrb.ScalarAxis(range=(0.0, 100.0))),
+            ),
+            column_shares=[4, 3, 3],
         ),
         collapse_panels=True,
     )

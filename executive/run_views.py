@@ -7,7 +7,8 @@
 - `BalanceView`: the true COM (projected on the floor), centre of pressure and support polygon in
   the 3D world, and the supervisor's margins as time series;
 - `StateView`: joint tracking error per group (reference - encoder) and CAN bus utilisation, from
-  hubo-state, and the supervisor's decisions as text (`log/supervisor`).
+  hubo-state (not the hands': their references are PWM duties), and the supervisor's decisions
+  as text (`log/supervisor`).
 They only observe and log; nothing here changes the run.
 """
 from __future__ import annotations
@@ -21,7 +22,9 @@ from py_trees.common import Status
 
 from executive.executive import Transition
 from executive.recording import Recording
+from perception.valve_detector import LeverDetection, WheelDetection
 from lowlevel.joints import JOINT_SLOTS
+from lowlevel.ref_filter import RefFilterConfig
 from lowlevel.messages import BUS_LOWER, BUS_UPPER, HUBO_STATE, read_state
 from sim_worlds.referee import Referee
 from sim_worlds.rerun_bodies import TIMELINE
@@ -94,16 +97,17 @@ class CameraView:
         s.set_time(TIMELINE, duration=frame.time_s)
         s.log("camera/image", rr.Image(frame.rgb))
         det = self._p.last_detection
-        strips, label, colour = self._outline(frame, det)
-        s.log("camera/image/detection", rr.LineStrips2D(strips, colors=colour, labels=label) if strips
+        strips, label, colour = self.outline(frame, det)
+        # The verdict goes to the text log: a label on the image would hide the wheel's hub.
+        s.log("camera/image/detection", rr.LineStrips2D(strips, colors=colour, radii=1.5) if strips
               else rr.Clear(recursive=False))
         s.log("camera/verdict", rr.TextLog(label))
 
     @staticmethod
-    def _outline(frame, det) -> tuple[list[np.ndarray], str, tuple[int, int, int]]:
-        kind = getattr(det, "kind", None)
-        if kind is None:
-            return [], f"not found: {getattr(det, 'reason', '')}", (220, 50, 47)
+    def outline(frame, det) -> tuple[list[np.ndarray], str, tuple[int, int, int]]:
+        if not isinstance(det, (WheelDetection, LeverDetection)):
+            return [], f"not found: {getattr(det, 'reason', 'no detection yet')}", (220, 50, 47)
+        kind = det.kind
         T = frame.T_camera_world @ det.T_world_camera  # the detection's camera frame into this frame's
         k = frame.intrinsics
         if kind == "wheel":
@@ -166,12 +170,14 @@ class StateView:
         self._rec, self._sup = recording, supervisor
         self._ch = namespace.open(HUBO_STATE)
         self._answers = AnswerLog(namespace)
-        self._slots = {g: np.array([JOINT_SLOTS[j] for j in joints]) for g, joints in GROUPS.items()}
+        # The hands' references are PWM duties, not positions: no tracking error to speak of.
+        self._slots = {g: np.array([JOINT_SLOTS[j] for j in joints]) for g, joints in GROUPS.items()
+                       if not g.endswith("_hand")}
         self._vetoes_seen = 0
 
     def step(self, now_s: float) -> None:
         state = read_state(self._ch)
-        if state is not None:
+        if state is not None and now_s >= RefFilterConfig().startup_hold_s:  # refs mean nothing before
             err = np.abs(state["joint"]["ref"] - state["joint"]["pos"])
             for group, slots in self._slots.items():
                 self._rec.scalar(f"metrics/tracking_error_deg/{group}", now_s, math.degrees(float(err[slots].max())))

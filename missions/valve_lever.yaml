@@ -40,6 +40,6 @@ tree:
                     children:
                       - condition: {valve_known: , name: still_seen}
                       - skill: {find_valve: , name: find_again}
-                - skill: {turn_valve: , name: push_down, params: {angle: $turn}, budget: 2 min}
+                - skill: {push_lever: , name: push_down, params: {angle: $turn}, budget: 2 min}
       - skill: {home: , name: stand_up}
       - skill: {retreat: , name: step_back}

@@ -63,8 +63,9 @@ class Approach(Skill):
         if p.standoff_min >= p.standoff_max:
             raise ValueError(f"approach: standoff_min ({p.standoff_min}) must be below standoff_max "
                              f"({p.standoff_max})")
-        if goal:
-            raise ValueError(f"approach takes no goal keys, got {sorted(goal)}")
+        unknown = sorted(set(goal) - {"valve"})  # the blackboard's estimate: perception's own is fresher
+        if unknown:
+            raise ValueError(f"approach takes only a 'valve' goal key, got {unknown}")
         self._srm = build_srm(self.ctx.robot, "right_arm")
         self._head = self.ctx.client("approach")
         self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame

@@ -22,8 +22,11 @@ from skills.skill import Skill, SkillStatus
 from supervisor.requests import GROUPS
 
 SAFE_GROUPS = ("waist", "right_arm", "head")
-#: Fingers this far from closed are off the rim: the hand may move.
+#: Fingers open: the hand backs off as soon as every finger is below this...
 OPEN_RAD = 0.2
+#: ...or, when one rubs on the rim and opens slowly, once they are all below this after open_time:
+#: nearly straight, they clear a 28 mm tube, and they go on opening while the hand backs off.
+CLEAR_RAD = 0.45
 
 
 @dataclass(frozen=True)
@@ -60,11 +63,11 @@ class Release(Skill):
         waited = now_s - self.phase_s
         if self.phase == "open":
             widest = float(np.max(finger_positions(state)))
-            if widest >= OPEN_RAD and waited > self.params.open_time:
+            if widest >= CLEAR_RAD and waited > self.params.open_time:
                 self.m.release_all()
                 return self.fail(f"the fingers did not open ({widest:.2f} rad after {waited:.1f} s): "
                                  "the hand stays where it is rather than drag the valve")
-            if widest < OPEN_RAD:
+            if widest < OPEN_RAD or waited > self.params.open_time:
                 self.figures["fingers_open_rad"] = round(widest, 3)
                 self.figures["open_s"] = round(waited, 2)
                 site = self.m.site_pose(state)

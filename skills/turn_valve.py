@@ -5,7 +5,9 @@ Each turn step moves the held grasp site along the rim's circle, as far as the w
 reach (the whole-body IK, solved point by point along the arc, stops where it cannot follow) or
 what is left to turn; the postures go to the supervisor as one timed trajectory per group. The
 angle turned is what perception sees: the tracker's spoke angle, unwrapped over its spoke
-symmetry; the hand's travel along the rim is the cross-check. A hand that travels while the wheel
+symmetry, and of the turns its angle allows modulo the spoke pitch the one nearest the hand's travel
+along the rim (the arm hides spokes for part of a turn). Each grasp takes the rim perception saw
+before the arm rose in front of it, at a rim angle clear of the spokes. A hand that travels while the wheel
 does not is slipping: the skill lets go and regrasps. A wheel that holds the hand back (too stiff
 for the arm and wrist) fails the skill safely: the motion is stopped, the hand opened, and the
 reason says how far it got and what the supervisor reported about the torques.
@@ -98,9 +100,10 @@ class TurnValve(Skill):
         self.slips = 0
         self.last_angle: float | None = None
         self._last_update_s = -math.inf
+        self.spokes = 1
         self.unwrapped = 0.0
         self.fz_peak = 0.0
-        self.efficiency = 1.0
+        self.efficiency = 0.9  # the wheel's turn per planned rad; measured each cycle
         self.phase, self.phase_s = "look", self.ctx.clock()
         self.figures.update(cycles=0, slips=0, regrasps=0)
 
@@ -116,7 +119,8 @@ class TurnValve(Skill):
         if est is None or est.kind != "wheel" or est.last_update_s <= self._last_update_s:
             return
         self._last_update_s = est.last_update_s
-        period = 2.0 * math.pi / max(est.spoke_count or 1, 1)
+        self.spokes = est.spoke_count or 1
+        period = 2.0 * math.pi / self.spokes
         if self.last_angle is not None:
             self.unwrapped += _wrap(est.angle_rad - self.last_angle, period)
         self.last_angle = est.angle_rad
@@ -147,6 +151,10 @@ class TurnValve(Skill):
 
     def _tick_look(self, now_s: float) -> SkillStatus:
         est = self.ctx.perception.estimate(now_s)
+        told_lever = (getattr(self.ctx.target, "kind", None) == "lever"
+                      or (self.valve is not None and self.valve.kind == "lever"))
+        if told_lever and (est is None or est.kind == "lever"):
+            return self._delegate_lever()  # push_lever looks for the handle itself, low and to the right
         if est is None:
             if now_s - self.phase_s > 5.0:
                 return self._stop("no valve in view: perception has no estimate to measure the turn by")
@@ -199,8 +207,9 @@ class TurnValve(Skill):
         site = self.m.site_pose(state)
         phi0 = math.radians(self.held["rim_angle_deg"])
         remaining = math.radians(self.params.angle) - self.turned
-        # the grip's compliance loses part of the hand's travel (about 20 % measured): aim for what
-        # is left divided by the share of travel that reached the wheel last cycle
+        # the arm's and the grip's compliance lose part of the planned arc (about 10 % measured, the
+        # hand lagging the posture under the wheel's resistance): aim for what is left divided by
+        # the share of the planned arc that reached the wheel last cycle
         want = min(math.radians(self.params.step), remaining / self.efficiency + math.radians(1.0))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
@@ -208,7 +217,7 @@ class TurnValve(Skill):
         n = max(2, int(math.ceil(want / ARC_STEP_RAD)))
         for k in range(1, n + 1):
             phi = phi0 + want * k / n
-            res = self.m.ik.solve(seed, self.rim.grasp_pose(phi), T, self.rim.centre, max_iterations=80)
+            res = self.m.ik.solve(seed, self.rim.grasp_pose(phi), T, self.rim.centre, max_iterations=150 if k == 1 else 80)
             if res is None:
                 break
             seed = {**seed, **res.joints}
@@ -216,7 +225,7 @@ class TurnValve(Skill):
             results.append(res)
             times.append(t)
         arc = want * len(results) / n
-        if arc < math.radians(8.0):
+        if arc < 0.5 * min(want, math.radians(8.0)):
             return self._stop(f"the arm cannot turn the rim from {math.degrees(phi0):.0f} deg "
                               f"(IK stops after {math.degrees(arc):.0f} deg)")
         self.m.send_trajectory(times, results)
@@ -234,11 +243,14 @@ class TurnValve(Skill):
             return SkillStatus.RUNNING
         site = self.m.site_pose(state)
         hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
-        valve = self.unwrapped - self.plan["unwrapped0"]
+        # perception's angle is known modulo the spoke pitch, and the arm hides the spokes for
+        # part of the turn: take the turn nearest the hand's travel that perception's angle allows
+        period = 2.0 * math.pi / max(self.spokes, 1)
+        valve = hand + _wrap(self.unwrapped - self.plan["unwrapped0"] - hand, period)
         self.turned += valve
         self.hand_turned += hand
-        if hand > math.radians(5.0):
-            self.efficiency = min(max(valve / hand, 0.5), 1.0)
+        if self.plan["arc"] > math.radians(5.0):
+            self.efficiency = min(max(valve / self.plan["arc"], 0.5), 1.0)
         self.figures.update(turned_deg=round(math.degrees(self.turned), 1),
                             hand_turned_deg=round(math.degrees(self.hand_turned), 1),
                             peak_turn_force_n=round(self.fz_peak, 1))

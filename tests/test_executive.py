@@ -7,6 +7,7 @@ import signal
 import threading
 from pathlib import Path
 
+import numpy as np
 import py_trees
 import pytest
 import rerun.chunk as rc
@@ -157,3 +158,22 @@ def test_ctrl_c_stops_the_run_safely(registry, tmp_path):
     assert result["outcome"] == "aborted" and result["interrupted"] is True
     assert "interrupted" in result["reason"]
     assert result["fell"] is False and result["sim_time_s"] < 590
+
+
+def test_the_camera_view_draws_a_detection_and_names_a_miss():
+    from executive.run_views import CameraView
+    from lowlevel.camera_frame import CameraFrame, Intrinsics
+    from perception.valve_detector import NotFound, WheelDetection
+
+    k = Intrinsics.from_fovy(58.0, 640, 480)
+    frame = CameraFrame(1.0, 7, np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), k, np.eye(4))
+    strips, label, _ = CameraView.outline(frame, NotFound(7, 1.0, "no pixels of the target colour"))
+    assert strips == [] and label == "not found: no pixels of the target colour"
+    wheel = WheelDetection(7, 1.0, np.eye(4), centre=np.array([0.0, 0.0, 1.5]), normal=np.array([0.0, 0.0, -1.0]),
+                           radius_m=0.19, spoke_angle_rad=0.0, spoke_count=3, confidence=0.9, rim_coverage=1.0,
+                           pixels=5000)
+    strips, label, _ = CameraView.outline(frame, wheel)
+    uv = strips[0]
+    radius_px = np.hypot(uv[:, 0] - k.cx, uv[:, 1] - k.cy)
+    assert np.allclose(radius_px, k.fx * 0.19 / 1.5, rtol=1e-6)  # the rim, projected where it is
+    assert "r=19.0 cm" in label

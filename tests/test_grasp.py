@@ -1,0 +1,75 @@
+"""The grasp skill on the real lock-step stack: the rim held by friction after PBVS, a deliberate miss
+retried, bad input refused. The robot is placed in front of the wheel by the world file (no walking)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from skills.grasp import Grasp
+
+#: The default wheel (r 0.19 m at 1.02 m), the robot standing with its centre 0.5 m ahead.
+FRONT_OF_WHEEL = """
+name: in_front_of_wheel
+valve: {{type: wheel, position: [1.6, 0.0, 1.02], yaw_deg: 180, radius_m: 0.19, resistance_n: {resistance}}}
+robot: {{start: {{x: 1.1, y: 0.0, yaw_deg: 0.0}}}}
+"""
+
+
+def rim_distance_m(sim) -> float:
+    """Referee: how far the grasp site really is from the rim's centre line (simulator truth)."""
+    d = sim.session.physics.data
+    site = d.site("rightGrasp").xpos
+    centre = sim.truth.valve_position()
+    rel = site - centre
+    radial = math.hypot(rel[1], rel[2])  # the face is the world's y-z plane (the wheel faces -x)
+    return math.hypot(radial - sim.world.valve.radius_m, rel[0])
+
+
+def test_grasp_holds_the_default_wheel(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    run = sim.run(Grasp(sim.ctx), timeout_s=30)
+    assert run.succeeded, run.reason
+    assert run.figures["attempts"] == 1
+    grasp = run.outputs["grasp"]
+    fingers = np.array(grasp["finger_positions_rad"])
+    assert fingers.min() > 0.5, fingers  # closed on the tube
+    assert grasp["pull_force_n"] >= 6.0
+    assert abs(grasp["radius_m"] - 0.19) < 0.01
+    assert rim_distance_m(sim) < 0.03  # truth: the rim (tube r 14 mm) is inside the closed hand
+    assert not run.refusals, run.refusals
+    # still held by friction a second later: the fingers keep their grip with no one servoing
+    sim.advance(1.0)
+    assert rim_distance_m(sim) < 0.03
+
+
+def test_a_missed_first_attempt_is_retried(skill_sim):
+    """The first attempt stops 8 cm short of the rim (param first_offset): the fingers close on air,
+    the pull does not load the wrist, and the second attempt holds."""
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    run = sim.run(Grasp(sim.ctx, {"first_offset": "8 cm"}), timeout_s=45)
+    assert run.succeeded, run.reason
+    assert run.figures["attempts"] == 2
+    assert run.figures["misses"] == 1
+    assert rim_distance_m(sim) < 0.03
+
+
+def test_every_attempt_missing_fails_with_the_reasons(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    run = sim.run(Grasp(sim.ctx, {"first_offset": "8 cm", "attempts": 1}), timeout_s=30)
+    assert not run.succeeded
+    assert "closed on nothing" in run.reason and "1 attempts" in run.reason
+    assert "pull did not load the wrist" in run.reason
+    assert not run.fell
+
+
+def test_bad_parameters_and_goals_are_refused(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    with pytest.raises(ValueError, match="attempts"):
+        Grasp(sim.ctx, {"attempts": 0})
+    with pytest.raises(ValueError, match="rim_angle"):
+        Grasp(sim.ctx, {"rim_angle": "400 deg"})
+    skill = Grasp(sim.ctx)
+    with pytest.raises(ValueError, match="unknown goal keys"):
+        skill.start({"where": "there"})

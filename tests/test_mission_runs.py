@@ -1,0 +1,47 @@
+"""The shipped missions end to end in the lock-step simulation, judged by the simulator's ground truth.
+
+Each runs `hubo-drc run`'s code path on a world and checks what a user relies on: the mission
+succeeds, the valve turned by the requested angle (within 10 deg), no fall, no self-collision
+contact, no actuator at its force limit, and the result and recording say so. Slow (minutes).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from executive.mission_run import RunOptions, run_mission
+from executive.run_cli import load_checked, resolve_world
+
+REPO = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+
+def _run(mission_file: str, tmp_path: Path, world=None) -> dict:
+    mission, registry = load_checked(REPO / mission_file)
+    if world is None:
+        world, source = resolve_world(mission, None, None)
+    else:
+        source = "test world"
+    run_mission(mission, registry, world, source, RunOptions(tmp_path))
+    return json.loads((tmp_path / "result.json").read_text())
+
+
+def _judge(result: dict) -> None:
+    assert result["outcome"] == "success", result["reason"]
+    assert result["fell"] is False
+    valve = result["valve"]
+    assert abs(abs(valve["turned_deg"]) - valve["requested_deg"]) <= 10.0, valve
+    assert result["referee"]["self_collision_cycles"] == 0, result["referee"]
+    assert result["referee"]["torque_limit_cycles"] == 0, result["referee"]
+    assert result["supervisor"]["torque_refusals"] == 0 and result["supervisor"]["self_collision_refusals"] == 0
+
+
+def test_the_lever_mission_pushes_the_lever_down_90_deg(tmp_path):
+    result = _run("missions/valve_lever.yaml", tmp_path)
+    _judge(result)
+    kinds = {a["kind"] for a in result["attempts"] if a["outcome"] == "success"}
+    assert {"find_valve", "approach", "push_lever", "home", "retreat"} <= kinds
+    assert result["nodes"]["push_down"]["final_status"] == "success"
+

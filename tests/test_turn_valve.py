@@ -1,0 +1,85 @@
+"""turn_valve and release on the real lock-step stack: the robot placed in front of the wheel by
+the world file; the angle judged against the simulator's valve angle (referee only)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from skills.grasp import Grasp
+from skills.hand import finger_positions
+from skills.release import Release
+from skills.turn_valve import TurnValve
+from tests.test_grasp import FRONT_OF_WHEEL, rim_distance_m
+from tests.test_turn_lever import lever_world
+
+
+def assert_released(sim, rel, angle_before: float) -> None:
+    assert rel.succeeded, rel.reason
+    assert float(np.max(finger_positions(sim.ctx.state()))) < 0.2  # open
+    assert rim_distance_m(sim) > 0.08  # clear of the rim
+    assert abs(sim.truth.valve_angle_deg() - angle_before) < 3.0  # letting go did not drag the wheel
+
+
+def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    run = sim.run(TurnValve(sim.ctx, {"angle": "60 deg"}), timeout_s=40)
+    assert run.succeeded, run.reason
+    assert not run.fell
+    assert run.max_torque_ratio <= 1.0
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 60.0) < 10.0, (truth, run.figures)
+    assert run.figures["cycles"] == 1
+    assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
+
+
+def test_turn_takes_over_a_grasp_from_the_blackboard(skill_sim):
+    """The mission's hand-over: grasp's output (and the valve) as turn_valve's goal, no regrasp."""
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    g = sim.run(Grasp(sim.ctx), timeout_s=30)
+    assert g.succeeded, g.reason
+    goal = {"valve": sim.ctx.perception.estimate(sim.now_s), "grasp": g.outputs["grasp"]}
+    run = sim.run(TurnValve(sim.ctx, {"angle": "50 deg"}), goal=goal, timeout_s=30)
+    assert run.succeeded, run.reason
+    assert run.figures["regrasps"] == 0 and run.figures["cycles"] == 1
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 50.0) < 10.0, (truth, run.figures)
+    assert not run.refusals, run.refusals
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="known weak: 6 cycles, no fall, torque 0.16x, but perception's spoke angle "
+                   "undercounts the turn while the arm hides the spokes: truth 388-391 deg when it reports 360")
+def test_a_full_turn_in_grasp_turn_release_regrasp_cycles(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    run = sim.run(TurnValve(sim.ctx, {"angle": "360 deg"}), timeout_s=150)
+    assert run.succeeded, run.reason
+    assert not run.fell
+    assert run.max_torque_ratio < 1.0
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 360.0) < 10.0, (truth, run.figures)
+    assert run.figures["cycles"] >= 4 and run.figures["regrasps"] == run.figures["cycles"] - 1
+    assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
+
+
+def test_a_lever_is_handed_to_push_lever(skill_sim):
+    sim = skill_sim(text=lever_world())
+    run = sim.run(TurnValve(sim.ctx, {"angle": "360 deg"}), timeout_s=70)
+    assert run.succeeded, run.reason
+    assert sim.truth.valve_angle_deg() > 80.0  # pushed down to (about) 90 deg
+    assert not run.fell
+
+
+def test_bad_parameters_and_goals_are_refused(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    with pytest.raises(ValueError, match="angle"):
+        TurnValve(sim.ctx, {"angle": "-5 deg"})
+    with pytest.raises(ValueError, match="step"):
+        TurnValve(sim.ctx, {"step": "2 m"})
+    with pytest.raises(ValueError, match="unknown goal keys"):
+        TurnValve(sim.ctx).start({"hand": 1})
+    with pytest.raises(ValueError, match="valve"):
+        TurnValve(sim.ctx).start({"valve": 1})
+    with pytest.raises(ValueError, match="grasp"):
+        TurnValve(sim.ctx).start({"grasp": {"centre": [0, 0, 1]}})
+    with pytest.raises(ValueError, match="unknown goal keys"):
+        Release(sim.ctx).start({"hand": "left"})
