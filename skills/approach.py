@@ -2,14 +2,17 @@
 
 It reads the valve estimate (perception, odometry frame), chooses where to stand with the sparse
 reachable map of the right arm (the hand that turns the valve: the stance from which most of the
-rim path or the lever arc is reachable), and walks there. The stance is kept relative to the valve
+rim path or the lever arc is reachable; or, with `placement: facing`, squarely in front at a set
+stand-off, the envelope the wheel's grasp and turn are tuned for), and walks there. The stance is
+kept relative to the valve
 (standoff, lateral offset, yaw offset in the valve's floor frame), so as walking drift shows up in
 the estimate the target moves with the valve: at every new step of the walk it re-reads the
 estimate and retargets the footsteps if the stance moved by more than a threshold. The head
 points at the estimate all the while. When the walk stops it compares the stance (odometry) with
 the one the newest estimate asks for and takes small correction walks until it is within the
-tolerance. It fails with a reason if the valve is lost for too long, a walk is refused or fails,
-or the budget runs out.
+tolerance. Close up (within `blind_range`) a valve that leaves the camera's view is approached on
+its last sighting. It fails with a reason if the valve is lost for too long, a walk is refused or
+fails, or the budget runs out.
 
 It never reads the simulator and never writes hubo-ref: the valve is what perception says, the legs
 move through the walker, the head by `head` group requests.
@@ -18,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -36,6 +39,11 @@ _NECK_FRAME = "Body_NKY"
 
 @dataclass(frozen=True)
 class ApproachParams:
+    placement: Literal["srm", "facing"] = param(
+        "srm", "srm: the stance from which the sparse reachable map reaches the whole rim or arc; facing: "
+               "squarely in front at facing_standoff (the envelope the wheel's grasp and turn are tuned for)")
+    facing_standoff: float = param(0.47, "pelvis to the valve centre (as perceived) for placement facing",
+                                   unit="m", min=0.3, max=0.8)
     standoff_min: float = param(0.3, "nearest the pelvis may stand to the valve's face", unit="m", min=0.2, max=1.0)
     standoff_max: float = param(0.7, "farthest the pelvis may stand from the valve's face", unit="m", min=0.3, max=1.5)
     position_tolerance: float = param(0.03, "done when the stance is this close to the chosen one", unit="m",
@@ -48,6 +56,8 @@ class ApproachParams:
                                 min=0.5, max=30.0)
     lost_timeout: float = param(3.0, "fail when no fresh valve estimate has come for this long", unit="s",
                                   min=0.2, max=60.0)
+    blind_range: float = param(0.5, "within this of the stance, finish on the last sighting if the valve leaves "
+                                       "the view", unit="m", min=0.0, max=1.5)
     corrections: int = param(3, "small correction walks allowed after the walk stops", min=0, max=10)
     budget: float = param(90.0, "fail when not done within this time", unit="s", min=1.0, max=600.0)
 
@@ -69,6 +79,7 @@ class Approach(Skill):
         self._srm = build_srm(self.ctx.robot, "right_arm")
         self._head = self.ctx.client("approach")
         self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame
+        self._wanted: Stance | None = None  # the stance as last seen
         self._target: Stance | None = None
         self._last_seen = self.started_s
         self._last_step = -2
@@ -106,12 +117,16 @@ class Approach(Skill):
         else:
             path = wheel_rim_path(est.centre, est.normal, est.size_m)
         p = self.params
-        pelvis = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
-        if pelvis.score <= 0.0:
-            raise _NoStance(f"no stance within {p.standoff_min:g}-{p.standoff_max:g} m reaches the valve's path")
+        if p.placement == "facing":
+            pelvis = self._valve_frame(est).compose(p.facing_standoff, 0.0, math.pi)
+        else:
+            best = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
+            if best.score <= 0.0:
+                raise _NoStance(f"no stance within {p.standoff_min:g}-{p.standoff_max:g} m reaches the valve's path")
+            self.figures["srm_score"] = round(best.score, 3)
+            pelvis = Stance(best.x, best.y, best.yaw)
         offset = self._feet_offset()
-        stance = Stance(pelvis.x, pelvis.y, pelvis.yaw).compose(offset.x, offset.y, offset.yaw)
-        self.figures["srm_score"] = round(pelvis.score, 3)
+        stance = pelvis.compose(offset.x, offset.y, offset.yaw)
         return self._valve_frame(est).relative(stance)
 
     # --- the head ------------------------------------------------------------------------------------
@@ -142,19 +157,28 @@ class Approach(Skill):
         if walker.error:
             return self._give_up(f"walk failed: {walker.error}")
         est = self.ctx.perception.estimate(now_s)
-        if est is None:
+        if est is not None:
+            self._last_seen = now_s
+            self._look_at(now_s, est)
+            try:
+                if self._relative is None:
+                    self._relative = self._choose(est)
+            except _NoStance as err:
+                return self._give_up(str(err))
+            wanted = self._valve_frame(est).compose(*self._relative)
+            self._wanted = wanted
+        elif self._wanted is not None and stance_error(self.ctx.odometry.stance, self._wanted)[0] <= p.blind_range:
+            # Close up the valve can leave the camera's view (a lever's handle runs out of the image):
+            # the last sighting, a step or two away, is better than giving up at the door.
+            wanted = self._wanted
+            if now_s - self._head_sent_s > 1.0:
+                self._head.keepalive("head", lease_s=2.0)
+                self._head_sent_s = now_s
+        else:
             if now_s - self._last_seen > p.lost_timeout:
                 return self._give_up(f"valve lost: no fresh estimate for {now_s - self._last_seen:.1f} s "
                                      f"(timeout {p.lost_timeout:g} s)")
             return SkillStatus.RUNNING
-        self._last_seen = now_s
-        self._look_at(now_s, est)
-        try:
-            if self._relative is None:
-                self._relative = self._choose(est)
-        except _NoStance as err:
-            return self._give_up(str(err))
-        wanted = self._valve_frame(est).compose(*self._relative)
         step = walker.step_index
         if walker.status is WalkStatus.STOPPED:
             here = self.ctx.odometry.stance

@@ -111,3 +111,11 @@ def test_retreat_steps_back(skill_sim):
     back = start.relative(end)
     assert back[0] == pytest.approx(-0.3, abs=0.02) and abs(back[1]) < 0.02
     assert np.isclose(run.figures["stepped_back_m"], 0.3, atol=1e-3)
+
+
+def test_a_lever_that_leaves_the_view_close_up_is_reached_on_the_last_sighting(skill_sim):
+    """Close up a lever's handle runs out of the image; within blind_range the approach finishes on its last sighting."""
+    sim = skill_sim("sim_worlds/worlds/valve_lever.yaml")
+    run = sim.run(Approach(sim.ctx), timeout_s=90)
+    assert run.succeeded, run.reason
+    assert run.refusals == []
