@@ -3,14 +3,28 @@ release - regrasp cycles (a lever is handed to `skills.turn_lever.PushLever`).
 
 Each turn step moves the held grasp site along the rim's circle, as far as the waist and the arm
 reach (the whole-body IK, solved point by point along the arc, stops where it cannot follow) or
-what is left to turn; the postures go to the supervisor as one timed trajectory per group. The
-angle turned is what perception sees: the tracker's spoke angle, unwrapped over its spoke
-symmetry, and of the turns its angle allows modulo the spoke pitch the one nearest the hand's travel
-along the rim (the arm hides spokes for part of a turn). Each grasp takes the rim perception saw
-before the arm rose in front of it, at a rim angle clear of the spokes. A hand that travels while the wheel
-does not is slipping: the skill lets go and regrasps. A wheel that holds the hand back (too stiff
-for the arm and wrist) fails the skill safely: the motion is stopped, the hand opened, and the
-reason says how far it got and what the supervisor reported about the torques.
+what is left to turn; the postures go to the supervisor as one timed trajectory per group. Each
+grasp takes the rim perception saw before the arm rose in front of it, at a rim angle clear of the
+spokes.
+
+The angle turned is read at rest: before the first grasp and after every cycle, once the fingers
+have opened on the rim and perception has fused a few fresh detections that agree. While the hand
+turns the wheel the tracker lags the motion and the arm hides spokes, so a spoke angle read then
+can be off by tens of degrees; at rest it is good to about a degree. (Read before the hand backs
+off, not after: backed off towards the camera, the forearm hides every spoke and the detector
+finds no wheel; the back-off's own drag, if any, shows in the next reading.) The tracker's spoke
+angle is known only modulo the spoke pitch, so the reading is unwrapped against the hand's travel
+along the rim since the last reading (scaled by the wheel's turn per hand travel measured in
+earlier cycles), which is good to a few degrees per cycle. The last cycle is planned to what the
+reading at rest says is left, and the skill succeeds on such a reading within tolerance (or, if
+perception does not confirm it at rest, on the calibrated hand travel, and it says so), once the
+open hand has backed off the rim.
+
+A hand that travels while the wheel does not (read at rest) is slipping: the skill lets go and
+regrasps, the fingers closed further. A wheel
+that holds the hand back (too stiff for the arm and wrist) fails the skill safely: the motion is
+stopped, the hand opened, and the reason says how far it got and what the supervisor reported
+about the torques.
 
 What it must not do: read the simulator (the valve angle is perception's), hold the rim by
 anything but the fingers' friction, or write hubo-ref.
@@ -40,6 +54,21 @@ HELD_KEYS = ("centre", "normal", "radius_m", "rim_angle_deg")
 #: Back-offs tried after letting go, as shares of regrasp_standoff: as far as the arm reaches from
 #: where the turn left it (at the end of a long arc the elbow is near its range).
 BACKOFF_SHARES = (1.0, 0.6, 0.3)
+#: Fresh detections at rest agree when their spoke angles lie within this of each other: at rest the
+#: tracker settles to well under a degree, and one still converging after the arm moved does not.
+REST_SPREAD_RAD = math.radians(1.5)
+#: The wheel turns only as the hand pushes it: between two readings at rest it turned no less than
+#: this back and no more than the hand's travel plus this (the grasp's check pull and the fingers
+#: opening move it a few degrees). Of the turns a reading allows modulo the spoke pitch, only those
+#: in that window are the wheel's; a slipping hand's travel would otherwise pick a pitch too many.
+REST_MARGIN_RAD = math.radians(12.0)
+#: A stiff wheel holds still until the arm's compliance has built up its resistance torque (60 N on
+#: the rim: about 9 deg of the planned arc lost); an arc shorter than this that left the hand where
+#: it was is pushed again, this much longer, before the wheel counts as stuck.
+SHORT_ARC_RAD = math.radians(20.0)
+PUSH_MORE_RAD = math.radians(10.0)
+#: After a slip the regrasp closes the fingers this much further (as a share of closed), up to closed.
+GRIP_STEP = 0.3
 
 
 def _wrap(angle: float, period: float) -> float:
@@ -54,21 +83,26 @@ class TurnValveParams:
                         min=10.0, max=150.0)
     grasp_angle: float = param(-45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0)
     turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
-    tolerance: float = param(4.0, "turned when within this of the requested angle", unit="deg", min=0.5, max=30.0)
+    tolerance: float = param(4.0, "turned when the angle read at rest is within this of the requested angle",
+                             unit="deg", min=0.5, max=30.0)
     slip_ratio: float = param(0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1",
                               min=0.05, max=0.95)
     max_cycles: int = param(10, "grasp-turn-release cycles before giving up", min=1, max=30)
     regrasp_standoff: float = param(0.07, "pre-grasp stand-off for the regrasps", unit="m", min=0.03, max=0.3)
+    rest_detections: int = param(3, "fresh, agreeing detections perception must fuse with the hand at rest "
+                                 "(the fingers open on the rim) before the angle is read at rest", min=1, max=20)
+    rest_timeout: float = param(3.0, "longest wait for that reading; without it the hand's travel counts",
+                                unit="s", min=0.5, max=30.0)
     finger_force_scale: float = param(1.0, "the fingers' target while turning, as a share of closed: below 1 the "
                                       "finger drive holds them part-open on the rim, a loose grip (for testing "
-                                      "slip)", unit="1", min=0.3, max=1.0)
+                                      "slip); each slip's regrasp closes them 0.3 further", unit="1", min=0.3, max=1.0)
 
 
 class TurnValve(Skill):
     name = "turn_valve"
     doc = ("Turn the handwheel counter-clockwise by `angle` in grasp-turn-release-regrasp cycles, the angle "
-           "measured by perception (spokes) and cross-checked by the hand's travel; slip -> regrasp; "
-           "a lever is pushed by push_lever.")
+           "read by perception (spokes) at rest after each release and unwrapped against the hand's travel; "
+           "slip -> regrasp; a lever is pushed by push_lever.")
     Params = TurnValveParams
     reads = ("grasp",)
 
@@ -82,6 +116,7 @@ class TurnValve(Skill):
         self.held = goal.get("grasp")
         self.rim: Rim | None = None
         self.m = Manipulator(self.ctx)
+        self.grip = self.params.finger_force_scale  # the fingers' target while turning, a share of closed
         if self.held is not None:
             missing = [k for k in HELD_KEYS if k not in self.held] if isinstance(self.held, Mapping) else list(HELD_KEYS)
             if missing:
@@ -94,36 +129,64 @@ class TurnValve(Skill):
         self.delegate: Skill | None = None
         self.child: Grasp | None = None
         self.pregrasp_joints: dict[str, float] | None = None  # the first grasp's, the regrasps' IK seed
-        self.turned = 0.0  # rad, by perception
-        self.hand_turned = 0.0  # rad, by the hand's travel
         self.cycles = 0
         self.slips = 0
-        self.last_angle: float | None = None
-        self._last_update_s = -math.inf
         self.spokes = 1
-        self.unwrapped = 0.0
         self.fz_peak = 0.0
-        self.efficiency = 0.9  # the wheel's turn per planned rad; measured each cycle
+        # perception's spoke angle, each new fused value (time, rad), and unwrapped across them
+        self._last_update_s = -math.inf
+        self.last_angle: float | None = None
+        self.unwrapped = 0.0
+        self.fresh: list[float] = []  # spoke angles fused since the current rest began
+        # the turn, in rad from the first reading at rest: the last reading at rest, and since then
+        # the hand's travel and what it predicts
+        self.origin: float | None = None
+        self.at_rest = 0.0
+        self.hand_since_rest = 0.0
+        self.arc_since_rest = 0.0
+        self.motion_since_rest = 0.0  # perception's angle while moving, unwrapped nearest the hand's travel
+        self.turned = 0.0  # best estimate: the last reading at rest plus the predicted turn since
+        self.hand_turned = 0.0
+        self.confirmed = False  # `turned` is a reading at rest (not a prediction)
+        self.min_arc = 0.0  # rad: the next arc's least (a short arc the wheel held back, pushed again)
+        self.efficiency = 0.9  # the wheel's turn per planned rad (the arm's and grip's compliance)
+        self.hand_ratio = 0.95  # the wheel's turn per rad of the hand's travel
+        self.done = ""  # the success reason, once the turn is read within tolerance (the hand backs off)
         self.phase, self.phase_s = "look", self.ctx.clock()
-        self.figures.update(cycles=0, slips=0, regrasps=0)
+        self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
     def _grip(self) -> None:
-        self.m.fingers(FINGERS_CLOSED * self.params.finger_force_scale)
+        self.m.fingers(FINGERS_CLOSED * self.grip)
 
-    # --- perception's angle, unwrapped -------------------------------------------------------------
+    # --- perception's angle -------------------------------------------------------------------------
 
     def _track_angle(self, now_s: float) -> None:
-        """The spoke angle, unwrapped over the spoke symmetry. Only the angle: the rim's place stays
-        what was seen before the arm rose in front of it (see grasp)."""
+        """Follow the spoke angle: unwrapped over the spoke symmetry (for the motion's cross-check)
+        and kept as fresh readings for the rest phase. Only the angle: the rim's place stays what was
+        seen before the arm rose in front of it (see grasp)."""
         est = self.ctx.perception.estimate(now_s)
         if est is None or est.kind != "wheel" or est.last_update_s <= self._last_update_s:
             return
         self._last_update_s = est.last_update_s
         self.spokes = est.spoke_count or 1
-        period = 2.0 * math.pi / self.spokes
         if self.last_angle is not None:
-            self.unwrapped += _wrap(est.angle_rad - self.last_angle, period)
+            self.unwrapped += _wrap(est.angle_rad - self.last_angle, self.period)
         self.last_angle = est.angle_rad
+        self.fresh.append(est.angle_rad)
+
+    @property
+    def period(self) -> float:
+        return 2.0 * math.pi / max(self.spokes, 1)
+
+    def _rest_reading(self) -> float | None:
+        """The spoke angle at rest, once the last `rest_detections` fresh ones agree, else None."""
+        n = self.params.rest_detections
+        if len(self.fresh) < n:
+            return None
+        last = self.fresh[-1]
+        if max(abs(_wrap(a - last, self.period)) for a in self.fresh[-n:]) > REST_SPREAD_RAD:
+            return None
+        return last
 
     # --- the cycle ----------------------------------------------------------------------------------
 
@@ -163,10 +226,7 @@ class TurnValve(Skill):
             return self._delegate_lever()
         if self.rim is None:
             self.rim = rim_of(est)  # seen before the arm rises in front of it
-        if self.held is not None:
-            self.phase, self.phase_s = "plan", now_s
-        else:
-            self._start_grasp(now_s, None)
+        self._enter_rest(now_s)  # the origin of the turn: the first reading at rest
         return SkillStatus.RUNNING
 
     def _delegate_lever(self) -> SkillStatus:
@@ -198,7 +258,7 @@ class TurnValve(Skill):
         self.pregrasp_joints = self.pregrasp_joints or self.child.pregrasp_joints
         self.m.seed = dict(self.child.m.seed)
         self.m.held |= self.child.m.held
-        if self.params.finger_force_scale < 1.0:
+        if self.grip < 1.0:
             self._grip()
         self.phase, self.phase_s = "plan", now_s
         return SkillStatus.RUNNING
@@ -209,8 +269,8 @@ class TurnValve(Skill):
         remaining = math.radians(self.params.angle) - self.turned
         # the arm's and the grip's compliance lose part of the planned arc (about 10 % measured, the
         # hand lagging the posture under the wheel's resistance): aim for what is left divided by
-        # the share of the planned arc that reached the wheel last cycle
-        want = min(math.radians(self.params.step), remaining / self.efficiency + math.radians(1.0))
+        # the share of the planned arc that reached the wheel, as read at rest
+        want = min(math.radians(self.params.step), max(remaining / self.efficiency + math.radians(1.0), self.min_arc))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
@@ -232,7 +292,8 @@ class TurnValve(Skill):
         self.plan = {"phi0": phi0, "arc": arc, "duration": times[-1],
                      "site_angle0": self.rim.angle_of(site.translation), "unwrapped0": self.unwrapped}
         self.fz0 = hand_ft(state)[2]
-        self.cycles += 1
+        if not self.min_arc:  # a push again is part of the same cycle
+            self.cycles += 1
         self.figures["cycles"] = self.cycles
         self.phase, self.phase_s = "turning", now_s
         return SkillStatus.RUNNING
@@ -243,19 +304,28 @@ class TurnValve(Skill):
             return SkillStatus.RUNNING
         site = self.m.site_pose(state)
         hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
-        # perception's angle is known modulo the spoke pitch, and the arm hides the spokes for
-        # part of the turn: take the turn nearest the hand's travel that perception's angle allows
-        period = 2.0 * math.pi / max(self.spokes, 1)
-        valve = hand + _wrap(self.unwrapped - self.plan["unwrapped0"] - hand, period)
-        self.turned += valve
+        # perception's angle while moving, of the turns its angle allows modulo the spoke pitch the
+        # one nearest the hand's travel: only the slip check's fallback if no reading at rest comes
+        motion = hand + _wrap(self.unwrapped - self.plan["unwrapped0"] - hand, self.period)
+        if hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
+            # the arm's compliance took up the whole arc: push again from the same grip, further
+            self.min_arc = self.plan["arc"] + PUSH_MORE_RAD
+            self.figures["pushes_again"] = self.figures.get("pushes_again", 0) + 1
+            self.ctx.log("INFO", f"turn_valve: the wheel held the hand on a {math.degrees(self.plan['arc']):.0f} deg "
+                                 f"arc; pushing {math.degrees(self.min_arc):.0f} deg")
+            self.phase, self.phase_s = "plan", now_s
+            return SkillStatus.RUNNING
+        self.min_arc = 0.0
+        self.hand_since_rest += hand
+        self.arc_since_rest += self.plan["arc"]
+        self.motion_since_rest += motion
         self.hand_turned += hand
-        if self.plan["arc"] > math.radians(5.0):
-            self.efficiency = min(max(valve / self.plan["arc"], 0.5), 1.0)
-        self.figures.update(turned_deg=round(math.degrees(self.turned), 1),
-                            hand_turned_deg=round(math.degrees(self.hand_turned), 1),
+        self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
+        self.confirmed = False
+        self.figures.update(hand_turned_deg=round(math.degrees(self.hand_turned), 1),
                             peak_turn_force_n=round(self.fz_peak, 1))
         self.ctx.log("INFO", f"turn_valve: cycle {self.cycles}: planned {math.degrees(self.plan['arc']):.0f} deg, "
-                             f"hand {math.degrees(hand):.0f} deg, valve {math.degrees(valve):.0f} deg")
+                             f"hand {math.degrees(hand):.0f} deg, seen moving {math.degrees(motion):.0f} deg")
         if hand < 0.3 * self.plan["arc"]:
             status = self.m.client.status()
             torque = "" if status is None else (f"; peak torque {float(status['max_torque_ratio']):.2f}x of "
@@ -263,18 +333,6 @@ class TurnValve(Skill):
             return self._stop(f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
                               f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
                               f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg")
-        if valve < self.params.slip_ratio * hand:
-            self.slips += 1
-            self.figures["slips"] = self.slips
-            self.ctx.log("WARN", f"turn_valve: slip: the hand moved {math.degrees(hand):.0f} deg, "
-                                 f"the wheel {math.degrees(valve):.0f} deg; regrasping")
-        if self.turned >= math.radians(self.params.angle - self.params.tolerance):
-            self.figures["turn_s"] = round(self.elapsed(now_s), 2)
-            return self.succeed(f"turned {math.degrees(self.turned):.0f} deg (hand {math.degrees(self.hand_turned):.0f} deg) "
-                                f"in {self.cycles} cycle(s), {self.slips} slip(s)")
-        if self.cycles >= self.params.max_cycles:
-            return self._stop(f"turned only {math.degrees(self.turned):.0f} of {self.params.angle:g} deg "
-                              f"in {self.cycles} cycles")
         self.m.fingers(FINGERS_OPEN)
         self.phase, self.phase_s = "letgo", now_s
         return SkillStatus.RUNNING
@@ -282,6 +340,10 @@ class TurnValve(Skill):
     def _tick_letgo(self, now_s: float, state: np.ndarray) -> SkillStatus:
         if float(np.max(finger_positions(state))) > 0.3 and now_s - self.phase_s < 1.5:
             return SkillStatus.RUNNING
+        self._enter_rest(now_s)
+        return SkillStatus.RUNNING
+
+    def _back_off(self, now_s: float, state: np.ndarray) -> SkillStatus:
         site = self.m.site_pose(state)
         T = self.m.ik.robot_from_odom(state)
         for share in BACKOFF_SHARES:
@@ -299,9 +361,98 @@ class TurnValve(Skill):
     def _tick_backoff(self, now_s: float, state: np.ndarray) -> SkillStatus:
         if now_s - self.phase_s < 1.0:
             return SkillStatus.RUNNING
+        if self.done:
+            self.figures["turn_s"] = round(self.elapsed(now_s), 2)
+            return self.succeed(self.done)
         self.figures["regrasps"] = self.figures.get("regrasps", 0) + 1
         self._start_grasp(now_s, self.params.regrasp_standoff)
         return SkillStatus.RUNNING
+
+    # --- reading the angle at rest --------------------------------------------------------------------
+
+    def _enter_rest(self, now_s: float) -> None:
+        self.fresh = []  # only what perception fuses from now on: the arm has stopped moving
+        self.phase, self.phase_s = "rest", now_s
+
+    def _tick_rest(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        reading = self._rest_reading()
+        if reading is None and now_s - self.phase_s < self.params.rest_timeout:
+            return SkillStatus.RUNNING
+        if self.origin is None:
+            return self._at_origin(now_s, reading)
+        self._count_turn(reading)
+        turned_deg = math.degrees(self.turned)
+        how = "read at rest" if self.confirmed else "by the hand's travel (perception did not confirm it at rest)"
+        self.figures.update(turned_deg=round(turned_deg, 1))
+        if turned_deg >= self.params.angle - self.params.tolerance:
+            over = turned_deg - self.params.angle
+            past = f", {over:.0f} deg past the request" if over > self.params.tolerance else ""
+            # the hand backs off before the skill ends: a finger caught on the rim opens only
+            # once it is off it (the back-offs between cycles drag the wheel by under 0.1 deg)
+            self.done = (f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.hand_turned):.0f} deg) "
+                         f"in {self.cycles} cycle(s), {self.slips} slip(s){past}; the hand is open, off the rim")
+            return self._back_off(now_s, state)
+        if self.cycles >= self.params.max_cycles:
+            return self._stop(f"turned only {turned_deg:.0f} of {self.params.angle:g} deg ({how}) "
+                              f"in {self.cycles} cycles")
+        return self._back_off(now_s, state)
+
+    def _at_origin(self, now_s: float, reading: float | None) -> SkillStatus:
+        """The first reading: where the turn is counted from (the newest estimate if none settles)."""
+        if reading is None:
+            if self.last_angle is None:
+                return self._stop("no valve in view: perception has no spoke angle to measure the turn by")
+            self.ctx.log("WARN", "turn_valve: perception's spoke angle did not settle before the turn; "
+                                 "counting from its newest estimate")
+            reading = self.last_angle
+        self.origin = reading
+        self.figures["rest_readings"] += 1
+        if self.held is not None:
+            self.phase, self.phase_s = "plan", now_s
+        else:
+            self._start_grasp(now_s, None)
+        return SkillStatus.RUNNING
+
+    def _unwrap(self, reading: float, predicted: float) -> float:
+        """The turn since the origin that `reading` (modulo the spoke pitch) gives: of the turns the
+        wheel can have made since the last reading at rest, the one nearest the prediction."""
+        nearest = predicted + _wrap(reading - self.origin - predicted, self.period)
+        lo, hi = self.at_rest - REST_MARGIN_RAD, self.at_rest + max(self.hand_since_rest, 0.0) + REST_MARGIN_RAD
+        k_lo, k_hi = math.ceil((lo - nearest) / self.period), math.floor((hi - nearest) / self.period)
+        possible = [nearest + k * self.period for k in range(k_lo, k_hi + 1)]
+        return min(possible, key=lambda c: abs(c - predicted)) if possible else nearest
+
+    def _count_turn(self, reading: float | None) -> None:
+        """Take a reading at rest (unwrapped against the hand's travel) or, without one, the hand's
+        travel; judge slip; recalibrate the plan's efficiency and the hand's ratio."""
+        predicted = self.at_rest + self.hand_ratio * self.hand_since_rest
+        total = None if reading is None else self._unwrap(reading, predicted)
+        if total is None:
+            self.figures["rest_misses"] += 1
+            wheel = self.motion_since_rest  # the slip check falls back to perception's view while moving
+        else:
+            self.figures["rest_readings"] += 1
+            wheel = total - self.at_rest
+        slipped = wheel < self.params.slip_ratio * self.hand_since_rest
+        if slipped:
+            self.slips += 1
+            self.grip = min(self.grip + GRIP_STEP, 1.0)
+            self.figures.update(slips=self.slips, grip=round(self.grip, 2))
+            self.ctx.log("WARN", f"turn_valve: slip: the hand moved {math.degrees(self.hand_since_rest):.0f} deg, "
+                                 f"the wheel {math.degrees(wheel):.0f} deg; regrasping, the fingers "
+                                 f"{self.grip:.0%} closed")
+        if total is not None:
+            if not slipped and self.arc_since_rest > math.radians(5.0):
+                self.efficiency = min(max(wheel / self.arc_since_rest, 0.5), 1.0)
+                self.hand_ratio = min(max(wheel / self.hand_since_rest, 0.5), 1.1)
+            self.at_rest, self.turned, self.confirmed = total, total, True
+        else:
+            # a slipping hand's travel is not the wheel's: count what perception saw while moving
+            self.at_rest = self.turned = self.at_rest + (wheel if slipped else self.hand_ratio * self.hand_since_rest)
+            self.confirmed = False
+        self.hand_since_rest = self.arc_since_rest = self.motion_since_rest = 0.0
+        self.ctx.log("INFO", f"turn_valve: at rest after cycle {self.cycles}: "
+                             f"{math.degrees(self.turned):.1f} deg turned ({'read' if total is not None else 'predicted'})")
 
     def _stop(self, why: str) -> SkillStatus:
         """Fail safely: stop the arm where it is, open the hand, give the groups back (the hand's

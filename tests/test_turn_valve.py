@@ -47,9 +47,9 @@ def test_turn_takes_over_a_grasp_from_the_blackboard(skill_sim):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known weak: 6 cycles, no fall, torque 0.16x, but perception's spoke angle "
-                   "undercounts the turn while the arm hides the spokes: truth 388-391 deg when it reports 360")
 def test_a_full_turn_in_grasp_turn_release_regrasp_cycles(skill_sim):
+    """360 deg in about six cycles, the angle read at rest after each (unwrapped against the hand's
+    travel): the wheel really turns 360 deg, not the 388-391 deg an angle read while moving gave."""
     sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
     run = sim.run(TurnValve(sim.ctx, {"angle": "360 deg"}), timeout_s=150)
     assert run.succeeded, run.reason
@@ -57,10 +57,43 @@ def test_a_full_turn_in_grasp_turn_release_regrasp_cycles(skill_sim):
     assert run.max_torque_ratio < 1.0
     truth = sim.truth.valve_angle_deg()
     assert abs(truth - 360.0) < 10.0, (truth, run.figures)
+    assert abs(run.figures["turned_deg"] - truth) < 5.0, (truth, run.figures)  # the skill knows where it is
+    assert "read at rest" in run.reason
     assert run.figures["cycles"] >= 4 and run.figures["regrasps"] == run.figures["cycles"] - 1
     assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
 
 
+@pytest.mark.slow  # about a minute of wall time
+def test_a_slipping_grip_is_regrasped_firmer(skill_sim):
+    """A loose grip (fingers at 40 % of closed) slides along the rim: the reading at rest shows the
+    wheel stayed behind the hand, the skill counts a slip, regrasps with the fingers closed further,
+    and still turns the wheel by the angle asked."""
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    run = sim.run(TurnValve(sim.ctx, {"angle": "120 deg", "finger_force_scale": 0.4}), timeout_s=90)
+    assert run.succeeded, run.reason
+    assert run.figures["slips"] >= 1, run.figures
+    assert run.figures["grip"] > 0.4
+    assert run.figures["hand_turned_deg"] > run.figures["turned_deg"] + 30.0  # the hand slid that far
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 120.0) < 10.0, (truth, run.figures)
+    assert not run.fell and run.max_torque_ratio < 1.0
+
+
+@pytest.mark.slow  # about a minute of wall time
+def test_a_60_n_wheel_turns_within_the_torque_limits(skill_sim):
+    """Four times the default resistance: the arm's compliance loses more of each arc, and a short
+    last arc the wheel holds back is pushed again further, within the motors' torque limits."""
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=60))
+    run = sim.run(TurnValve(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
+    assert run.succeeded, run.reason
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 90.0) < 10.0, (truth, run.figures)
+    assert not run.fell
+    assert run.max_torque_ratio < 1.0
+    assert not run.refusals, run.refusals
+
+
+@pytest.mark.slow  # about a minute of wall time
 def test_a_lever_is_handed_to_push_lever(skill_sim):
     sim = skill_sim(text=lever_world())
     run = sim.run(TurnValve(sim.ctx, {"angle": "360 deg"}), timeout_s=70)
