@@ -29,7 +29,7 @@ tree:
               name: find_then_walk
               children:
                 - skill: {find_valve: , name: find}
-                - skill: {approach: , name: walk_up, params: {placement: facing}, budget: 3 min}
+                - skill: {approach: , name: walk_up, params: {placement: facing, facing_standoff: 0.5 m}, budget: 3 min}
       - retry:
           name: grasp_with_redetect
           attempts: 3

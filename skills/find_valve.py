@@ -228,7 +228,8 @@ class FindValve(Skill):
         x, y, z = (float(v) for v in estimate.centre)
         return self.succeed(f"{estimate.kind} at ({x:.2f}, {y:.2f}, {z:.2f}) m odometry frame after "
                             f"{self.elapsed(now_s):.1f} s ({estimate.detections} detections, "
-                            f"sigma {estimate.centre_sigma_m * 1e3:.0f} mm)")
+                            f"sigma {estimate.centre_sigma_m * 1e3:.0f} mm)"
+                            + (f", the body turned {self._turned_deg:g} deg" if self._turned_deg else ""))
 
     def _not_found_reason(self, now_s: float) -> str:
         p = self.params

@@ -38,6 +38,10 @@ class ReleaseParams:
                                  min=1.0, max=30.0)
 
 
+#: A hand this far from the rim can go to the safe posture without touching the wheel.
+CLEAR_OF_RIM_M = 0.05
+
+
 class Release(Skill):
     name = "release"
     doc = "Open the right hand, back it off along the palm's normal, and bring the arm to the home posture."
@@ -51,6 +55,20 @@ class Release(Skill):
         self.m = Manipulator(self.ctx)
         self.m.fingers(FINGERS_OPEN)
         self.phase, self.phase_s = "open", self.ctx.clock()
+
+    def _clear_of_rim(self, now_s: float, hand: np.ndarray) -> bool:
+        """The hand is at least CLEAR_OF_RIM_M from the rim as perception last saw it (False when unknown).
+
+        The tracker's estimate, however old: the valve does not move, and an arm close to it hides it.
+        """
+        est = self.ctx.perception.tracker.estimate(now_s)
+        if est is None or est.kind != "wheel":
+            return False
+        off = np.asarray(hand, float) - np.asarray(est.centre, float)
+        n = np.asarray(est.normal, float) / np.linalg.norm(est.normal)
+        along = float(off @ n)
+        radial = float(np.linalg.norm(off - along * n))
+        return math.hypot(along, radial - est.size_m) >= CLEAR_OF_RIM_M
 
     def on_tick(self, now_s: float) -> SkillStatus:
         refused = self.m.poll()
@@ -81,11 +99,14 @@ class Release(Skill):
                                           self.m.ik.robot_from_odom(state), max_iterations=300)
                     if res is not None:
                         break
-                if res is None:
+                if res is None and not self._clear_of_rim(now_s, site.translation):
                     self.m.release_all()
                     return self.fail("backing off the hand is out of the arm's reach: the hand is open, "
                                      "the arm holds where it is")
-                self.m.send_posture(res, speed_scale=0.5)
+                if res is None:  # turn_valve already backed the open hand off: straight to the safe posture
+                    self.backoff_target = site
+                else:
+                    self.m.send_posture(res, speed_scale=0.5)
                 self.phase, self.phase_s = "backoff", now_s
             return SkillStatus.RUNNING
         if self.phase == "backoff":
