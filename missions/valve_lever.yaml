@@ -27,7 +27,7 @@ tree:
               name: find_then_walk
               children:
                 - skill: {find_valve: , name: find}
-                - skill: {approach: , name: walk_up, budget: 3 min}
+                - skill: {approach: , name: walk_up, params: {placement: lever}, budget: 3 min}
       - retry:
           name: push_with_redetect
           attempts: 2

@@ -3,7 +3,9 @@
 It reads the valve estimate (perception, odometry frame), chooses where to stand with the sparse
 reachable map of the right arm (the hand that turns the valve: the stance from which most of the
 rim path or the lever arc is reachable; or, with `placement: facing`, squarely in front at a set
-stand-off, the envelope the wheel's grasp and turn are tuned for), and walks there. The stance is
+stand-off, the envelope the wheel's grasp and turn are tuned for; or, with `placement: lever`, at a
+set offset from the lever's grip point, where push_lever's hand reaches the whole arc), and walks
+there. The stance is
 kept relative to the valve
 (standoff, lateral offset, yaw offset in the valve's floor frame), so as walking drift shows up in
 the estimate the target moves with the valve: at every new step of the walk it re-reads the
@@ -39,11 +41,18 @@ _NECK_FRAME = "Body_NKY"
 
 @dataclass(frozen=True)
 class ApproachParams:
-    placement: Literal["srm", "facing"] = param(
+    placement: Literal["srm", "facing", "lever"] = param(
         "srm", "srm: the stance from which the sparse reachable map reaches the whole rim or arc; facing: "
-               "squarely in front at facing_standoff (the envelope the wheel's grasp and turn are tuned for)")
-    facing_standoff: float = param(0.47, "pelvis to the valve centre (as perceived) for placement facing",
+               "squarely in front at facing_standoff (the envelope the wheel's grasp and turn are tuned for); "
+               "lever: facing the lever's face, the pelvis at lever_standoff out and lever_lateral to the pivot's "
+               "side of the grip point (where push_lever's hand reaches the whole arc)")
+    facing_standoff: float = param(0.50, "pelvis to the valve centre (as perceived) for placement facing",
                                    unit="m", min=0.3, max=0.8)
+    lever_standoff: float = param(0.45, "pelvis to the lever's face for placement lever", unit="m", min=0.3, max=0.8)
+    lever_lateral: float = param(0.28, "pelvis beside the grip point, towards the pivot, for placement lever",
+                                 unit="m", min=0.0, max=0.6)
+    lever_grip_fraction: float = param(0.7, "where along the handle the hand will push (push_lever's grip_fraction), "
+                                            "for placement lever", unit="1", min=0.6, max=1.0)
     standoff_min: float = param(0.3, "nearest the pelvis may stand to the valve's face", unit="m", min=0.2, max=1.0)
     standoff_max: float = param(0.7, "farthest the pelvis may stand from the valve's face", unit="m", min=0.3, max=1.5)
     position_tolerance: float = param(0.03, "done when the stance is this close to the chosen one", unit="m",
@@ -119,6 +128,13 @@ class Approach(Skill):
         p = self.params
         if p.placement == "facing":
             pelvis = self._valve_frame(est).compose(p.facing_standoff, 0.0, math.pi)
+        elif p.placement == "lever":
+            if est.kind != "lever":
+                raise _NoStance(f"placement lever needs a lever, the valve seen is a {est.kind}")
+            # The valve frame's +y is the handle's direction at 0 deg (z x normal): the grip point is
+            # that far along it, and the pelvis stands on the pivot's side of it, facing the face.
+            grip = p.lever_grip_fraction * est.size_m
+            pelvis = self._valve_frame(est).compose(p.lever_standoff, grip - p.lever_lateral, math.pi)
         else:
             best = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
             if best.score <= 0.0:
@@ -196,7 +212,7 @@ class Approach(Skill):
                                          f"{self._corrections} correction walks")
                 self._corrections += 1
             return self._walk(wanted)
-        if step != self._last_step:
+        if step != self._last_step and self._target is not None:  # a walk of ours (not find_valve's turn)
             self._last_step = step
             dist, dyaw = stance_error(wanted, self._target)
             if dist > p.retarget_distance or dyaw > p.retarget_angle:

@@ -14,11 +14,16 @@ lever stalls the hand instead of pushing the robot over. A stalled lever gets mo
 step up to `force_limit`; if it still does not move, the skill fails. The angle turned comes from
 perception (the lever's estimated angle) and, cross-checked, from the hand's measured arc.
 
-Phases: look (a confident lever estimate) -> over (hand pulled back above the handle) -> above
-(hand over the contact point) -> descend (until the wrist FT sees contact) -> push -> lift (hand
-off along the push line) -> retreat (hand back towards the robot) -> stand (the start posture),
+Phases: look (a confident lever estimate) -> plan (the hand's posture: a few orientations of the
+hand about the push line, with `pelvis_drop` and then a deeper crouch, are tried, one per tick, by
+a dry run of the whole-body IK over the whole approach and arc, and the first that reaches all of
+it without a self-collision is kept; none: FAILURE, nothing moved) -> raise (a high lever: hand below and behind it) -> over
+(hand pulled back above the handle) -> above (hand over the contact point) -> descend (until the
+wrist FT sees contact, or perception sees the lever start to turn) -> push -> lift (hand off along
+the push line) -> retreat (hand back towards the robot) -> clear -> stand (the start posture),
 then SUCCESS. Any failure after the hand moved goes through lift, retreat and stand before
-FAILURE, so the robot is left standing, the hand off the valve.
+FAILURE; a standing-back move that is refused or out of reach is skipped for the start posture, so
+the robot is left standing upright, the hand off the valve.
 
 It moves the robot only through the supervisor (groups legs, waist, right_arm; the right hand's
 fingers stay as they are) and knows the valve only from `ctx.perception`: it must not read the
@@ -36,18 +41,21 @@ import pinocchio as pin
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.messages import FT_RIGHT_HAND
 from perception.tracker import ValveEstimate
-from skills.ik import IKError, WholeBodyIK
+from skills.ik import IKError, IKResult, WholeBodyIK
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.requests import GROUPS, Verdict
+from supervisor.self_collision import SelfCollisionGuard
 
 #: The groups the push moves: the legs lower the pelvis, the waist and the arm follow the arc, the
 #: head keeps the lever in the camera's view (the only way to see it turn).
 PUSH_GROUPS: tuple[str, ...] = ("legs", "waist", "right_arm", "head")
 #: Where the head looks for the lever: down and to the right, where a lever within the right hand's
 #: reach is (a level gaze sees over it, and its handle runs out of a straight-ahead image).
-LOOK_YAW_RAD = math.radians(-26.0)
-LOOK_PITCH_RAD = math.radians(26.0)
+#: A high lever is above that view: the head then looks less far down, in turn (yaw, pitch).
+LOOK_GAZES: tuple[tuple[float, float], ...] = tuple(
+    (math.radians(y), math.radians(p)) for y, p in ((-26.0, 26.0), (-26.0, 10.0), (-20.0, 0.0)))
+LOOK_DWELL_S = 1.5  # how long each gaze is held for perception to confirm a lever
 PALM_FRAME = "rightPalm"
 PELVIS_FRAME = "Body_Hip"
 #: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
@@ -68,10 +76,41 @@ FZ_SIGN = 1.0
 #: the hand, which the palm FT does not see) stays above the handle while the fingers touch it.
 HAND_TILT_RAD = math.radians(20.0)
 #: The hand's roll about the push line: the fingers point into the valve's face turned this much
-#: towards the robot's right, the posture the IK reaches over the whole arc from a frontal stance.
+#: towards the robot's right (along the handle, towards its end), the posture the IK reaches over
+#: the whole arc from a frontal stance for a lever at 1 m.
 HAND_ROLL_RAD = math.radians(30.0)
+
+
+@dataclass(frozen=True)
+class HandPosture:
+    """The hand's orientation on the handle: its tilt (fingers leading) and roll about the push line."""
+
+    tilt_rad: float
+    roll_rad: float
+
+    def __str__(self) -> str:
+        return f"tilt {math.degrees(self.tilt_rad):.0f} deg, roll {math.degrees(self.roll_rad):.0f} deg"
+
+
+#: The hand postures tried, in order: the tuned one first, then more roll (the fingers further along
+#: the handle, which a low or a high lever needs: the forearm then runs along the handle instead of
+#: reaching across it), some without the tilt. Found by an offline IK search over the random worlds'
+#: levers (0.81-1.22 m high, 0.25-0.40 m handles) from the lever stance of `approach`.
+HAND_POSTURES: tuple[HandPosture, ...] = (HandPosture(HAND_TILT_RAD, HAND_ROLL_RAD),) + tuple(
+    HandPosture(math.radians(t), math.radians(r))
+    for t, r in ((20, 45), (20, 60), (20, 75), (0, 45), (0, 60), (0, 75), (0, 30)))
+#: The pelvis drop tried after `pelvis_drop` (with every hand posture again): a low lever's arc ends
+#: below the hand's reach from the shallower crouch.
+DEEP_DROP_M = 0.15
+PLAN_STEP_RAD = math.radians(6.0)  # the dry run's step along the arc
+PLAN_ITERATIONS = 60  # IK iterations per dry-run step, warm-started from the last
+PLAN_TOLERANCE_M = 0.01  # a hand posture whose dry run misses by more than this is not used
 STANDING_BACK = ("lift", "retreat", "clear", "stand")
-LOOK_TIMEOUT_S = 3.0  # how long to wait for perception before failing with nothing moved
+LOOK_TIMEOUT_S = LOOK_DWELL_S * len(LOOK_GAZES)  # no lever in any gaze: fail with nothing moved
+LIMIT_MARGIN_RAD = 1e-3  # IK targets are kept this far inside the joint limits
+#: In the descent, a lever seen turning this much means the hand is on it, whatever the wrist reads
+#: (a lever easier to turn than `contact_force` yields before the force builds up).
+CONTACT_TURN_RAD = math.radians(3.0)
 ARRIVE_TOLERANCE_RAD = 0.03  # a posture is reached when every joint is this close
 MOVE_TIMEOUT_S = 12.0  # a posture not reached in this long: the supervisor is holding it back
 FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noise is ~0.5 N)
@@ -81,6 +120,12 @@ FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
 #: How far the hand backs off towards the robot before standing up: the fingers, pointing into the
 #: valve's face, must be clear of the handle before the hand drops past it.
 RETREAT_M = 0.20
+#: A pulled-back pose this far above the shoulder is reached from below: the hand first goes to it
+#: at the shoulder's height, then rises straight up (an arm swung straight up to a high lever sweeps
+#: the fingers through the handle from below; for a lower one the waypoint would bring the wrist
+#: against the torso).
+RAISE_ABOVE_SHOULDER_M = 0.12
+SHOULDER_FRAME = "Body_RSP"
 #: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
 CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
 
@@ -93,7 +138,8 @@ class PushLeverParams:
                                min=10.0, max=150.0)
     push_speed: float = param(0.06, "Hand speed along the arc with no resistance (the admittance's top speed)",
                               unit="m/s", min=0.005, max=0.15)
-    pelvis_drop: float = param(0.08, "How far the pelvis lowers over the whole push", unit="m", min=0.0, max=0.15)
+    pelvis_drop: float = param(0.08, "How far the pelvis lowers over the whole push (if no hand posture reaches "
+                                     "the arc with it, a deeper crouch is planned)", unit="m", min=0.0, max=0.15)
     grip_fraction: float = param(0.7, "Where along the handle the hand pushes (fraction of its length)",
                                  unit="1", min=0.6, max=1.0)
     contact_force: float = param(6.0, "Wrist force that means the hand touched the handle", unit="N",
@@ -154,14 +200,15 @@ class LeverGeometry:
         raw = math.atan2(float(v @ self.down), float(v @ self.zero))
         return raw + math.atan2(HANDLE_RADIUS_M - depth_m, radius_m)
 
-    def hand_pose(self, angle: float, radius_m: float, depth_m: float) -> pin.SE3:
+    def hand_pose(self, angle: float, radius_m: float, depth_m: float,
+                  hand: HandPosture = HAND_POSTURES[0]) -> pin.SE3:
         """The palm frame whose contact point sits on the handle, pushing along the arc."""
         p = self.push_direction(angle)
         e1 = -self.normal
         e2 = np.cross(p, e1)
-        x = math.cos(HAND_ROLL_RAD) * e1 + math.sin(HAND_ROLL_RAD) * e2
-        xt = math.cos(HAND_TILT_RAD) * x + math.sin(HAND_TILT_RAD) * p
-        zt = PUSH_AXIS_SIGN * (-math.sin(HAND_TILT_RAD) * x + math.cos(HAND_TILT_RAD) * p)
+        x = math.cos(hand.roll_rad) * e1 + math.sin(hand.roll_rad) * e2
+        xt = math.cos(hand.tilt_rad) * x + math.sin(hand.tilt_rad) * p
+        zt = PUSH_AXIS_SIGN * (-math.sin(hand.tilt_rad) * x + math.cos(hand.tilt_rad) * p)
         R = np.column_stack([xt, np.cross(zt, xt), zt])
         return pin.SE3(R, self.contact_point(angle, radius_m, depth_m) - R @ CONTACT_IN_PALM)
 
@@ -186,13 +233,14 @@ class PushLever(Skill):
         self._phase = "look"
         self._phase_s = self.started_s
         self._moved = False
-        self._looking = False
+        self._gaze = -1
         self._failure: str | None = None
         self._start_posture: dict[str, float] = {}
         self._targets: dict[str, float] = {}
         self._fz_tare = 0.0
         self._force = 0.0
         self._force_sum, self._force_n, self._force_max = 0.0, 0, 0.0
+        self._hand, self._pelvis_drop = HAND_POSTURES[0], self.params.pelvis_drop
         self._desired_force = self.params.push_force
         self._pelvis_z0 = math.nan
         self._pelvis_min = math.inf
@@ -228,11 +276,17 @@ class PushLever(Skill):
             return SkillStatus.RUNNING
         refusal = self._refusal()
         if refusal is not None:
-            if self._phase in STANDING_BACK:
+            if self._phase == "stand":
                 self.on_halt()
-                return self._finish_failed(f"{self._failure + '; ' if self._failure else ''}while standing back: "
+                return self._finish_failed(f"{self._failure + '; ' if self._failure else ''}while standing up: "
                                            f"{refusal}")
-            self._abort(now_s, f"the supervisor {refusal}")
+            if self._phase in STANDING_BACK:
+                # A refused step of the way back is skipped: standing upright is what matters.
+                self.ctx.log("WARN", f"push_lever: {self._phase} step skipped, {refusal}")
+                self._skipped_back_step()
+                self._stand_up(now_s, None)
+            else:
+                self._abort(now_s, f"the supervisor {refusal}")
         if self._phase not in ("look", *STANDING_BACK) and self.elapsed(now_s) > self.params.timeout:
             self._abort(now_s, f"timed out after {self.params.timeout:g} s at {math.degrees(self._angle()):.1f} deg")
         self._sense(state)
@@ -240,8 +294,10 @@ class PushLever(Skill):
             return getattr(self, f"_tick_{self._phase}")(now_s, dt, state)
         except IKError as err:
             if self._phase in STANDING_BACK:
-                self.on_halt()
-                return self._finish_failed(f"whole-body IK failed while standing back: {err}")
+                # A step of the way back out of reach is skipped, not a failure of the push.
+                self.ctx.log("WARN", f"push_lever: {self._phase} step skipped, whole-body IK failed: {err}")
+                self._skipped_back_step()
+                return self._stand_up(now_s, None)
             self._abort(now_s, f"whole-body IK failed: {err}")
             return SkillStatus.RUNNING
 
@@ -250,11 +306,13 @@ class PushLever(Skill):
     def _tick_look(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         est = self.ctx.perception.estimate(now_s)
         if est is None or est.kind != "lever" or est.direction is None:
-            if not self._looking:
+            gaze = min(int((now_s - self._phase_s) / LOOK_DWELL_S), len(LOOK_GAZES) - 1)
+            if gaze != self._gaze:
                 # Only the head moves to look: an arm or a leg moves once the lever is seen.
-                half = LOOK_PITCH_RAD / math.sqrt(2.0)
-                self._client.target("head", {"NKY": LOOK_YAW_RAD, "NK1": half, "NK2": half}, lease_s=LOOK_TIMEOUT_S + 1.0)
-                self._looking = True
+                yaw, pitch = LOOK_GAZES[gaze]
+                half = pitch / math.sqrt(2.0)  # NK1 and NK2 turn about the diagonals: equal halves pitch
+                self._client.target("head", {"NKY": yaw, "NK1": half, "NK2": half}, lease_s=LOOK_TIMEOUT_S + 1.0)
+                self._gaze = gaze
             if now_s - self._phase_s > LOOK_TIMEOUT_S:
                 self._client.cancel("head")
                 seen = "no confident valve estimate" if est is None else f"the valve seen is a {est.kind}, not a lever"
@@ -274,23 +332,69 @@ class PushLever(Skill):
             return self.succeed(f"the lever is already at {math.degrees(est.angle_rad):.1f} deg "
                                 f"(asked {self.params.angle:g} deg): nothing to push")
         self._start_posture = _measured_joints(state, tuple(j for g in PUSH_GROUPS for j in GROUPS[g]))
+        self._posture0 = {**_measured_joints(state, tuple(self.ctx.robot.joints)), **self._start_posture}
         self._ik = WholeBodyIK(self.ctx.robot, groups=PUSH_GROUPS)
-        self._ik.reset({**_measured_joints(state, tuple(self.ctx.robot.joints)), **self._start_posture})
+        self._collision_guard = SelfCollisionGuard(self.ctx.robot)
+        self._ik.reset(self._posture0)
         self._pelvis_ik0 = self._ik.configuration.get_transform_frame_to_world(PELVIS_FRAME)
+        self._shoulder_z = float(self._ik.configuration.get_transform_frame_to_world(SHOULDER_FRAME).translation[2])
         self._pelvis_z0 = float(pelvis.translation[2])
         self._figure("lever_seen_deg", math.degrees(est.angle_rad))
         self._figure("lever_length_m", self._lever.length_m)
+        drops = (self.params.pelvis_drop,) + ((DEEP_DROP_M,) if self.params.pelvis_drop < DEEP_DROP_M else ())
+        self._candidates = [(hand, drop) for drop in drops for hand in HAND_POSTURES]
+        self._candidate, self._plan_misses = 0, []
+        return self._go("plan", now_s)
+
+    def _tick_plan(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        """One hand posture per tick: a dry run of every pose the push will ask of the IK."""
+        hand, drop = self._candidates[self._candidate]
+        miss, collision = self._dry_run(hand, drop)
+        if miss > PLAN_TOLERANCE_M or collision:
+            self._plan_misses.append(f"{hand}, pelvis {1000 * drop:.0f} mm down: "
+                                     f"{collision or f'{1000 * miss:.0f} mm'}")
+            self._candidate += 1
+            if self._candidate < len(self._candidates):
+                return SkillStatus.RUNNING
+            self._client.cancel("head")
+            return self.fail("no hand posture reaches the whole push from this stance (dry-run IK: "
+                             f"{'; '.join(self._plan_misses)}): nothing moved")
+        self._hand, self._pelvis_drop = hand, drop
+        self._figure("planned_pelvis_drop_mm", 1000.0 * drop)
+        self._figure("hand_tilt_deg", math.degrees(hand.tilt_rad))
+        self._figure("hand_roll_deg", math.degrees(hand.roll_rad))
+        self._figure("plan_miss_mm", 1000.0 * miss)
+        self._ik.reset(self._posture0)
+        raised = self._raised_pose(self._hand)
+        if raised is None:
+            self._solve(self._back_pose(self._hand), 0.0)
+            return self._go("over", now_s)
+        self._solve(raised, 0.0)
+        return self._go("raise", now_s)
+
+    def _raised_pose(self, hand: HandPosture) -> pin.SE3 | None:
+        """The waypoint below a high pulled-back pose (None: the lever is low enough to go straight)."""
+        back = self._back_pose(hand)
+        if back.translation[2] - self._shoulder_z <= RAISE_ABOVE_SHOULDER_M:
+            return None
+        return pin.SE3(back.rotation, np.array([*back.translation[:2], self._shoulder_z]))
+
+    def _back_pose(self, hand: HandPosture) -> pin.SE3:
         # Over the handle from the robot's side first: a hand swinging up from the hip straight to
         # the contact point would sweep through the handle from below.
-        above = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance)
-        back = pin.SE3(above.rotation, above.translation + RETREAT_M * self._lever.normal)
-        self._solve(back, 0.0)
+        above = self._lever.hand_pose(self._angle_start, self._radius, -self.params.clearance, hand)
+        return pin.SE3(above.rotation, above.translation + RETREAT_M * self._lever.normal)
+
+    def _tick_raise(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        if self._hold(now_s, state):
+            return SkillStatus.RUNNING
+        self._solve(self._back_pose(self._hand), 0.0)
         return self._go("over", now_s)
 
     def _tick_over(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
-        self._solve(self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance), 0.0)
+        self._solve(self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand), 0.0)
         return self._go("above", now_s)
 
     def _tick_above(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -302,7 +406,8 @@ class PushLever(Skill):
         return self._go("descend", now_s)
 
     def _tick_descend(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
-        if self._force >= self.params.contact_force:
+        turned = self._seen_fresh and self._angle_seen - self._angle_start > CONTACT_TURN_RAD
+        if self._force >= self.params.contact_force or turned:
             self._figure("contact_depth_mm", 1000.0 * self._depth)
             self._progress = (now_s, self._angle())
             return self._go("push", now_s)
@@ -348,7 +453,7 @@ class PushLever(Skill):
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         # Away from the handle (back along the push line) and towards the robot, still crouched.
-        pose = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance)
+        pose = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand)
         away = RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(self._angle_cmd))
         self._solve(pin.SE3(pose.rotation, pose.translation + away), self._drop())
         return self._go("retreat", now_s)
@@ -389,19 +494,38 @@ class PushLever(Skill):
         self._push_end_s = min(self._push_end_s, now_s)
         if failure is not None and self._failure is None:
             self._failure = failure
-        self._solve(self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance), self._drop())
+        off = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand)
+        try:
+            self._solve(off, self._drop())
+        except IKError:
+            try:  # the hand's place matters more than its orientation to get it off the handle
+                self._solve(off, self._drop(), orient=False)
+            except IKError as err:
+                self.ctx.log("WARN", f"push_lever: lift off skipped, whole-body IK failed: {err}")
+                self._skipped_back_step()
+                return self._stand_up(now_s, None)
         return self._go("lift", now_s)
+
+    def _skipped_back_step(self) -> None:
+        self.figures["standing_back_steps_skipped"] = int(self.figures.get("standing_back_steps_skipped", 0)) + 1
+
+    def _stand_up(self, now_s: float, why: str | None) -> SkillStatus:
+        """Straight to the start posture (upright, balanced), the rest of the way back skipped;
+        `why` (if any) is the failure the skill reports once standing."""
+        if why is not None:
+            self._failure = why if self._failure is None else f"{self._failure}; {why}"
+        self._push_end_s = min(self._push_end_s, now_s)
+        self._targets = dict(self._start_posture)
+        self._send()
+        return self._go("stand", now_s)
 
     def _abort(self, now_s: float, reason: str) -> None:
         """Fail safely: with the hand near the valve, lift off and stand first; else just stop."""
         if self._phase in ("look",):
             self._failure = reason
             return
-        if self._phase in ("over", "above"):
-            self._failure = self._failure or reason
-            self._targets = dict(self._start_posture)
-            self._send()
-            self._go("stand", now_s)
+        if self._phase in ("plan", "raise", "over", "above"):
+            self._stand_up(now_s, reason)
             return
         self._go_lift(now_s, reason)
 
@@ -412,25 +536,57 @@ class PushLever(Skill):
     def _drop(self) -> float:
         span = math.radians(self.params.angle) - self._angle_start
         frac = (self._angle_cmd - self._angle_start) / span if span > 0 else 0.0
-        return self.params.pelvis_drop * float(np.clip(frac, 0.0, 1.0))
+        return self._pelvis_drop * float(np.clip(frac, 0.0, 1.0))
 
-    def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
+    def _reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True) -> IKResult:
         """Whole-body IK for the hand pose (its position only, unless `orient`) with the pelvis `drop`
-        lower (feet held); sends the targets."""
+        lower (feet held), warm-started from where the IK last was."""
         ik = self._ik
         ik.set_hand_target("right", hand.translation, hand.rotation if orient else None)
         ik.set_frame_target(PELVIS_FRAME, self._pelvis_ik0.translation - np.array([0.0, 0.0, drop]),
                             self._pelvis_ik0.rotation, position_cost=0.3, orientation_cost=0.3)
         ik.set_gaze_target(self._lever.pivot + 0.5 * self._radius * self._lever.handle(math.pi / 4))
-        res = ik.reach(max_iterations=iterations)
+        return ik.reach(max_iterations=iterations)
+
+    def _dry_run(self, hand: HandPosture, pelvis_drop: float) -> tuple[float, str]:
+        """The worst hand position error (m) of the IK over the push's poses with this hand posture
+        (raised, back, above, and down the arc with the pelvis lowering), and a self-collision on
+        the way between them as the supervisor's guard would see it ("" if none); nothing is sent."""
+        self._ik.reset(self._posture0)
+        g, r, a0 = self._lever, self._radius, self._angle_start
+        poses = [(p, 0.0, 300) for p in (self._raised_pose(hand), self._back_pose(hand)) if p is not None]
+        poses.append((g.hand_pose(a0, r, -self.params.clearance, hand), 0.0, 300))
+        steps = max(1, math.ceil((math.radians(self.params.angle) - a0) / PLAN_STEP_RAD))
+        span = math.radians(self.params.angle) - a0
+        poses += [(g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps, PLAN_ITERATIONS)
+                  for k in range(steps + 1)]
+        worst = 0.0
+        q_prev = self._ik.model.full_configuration(self._ik.q)
+        for pose, drop, iterations in poses:
+            worst = max(worst, self._reach(pose, drop, iterations).position_error_m)
+            if worst > PLAN_TOLERANCE_M:
+                return worst, ""
+            q = self._ik.model.full_configuration(self._ik.q)
+            hit = self._collision_guard.check_motion(q_prev, q)
+            if hit is not None:
+                return worst, f"{hit[1][0]}-{hit[1][1]} would collide"
+            q_prev = q
+        return worst, ""
+
+    def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
+        """`_reach`, then the targets are sent; a pose out of reach raises IKError."""
+        res = self._reach(hand, drop, iterations, orient)
         if res.position_error_m > 0.02:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
-        self._targets = {j: v for g in PUSH_GROUPS for j, v in res.group_targets()[g].items()}
+        joints = self.ctx.robot.joints
+        # The IK may land exactly on a limit, which the supervisor's limit check refuses by rounding.
+        self._targets = {j: float(np.clip(v, joints[j].lower + LIMIT_MARGIN_RAD, joints[j].upper - LIMIT_MARGIN_RAD))
+                         for g in PUSH_GROUPS for j, v in res.group_targets()[g].items()}
         self._send()
 
     def _stream(self, angle: float) -> None:
         """One step of a followed path: the IK warm-started from the last step, a few iterations."""
-        self._solve(self._lever.hand_pose(angle, self._radius, self._depth), self._drop(), iterations=30)
+        self._solve(self._lever.hand_pose(angle, self._radius, self._depth, self._hand), self._drop(), iterations=30)
 
     def _send(self) -> None:
         for g in PUSH_GROUPS:
@@ -441,7 +597,7 @@ class PushLever(Skill):
         """True while the last posture is still on its way (its lease renewed); a posture the
         supervisor does not get to in MOVE_TIMEOUT_S is a failure."""
         q = state["joint"]["pos"]
-        err = max(abs(float(q[JOINT_SLOTS[j]]) - v) for j, v in self._targets.items())
+        err, worst = max((abs(float(q[JOINT_SLOTS[j]]) - v), j) for j, v in self._targets.items())
         if err <= ARRIVE_TOLERANCE_RAD:
             return False
         if now_s - self._phase_s > MOVE_TIMEOUT_S:
@@ -449,7 +605,7 @@ class PushLever(Skill):
                 # Standing back must end: what the supervisor holds now is where the robot stays.
                 return False
             self._abort(now_s, f"the {self._phase} posture was not reached in {MOVE_TIMEOUT_S:g} s "
-                               f"(worst joint {err:.3f} rad off)")
+                               f"(worst joint {worst} {err:.3f} rad off)")
             return True
         for g in PUSH_GROUPS:
             self._client.keepalive(g)
@@ -464,7 +620,7 @@ class PushLever(Skill):
     def _sense(self, state: np.ndarray) -> None:
         """Filtered push force (N, positive pressing the handle), pelvis height, and the two angles."""
         fz = float(state["ft"][FT_RIGHT_HAND]["fz"]) - self._fz_tare
-        push = -PUSH_AXIS_SIGN * fz / math.cos(HAND_TILT_RAD) * FZ_SIGN
+        push = -PUSH_AXIS_SIGN * fz / math.cos(self._hand.tilt_rad) * FZ_SIGN
         self._force += FORCE_FILTER * (push - self._force)
         if self._phase == "look":
             return

@@ -119,3 +119,26 @@ def test_a_lever_that_leaves_the_view_close_up_is_reached_on_the_last_sighting(s
     run = sim.run(Approach(sim.ctx), timeout_s=90)
     assert run.succeeded, run.reason
     assert run.refusals == []
+
+
+def test_placement_lever_stands_at_the_grip_point_offset(skill_sim):
+    """placement lever: the pelvis ends lever_standoff out from the face and lever_lateral to the pivot's
+    side of the grip point (the stance push_lever's hand postures are planned from), judged by the referee."""
+    sim = skill_sim("sim_worlds/worlds/valve_lever.yaml")  # pivot (1.5, 0.1, 1.0), 0.33 m handle, facing -x
+    run = sim.run(Approach(sim.ctx, {"placement": "lever"}), timeout_s=90)
+    assert run.succeeded, run.reason
+    pelvis = sim.session.physics.data.body("Body_Hip").xpos
+    grip_y = 0.1 - 0.7 * 0.33  # the handle runs to the robot's right
+    err = math.hypot(pelvis[0] - (1.5 - 0.45), pelvis[1] - (grip_y + 0.28))
+    print(f"lever placement: pelvis {1000 * err:.0f} mm from the grip-point offset; {run.sim_time_s:.1f} s sim, "
+          f"{run.wall_time_s:.0f} s wall; figures {run.figures}")
+    assert err < 0.05, pelvis
+    assert abs(math.degrees(sim.truth.stance().yaw)) < 4.0
+
+
+def test_placement_lever_on_a_wheel_fails_and_does_not_walk(skill_sim):
+    sim = skill_sim(text=valve_world(1.5))
+    start = sim.truth.stance()
+    run = sim.run(Approach(sim.ctx, {"placement": "lever"}), timeout_s=20)
+    assert not run.succeeded and "placement lever needs a lever" in run.reason
+    assert stance_error(start, sim.truth.stance())[0] < 0.02 and not run.fell
