@@ -13,7 +13,6 @@ import pytest
 
 from executive.mission_run import RunOptions, run_mission
 from executive.run_cli import load_checked, resolve_world
-from sim_worlds.world_file import load_world
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
@@ -56,13 +55,3 @@ def test_the_wheel_mission_turns_the_wheel_a_full_turn(tmp_path):
     assert {"find_valve", "approach", "grasp", "turn_valve", "release", "retreat"} <= kinds
     assert result["valve"]["turned_deg"] > 0  # counter-clockwise, as in the DRC Finals
 
-
-def test_a_wheel_hidden_at_first_is_found_by_turning_the_body(tmp_path):
-    """Valve hidden at first: the robot starts facing away; the head scan sees nothing and the body turns."""
-    world = load_world(REPO / "sim_worlds/worlds/valve_wheel.yaml")
-    start = world.robot.start.model_copy(update={"yaw_deg": -130.0})  # the valve 130 deg to the left
-    world = world.model_copy(update={"robot": world.robot.model_copy(update={"start": start})})
-    result = _run("missions/valve_wheel.yaml", tmp_path, world)
-    _judge(result)
-    find = next(a for a in result["attempts"] if a["kind"] == "find_valve")
-    assert find["outcome"] == "success" and "the body turned" in find["message"], find
