@@ -1,11 +1,12 @@
 """Walking: the pattern generator planned alone (fast), and walking the simulated robot in MuJoCo.
 
-In simulation a test harness stands in for the supervisor until it streams walking: every 5 ms it
+In simulation a test harness stands in for the supervisor (the controller alone): every 5 ms it
 feeds the WalkingController the newest hubo-state and writes its 12 leg targets to hubo-ref (mode
 REF, the rest of the body at HOME_POSTURE). Ground truth (where the feet really are, the centre
 of pressure from the contact forces) comes from the physics and is used only to judge the walk.
-The long walks (2 m, 0.5 m sideways, 90 deg in place) are marked slow; `benchmarks/bench_walking.py`
-runs every scenario and reports its figures.
+Walks through the supervisor (forward, turning in place, retargeted) are tests/test_walker.py's;
+here the controller alone walks 0.5 m sideways (slow); `benchmarks/bench_walking.py` runs every
+scenario (2 m forward, sideways, 90 deg in place, retarget, stop) and reports its figures.
 """
 from __future__ import annotations
 
@@ -443,26 +444,8 @@ def test_stops_on_request_in_simulation():
     assert r.walk_time_s < 8.0
 
 
-def test_changes_target_mid_walk_in_simulation():
-    r = walk(ahead(1.0), retarget=(2.5, ahead(0.5, -0.1, -20.0)), max_s=25.0)
-    assert_walked_well(r, position_tol_m=0.03)
-    assert "retarget at step 1" in r.events[-1]
-
-
-@pytest.mark.slow
-def test_walks_two_metres_forward_in_simulation():
-    r = walk(ahead(2.0), max_s=30.0)
-    assert_walked_well(r, position_tol_m=0.05)
-    assert r.speed_m_s > 0.1
-
-
 @pytest.mark.slow
 def test_walks_half_a_metre_sideways_in_simulation():
     r = walk(ahead(0.0, 0.5), max_s=40.0)
     assert_walked_well(r, position_tol_m=0.03)
 
-
-@pytest.mark.slow
-def test_turns_ninety_degrees_in_place_in_simulation():
-    r = walk(ahead(0.0, 0.0, 90.0), max_s=20.0)
-    assert_walked_well(r, position_tol_m=0.02, yaw_tol_deg=1.0)
