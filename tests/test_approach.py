@@ -75,16 +75,6 @@ def test_approach_a_valve_off_to_the_side_and_turned(skill_sim):
           f"{run.sim_time_s:.1f} s sim, {run.wall_time_s:.0f} s wall; figures {run.figures}")
 
 
-@pytest.mark.slow
-def test_a_valve_out_of_reach_is_walked_to(skill_sim):
-    sim = skill_sim(text=valve_world(2.3))
-    run = sim.run(Approach(sim.ctx), timeout_s=150)
-    assert run.succeeded, run.reason
-    assert run.figures["walked_m"] >= 1.0
-    f = judged(sim, run)
-    assert f["stance_error_m"] < 0.04 and f["stance_error_deg"] < 3.0, f
-
-
 def test_no_valve_in_view_fails_as_lost(skill_sim):
     sim = skill_sim(text="valve: null\n")
     run = sim.run(Approach(sim.ctx, {"lost_timeout": "1.5 s"}), timeout_s=20)

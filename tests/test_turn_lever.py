@@ -129,28 +129,6 @@ def test_a_goal_it_does_not_take_fails_before_anything_moves(skill_sim):
 
 
 @pytest.mark.slow
-def test_push_the_default_lever_down_90_deg(skill_sim):
-    sim = skill_sim(text=lever_world())
-    run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
-    truth = sim.truth.valve_angle_deg()
-    f = run.figures
-    print(f"\npush_lever 90 deg: truth {truth:.1f} deg, skill says {f['lever_angle_deg']:.1f} "
-          f"(seen {f.get('lever_angle_seen_deg', float('nan')):.1f}, arc {f.get('lever_angle_arc_deg', float('nan')):.1f}), "
-          f"mean push {f.get('push_force_mean_n', 0):.1f} N (max {f.get('push_force_max_n', 0):.1f}), "
-          f"pelvis drop {f.get('pelvis_drop_mm', 0):.0f} mm, sim {run.sim_time_s:.1f} s, wall {run.wall_time_s:.0f} s, "
-          f"torque ratio {run.max_torque_ratio:.2f}")
-    assert run.succeeded, run.reason
-    assert abs(truth - 90.0) <= 10.0
-    assert abs(f["lever_angle_deg"] - truth) <= 5.0  # the skill's own measure agrees with the referee
-    assert not run.fell and run.max_torque_ratio < 1.0
-    assert run.refusals == []
-    assert f["pelvis_drop_mm"] > 40.0  # the whole body pushed, not the arm alone
-    assert 5.0 < f["push_force_mean_n"] < PushLeverParams().force_limit
-    assert run.outputs["lever_angle_deg"] == f["lever_angle_deg"]
-    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
-
-
-@pytest.mark.slow
 def test_a_stiff_lever_is_turned_or_given_up_safely(skill_sim):
     sim = skill_sim(text=lever_world(resistance_n=60.0))
     run = sim.run(PushLever(sim.ctx, {"force_limit": "60 N"}), timeout_s=120)

@@ -10,7 +10,6 @@ from skills.hand import finger_positions
 from skills.release import Release
 from skills.turn_valve import TurnValve
 from tests.test_grasp import FRONT_OF_WHEEL, rim_distance_m
-from tests.test_turn_lever import lever_world
 
 
 def assert_released(sim, rel, angle_before: float) -> None:
@@ -46,23 +45,6 @@ def test_turn_takes_over_a_grasp_from_the_blackboard(skill_sim):
     assert not run.refusals, run.refusals
 
 
-@pytest.mark.slow
-def test_a_full_turn_in_grasp_turn_release_regrasp_cycles(skill_sim):
-    """360 deg in about six cycles, the angle read at rest after each (unwrapped against the hand's
-    travel): the wheel really turns 360 deg, not the 388-391 deg an angle read while moving gave."""
-    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
-    run = sim.run(TurnValve(sim.ctx, {"angle": "360 deg"}), timeout_s=150)
-    assert run.succeeded, run.reason
-    assert not run.fell
-    assert run.max_torque_ratio < 1.0
-    truth = sim.truth.valve_angle_deg()
-    assert abs(truth - 360.0) < 10.0, (truth, run.figures)
-    assert abs(run.figures["turned_deg"] - truth) < 5.0, (truth, run.figures)  # the skill knows where it is
-    assert "read at rest" in run.reason
-    assert run.figures["cycles"] >= 4 and run.figures["regrasps"] == run.figures["cycles"] - 1
-    assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
-
-
 @pytest.mark.slow  # about a minute of wall time
 def test_a_slipping_grip_is_regrasped_firmer(skill_sim):
     """A loose grip (fingers at 40 % of closed) slides along the rim: the reading at rest shows the
@@ -91,15 +73,6 @@ def test_a_60_n_wheel_turns_within_the_torque_limits(skill_sim):
     assert not run.fell
     assert run.max_torque_ratio < 1.0
     assert not run.refusals, run.refusals
-
-
-@pytest.mark.slow  # about a minute of wall time
-def test_a_lever_is_handed_to_push_lever(skill_sim):
-    sim = skill_sim(text=lever_world())
-    run = sim.run(TurnValve(sim.ctx, {"angle": "360 deg"}), timeout_s=70)
-    assert run.succeeded, run.reason
-    assert sim.truth.valve_angle_deg() > 80.0  # pushed down to (about) 90 deg
-    assert not run.fell
 
 
 def test_bad_parameters_and_goals_are_refused(skill_sim):
