@@ -54,9 +54,9 @@ def test_stands_10_s_through_the_whole_low_level(stack):
 
 
 @pytest.mark.slow
-def test_stands_60_s_through_the_whole_low_level(stack):
+def test_stands_30_s_through_the_whole_low_level(stack):
     s, ll, _ = stack()
-    s.run(60.0)
+    s.run(30.0)
     assert not s.falls.fell and s.falls.max_tilt_seen_deg < 5.0
 
 

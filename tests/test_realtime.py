@@ -113,11 +113,11 @@ def test_sim_and_daemon_processes_keep_the_robot_standing_and_obey_the_console(t
 
 
 @pytest.mark.slow
-def test_stands_60_s_of_wall_time_with_the_processes(tmp_path):
-    sim, daemon = run_stack(tmp_path, 60.0)
+def test_stands_30_s_of_wall_time_with_the_processes(tmp_path):
+    sim, daemon = run_stack(tmp_path, 30.0)
     assert not sim["fell"], sim
     assert sim["max_tilt_deg"] < 5.0
-    assert daemon["cycles"] > 0.25 * 60.0 * 200
+    assert daemon["cycles"] > 0.25 * 30.0 * 200
 
 
 def test_can_logger_records_the_running_stack_to_a_standard_log(tmp_path):

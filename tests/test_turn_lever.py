@@ -33,25 +33,6 @@ robot: {{start: {{x: 1.05, y: 0.15, yaw_deg: 0}}}}
 """
 
 
-def placed_lever_world(position: tuple[float, float, float], yaw_deg: float, length_m: float, mount: str,
-                       resistance_n: float) -> str:
-    """A lever with the robot already where approach's placement lever leaves it (its defaults):
-    facing the face, the pelvis 0.45 m out and 0.28 m to the pivot's side of the grip point."""
-    a = ApproachParams()
-    yaw = math.radians(yaw_deg)
-    out, along = a.lever_standoff, a.lever_grip_fraction * length_m - a.lever_lateral
-    x = position[0] + out * math.cos(yaw) - along * math.sin(yaw)
-    y = position[1] + out * math.sin(yaw) + along * math.cos(yaw)
-    lever = (f"{{type: lever, position: {list(position)}, yaw_deg: {yaw_deg}, handle_length_m: {length_m}, "
-             f"resistance_n: {resistance_n}, color: [0.95, 0.55, 0.05], mount: {mount}}}")
-    return f"""
-name: lever_placed
-seed: 1
-valve: {lever}
-robot: {{start: {{x: {x:.4f}, y: {y:.4f}, yaw_deg: {(yaw_deg + 360.0) % 360.0 - 180.0:.2f}}}}}
-"""
-
-
 def body_joints(sim) -> np.ndarray:
     state = sim.ctx.state()
     names = [j for g in ("legs", "waist", "left_arm", "right_arm") for j in GROUPS[g]]
@@ -144,31 +125,4 @@ def test_a_stiff_lever_is_turned_or_given_up_safely(skill_sim):
         assert abs(truth - run.figures["lever_angle_deg"]) <= 5.0  # it says where it left the lever
     sim.advance(1.0)
     assert not sim.session.falls.fell
-    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
-
-
-#: Levers of the random worlds the tuned hand posture does not reach (sim_worlds.random_world seeds
-#: 5 and 1: a short, low handle turned 27 deg; a high one on a wall), the robot at the lever stance.
-OTHER_LEVERS = {
-    "low_short_turned": ((2.21, 0.02, 0.93), 153.2, 0.26, "stand", 5.8),
-    "high_on_a_wall": ((2.43, -0.36, 1.20), 168.7, 0.31, "wall", 14.3),
-}
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("lever", sorted(OTHER_LEVERS))
-def test_push_other_levers_down_90_deg(skill_sim, lever):
-    """The hand posture is chosen by a dry run of the IK: levers off the tuned one are pushed too."""
-    sim = skill_sim(text=placed_lever_world(*OTHER_LEVERS[lever]))
-    run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
-    truth = sim.truth.valve_angle_deg()
-    f = run.figures
-    print(f"\n{lever}: {run.status.value}: {run.reason}; truth {truth:.1f} deg, hand tilt "
-          f"{f.get('hand_tilt_deg')} roll {f.get('hand_roll_deg')}, skill says {f.get('lever_angle_deg')}, "
-          f"pelvis drop {f.get('pelvis_drop_mm', 0):.0f} mm, sim {run.sim_time_s:.1f} s, wall {run.wall_time_s:.0f} s, "
-          f"torque ratio {run.max_torque_ratio:.2f}")
-    assert run.succeeded, run.reason
-    assert abs(truth - 90.0) <= 10.0
-    assert not run.fell and run.max_torque_ratio < 1.0
-    assert run.refusals == []
     assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1

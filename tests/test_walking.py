@@ -5,7 +5,7 @@ feeds the WalkingController the newest hubo-state and writes its 12 leg targets 
 REF, the rest of the body at HOME_POSTURE). Ground truth (where the feet really are, the centre
 of pressure from the contact forces) comes from the physics and is used only to judge the walk.
 Walks through the supervisor (forward, turning in place, retargeted) are tests/test_walker.py's;
-here the controller alone walks 0.5 m sideways (slow); `benchmarks/bench_walking.py` runs every
+here the controller is planned alone; `benchmarks/bench_walking.py` walks the controller alone through every
 scenario (2 m forward, sideways, 90 deg in place, retarget, stop) and reports its figures.
 """
 from __future__ import annotations
@@ -442,10 +442,3 @@ def test_stops_on_request_in_simulation():
     assert_walked_well(r, position_tol_m=0.02)
     assert r.steps == 4 and 0.2 < r.distance_m < 0.5  # two steps taken, one finished, one to close
     assert r.walk_time_s < 8.0
-
-
-@pytest.mark.slow
-def test_walks_half_a_metre_sideways_in_simulation():
-    r = walk(ahead(0.0, 0.5), max_s=40.0)
-    assert_walked_well(r, position_tol_m=0.03)
-
