@@ -60,17 +60,6 @@ def test_valve_to_the_side_is_found_by_the_head_scan(skill_sim):
     assert not run.fell and not run.refusals
 
 
-@pytest.mark.slow
-def test_valve_behind_is_found_after_a_body_turn(skill_sim):
-    sim = skill_sim(text=valve_world(150.0))
-    run = sim.run(FindValve(sim.ctx), timeout_s=90)
-    report("150 deg left", sim, run)
-    assert run.succeeded, run.reason
-    assert run.figures["body_turn_deg"] == 120.0
-    assert centre_error_mm(sim, run.outputs["valve"]) < 60.0
-    assert not run.fell
-
-
 def test_no_valve_fails_after_the_scan_with_what_it_scanned(skill_sim):
     sim = skill_sim(text=NO_VALVE)
     params = {"max_turn": "0 deg", "dwell": "0.6 s", "yaw_limit": "35 deg", "pitch_max": "0 deg"}

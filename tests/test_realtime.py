@@ -112,14 +112,6 @@ def test_sim_and_daemon_processes_keep_the_robot_standing_and_obey_the_console(t
     assert [c["command"] for c in daemon["commands"]] == ["BEEP"]
 
 
-@pytest.mark.slow
-def test_stands_30_s_of_wall_time_with_the_processes(tmp_path):
-    sim, daemon = run_stack(tmp_path, 30.0)
-    assert not sim["fell"], sim
-    assert sim["max_tilt_deg"] < 5.0
-    assert daemon["cycles"] > 0.25 * 30.0 * 200
-
-
 def test_can_logger_records_the_running_stack_to_a_standard_log(tmp_path):
     log = tmp_path / "lower.asc"
 

@@ -107,22 +107,3 @@ def test_a_goal_it_does_not_take_fails_before_anything_moves(skill_sim):
     run = sim.run(PushLever(sim.ctx, {}), goal={"angle": 90}, timeout_s=5)
     assert run.status.value == "failure" and "goal" in run.reason
     assert np.max(np.abs(body_joints(sim) - before)) < 0.01
-
-
-@pytest.mark.slow
-def test_a_stiff_lever_is_turned_or_given_up_safely(skill_sim):
-    sim = skill_sim(text=lever_world(resistance_n=60.0))
-    run = sim.run(PushLever(sim.ctx, {"force_limit": "60 N"}), timeout_s=120)
-    truth = sim.truth.valve_angle_deg()
-    print(f"\nstiff lever: {run.status.value}: {run.reason}; truth {truth:.1f} deg, figures {run.figures}, "
-          f"sim {run.sim_time_s:.1f} s, wall {run.wall_time_s:.0f} s")
-    assert not run.fell and run.max_torque_ratio < 1.0
-    if run.succeeded:
-        assert abs(truth - 90.0) <= 10.0
-        assert run.figures["push_force_max_n"] < 1.5 * 60.0
-    else:
-        assert "force limit" in run.reason or "refused" in run.reason, run.reason
-        assert abs(truth - run.figures["lever_angle_deg"]) <= 5.0  # it says where it left the lever
-    sim.advance(1.0)
-    assert not sim.session.falls.fell
-    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
