@@ -21,13 +21,17 @@ from sim_worlds.world_file import DEFAULT_WORLD_PATH, load_world
 SIM_SECONDS = 10.0
 
 
-def _bare(session: SimSession, seconds: float) -> float:
-    m, d = session.physics.model, session.physics.data
+def mj_step_seconds(m: mujoco.MjModel, d: mujoco.MjData, seconds: float) -> float:
+    """Wall time of `seconds` of bare mj_step on (m, d): the baseline every stack is measured against."""
     n = round(seconds / m.opt.timestep)
     t0 = time.perf_counter()
     for _ in range(n):
         mujoco.mj_step(m, d)
     return time.perf_counter() - t0
+
+
+def _bare(session: SimSession, seconds: float) -> float:
+    return mj_step_seconds(session.physics.model, session.physics.data, seconds)
 
 
 def main() -> None:

@@ -266,8 +266,33 @@ def _dbc_message(frame_id: int) -> DbcMessage:
 
 def _encode(frame_id: int, values: Mapping[str, float], length: int | None = None) -> can.Message:
     """Check every value against its DBC range, then encode; errors name the message, signal and range."""
-    data = _encode_payload(frame_id, tuple(sorted(values.items())), length)
-    return can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+    return _message(frame_id, _encode_values(frame_id, values, length))
+
+
+def _encode_values(frame_id: int, values: Mapping[str, float], length: int | None = None) -> bytes:
+    return _encode_payload(frame_id, tuple(sorted(values.items())), length)
+
+
+_new_message = can.Message.__new__
+
+
+def _message(frame_id: int, data: bytes) -> can.Message:
+    """can.Message(arbitration_id=frame_id, data=data, is_extended_id=False), field by field: a
+    cycle builds dozens of frames and python-can's keyword constructor is most of their cost."""
+    msg = _new_message(can.Message)
+    msg.timestamp = 0.0
+    msg.arbitration_id = frame_id
+    msg.is_extended_id = False
+    msg.is_remote_frame = False
+    msg.is_error_frame = False
+    msg.channel = None
+    msg.is_fd = False
+    msg.is_rx = True
+    msg.bitrate_switch = False
+    msg.error_state_indicator = False
+    msg.data = bytearray(data)
+    msg.dlc = len(data)
+    return msg
 
 
 @functools.lru_cache(maxsize=8192)
@@ -323,6 +348,14 @@ def reference_frame(board: int, targets: Sequence[float]) -> can.Message:
     Position boards take joint angles in rad; hand boards take PWM duty cycles in [-1, 1]
     (Hubo2+ fingers are open-loop PWM, as in Hubo-Ach).
     """
+    payload = _reference_payload(board, tuple(targets))  # validates the board before its identifier is formed
+    return _message(REF_BASE + board, payload)
+
+
+# A held posture sends the same targets cycle after cycle, and a standing robot's encoders read the
+# same counts: whole payloads are cached by their inputs (errors are raised again, never cached).
+@functools.lru_cache(maxsize=4096)
+def _reference_payload(board: int, targets: tuple[float, ...]) -> bytes:
     b = _motor_board(board, "reference_frame")
     if len(targets) != len(b.joints):
         raise CanProtocolError(f"reference_frame: {b.name} drives {len(b.joints)} joints {b.joint_names}, got {len(targets)} targets")
@@ -332,13 +365,13 @@ def reference_frame(board: int, targets: Sequence[float]) -> can.Message:
             if not (math.isfinite(duty) and -1.0 <= duty <= 1.0):
                 raise CanProtocolError(f"reference_frame: {b.name} {joint}: duty must be in [-1, 1], got {duty!r}")
             values |= _sign_magnitude(f"DUTY{k}", round(duty * 100.0))
-        return _encode(REF_BASE + board, values)
+        return _encode_values(REF_BASE + board, values)
     counts = _counts(b, targets, bm.MAX_REFERENCE_COUNTS[b.layout], "reference_frame")
     if b.layout is BoardLayout.SINGLE:
         counts.append(counts[0])  # Hubo-Ach fills the unused slot with the same target
     for k, c in enumerate(counts):
         values |= _sign_magnitude(f"REF{k}", c)
-    return _encode(REF_BASE + board, values)
+    return _encode_values(REF_BASE + board, values)
 
 
 def command_frame(board: int, command: Command, param: int = 0) -> can.Message:
@@ -405,6 +438,12 @@ def sensor_request(board: int, request: SensorRequestKind, param: int | None = N
 
 def encoder_reply(board: int, positions: Sequence[float], group: int = 0) -> can.Message:
     """A board's answer to GET_ENCODER; positions of all its channels in rad (a hand board sends `group`)."""
+    payload = _encoder_payload(board, tuple(positions), group)  # validates the board before its identifier is formed
+    return _message(ENC_BASE + board, payload)
+
+
+@functools.lru_cache(maxsize=4096)
+def _encoder_payload(board: int, positions: tuple[float, ...], group: int) -> bytes:
     b = _motor_board(board, "encoder_reply")
     if len(positions) != len(b.joints):
         raise CanProtocolError(f"encoder_reply: {b.name} has {len(b.joints)} channels, got {len(positions)} positions")
@@ -417,11 +456,17 @@ def encoder_reply(board: int, positions: Sequence[float], group: int = 0) -> can
         raise CanProtocolError(f"encoder_reply: {b.name} has no encoder group {group!r}")
     else:
         values = {f"ENC{k}": c for k, c in enumerate(counts)}
-    return _encode(ENC_BASE + board, values)
+    return _encode_values(ENC_BASE + board, values)
 
 
 def status_reply(board: int, channels: Sequence[ChannelStatus]) -> can.Message:
     """A board's answer to GET_STATUS: one ChannelStatus per channel (one for a 3- or 5-channel board)."""
+    payload = _status_payload(board, tuple(channels))  # validates the board before its identifier is formed
+    return _message(STATUS_BASE + board, payload)
+
+
+@functools.lru_cache(maxsize=1024)
+def _status_payload(board: int, channels: tuple[ChannelStatus, ...]) -> bytes:
     b = _motor_board(board, "status_reply")
     blocks = _status_blocks(b)
     if len(channels) != blocks:
@@ -430,7 +475,7 @@ def status_reply(board: int, channels: Sequence[ChannelStatus]) -> can.Message:
     for k, ch in enumerate(channels):
         for attr, signal in _STATUS_SIGNALS.items():
             values[f"{signal}{k}"] = int(getattr(ch, attr))
-    return _encode(STATUS_BASE + board, values)
+    return _encode_values(STATUS_BASE + board, values)
 
 
 def current_reply(board: int, currents: Sequence[float], temperature: float | None = None) -> can.Message:

@@ -153,7 +153,15 @@ def message_frame_bits(msg: can.Message) -> FrameBits:
 
 def message_bits(msg: can.Message) -> int:
     """Bus time of a frame in bits, intermission included."""
-    return message_frame_bits(msg).length_with_ifs
+    if msg.is_remote_frame or msg.is_extended_id or msg.is_fd or msg.is_error_frame:
+        return message_frame_bits(msg).length_with_ifs
+    return _data_frame_bits_with_ifs(msg.arbitration_id, bytes(msg.data[: msg.dlc]))
+
+
+@functools.lru_cache(maxsize=8192)
+def _data_frame_bits_with_ifs(arbitration_id: int, data: bytes) -> int:
+    # Every frame on a simulated bus is timed: one cache lookup instead of three calls a frame.
+    return frame_bits(arbitration_id, data).length_with_ifs
 
 
 def corrupted_frame_bits(msg: can.Message) -> int:

@@ -113,6 +113,9 @@ class HuboDaemon:
         for sb in self.sensors.values():
             self._polls.append((sb.bus, sb.number, cp.sensor_request(sb.number, request[sb.kind])))
         self._status_polls = {n: cp.command_frame(n, Command.GET_STATUS) for n in self.boards}
+        # Each board's reference slots, looked up once: the layout is fixed and this runs every cycle.
+        self._ref_layout = [(b.bus, b.number, np.array([JOINT_SLOTS[j] for j in b.joint_names], dtype=np.intp),
+                             b.layout is BoardLayout.HAND) for b in self.boards.values()]
 
     # --- one cycle ---------------------------------------------------------------------------------
 
@@ -135,12 +138,11 @@ class HuboDaemon:
                 refs = self.filter.f.copy()
             else:
                 refs = self.filter.cycle(now_s, self._pos)
-            for b in self.boards.values():
-                if b.layout is BoardLayout.HAND:
-                    targets = [float(np.clip(refs[JOINT_SLOTS[j]], -1.0, 1.0)) for j in b.joint_names]
-                else:
-                    targets = [float(refs[JOINT_SLOTS[j]]) for j in b.joint_names]
-                self._send(b.bus, cp.reference_frame(b.number, targets))
+            for bus, number, slots, is_hand in self._ref_layout:
+                targets = refs[slots]
+                if is_hand:
+                    targets = np.clip(targets, -1.0, 1.0)
+                self._send(bus, cp.reference_frame(number, targets.tolist()))
         for bus, board, msg in self._polls:
             self._send(bus, msg)
             self._expected[board] = self._expected.get(board, 0) + 1

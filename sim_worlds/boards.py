@@ -162,19 +162,25 @@ class MotorBoardSim:
         return ch.seg_from + (ch.seg_to - ch.seg_from) * alpha
 
     def actuate(self, now_s: float) -> None:
-        ctrl = self._data.ctrl
+        # Runs for every joint at the physics rate: _interpolated and _quantise are inlined here
+        # (the same arithmetic), and q is read only where it is used.
+        ctrl, qpos = self._data.ctrl, self._data.qpos
+        estop, is_hand, period = self.estop, self.is_hand, self.period_s
         for ch in self.channels:
             if ch.homing_until >= 0 and now_s >= ch.homing_until:
                 ch.homed, ch.homing_until = True, -1.0
                 ch.seg_from = ch.seg_to = 0.0
-            q = self.position(ch)
-            if not (ch.driver_on and ch.ctrl_on and not self.estop):
-                ctrl[ch.actuator] = q  # limp: the actuator pulls nowhere, only its damping acts
-            elif self.is_hand:
+            if not (ch.driver_on and ch.ctrl_on and not estop):
+                ctrl[ch.actuator] = float(qpos[ch.qpos_adr])  # limp: the actuator pulls nowhere, only its damping acts
+            elif is_hand:
                 # PWM duty -> motor torque: place the servo's set point so kp * error = duty * stall torque.
+                q = float(qpos[ch.qpos_adr])
                 ctrl[ch.actuator] = min(max(q + ch.target * ch.tau_max / ch.kp, ch.lower - 0.5), ch.upper + 0.5)
             else:
-                ctrl[ch.actuator] = self._quantise(ch, self._interpolated(ch, now_s))
+                span = period if ch.homing_until < 0 else HOMING_S
+                alpha = min(1.0, max(0.0, (now_s - ch.seg_start) / span))
+                rad = ch.seg_from + (ch.seg_to - ch.seg_from) * alpha
+                ctrl[ch.actuator] = round(rad * ch.counts_per_rad) / ch.counts_per_rad
 
     # --- replies -----------------------------------------------------------------------------------
 

@@ -24,6 +24,7 @@ HEAD_CAMERA = "head_camera"
 CAMERA_FRAME_PERIOD_S = 0.033  # the fastest the sensor answers requests: ~30 Hz on a 1 ms tick
 FRAMES_IN_CHANNEL = 4
 REQUESTS_IN_CHANNEL = 8
+NOISE_BANK_FRAMES = 3  # pre-drawn sensor noise, in frames' worth: each frame reads a window at a random offset
 
 # MuJoCo cameras look down their -z axis with +y up; OpenCV looks down +z with +y down.
 _MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
@@ -45,6 +46,8 @@ class HeadCamera:
         self._depth = np.empty((height, width), np.float32)
         self._far_m = float(model.vis.map.zfar * model.stat.extent)
         self._seq = 0
+        self._rgb_bank: np.ndarray | None = None  # drawn at the first noisy frame
+        self._depth_bank: np.ndarray | None = None
 
     def pose(self) -> np.ndarray:
         """T_world_camera (OpenCV convention) at the current state of `data`."""
@@ -60,27 +63,43 @@ class HeadCamera:
         r.render(out=self._rgb)
         r.enable_depth_rendering()
         try:
-            r.update_scene(self._data, camera=self._cam)
-            r.render(out=self._depth)
+            r.render(out=self._depth)  # the scene just built: depth rendering only changes what is read back
         finally:
             r.disable_depth_rendering()
         self._seq += 1
         return CameraFrame(now_s, self._seq, self._noisy_rgb(), self._noisy_depth(), self.intrinsics, self.pose())
 
+    def _noise_window(self, bank: np.ndarray, n: int) -> np.ndarray:
+        """n consecutive draws from `bank`, starting at a random offset (seeded with the camera)."""
+        start = int(self._rng.integers(0, bank.size - n + 1))
+        return bank[start:start + n]
+
     def _noisy_rgb(self) -> np.ndarray:
         if self._color_sigma <= 0.0:
             return self._rgb.copy()
-        noise = self._rng.standard_normal(self._rgb.shape, dtype=np.float32) * np.float32(self._color_sigma)
-        return np.clip(self._rgb + noise + np.float32(0.5), 0.0, 255.0).astype(np.uint8)
+        if self._rgb_bank is None:
+            # Drawing 0.9 M normals a frame cost more than both renders. A bank of NOISE_BANK_FRAMES
+            # frames' worth, drawn once, read at a random offset per frame, keeps every frame noisy
+            # and the run seeded. Rounded to integers now: adding round(noise) to an integer pixel
+            # is the rounding the float path did per frame.
+            noise = self._rng.standard_normal(NOISE_BANK_FRAMES * self._rgb.size, dtype=np.float32)
+            self._rgb_bank = np.floor(noise * np.float32(self._color_sigma) + np.float32(0.5)).astype(np.int16)
+        noisy = self._rgb.astype(np.int16)
+        noisy += self._noise_window(self._rgb_bank, self._rgb.size).reshape(self._rgb.shape)
+        np.clip(noisy, 0, 255, out=noisy)
+        return noisy.astype(np.uint8)
 
     def _noisy_depth(self) -> np.ndarray:
         depth = self._depth.copy()
         # A ray that hits nothing reads the far plane: a real sensor reports no return there.
         depth[depth >= 0.999 * self._far_m] = np.nan
         if self._depth_sigma_at_1m > 0.0:
+            if self._depth_bank is None:
+                self._depth_bank = self._rng.standard_normal(NOISE_BANK_FRAMES * depth.size, dtype=np.float32)
             # Structured-light and stereo depth error grows with the square of the range.
             sigma = np.float32(self._depth_sigma_at_1m) * depth * depth
-            depth += sigma * self._rng.standard_normal(depth.shape, dtype=np.float32)
+            sigma *= self._noise_window(self._depth_bank, depth.size).reshape(depth.shape)
+            depth += sigma
         return depth
 
     def close(self) -> None:

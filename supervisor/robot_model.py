@@ -52,10 +52,11 @@ def _joint_user_data(mjcf_path: Path) -> dict[str, tuple[float, float]]:
 
 # Support polygons have a few dozen corners: plain Python on floats beats numpy's per-call overhead
 # (and scipy's qhull) by an order of magnitude at this size, and these run several times a cycle.
+# Points leave numpy once, by `tolist()`: iterating an array row by row costs more than the math.
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull of 2D points (Andrew's monotone chain), as an (n, 2) array."""
-    pts = sorted(set((float(x), float(y)) for x, y in np.asarray(points, dtype=float)[:, :2]))
+    pts = sorted(set(map(tuple, np.asarray(points, dtype=float)[:, :2].tolist())))
     if len(pts) <= 2:
         return np.array(pts, dtype=float).reshape(-1, 2)
 
@@ -74,7 +75,7 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
 
 def _inward_lines(polygon: np.ndarray) -> list[tuple[float, float, float]]:
     """(nx, ny, c) per edge of a CCW polygon, n the unit inward normal: inside is n . x >= c."""
-    pts = [(float(x), float(y)) for x, y in polygon]
+    pts = np.asarray(polygon, dtype=float)[:, :2].tolist()
     lines = []
     for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1]):
         ex, ey = bx - ax, by - ay
@@ -87,19 +88,23 @@ def _inward_lines(polygon: np.ndarray) -> list[tuple[float, float, float]]:
 def polygon_margin(polygon: np.ndarray, point: np.ndarray) -> float:
     """Signed distance from `point` to the edge of a CCW convex polygon: positive inside."""
     px, py = float(point[0]), float(point[1])
-    return min(nx * px + ny * py - c for nx, ny, c in _inward_lines(polygon))
+    return min([nx * px + ny * py - c for nx, ny, c in _inward_lines(polygon)])
 
 
 def shrink_polygon(polygon: np.ndarray, margin: float) -> np.ndarray:
     """The convex polygon moved inward by `margin` on every edge (empty when it vanishes)."""
     lines = [(nx, ny, c + margin) for nx, ny, c in _inward_lines(polygon)]
+    bounds = [(nx, ny, c - 1e-9) for nx, ny, c in lines]
     corners = []
     for (n1x, n1y, c1), (n2x, n2y, c2) in zip(lines[-1:] + lines[:-1], lines):
         det = n1x * n2y - n1y * n2x
         if abs(det) < 1e-12:
             continue
         x, y = (c1 * n2y - c2 * n1y) / det, (n1x * c2 - n2x * c1) / det
-        if all(nx * x + ny * y >= c - 1e-9 for nx, ny, c in lines):
+        for nx, ny, floor in bounds:
+            if not nx * x + ny * y >= floor:  # not "<": a NaN corner is rejected, as all() did
+                break
+        else:
             corners.append((x, y))
     if len(corners) < 3:
         return np.zeros((0, 2))
@@ -127,6 +132,7 @@ class RobotModel:
             joints[name] = JointInfo(name, q_idx, v_idx, float(self.model.lowerPositionLimit[q_idx[0]]),
                                      float(self.model.upperPositionLimit[q_idx[0]]), vmax, tau)
         self.joints: dict[str, JointInfo] = joints
+        self._frame_ids: dict[str, int] = {}  # the model is fixed: frame lookups by name are cached
         self._sole_outline = {foot: self._sole_points(foot) for foot in FEET}
 
     # --- configurations ---------------------------------------------------------------------------
@@ -151,9 +157,12 @@ class RobotModel:
     # --- kinematics and dynamics ------------------------------------------------------------------
 
     def frame_id(self, frame: str) -> int:
-        if not self.model.existFrame(frame):
-            raise KeyError(f"no frame {frame!r} in the robot model")
-        return self.model.getFrameId(frame)
+        fid = self._frame_ids.get(frame)
+        if fid is None:
+            if not self.model.existFrame(frame):
+                raise KeyError(f"no frame {frame!r} in the robot model")
+            fid = self._frame_ids[frame] = self.model.getFrameId(frame)
+        return fid
 
     def forward(self, q: np.ndarray) -> None:
         """Update every frame placement for q (call before frame_placement)."""

@@ -9,6 +9,7 @@ Must not import MuJoCo or `sim_worlds`.
 """
 from __future__ import annotations
 
+import logging
 import time
 from typing import Any, Final
 
@@ -24,6 +25,7 @@ from lowlevel.simcan.wire import BusFaults, BusStats
 
 INTERFACE_NAME: Final = "hubosim"
 DEFAULT_RX_QUEUE: Final = 10_000
+_LOG = logging.getLogger("can.bus")  # where BusABC.recv logs what it receives
 
 # Keys python-can's configuration machinery may pass to any interface.
 _GENERIC_KEYS: Final = frozenset({"single_handle", "fd", "data_bitrate", "timing", "state", "port"})
@@ -115,9 +117,23 @@ class SimCanBus(can.BusABC):
             for msg in msgs:
                 self._port.send(msg)
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """python-can's recv; a poll (timeout 0, how lock-step nodes read) skips BusABC's clock reads."""
+        if timeout is not None and timeout <= 0:
+            msg, _ = self._recv_internal(0.0)
+            if msg is not None:
+                _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+            return msg
+        return super().recv(timeout)
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         # Filter here, like a controller's acceptance filter: BusABC.recv(0) would give up at the
         # first frame that does not match, even with matching frames queued behind it.
+        if timeout is not None and timeout <= 0:
+            while True:
+                msg = self._port.recv(0.0)
+                if msg is None or self._matches_filters(msg):
+                    return msg, True
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             remaining = None if deadline is None else max(0.0, deadline - time.monotonic())

@@ -17,7 +17,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 
 import can
 
@@ -117,22 +117,39 @@ class HubBus:
             self.cond.notify_all()
 
     def send(self, port: HubPort, msg: can.Message) -> None:
-        check_sendable(msg, self.channel)
+        self.send_batch(port, (msg,))
+
+    def send_batch(self, port: HubPort, msgs: Iterable[can.Message]) -> None:
+        """Queue frames in order at one clock reading, under one lock (each checked as `send` would)."""
+        channel, wire, injector = self.channel, self.wire, self._injector
         with self.cond:
-            if self._injector.faults.bus_off:
-                raise can.CanOperationError(f"{self.channel}: bus-off (injected); frame 0x{msg.arbitration_id:03X} not sent")
-            snapshot = copy_for_receiver(msg, 0.0, self.channel, False)  # the sender may reuse its Message
-            self.wire.queue(self.hub.clock(), snapshot, self._injector.fate(msg), port)
-            self.cond.notify_all()
+            t = self.hub.clock()
+            try:
+                for msg in msgs:
+                    check_sendable(msg, channel)
+                    if injector.faults.bus_off:
+                        raise can.CanOperationError(f"{channel}: bus-off (injected); frame 0x{msg.arbitration_id:03X} not sent")
+                    snapshot = copy_for_receiver(msg, 0.0, channel, False)  # the sender may reuse its Message
+                    wire.queue(t, snapshot, injector.fate(msg), port)
+            finally:
+                self.cond.notify_all()
 
     def resolve_locked(self) -> None:
+        if not self.wire.pending:
+            return  # most polls find nothing queued: boards are serviced at 1 kHz, the daemon sends at 200 Hz
+        channel, ports = self.channel, self._ports
         for slot in self.wire.resolve():
             queued = slot.item
-            for port in self._ports:
+            receivers = [p for p in ports if p is not queued.origin or p.receive_own_messages]
+            if len(receivers) == 1:
+                # The usual two-node bus: the snapshot taken at send is nobody else's, so it is the copy.
+                port, msg = receivers[0], queued.msg
+                msg.timestamp, msg.is_rx = slot.end, port is not queued.origin
+                port.deliver(msg)
+                continue
+            for port in receivers:
                 own = port is queued.origin
-                if own and not port.receive_own_messages:
-                    continue
-                port.deliver(copy_for_receiver(queued.msg, slot.end, self.channel, is_rx=not own))
+                port.deliver(copy_for_receiver(queued.msg, slot.end, channel, is_rx=not own))
 
     def stats(self) -> BusStats:
         """Counts after putting every queued frame on the wire (it waits in the receivers' queues)."""
@@ -163,12 +180,22 @@ class HubPort:
         self._check_open()
         self.bus.send(self, msg)
 
+    def send_batch(self, msgs: Iterable[can.Message]) -> None:
+        self._check_open()
+        self.bus.send_batch(self, msgs)
+
     def recv(self, timeout: float | None) -> can.Message | None:
         self._check_open()
+        bus = self.bus
+        if timeout is not None and timeout <= 0:
+            # A poll (the lock-step case): no clock reads, no waiting on the condition.
+            with bus.cond:
+                bus.resolve_locked()
+                return self._rx.popleft() if self._rx else None
         deadline = None if timeout is None else time.monotonic() + timeout
-        with self.bus.cond:
+        with bus.cond:
             while True:
-                self.bus.resolve_locked()
+                bus.resolve_locked()
                 if self._rx:
                     return self._rx.popleft()
                 if self._closed:
@@ -176,7 +203,7 @@ class HubPort:
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
                     return None
-                self.bus.cond.wait(remaining)
+                bus.cond.wait(remaining)
 
     @property
     def faults(self) -> BusFaults:

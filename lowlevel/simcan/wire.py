@@ -136,6 +136,11 @@ class Wire(Generic[T]):
         bits = corrupted_frame_bits(msg) if fate is FrameFate.CORRUPT else message_bits(msg)
         self._timeline.enqueue(t, msg.arbitration_id, bits, Queued(msg, fate, origin), msg.is_remote_frame)
 
+    @property
+    def pending(self) -> int:
+        """Frames queued and not yet on the wire."""
+        return self._timeline.pending
+
     def count_overrun(self, frames: int) -> None:
         self._rx_overruns += frames
 
@@ -191,18 +196,27 @@ class Wire(Generic[T]):
         )
 
 
+_new_message = can.Message.__new__
+
+
 def copy_for_receiver(msg: can.Message, timestamp: float, channel: str, is_rx: bool) -> can.Message:
     """The frame as one receiver gets it: its own Message object, stamped when the frame completed."""
-    return can.Message(
-        timestamp=timestamp,
-        arbitration_id=msg.arbitration_id,
-        is_extended_id=False,
-        is_remote_frame=msg.is_remote_frame,
-        dlc=msg.dlc,
-        data=bytes(msg.data[: msg.dlc]) if not msg.is_remote_frame else None,
-        channel=channel,
-        is_rx=is_rx,
-    )
+    # Every field set directly, as can.Message(...) would set them from these arguments: this
+    # runs twice per frame on the wire and python-can's keyword constructor costs three times as much.
+    out = _new_message(can.Message)
+    out.timestamp = timestamp
+    out.arbitration_id = msg.arbitration_id
+    out.is_extended_id = False
+    remote = out.is_remote_frame = msg.is_remote_frame
+    out.is_error_frame = False
+    out.channel = channel
+    out.is_fd = False
+    out.is_rx = is_rx
+    out.bitrate_switch = False
+    out.error_state_indicator = False
+    out.data = bytearray() if remote else bytearray(msg.data[: msg.dlc])
+    out.dlc = msg.dlc
+    return out
 
 
 def check_sendable(msg: can.Message, channel: str) -> None:
