@@ -3,11 +3,10 @@
 It reads the valve estimate (perception, odometry frame), chooses where to stand with the sparse
 reachable map of the right arm (the hand that turns the valve: the stance from which most of the
 rim path or the lever arc is reachable; or, with `placement: facing`, squarely in front at a set
-stand-off, the envelope the wheel's grasp and turn are tuned for; or, with `placement: lever`, at a
-set offset from the lever's grip point, where push_lever's hand reaches the whole arc), and walks
-there. The stance is
-kept relative to the valve
-(standoff, lateral offset, yaw offset in the valve's floor frame), so as walking drift shows up in
+stand-off, the envelope the wheel's grasp and turn are tuned for; or, with `placement: lever`, the
+first of a few offsets from the lever's grip point from which push_lever's own planner, dry-running
+its whole-body IK one candidate per tick, reaches the whole push), and walks there. The stance is
+kept relative to the valve (standoff, lateral offset, yaw offset in the valve's floor frame), so as walking drift shows up in
 the estimate the target moves with the valve: at every new step of the walk it re-reads the
 estimate and retargets the footsteps if the stance moved by more than a threshold. The head
 points at the estimate all the while. When the walk stops it compares the stance (odometry) with
@@ -26,10 +25,14 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
+import pinocchio as pin
 
+from lowlevel.joints import JOINT_SLOTS
 from perception.tracker import ValveEstimate
+from skills.context import SkillContext
 from skills.footsteps import Footstep, Stance, stance_of
 from skills.leg_ik import FOOT_FRAMES
+from skills.lever_plan import LeverGeometry, PushPlanner
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from skills.srm import build_srm, choose_stance, lever_arc_path, wheel_rim_path
@@ -37,6 +40,18 @@ from skills.walker import stance_error
 from skills.walking import WalkStatus
 
 _NECK_FRAME = "Body_NKY"
+#: Lever stances tried after (lever_standoff, lever_lateral) when push_lever's planner finds no hand
+#: posture from it that holds with the lever 2 cm off, as (standoff, lateral) in m. From a grid of
+#: the planner over the random worlds' levers: a low one (0.82-0.90 m, its arc ending near the
+#: knee) is reached from further beside the grip point, the arm hanging at the side instead of
+#: folding across the torso; a high one (1.2 m) from nearer, the hand reaching up over the handle.
+LEVER_STANCES_AFTER: tuple[tuple[float, float], ...] = ((0.45, 0.36), (0.35, 0.28), (0.50, 0.36), (0.40, 0.36),
+                                                        (0.35, 0.36))
+#: How far off its estimate a lever may be for a stance's plan to count: the stance tolerance and
+#: the estimate's noise together.
+LEVER_PLAN_SHIFT_M = 0.02
+#: The push the lever stance is planned for: push_lever's defaults (the whole 90 deg arc).
+_PUSH_PLAN = {"angle_goal": math.pi / 2, "clearance": 0.06, "pelvis_drop": 0.08}
 
 
 @dataclass(frozen=True)
@@ -88,6 +103,7 @@ class Approach(Skill):
         self._srm = build_srm(self.ctx.robot, "right_arm")
         self._head = self.ctx.client("approach")
         self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame
+        self._lever_search: _LeverStanceSearch | None = None
         self._wanted: Stance | None = None  # the stance as last seen
         self._target: Stance | None = None
         self._last_seen = self.started_s
@@ -117,8 +133,8 @@ class Approach(Skill):
                         math.atan2(model_stance.rotation[1, 0], model_stance.rotation[0, 0]))
         return Stance(*pelvis.relative(here))
 
-    def _choose(self, est: ValveEstimate) -> tuple[float, float, float]:
-        """Where to stand, by the SRM, as (dx, dy, dyaw) in the valve's floor frame."""
+    def _choose(self, est: ValveEstimate) -> tuple[float, float, float] | None:
+        """Where to stand as (dx, dy, dyaw) in the valve's floor frame (None: still planning)."""
         if est.kind == "lever":
             n = np.asarray(est.normal, float)
             handle = np.cross(np.array([0.0, 0.0, 1.0]), n)  # the DRC lever starts horizontal
@@ -131,10 +147,18 @@ class Approach(Skill):
         elif p.placement == "lever":
             if est.kind != "lever":
                 raise _NoStance(f"placement lever needs a lever, the valve seen is a {est.kind}")
-            # The valve frame's +y is the handle's direction at 0 deg (z x normal): the grip point is
-            # that far along it, and the pelvis stands on the pivot's side of it, facing the face.
-            grip = p.lever_grip_fraction * est.size_m
-            pelvis = self._valve_frame(est).compose(p.lever_standoff, grip - p.lever_lateral, math.pi)
+            if self._lever_search is None:
+                offsets = ((p.lever_standoff, p.lever_lateral),
+                           *(o for o in LEVER_STANCES_AFTER if o != (p.lever_standoff, p.lever_lateral)))
+                self._lever_search = _LeverStanceSearch(self.ctx, est, self._valve_frame(est), offsets,
+                                                        p.lever_grip_fraction)
+            found = self._lever_search.step()
+            if found is None:
+                return None
+            pelvis = found
+            self.figures.update(lever_standoff_m=self._lever_search.offset[0],
+                                lever_lateral_m=self._lever_search.offset[1],
+                                lever_plans_tried=self._lever_search.tried)
         else:
             best = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
             if best.score <= 0.0:
@@ -181,6 +205,8 @@ class Approach(Skill):
                     self._relative = self._choose(est)
             except _NoStance as err:
                 return self._give_up(str(err))
+            if self._relative is None:
+                return SkillStatus.RUNNING
             wanted = self._valve_frame(est).compose(*self._relative)
             self._wanted = wanted
         elif self._wanted is not None and stance_error(self.ctx.odometry.stance, self._wanted)[0] <= p.blind_range:
@@ -244,3 +270,55 @@ class Approach(Skill):
 
 class _NoStance(Exception):
     """The reachable map finds no stance for the estimate."""
+
+
+class _LeverStanceSearch:
+    """The first lever stance (of `offsets`: standoff, lateral beside the grip point) from which
+    push_lever's planner reaches the whole push, also with the lever LEVER_PLAN_SHIFT_M off; one
+    hand posture per `step`, so a tick stays short."""
+
+    def __init__(self, ctx: SkillContext, est: ValveEstimate, valve_frame: Stance,
+                 offsets: tuple[tuple[float, float], ...], grip_fraction: float) -> None:
+        state = ctx.state()
+        self._posture = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in ctx.robot.joints}
+        self._robot, self._est, self._frame = ctx.robot, est, valve_frame
+        self._offsets, self._grip_fraction = list(offsets), grip_fraction
+        self._index = -1
+        self._planner: PushPlanner | None = None
+        self._pelvis: Stance | None = None
+        self.tried = 0
+        self._misses: list[str] = []
+
+    @property
+    def offset(self) -> tuple[float, float]:
+        return self._offsets[self._index]
+
+    def step(self) -> Stance | None:
+        """The pelvis stance once a plan is found, None while searching; _NoStance when none reaches."""
+        if self._planner is None or self._planner.exhausted:
+            self._next_stance()
+        self.tried += 1
+        plan = self._planner.try_next()
+        if plan is None or not self._planner.holds_when_shifted(plan, LEVER_PLAN_SHIFT_M):
+            return None
+        return self._pelvis
+
+    def _next_stance(self) -> None:
+        if self._planner is not None:
+            self._misses.append(f"{self.offset[0]:.2f} m out, {self.offset[1]:.2f} m beside: no hand posture "
+                                f"reaches it with the lever {100 * LEVER_PLAN_SHIFT_M:.0f} cm off")
+        self._index += 1
+        if self._index >= len(self._offsets):
+            raise _NoStance("push_lever's planner reaches the lever's whole push from no lever stance ("
+                            + "; ".join(self._misses) + ")")
+        standoff, lateral = self.offset
+        # The valve frame's +y is the handle's direction at 0 deg (z x normal): the grip point is
+        # that far along it, and the pelvis stands on the pivot's side of it, facing the face.
+        grip = self._grip_fraction * self._est.size_m
+        self._pelvis = self._frame.compose(standoff, grip - lateral, math.pi)
+        T_odom_robot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, self._pelvis.yaw),
+                               np.array([self._pelvis.x, self._pelvis.y, 0.0]))
+        lever = LeverGeometry.from_estimate(self._est, T_odom_robot.inverse())
+        self._planner = PushPlanner(self._robot, self._posture, lever,
+                                    angle_start=float(np.clip(self._est.angle_rad, 0.0, math.pi / 2)),
+                                    grip_fraction=self._grip_fraction, **_PUSH_PLAN)

@@ -40,71 +40,22 @@ import pinocchio as pin
 
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.messages import FT_RIGHT_HAND
-from perception.tracker import ValveEstimate
-from skills.ik import IKError, IKResult, WholeBodyIK
+from skills.ik import IKError
+from skills.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
+                               RETREAT_M, LeverGeometry, PushPlanner)
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.requests import GROUPS, Verdict
-from supervisor.self_collision import SelfCollisionGuard
 
-#: The groups the push moves: the legs lower the pelvis, the waist and the arm follow the arc, the
-#: head keeps the lever in the camera's view (the only way to see it turn).
-PUSH_GROUPS: tuple[str, ...] = ("legs", "waist", "right_arm", "head")
 #: Where the head looks for the lever: down and to the right, where a lever within the right hand's
 #: reach is (a level gaze sees over it, and its handle runs out of a straight-ahead image).
 #: A high lever is above that view: the head then looks less far down, in turn (yaw, pitch).
 LOOK_GAZES: tuple[tuple[float, float], ...] = tuple(
     (math.radians(y), math.radians(p)) for y, p in ((-26.0, 26.0), (-26.0, 10.0), (-20.0, 0.0)))
 LOOK_DWELL_S = 1.5  # how long each gaze is held for perception to confirm a lever
-PALM_FRAME = "rightPalm"
-PELVIS_FRAME = "Body_Hip"
-#: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
-#: and this thick (radius of the grip): the hand lands on its top, not on its axis.
-HANDLE_OFFSET_M = 0.03
-HANDLE_RADIUS_M = 0.02
-#: The point of the hand that touches the handle, in the palm frame: the little finger's edge (palm
-#: -z side), out along the fingers (+x). The push runs along the palm's z axis, the one force axis
-#: Hubo's three-axis wrist FT measures (fz), so the force on the handle is the force it reads.
-#: The sign: pushing along -palm z (the pinky side leads) keeps the forearm forward and the elbow
-#: low over the whole arc for a hand reaching forward (the other sign needs a raised elbow).
-CONTACT_IN_PALM = np.array([0.06, -0.011, -0.036])
-PUSH_AXIS_SIGN = -1.0  # palm z = PUSH_AXIS_SIGN x (push direction, tilted)
 #: hubo-state's fz for a press on the hand along +palm z, as the wrist FT reports it (the sign of
 #: the simulated sensor, sim_worlds/sensors.py, the same as the real Hubo's).
 FZ_SIGN = 1.0
-#: The fingers lead the wrist onto the handle: tilted this much, the wrist's box (the widest part of
-#: the hand, which the palm FT does not see) stays above the handle while the fingers touch it.
-HAND_TILT_RAD = math.radians(20.0)
-#: The hand's roll about the push line: the fingers point into the valve's face turned this much
-#: towards the robot's right (along the handle, towards its end), the posture the IK reaches over
-#: the whole arc from a frontal stance for a lever at 1 m.
-HAND_ROLL_RAD = math.radians(30.0)
-
-
-@dataclass(frozen=True)
-class HandPosture:
-    """The hand's orientation on the handle: its tilt (fingers leading) and roll about the push line."""
-
-    tilt_rad: float
-    roll_rad: float
-
-    def __str__(self) -> str:
-        return f"tilt {math.degrees(self.tilt_rad):.0f} deg, roll {math.degrees(self.roll_rad):.0f} deg"
-
-
-#: The hand postures tried, in order: the tuned one first, then more roll (the fingers further along
-#: the handle, which a low or a high lever needs: the forearm then runs along the handle instead of
-#: reaching across it), some without the tilt. Found by an offline IK search over the random worlds'
-#: levers (0.81-1.22 m high, 0.25-0.40 m handles) from the lever stance of `approach`.
-HAND_POSTURES: tuple[HandPosture, ...] = (HandPosture(HAND_TILT_RAD, HAND_ROLL_RAD),) + tuple(
-    HandPosture(math.radians(t), math.radians(r))
-    for t, r in ((20, 45), (20, 60), (20, 75), (0, 45), (0, 60), (0, 75), (0, 30)))
-#: The pelvis drop tried after `pelvis_drop` (with every hand posture again): a low lever's arc ends
-#: below the hand's reach from the shallower crouch.
-DEEP_DROP_M = 0.15
-PLAN_STEP_RAD = math.radians(6.0)  # the dry run's step along the arc
-PLAN_ITERATIONS = 60  # IK iterations per dry-run step, warm-started from the last
-PLAN_TOLERANCE_M = 0.01  # a hand posture whose dry run misses by more than this is not used
 STANDING_BACK = ("lift", "retreat", "clear", "stand")
 LOOK_TIMEOUT_S = LOOK_DWELL_S * len(LOOK_GAZES)  # no lever in any gaze: fail with nothing moved
 LIMIT_MARGIN_RAD = 1e-3  # IK targets are kept this far inside the joint limits
@@ -117,15 +68,6 @@ FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noi
 STALL_PROGRESS_RAD = math.radians(1.5)  # less progress than this over stall_time: stalled
 FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force more, up to the limit
 FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
-#: How far the hand backs off towards the robot before standing up: the fingers, pointing into the
-#: valve's face, must be clear of the handle before the hand drops past it.
-RETREAT_M = 0.20
-#: A pulled-back pose this far above the shoulder is reached from below: the hand first goes to it
-#: at the shoulder's height, then rises straight up (an arm swung straight up to a high lever sweeps
-#: the fingers through the handle from below; for a lower one the waypoint would bring the wrist
-#: against the torso).
-RAISE_ABOVE_SHOULDER_M = 0.12
-SHOULDER_FRAME = "Body_RSP"
 #: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
 CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
 
@@ -156,63 +98,6 @@ class PushLeverParams:
     timeout: float = param(60.0, "Longest the whole skill may take", unit="s", min=5.0, max=300.0)
 
 
-@dataclass(frozen=True)
-class LeverGeometry:
-    """The lever as the skill plans on it, in the IK's robot frame (m, unit vectors)."""
-
-    pivot: np.ndarray  # on the hinge axis
-    normal: np.ndarray  # out of the face, towards the robot (horizontal)
-    zero: np.ndarray  # the handle's direction at angle 0 (horizontal, to the robot's right)
-    down: np.ndarray  # the handle's direction at 90 deg (the hinge turns zero into down)
-    length_m: float
-
-    @classmethod
-    def from_estimate(cls, est: ValveEstimate, T_robot_odom: pin.SE3) -> "LeverGeometry":
-        R, t = T_robot_odom.rotation, T_robot_odom.translation
-        n = R @ np.asarray(est.normal, float)
-        n[2] = 0.0  # a lever's face is vertical; a tilted normal is the estimate's noise
-        n /= np.linalg.norm(n)
-        axis = -n  # the hinge turns the handle from the robot's right towards the floor about -normal
-        d = R @ np.asarray(est.direction, float)
-        d -= (d @ n) * n
-        d /= np.linalg.norm(d)
-        side = np.cross(axis, d)
-        a = est.angle_rad
-        zero = math.cos(a) * d - math.sin(a) * side  # undo the estimated turn
-        return cls(R @ np.asarray(est.centre, float) + t, n, zero, np.cross(axis, zero), float(est.size_m))
-
-    def handle(self, angle: float) -> np.ndarray:
-        return math.cos(angle) * self.zero + math.sin(angle) * self.down
-
-    def push_direction(self, angle: float) -> np.ndarray:
-        """Where the handle's tip moves as the angle grows (the arc's tangent)."""
-        return -math.sin(angle) * self.zero + math.cos(angle) * self.down
-
-    def contact_point(self, angle: float, radius_m: float, depth_m: float) -> np.ndarray:
-        """The top of the handle's bar at `radius_m` from the pivot, `depth_m` into it (negative: above)."""
-        p = self.push_direction(angle)
-        return (self.pivot + HANDLE_OFFSET_M * self.normal + radius_m * self.handle(angle)
-                + (depth_m - HANDLE_RADIUS_M) * p)
-
-    def angle_of(self, point: np.ndarray, radius_m: float, depth_m: float) -> float:
-        """The lever angle at which `point` would be the hand's contact point (its arc, inverted)."""
-        v = np.asarray(point, float) - self.pivot
-        raw = math.atan2(float(v @ self.down), float(v @ self.zero))
-        return raw + math.atan2(HANDLE_RADIUS_M - depth_m, radius_m)
-
-    def hand_pose(self, angle: float, radius_m: float, depth_m: float,
-                  hand: HandPosture = HAND_POSTURES[0]) -> pin.SE3:
-        """The palm frame whose contact point sits on the handle, pushing along the arc."""
-        p = self.push_direction(angle)
-        e1 = -self.normal
-        e2 = np.cross(p, e1)
-        x = math.cos(hand.roll_rad) * e1 + math.sin(hand.roll_rad) * e2
-        xt = math.cos(hand.tilt_rad) * x + math.sin(hand.tilt_rad) * p
-        zt = PUSH_AXIS_SIGN * (-math.sin(hand.tilt_rad) * x + math.cos(hand.tilt_rad) * p)
-        R = np.column_stack([xt, np.cross(zt, xt), zt])
-        return pin.SE3(R, self.contact_point(angle, radius_m, depth_m) - R @ CONTACT_IN_PALM)
-
-
 def _measured_joints(state: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
     return {n: float(state["joint"]["pos"][JOINT_SLOTS[n]]) for n in names}
 
@@ -229,7 +114,7 @@ class PushLever(Skill):
     def on_start(self, goal: dict[str, Any]) -> None:
         self._client = self.ctx.client(self.name)
         self._client.answers()  # only answers to this run's requests
-        self._ik: WholeBodyIK | None = None
+        self._planner: PushPlanner | None = None
         self._phase = "look"
         self._phase_s = self.started_s
         self._moved = False
@@ -333,62 +218,40 @@ class PushLever(Skill):
                                 f"(asked {self.params.angle:g} deg): nothing to push")
         self._start_posture = _measured_joints(state, tuple(j for g in PUSH_GROUPS for j in GROUPS[g]))
         self._posture0 = {**_measured_joints(state, tuple(self.ctx.robot.joints)), **self._start_posture}
-        self._ik = WholeBodyIK(self.ctx.robot, groups=PUSH_GROUPS)
-        self._collision_guard = SelfCollisionGuard(self.ctx.robot)
-        self._ik.reset(self._posture0)
-        self._pelvis_ik0 = self._ik.configuration.get_transform_frame_to_world(PELVIS_FRAME)
-        self._shoulder_z = float(self._ik.configuration.get_transform_frame_to_world(SHOULDER_FRAME).translation[2])
+        self._planner = PushPlanner(self.ctx.robot, self._posture0, self._lever, angle_start=self._angle_start,
+                                    angle_goal=goal, grip_fraction=self.params.grip_fraction,
+                                    clearance=self.params.clearance, pelvis_drop=self.params.pelvis_drop)
         self._pelvis_z0 = float(pelvis.translation[2])
         self._figure("lever_seen_deg", math.degrees(est.angle_rad))
         self._figure("lever_length_m", self._lever.length_m)
-        drops = (self.params.pelvis_drop,) + ((DEEP_DROP_M,) if self.params.pelvis_drop < DEEP_DROP_M else ())
-        self._candidates = [(hand, drop) for drop in drops for hand in HAND_POSTURES]
-        self._candidate, self._plan_misses = 0, []
         return self._go("plan", now_s)
 
     def _tick_plan(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         """One hand posture per tick: a dry run of every pose the push will ask of the IK."""
-        hand, drop = self._candidates[self._candidate]
-        miss, collision = self._dry_run(hand, drop)
-        if miss > PLAN_TOLERANCE_M or collision:
-            self._plan_misses.append(f"{hand}, pelvis {1000 * drop:.0f} mm down: "
-                                     f"{collision or f'{1000 * miss:.0f} mm'}")
-            self._candidate += 1
-            if self._candidate < len(self._candidates):
+        plan = self._planner.try_next()
+        if plan is None:
+            if not self._planner.exhausted:
                 return SkillStatus.RUNNING
             self._client.cancel("head")
             return self.fail("no hand posture reaches the whole push from this stance (dry-run IK: "
-                             f"{'; '.join(self._plan_misses)}): nothing moved")
-        self._hand, self._pelvis_drop = hand, drop
-        self._figure("planned_pelvis_drop_mm", 1000.0 * drop)
-        self._figure("hand_tilt_deg", math.degrees(hand.tilt_rad))
-        self._figure("hand_roll_deg", math.degrees(hand.roll_rad))
-        self._figure("plan_miss_mm", 1000.0 * miss)
-        self._ik.reset(self._posture0)
-        raised = self._raised_pose(self._hand)
+                             f"{'; '.join(self._planner.misses)}): nothing moved")
+        self._hand, self._pelvis_drop = plan.hand, plan.pelvis_drop_m
+        self._figure("planned_pelvis_drop_mm", 1000.0 * plan.pelvis_drop_m)
+        self._figure("hand_tilt_deg", math.degrees(plan.hand.tilt_rad))
+        self._figure("hand_roll_deg", math.degrees(plan.hand.roll_rad))
+        self._figure("plan_miss_mm", 1000.0 * plan.miss_m)
+        self._planner.reset()
+        raised = self._planner.raised_pose(self._hand)
         if raised is None:
-            self._solve(self._back_pose(self._hand), 0.0)
+            self._solve(self._planner.back_pose(self._hand), 0.0)
             return self._go("over", now_s)
         self._solve(raised, 0.0)
         return self._go("raise", now_s)
 
-    def _raised_pose(self, hand: HandPosture) -> pin.SE3 | None:
-        """The waypoint below a high pulled-back pose (None: the lever is low enough to go straight)."""
-        back = self._back_pose(hand)
-        if back.translation[2] - self._shoulder_z <= RAISE_ABOVE_SHOULDER_M:
-            return None
-        return pin.SE3(back.rotation, np.array([*back.translation[:2], self._shoulder_z]))
-
-    def _back_pose(self, hand: HandPosture) -> pin.SE3:
-        # Over the handle from the robot's side first: a hand swinging up from the hip straight to
-        # the contact point would sweep through the handle from below.
-        above = self._lever.hand_pose(self._angle_start, self._radius, -self.params.clearance, hand)
-        return pin.SE3(above.rotation, above.translation + RETREAT_M * self._lever.normal)
-
     def _tick_raise(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
-        self._solve(self._back_pose(self._hand), 0.0)
+        self._solve(self._planner.back_pose(self._hand), 0.0)
         return self._go("over", now_s)
 
     def _tick_over(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -538,44 +401,9 @@ class PushLever(Skill):
         frac = (self._angle_cmd - self._angle_start) / span if span > 0 else 0.0
         return self._pelvis_drop * float(np.clip(frac, 0.0, 1.0))
 
-    def _reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True) -> IKResult:
-        """Whole-body IK for the hand pose (its position only, unless `orient`) with the pelvis `drop`
-        lower (feet held), warm-started from where the IK last was."""
-        ik = self._ik
-        ik.set_hand_target("right", hand.translation, hand.rotation if orient else None)
-        ik.set_frame_target(PELVIS_FRAME, self._pelvis_ik0.translation - np.array([0.0, 0.0, drop]),
-                            self._pelvis_ik0.rotation, position_cost=0.3, orientation_cost=0.3)
-        ik.set_gaze_target(self._lever.pivot + 0.5 * self._radius * self._lever.handle(math.pi / 4))
-        return ik.reach(max_iterations=iterations)
-
-    def _dry_run(self, hand: HandPosture, pelvis_drop: float) -> tuple[float, str]:
-        """The worst hand position error (m) of the IK over the push's poses with this hand posture
-        (raised, back, above, and down the arc with the pelvis lowering), and a self-collision on
-        the way between them as the supervisor's guard would see it ("" if none); nothing is sent."""
-        self._ik.reset(self._posture0)
-        g, r, a0 = self._lever, self._radius, self._angle_start
-        poses = [(p, 0.0, 300) for p in (self._raised_pose(hand), self._back_pose(hand)) if p is not None]
-        poses.append((g.hand_pose(a0, r, -self.params.clearance, hand), 0.0, 300))
-        steps = max(1, math.ceil((math.radians(self.params.angle) - a0) / PLAN_STEP_RAD))
-        span = math.radians(self.params.angle) - a0
-        poses += [(g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps, PLAN_ITERATIONS)
-                  for k in range(steps + 1)]
-        worst = 0.0
-        q_prev = self._ik.model.full_configuration(self._ik.q)
-        for pose, drop, iterations in poses:
-            worst = max(worst, self._reach(pose, drop, iterations).position_error_m)
-            if worst > PLAN_TOLERANCE_M:
-                return worst, ""
-            q = self._ik.model.full_configuration(self._ik.q)
-            hit = self._collision_guard.check_motion(q_prev, q)
-            if hit is not None:
-                return worst, f"{hit[1][0]}-{hit[1][1]} would collide"
-            q_prev = q
-        return worst, ""
-
     def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
-        """`_reach`, then the targets are sent; a pose out of reach raises IKError."""
-        res = self._reach(hand, drop, iterations, orient)
+        """The planner's `reach`, then the targets are sent; a pose out of reach raises IKError."""
+        res = self._planner.reach(hand, drop, iterations, orient)
         if res.position_error_m > 0.02:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
         joints = self.ctx.robot.joints

@@ -10,8 +10,9 @@ import math
 import numpy as np
 import pytest
 
-from skills.approach import Approach
+from skills.approach import LEVER_STANCES_AFTER, Approach
 from skills.footsteps import Stance
+from skills.lever_plan import HAND_POSTURES
 from skills.retreat import Retreat
 from skills.walker import stance_error
 
@@ -111,19 +112,25 @@ def test_a_lever_that_leaves_the_view_close_up_is_reached_on_the_last_sighting(s
     assert run.refusals == []
 
 
-def test_placement_lever_stands_at_the_grip_point_offset(skill_sim):
-    """placement lever: the pelvis ends lever_standoff out from the face and lever_lateral to the pivot's
-    side of the grip point (the stance push_lever's hand postures are planned from), judged by the referee."""
-    sim = skill_sim("sim_worlds/worlds/valve_lever.yaml")  # pivot (1.5, 0.1, 1.0), 0.33 m handle, facing -x
+def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):
+    """placement lever: from the default offset push_lever's planner reaches no low lever's arc
+    (0.82 m high, 0.36 m handle, as random world 0's), so approach takes the first alternative that
+    reaches it, and the pelvis ends that far out from the face and beside the grip point (referee)."""
+    sim = skill_sim(text="valve: {type: lever, position: [1.5, 0.1, 0.82], yaw_deg: 180, handle_length_m: 0.36, "
+                         "resistance_n: 14, color: [0.95, 0.55, 0.05], mount: stand}")
     run = sim.run(Approach(sim.ctx, {"placement": "lever"}), timeout_s=90)
     assert run.succeeded, run.reason
+    chosen = (run.figures["lever_standoff_m"], run.figures["lever_lateral_m"])
+    assert chosen in LEVER_STANCES_AFTER, chosen
+    assert run.figures["lever_plans_tried"] > len(HAND_POSTURES)  # every posture from the default missed
     pelvis = sim.session.physics.data.body("Body_Hip").xpos
-    grip_y = 0.1 - 0.7 * 0.33  # the handle runs to the robot's right
-    err = math.hypot(pelvis[0] - (1.5 - 0.45), pelvis[1] - (grip_y + 0.28))
-    print(f"lever placement: pelvis {1000 * err:.0f} mm from the grip-point offset; {run.sim_time_s:.1f} s sim, "
+    grip_y = 0.1 - 0.7 * 0.36  # the handle runs to the robot's right
+    err = math.hypot(pelvis[0] - (1.5 - chosen[0]), pelvis[1] - (grip_y + chosen[1]))
+    print(f"lever placement {chosen}: pelvis {1000 * err:.0f} mm from it; {run.sim_time_s:.1f} s sim, "
           f"{run.wall_time_s:.0f} s wall; figures {run.figures}")
     assert err < 0.05, pelvis
     assert abs(math.degrees(sim.truth.stance().yaw)) < 4.0
+    assert run.refusals == []
 
 
 def test_placement_lever_on_a_wheel_fails_and_does_not_walk(skill_sim):

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from lowlevel.joints import JOINT_SLOTS
-from skills.approach import ApproachParams
-from skills.turn_lever import LeverGeometry, PushLever, PushLeverParams
+from skills.lever_plan import LeverGeometry
+from skills.turn_lever import PushLever
 from supervisor.requests import GROUPS
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
