@@ -30,7 +30,7 @@ from sim_worlds.lockstep import ORDER_EXECUTIVE
 from sim_worlds.random_world import random_world
 from sim_worlds.scene import VALVE_JOINT
 from sim_worlds.world_file import World, load_world, world_from_text
-from skills.footsteps import Footstep, Stance, stance_of
+from skills.footsteps import Footstep, FootstepLimits, Stance, stance_of
 from skills.skill import Skill, SkillStatus
 from supervisor.answer_log import AnswerLog
 from supervisor.requests import Verdict
@@ -38,6 +38,15 @@ from supervisor.requests import Verdict
 DEFAULT_TICK_HZ = 20.0
 SETTLE_S = 1.0  # the daemon holds the measured posture for its first 0.8 s; the supervisor takes over after
 _FEET = {"right": "rightFoot", "left": "leftFoot"}
+
+
+def true_stance(data, limits: FootstepLimits = FootstepLimits()) -> Stance:
+    """Where the robot really stands (world frame): the stance between its feet in MuJoCo's `data`."""
+    feet = {}
+    for side, body in _FEET.items():
+        b = data.body(body)
+        feet[side] = Footstep(side, float(b.xpos[0]), float(b.xpos[1]), math.atan2(b.xmat[3], b.xmat[0]))
+    return stance_of(feet["right"], feet["left"], limits)
 
 
 @dataclass
@@ -70,12 +79,7 @@ class Truth:
 
     def stance(self) -> Stance:
         """Where the robot really stands (world frame)."""
-        d = self._s.physics.data
-        feet = {}
-        for side, body in _FEET.items():
-            b = d.body(body)
-            feet[side] = Footstep(side, float(b.xpos[0]), float(b.xpos[1]), math.atan2(b.xmat[3], b.xmat[0]))
-        return stance_of(feet["right"], feet["left"])
+        return true_stance(self._s.physics.data)
 
     def odom_to_world(self, stance: Stance) -> Stance:
         """A stance in the robot's odometry frame (its start stance is the origin) in the world."""

@@ -13,18 +13,13 @@ from lowlevel.joints import HOME_POSTURE
 from lowlevel.messages import FT_LEFT_FOOT, FT_RIGHT_FOOT
 from sim_worlds.physics import Push
 from lowlevel.messages import read_state
-from sim_worlds.scene import FLOOR_GEOM, ROBOT_MJCF
+from sim_worlds.scene import FLOOR_GEOM
 from sim_worlds.world_file import world_from_text
 from supervisor.balance import GRAVITY_M_S2, BalanceConfig, BalanceGuard, signed_distance
 from supervisor.robot_model import RobotModel
 
 BOTH = ("rightFoot", "leftFoot")
 RIGHT = ("rightFoot",)
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
 
 
 @pytest.fixture(scope="module")

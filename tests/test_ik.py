@@ -9,7 +9,6 @@ import pinocchio as pin
 import pytest
 
 from lowlevel.joints import HOME_POSTURE
-from sim_worlds.scene import ROBOT_MJCF
 from skills.ik import DEFAULT_COM_MARGIN_M, GazeTask, IKError, WholeBodyIK, robot_frame_configuration
 from skills.jacobian_transpose import JacobianTransposeIK
 from supervisor.requests import GROUPS
@@ -17,11 +16,6 @@ from supervisor.robot_model import RobotModel, polygon_margin
 from supervisor.self_collision import SelfCollisionGuard
 
 ARM = GROUPS["right_arm"]
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
 
 
 @pytest.fixture(scope="module")

@@ -11,22 +11,15 @@ from hypothesis import strategies as st
 
 from lowlevel.config_files import ConfigError
 from lowlevel.joints import HOME_POSTURE
-from sim_worlds.scene import ROBOT_MJCF
 from skills.ik import robot_frame_configuration
 from skills.keyframes import KeyframeMotion, keyframes_from_text, load_keyframes, play
 from supervisor.otg import limits_from_mjcf
 from supervisor.requests import GROUPS, MAX_POINTS
-from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard
 
 WAVE = Path(__file__).resolve().parents[1] / "missions" / "keyframes" / "wave.yaml"
 ARM = GROUPS["right_arm"]
 HOME_ARM = {j: HOME_POSTURE.get(j, 0.0) for j in ARM}
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
 
 
 def motion(times, values, stops=None) -> KeyframeMotion:

@@ -8,16 +8,10 @@ import pinocchio as pin
 import pytest
 
 from lowlevel.joints import HOME_POSTURE
-from sim_worlds.scene import ROBOT_MJCF
 from skills.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK, LegIKError
 from supervisor.robot_model import RobotModel
 
 LEG_NAMES = LEG_JOINTS["right"] + LEG_JOINTS["left"]
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
 
 
 @pytest.fixture(scope="module")

@@ -7,12 +7,7 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.scene import ROBOT_MJCF
-from supervisor.robot_model import RobotModel, convex_hull, polygon_margin, shrink_polygon
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
+from supervisor.robot_model import convex_hull, polygon_margin, shrink_polygon
 
 
 @pytest.fixture(scope="module")

@@ -13,19 +13,8 @@ from skills.ik import WholeBodyIK, robot_frame_configuration
 from skills.srm import (CACHE_ENV, SparseReachableMap, build_srm, choose_stance, lever_arc_path, stance_score,
                         to_robot_frame, wheel_rim_path)
 from supervisor.robot_model import RobotModel
-from supervisor.self_collision import SelfCollisionGuard
 
 SAMPLES = 3000
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
-
-
-@pytest.fixture(scope="module")
-def guard(robot) -> SelfCollisionGuard:
-    return SelfCollisionGuard(robot)
 
 
 @pytest.fixture(scope="module")

@@ -24,11 +24,6 @@ HOME_HEIGHT = 0.816  # pelvis height standing at home (m)
 
 
 @pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
-
-
-@pytest.fixture(scope="module")
 def guard(robot) -> TorqueGuard:
     return TorqueGuard(robot)
 

@@ -4,21 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim_worlds.scene import ROBOT_MJCF
 from skills.srm import build_srm
 from skills.velocity_line import NoVelocityLine, plan_velocity_line
-from supervisor.robot_model import RobotModel
-from supervisor.self_collision import SelfCollisionGuard
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
-
-
-@pytest.fixture(scope="module")
-def guard(robot) -> SelfCollisionGuard:
-    return SelfCollisionGuard(robot)
 
 
 @pytest.fixture(scope="module")

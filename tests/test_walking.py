@@ -14,42 +14,29 @@ import math
 import time
 from dataclasses import dataclass, field
 
-import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
 
+from executive.pytest_plugin import true_stance
 from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from lowlevel.messages import HUBO_REF_DTYPE, HUBO_STATE_DTYPE, REF, to_bytes
 from sim_worlds.lockstep import ORDER_OBSERVER, ORDER_SUPERVISOR
 from lowlevel.messages import read_state
+from sim_worlds.referee import Referee
 from sim_worlds.robot_stack import CONTROL_PERIOD_S
-from sim_worlds.scene import FLOOR_GEOM, ROBOT_MJCF
+from sim_worlds.scene import ROBOT_MJCF
 from sim_worlds.world_file import world_from_text
-from skills.footsteps import Footstep, FootstepLimits, Stance, feet_of, stance_of, wrap_angle
+from skills.footsteps import Stance, feet_of, stance_of, wrap_angle
 from skills.walking import LEG_JOINT_NAMES, WalkingConfig, WalkingController, WalkingOutput, WalkStatus
-from supervisor.robot_model import RobotModel, convex_hull, polygon_margin
+from supervisor.robot_model import RobotModel, polygon_margin
 
 #: The daemon holds the measured posture for its first 0.8 s; the walk begins once it listens.
 START_AFTER_S = 1.0
-FOOT_BODIES = {"right": "rightFoot", "left": "leftFoot"}
 
 
 # --- the harness: the supervisor's stand-in and the referee -------------------------------------------
-
-
-def true_feet(data: mujoco.MjData) -> dict[str, Footstep]:
-    out = {}
-    for side, body in FOOT_BODIES.items():
-        b = data.body(body)
-        out[side] = Footstep(side, float(b.xpos[0]), float(b.xpos[1]), math.atan2(b.xmat[3], b.xmat[0]))
-    return out
-
-
-def true_stance(data: mujoco.MjData, limits: FootstepLimits = FootstepLimits()) -> Stance:
-    feet = true_feet(data)
-    return stance_of(feet["right"], feet["left"], limits)
 
 
 class SupervisorStandIn:
@@ -92,51 +79,6 @@ class SupervisorStandIn:
         self._msg["seq"] += 1
         self._msg["time"] = now_s
         self._ref.put(to_bytes(self._msg))
-
-
-class CentreOfPressure:
-    """Referee: the true centre of pressure (floor contact forces) and its margin in the true soles' hull."""
-
-    name = "centre_of_pressure"
-
-    def __init__(self, session: SimSession, robot: RobotModel):
-        self._m, self._d = session.physics.model, session.physics.data
-        self._floor = self._m.geom(FLOOR_GEOM).id
-        self._feet = {self._m.body(body).id: body for body in FOOT_BODIES.values()}
-        q = robot.neutral()
-        self._outline = {}
-        for body in FOOT_BODIES.values():
-            world = robot.support_polygon(q, [body])
-            foot = robot.frame_placement(body)
-            self._outline[body] = [foot.actInv(np.array([p[0], p[1], foot.translation[2]])) for p in world]
-        self.min_margin_m = math.inf
-        self._force = np.zeros(6)
-
-    def step(self, now_s: float) -> None:
-        d, m = self._d, self._m
-        total, moment, load = 0.0, np.zeros(2), {}
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if self._floor not in (c.geom1, c.geom2):
-                continue
-            body = self._feet.get(int(m.geom_bodyid[c.geom2 if c.geom1 == self._floor else c.geom1]))
-            if body is None:
-                continue
-            mujoco.mj_contactForce(m, d, i, self._force)
-            total += self._force[0]
-            moment += self._force[0] * c.pos[:2]
-            load[body] = load.get(body, 0.0) + self._force[0]
-        if total < 1.0:
-            return
-        pts = []
-        for body, fz in load.items():
-            if fz < 10.0:
-                continue
-            b = d.body(body)
-            rot = b.xmat.reshape(3, 3)
-            pts.extend((rot @ p + b.xpos)[:2] for p in self._outline[body])
-        if pts:
-            self.min_margin_m = min(self.min_margin_m, polygon_margin(convex_hull(np.array(pts)), moment / total))
 
 
 @dataclass
@@ -193,9 +135,9 @@ def walk(target_of, *, retarget: tuple[float, object] | None = None, stop_after_
         start = true_stance(session.physics.data, config.limits)
         controller = WalkingController(robot, config, start)
         harness = SupervisorStandIn(session, controller)
-        cop = CentreOfPressure(session, robot)
+        referee = Referee(session.physics)
         session.runner.add(harness, CONTROL_PERIOD_S, ORDER_SUPERVISOR)
-        session.runner.add(cop, CONTROL_PERIOD_S, ORDER_OBSERVER)
+        session.runner.add(referee, CONTROL_PERIOD_S, ORDER_OBSERVER)
         session.run(START_AFTER_S + CONTROL_PERIOD_S)
         target = target_of(start)
         controller.start(target)
@@ -225,7 +167,7 @@ def walk(target_of, *, retarget: tuple[float, object] | None = None, stop_after_
             fell=fall is not None, fall="" if fall is None else f"{fall.time_s:.2f} s: {fall.reason}",
             start=start, target=target, reached=true_stance(session.physics.data, config.limits),
             dead_reckoned=controller.stance(), walk_time_s=session.runner.now_s - t_start,
-            steps=len(controller.steps), min_cop_margin_m=cop.min_margin_m,
+            steps=len(controller.steps), min_cop_margin_m=referee.min_cop_margin_m,
             min_planned_zmp_margin_m=harness.min_planned_zmp_margin_m,
             min_sensed_zmp_margin_m=harness.min_sensed_zmp_margin_m,
             wall_s=time.monotonic() - wall0, controller_wall_s=harness.controller_wall_s,
@@ -240,11 +182,6 @@ def ahead(dx: float, dy: float = 0.0, dyaw_deg: float = 0.0):
 
 
 # --- the pattern generator alone: a kinematic walk on a robot that tracks perfectly -------------------
-
-
-@pytest.fixture(scope="module")
-def robot() -> RobotModel:
-    return RobotModel(ROBOT_MJCF)
 
 
 def standing_state() -> np.ndarray:
