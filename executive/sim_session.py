@@ -33,17 +33,21 @@ LOG_PERIOD_S = 1.0 / 25.0  # poses and metrics in the recording
 
 
 def valve_target(world: World) -> "ValveTarget":
-    """What the mission tells perception to look for in this world: the valve's colour and kind.
+    """What the mission tells perception to look for in this world: the valve's colour, kind and,
+    for a wheel, its spoke count.
 
-    The task description an operator gives (as DRC teams gave their fitters the expected radius),
-    never the valve's pose. A world without a valve still gets a target: the default red wheel.
+    The task description an operator gives (as DRC teams gave their fitters the expected radius;
+    the DRC valves' drawings were published), never the valve's pose. The spoke count matters on a
+    small or low wheel: from the stance the head sees it from above at its neck's pitch limit and
+    often only one spoke whole, whose angle is right only modulo the real spoke pitch. A world
+    without a valve still gets a target: the default red wheel.
     """
     from perception.valve_detector import ValveTarget
 
     valve = world.valve
     if valve is None:
         return ValveTarget((0.80, 0.08, 0.06), kind="wheel")
-    return ValveTarget(tuple(valve.color), kind=valve.type)
+    return ValveTarget(tuple(valve.color), kind=valve.type, spokes=valve.spokes if valve.type == "wheel" else None)
 
 
 class MetricsLogger:
