@@ -21,7 +21,10 @@ perception does not confirm it at rest, on the calibrated hand travel, and it sa
 open hand has backed off the rim.
 
 A hand that travels while the wheel does not (read at rest) is slipping: the skill lets go and
-regrasps, the fingers closed further. A wheel
+regrasps, the fingers closed further. Without a reading at rest (on a small or low wheel the arm
+hides most of it from the head) no slip is judged: the angle perception saw while the hand moved
+lags the wheel by tens of degrees and would read as one, so the calibrated hand travel counts and
+the cycle counts as a rest miss. A wheel
 that holds the hand back (too stiff for the arm and wrist) fails the skill safely: the motion is
 stopped, the hand opened, and the reason says how far it got and what the supervisor reported
 about the torques.
@@ -67,6 +70,10 @@ REST_MARGIN_RAD = math.radians(12.0)
 #: it was is pushed again, this much longer, before the wheel counts as stuck.
 SHORT_ARC_RAD = math.radians(20.0)
 PUSH_MORE_RAD = math.radians(10.0)
+#: The most the planned arc exceeds what is left to turn: the compliance loses about 10 % of an
+#: arc (measured), and an efficiency read low once (a reading at rest a few degrees off) would
+#: otherwise plan the last arc past the request (random world 8: 14 deg past).
+ARC_GAIN_MAX = 1.15
 #: After a slip the regrasp closes the fingers this much further (as a share of closed), up to closed.
 GRIP_STEP = 0.3
 
@@ -83,7 +90,9 @@ class TurnValveParams:
                         min=10.0, max=150.0)
     grasp_angle: float = param(-45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0)
     turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
-    tolerance: float = param(4.0, "turned when the angle read at rest is within this of the requested angle",
+    tolerance: float = param(6.0, "turned when the angle read at rest is within this of the requested angle "
+                                  "(the reading is good to a few degrees; a last arc shorter than the arm's "
+                                  "compliance is held back by the wheel and pushed again, well past)",
                              unit="deg", min=0.5, max=30.0)
     slip_ratio: float = param(0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1",
                               min=0.05, max=0.95)
@@ -144,7 +153,6 @@ class TurnValve(Skill):
         self.at_rest = 0.0
         self.hand_since_rest = 0.0
         self.arc_since_rest = 0.0
-        self.motion_since_rest = 0.0  # perception's angle while moving, unwrapped nearest the hand's travel
         self.turned = 0.0  # best estimate: the last reading at rest plus the predicted turn since
         self.hand_turned = 0.0
         self.confirmed = False  # `turned` is a reading at rest (not a prediction)
@@ -270,7 +278,9 @@ class TurnValve(Skill):
         # the arm's and the grip's compliance lose part of the planned arc (about 10 % measured, the
         # hand lagging the posture under the wheel's resistance): aim for what is left divided by
         # the share of the planned arc that reached the wheel, as read at rest
-        want = min(math.radians(self.params.step), max(remaining / self.efficiency + math.radians(1.0), self.min_arc))
+        # (at most ARC_GAIN_MAX of it: one low reading must not make the last arc overshoot)
+        ahead = min(remaining / self.efficiency, ARC_GAIN_MAX * remaining) + math.radians(1.0)
+        want = min(math.radians(self.params.step), max(ahead, self.min_arc))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
@@ -305,7 +315,7 @@ class TurnValve(Skill):
         site = self.m.site_pose(state)
         hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
         # perception's angle while moving, of the turns its angle allows modulo the spoke pitch the
-        # one nearest the hand's travel: only the slip check's fallback if no reading at rest comes
+        # one nearest the hand's travel: logged only (it lags the wheel while the hand moves it)
         motion = hand + _wrap(self.unwrapped - self.plan["unwrapped0"] - hand, self.period)
         if hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
             # the arm's compliance took up the whole arc: push again from the same grip, further
@@ -318,7 +328,6 @@ class TurnValve(Skill):
         self.min_arc = 0.0
         self.hand_since_rest += hand
         self.arc_since_rest += self.plan["arc"]
-        self.motion_since_rest += motion
         self.hand_turned += hand
         self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
         self.confirmed = False
@@ -429,11 +438,11 @@ class TurnValve(Skill):
         total = None if reading is None else self._unwrap(reading, predicted)
         if total is None:
             self.figures["rest_misses"] += 1
-            wheel = self.motion_since_rest  # the slip check falls back to perception's view while moving
+            wheel = self.hand_ratio * self.hand_since_rest
         else:
             self.figures["rest_readings"] += 1
             wheel = total - self.at_rest
-        slipped = wheel < self.params.slip_ratio * self.hand_since_rest
+        slipped = total is not None and wheel < self.params.slip_ratio * self.hand_since_rest
         if slipped:
             self.slips += 1
             self.grip = min(self.grip + GRIP_STEP, 1.0)
@@ -447,10 +456,9 @@ class TurnValve(Skill):
                 self.hand_ratio = min(max(wheel / self.hand_since_rest, 0.5), 1.1)
             self.at_rest, self.turned, self.confirmed = total, total, True
         else:
-            # a slipping hand's travel is not the wheel's: count what perception saw while moving
-            self.at_rest = self.turned = self.at_rest + (wheel if slipped else self.hand_ratio * self.hand_since_rest)
+            self.at_rest = self.turned = self.at_rest + wheel
             self.confirmed = False
-        self.hand_since_rest = self.arc_since_rest = self.motion_since_rest = 0.0
+        self.hand_since_rest = self.arc_since_rest = 0.0
         self.ctx.log("INFO", f"turn_valve: at rest after cycle {self.cycles}: "
                              f"{math.degrees(self.turned):.1f} deg turned ({'read' if total is not None else 'predicted'})")
 
