@@ -6,7 +6,9 @@ name: valve_lever
 description: >
   Find the lever, approach it under visual servoing, push it down 90 deg lowering the pelvis,
   retreat. A lost valve is searched for again before the approach is retried; a push that does
-  not finish is retried once after re-detecting the lever.
+  not finish is retried once after re-detecting the lever (one already down is left as it is);
+  standing up that the supervisor refuses (the push left the robot on one foot) is tried again
+  once it has settled.
 world: ../sim_worlds/worlds/valve_lever.yaml
 tick_hz: 20
 budget: 8 min
@@ -41,5 +43,13 @@ tree:
                       - condition: {valve_known: , name: still_seen}
                       - skill: {find_valve: , name: find_again}
                 - skill: {push_lever: , name: push_down, params: {angle: $turn}, budget: 2 min}
-      - skill: {home: , name: stand_up}
+      - retry:
+          name: stand_up_when_steady
+          attempts: 3
+          child:
+            sequence:
+              name: settle_then_stand
+              children:
+                - action: {wait: , name: settle, params: {duration: 1 s}}
+                - skill: {home: , name: stand_up}
       - skill: {retreat: , name: step_back}

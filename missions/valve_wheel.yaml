@@ -7,7 +7,9 @@ description: >
   Find the wheel, approach it under visual servoing, grasp, turn 360 deg counter-clockwise,
   release, retreat. Recovery: a lost valve is searched for again before the approach is retried;
   a failed grasp re-detects the valve and grasps again; a slipping grip is regrasped by turn_valve;
-  the mission budget stops the robot safely.
+  a release the supervisor refuses (the turn rocked the robot onto one foot: one sole unloaded, so
+  the support polygon is that sole) is tried again once the robot has settled; the mission budget
+  stops the robot safely.
 world: ../sim_worlds/worlds/valve_wheel.yaml
 tick_hz: 20
 budget: 10 min
@@ -44,5 +46,13 @@ tree:
                       - skill: {find_valve: , name: find_again}
                 - skill: {grasp: , name: grasp_rim, budget: 2 min}
       - skill: {turn_valve: , name: turn, params: {angle: $turn}, budget: 5 min}
-      - skill: {release: , name: let_go}
+      - retry:
+          name: release_when_steady
+          attempts: 3
+          child:
+            sequence:
+              name: settle_then_release
+              children:
+                - action: {wait: , name: settle, params: {duration: 1 s}}
+                - skill: {release: , name: let_go}
       - skill: {retreat: , name: step_back}
