@@ -5,17 +5,21 @@ resistance, colour, lighting and distractors) it runs `missions/valve_wheel.yaml
 `missions/valve_lever.yaml` (whichever fits the world's valve) in lock-step, and reports per world:
 the outcome, the valve angle turned by ground truth against the requested one, falls,
 self-collision and torque-limit events (the referee's), supervisor refusals, simulated and wall
-time. Then per skill: attempts, successes, and the median simulated time of a successful run.
+time. Then per skill: the worlds it succeeded on of those it ran on, its attempts, and the median
+simulated time of a successful run.
 Counts and ratios only; wall times are for the machine named at the top.
-Run from the repository root: `python -m benchmarks.bench_missions [SEED ...]`.
+Run from the repository root: `python -m benchmarks.bench_missions [--jobs N] [SEED ...]` (N worlds
+at a time, each in its own process).
 """
 from __future__ import annotations
 
+import multiprocessing
 import os
 import platform
 import statistics
 import sys
 import tempfile
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -26,40 +30,66 @@ from sim_worlds.random_world import random_world  # noqa: E402
 
 SEEDS = tuple(range(10))
 MISSIONS = {"wheel": Path("missions/valve_wheel.yaml"), "lever": Path("missions/valve_lever.yaml")}
+#: Skills of the valve task, in mission order, for the per-skill table.
+SKILL_KINDS = ("find_valve", "approach", "grasp", "turn_valve", "push_lever", "release", "home", "retreat")
+
+
+def run_world(seed: int) -> dict:
+    """One world: its line of the report, whether it counts as done, and its skills' attempts."""
+    world = random_world(seed)
+    mission, registry = load_checked(MISSIONS[world.valve.type])
+    with tempfile.TemporaryDirectory() as tmp:
+        result = run_mission(mission, registry, world, f"random_world({seed})", RunOptions(Path(tmp) / f"seed{seed}"))
+    r = result.to_json()
+    valve, ref, sup = r["valve"], r["referee"], r["supervisor"]
+    turned, requested = valve["turned_deg"], valve["requested_deg"] or 0.0
+    ok = (result.outcome == "success" and not result.fell and abs(abs(turned) - requested) <= 10.0
+          and ref["self_collision_cycles"] == 0 and ref["torque_limit_cycles"] == 0)
+    v = world.valve
+    size = f"r {v.radius_m:.2f} m" if v.type == "wheel" else f"handle {v.handle_length_m:.2f} m"
+    line = (f"seed {seed} {v.type:5} {size} d={v.position[0]:.2f} m z={v.position[2]:.2f} m R={v.resistance_n:4.1f} N: "
+            f"{result.outcome:8} turned {turned:7.1f}/{requested:.0f} deg fell {int(result.fell)} "
+            f"self-collision cycles {ref['self_collision_cycles']} torque-limit cycles {ref['torque_limit_cycles']} "
+            f"refusals {sum(sup['refusals'].values())} sim {result.sim_time_s:6.1f} s wall {result.wall_time_s:6.1f} s  "
+            + ("OK" if ok else f"FAIL ({result.reason})"))
+    attempts = [{"kind": a["kind"], "outcome": a["outcome"], "duration_s": a["duration_s"]}
+                for a in r["attempts"] if a["kind"] in SKILL_KINDS]
+    return {"seed": seed, "line": line, "ok": ok, "attempts": attempts}
+
+
+def skill_table(worlds: list[dict]) -> list[str]:
+    """Per skill: worlds it ran on, worlds it succeeded on, attempts, median simulated time of a success."""
+    rows = []
+    for kind in SKILL_KINDS:
+        ran = [w for w in worlds if any(a["kind"] == kind for a in w["attempts"])]
+        if not ran:
+            continue
+        won = [w for w in ran if any(a["kind"] == kind and a["outcome"] == "success" for a in w["attempts"])]
+        times = [a["duration_s"] for w in ran for a in w["attempts"] if a["kind"] == kind and a["outcome"] == "success"]
+        tries = sum(a["kind"] == kind for w in ran for a in w["attempts"])
+        median = f"{statistics.median(times):.1f} s" if times else "-"
+        rows.append(f"| {kind} | {len(won)} of {len(ran)} | {tries} | {median} |")
+    return rows
 
 
 def main(argv: list[str]) -> int:
+    jobs = 1
+    if argv[:1] == ["--jobs"]:
+        jobs, argv = int(argv[1]), argv[2:]
     seeds = tuple(int(a) for a in argv) or SEEDS
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"python {platform.python_version()}, load {os.getloadavg()[0]:.1f}")
-    attempts: dict[str, list[dict]] = {}
-    succeeded = 0
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed in seeds:
-            world = random_world(seed)
-            mission, registry = load_checked(MISSIONS[world.valve.type])
-            result = run_mission(mission, registry, world, f"random_world({seed})",
-                                 RunOptions(Path(tmp) / f"seed{seed}"))
-            r = result.to_json()
-            valve, ref, sup = r["valve"], r["referee"], r["supervisor"]
-            turned, requested = valve["turned_deg"], valve["requested_deg"] or 0.0
-            ok = (result.outcome == "success" and not result.fell and abs(abs(turned) - requested) <= 10.0
-                  and ref["self_collision_cycles"] == 0 and ref["torque_limit_cycles"] == 0)
-            succeeded += ok
-            print(f"seed {seed} {world.valve.type:5} d={world.valve.position[0]:.2f} m z={world.valve.position[2]:.2f} m "
-                  f"R={world.valve.resistance_n:4.1f} N: {result.outcome:8} turned {turned:7.1f}/{requested:.0f} deg "
-                  f"fell {int(result.fell)} self-collision cycles {ref['self_collision_cycles']} torque-limit cycles "
-                  f"{ref['torque_limit_cycles']} refusals {sum(sup['refusals'].values())} "
-                  f"sim {result.sim_time_s:6.1f} s wall {result.wall_time_s:6.1f} s  {'OK' if ok else 'FAIL'}"
-                  + ("" if ok else f"  ({result.reason})"), flush=True)
-            for a in r["attempts"]:
-                attempts.setdefault(a["kind"], []).append(a)
-    print(f"\nworlds done within 10 deg, no fall, no self-collision, no torque-limit event: {succeeded}/{len(seeds)}")
-    print("per skill: attempts, successes, median simulated time of a success")
-    for kind, runs in sorted(attempts.items()):
-        wins = [a["duration_s"] for a in runs if a["outcome"] == "success"]
-        median = f"{statistics.median(wins):6.1f} s" if wins else "     -"
-        print(f"  {kind:<12} {len(runs):3d} attempts {len(wins):3d} successes  median {median}")
+          f"python {platform.python_version()}, load {os.getloadavg()[0]:.1f}, {jobs} world(s) at a time", flush=True)
+    worlds = []
+    # Each world in its own process (spawned: a fresh MuJoCo and EGL context), `jobs` at a time.
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        for w in pool.map(run_world, seeds):
+            print(w["line"], flush=True)
+            worlds.append(w)
+    print(f"\nworlds done within 10 deg, no fall, no self-collision, no torque-limit event: "
+          f"{sum(w['ok'] for w in worlds)}/{len(worlds)}")
+    print("per skill: worlds it succeeded on of those it ran on, attempts, median simulated time of a success")
+    print("| skill | worlds | attempts | median |\n|---|---|---|---|")
+    print("\n".join(skill_table(worlds)))
     return 0
 
 

@@ -28,6 +28,7 @@ class Transition:
     old: str
     new: str
     message: str
+    figures: dict | None = None  # a skill's measured figures when it ends
 
 
 @dataclass
@@ -140,7 +141,9 @@ class Executive:
                 rec._since = math.nan
             if new == "RUNNING":
                 rec._since = now_s
-            t = Transition(now_s, name, rec.status, new, node.feedback_message or "")
+            skill = getattr(node, "skill", None)
+            figures = dict(skill.figures) if skill is not None and new in ("SUCCESS", "FAILURE") else None
+            t = Transition(now_s, name, rec.status, new, node.feedback_message or "", figures)
             rec.status = new
             self.history.append(t)
             if self._on_transition is not None:
@@ -150,7 +153,8 @@ class Executive:
         return {name: rec.to_json() for name, rec in self.nodes.items()}
 
     def attempts(self) -> list[dict]:
-        """Every run of a node from RUNNING to SUCCESS or FAILURE: node, kind, outcome, duration."""
+        """Every run of a node from RUNNING to SUCCESS or FAILURE: node, kind, outcome, duration
+        (and a skill's figures)."""
         started: dict[str, float] = {}
         out = []
         for t in self.history:
@@ -160,7 +164,8 @@ class Executive:
                 # Straight from INVALID: it finished on its first tick (e.g. approach already there).
                 t0 = started.pop(t.node, t.time_s)
                 out.append({"node": t.node, "kind": self.nodes[t.node].kind, "outcome": t.new.lower(),
-                            "duration_s": round(t.time_s - t0, 3), "message": t.message})
+                            "duration_s": round(t.time_s - t0, 3), "message": t.message,
+                            **({"figures": t.figures} if t.figures is not None else {})})
         return out
 
     def history_json(self) -> list[dict]:

@@ -44,6 +44,8 @@ def test_the_lever_mission_pushes_the_lever_down_90_deg(tmp_path):
     kinds = {a["kind"] for a in result["attempts"] if a["outcome"] == "success"}
     assert {"find_valve", "approach", "push_lever", "home", "retreat"} <= kinds
     assert result["nodes"]["push_down"]["final_status"] == "success"
+    push = [a for a in result["attempts"] if a["kind"] == "push_lever" and a["outcome"] == "success"][-1]
+    assert abs(push["figures"]["lever_angle_deg"] - 90.0) <= 10.0  # the skill's own measure, in the result
 
 
 
@@ -54,4 +56,6 @@ def test_the_wheel_mission_turns_the_wheel_a_full_turn(tmp_path):
     kinds = {a["kind"] for a in result["attempts"] if a["outcome"] == "success"}
     assert {"find_valve", "approach", "grasp", "turn_valve", "release", "retreat"} <= kinds
     assert result["valve"]["turned_deg"] > 0  # counter-clockwise, as in the DRC Finals
+    turn = [a for a in result["attempts"] if a["kind"] == "turn_valve"][-1]
+    assert turn["figures"]["cycles"] >= 4 and turn["figures"]["turned_deg"] >= 356.0
 
