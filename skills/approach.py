@@ -47,6 +47,9 @@ _NECK_FRAME = "Body_NKY"
 #: folding across the torso; a high one (1.2 m) from nearer, the hand reaching up over the handle.
 LEVER_STANCES_AFTER: tuple[tuple[float, float], ...] = ((0.45, 0.36), (0.35, 0.28), (0.50, 0.36), (0.40, 0.36),
                                                         (0.35, 0.36))
+#: Within this of a lever stance chosen from further away, the stance is planned again from the
+#: closer look.
+LEVER_REPLAN_M = 0.8
 #: How far off its estimate a lever may be for a stance's plan to count: the stance tolerance and
 #: the estimate's noise together.
 LEVER_PLAN_SHIFT_M = 0.02
@@ -104,6 +107,7 @@ class Approach(Skill):
         self._head = self.ctx.client("approach")
         self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame
         self._lever_search: _LeverStanceSearch | None = None
+        self._lever_replanned = False
         self._wanted: Stance | None = None  # the stance as last seen
         self._target: Stance | None = None
         self._last_seen = self.started_s
@@ -209,6 +213,8 @@ class Approach(Skill):
                 return SkillStatus.RUNNING
             wanted = self._valve_frame(est).compose(*self._relative)
             self._wanted = wanted
+            if self._replan_lever_close_up(wanted):
+                return SkillStatus.RUNNING
         elif self._wanted is not None and stance_error(self.ctx.odometry.stance, self._wanted)[0] <= p.blind_range:
             # Close up the valve can leave the camera's view (a lever's handle runs out of the image):
             # the last sighting, a step or two away, is better than giving up at the door.
@@ -246,6 +252,24 @@ class Approach(Skill):
                 return self._walk(wanted)
         return SkillStatus.RUNNING
 
+    def _replan_lever_close_up(self, wanted: Stance) -> bool:
+        """A lever stance chosen from afar is planned again, once, from within LEVER_REPLAN_M of it.
+
+        From 2.4 m the lever's height and length are a few centimetres off (sigma 13 mm), and
+        push_lever, planning from the stance with its close look, then missed the arc by 10-20 mm
+        (random world 1). The walk goes on to the old stance while the new plan is made.
+        """
+        if self.params.placement != "lever" or self._lever_replanned:
+            return False
+        if stance_error(self.ctx.odometry.stance, wanted)[0] > LEVER_REPLAN_M:
+            return False
+        self._lever_replanned = True
+        if self._lever_search is not None and self._lever_search.planned_within(LEVER_REPLAN_M):
+            return False
+        self._relative, self._lever_search = None, None
+        self.figures["lever_replanned"] = True
+        return True
+
     def _walk(self, stance: Stance) -> SkillStatus:
         try:
             self.ctx.walker.walk_to(stance)
@@ -281,6 +305,7 @@ class _LeverStanceSearch:
                  offsets: tuple[tuple[float, float], ...], grip_fraction: float) -> None:
         state = ctx.state()
         self._posture = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in ctx.robot.joints}
+        self._from = ctx.odometry.stance
         self._robot, self._est, self._frame = ctx.robot, est, valve_frame
         self._offsets, self._grip_fraction = list(offsets), grip_fraction
         self._index = -1
@@ -288,6 +313,10 @@ class _LeverStanceSearch:
         self._pelvis: Stance | None = None
         self.tried = 0
         self._misses: list[str] = []
+
+    def planned_within(self, distance_m: float) -> bool:
+        """Whether the plan was made within `distance_m` of the stance it chose."""
+        return self._pelvis is not None and stance_error(self._from, self._pelvis)[0] <= distance_m
 
     @property
     def offset(self) -> tuple[float, float]:

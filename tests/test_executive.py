@@ -20,6 +20,7 @@ from executive.mission_run import RunOptions, run_mission
 from executive.registry import LeafSpec, Registry
 from executive.run_cli import resolve_world
 from executive.tree import BuildContext, build_tree
+from sim_worlds.world_file import world_from_text
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -177,3 +178,15 @@ def test_the_camera_view_draws_a_detection_and_names_a_miss():
     radius_px = np.hypot(uv[:, 0] - k.cx, uv[:, 1] - k.cy)
     assert np.allclose(radius_px, k.fx * 0.19 / 1.5, rtol=1e-6)  # the rim, projected where it is
     assert "r=19.0 cm" in label
+
+
+def test_the_mission_target_names_the_wheel_s_spokes_never_its_pose():
+    """What perception is told: colour, kind and a wheel's spoke count (its angle is known only modulo
+    the spoke pitch, and from above the head often sees one spoke whole); never where the valve is."""
+    from executive.sim_session import valve_target
+
+    wheel = valve_target(world_from_text("valve: {type: wheel, position: [1.5, 0, 1], spokes: 4, color: [0.1, 0.2, 0.9]}"))
+    assert (wheel.kind, wheel.spokes, wheel.color_rgb) == ("wheel", 4, (0.1, 0.2, 0.9))
+    lever = valve_target(world_from_text("valve: {type: lever, position: [1.5, 0, 1]}"))
+    assert lever.kind == "lever" and lever.spokes is None
+    assert not any("position" in f or "yaw" in f for f in vars(wheel))
