@@ -5,8 +5,9 @@ resistance, colour, lighting and distractors) it runs `missions/valve_wheel.yaml
 `missions/valve_lever.yaml` (whichever fits the world's valve) in lock-step, and reports per world:
 the outcome, the valve angle turned by ground truth against the requested one, falls,
 self-collision and torque-limit events (the referee's), supervisor refusals, simulated and wall
-time. Then per skill: the worlds it succeeded on of those it ran on, its attempts, and the median
-simulated time of a successful run.
+time; each world's result.json and recording stay in runs/bench_missions/seedN. Then per skill:
+the worlds it succeeded on of those it ran on, its attempts, and the median simulated time of a
+successful run.
 Counts and ratios only; wall times are for the machine named at the top.
 Run from the repository root: `python -m benchmarks.bench_missions [--jobs N] [SEED ...]` (N worlds
 at a time, each in its own process).
@@ -18,7 +19,6 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
@@ -29,6 +29,7 @@ from executive.run_cli import load_checked  # noqa: E402
 from sim_worlds.random_world import random_world  # noqa: E402
 
 SEEDS = tuple(range(10))
+OUT = Path("runs/bench_missions")  # each world's result.json and recording, to look into a failure
 MISSIONS = {"wheel": Path("missions/valve_wheel.yaml"), "lever": Path("missions/valve_lever.yaml")}
 #: Skills of the valve task, in mission order, for the per-skill table.
 SKILL_KINDS = ("find_valve", "approach", "grasp", "turn_valve", "push_lever", "release", "home", "retreat")
@@ -38,8 +39,7 @@ def run_world(seed: int) -> dict:
     """One world: its line of the report, whether it counts as done, and its skills' attempts."""
     world = random_world(seed)
     mission, registry = load_checked(MISSIONS[world.valve.type])
-    with tempfile.TemporaryDirectory() as tmp:
-        result = run_mission(mission, registry, world, f"random_world({seed})", RunOptions(Path(tmp) / f"seed{seed}"))
+    result = run_mission(mission, registry, world, f"random_world({seed})", RunOptions(OUT / f"seed{seed}"))
     r = result.to_json()
     valve, ref, sup = r["valve"], r["referee"], r["supervisor"]
     turned, requested = valve["turned_deg"], valve["requested_deg"] or 0.0
