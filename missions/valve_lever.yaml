@@ -8,7 +8,7 @@ description: >
   retreat. A lost valve is searched for again before the approach is retried; a push that does
   not finish is retried once after re-detecting the lever (one already down is left as it is);
   standing up that the supervisor refuses (the push left the robot on one foot) is tried again
-  once it has settled.
+  (its own motion lets the robot settle).
 world: ../sim_worlds/worlds/valve_lever.yaml
 tick_hz: 20
 budget: 8 min
@@ -44,12 +44,8 @@ tree:
                       - skill: {find_valve: , name: find_again}
                 - skill: {push_lever: , name: push_down, params: {angle: $turn}, budget: 2 min}
       - retry:
-          name: stand_up_when_steady
+          name: stand_up_again
           attempts: 3
           child:
-            sequence:
-              name: settle_then_stand
-              children:
-                - action: {wait: , name: settle, params: {duration: 1 s}}
-                - skill: {home: , name: stand_up}
+            skill: {home: , name: stand_up}
       - skill: {retreat: , name: step_back}

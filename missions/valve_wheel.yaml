@@ -8,7 +8,7 @@ description: >
   release, retreat. Recovery: a lost valve is searched for again before the approach is retried;
   a failed grasp re-detects the valve and grasps again; a slipping grip is regrasped by turn_valve;
   a release the supervisor refuses (the turn rocked the robot onto one foot: one sole unloaded, so
-  the support polygon is that sole) is tried again once the robot has settled; the mission budget
+  the support polygon is that sole) is tried again; the mission budget
   stops the robot safely.
 world: ../sim_worlds/worlds/valve_wheel.yaml
 tick_hz: 20
@@ -47,12 +47,8 @@ tree:
                 - skill: {grasp: , name: grasp_rim, budget: 2 min}
       - skill: {turn_valve: , name: turn, params: {angle: $turn}, budget: 5 min}
       - retry:
-          name: release_when_steady
+          name: release_again
           attempts: 3
           child:
-            sequence:
-              name: settle_then_release
-              children:
-                - action: {wait: , name: settle, params: {duration: 1 s}}
-                - skill: {release: , name: let_go}
+            skill: {release: , name: let_go}
       - skill: {retreat: , name: step_back}
