@@ -162,7 +162,8 @@ class Approach(Skill):
             pelvis = found
             self.figures.update(lever_standoff_m=self._lever_search.offset[0],
                                 lever_lateral_m=self._lever_search.offset[1],
-                                lever_plans_tried=self._lever_search.tried)
+                                lever_plans_tried=self._lever_search.tried,
+                                lever_plan_robust=self._lever_search.robust)
         else:
             best = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
             if best.score <= 0.0:
@@ -312,6 +313,8 @@ class _LeverStanceSearch:
         self._planner: PushPlanner | None = None
         self._pelvis: Stance | None = None
         self.tried = 0
+        self.robust = True
+        self._fallback: tuple[int, Stance] | None = None
         self._misses: list[str] = []
 
     def planned_within(self, distance_m: float) -> bool:
@@ -323,23 +326,35 @@ class _LeverStanceSearch:
         return self._offsets[self._index]
 
     def step(self) -> Stance | None:
-        """The pelvis stance once a plan is found, None while searching; _NoStance when none reaches."""
+        """The pelvis stance once a plan is found, None while searching; _NoStance when none reaches.
+
+        With no plan that holds with the lever off, the first stance whose plan reaches the
+        estimated lever is taken (`robust` False): push_lever plans again from its closer look."""
         if self._planner is None or self._planner.exhausted:
-            self._next_stance()
+            if self._next_stance():
+                return self._pelvis
         self.tried += 1
         plan = self._planner.try_next()
-        if plan is None or not self._planner.holds_when_shifted(plan, LEVER_PLAN_SHIFT_M):
+        if plan is None:
             return None
-        return self._pelvis
+        if self._planner.holds_when_shifted(plan, LEVER_PLAN_SHIFT_M):
+            return self._pelvis
+        if self._fallback is None:
+            self._fallback = (self._index, self._pelvis)
+        return None
 
-    def _next_stance(self) -> None:
+    def _next_stance(self) -> bool:
+        """On to the next offset; True when the offsets are spent and the fallback is taken."""
         if self._planner is not None:
             self._misses.append(f"{self.offset[0]:.2f} m out, {self.offset[1]:.2f} m beside: no hand posture "
                                 f"reaches it with the lever {100 * LEVER_PLAN_SHIFT_M:.0f} cm off")
         self._index += 1
         if self._index >= len(self._offsets):
-            raise _NoStance("push_lever's planner reaches the lever's whole push from no lever stance ("
-                            + "; ".join(self._misses) + ")")
+            if self._fallback is None:
+                raise _NoStance("push_lever's planner reaches the lever's whole push from no lever stance ("
+                                + "; ".join(self._misses) + ")")
+            (self._index, self._pelvis), self.robust = self._fallback, False
+            return True
         standoff, lateral = self.offset
         # The valve frame's +y is the handle's direction at 0 deg (z x normal): the grip point is
         # that far along it, and the pelvis stands on the pivot's side of it, facing the face.
@@ -351,3 +366,4 @@ class _LeverStanceSearch:
         self._planner = PushPlanner(self._robot, self._posture, lever,
                                     angle_start=float(np.clip(self._est.angle_rad, 0.0, math.pi / 2)),
                                     grip_fraction=self._grip_fraction, **_PUSH_PLAN)
+        return False
