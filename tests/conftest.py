@@ -24,9 +24,3 @@ def robot() -> RobotModel:
 def guard(robot: RobotModel) -> SelfCollisionGuard:
     """The supervisor's self-collision guard on that model."""
     return SelfCollisionGuard(robot)
-
-
-def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """The slow end-to-end runs first: spread over the workers from the start, they do not leave
-    one worker running a four-minute mission alone at the end of the run."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)

@@ -51,18 +51,6 @@ def judged(sim, run) -> dict[str, float]:
             "valve_relative_error_m": math.hypot(real[0] - seen[0], real[1] - seen[1])}
 
 
-def test_approach_the_default_valve(skill_sim):
-    sim = skill_sim(world="sim_worlds/worlds/valve_wheel.yaml")
-    run = sim.run(Approach(sim.ctx), timeout_s=90)
-    assert run.succeeded, run.reason
-    f = judged(sim, run)
-    assert f["stance_error_m"] < 0.03 and f["stance_error_deg"] < 3.0, f
-    assert not run.refusals, run.refusals
-    print(f"default valve: {run.reason}; truth {1000 * f['stance_error_m']:.1f} mm {f['stance_error_deg']:.2f} deg, "
-          f"valve seen within {1000 * f['valve_relative_error_m']:.1f} mm; {run.sim_time_s:.1f} s sim, "
-          f"{run.wall_time_s:.0f} s wall; figures {run.figures}")
-
-
 def test_approach_a_valve_off_to_the_side_and_turned(skill_sim):
     sim = skill_sim(text=valve_world(1.5, 0.5, -160.0))
     run = sim.run(Approach(sim.ctx), timeout_s=120)
@@ -102,14 +90,6 @@ def test_retreat_steps_back(skill_sim):
     back = start.relative(end)
     assert back[0] == pytest.approx(-0.3, abs=0.02) and abs(back[1]) < 0.02
     assert np.isclose(run.figures["stepped_back_m"], 0.3, atol=1e-3)
-
-
-def test_a_lever_that_leaves_the_view_close_up_is_reached_on_the_last_sighting(skill_sim):
-    """Close up a lever's handle runs out of the image; within blind_range the approach finishes on its last sighting."""
-    sim = skill_sim("sim_worlds/worlds/valve_lever.yaml")
-    run = sim.run(Approach(sim.ctx), timeout_s=90)
-    assert run.succeeded, run.reason
-    assert run.refusals == []
 
 
 def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):

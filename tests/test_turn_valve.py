@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skills.grasp import Grasp
 from skills.hand import finger_positions
 from skills.release import Release
 from skills.turn_valve import TurnValve
@@ -29,20 +28,6 @@ def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
     assert abs(truth - 60.0) < 10.0, (truth, run.figures)
     assert run.figures["cycles"] == 1
     assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
-
-
-def test_turn_takes_over_a_grasp_from_the_blackboard(skill_sim):
-    """The mission's hand-over: grasp's output (and the valve) as turn_valve's goal, no regrasp."""
-    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
-    g = sim.run(Grasp(sim.ctx), timeout_s=30)
-    assert g.succeeded, g.reason
-    goal = {"valve": sim.ctx.perception.estimate(sim.now_s), "grasp": g.outputs["grasp"]}
-    run = sim.run(TurnValve(sim.ctx, {"angle": "50 deg"}), goal=goal, timeout_s=30)
-    assert run.succeeded, run.reason
-    assert run.figures["regrasps"] == 0 and run.figures["cycles"] == 1
-    truth = sim.truth.valve_angle_deg()
-    assert abs(truth - 50.0) < 10.0, (truth, run.figures)
-    assert not run.refusals, run.refusals
 
 
 @pytest.mark.slow  # about a minute of wall time

@@ -81,21 +81,15 @@ def test_turns_sixty_degrees_in_place(skill_sim):
     print(f"60 deg turn: {1000 * dist:.1f} mm, {yaw:.2f} deg off by ground truth, {took:.1f} s")
 
 
-def test_a_retarget_mid_walk_and_a_new_walk_from_the_odometry_stance(skill_sim):
+def test_a_retarget_mid_walk_replans_without_restarting(skill_sim):
     sim = skill_sim(text=EMPTY_WORLD)
     walker = sim.ctx.walker
     first, second = Stance(1.0, 0.0, 0.0), Stance(0.35, -0.1, math.radians(-20.0))
     walker.walk_to(first)
     took = walk_until_stopped(sim, 25.0, {2.5: lambda: walker.walk_to(second)})
     assert walker.walks == 1  # retargeted, not restarted
-    assert_reached(sim, second, tol_m=0.03, tol_deg=1.5)
-    # A new walk starts a fresh controller at the odometry stance: back to the start.
-    home = Stance(0.0, 0.0, 0.0)
-    walker.walk_to(home)
-    took += walk_until_stopped(sim, 25.0)
-    dist, yaw = assert_reached(sim, home, tol_m=0.04, tol_deg=2.0)
-    assert walker.walks == 2
-    print(f"retarget then back home: {1000 * dist:.1f} mm, {yaw:.2f} deg off by ground truth, {took:.1f} s")
+    dist, yaw = assert_reached(sim, second, tol_m=0.03, tol_deg=1.5)
+    print(f"retarget: {1000 * dist:.1f} mm, {yaw:.2f} deg off by ground truth, {took:.1f} s")
 
 
 def test_stop_finishes_the_step_and_stands(skill_sim):

@@ -189,8 +189,14 @@ class ShmPort:
             return
         self._closed = True
         self._chan.cancel()  # wakes a recv waiting in another thread
-        with self._recv_lock:
+        # A Ctrl-C that lands between a recv's lock acquire and its `with` block leaves the lock
+        # held by nobody (python-can's logger then hung in shutdown): wait for a recv only briefly.
+        locked = self._recv_lock.acquire(timeout=1.0)
+        try:
             self._chan.close()
+        finally:
+            if locked:
+                self._recv_lock.release()
 
     def _check_open(self) -> None:
         if self._closed:
