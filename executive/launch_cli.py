@@ -31,6 +31,13 @@ START_TIMEOUT_S = 60.0
 _BOOT_ORDER = ("sim", "daemon", "supervisor", "executive")
 
 
+def restore_sigint() -> None:
+    """In a child process: SIGINT back to its default action. A command started in the background of
+    a shell without job control (nohup ... &, some CI runners) inherits SIGINT ignored, and Python
+    then installs no KeyboardInterrupt: the child would never stop on the SIGINT it is sent."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @dataclass
 class _Proc:
     name: str
@@ -45,7 +52,7 @@ class _Proc:
         mode = "a" if self.starts > 1 else "w"
         self.popen = subprocess.Popen([sys.executable, "-m", "executive.cli", *self.argv], env=env,
                                       stdout=self.log.open(mode), stderr=subprocess.STDOUT,
-                                      start_new_session=True)
+                                      start_new_session=True, preexec_fn=restore_sigint)
 
     def alive(self) -> bool:
         return self.popen is not None and self.popen.poll() is None

@@ -14,6 +14,7 @@ import can
 import pytest
 
 from executive.cli import main
+from executive.launch_cli import restore_sigint
 from lowlevel.ach_status import ChannelError
 from lowlevel.channel import ShmNamespace
 from lowlevel.joints import JOINT_SLOTS
@@ -25,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 def _spawn(args: list[str], out: Path) -> subprocess.Popen:
     env = dict(os.environ, MUJOCO_GL="egl")
     return subprocess.Popen([sys.executable, "-m", "executive.cli", *args], cwd=REPO, env=env,
-                            stdout=out.open("w"), stderr=subprocess.STDOUT)
+                            stdout=out.open("w"), stderr=subprocess.STDOUT, preexec_fn=restore_sigint)
 
 
 def _cleanup(prefix: str) -> None:
@@ -118,7 +119,7 @@ def test_can_logger_records_the_running_stack_to_a_standard_log(tmp_path):
     def record(prefix: str) -> None:
         logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "hubosim", "-c", "hubo-lower",
                                    "-f", str(log), "--bus-kwargs", f"shm_prefix={prefix}"],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=restore_sigint)
         time.sleep(3.0)
         logger.send_signal(signal.SIGINT)
         logger.wait(timeout=20)

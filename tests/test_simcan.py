@@ -17,6 +17,7 @@ import can
 import numpy as np
 import pytest
 
+from executive.launch_cli import restore_sigint
 from lowlevel import board_map as bm
 from lowlevel import can_protocol as cp
 from lowlevel.can_timing import message_bits
@@ -348,6 +349,7 @@ def test_python_can_logger_records_the_bus_to_a_standard_asc_file(shm_prefix: st
         [sys.executable, "-m", "can.logger", "-i", "hubosim", "-c", LOWER, "-f", str(log),
          "--bus-kwargs", f"shm_prefix={shm_prefix}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        preexec_fn=restore_sigint,
     )
     try:
         _wait_for_line(logger, "Connected to SimCanBus", timeout=15.0)
