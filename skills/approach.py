@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-import pinocchio as pin
 
 from lowlevel.joints import JOINT_SLOTS
 from perception.tracker import ValveEstimate
@@ -33,9 +32,11 @@ from skills.context import SkillContext
 from skills.footsteps import Footstep, Stance, stance_of
 from skills.leg_ik import FOOT_FRAMES
 from skills.lever_plan import LeverGeometry, PushPlanner
+from skills.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from skills.srm import build_srm, choose_stance, lever_arc_path, wheel_rim_path
+from skills.turn_lever import PushLeverParams
 from skills.walker import stance_error
 from skills.walking import WalkStatus
 
@@ -54,7 +55,7 @@ LEVER_REPLAN_M = 0.8
 #: the estimate's noise together.
 LEVER_PLAN_SHIFT_M = 0.02
 #: The push the lever stance is planned for: push_lever's defaults (the whole 90 deg arc).
-_PUSH_PLAN = {"angle_goal": math.pi / 2, "clearance": 0.06, "pelvis_drop": 0.08}
+_PUSH = PushLeverParams()
 
 
 @dataclass(frozen=True)
@@ -139,12 +140,6 @@ class Approach(Skill):
 
     def _choose(self, est: ValveEstimate) -> tuple[float, float, float] | None:
         """Where to stand as (dx, dy, dyaw) in the valve's floor frame (None: still planning)."""
-        if est.kind == "lever":
-            n = np.asarray(est.normal, float)
-            handle = np.cross(np.array([0.0, 0.0, 1.0]), n)  # the DRC lever starts horizontal
-            path = lever_arc_path(est.centre, n, handle, est.size_m)
-        else:
-            path = wheel_rim_path(est.centre, est.normal, est.size_m)
         p = self.params
         if p.placement == "facing":
             pelvis = self._valve_frame(est).compose(p.facing_standoff, 0.0, math.pi)
@@ -165,6 +160,12 @@ class Approach(Skill):
                                 lever_plans_tried=self._lever_search.tried,
                                 lever_plan_robust=self._lever_search.robust)
         else:
+            if est.kind == "lever":
+                n = np.asarray(est.normal, float)
+                handle = np.cross(np.array([0.0, 0.0, 1.0]), n)  # the DRC lever starts horizontal
+                path = lever_arc_path(est.centre, n, handle, est.size_m)
+            else:
+                path = wheel_rim_path(est.centre, est.normal, est.size_m)
             best = choose_stance(path, est.normal, [self._srm], standoff_m=(p.standoff_min, p.standoff_max))
             if best.score <= 0.0:
                 raise _NoStance(f"no stance within {p.standoff_min:g}-{p.standoff_max:g} m reaches the valve's path")
@@ -360,10 +361,9 @@ class _LeverStanceSearch:
         # that far along it, and the pelvis stands on the pivot's side of it, facing the face.
         grip = self._grip_fraction * self._est.size_m
         self._pelvis = self._frame.compose(standoff, grip - lateral, math.pi)
-        T_odom_robot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, self._pelvis.yaw),
-                               np.array([self._pelvis.x, self._pelvis.y, 0.0]))
-        lever = LeverGeometry.from_estimate(self._est, T_odom_robot.inverse())
+        lever = LeverGeometry.from_estimate(self._est, stance_pose(self._pelvis).inverse())
         self._planner = PushPlanner(self._robot, self._posture, lever,
                                     angle_start=float(np.clip(self._est.angle_rad, 0.0, math.pi / 2)),
-                                    grip_fraction=self._grip_fraction, **_PUSH_PLAN)
+                                    angle_goal=math.radians(_PUSH.angle), grip_fraction=self._grip_fraction,
+                                    clearance=_PUSH.clearance, pelvis_drop=_PUSH.pelvis_drop)
         return False

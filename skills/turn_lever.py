@@ -40,9 +40,11 @@ import pinocchio as pin
 
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.messages import FT_RIGHT_HAND
+from skills.footsteps import Stance
 from skills.ik import IKError
 from skills.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
                                RETREAT_M, LeverGeometry, PushPlanner)
+from skills.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.requests import GROUPS, Verdict
@@ -205,7 +207,7 @@ class PushLever(Skill):
             return SkillStatus.RUNNING
         pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME)
         yaw = math.atan2(pelvis.rotation[1, 0], pelvis.rotation[0, 0])
-        T_odom_robot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, yaw), np.array([*pelvis.translation[:2], 0.0]))
+        T_odom_robot = stance_pose(Stance(float(pelvis.translation[0]), float(pelvis.translation[1]), yaw))
         self._T_odom_robot = T_odom_robot
         self._lever = LeverGeometry.from_estimate(est, T_odom_robot.inverse())
         self._radius = self.params.grip_fraction * self._lever.length_m
