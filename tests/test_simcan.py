@@ -308,6 +308,22 @@ BOARDS_PROCESS = textwrap.dedent(
 )
 
 
+def test_a_shared_memory_batch_larger_than_one_channel_message_is_sent(shm_prefix: str) -> None:
+    """A starved node answering a backlog at once (the real-time sim under load, which crashed on
+    OVERFLOW): 5,000 frames in one batch, more than one channel message holds, are all sent; a
+    reader that fell that far behind gets the newest ones, in order, like a receive buffer that
+    overran."""
+    batch = [can.Message(arbitration_id=0x123, data=k.to_bytes(4, "little"), is_extended_id=False)
+             for k in range(5000)]
+    with SimCanBus(LOWER, shm_prefix=shm_prefix) as sender, SimCanBus(LOWER, shm_prefix=shm_prefix) as receiver:
+        sender.send_batch(batch)
+        got = []
+        while (msg := receiver.recv(timeout=0.5)) is not None:
+            got.append(int.from_bytes(bytes(msg.data), "little"))
+    assert got and got[-1] == 4999 and got == sorted(got)
+    assert len(got) >= 1024  # at least the last whole channel message
+
+
 def test_two_processes_exchange_frames_over_shared_memory(shm_prefix: str) -> None:
     boards = bm.boards_on_bus(bm.LOWER_BUS)
     with SimCanBus(LOWER, shm_prefix=shm_prefix) as daemon:

@@ -26,6 +26,7 @@ CHANNEL_PREFIX: Final = "simcan-"
 #: Records the ring holds: at 1 Mbit/s a bus carries at most ~9,000 frames/s, so a reader may
 #: fall about 0.4 s behind before it misses frames.
 RING_FRAMES: Final = 4096
+PUT_RECORDS_MAX: Final = RING_FRAMES // 4  # records per channel message, well inside its data size
 
 FLAG_REMOTE: Final = 0x01
 
@@ -121,11 +122,13 @@ class ShmPort:
                 payload = b"" if msg.is_remote_frame else bytes(msg.data[: msg.dlc])
                 r["data"] = np.frombuffer(payload.ljust(8, b"\0"), np.uint8)
                 n += 1
-            if n == 0:
-                return
-            status = self._chan.put(records[:n].tobytes())
-        if status is not AchStatus.OK:
-            raise can.CanOperationError(f"{self.channel}: shared-memory put failed ({status.name})")
+            # A node that fell behind (a starved process answering a second of requests at once)
+            # can batch more frames than one channel message holds: put them in chunks, all
+            # stamped with the same instant, so they still compete on the wire as one batch.
+            for start in range(0, n, PUT_RECORDS_MAX):
+                status = self._chan.put(records[start:min(n, start + PUT_RECORDS_MAX)].tobytes())
+                if status is not AchStatus.OK:
+                    raise can.CanOperationError(f"{self.channel}: shared-memory put failed ({status.name})")
 
     def recv(self, timeout: float | None) -> can.Message | None:
         self._check_open()
