@@ -21,7 +21,7 @@ import pinocchio as pin
 
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import FT_LEFT_HAND, FT_RIGHT_HAND
-from skills.ik import IKError, IKResult, WholeBodyIK
+from skills.ik import IKError, IKModel, IKResult, WholeBodyIK
 from skills.odometry import Odometry
 from supervisor.requests import GROUPS
 from supervisor.robot_model import RobotModel
@@ -168,6 +168,11 @@ class ArmIK:
         self._ik = WholeBodyIK(robot, self.groups, floating_base=False)
         self._data = robot.model.createData()
 
+    @property
+    def model(self) -> IKModel:
+        """The IK's model (the pelvis fixed in the robot frame), to judge its postures by."""
+        return self._ik.model
+
     def robot_from_odom(self, state: np.ndarray) -> pin.SE3:
         """T_robot_odom: the measured pelvis put where the IK's robot frame has it."""
         joints = measured_joints(state)
@@ -177,13 +182,16 @@ class ArmIK:
         return T_robot_pelvis * self.odometry.frame_pose(state, PELVIS_FRAME).inverse()
 
     def solve(self, seed: Mapping[str, float], target_odom: pin.SE3, T_robot_odom: pin.SE3,
-              gaze_odom: np.ndarray | None = None, max_iterations: int = 150) -> IKResult | None:
+              gaze_odom: np.ndarray | None = None, max_iterations: int = 150,
+              orientation: bool = True) -> IKResult | None:
         """The posture putting the grasp site at `target_odom` from `seed` (the joints by name),
-        or None if the IK cannot reach it within 5 mm and 3 deg."""
+        or None if the IK cannot reach it within 5 mm and 3 deg (with `orientation` False, only the
+        site's position is a target and the hand turns as it likes)."""
         T = T_robot_odom * target_odom
         try:
             self._ik.reset(seed)
-            self._ik.set_hand_target(self.hand, T.translation, T.rotation, frame=GRASP_SITES[self.hand])
+            self._ik.set_hand_target(self.hand, T.translation, T.rotation if orientation else None,
+                                     frame=GRASP_SITES[self.hand])
             self._ik.set_gaze_target(None if gaze_odom is None else T_robot_odom.act(np.asarray(gaze_odom, float)))
             res = self._ik.reach(tolerance_m=1e-3, tolerance_rad=math.radians(1.0), max_iterations=max_iterations)
         except IKError:

@@ -74,3 +74,23 @@ def test_bad_parameters_and_goals_are_refused(skill_sim):
         TurnValve(sim.ctx).start({"grasp": {"centre": [0, 0, 1]}})
     with pytest.raises(ValueError, match="unknown goal keys"):
         Release(sim.ctx).start({"hand": "left"})
+
+
+SMALL_HIGH_WHEEL = """
+name: small_high_wheel
+valve: {type: wheel, position: [1.6, 0.0, 1.13], yaw_deg: 180, radius_m: 0.144, resistance_n: 7}
+robot: {start: {x: 1.1, y: 0.0, yaw_deg: 0.0}}
+"""
+
+
+def test_release_goes_home_around_a_small_high_wheel(skill_sim):
+    # World 8's wheel: after a turn the waist is 60 deg round and the arm folded, and the straight
+    # joint-space way home swings the open hand back through the rim (it dragged the wheel 40 deg).
+    sim = skill_sim(text=SMALL_HIGH_WHEEL)
+    assert sim.run(TurnValve(sim.ctx, {"angle": "70 deg"}), timeout_s=40).succeeded
+    before = sim.truth.valve_angle_deg()
+    rel = sim.run(Release(sim.ctx), timeout_s=20)
+    assert rel.figures["direct_clearance_m"] < 0.0  # straight home would hit the wheel
+    assert rel.figures["way_home"].startswith("via"), rel.figures
+    assert_released(sim, rel, before)
+    assert not rel.refusals, rel.refusals

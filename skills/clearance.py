@@ -1,0 +1,102 @@
+"""How near the hand comes to the valve on a joint-space move: the check that lets release send the
+arm home without sweeping the open hand through the wheel it just let go of.
+
+The valve is perception's estimate (a wheel as its solid disk, rim tube included; a lever as a
+capsule along its handle); the hand is a handful of its frames (wrist, palm, grasp site, finger
+tips); the move is the straight line in joint space the supervisor's synchronised profiles follow.
+It computes distances only: it sends nothing and reads no simulator state.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+#: The hand's points judged, per hand: where it is widest and where it reaches furthest.
+HAND_FRAMES = {
+    side: (f"Body_{s}WP", f"{side}Palm", f"{side}Grasp", f"{side}ThumbTip", f"{side}IndexTip",
+           f"{side}MiddleTip", f"{side}PinkyTip")
+    for side, s in (("right", "R"), ("left", "L"))
+}
+#: A wheel's rim tube and a lever's handle, as thick as the largest the worlds have (m): the
+#: estimate does not measure them.
+WHEEL_HALF_THICKNESS_M = 0.02
+LEVER_RADIUS_M = 0.025
+#: Joint-space samples per move: a 2 rad move is then judged every 0.08 rad (3 cm at the fingers).
+SWEEP_SAMPLES = 25
+
+
+@dataclass(frozen=True)
+class ValveShape:
+    """A valve's solid in one frame: a wheel's disk (centre, unit normal, outer radius, half
+    thickness) or a lever's capsule (pivot = centre, unit direction, length, radius)."""
+
+    kind: str
+    centre: np.ndarray
+    axis: np.ndarray  # a wheel's face normal or a lever's handle direction
+    size_m: float  # outer radius or handle length
+    thickness_m: float  # half thickness or capsule radius
+
+    @classmethod
+    def of_estimate(cls, est) -> "ValveShape":
+        """From a tracker estimate (`perception.tracker.ValveEstimate`), in its (odometry) frame."""
+        if est.kind == "wheel":
+            n = np.asarray(est.normal, float)
+            return cls("wheel", np.asarray(est.centre, float), n / np.linalg.norm(n),
+                       float(est.size_m) + WHEEL_HALF_THICKNESS_M, WHEEL_HALF_THICKNESS_M)
+        if est.kind == "lever" and est.direction is not None:
+            d = np.asarray(est.direction, float)
+            return cls("lever", np.asarray(est.centre, float), d / np.linalg.norm(d), float(est.size_m),
+                       LEVER_RADIUS_M)
+        raise ValueError(f"no shape for a {est.kind!r} estimate without a direction")
+
+    def moved(self, T: pin.SE3) -> "ValveShape":
+        """The same solid in the frame T maps this one's into."""
+        return ValveShape(self.kind, T.act(self.centre), T.rotation @ self.axis, self.size_m, self.thickness_m)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point (N, 3) to the solid's surface; negative inside."""
+        rel = np.atleast_2d(np.asarray(points, float)) - self.centre
+        along = rel @ self.axis
+        if self.kind == "lever":
+            t = np.clip(along, 0.0, self.size_m)
+            return np.linalg.norm(rel - t[:, None] * self.axis, axis=1) - self.thickness_m
+        radial = np.linalg.norm(rel - along[:, None] * self.axis, axis=1)
+        off_face = np.abs(along) - self.thickness_m
+        past_rim = radial - self.size_m
+        outside = np.hypot(np.maximum(past_rim, 0.0), np.maximum(off_face, 0.0))
+        return np.where((past_rim <= 0.0) & (off_face <= 0.0), np.maximum(past_rim, off_face), outside)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The nearest the hand came to the valve on a move: distance (m) and where (0 start, 1 end)."""
+
+    clearance_m: float
+    at: float
+    frame: str
+
+
+def sweep(robot, ik_model, start: Mapping[str, float], end: Mapping[str, float], shape_robot: ValveShape,
+          hand: str = "right", samples: int = SWEEP_SAMPLES) -> Sweep:
+    """The hand's nearest approach to `shape_robot` (in the IK's robot frame) on the joint-space line
+    from `start` to `end` (joints by name; the IK model's other joints stay locked).
+
+    robot: the `RobotModel`; ik_model: the `skills.ik.IKModel` that fixes the pelvis (robot frame).
+    """
+    frames = HAND_FRAMES[hand]
+    ids = [robot.frame_id(f) for f in frames]
+    a, b = ik_model.configuration(start), ik_model.configuration(end)
+    data = robot.model.createData()
+    best = Sweep(math.inf, 0.0, frames[0])
+    for s in np.linspace(0.0, 1.0, samples):
+        q = ik_model.full_configuration(a + s * (b - a))
+        pin.framesForwardKinematics(robot.model, data, q)
+        d = shape_robot.distance(np.array([data.oMf[i].translation for i in ids]))
+        k = int(np.argmin(d))
+        if d[k] < best.clearance_m:
+            best = Sweep(float(d[k]), float(s), frames[k])
+    return best
