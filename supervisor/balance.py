@@ -260,6 +260,8 @@ class BalanceGuard:
         if not report.feet_in_contact:
             return (f"no foot in contact (each foot's FT below {self.config.contact_force_n:g} N): "
                     f"there is no support polygon to balance on")
+        # The support first: a refusal's detail is cut to the answer's 200 bytes, and which feet
+        # carried the robot is what tells a user why a motion that looked safe was not.
         reasons = []
         if report.com_margin_m < 0.0:
             reasons.append(f"COM {-report.com_margin_m:.3f} m outside the support polygon shrunk by "
@@ -268,12 +270,11 @@ class BalanceGuard:
             reasons.append("ZMP undefined: the motion needs the floor to pull the robot down "
                            "(vertical COM acceleration below -g)")
         elif report.zmp_margin_m < 0.0:
-            reasons.append(f"ZMP {-report.zmp_margin_m:.3f} m outside the support polygon shrunk by "
-                           f"{self.config.zmp_margin_m:g} m")
+            reasons.append(f"ZMP {-report.zmp_margin_m:.3f} m outside the polygon shrunk by {self.config.zmp_margin_m:g} m")
         if report.capture_margin_m < 0.0:
-            reasons.append(f"capture point {-report.capture_margin_m:.3f} m outside the support polygon "
-                           f"shrunk by {self.config.capture_margin_m:g} m")
+            reasons.append(f"capture point {-report.capture_margin_m:.3f} m outside the polygon shrunk by "
+                           f"{self.config.capture_margin_m:g} m")
         if not reasons:
             return None
-        where = " and ".join(report.feet_in_contact)
-        return "; ".join(reasons) + f" (support: {where})"
+        where = "both feet" if len(report.feet_in_contact) == len(FEET) else " and ".join(report.feet_in_contact)
+        return f"on {where}: " + "; ".join(reasons)

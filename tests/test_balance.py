@@ -68,7 +68,8 @@ def test_leaning_far_forward_puts_the_com_past_the_toes_and_is_refused_by_how_mu
     assert report.com_margin_m < -0.03
     assert report.com_margin_m == pytest.approx(expected, abs=1e-3)
     reason = guard.refusal(report)
-    assert reason.startswith(f"COM {-report.com_margin_m:.3f} m outside the support polygon shrunk by 0.02 m")
+    assert reason.startswith(f"on both feet: COM {-report.com_margin_m:.3f} m outside the support polygon "
+                             "shrunk by 0.02 m")
 
 
 def test_single_support_is_the_stance_sole_alone(robot, guard):
@@ -78,7 +79,7 @@ def test_single_support_is_the_stance_sole_alone(robot, guard):
     assert area(right.support_polygon) < 0.5 * area(both.support_polygon)
     # Lifting the left foot without shifting: the COM is between the feet, off the right sole.
     assert right.com_margin_m < 0.0
-    assert "COM" in guard.refusal(right) and "(support: rightFoot)" in guard.refusal(right)
+    assert "COM" in guard.refusal(right) and guard.refusal(right).startswith("on rightFoot: ")
 
 
 def test_shifting_the_pelvis_over_the_stance_foot_makes_single_support_safe(robot, guard):
@@ -172,7 +173,7 @@ def test_a_com_too_fast_to_stop_fails_the_capture_point_alone(robot, guard):
     assert report.capture_point_xy[0] == pytest.approx(report.com_xy[0] + 0.5 / omega, abs=1e-9)
     assert report.com_margin_m > 0.0 and report.zmp_margin_m > 0.0 and report.capture_margin_m < 0.0
     reason = guard.refusal(report)
-    assert reason.startswith("capture point ") and "shrunk by 0.01 m" in reason and "COM" not in reason
+    assert reason.startswith("on both feet: capture point ") and "shrunk by 0.01 m" in reason and "COM" not in reason
 
 
 # --- contact, errors -------------------------------------------------------------------------------
