@@ -226,6 +226,7 @@ class Grasp(Skill):
         self.fz0 = hand_ft(state)[2]
         self.fz_peak = 0.0
         base = self.m.site_pose(state)
+        self.closed_at = self.rim.angle_of(base.translation)
         self.cmd = pin.SE3(base.rotation, base.translation + self.params.pull * self.rim.tangent(self.phi))
         self._send_cmd(state)
         self._enter("pull", now_s)
@@ -243,9 +244,14 @@ class Grasp(Skill):
         self.figures["attempts"] = self.attempt
         self.figures["grasp_s"] = round(self.elapsed(now_s), 2)
         site = self.m.site_pose(state)
+        held_at = self.rim.angle_of(site.translation)
+        # the pull turns a held wheel with it (2 cm on a 0.14 m rim: 8 deg); whoever counts the turn
+        # must count this too
+        travel = math.remainder(held_at - self.closed_at, 2.0 * math.pi)
+        self.figures["pull_travel_deg"] = round(math.degrees(travel), 1)
         self.outputs["grasp"] = {
             "hand": self.m.hand, "rim_angle_deg": math.degrees(self.phi),
-            "measured_rim_angle_deg": math.degrees(self.rim.angle_of(site.translation)),
+            "measured_rim_angle_deg": math.degrees(held_at), "pull_travel_deg": math.degrees(travel),
             **self.rim.as_dict(), "finger_positions_rad": fingers.tolist(), "pull_force_n": self.fz_peak,
             "attempts": self.attempt,
         }

@@ -72,7 +72,13 @@ HAND_POSTURES: tuple[HandPosture, ...] = (HandPosture(HAND_TILT_RAD, HAND_ROLL_R
 DEEP_DROP_M = 0.15
 PLAN_STEP_RAD = math.radians(6.0)  # the dry run's step along the arc
 PLAN_ITERATIONS = 60  # IK iterations per dry-run step, warm-started from the last
-PLAN_TOLERANCE_M = 0.01  # a hand posture whose dry run misses by more than this is not used
+PLAN_TOLERANCE_M = 0.01  # a hand posture whose dry run misses the arc by more than this is not used
+#: The way in's poses (raised, pulled back, above the handle) are waypoints in free space: 2 cm off
+#: one still leaves the hand clear of the handle (it passes `clearance`, 6 cm, above it). A high
+#: lever's way in is at the arm's reach, and the arc's tolerance there turned down hand postures
+#: whose arc the IK follows to the millimetre (world 1's lever at 1.2 m: 11-20 mm off). push_lever
+#: refuses to send any pose further off than this.
+WAYPOINT_TOLERANCE_M = 0.02
 #: How far the hand backs off towards the robot before standing up: the fingers, pointing into the
 #: valve's face, must be clear of the handle before the hand drops past it.
 RETREAT_M = 0.20
@@ -192,9 +198,9 @@ class PushPlanner:
         """Dry-run the next candidate: its plan if it reaches the whole push, else None (see `misses`)."""
         hand, drop = self.candidates[self._next]
         self._next += 1
-        miss, collision = self.dry_run(hand, drop)
-        if miss > PLAN_TOLERANCE_M or collision:
-            self.misses.append(f"{hand}, pelvis {1000 * drop:.0f} mm down: {collision or f'{1000 * miss:.0f} mm'}")
+        miss, why = self.dry_run(hand, drop)
+        if why:
+            self.misses.append(f"{hand}, pelvis {1000 * drop:.0f} mm down: {why}")
             return None
         return PushPlan(hand, drop, miss)
 
@@ -206,8 +212,7 @@ class PushPlanner:
         try:
             for d in ((shift_m, 0.0, 0.0), (-shift_m, 0.0, 0.0), (0.0, shift_m, 0.0), (0.0, -shift_m, 0.0)):
                 self.lever = nominal.shifted(np.array(d))
-                miss, collision = self.dry_run(plan.hand, plan.pelvis_drop_m)
-                if miss > PLAN_TOLERANCE_M or collision:
+                if self.dry_run(plan.hand, plan.pelvis_drop_m)[1]:
                     return False
             return True
         finally:
@@ -246,23 +251,28 @@ class PushPlanner:
         return ik.reach(max_iterations=iterations)
 
     def dry_run(self, hand: HandPosture, pelvis_drop: float) -> tuple[float, str]:
-        """The worst hand position error (m) of the IK over the push's poses with this hand posture
-        (raised, back, above, and down the arc with the pelvis lowering), and a self-collision on
-        the way between them as the supervisor's guard would see it ("" if none); nothing is sent."""
+        """The worst hand position error (m) of the IK down the arc with this hand posture (the
+        pelvis lowering), and why the push cannot be done so ("" if it can): a pose of the way in
+        (raised, back, above) missed by over WAYPOINT_TOLERANCE_M, the arc by over PLAN_TOLERANCE_M,
+        or a self-collision on the way between poses as the supervisor's guard would see it.
+        Nothing is sent."""
         self.reset()
         g, r, a0 = self.lever, self.radius, self.angle_start
-        poses = [(p, 0.0, 300) for p in (self.raised_pose(hand), self.back_pose(hand)) if p is not None]
-        poses.append((g.hand_pose(a0, r, -self.clearance, hand), 0.0, 300))
+        way_in = [("raised", self.raised_pose(hand)), ("pulled back", self.back_pose(hand)),
+                  ("above the handle", g.hand_pose(a0, r, -self.clearance, hand))]
+        poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M) for name, p in way_in if p is not None]
         span = self.angle_goal - a0
         steps = max(1, math.ceil(span / PLAN_STEP_RAD))
-        poses += [(g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps, PLAN_ITERATIONS)
-                  for k in range(steps + 1)]
+        poses += [("the arc", g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps,
+                   PLAN_ITERATIONS, PLAN_TOLERANCE_M) for k in range(steps + 1)]
         worst = 0.0
         q_prev = self.ik.model.full_configuration(self.ik.q)
-        for pose, drop, iterations in poses:
-            worst = max(worst, self.reach(pose, drop, iterations).position_error_m)
-            if worst > PLAN_TOLERANCE_M:
-                return worst, ""
+        for name, pose, drop, iterations, tolerance in poses:
+            error = self.reach(pose, drop, iterations).position_error_m
+            if error > tolerance:
+                return max(worst, error), f"{name} {1000 * error:.0f} mm off"
+            if name == "the arc":
+                worst = max(worst, error)
             q = self.ik.model.full_configuration(self.ik.q)
             hit = self._guard.check_motion(q_prev, q)
             if hit is not None:

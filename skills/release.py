@@ -40,6 +40,9 @@ class ReleaseParams:
     backoff: float = param(0.12, "how far the hand backs off out of the face", unit="m", min=0.02, max=0.3)
     open_time: float = param(3.0, "longest wait for the fingers to open (the drive opens them in about 2 s)",
                              unit="s", min=0.2, max=5.0)
+    speed_scale: float = param(0.3, "fraction of the joint speed limits for the back-off and the way home: at "
+                               "0.5 the waist swinging back from a long turn rocked the robot onto one sole "
+                               "(world 2) and the supervisor stopped it", min=0.05, max=1.0)
     phase_timeout: float = param(6.0, "longest the back-off or the move to the safe posture may take", unit="s",
                                  min=1.0, max=30.0)
 
@@ -120,7 +123,7 @@ class Release(Skill):
                 if res is None:  # turn_valve already backed the open hand off: straight to the safe posture
                     self.backoff_target = site
                 else:
-                    self.m.send_posture(res, speed_scale=0.5)
+                    self.m.send_posture(res, speed_scale=self.params.speed_scale)
                 self.phase, self.phase_s = "backoff", now_s
             return SkillStatus.RUNNING
         if self.phase == "backoff":
@@ -182,7 +185,7 @@ class Release(Skill):
         if best is not None:
             worst, out, down, self.via_target, res = best
             self.figures.update(way_home=f"via {out:.1f} m out, {down:.1f} m down", way_home_clearance_m=round(worst, 3))
-            self.m.send_posture(res, speed_scale=0.5)
+            self.m.send_posture(res, speed_scale=self.params.speed_scale)
             self.phase, self.phase_s = "via", now_s
             return SkillStatus.RUNNING
         self.m.release_all()
@@ -208,7 +211,7 @@ class Release(Skill):
 
     def _go_home(self, now_s: float) -> None:
         for g in SAFE_GROUPS:
-            self.m.send_joints(g, {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[g]}, speed_scale=0.5)
+            self.m.send_joints(g, {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[g]}, speed_scale=self.params.speed_scale)
         self.phase, self.phase_s = "safe", now_s
 
     def on_halt(self) -> None:

@@ -43,7 +43,7 @@ from lowlevel.messages import FT_RIGHT_HAND
 from skills.footsteps import Stance
 from skills.ik import IKError
 from skills.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
-                               RETREAT_M, LeverGeometry, PushPlanner)
+                               RETREAT_M, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
 from skills.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
@@ -406,7 +406,7 @@ class PushLever(Skill):
     def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
         """The planner's `reach`, then the targets are sent; a pose out of reach raises IKError."""
         res = self._planner.reach(hand, drop, iterations, orient)
-        if res.position_error_m > 0.02:
+        if res.position_error_m > WAYPOINT_TOLERANCE_M:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
         joints = self.ctx.robot.joints
         # The IK may land exactly on a limit, which the supervisor's limit check refuses by rounding.

@@ -15,7 +15,8 @@ off, not after: backed off towards the camera, the forearm hides every spoke and
 finds no wheel; the back-off's own drag, if any, shows in the next reading.) The tracker's spoke
 angle is known only modulo the spoke pitch, so the reading is unwrapped against the hand's travel
 along the rim since the last reading (scaled by the wheel's turn per hand travel measured in
-earlier cycles), which is good to a few degrees per cycle. The last cycle is planned to what the
+earlier cycles), which is good to a few degrees per cycle. The hand's travel includes the grasp's
+check pull along the rim, which turns the held wheel 4-8 deg per regrasp on a small wheel. The last cycle is planned to what the
 reading at rest says is left, and the skill succeeds on such a reading within tolerance (or, if
 perception does not confirm it at rest, on the calibrated hand travel, and it says so), once the
 open hand has backed off the rim.
@@ -263,6 +264,12 @@ class TurnValve(Skill):
         if status is SkillStatus.FAILURE:
             return self.fail(f"grasp failed after {math.degrees(self.turned):.0f} deg turned: {self.child.reason}")
         self.held = self.child.outputs["grasp"]
+        # the grasp's check pull turned the held wheel along: part of this cycle's hand travel
+        pull = math.radians(self.held["pull_travel_deg"])
+        self.hand_since_rest += pull
+        self.arc_since_rest += pull
+        self.hand_turned += pull
+        self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
         self.pregrasp_joints = self.pregrasp_joints or self.child.pregrasp_joints
         self.m.seed = dict(self.child.m.seed)
         self.m.held |= self.child.m.held

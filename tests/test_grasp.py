@@ -29,10 +29,15 @@ def rim_distance_m(sim) -> float:
 
 def test_grasp_holds_the_default_wheel(skill_sim):
     sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    before = sim.truth.valve_angle_deg()
     run = sim.run(Grasp(sim.ctx), timeout_s=30)
     assert run.succeeded, run.reason
     assert run.figures["attempts"] == 1
     grasp = run.outputs["grasp"]
+    # the check pull turns the held wheel, and the grasp reports the hand's travel for turn_valve
+    # to count: the wheel's turn, and up to 3.5 deg more while the fingers take up their slack
+    turned = sim.truth.valve_angle_deg() - before
+    assert 1.0 < turned < grasp["pull_travel_deg"] + 0.5 < turned + 4.0, (grasp["pull_travel_deg"], turned)
     fingers = np.array(grasp["finger_positions_rad"])
     assert fingers.min() > 0.5, fingers  # closed on the tube
     assert grasp["pull_force_n"] >= 6.0
