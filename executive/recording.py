@@ -47,6 +47,8 @@ def blueprint() -> rrb.Blueprint:
                 rrb.Tabs(
                     rrb.TimeSeriesView(name="Torso tilt (deg)", origin="metrics/tilt_deg", plot_legend=alone),
                     rrb.TimeSeriesView(name="Pelvis height (m)", origin="metrics/height_m", plot_legend=alone),
+                    rrb.TimeSeriesView(name="Foot loads (N, FT normal force)", origin="metrics/foot_load_n",
+                                       plot_legend=corner),
                 ),
                 rrb.TimeSeriesView(name="Joint tracking error (deg)", origin="metrics/tracking_error_deg",
                                    plot_legend=corner, axis_y=rrb.ScalarAxis(range=(0.0, 5.0))),

@@ -25,7 +25,7 @@ from executive.recording import Recording
 from perception.valve_detector import LeverDetection, WheelDetection
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.ref_filter import RefFilterConfig
-from lowlevel.messages import BUS_LOWER, BUS_UPPER, HUBO_STATE, read_state
+from lowlevel.messages import BUS_LOWER, BUS_UPPER, FT_LEFT_FOOT, FT_RIGHT_FOOT, HUBO_STATE, read_state
 from sim_worlds.referee import Referee
 from sim_worlds.rerun_bodies import TIMELINE
 from supervisor.answer_log import AnswerLog
@@ -129,12 +129,15 @@ class CameraView:
 
 
 class BalanceView:
-    """True COM, CoP and support polygon in the 3D world; the supervisor's margins as series."""
+    """True COM, CoP and support polygon in the 3D world; the supervisor's margins as series; the
+    referee's torque-limit events as text, when they start."""
 
     name = "balance_view"
 
     def __init__(self, recording: Recording, referee: Referee, supervisor):
         self._rec, self._ref, self._sup = recording, referee, supervisor
+        self._limited_seen: dict[str, int] = {}
+        self._limited_now: set[str] = set()
 
     def step(self, now_s: float) -> None:
         truth = self._ref.latest
@@ -142,6 +145,12 @@ class BalanceView:
             return
         s = self._rec.stream
         s.set_time(TIMELINE, duration=now_s)
+        limited = self._ref.torque_limit_actuators
+        now = {a for a, n in limited.items() if n > self._limited_seen.get(a, 0)}
+        if now - self._limited_now:
+            s.log("log/referee", rr.TextLog(f"at the force limit (simulator truth): {', '.join(sorted(now))}",
+                                            level="WARN"))
+        self._limited_seen, self._limited_now = dict(limited), now
         com = truth.com
         s.log("world/balance/com", rr.Points3D([[com[0], com[1], 0.002]], radii=0.015, colors=(40, 120, 240),
                                                 labels="COM"))
@@ -184,6 +193,10 @@ class StateView:
             for bus, name in ((BUS_LOWER, "lower"), (BUS_UPPER, "upper")):
                 self._rec.scalar(f"metrics/bus_utilisation_pct/{name}", now_s,
                                  100.0 * float(state["bus"][bus]["utilisation"]))
+            # what the supervisor counts a foot in contact by (its FT normal force against the
+            # contact threshold): a sole unloading below it shrinks the support polygon to the other
+            for slot, name in ((FT_RIGHT_FOOT, "right"), (FT_LEFT_FOOT, "left")):
+                self._rec.scalar(f"metrics/foot_load_n/{name}", now_s, float(state["ft"][slot]["fz"]))
         stats = self._sup.stats
         s = self._rec.stream
         s.set_time(TIMELINE, duration=now_s)
