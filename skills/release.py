@@ -1,14 +1,17 @@
 """The `release` skill: let go of the rim (or handle), back the hand off out of the face, and bring
-the arm to a safe posture without touching the valve on the way.
+the arm to a safe posture without touching the valve or what stands beside it on the way.
 
 The fingers open first (the hand must not drag the wheel), then the grasp site backs off along the
-palm's normal, which faces into the valve while it is held, so the fingers clear it. The arm's
-straight joint-space move home can still swing the open hand back through the wheel (a bent elbow
-straightening carries the hand forward and down across the rim); when `skills.clearance` finds it
-would, the hand first goes to a via point pulled back out of the face and down: of VIA_POINTS, the
-one whose two moves keep the hand furthest from the valve. Then the arm, the waist and the head go to the home
-posture and the groups are given back to the supervisor. It moves only through supervisor requests
-and reads no simulator state.
+palm's normal, which faces into the valve while it is held, so the fingers clear it. One far
+posture sent to the supervisor is a curve of its profiles in joint space, and such a move can
+swing the open hand across the face (a wrist near its limit turning over on a short back-off, a
+bent elbow straightening on the way home). So the back-off, and then the move to a via point
+pulled back out of the face towards the chest (and down if need be), go as straight lines of IK
+postures 2 cm apart, each judged by `skills.clearance` against the perceived valve before it is
+sent; only from the via point (or a hand already well off the valve) does the arm go home in
+joint space, through the space the robot walked through. Then the arm, the waist and the head are
+at the home posture and the groups are given back to the supervisor. It moves only through
+supervisor requests and reads no simulator state.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ import pinocchio as pin
 from lowlevel.joints import HOME_POSTURE
 from skills.clearance import ValveShape, sweep
 from skills.hand import FINGERS_OPEN, Manipulator, finger_positions, measured_joints
+from skills.ik import IKResult
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.requests import GROUPS
@@ -40,22 +44,33 @@ class ReleaseParams:
     backoff: float = param(0.12, "how far the hand backs off out of the face", unit="m", min=0.02, max=0.3)
     open_time: float = param(3.0, "longest wait for the fingers to open (the drive opens them in about 2 s)",
                              unit="s", min=0.2, max=5.0)
-    speed_scale: float = param(0.3, "fraction of the joint speed limits for the back-off and the way home: at "
+    speed_scale: float = param(0.3, "fraction of the joint speed limits for the move to the home posture: at "
                                "0.5 the waist swinging back from a long turn rocked the robot onto one sole "
                                "(world 2) and the supervisor stopped it", min=0.05, max=1.0)
     phase_timeout: float = param(6.0, "longest the back-off or the move to the safe posture may take", unit="s",
                                  min=1.0, max=30.0)
 
 
-#: A hand this far from the rim can go to the safe posture without touching the wheel.
-CLEAR_OF_RIM_M = 0.05
 #: The way home must keep every point of the hand this far from the valve's solid (m): the
 #: estimate's centre error (sigma about 1 cm) and the arm's lag behind its profile under load
 #: (1-2 cm at the hand).
 WAY_HOME_CLEARANCE_M = 0.03
-#: Via points tried as (out of the face along its normal, down) from the backed-off grasp site
-#: (m), the hand free to turn; the one whose moves keep the hand furthest from the valve is taken.
-VIA_POINTS = tuple((out, down) for out in (0.1, 0.2, 0.3) for down in (0.0, 0.1, 0.2, 0.3))
+#: Via points tried in order as (out of the face along its normal, down) from the backed-off grasp
+#: site (m), the hand free to turn: nearest the chest first, level, then up or down (from a low
+#: wheel the way back at its height runs into the thighs). A hand this far (m) off the valve already
+#: goes home directly.
+DIRECT_FROM_M = 0.25
+#: A back-off or a move to a via point may bring the hand no nearer the valve than it starts, less
+#: this (m): the IK's answers for a straight pull-back move it a few mm sideways.
+VIA_SLACK_M = 0.005
+#: The back-off and the way to a via point go as straight lines of IK postures this far apart (m)...
+LINE_STEP_M = 0.02
+#: ...at these hand speeds (m/s); the back-off must reach this share of `backoff` to count.
+BACKOFF_SPEED_M_S = 0.06
+VIA_SPEED_M_S = 0.08
+MIN_BACKOFF_SHARE = 0.25
+LINE_SETTLE_S = 0.4
+VIA_POINTS = tuple((out, down) for out in (0.3, 0.2, 0.1) for down in (0.0, -0.1, 0.1, -0.2, 0.2, 0.3))
 
 
 class Release(Skill):
@@ -72,20 +87,6 @@ class Release(Skill):
         self._guard: SelfCollisionGuard | None = None
         self.m.fingers(FINGERS_OPEN)
         self.phase, self.phase_s = "open", self.ctx.clock()
-
-    def _clear_of_rim(self, now_s: float, hand: np.ndarray) -> bool:
-        """The hand is at least CLEAR_OF_RIM_M from the rim as perception last saw it (False when unknown).
-
-        The tracker's estimate, however old: the valve does not move, and an arm close to it hides it.
-        """
-        est = self.ctx.perception.tracker.estimate(now_s)
-        if est is None or est.kind != "wheel":
-            return False
-        off = np.asarray(hand, float) - np.asarray(est.centre, float)
-        n = np.asarray(est.normal, float) / np.linalg.norm(est.normal)
-        along = float(off @ n)
-        radial = float(np.linalg.norm(off - along * n))
-        return math.hypot(along, radial - est.size_m) >= CLEAR_OF_RIM_M
 
     def on_tick(self, now_s: float) -> SkillStatus:
         refused = self.m.poll()
@@ -105,36 +106,16 @@ class Release(Skill):
             if widest < OPEN_RAD or waited > self.params.open_time:
                 self.figures["fingers_open_rad"] = round(widest, 3)
                 self.figures["open_s"] = round(waited, 2)
-                site = self.m.site_pose(state)
-                self.start_site = site.translation.copy()
-                # the palm's y is the way it faces (into the valve while holding it): back off against it
-                res = None
-                for share in (1.0, 0.5, 0.25):  # as far back as the arm reaches from where it is
-                    self.backoff_target = pin.SE3(site.rotation,
-                                                  site.translation - share * self.params.backoff * site.rotation[:, 1])
-                    res = self.m.ik.solve(self.m.start_seed(state), self.backoff_target,
-                                          self.m.ik.robot_from_odom(state), max_iterations=300)
-                    if res is not None:
-                        break
-                if res is None and not self._clear_of_rim(now_s, site.translation):
-                    self.m.release_all()
-                    return self.fail("backing off the hand is out of the arm's reach: the hand is open, "
-                                     "the arm holds where it is")
-                if res is None:  # turn_valve already backed the open hand off: straight to the safe posture
-                    self.backoff_target = site
-                else:
-                    self.m.send_posture(res, speed_scale=self.params.speed_scale)
-                self.phase, self.phase_s = "backoff", now_s
+                return self._back_off(now_s, state)
             return SkillStatus.RUNNING
         if self.phase == "backoff":
-            site = self.m.site_pose(state).translation
-            if np.linalg.norm(site - self.backoff_target.translation) < 0.02 or waited > self.params.phase_timeout:
+            if waited >= self.line_s or waited > self.params.phase_timeout:
+                site = self.m.site_pose(state).translation
                 self.figures["backoff_m"] = round(float(np.linalg.norm(site - self.start_site)), 3)
                 return self._way_home(now_s, state)
             return SkillStatus.RUNNING
         if self.phase == "via":
-            site = self.m.site_pose(state).translation
-            if np.linalg.norm(site - self.via_target) < 0.02 or waited > self.params.phase_timeout:
+            if waited >= self.line_s or waited > self.params.phase_timeout:
                 self._go_home(now_s)
             return SkillStatus.RUNNING
         joints = measured_joints(state)
@@ -148,50 +129,125 @@ class Release(Skill):
             return self.succeed(f"hand open, backed off {self.figures['backoff_m']:.2f} m, arm at home")
         return SkillStatus.RUNNING
 
-    def _way_home(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        """Home directly if the hand keeps clear of the valve on the way, else by the via point that
-        keeps it furthest; fail with the arm held where it is if none keeps it clear."""
-        est = self.ctx.perception.tracker.estimate(now_s)
-        if est is None or (est.kind == "lever" and est.direction is None):
-            self.figures["way_home"] = "direct (no valve estimate to judge it by)"
-            self._go_home(now_s)
-            return SkillStatus.RUNNING
+    def _line(self, state: np.ndarray, here: dict[str, float], start: pin.SE3, end: np.ndarray,
+              orientation: bool) -> list[IKResult]:
+        """IK postures every LINE_STEP_M along the straight line from the site's pose `start` to the
+        point `end` (the rotation kept, or free), each seeded by the last: as far as the arm reaches.
+
+        Sent as one trajectory, the hand follows the line: one far posture would leave the path to
+        the supervisor's profiles, which can swing the open hand across the face on the way."""
         T = self.m.ik.robot_from_odom(state)
-        shape = ValveShape.of_estimate(est)
+        steps = max(1, math.ceil(float(np.linalg.norm(end - start.translation)) / LINE_STEP_M))
+        seed, out = here, []
+        for k in range(1, steps + 1):
+            target = pin.SE3(start.rotation, start.translation + (end - start.translation) * k / steps)
+            res = self.m.ik.solve(seed, target, T, max_iterations=100, orientation=orientation)
+            if res is None:
+                break
+            seed = {**seed, **res.joints}
+            out.append(res)
+        return out
+
+    def _line_clearance(self, now_s: float, state: np.ndarray, here: dict[str, float], line: list[IKResult]) -> float:
+        postures = [here] + [r.joints for r in line]
+        return min(self._hand_clearance(now_s, state, a, b) for a, b in zip(postures, postures[1:]))
+
+    def _send_line(self, line: list[IKResult], speed_m_s: float) -> None:
+        """Send the line as one trajectory; the phase ends LINE_SETTLE_S after its last point."""
+        dt = LINE_STEP_M / speed_m_s
+        self.m.send_trajectory([dt * (k + 1) for k in range(len(line))], line)
+        self.line_s = dt * len(line) + LINE_SETTLE_S
+
+    def _back_off(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        """The open hand straight back along the palm's normal, as far as the arm reaches (at least
+        MIN_BACKOFF_SHARE of the way) without bringing it nearer the valve; skipped when
+        perception places the hand clear of the valve already."""
+        site = self.m.site_pose(state)
+        self.start_site = site.translation.copy()
+        here = measured_joints(state)
+        start_clear = self._hand_clearance(now_s, state, here, here)
+        # the palm's y is the way it faces (into the valve while holding it): back off against it
+        end = site.translation - self.params.backoff * site.rotation[:, 1]
+        line = self._line(state, here, site, end, orientation=True)
+        if len(line) * LINE_STEP_M < MIN_BACKOFF_SHARE * self.params.backoff \
+                or self._line_clearance(now_s, state, here, line) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
+            line = []
+        # only a hand perception places clear of the valve may skip the back-off
+        if not line and not (self._valve_shape(now_s) is not None and start_clear >= WAY_HOME_CLEARANCE_M):
+            self.m.release_all()
+            return self.fail("no back-off the arm reaches keeps the open hand off the valve: the hand is open, "
+                             "the arm holds where it is")
+        if line:
+            self._send_line(line, BACKOFF_SPEED_M_S)
+        else:  # turn_valve already backed the open hand off: straight to the safe posture
+            self.line_s = 0.0
+        self.phase, self.phase_s = "backoff", now_s
+        return SkillStatus.RUNNING
+
+    def _way_home(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        """Home by the first via point (pulled back towards the body) whose moves keep the hand
+        clear of the valve and the arm clear of the body; directly from a hand already
+        DIRECT_FROM_M off the valve, or when no via point is but the straight way keeps clear of
+        the valve; else fail with the arm held where it is.
+
+        The space the robot walked through, between its chest and the valve, is the one known to
+        be free: perception sees the valve, not what stands beside it (world 2's straight way home
+        swung the hand into a box next to the wheel and rocked the robot onto one sole)."""
         here = measured_joints(state)
         home = {j: HOME_POSTURE.get(j, 0.0) for j in here}
+        shape = self._valve_shape(now_s)
+        site = self.m.site_pose(state)
 
         def clearance(start: dict[str, float], end: dict[str, float]) -> float:
-            return sweep(self.ctx.robot, self.m.ik.model, start, end, shape.moved(T), self.m.hand).clearance_m
+            return self._hand_clearance(now_s, state, start, end)
 
         direct = clearance(here, home)
         self.figures["direct_clearance_m"] = round(direct, 3)
-        if direct >= WAY_HOME_CLEARANCE_M:
+        off = math.inf if shape is None else float(shape.distance(site.translation)[0])
+        if off >= DIRECT_FROM_M and direct >= WAY_HOME_CLEARANCE_M:
             self.figures["way_home"] = "direct"
             self._go_home(now_s)
             return SkillStatus.RUNNING
-        site = self.m.site_pose(state)
-        away = shape.axis if shape.kind == "wheel" else -self._towards_valve(state, site)
-        best = None
+        away = shape.axis if shape is not None and shape.kind == "wheel" else -self._towards_valve(state, site)
         for out, down in VIA_POINTS:
             target = site.translation + out * away - np.array([0.0, 0.0, down])
-            res = self.m.ik.solve(here, pin.SE3(site.rotation, target), T, max_iterations=300, orientation=False)
-            if res is None:
+            line = self._line(state, here, site, target, orientation=False)
+            if len(line) * LINE_STEP_M < 0.9 * float(np.linalg.norm(target - site.translation)):
                 continue
-            worst = min(clearance(here, res.joints), clearance(res.joints, home))
-            if worst >= WAY_HOME_CLEARANCE_M and (best is None or worst > best[0]) \
-                    and not self._collides(here, res.joints, home):
-                best = (worst, out, down, target, res)
-        if best is not None:
-            worst, out, down, self.via_target, res = best
-            self.figures.update(way_home=f"via {out:.1f} m out, {down:.1f} m down", way_home_clearance_m=round(worst, 3))
-            self.m.send_posture(res, speed_scale=self.params.speed_scale)
-            self.phase, self.phase_s = "via", now_s
+            worst = min(self._line_clearance(now_s, state, here, line), clearance(line[-1].joints, home))
+            if worst >= WAY_HOME_CLEARANCE_M and not self._collides(here, *(r.joints for r in line), home):
+                self.figures.update(way_home=f"via {out:.1f} m out, {down:.1f} m down",
+                                    way_home_clearance_m=round(worst, 3))
+                self._send_line(line, VIA_SPEED_M_S)
+                self.phase, self.phase_s = "via", now_s
+                return SkillStatus.RUNNING
+        if direct >= WAY_HOME_CLEARANCE_M:
+            # no via point is reachable and clear of the body: straight home keeps clear of the valve
+            self.figures["way_home"] = "direct (no via point reachable)"
+            self._go_home(now_s)
             return SkillStatus.RUNNING
         self.m.release_all()
         return self.fail(f"no way home keeps the hand {WAY_HOME_CLEARANCE_M:g} m clear of the valve (straight "
                          f"home it comes within {direct:.3f} m; none of {len(VIA_POINTS)} via points is clear "
                          "and reachable): the hand is open, the arm holds where it is")
+
+    def _valve_shape(self, now_s: float) -> ValveShape | None:
+        """The valve's solid as perception last saw it (odometry frame), None without an estimate.
+
+        The tracker's estimate, however old: the valve does not move, and an arm close to it hides it."""
+        est = self.ctx.perception.tracker.estimate(now_s)
+        if est is None or (est.kind == "lever" and est.direction is None):
+            return None
+        return ValveShape.of_estimate(est)
+
+    def _hand_clearance(self, now_s: float, state: np.ndarray, start: dict[str, float], end: dict[str, float]) -> float:
+        """The nearest the hand comes to the valve on the joint-space move start -> end (m; +inf
+        without an estimate: nothing to judge by)."""
+        shape = self._valve_shape(now_s)
+        if shape is None:
+            return math.inf
+        T = self.m.ik.robot_from_odom(state)
+        return sweep(self.ctx.robot, self.m.ik.model, start, end, shape.moved(T), self.m.hand).clearance_m
 
     def _collides(self, *postures: dict[str, float]) -> bool:
         """Would the arm hit the body on the joint-space moves through `postures` (the supervisor
