@@ -18,7 +18,6 @@ import math
 import numpy as np
 import py_trees
 import rerun as rr
-from py_trees.common import Status
 
 from executive.executive import Transition
 from executive.recording import Recording
