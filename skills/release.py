@@ -44,9 +44,8 @@ class ReleaseParams:
     backoff: float = param(0.12, "how far the hand backs off out of the face", unit="m", min=0.02, max=0.3)
     open_time: float = param(3.0, "longest wait for the fingers to open (the drive opens them in about 2 s)",
                              unit="s", min=0.2, max=5.0)
-    speed_scale: float = param(0.3, "fraction of the joint speed limits for the move to the home posture: at "
-                               "0.5 the waist swinging back from a long turn rocked the robot onto one sole "
-                               "(world 2) and the supervisor stopped it", min=0.05, max=1.0)
+    speed_scale: float = param(0.3, "fraction of the joint speed limits for the move to the home posture",
+                               min=0.05, max=1.0)
     phase_timeout: float = param(6.0, "longest the back-off or the move to the safe posture may take", unit="s",
                                  min=1.0, max=30.0)
 
@@ -55,10 +54,7 @@ class ReleaseParams:
 #: estimate's centre error (sigma about 1 cm) and the arm's lag behind its profile under load
 #: (1-2 cm at the hand).
 WAY_HOME_CLEARANCE_M = 0.03
-#: Via points tried in order as (out of the face along its normal, down) from the backed-off grasp
-#: site (m), the hand free to turn: nearest the chest first, level, then up or down (from a low
-#: wheel the way back at its height runs into the thighs). A hand this far (m) off the valve already
-#: goes home directly.
+#: A hand this far (m) off the valve already goes home directly.
 DIRECT_FROM_M = 0.25
 #: A back-off or a move to a via point may bring the hand no nearer the valve than it starts, less
 #: this (m): the IK's answers for a straight pull-back move it a few mm sideways.
@@ -70,6 +66,9 @@ BACKOFF_SPEED_M_S = 0.06
 VIA_SPEED_M_S = 0.08
 MIN_BACKOFF_SHARE = 0.25
 LINE_SETTLE_S = 0.4
+#: Via points tried in order as (out of the face along its normal, down) from the backed-off grasp
+#: site (m), the hand free to turn: nearest the chest first, level, then up or down (from a low
+#: wheel the way back at its height runs into the thighs).
 VIA_POINTS = tuple((out, down) for out in (0.3, 0.2, 0.1) for down in (0.0, -0.1, 0.1, -0.2, 0.2, 0.3))
 
 
