@@ -3,7 +3,9 @@ arm home without sweeping the open hand through the wheel it just let go of.
 
 The valve is perception's estimate (a wheel as its solid disk, rim tube included; a lever as a
 capsule along its handle); the hand is a handful of its frames (wrist, palm, grasp site, finger
-tips); the move is the straight line in joint space the supervisor's synchronised profiles follow.
+tips); the move is the straight line in joint space between two postures, which the supervisor's
+time-synchronised profiles follow only roughly: far moves are judged, and sent, as lines of near
+postures.
 It computes distances only: it sends nothing and reads no simulator state.
 """
 from __future__ import annotations

@@ -24,7 +24,7 @@ import pinocchio as pin
 
 from lowlevel.joints import HOME_POSTURE
 from skills.clearance import ValveShape, sweep
-from skills.hand import FINGERS_OPEN, Manipulator, finger_positions, measured_joints
+from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
 from skills.ik import IKResult
 from skills.params import param
 from skills.skill import Skill, SkillStatus
@@ -147,9 +147,9 @@ class Release(Skill):
             out.append(res)
         return out
 
-    def _line_clearance(self, now_s: float, state: np.ndarray, here: dict[str, float], line: list[IKResult]) -> float:
+    def _line_clearance(self, shape_robot: ValveShape | None, here: dict[str, float], line: list[IKResult]) -> float:
         postures = [here] + [r.joints for r in line]
-        return min(self._hand_clearance(now_s, state, a, b) for a, b in zip(postures, postures[1:]))
+        return min(self._hand_clearance(shape_robot, a, b) for a, b in zip(postures, postures[1:]))
 
     def _send_line(self, line: list[IKResult], speed_m_s: float) -> None:
         """Send the line as one trajectory; the phase ends LINE_SETTLE_S after its last point."""
@@ -164,15 +164,16 @@ class Release(Skill):
         site = self.m.site_pose(state)
         self.start_site = site.translation.copy()
         here = measured_joints(state)
-        start_clear = self._hand_clearance(now_s, state, here, here)
+        shape_robot = self._valve_in_robot(now_s, state)
+        start_clear = self._hand_clearance(shape_robot, here, here)
         # the palm's y is the way it faces (into the valve while holding it): back off against it
         end = site.translation - self.params.backoff * site.rotation[:, 1]
         line = self._line(state, here, site, end, orientation=True)
         if len(line) * LINE_STEP_M < MIN_BACKOFF_SHARE * self.params.backoff \
-                or self._line_clearance(now_s, state, here, line) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
+                or self._line_clearance(shape_robot, here, line) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
             line = []
         # only a hand perception places clear of the valve may skip the back-off
-        if not line and not (self._valve_shape(now_s) is not None and start_clear >= WAY_HOME_CLEARANCE_M):
+        if not line and not (shape_robot is not None and start_clear >= WAY_HOME_CLEARANCE_M):
             self.m.release_all()
             return self.fail("no back-off the arm reaches keeps the open hand off the valve: the hand is open, "
                              "the arm holds where it is")
@@ -195,10 +196,11 @@ class Release(Skill):
         here = measured_joints(state)
         home = {j: HOME_POSTURE.get(j, 0.0) for j in here}
         shape = self._valve_shape(now_s)
+        shape_robot = self._valve_in_robot(now_s, state)
         site = self.m.site_pose(state)
 
         def clearance(start: dict[str, float], end: dict[str, float]) -> float:
-            return self._hand_clearance(now_s, state, start, end)
+            return self._hand_clearance(shape_robot, start, end)
 
         direct = clearance(here, home)
         self.figures["direct_clearance_m"] = round(direct, 3)
@@ -213,7 +215,7 @@ class Release(Skill):
             line = self._line(state, here, site, target, orientation=False)
             if len(line) * LINE_STEP_M < 0.9 * float(np.linalg.norm(target - site.translation)):
                 continue
-            worst = min(self._line_clearance(now_s, state, here, line), clearance(line[-1].joints, home))
+            worst = min(self._line_clearance(shape_robot, here, line), clearance(line[-1].joints, home))
             if worst >= WAY_HOME_CLEARANCE_M and not self._collides(here, *(r.joints for r in line), home):
                 self.figures.update(way_home=f"via {out:.1f} m out, {down:.1f} m down",
                                     way_home_clearance_m=round(worst, 3))
@@ -239,14 +241,17 @@ class Release(Skill):
             return None
         return ValveShape.of_estimate(est)
 
-    def _hand_clearance(self, now_s: float, state: np.ndarray, start: dict[str, float], end: dict[str, float]) -> float:
-        """The nearest the hand comes to the valve on the joint-space move start -> end (m; +inf
-        without an estimate: nothing to judge by)."""
+    def _valve_in_robot(self, now_s: float, state: np.ndarray) -> ValveShape | None:
+        """The valve's solid in the IK's robot frame, where the hand's sweeps are judged."""
         shape = self._valve_shape(now_s)
-        if shape is None:
+        return None if shape is None else shape.moved(self.m.ik.robot_from_odom(state))
+
+    def _hand_clearance(self, shape_robot: ValveShape | None, start: dict[str, float], end: dict[str, float]) -> float:
+        """The nearest the hand comes to the valve (robot frame) on the joint-space move start ->
+        end (m; +inf without an estimate: nothing to judge by)."""
+        if shape_robot is None:
             return math.inf
-        T = self.m.ik.robot_from_odom(state)
-        return sweep(self.ctx.robot, self.m.ik.model, start, end, shape.moved(T), self.m.hand).clearance_m
+        return sweep(self.ctx.robot, self.m.ik.model, start, end, shape_robot, self.m.hand).clearance_m
 
     def _collides(self, *postures: dict[str, float]) -> bool:
         """Would the arm hit the body on the joint-space moves through `postures` (the supervisor
@@ -259,7 +264,7 @@ class Release(Skill):
 
     def _towards_valve(self, state: np.ndarray, site: pin.SE3) -> np.ndarray:
         """A lever has no face normal: the horizontal way from the pelvis to the hand."""
-        pelvis = self.ctx.odometry.frame_pose(state, "Body_Hip").translation
+        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
         d = site.translation - pelvis
         d[2] = 0.0
         return d / max(float(np.linalg.norm(d)), 1e-9)
