@@ -14,6 +14,7 @@ at a time, each in its own process).
 """
 from __future__ import annotations
 
+import argparse
 import multiprocessing
 import os
 import platform
@@ -73,10 +74,14 @@ def skill_table(worlds: list[dict]) -> list[str]:
 
 
 def main(argv: list[str]) -> int:
-    jobs = 1
-    if argv[:1] == ["--jobs"]:
-        jobs, argv = int(argv[1]), argv[2:]
-    seeds = tuple(int(a) for a in argv) or SEEDS
+    parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_missions",
+                                     description="The shipped missions on fixed random worlds, judged by the simulator.")
+    parser.add_argument("--jobs", type=int, default=1, help="worlds run at a time, each in its own process")
+    parser.add_argument("seeds", type=int, nargs="*", help=f"random_world seeds (default {SEEDS[0]}-{SEEDS[-1]})")
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs must be at least 1, got {args.jobs}")
+    jobs, seeds = args.jobs, tuple(args.seeds) or SEEDS
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
           f"python {platform.python_version()}, load {os.getloadavg()[0]:.1f}, {jobs} world(s) at a time", flush=True)
     worlds = []

@@ -19,7 +19,8 @@ hand about the push line, with `pelvis_drop` and then a deeper crouch, are tried
 a dry run of the whole-body IK over the whole approach and arc, and the first that reaches all of
 it without a self-collision is kept; none: FAILURE, nothing moved) -> raise (a high lever: hand below and behind it) -> over
 (hand pulled back above the handle) -> above (hand over the contact point) -> descend (until the
-wrist FT sees contact, or perception sees the lever start to turn) -> push -> lift (hand off along
+wrist FT sees contact, or perception sees the lever start to turn) -> confirm (4 cm down and
+neither: the hand holds still for perception to look again) -> push -> lift (hand off along
 the push line) -> retreat (hand back towards the robot) -> clear -> stand (the start posture),
 then SUCCESS. Any failure after the hand moved goes through lift, retreat and stand before
 FAILURE; a standing-back move that is refused or out of reach is skipped for the start posture, so
@@ -64,6 +65,12 @@ LIMIT_MARGIN_RAD = 1e-3  # IK targets are kept this far inside the joint limits
 #: In the descent, a lever seen turning this much means the hand is on it, whatever the wrist reads
 #: (a lever easier to turn than `contact_force` yields before the force builds up).
 CONTACT_TURN_RAD = math.radians(3.0)
+#: The descent stops this far (m) below the handle's perceived top if neither cue came. A lever that
+#: light yields under the hand at 1-2 N, inside the wrist FT's noise, while the arm hides it from
+#: the head; so the hand holds still there up to CONFIRM_S for perception to look again: turned, the
+#: hand is on it and pushes; seen unturned, the hand missed it; not seen, the skill gives up.
+DESCEND_DEPTH_M = 0.04
+CONFIRM_S = 2.0
 ARRIVE_TOLERANCE_RAD = 0.03  # a posture is reached when every joint is this close
 MOVE_TIMEOUT_S = 12.0  # a posture not reached in this long: the supervisor is holding it back
 FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noise is ~0.5 N)
@@ -276,12 +283,27 @@ class PushLever(Skill):
             self._figure("contact_depth_mm", 1000.0 * self._depth)
             self._progress = (now_s, self._angle())
             return self._go("push", now_s)
-        if self._depth > 0.04:
-            self._abort(now_s, f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
-                               f"down (wrist force {self._force:.1f} N)")
-            return SkillStatus.RUNNING
+        if self._depth > DESCEND_DEPTH_M:
+            return self._go("confirm", now_s)
         self._depth += self.params.descend_speed * dt
         self._stream(self._angle_cmd)
+        return SkillStatus.RUNNING
+
+    def _tick_confirm(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
+        """The hand held DESCEND_DEPTH_M below the handle's top, no contact felt: look again."""
+        if self._seen_fresh and self._angle_seen - self._angle_start > CONTACT_TURN_RAD:
+            self._figure("contact_depth_mm", 1000.0 * self._depth)
+            self._figure("contact_by_look_deg", math.degrees(self._angle_seen - self._angle_start))
+            self._progress = (now_s, self._angle())
+            return self._go("push", now_s)
+        if self._seen_fresh or now_s - self._phase_s > CONFIRM_S:
+            seen = (f"the lever seen still at {math.degrees(self._angle_seen):.1f} deg" if self._seen_fresh
+                    else f"the lever not seen in {CONFIRM_S:g} s")
+            self._abort(now_s, f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
+                               f"down (wrist force {self._force:.1f} N; {seen})")
+            return SkillStatus.RUNNING
+        for g in PUSH_GROUPS:
+            self._client.keepalive(g)
         return SkillStatus.RUNNING
 
     def _tick_push(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -319,9 +341,20 @@ class PushLever(Skill):
             return SkillStatus.RUNNING
         # Away from the handle (back along the push line) and towards the robot, still crouched.
         pose = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand)
-        away = RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(self._angle_cmd))
-        self._solve(pin.SE3(pose.rotation, pose.translation + away), self._drop())
-        return self._go("retreat", now_s)
+        away = pin.SE3(pose.rotation, pose.translation + RETREAT_M * (
+            self._lever.normal - 0.5 * self._lever.push_direction(self._angle_cmd)))
+        # Out of reach, the hand's place matters more than its orientation; and with neither, the
+        # hand goes out to the side from here: straight to the start posture it would sweep down
+        # through the handle (world 9: 46 deg more on a light lever, and the robot onto one foot).
+        for orient in (True, False):
+            try:
+                self._solve(away, self._drop(), orient=orient)
+                return self._go("retreat", now_s)
+            except IKError as err:
+                miss = err
+        self.ctx.log("WARN", f"push_lever: retreat step skipped, whole-body IK failed: {miss}")
+        self._skipped_back_step()
+        return self._tick_retreat(now_s, dt, state)
 
     def _tick_retreat(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
@@ -405,7 +438,7 @@ class PushLever(Skill):
 
     def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
         """The planner's `reach`, then the targets are sent; a pose out of reach raises IKError."""
-        res = self._planner.reach(hand, drop, iterations, orient)
+        res = self._planner.reach(hand, drop, iterations, orient, angle=self._angle_cmd)
         if res.position_error_m > WAYPOINT_TOLERANCE_M:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
         joints = self.ctx.robot.joints
@@ -457,7 +490,7 @@ class PushLever(Skill):
         pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME)
         self._pelvis_min = min(self._pelvis_min, float(pelvis.translation[2]))
         palm = self._T_odom_robot.inverse() * self.ctx.odometry.frame_pose(state, PALM_FRAME)
-        if self._phase in ("push", "descend"):
+        if self._phase in ("push", "descend", "confirm"):
             contact = palm.translation + palm.rotation @ CONTACT_IN_PALM
             self._angle_arc = self._lever.angle_of(contact, self._radius, self._depth)
         est = self.ctx.perception.estimate(self.ctx.clock())
