@@ -10,6 +10,7 @@ It wires and reports; the executive ticks and the skills act.
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import threading
 import time
@@ -24,16 +25,19 @@ from executive.mission import Mission, Node
 from executive.recording import Recording
 from executive.registry import Registry
 from executive.result import RunResult
-from executive.run_views import BalanceView, CameraView, StateView, TreeView
+from executive.run_views import BalanceView, CameraView, ObstacleView, StateView, TreeView
 from executive.sim_session import CONTROL_PERIOD_S, LOG_PERIOD_S, SimSession, terminal_progress
 from executive.tree import BuildContext, build_tree
 from lowlevel.messages import HUBO_STATE, read_state
 from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER
 from sim_worlds.referee import Referee
 from sim_worlds.world_file import World
+from skills.footsteps import Stance
+from skills.odometry import stance_pose
 from supervisor.answer_log import AnswerLog
 from supervisor.requests import Guarantee, Verdict
 
+OBSTACLE_LOG_PERIOD_S = 1.0  # the obstacle map grows slowly: re-logged at most once a second
 HOLD_AFTER_STOP_S = 1.0  # after a safe stop: the supervisor holds; the recording shows the robot settle
 _TURN_LEAVES = ("turn_valve", "push_lever")
 
@@ -131,6 +135,10 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
     runner.add(referee, CONTROL_PERIOD_S, ORDER_OBSERVER)
     runner.add(figures, CONTROL_PERIOD_S, ORDER_OBSERVER)
     runner.add(CameraView(recording, ctx.perception), ctx.perception.period_s, ORDER_OBSERVER)
+    start = world.robot.start  # where the odometry frame's origin is in the world (the spawn stance)
+    runner.add(ObstacleView(recording, ctx.perception,
+                            stance_pose(Stance(start.x, start.y, math.radians(start.yaw_deg))).homogeneous),
+               OBSTACLE_LOG_PERIOD_S, ORDER_OBSERVER)
     runner.add(BalanceView(recording, referee, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
     runner.add(StateView(recording, session.namespace, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
     angle0 = session.valve_angle_deg()

@@ -4,6 +4,8 @@
   at every transition, and the transitions as text (`log/tree`);
 - `CameraView`: each frame perception used (`camera/image`) with the detection drawn on it (the rim
   or the lever projected back into the image) and its verdict as text;
+- `ObstacleView`: what perception's obstacle map holds (`world/perceived_obstacles`, voxels as
+  points), in the 3D world where the robot's odometry places them;
 - `BalanceView`: the true COM (projected on the floor), centre of pressure and support polygon in
   the 3D world, and the supervisor's margins as time series;
 - `StateView`: joint tracking error per group (reference - encoder) and CAN bus utilisation, from
@@ -125,6 +127,31 @@ class CameraView:
         if len(pts) < 2:
             return [], label, (60, 180, 75)
         return [k.project(pts)], label, (60, 180, 75)
+
+
+class ObstacleView:
+    """Logs the obstacle map's occupied voxels when their count changes; a component at a slow rate.
+
+    The map is in the odometry frame; `T_world_odom` (4x4: the robot's spawn stance) puts it in
+    the world the bodies are drawn in, so odometry drift shows as the voxels' offset from the
+    things they stand for."""
+
+    name = "obstacle_view"
+
+    def __init__(self, recording: Recording, perception, T_world_odom: np.ndarray):
+        self._rec, self._p = recording, perception
+        self._T = np.asarray(T_world_odom, float)
+        self._count = -1
+
+    def step(self, now_s: float) -> None:
+        m = self._p.obstacles
+        if len(m) == self._count:
+            return
+        self._count = len(m)
+        pts = m.occupied() @ self._T[:3, :3].T + self._T[:3, 3]
+        s = self._rec.stream
+        s.set_time(TIMELINE, duration=now_s)
+        s.log("world/perceived_obstacles", rr.Points3D(pts, radii=0.5 * m.config.voxel_m, colors=(235, 130, 40)))
 
 
 class BalanceView:

@@ -6,7 +6,10 @@ then asks for the next frame. The frame's own pose (`T_world_camera`) is the sim
 not the robot's belief and is thrown away. The camera pose used instead is `camera_pose()` (the
 robot's T_odom_camera from measured joints and odometry), sampled every step and interpolated to
 the frame's timestamp, so the detections and the estimate are in the odometry frame and walking
-drift is seen as the valve "moving" (which visual servoing then corrects).
+drift is seen as the valve "moving" (which visual servoing then corrects). Each placed frame also
+goes to `obstacles` (`perception.obstacle_map`), with the robot's body at the frame's time (from
+the `body` source, sampled alongside the camera pose), so that what stands around the valve is
+remembered too.
 
 This module reads camera frames and the pose source only: it must not import the simulator, read
 ground truth, or command any motion.
@@ -25,6 +28,7 @@ import pinocchio as pin
 
 from lowlevel.ach_status import AchStatus, ChannelError
 from lowlevel.camera_frame import CAMERA_FRAMES, CAMERA_REQUESTS, CameraFrame, CameraFrameError, request_bytes
+from perception.obstacle_map import BodyCapsules, ObstacleMap
 from perception.tracker import TrackerConfig, ValveEstimate, ValveTracker
 from perception.valve_detector import Detection, DetectorConfig, NotFound, ValveDetector, ValveTarget
 
@@ -51,6 +55,7 @@ class EstimateGate:
 class _PoseSample:
     time_s: float
     T: np.ndarray | None  # None: the pose source had no valid pose at that time
+    body: BodyCapsules | None = None  # the robot's body then (None: no body source, or no state yet)
 
 
 def _valid_pose(T: Any) -> np.ndarray | None:
@@ -81,7 +86,7 @@ class ValvePerception:
     name = "perception"
 
     def __init__(self, namespace: Any, target: ValveTarget, camera_pose: Callable[[], np.ndarray | None],
-                 period_s: float = 0.2):
+                 period_s: float = 0.2, body: Callable[[], BodyCapsules | None] | None = None):
         if not isinstance(target, ValveTarget):
             raise ValueError(f"perception: target must be a ValveTarget, got {target!r}")
         if not callable(camera_pose):
@@ -93,7 +98,11 @@ class ValvePerception:
         self.period_s = float(period_s)
         self.gate = EstimateGate()
         self.enabled = True
+        if body is not None and not callable(body):
+            raise ValueError(f"perception: body must be a callable returning the robot's BodyCapsules, got {body!r}")
         self._camera_pose = camera_pose
+        self._body = body
+        self.obstacles = ObstacleMap()
         self._detector = ValveDetector(target, DetectorConfig())
         self.tracker = ValveTracker(TrackerConfig())
         self._frames = None
@@ -104,6 +113,7 @@ class ValvePerception:
     def reset(self) -> None:
         """Forget the valve and every count, as if just built (the channels stay open)."""
         self.tracker.reset()
+        self.obstacles.reset()
         self._poses: deque[_PoseSample] = deque(maxlen=POSE_HISTORY)
         self.last_detection: Detection | None = None
         self.last_frame: CameraFrame | None = None
@@ -122,7 +132,8 @@ class ValvePerception:
             return
         if not self._open_channels():
             return
-        self._poses.append(_PoseSample(now_s, _valid_pose(self._camera_pose())))
+        self._poses.append(_PoseSample(now_s, _valid_pose(self._camera_pose()),
+                                       None if self._body is None else self._body()))
         got = self._frames.get(last=True)
         if got.status in (AchStatus.OK, AchStatus.MISSED_FRAME) and got.data is not None:
             self._process(got.data)
@@ -156,16 +167,20 @@ class ValvePerception:
         self._frames.flush()
         return True
 
-    def _pose_at(self, time_s: float) -> np.ndarray | None:
-        """T_odom_camera at a frame's time, from the samples around it; None if it cannot be known."""
+    def _pose_at(self, time_s: float) -> tuple[np.ndarray | None, BodyCapsules | None]:
+        """T_odom_camera and the robot's body at a frame's time, from the samples around it; None
+        for what cannot be known."""
         samples = list(self._poses)
         for s in samples:
             if abs(s.time_s - time_s) <= POSE_MATCH_S:
-                return s.T
+                return s.T, s.body
         for a, b in zip(samples, samples[1:]):
             if a.time_s < time_s < b.time_s:
-                return None if a.T is None or b.T is None else _interpolate(a, b, time_s)
-        return None
+                T = None if a.T is None or b.T is None else _interpolate(a, b, time_s)
+                body = None if a.body is None or b.body is None else \
+                    a.body.interpolated(b.body, (time_s - a.time_s) / (b.time_s - a.time_s))
+                return T, body
+        return None, None
 
     def _process(self, data: bytes) -> None:
         try:
@@ -173,11 +188,12 @@ class ValvePerception:
         except CameraFrameError as err:
             self._skip(f"bad camera frame: {err}")
             return
-        T_odom_camera = self._pose_at(frame.time_s)
+        T_odom_camera, body = self._pose_at(frame.time_s)
         if T_odom_camera is None:
             self._skip(f"no valid camera pose at the frame's time {frame.time_s:.3f} s")
             return
         frame = dataclasses.replace(frame, T_world_camera=T_odom_camera)
+        self.obstacles.integrate(frame, body)
         detection = self._detector.detect(frame)
         self.last_frame, self.last_detection = frame, detection
         self.frames_processed += 1

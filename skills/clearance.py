@@ -1,11 +1,13 @@
-"""How near the hand comes to the valve on a joint-space move: the check that lets release send the
-arm home without sweeping the open hand through the wheel it just let go of.
+"""How near the arm comes to what is around it on a joint-space move: the check that lets release
+send the arm home without sweeping the open hand through the wheel it just let go of, or into a
+thing standing beside it.
 
 The valve is perception's estimate (a wheel as its solid disk, rim tube included; a lever as a
-capsule along its handle); the hand is a handful of its frames (wrist, palm, grasp site, finger
-tips); the move is the straight line in joint space between two postures, which the supervisor's
-time-synchronised profiles follow only roughly: far moves are judged, and sent, as lines of near
-postures.
+capsule along its handle); what else the head camera saw is perception's obstacle map (voxels,
+`perception.obstacle_map.ObstacleCloud`); `Solids` is the union of such solids. The arm is a
+handful of its frames (elbow, wrist, palm, grasp site, finger tips) and points along the forearm;
+the move is the straight line in joint space between two postures, which the supervisor follows
+when it is sent as a trajectory.
 It computes distances only: it sends nothing and reads no simulator state.
 """
 from __future__ import annotations
@@ -13,16 +15,20 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
 
-#: The hand's points judged, per hand: where it is widest and where it reaches furthest.
-HAND_FRAMES = {
-    side: (f"Body_{s}WP", f"{side}Palm", f"{side}Grasp", f"{side}ThumbTip", f"{side}IndexTip",
+#: The arm's points judged, per hand: the elbow, and the hand where it is widest and reaches furthest.
+ARM_FRAMES = {
+    side: (f"Body_{s}EP", f"Body_{s}WP", f"{side}Palm", f"{side}Grasp", f"{side}ThumbTip", f"{side}IndexTip",
            f"{side}MiddleTip", f"{side}PinkyTip")
     for side, s in (("right", "R"), ("left", "L"))
 }
+#: Points this many along the forearm (elbow to wrist, both ends excluded): a box's corner can
+#: meet the forearm's middle (0.2 m long) where neither end comes near it.
+FOREARM_POINTS = 3
 #: A wheel's rim tube and a lever's handle, as thick as the largest the worlds have (m): the
 #: estimate does not measure them.
 WHEEL_HALF_THICKNESS_M = 0.02
@@ -73,6 +79,23 @@ class ValveShape:
         return np.where((past_rim <= 0.0) & (off_face <= 0.0), np.maximum(past_rim, off_face), outside)
 
 
+class Solid(Protocol):
+    """Anything the arm's points can be measured against, in the IK's robot frame."""
+
+    def distance(self, points: np.ndarray) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Solids:
+    """The union of solids: the distance to the nearest of them."""
+
+    members: tuple[Solid, ...]
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        p = np.atleast_2d(np.asarray(points, float))
+        return np.min([m.distance(p) for m in self.members], axis=0) if self.members else np.full(len(p), math.inf)
+
+
 @dataclass(frozen=True)
 class Sweep:
     """The nearest the hand came to the valve on a move: distance (m) and where (0 start, 1 end)."""
@@ -82,23 +105,25 @@ class Sweep:
     frame: str
 
 
-def sweep(robot, ik_model, start: Mapping[str, float], end: Mapping[str, float], shape_robot: ValveShape,
+def sweep(robot, ik_model, start: Mapping[str, float], end: Mapping[str, float], solid: Solid,
           hand: str = "right", samples: int = SWEEP_SAMPLES) -> Sweep:
-    """The hand's nearest approach to `shape_robot` (in the IK's robot frame) on the joint-space line
-    from `start` to `end` (joints by name; the IK model's other joints stay locked).
+    """The arm's nearest approach to `solid` (in the IK's robot frame) on the joint-space line from
+    `start` to `end` (joints by name; the IK model's other joints stay locked).
 
     robot: the `RobotModel`; ik_model: the `skills.ik.IKModel` that fixes the pelvis (robot frame).
     """
-    frames = HAND_FRAMES[hand]
+    frames = ARM_FRAMES[hand]
+    names = (*frames, *(f"forearm {k + 1}/{FOREARM_POINTS + 1}" for k in range(FOREARM_POINTS)))
     ids = [robot.frame_id(f) for f in frames]
+    along = np.arange(1, FOREARM_POINTS + 1)[:, None] / (FOREARM_POINTS + 1)
     a, b = ik_model.configuration(start), ik_model.configuration(end)
     data = robot.model.createData()
-    best = Sweep(math.inf, 0.0, frames[0])
-    for s in np.linspace(0.0, 1.0, samples):
-        q = ik_model.full_configuration(a + s * (b - a))
-        pin.framesForwardKinematics(robot.model, data, q)
-        d = shape_robot.distance(np.array([data.oMf[i].translation for i in ids]))
-        k = int(np.argmin(d))
-        if d[k] < best.clearance_m:
-            best = Sweep(float(d[k]), float(s), frames[k])
-    return best
+    at = np.linspace(0.0, 1.0, samples)
+    pts = []
+    for s in at:
+        pin.framesForwardKinematics(robot.model, data, ik_model.full_configuration(a + s * (b - a)))
+        p = np.array([data.oMf[i].translation for i in ids])
+        pts.append(np.vstack([p, p[0] + along * (p[1] - p[0])]))
+    d = solid.distance(np.concatenate(pts))  # one query for the whole move, not one per sample
+    k = int(np.argmin(d))
+    return Sweep(float(d[k]), float(at[k // len(names)]), names[k % len(names)])

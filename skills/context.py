@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lowlevel.messages import HUBO_STATE, read_state
+from perception.obstacle_map import BodyCapsules
 from perception.valve_detector import ValveTarget
 from skills.odometry import Odometry
 from supervisor.client import SupervisorClient
@@ -69,7 +70,8 @@ def build_context(robot: RobotModel, namespace: Any, target: ValveTarget, clock:
     odometry = Odometry(robot)
     ctx = SkillContext(robot=robot, clock=clock, namespace=namespace, target=target, odometry=odometry,
                        perception=None, walker=None, log=log)
-    ctx.perception = ValvePerception(namespace, target, camera_pose=lambda: _camera_pose(ctx))
+    ctx.perception = ValvePerception(namespace, target, camera_pose=lambda: _camera_pose(ctx),
+                                     body=lambda: _body(ctx))
     ctx.walker = Walker(robot, ctx.client("walker"), odometry, ctx.state)
     return ctx
 
@@ -77,3 +79,8 @@ def build_context(robot: RobotModel, namespace: Any, target: ValveTarget, clock:
 def _camera_pose(ctx: SkillContext) -> np.ndarray | None:
     state = ctx.state()
     return None if state is None else ctx.odometry.camera_pose(state)
+
+
+def _body(ctx: SkillContext) -> BodyCapsules | None:
+    state = ctx.state()
+    return None if state is None else ctx.odometry.body_capsules(state)

@@ -266,13 +266,15 @@ class Manipulator:
         self.client.target(group, joints, speed_scale=speed_scale, lease_s=self.lease_s)
         self.held.add(group)
 
-    def send_trajectory(self, times: Sequence[float], results: Sequence[IKResult]) -> None:
+    def send_trajectory(self, times: Sequence[float], postures: Sequence[Mapping[str, float]]) -> None:
+        """The arm groups through `postures` (joints by name, every arm group's) at `times` (s from
+        now): the supervisor moves along the straight joint-space lines between them."""
         for g in self.arm_groups:
-            self.client.trajectory(g, times, [{j: self.ik.within_limits(j, r.joints[j]) for j in GROUPS[g]}
-                                              for r in results],
+            self.client.trajectory(g, times, [{j: self.ik.within_limits(j, p[j]) for j in GROUPS[g]}
+                                              for p in postures],
                                    lease_s=self.lease_s)
             self.held.add(g)
-        self.seed = {**(self.seed or {}), **results[-1].joints}
+        self.seed = {**(self.seed or {}), **{j: postures[-1][j] for g in self.arm_groups for j in GROUPS[g]}}
 
     def fingers(self, value: float, speed_scale: float = 1.0) -> None:
         self.send_joints(self.hand_group, fingers_posture(value, self.hand), speed_scale)

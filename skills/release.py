@@ -3,15 +3,15 @@ the arm to a safe posture without touching the valve or what stands beside it on
 
 The fingers open first (the hand must not drag the wheel), then the grasp site backs off along the
 palm's normal, which faces into the valve while it is held, so the fingers clear it. One far
-posture sent to the supervisor is a curve of its profiles in joint space, and such a move can
-swing the open hand across the face (a wrist near its limit turning over on a short back-off, a
-bent elbow straightening on the way home). So the back-off, and then the move to a via point
-pulled back out of the face towards the chest (and down if need be), go as straight lines of IK
-postures 2 cm apart, each judged by `skills.clearance` against the perceived valve before it is
-sent; only from the via point (or a hand already well off the valve) does the arm go home in
-joint space, through the space the robot walked through. Then the arm, the waist and the head are
-at the home posture and the groups are given back to the supervisor. It moves only through
-supervisor requests and reads no simulator state.
+posture sent to the supervisor as a target is a curve of its profiles in joint space, and such a
+move can swing the open hand across the face. So every move here is sent as the path it was
+judged by: the back-off, and a move to a via point pulled back out of the face towards the chest
+(and down if need be), as straight lines of IK postures 2 cm apart; the way home as straight
+joint-space lines (a trajectory), directly or in stages (some joints first). Each is judged by
+`skills.clearance` against the perceived valve and against what else the head camera saw
+(perception's obstacle map, the valve left out), and by the self-collision guard, before it is
+sent. Then the arm, the waist and the head are at the home posture and the groups are given back
+to the supervisor. It moves only through supervisor requests and reads no simulator state.
 """
 from __future__ import annotations
 
@@ -23,7 +23,8 @@ import numpy as np
 import pinocchio as pin
 
 from lowlevel.joints import HOME_POSTURE
-from skills.clearance import ValveShape, sweep
+from skills.arm_path import ArmPathPlanner, PathRequest
+from skills.clearance import Solid, Solids, ValveShape, sweep
 from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
 from skills.ik import IKResult
 from skills.params import param
@@ -54,7 +55,7 @@ class ReleaseParams:
 #: estimate's centre error (sigma about 1 cm) and the arm's lag behind its profile under load
 #: (1-2 cm at the hand).
 WAY_HOME_CLEARANCE_M = 0.03
-#: A hand this far (m) off the valve already goes home directly.
+#: A hand this far (m) off the valve goes home directly, or by a planned path if that is not clear.
 DIRECT_FROM_M = 0.25
 #: A back-off or a move to a via point may bring the hand no nearer the valve than it starts, less
 #: this (m): the IK's answers for a straight pull-back move it a few mm sideways.
@@ -70,6 +71,11 @@ LINE_SETTLE_S = 0.4
 #: site (m), the hand free to turn: nearest the chest first, level, then up or down (from a low
 #: wheel the way back at its height runs into the thighs).
 VIA_POINTS = tuple((out, down) for out in (0.3, 0.2, 0.1) for down in (0.0, -0.1, 0.1, -0.2, 0.2, 0.3))
+#: Obstacle-map voxels this near the valve's solid are the valve itself, its mount's face and the
+#: estimate's error (m): the valve is judged by its estimate.
+VALVE_VOXELS_M = 0.06
+#: Voxels farther than this from the pelvis are out of the arm's reach (m).
+REACH_M = 1.2
 
 
 class Release(Skill):
@@ -119,7 +125,7 @@ class Release(Skill):
             return SkillStatus.RUNNING
         joints = measured_joints(state)
         worst = max(abs(joints[j] - HOME_POSTURE.get(j, 0.0)) for g in SAFE_GROUPS for j in GROUPS[g])
-        if worst < math.radians(3.0) or waited > self.params.phase_timeout:
+        if worst < math.radians(3.0) or waited > self.route_s + self.params.phase_timeout:
             self.figures["release_s"] = round(self.elapsed(now_s), 2)
             self.figures["safe_posture_error_deg"] = round(math.degrees(worst), 2)
             self.m.release_all()
@@ -147,12 +153,12 @@ class Release(Skill):
             out.append(res)
         return out
 
-    def _line_clearance(self, shape_robot: ValveShape | None, here: dict[str, float], line: list[IKResult]) -> float:
+    def _line_clearance(self, solid: Solid, here: dict[str, float], line: list[IKResult]) -> float:
         postures = [here] + [r.joints for r in line]
-        return min(self._hand_clearance(shape_robot, a, b) for a, b in zip(postures, postures[1:]))
+        return min(self._hand_clearance(solid, a, b) for a, b in zip(postures, postures[1:]))
 
-    def _send_line(self, line: list[IKResult], speed_m_s: float) -> None:
-        """Send the line as one trajectory; the phase ends LINE_SETTLE_S after its last point."""
+    def _send_line(self, line: list[dict[str, float]], speed_m_s: float) -> None:
+        """Send the line's postures as one trajectory; the phase ends LINE_SETTLE_S after its last."""
         dt = LINE_STEP_M / speed_m_s
         self.m.send_trajectory([dt * (k + 1) for k in range(len(line))], line)
         self.line_s = dt * len(line) + LINE_SETTLE_S
@@ -165,12 +171,13 @@ class Release(Skill):
         self.start_site = site.translation.copy()
         here = measured_joints(state)
         shape_robot = self._valve_in_robot(now_s, state)
-        start_clear = self._hand_clearance(shape_robot, here, here)
+        solids = self._surroundings(now_s, state, shape_robot)
+        start_clear = self._hand_clearance(solids, here, here)
         # the palm's y is the way it faces (into the valve while holding it): back off against it
         end = site.translation - self.params.backoff * site.rotation[:, 1]
         line = self._line(state, here, site, end, orientation=True)
         if len(line) * LINE_STEP_M < MIN_BACKOFF_SHARE * self.params.backoff \
-                or self._line_clearance(shape_robot, here, line) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
+                or self._line_clearance(solids, here, line) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
             line = []
         # only a hand perception places clear of the valve may skip the back-off
         if not line and not (shape_robot is not None and start_clear >= WAY_HOME_CLEARANCE_M):
@@ -178,59 +185,77 @@ class Release(Skill):
             return self.fail("no back-off the arm reaches keeps the open hand off the valve: the hand is open, "
                              "the arm holds where it is")
         if line:
-            self._send_line(line, BACKOFF_SPEED_M_S)
+            self._send_line([r.joints for r in line], BACKOFF_SPEED_M_S)
         else:  # turn_valve already backed the open hand off: straight to the safe posture
             self.line_s = 0.0
         self.phase, self.phase_s = "backoff", now_s
         return SkillStatus.RUNNING
 
     def _way_home(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        """Home by the first via point (pulled back towards the body) whose moves keep the hand
-        clear of the valve and the arm clear of the body; directly from a hand already
-        DIRECT_FROM_M off the valve, or when no via point is but the straight way keeps clear of
-        the valve; else fail with the arm held where it is.
-
-        The space the robot walked through, between its chest and the valve, is the one known to
-        be free: perception sees the valve, not what stands beside it (world 2's straight way home
-        swung the hand into a box next to the wheel and rocked the robot onto one sole)."""
+        """Home by the first way whose moves keep the arm clear of the valve and of what the camera
+        saw around it, and clear of the body: directly from a hand already DIRECT_FROM_M off the
+        valve; else by a via point pulled back towards the body (the space the robot walked
+        through), or by a path `skills.arm_path` plans (the straight way if that is clear); with
+        none, fail with the arm held where it is."""
         here = measured_joints(state)
         home = {j: HOME_POSTURE.get(j, 0.0) for j in here}
         shape = self._valve_shape(now_s)
         shape_robot = self._valve_in_robot(now_s, state)
+        solids = self._surroundings(now_s, state, shape_robot)
         site = self.m.site_pose(state)
-
-        def clearance(start: dict[str, float], end: dict[str, float]) -> float:
-            return self._hand_clearance(shape_robot, start, end)
-
-        direct = clearance(here, home)
+        direct = self._hand_clearance(solids, here, home)
         self.figures["direct_clearance_m"] = round(direct, 3)
         off = math.inf if shape is None else float(shape.distance(site.translation)[0])
-        if off >= DIRECT_FROM_M and direct >= WAY_HOME_CLEARANCE_M:
-            self.figures["way_home"] = "direct"
-            self._go_home(now_s)
-            return SkillStatus.RUNNING
+        tried = 0
+        for name, line, route in self._routes(state, here, home, site, shape, solids, far=off >= DIRECT_FROM_M):
+            tried += 1
+            postures = [here, *line, *route]
+            worst = min(self._hand_clearance(solids, a, b) for a, b in zip(postures, postures[1:]))
+            if worst >= WAY_HOME_CLEARANCE_M and not self._collides(*postures):
+                self.figures.update(way_home=name, way_home_clearance_m=round(worst, 3))
+                self._route = route
+                if line:
+                    self._send_line(line, VIA_SPEED_M_S)
+                    self.phase, self.phase_s = "via", now_s
+                else:
+                    self._go_home(now_s)
+                return SkillStatus.RUNNING
+        self.m.release_all()
+        return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
+                         f"the camera saw beside it (straight home it comes within {direct:.3f} m; none of "
+                         f"{tried} ways is clear and reachable): the hand is open, the arm holds where it is")
+
+    def _routes(self, state: np.ndarray, here: dict[str, float], home: dict[str, float], site: pin.SE3,
+                shape: ValveShape | None, solids: Solid, far: bool):
+        """The ways home in the order they are tried, each as (name, IK line to send first, joint-space
+        postures after it); generated as they are tried (a via point's line costs an IK per 2 cm).
+        A hand `far` off the valve goes straight to the planner, which takes the straight way if it
+        is clear."""
         away = shape.axis if shape is not None and shape.kind == "wheel" else -self._towards_valve(state, site)
-        for out, down in VIA_POINTS:
+        for out, down in () if far else VIA_POINTS:
             target = site.translation + out * away - np.array([0.0, 0.0, down])
             line = self._line(state, here, site, target, orientation=False)
-            if len(line) * LINE_STEP_M < 0.9 * float(np.linalg.norm(target - site.translation)):
-                continue
-            worst = min(self._line_clearance(shape_robot, here, line), clearance(line[-1].joints, home))
-            if worst >= WAY_HOME_CLEARANCE_M and not self._collides(here, *(r.joints for r in line), home):
-                self.figures.update(way_home=f"via {out:.1f} m out, {down:.1f} m down",
-                                    way_home_clearance_m=round(worst, 3))
-                self._send_line(line, VIA_SPEED_M_S)
-                self.phase, self.phase_s = "via", now_s
-                return SkillStatus.RUNNING
-        if direct >= WAY_HOME_CLEARANCE_M:
-            # no via point is reachable and clear of the body: straight home keeps clear of the valve
-            self.figures["way_home"] = "direct (no via point reachable)"
-            self._go_home(now_s)
-            return SkillStatus.RUNNING
-        self.m.release_all()
-        return self.fail(f"no way home keeps the hand {WAY_HOME_CLEARANCE_M:g} m clear of the valve (straight "
-                         f"home it comes within {direct:.3f} m; none of {len(VIA_POINTS)} via points is clear "
-                         "and reachable): the hand is open, the arm holds where it is")
+            if len(line) * LINE_STEP_M >= 0.9 * float(np.linalg.norm(target - site.translation)):
+                yield f"via {out:.1f} m out, {down:.1f} m down", [r.joints for r in line], [home]
+        if self._guard is None:
+            self._guard = SelfCollisionGuard(self.ctx.robot)
+        planned = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._guard).plan(
+            PathRequest(here, home, self.m.ik.model.joint_names, solids, WAY_HOME_CLEARANCE_M))
+        self.figures["path_edges_judged"] = planned.edges_checked
+        if planned.postures is not None:
+            n = len(planned.postures)
+            yield "direct" if n == 1 else f"a planned path ({n} joint-space lines)", [], planned.postures
+
+    def _surroundings(self, now_s: float, state: np.ndarray, shape_robot: ValveShape | None) -> Solid:
+        """The valve (its estimate) and what else the head camera saw within reach, in the IK's
+        robot frame: what the arm must keep clear of."""
+        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
+        shape = self._valve_shape(now_s)
+        exclude = None if shape is None else (lambda pts: shape.distance(pts) < VALVE_VOXELS_M)
+        seen = self.ctx.perception.obstacles.snapshot(pelvis, REACH_M, exclude)
+        self.figures["obstacle_voxels"] = len(seen)
+        cloud = seen.moved(self.m.ik.robot_from_odom(state))
+        return Solids((cloud,) if shape_robot is None else (shape_robot, cloud))
 
     def _valve_shape(self, now_s: float) -> ValveShape | None:
         """The valve's solid as perception last saw it (odometry frame), None without an estimate.
@@ -246,12 +271,9 @@ class Release(Skill):
         shape = self._valve_shape(now_s)
         return None if shape is None else shape.moved(self.m.ik.robot_from_odom(state))
 
-    def _hand_clearance(self, shape_robot: ValveShape | None, start: dict[str, float], end: dict[str, float]) -> float:
-        """The nearest the hand comes to the valve (robot frame) on the joint-space move start ->
-        end (m; +inf without an estimate: nothing to judge by)."""
-        if shape_robot is None:
-            return math.inf
-        return sweep(self.ctx.robot, self.m.ik.model, start, end, shape_robot, self.m.hand).clearance_m
+    def _hand_clearance(self, solid: Solid, start: dict[str, float], end: dict[str, float]) -> float:
+        """The nearest the arm comes to `solid` (robot frame) on the joint-space move start -> end (m)."""
+        return sweep(self.ctx.robot, self.m.ik.model, start, end, solid, self.m.hand).clearance_m
 
     def _collides(self, *postures: dict[str, float]) -> bool:
         """Would the arm hit the body on the joint-space moves through `postures` (the supervisor
@@ -270,8 +292,19 @@ class Release(Skill):
         return d / max(float(np.linalg.norm(d)), 1e-9)
 
     def _go_home(self, now_s: float) -> None:
-        for g in SAFE_GROUPS:
-            self.m.send_joints(g, {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[g]}, speed_scale=self.params.speed_scale)
+        """The chosen route's joint-space lines as one trajectory, each line timed so that no joint
+        goes faster than `speed_scale` of its limit."""
+        state = self.ctx.state()
+        at = measured_joints(state) if state is not None else dict(self._route[0])
+        joints = [j for g in SAFE_GROUPS for j in GROUPS[g]]
+        times, t = [], 0.0
+        for p in self._route:
+            t += max(0.2, max(abs(p[j] - at[j]) / (self.params.speed_scale * self.ctx.robot.joints[j].vmax)
+                              for j in joints))
+            times.append(t)
+            at = p
+        self.m.send_trajectory(times, self._route)
+        self.route_s = t
         self.phase, self.phase_s = "safe", now_s
 
     def on_halt(self) -> None:

@@ -305,7 +305,7 @@ class TurnValve(Skill):
         if arc < 0.5 * min(want, math.radians(8.0)):
             return self._stop(f"the arm cannot turn the rim from {math.degrees(phi0):.0f} deg "
                               f"(IK stops after {math.degrees(arc):.0f} deg)")
-        self.m.send_trajectory(times, results)
+        self.m.send_trajectory(times, [r.joints for r in results])
         self.plan = {"phi0": phi0, "arc": arc, "duration": times[-1],
                      "site_angle0": self.rim.angle_of(site.translation), "unwrapped0": self.unwrapped}
         self.fz0 = hand_ft(state)[2]

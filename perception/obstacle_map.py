@@ -1,0 +1,161 @@
+"""What the head camera has seen around the robot, remembered: a voxel map of depth returns in the
+odometry frame, so that an arm's sweep can be checked against what stands beside the valve.
+
+Each frame, placed in the odometry frame by the caller, is back-projected on a grid of pixels;
+returns on the floor, beyond the useful range, or on the robot itself (its body as capsules about
+the measured skeleton, given by the caller, widened by a margin) are dropped, and what is left
+marks voxels. A voxel is occupied once it has been marked in `min_hits` frames: depth noise and the
+edge of a moving arm mark a voxel once. Space the robot's body fills is free: a voxel inside the
+body's capsules is forgotten (the body swept through it), which also clears a mark the arm left in
+a frame its own filter missed.
+
+The valve is in the map like anything else the camera sees; a caller that judges its distance to
+the valve by the estimate leaves out what lies within the valve's solid (`snapshot(exclude=...)`).
+The map does not clear space the camera looks through (no ray casting): a thing taken away stays
+in it; the worlds' valves and fixtures do not move.
+
+It must not know about the simulator, valves or skills; it stores marks and answers distances.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from scipy.spatial import cKDTree
+
+from lowlevel.camera_frame import CameraFrame
+
+
+@dataclass(frozen=True)
+class ObstacleMapConfig:
+    voxel_m: float = 0.03  # edge of a voxel (m): a finger's width, the hand's sweep is judged to it
+    pixel_stride: int = 6  # every 6th pixel each way: 1 cm apart at 1 m, a third of a voxel
+    max_range_m: float = 2.5  # beyond this the depth is too noisy to place a voxel, and too far to matter
+    floor_z_m: float = 0.04  # returns this low are the floor
+    min_hits: int = 2  # frames a voxel must be marked in to count as occupied
+    self_margin_m: float = 0.05  # the body's capsules widened by this for the returns dropped as the robot's
+
+    def __post_init__(self) -> None:
+        for name in ("voxel_m", "max_range_m", "self_margin_m", "floor_z_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0) or (name in ("voxel_m", "max_range_m") and v == 0.0):
+                raise ValueError(f"obstacle map: {name} must be a finite, positive distance, got {v!r}")
+        if self.pixel_stride < 1 or self.min_hits < 1:
+            raise ValueError(f"obstacle map: pixel_stride and min_hits must be at least 1, got "
+                             f"{self.pixel_stride}, {self.min_hits}")
+
+
+@dataclass(frozen=True)
+class BodyCapsules:
+    """The robot's body as capsules: segment ends `a`, `b` (K, 3) and radii (K,), in one frame."""
+
+    a: np.ndarray
+    b: np.ndarray
+    radius: np.ndarray
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point (N, 3) to the nearest capsule's surface; negative inside."""
+        p = np.atleast_2d(np.asarray(points, float))[:, None, :]
+        ab = self.b - self.a
+        t = np.clip(np.einsum("nkj,kj->nk", p - self.a, ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12),
+                    0.0, 1.0)
+        nearest = self.a + t[..., None] * ab
+        return np.min(np.linalg.norm(p - nearest, axis=2) - self.radius, axis=1)
+
+    def interpolated(self, other: BodyCapsules, alpha: float) -> BodyCapsules:
+        """The body a fraction `alpha` of the way to `other` (the same skeleton at a later time)."""
+        return BodyCapsules(self.a + alpha * (other.a - self.a), self.b + alpha * (other.b - self.b), self.radius)
+
+
+class ObstacleCloud:
+    """Occupied voxels as points (M, 3) in one frame, each standing for a ball of `radius_m` (the
+    voxel's half diagonal: every point of the voxel is inside it)."""
+
+    def __init__(self, points: np.ndarray, radius_m: float):
+        self.points = np.asarray(points, float).reshape(-1, 3)
+        self.radius_m = float(radius_m)
+        self._tree = cKDTree(self.points) if len(self.points) else None
+
+    def moved(self, T: pin.SE3) -> ObstacleCloud:
+        """The same voxels in the frame T maps this one's into."""
+        return ObstacleCloud(self.points @ T.rotation.T + T.translation, self.radius_m)
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point (N, 3) to the nearest voxel's ball (+inf with no voxel)."""
+        p = np.atleast_2d(np.asarray(points, float))
+        if self._tree is None:
+            return np.full(len(p), math.inf)
+        return self._tree.query(p)[0] - self.radius_m
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+
+class ObstacleMap:
+    """Voxels the head camera's depth has marked, in the odometry frame."""
+
+    def __init__(self, config: ObstacleMapConfig = ObstacleMapConfig()):
+        self.config = config
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything seen."""
+        self._hits: dict[tuple[int, int, int], int] = {}
+        self.frames = 0
+
+    def integrate(self, frame: CameraFrame, body: BodyCapsules | None) -> int:
+        """Mark the voxels this frame's depth returns fall in (frame.T_world_camera: the camera in
+        the map's frame; `body`: the robot there at the frame's time, or None if not known, when
+        the frame marks nothing); returns how many voxels it marked."""
+        if body is None:
+            return 0
+        c = self.config
+        k = frame.intrinsics
+        vv, uu = np.mgrid[0:k.height:c.pixel_stride, 0:k.width:c.pixel_stride]
+        z = frame.depth_m[vv, uu].astype(float)
+        ok = np.isfinite(z) & (z > 0.0) & (z < c.max_range_m)
+        pts = k.backproject(uu[ok], vv[ok], z[ok])
+        T = np.asarray(frame.T_world_camera, float)
+        pts = pts @ T[:3, :3].T + T[:3, 3]
+        pts = pts[pts[:, 2] > c.floor_z_m]
+        if len(pts):
+            pts = pts[body.distance(pts) > c.self_margin_m]
+        self._forget_inside(body)
+        self.frames += 1
+        if not len(pts):
+            return 0
+        keys = np.unique(np.floor(pts / c.voxel_m).astype(np.int64), axis=0)
+        for key in map(tuple, keys):
+            self._hits[key] = self._hits.get(key, 0) + 1
+        return len(keys)
+
+    def _forget_inside(self, body: BodyCapsules) -> None:
+        if not self._hits:
+            return
+        keys = np.array(list(self._hits), dtype=np.int64)
+        inside = body.distance((keys + 0.5) * self.config.voxel_m) < 0.0
+        for key in map(tuple, keys[inside]):
+            del self._hits[key]
+
+    def occupied(self) -> np.ndarray:
+        """Centres (M, 3) of the voxels marked in at least `min_hits` frames."""
+        keys = [k for k, n in self._hits.items() if n >= self.config.min_hits]
+        if not keys:
+            return np.zeros((0, 3))
+        return (np.array(keys, dtype=float) + 0.5) * self.config.voxel_m
+
+    def snapshot(self, centre: np.ndarray, radius_m: float,
+                 exclude: Callable[[np.ndarray], np.ndarray] | None = None) -> ObstacleCloud:
+        """The occupied voxels within `radius_m` of `centre`, less those `exclude` (points -> bool
+        mask) leaves out, as a cloud in the map's frame."""
+        pts = self.occupied()
+        pts = pts[np.linalg.norm(pts - np.asarray(centre, float), axis=1) <= radius_m]
+        if exclude is not None and len(pts):
+            pts = pts[~np.asarray(exclude(pts), bool)]
+        return ObstacleCloud(pts, 0.5 * math.sqrt(3.0) * self.config.voxel_m)
+
+    def __len__(self) -> int:
+        return sum(n >= self.config.min_hits for n in self._hits.values())

@@ -1,0 +1,172 @@
+"""A joint-space path for the arm between two postures that keeps it clear of what is around it
+and of the body: RRT-Connect (Kuffner and LaValle, 2000), then shortcuts.
+
+For the moves no straight line or pulled-back via point serves: an arm wound up by a full turn of
+a wheel (the shoulder's yaw at its limit) that swings its hand sideways into whatever stands
+beside the valve on the straight way home, and folds its wrist into the torso on any straight
+pull-back. Every edge is a straight joint-space line, judged by `skills.clearance.sweep` against
+the surroundings (the valve's estimate and the obstacle map) and by the supervisor's own
+self-collision guard; the result is the list of postures to send as one trajectory.
+
+It plans only: it sends nothing and reads no simulator state. The search is seeded, so the same
+scene gives the same path.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from skills.clearance import Solid, sweep
+from skills.ik import IKModel
+from supervisor.robot_model import RobotModel
+from supervisor.self_collision import SelfCollisionGuard
+
+
+@dataclass(frozen=True)
+class PathRequest:
+    """What to plan: from `start` to `goal` (joints by name; `joints` are the ones the path moves,
+    the others keep their start values until the last posture) keeping `clearance_m` from `solid`
+    (the IK's robot frame)."""
+
+    start: Mapping[str, float]
+    goal: Mapping[str, float]
+    joints: tuple[str, ...]
+    solid: Solid
+    clearance_m: float
+    step_rad: float = 0.35  # longest edge, the largest joint change
+    max_edges: int = 1500  # edges judged before giving up (about 6 ms each)
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class PathResult:
+    """The path's postures after the start (the goal last), or None with why not; edges judged."""
+
+    postures: list[dict[str, float]] | None
+    edges_checked: int
+    why: str = ""
+
+
+class ArmPathPlanner:
+    """RRT-Connect over the requested joints, each edge judged before it joins a tree."""
+
+    def __init__(self, robot: RobotModel, ik_model: IKModel, hand: str = "right",
+                 guard: SelfCollisionGuard | None = None):
+        self.robot = robot
+        self.ik_model = ik_model
+        self.hand = hand
+        self.guard = guard if guard is not None else SelfCollisionGuard(robot)
+
+    def plan(self, req: PathRequest) -> PathResult:
+        unknown = [j for j in req.joints if j not in self.robot.joints]
+        if unknown:
+            raise ValueError(f"arm path: unknown joints {unknown}")
+        missing = sorted(j for j in req.joints if j not in req.start or j not in req.goal)
+        if missing:
+            raise ValueError(f"arm path: the start or the goal does not give {missing}")
+        if not req.step_rad > 0.0 or req.max_edges < 1:
+            raise ValueError(f"arm path: step_rad must be positive and max_edges at least 1, got "
+                             f"{req.step_rad}, {req.max_edges}")
+        self._req, self._checked = req, 0
+        lo = np.array([self.robot.joints[j].lower for j in req.joints])
+        hi = np.array([self.robot.joints[j].upper for j in req.joints])
+        a = np.clip([req.start[j] for j in req.joints], lo, hi)
+        b = np.clip([req.goal[j] for j in req.joints], lo, hi)
+        if self._edge_ok(a, b):
+            return PathResult([self._posture(b, last=True)], self._checked)  # the straight line is clear
+        rng = np.random.default_rng(req.seed)
+        trees = ([a], [-1]), ([b], [-1])  # nodes and parent indices, grown from the start and the goal
+        while self._checked < req.max_edges:
+            target = rng.uniform(lo, hi)
+            grown, other = trees
+            new = self._extend(grown, target)
+            if new is not None:
+                joined = self._connect(other, grown[0][new])
+                if joined is not None:
+                    path = self._path(grown, new)[::-1] + self._path(other, joined)
+                    if trees[0][0][0] is not a:  # the trees were swapped: the path runs goal -> start
+                        path = path[::-1]
+                    path = self._shortcut(path, rng)
+                    return PathResult([self._posture(q, last=k == len(path) - 2)
+                                       for k, q in enumerate(path[1:])], self._checked)
+            trees = trees[::-1]
+        return PathResult(None, self._checked, f"no path found in {req.max_edges} judged edges")
+
+    # --- the search ----------------------------------------------------------------------------
+
+    def _steer(self, q: np.ndarray, target: np.ndarray) -> np.ndarray:
+        d = target - q
+        n = float(np.max(np.abs(d)))
+        return target if n <= self._req.step_rad else q + d * (self._req.step_rad / n)
+
+    def _nearest(self, tree: tuple[list, list], target: np.ndarray) -> int:
+        return int(np.argmin([np.max(np.abs(n - target)) for n in tree[0]]))
+
+    def _extend(self, tree: tuple[list, list], target: np.ndarray) -> int | None:
+        near = self._nearest(tree, target)
+        q = self._steer(tree[0][near], target)
+        if not self._edge_ok(tree[0][near], q):
+            return None
+        tree[0].append(q)
+        tree[1].append(near)
+        return len(tree[0]) - 1
+
+    def _connect(self, tree: tuple[list, list], target: np.ndarray) -> int | None:
+        """Grow `tree` straight towards `target` until it gets there (its index) or is blocked (None)."""
+        k = self._nearest(tree, target)
+        while self._checked < self._req.max_edges:
+            q = self._steer(tree[0][k], target)
+            if not self._edge_ok(tree[0][k], q):
+                return None
+            tree[0].append(q)
+            tree[1].append(k)
+            k = len(tree[0]) - 1
+            if q is target:
+                return k
+        return None
+
+    @staticmethod
+    def _path(tree: tuple[list, list], k: int) -> list[np.ndarray]:
+        """From node k back to the tree's root."""
+        out = []
+        while k >= 0:
+            out.append(tree[0][k])
+            k = tree[1][k]
+        return out
+
+    def _shortcut(self, path: list[np.ndarray], rng: np.random.Generator, tries: int = 40) -> list[np.ndarray]:
+        """Straight lines across the path where they are clear: a random tree's zigzags out."""
+        path = list(path)
+        for _ in range(tries):
+            if len(path) < 3:
+                break
+            i, j = sorted(rng.choice(len(path), 2, replace=False))
+            if j - i > 1 and self._edge_ok(path[i], path[j]):
+                path = path[:i + 1] + path[j:]
+        return path
+
+    # --- judging -------------------------------------------------------------------------------
+
+    def _posture(self, q: np.ndarray, last: bool = False) -> dict[str, float]:
+        base = self._req.goal if last else self._req.start
+        return {**base, **dict(zip(self._req.joints, map(float, q)))}
+
+    def _edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """Clear of the surroundings and of the body on the straight line a -> b (a long line, as
+        the direct one or a shortcut is, judged in step_rad pieces so that its sweep samples stay
+        dense: 25 samples over 0.35 rad are 6 mm apart at the fingertips)."""
+        n = max(1, int(np.ceil(np.max(np.abs(b - a)) / self._req.step_rad)))
+        points = [a + (b - a) * k / n for k in range(n + 1)]
+        for p, q in zip(points, points[1:]):
+            self._checked += 1
+            pa, pb = self._posture(p), self._posture(q)
+            if sweep(self.robot, self.ik_model, pa, pb, self._req.solid, self.hand).clearance_m < self._req.clearance_m:
+                return False
+            qa = self.ik_model.full_configuration(self.ik_model.configuration(pa))
+            qb = self.ik_model.full_configuration(self.ik_model.configuration(pb))
+            if self.guard.check_motion(qa, qb) is not None:
+                return False
+        return True
+

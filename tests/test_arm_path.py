@@ -1,0 +1,84 @@
+"""The arm's path planner: home from world 2's wound-up arm, around the box the camera saw beside the wheel.
+
+The start is the posture release measured in world 2 after a full turn of a 0.12 m wheel (the
+shoulder's yaw at its -170 deg limit, the waist turned 31 deg); the box is where the obstacle map
+placed it (robot frame), the wheel where perception did. The straight way home sweeps the hand
+through the box; the planned path must not, nor through the wheel, nor into the body.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from lowlevel.joints import HOME_POSTURE
+from perception.obstacle_map import ObstacleCloud
+from skills.arm_path import ArmPathPlanner, PathRequest
+from skills.clearance import Solids, ValveShape, sweep
+from skills.ik import WholeBodyIK
+from supervisor.self_collision import SelfCollisionGuard
+
+WOUND_UP = {"WST": 0.55, "RSP": -1.9, "RSR": 0.59, "RSY": -2.96, "REB": -1.87, "RWY": 1.57, "RWP": -1.44,
+            "NKY": -0.78, "NK1": 0.35, "NK2": 0.44}
+WHEEL = ValveShape("wheel", np.array([0.483, 0.011, 0.848]), np.array([-1.0, 0.0, 0.0]), 0.14, 0.02)
+VOXEL_M = 0.03
+
+
+def box_cloud(centre, half) -> ObstacleCloud:
+    axes = [np.arange(c - h, c + h + 1e-9, VOXEL_M) for c, h in zip(centre, half)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    return ObstacleCloud(pts, 0.5 * math.sqrt(3.0) * VOXEL_M)
+
+
+@pytest.fixture(scope="module")
+def scene(robot):
+    ik = WholeBodyIK(robot, ("waist", "right_arm", "head"), floating_base=False)
+    ik.reset(WOUND_UP)
+    home = {j: HOME_POSTURE.get(j, 0.0) for j in robot.joints}
+    start = {**home, **WOUND_UP}
+    solids = Solids((WHEEL, box_cloud((0.40, -0.48, 0.81), (0.12, 0.09, 0.07))))
+    return ik.model, start, home, solids
+
+
+def judged(robot, model, solids, postures, samples=100) -> float:
+    return min(sweep(robot, model, a, b, solids, samples=samples).clearance_m for a, b in zip(postures, postures[1:]))
+
+
+def test_a_wound_up_arm_goes_home_around_the_box_and_the_wheel(robot, scene):
+    model, start, home, solids = scene
+    assert judged(robot, model, solids, [start, home]) < 0.0  # the straight way goes through the box
+    planner = ArmPathPlanner(robot, model)
+    result = planner.plan(PathRequest(start, home, model.joint_names, solids, clearance_m=0.03))
+    assert result.postures is not None, result.why
+    path = [start, *result.postures]
+    print(f"{len(result.postures)} lines, {result.edges_checked} edges judged, "
+          f"clearance {judged(robot, model, solids, path):.3f} m")
+    assert all(abs(path[-1][j] - home[j]) < 1e-9 for j in model.joint_names)
+    assert judged(robot, model, solids, path) >= 0.025  # 3 cm as planned, less the coarser samples' miss
+    guard = SelfCollisionGuard(robot)  # the supervisor's own: it would refuse what this one finds
+    qs = [model.full_configuration(model.configuration(p)) for p in path]
+    assert all(guard.check_motion(a, b) is None for a, b in zip(qs, qs[1:]))
+    again = planner.plan(PathRequest(start, home, model.joint_names, solids, clearance_m=0.03))
+    assert again.postures == result.postures  # seeded: the same scene gives the same path
+
+
+def test_a_clear_straight_way_is_taken_as_it_is(robot, scene):
+    model, start, home, _ = scene
+    result = ArmPathPlanner(robot, model).plan(PathRequest(start, home, model.joint_names, Solids(()), 0.03))
+    assert result.postures == [home]
+
+
+class Everywhere:
+    def distance(self, points):
+        return np.full(len(np.atleast_2d(points)), -1.0)
+
+
+def test_no_path_is_reported_with_its_reason(robot, scene):
+    model, start, home, _ = scene
+    result = ArmPathPlanner(robot, model).plan(
+        PathRequest(start, home, model.joint_names, Everywhere(), 0.03, max_edges=40))
+    assert result.postures is None and "40" in result.why
+    assert result.edges_checked >= 40
+    with pytest.raises(ValueError, match="unknown joints"):
+        ArmPathPlanner(robot, model).plan(PathRequest(start, home, ("XYZ",), Everywhere(), 0.03))

@@ -1,0 +1,104 @@
+"""The obstacle map: what the head camera's depth saw, in the odometry frame, less the floor and the robot.
+
+The map-level tests feed it frames built here (a wall of known depth); the in-the-loop test runs
+the real camera and stack on a world with a box beside the valve and checks the map against the
+world file's geometry.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lowlevel.camera_frame import CameraFrame, Intrinsics
+from perception.obstacle_map import BodyCapsules, ObstacleCloud, ObstacleMap, ObstacleMapConfig
+from skills.find_valve import FindValve
+
+K = Intrinsics.from_fovy(58.0, 64, 48)
+# The OpenCV camera looking along the odometry frame's +x from 1 m up (x right = -y, y down = -z).
+T_LOOK_AHEAD = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0]])
+FAR_BODY = BodyCapsules(np.array([[-5.0, 0.0, 0.0]]), np.array([[-5.0, 0.0, 1.0]]), np.array([0.1]))
+
+
+def wall_frame(depth_m: float, seq: int = 0) -> CameraFrame:
+    """A flat wall `depth_m` ahead of the camera, filling the image."""
+    return CameraFrame(0.1 * seq, seq, np.zeros((K.height, K.width, 3), np.uint8),
+                       np.full((K.height, K.width), depth_m, np.float32), K, T_LOOK_AHEAD)
+
+
+def test_a_wall_seen_twice_is_occupied_where_it_stands():
+    m = ObstacleMap(ObstacleMapConfig(pixel_stride=2))
+    assert m.integrate(wall_frame(1.0), FAR_BODY) > 0
+    assert len(m) == 0  # seen once: could be noise
+    m.integrate(wall_frame(1.0, 1), FAR_BODY)
+    occ = m.occupied()
+    assert len(occ) > 10
+    assert np.all(np.abs(occ[:, 0] - 1.0) < m.config.voxel_m)  # the wall's voxels, 1 m ahead
+    cloud = m.snapshot(np.array([0.0, 0.0, 1.0]), 2.0)
+    d = cloud.distance(np.array([[0.5, 0.0, 1.0], [3.0, 0.0, 1.0]]))
+    assert 0.5 - 2 * m.config.voxel_m < d[0] < 0.5  # a ball of the voxel's half diagonal: never too far
+    assert d[1] < 2.0
+
+
+def test_the_floor_far_returns_and_the_robot_itself_mark_nothing():
+    m = ObstacleMap()
+    assert m.integrate(wall_frame(3.0), FAR_BODY) == 0  # beyond the useful range
+    floor = wall_frame(0.5)
+    look_down = np.array([[0.0, -1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.5], [0.0, 0.0, 0.0, 1.0]])
+    assert m.integrate(CameraFrame(0.0, 1, floor.rgb, floor.depth_m, K, look_down), FAR_BODY) == 0  # all floor
+    body = BodyCapsules(np.array([[1.0, 0.0, 0.0]]), np.array([[1.0, 0.0, 2.0]]), np.array([1.0]))
+    assert m.integrate(wall_frame(1.0, 2), body) == 0  # the wall is inside the robot's capsules
+    assert m.integrate(wall_frame(1.0, 3), None) == 0  # the body unknown: nothing is marked
+    assert len(m) == 0
+
+
+def test_space_the_body_fills_is_forgotten():
+    m = ObstacleMap()
+    for seq in range(3):
+        m.integrate(wall_frame(1.0, seq), FAR_BODY)
+    before = len(m)
+    arm = BodyCapsules(np.array([[1.0, 0.0, 0.9]]), np.array([[1.0, 0.0, 1.1]]), np.array([0.1]))
+    m.integrate(wall_frame(2.9, 3), arm)  # nothing new in range; the arm stands in the wall
+    occ = m.occupied()
+    assert 0 < len(occ) < before
+    assert np.all(arm.distance(occ) >= 0.0)
+
+
+def test_body_capsules_and_clouds_measure_distances():
+    body = BodyCapsules(np.array([[0.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 1.0]]), np.array([0.1]))
+    d = body.distance(np.array([[0.5, 0.0, 0.5], [0.0, 0.0, 1.5], [0.0, 0.0, 0.5]]))
+    assert np.allclose(d, [0.4, 0.4, -0.1])
+    later = body.interpolated(BodyCapsules(body.a + 1.0, body.b + 1.0, body.radius), 0.5)
+    assert np.allclose(later.a, [[0.5, 0.5, 0.5]])
+    assert np.all(np.isinf(ObstacleCloud(np.zeros((0, 3)), 0.02).distance(np.zeros((2, 3)))))
+
+
+@pytest.mark.parametrize("bad", [dict(voxel_m=0.0), dict(pixel_stride=0), dict(min_hits=0),
+                                 dict(max_range_m=float("nan"))])
+def test_a_bad_configuration_is_refused_by_name(bad):
+    with pytest.raises(ValueError, match=next(iter(bad))):
+        ObstacleMapConfig(**bad)
+
+
+BOX_BESIDE_WHEEL = """
+name: box_beside_wheel
+valve: {type: wheel, position: [1.6, 0.0, 0.95], yaw_deg: 180, radius_m: 0.15, resistance_n: 8, mount: stand}
+distractors:
+  - {kind: box, position: [1.6, -0.5, 0.9], size_m: [0.24, 0.18, 0.14], color: [0.95, 0.95, 0.95]}
+"""
+
+
+def test_the_map_holds_the_box_beside_the_valve_and_not_the_robot(skill_sim):
+    sim = skill_sim(text=BOX_BESIDE_WHEEL)
+    run = sim.run(FindValve(sim.ctx), timeout_s=20)
+    assert run.status.value == "success", run.reason
+    sim.advance(1.0)
+    m = sim.ctx.perception.obstacles
+    occ = m.occupied()
+    # the robot starts at the origin facing +x: odometry and world frames agree before it walks
+    box_lo, box_hi = np.array([1.48, -0.59, 0.83]), np.array([1.72, -0.41, 0.97])
+    near_box = np.all((occ > box_lo - m.config.voxel_m) & (occ < box_hi + m.config.voxel_m), axis=1)
+    print(f"{m.frames} frames, {len(occ)} occupied voxels, {near_box.sum()} on the box")
+    assert near_box.sum() >= 5
+    assert np.all(occ[:, 2] > m.config.floor_z_m)
+    body = sim.ctx.odometry.body_capsules(sim.ctx.state())
+    assert np.min(body.distance(occ)) > 0.0  # nothing of the robot's own is in the map
