@@ -1,6 +1,10 @@
 """A joint-space path for the arm between two postures that keeps it clear of what is around it
 and of the body: RRT-Connect (Kuffner and LaValle, 2000), then shortcuts.
 
+`timed` then times such a path for the supervisor: each line a rest-to-rest quintic within the
+joints' speed, acceleration and jerk limits (scaled), sampled densely, so that the arm follows the
+straight joint-space lines the path was judged by rather than cutting their corners.
+
 For the moves no straight line or pulled-back via point serves: an arm wound up by a full turn of
 a wheel (the shoulder's yaw at its limit) that swings its hand sideways into whatever stands
 beside the valve on the straight way home, and folds its wrist into the torso on any straight
@@ -13,13 +17,17 @@ scene gives the same path.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from skills.clearance import Solid, sweep
 from skills.ik import IKModel
+from skills.keyframes import DEFAULT_PERIOD_S, QuinticSpline
+from supervisor.otg import JointLimits
+from supervisor.requests import MAX_POINTS
 from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard
 
@@ -170,3 +178,30 @@ class ArmPathPlanner:
                 return False
         return True
 
+
+
+#: Peaks of a rest-to-rest quintic over a distance D in a time T: speed 15/8 D/T, acceleration
+#: 10/sqrt(3) D/T^2, jerk 60 D/T^3.
+_QUINTIC_PEAKS = (15.0 / 8.0, 10.0 / math.sqrt(3.0), 60.0)
+
+
+def timed(start: Mapping[str, float], postures: Sequence[Mapping[str, float]], limits: JointLimits,
+          speed_scale: float) -> tuple[list[float], list[dict[str, float]]]:
+    """Times (s from now) and postures (the `limits`' joints, by name) for the path start ->
+    postures, every line a rest-to-rest quintic at `speed_scale` of the joints' speed,
+    acceleration and jerk limits, sampled every 20 ms or more finely than one request holds."""
+    if not 0.0 < speed_scale <= 1.0:
+        raise ValueError(f"speed_scale must be in (0, 1], got {speed_scale!r}")
+    names = limits.names
+    values = np.array([[p[j] for j in names] for p in (start, *postures)])
+    knots = [0.0]
+    for d in np.abs(np.diff(values, axis=0)):
+        v, a, j = (speed_scale * np.asarray(x) for x in (limits.v_max, limits.a_max, limits.j_max))
+        kv, ka, kj = _QUINTIC_PEAKS
+        t = max(float(np.max(kv * d / v)), float(np.max(np.sqrt(ka * d / a))), float(np.max(np.cbrt(kj * d / j))),
+                DEFAULT_PERIOD_S)
+        knots.append(knots[-1] + t)
+    spline = QuinticSpline(np.array(knots), values, np.zeros_like(values))
+    period = max(DEFAULT_PERIOD_S, spline.duration_s / MAX_POINTS)
+    times = np.arange(period, spline.duration_s, period).tolist() + [spline.duration_s]
+    return times, [dict(zip(names, map(float, row))) for row in spline.evaluate(np.array(times))]

@@ -7,10 +7,11 @@ posture sent to the supervisor as a target is a curve of its profiles in joint s
 move can swing the open hand across the face. So every move here is sent as the path it was
 judged by: the back-off, and a move to a via point pulled back out of the face towards the chest
 (and down if need be), as straight lines of IK postures 2 cm apart; the way home as straight
-joint-space lines (a trajectory), directly or in stages (some joints first). Each is judged by
-`skills.clearance` against the perceived valve and against what else the head camera saw
-(perception's obstacle map, the valve left out), and by the self-collision guard, before it is
-sent. Then the arm, the waist and the head are at the home posture and the groups are given back
+joint-space lines, directly or by a path `skills.arm_path` plans, each a rest-to-rest quintic
+within the joints' limits, which the arm follows where a far target's profiles would curve. Each
+move is judged by `skills.clearance` against the perceived valve and against what else the head
+camera saw (perception's obstacle map, the valve left out), and by the self-collision guard,
+before it is sent. Then the arm, the waist and the head are at the home posture and the groups are given back
 to the supervisor. It moves only through supervisor requests and reads no simulator state.
 """
 from __future__ import annotations
@@ -23,12 +24,13 @@ import numpy as np
 import pinocchio as pin
 
 from lowlevel.joints import HOME_POSTURE
-from skills.arm_path import ArmPathPlanner, PathRequest
+from skills.arm_path import ArmPathPlanner, PathRequest, timed
 from skills.clearance import Solid, Solids, ValveShape, sweep
 from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
 from skills.ik import IKResult
 from skills.params import param
 from skills.skill import Skill, SkillStatus
+from supervisor.otg import JointLimits, limits_from_mjcf
 from supervisor.requests import GROUPS
 from supervisor.self_collision import SelfCollisionGuard
 
@@ -45,9 +47,9 @@ class ReleaseParams:
     backoff: float = param(0.12, "how far the hand backs off out of the face", unit="m", min=0.02, max=0.3)
     open_time: float = param(3.0, "longest wait for the fingers to open (the drive opens them in about 2 s)",
                              unit="s", min=0.2, max=5.0)
-    speed_scale: float = param(0.3, "fraction of the joint speed limits for the move to the home posture",
+    speed_scale: float = param(0.3, "fraction of the joints' speed, acceleration and jerk limits for the way home",
                                min=0.05, max=1.0)
-    phase_timeout: float = param(6.0, "longest the back-off or the move to the safe posture may take", unit="s",
+    phase_timeout: float = param(6.0, "longest the back-off may take, and the way home beyond its planned time", unit="s",
                                  min=1.0, max=30.0)
 
 
@@ -90,6 +92,7 @@ class Release(Skill):
             raise ValueError(f"release: unknown goal keys {unknown}; it takes grasp (optional)")
         self.m = Manipulator(self.ctx)
         self._guard: SelfCollisionGuard | None = None
+        self._limits: JointLimits | None = None
         self.m.fingers(FINGERS_OPEN)
         self.phase, self.phase_s = "open", self.ctx.clock()
 
@@ -292,19 +295,14 @@ class Release(Skill):
         return d / max(float(np.linalg.norm(d)), 1e-9)
 
     def _go_home(self, now_s: float) -> None:
-        """The chosen route's joint-space lines as one trajectory, each line timed so that no joint
-        goes faster than `speed_scale` of its limit."""
+        """The chosen route's joint-space lines as one trajectory (`skills.arm_path.timed`)."""
+        if self._limits is None:
+            self._limits = limits_from_mjcf(self.ctx.robot.mjcf_path, [j for g in SAFE_GROUPS for j in GROUPS[g]])
         state = self.ctx.state()
-        at = measured_joints(state) if state is not None else dict(self._route[0])
-        joints = [j for g in SAFE_GROUPS for j in GROUPS[g]]
-        times, t = [], 0.0
-        for p in self._route:
-            t += max(0.2, max(abs(p[j] - at[j]) / (self.params.speed_scale * self.ctx.robot.joints[j].vmax)
-                              for j in joints))
-            times.append(t)
-            at = p
-        self.m.send_trajectory(times, self._route)
-        self.route_s = t
+        start = measured_joints(state) if state is not None else dict(self._route[0])
+        times, postures = timed(start, self._route, self._limits, self.params.speed_scale)
+        self.m.send_trajectory(times, postures)
+        self.route_s = times[-1]
         self.phase, self.phase_s = "safe", now_s
 
     def on_halt(self) -> None:

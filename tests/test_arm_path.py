@@ -14,9 +14,10 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE
 from perception.obstacle_map import ObstacleCloud
-from skills.arm_path import ArmPathPlanner, PathRequest
+from skills.arm_path import ArmPathPlanner, PathRequest, timed
 from skills.clearance import Solids, ValveShape, sweep
 from skills.ik import WholeBodyIK
+from supervisor.otg import limits_from_mjcf
 from supervisor.self_collision import SelfCollisionGuard
 
 WOUND_UP = {"WST": 0.55, "RSP": -1.9, "RSR": 0.59, "RSY": -2.96, "REB": -1.87, "RWY": 1.57, "RWP": -1.44,
@@ -82,3 +83,27 @@ def test_no_path_is_reported_with_its_reason(robot, scene):
     assert result.edges_checked >= 40
     with pytest.raises(ValueError, match="unknown joints"):
         ArmPathPlanner(robot, model).plan(PathRequest(start, home, ("XYZ",), Everywhere(), 0.03))
+
+
+def test_a_timed_path_keeps_to_its_lines_and_within_the_limits(robot, scene):
+    model, start, home, solids = scene
+    path = ArmPathPlanner(robot, model).plan(PathRequest(start, home, model.joint_names, solids, 0.03)).postures
+    names = model.joint_names
+    limits = limits_from_mjcf(robot.mjcf_path, names)
+    times, samples = timed(start, path, limits, speed_scale=0.3)
+    q = np.array([[p[j] for j in names] for p in samples])
+    vertices = np.array([[p[j] for j in names] for p in (start, *path)])
+    assert np.allclose(q[-1], vertices[-1]) and np.all(np.diff(times) > 0)
+    # every sample on one of the path's straight lines (rest at each vertex: no corner cut)
+    for row in q:
+        off = []
+        for a, b in zip(vertices, vertices[1:]):
+            t = np.clip(np.dot(row - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
+            off.append(np.max(np.abs(a + t * (b - a) - row)))
+        assert min(off) < 1e-6
+    dt = np.diff(np.concatenate([[0.0], times]))
+    speed = np.abs(np.diff(np.vstack([vertices[0], q]), axis=0)) / dt[:, None]
+    assert np.all(speed <= 0.3 * np.asarray(limits.v_max) * 1.01)
+    print(f"{len(path)} lines in {times[-1]:.2f} s, fastest joint at {np.max(speed / limits.v_max):.2f} of its limit")
+    with pytest.raises(ValueError, match="speed_scale"):
+        timed(start, path, limits, speed_scale=0.0)
