@@ -65,6 +65,17 @@ class ValveShape:
         """The same solid in the frame T maps this one's into."""
         return ValveShape(self.kind, T.act(self.centre), T.rotation @ self.axis, self.size_m, self.thickness_m)
 
+    def around(self, points: np.ndarray, beyond_rim_m: float, in_front_m: float) -> np.ndarray:
+        """Which points (N, 3) lie in the cylinder about a wheel's axis out to `beyond_rim_m` past
+        its rim, from behind it to `in_front_m` in front of its face: its wall, panel or stand
+        behind, and in front the space the hand has turned it in. A lever: none."""
+        rel = np.atleast_2d(np.asarray(points, float)) - self.centre
+        if self.kind != "wheel":
+            return np.zeros(len(rel), bool)
+        along = rel @ self.axis
+        radial = np.linalg.norm(rel - along[:, None] * self.axis, axis=1)
+        return (along < in_front_m) & (radial < self.size_m + beyond_rim_m)
+
     def distance(self, points: np.ndarray) -> np.ndarray:
         """Distance (m) from each point (N, 3) to the solid's surface; negative inside."""
         rel = np.atleast_2d(np.asarray(points, float)) - self.centre

@@ -73,9 +73,15 @@ LINE_SETTLE_S = 0.4
 #: site (m), the hand free to turn: nearest the chest first, level, then up or down (from a low
 #: wheel the way back at its height runs into the thighs).
 VIA_POINTS = tuple((out, down) for out in (0.3, 0.2, 0.1) for down in (0.0, -0.1, 0.1, -0.2, 0.2, 0.3))
-#: Obstacle-map voxels this near the valve's solid are the valve itself, its mount's face and the
-#: estimate's error (m): the valve is judged by its estimate.
+#: Obstacle-map voxels this near the valve's solid are the valve itself and the estimate's error
+#: (m). Those about a wheel's axis within MOUNT_BEYOND_RIM_M of its rim, from behind it to
+#: WORKED_IN_FRONT_M in front, are its wall, panel or stand, and the space the hand has just turned
+#: it in, known free: the fingers wrap behind the rim, 2-3 cm from a wall (worlds 3 and 8, both on
+#: walls, failed every back-off with the voxels there judged as obstacles). The valve is judged by
+#: its estimate; what stands further out (world 2's box, 0.49 m from the axis) stays an obstacle.
 VALVE_VOXELS_M = 0.06
+MOUNT_BEYOND_RIM_M = 0.15
+WORKED_IN_FRONT_M = 0.25
 #: Voxels farther than this from the pelvis are out of the arm's reach (m).
 REACH_M = 1.2
 
@@ -254,7 +260,8 @@ class Release(Skill):
         robot frame: what the arm must keep clear of."""
         pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
         shape = self._valve_shape(now_s)
-        exclude = None if shape is None else (lambda pts: shape.distance(pts) < VALVE_VOXELS_M)
+        exclude = None if shape is None else (
+            lambda pts: (shape.distance(pts) < VALVE_VOXELS_M) | shape.around(pts, MOUNT_BEYOND_RIM_M, WORKED_IN_FRONT_M))
         seen = self.ctx.perception.obstacles.snapshot(pelvis, REACH_M, exclude)
         self.figures["obstacle_voxels"] = len(seen)
         cloud = seen.moved(self.m.ik.robot_from_odom(state))

@@ -107,3 +107,4 @@ def test_a_timed_path_keeps_to_its_lines_and_within_the_limits(robot, scene):
     print(f"{len(path)} lines in {times[-1]:.2f} s, fastest joint at {np.max(speed / limits.v_max):.2f} of its limit")
     with pytest.raises(ValueError, match="speed_scale"):
         timed(start, path, limits, speed_scale=0.0)
+

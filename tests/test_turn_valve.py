@@ -8,6 +8,7 @@ import pytest
 from skills.hand import finger_positions
 from skills.release import Release
 from skills.turn_valve import TurnValve
+from skills.footsteps import Stance
 from tests.test_grasp import FRONT_OF_WHEEL, rim_distance_m
 
 
@@ -16,6 +17,15 @@ def assert_released(sim, rel, angle_before: float) -> None:
     assert float(np.max(finger_positions(sim.ctx.state()))) < 0.2  # open
     assert rim_distance_m(sim) > 0.08  # clear of the rim
     assert abs(sim.truth.valve_angle_deg() - angle_before) < 3.0  # letting go did not drag the wheel
+
+
+def arm_ghosts(sim) -> int:
+    """Voxels of perception's obstacle map between the robot and the wheel, where only the robot's
+    own arm has been (FRONT_OF_WHEEL has nothing else there): the map must hold none."""
+    occ = sim.ctx.perception.obstacles.occupied()
+    world = [sim.truth.odom_to_world(Stance(float(p[0]), float(p[1]), 0.0)) for p in occ]
+    between = [(1.3 < w.x < 1.5) and abs(w.y) < 0.45 and p[2] > 0.5 for w, p in zip(world, occ)]
+    return int(sum(between))
 
 
 def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
@@ -28,6 +38,7 @@ def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
     assert abs(truth - 60.0) < 10.0, (truth, run.figures)
     assert run.figures["cycles"] == 1
     assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
+    assert arm_ghosts(sim) == 0
 
 
 @pytest.mark.slow  # about a minute of wall time
