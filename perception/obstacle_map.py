@@ -32,7 +32,7 @@ from lowlevel.camera_frame import CameraFrame
 @dataclass(frozen=True)
 class ObstacleMapConfig:
     voxel_m: float = 0.03  # edge of a voxel (m): a finger's width, the hand's sweep is judged to it
-    pixel_stride: int = 6  # every 6th pixel each way: 1 cm apart at 1 m, a third of a voxel
+    pixel_stride: int = 6  # every 6th pixel each way: 1.4 cm apart at 1 m (640 x 480, 58 deg), half a voxel
     max_range_m: float = 2.5  # beyond this the depth is too noisy to place a voxel, and too far to matter
     floor_z_m: float = 0.04  # returns this low are the floor
     min_hits: int = 2  # frames a voxel must be marked in to count as occupied

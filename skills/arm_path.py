@@ -44,7 +44,7 @@ class PathRequest:
     solid: Solid
     clearance_m: float
     step_rad: float = 0.35  # longest edge, the largest joint change
-    max_edges: int = 1500  # edges judged before giving up (about 6 ms each)
+    max_edges: int = 1500  # edges judged before giving up (5-6 ms each on world 2's scene)
     seed: int = 0
 
 
@@ -82,6 +82,10 @@ class ArmPathPlanner:
         hi = np.array([self.robot.joints[j].upper for j in req.joints])
         a = np.clip([req.start[j] for j in req.joints], lo, hi)
         b = np.clip([req.goal[j] for j in req.joints], lo, hi)
+        for name, q in (("start", a), ("goal", b)):
+            if not self._posture_ok(q):
+                return PathResult(None, self._checked, f"the {name} itself is within {req.clearance_m:g} m "
+                                                       "of the surroundings or collides with the body")
         if self._edge_ok(a, b):
             return PathResult([self._posture(b, last=True)], self._checked)  # the straight line is clear
         rng = np.random.default_rng(req.seed)
@@ -161,10 +165,18 @@ class ArmPathPlanner:
         base = self._req.goal if last else self._req.start
         return {**base, **dict(zip(self._req.joints, map(float, q)))}
 
+    def _posture_ok(self, q: np.ndarray) -> bool:
+        """A posture every edge from it would start with: clear of the surroundings and the body."""
+        p = self._posture(q)
+        if sweep(self.robot, self.ik_model, p, p, self._req.solid, self.hand, samples=1).clearance_m \
+                < self._req.clearance_m:
+            return False
+        return self.guard.first_collision(self.ik_model.full_configuration(self.ik_model.configuration(p))) is None
+
     def _edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Clear of the surroundings and of the body on the straight line a -> b (a long line, as
         the direct one or a shortcut is, judged in step_rad pieces so that its sweep samples stay
-        dense: 25 samples over 0.35 rad are 6 mm apart at the fingertips)."""
+        dense: 25 samples over 0.35 rad are 0.015 rad apart)."""
         n = max(1, int(np.ceil(np.max(np.abs(b - a)) / self._req.step_rad)))
         points = [a + (b - a) * k / n for k in range(n + 1)]
         for p, q in zip(points, points[1:]):
@@ -189,7 +201,8 @@ def timed(start: Mapping[str, float], postures: Sequence[Mapping[str, float]], l
           speed_scale: float) -> tuple[list[float], list[dict[str, float]]]:
     """Times (s from now) and postures (the `limits`' joints, by name) for the path start ->
     postures, every line a rest-to-rest quintic at `speed_scale` of the joints' speed,
-    acceleration and jerk limits, sampled every 20 ms or more finely than one request holds."""
+    acceleration and jerk limits, sampled every 20 ms at most (more coarsely only when one request
+    could not hold that many points)."""
     if not 0.0 < speed_scale <= 1.0:
         raise ValueError(f"speed_scale must be in (0, 1], got {speed_scale!r}")
     names = limits.names
@@ -202,6 +215,6 @@ def timed(start: Mapping[str, float], postures: Sequence[Mapping[str, float]], l
                 DEFAULT_PERIOD_S)
         knots.append(knots[-1] + t)
     spline = QuinticSpline(np.array(knots), values, np.zeros_like(values))
-    period = max(DEFAULT_PERIOD_S, spline.duration_s / MAX_POINTS)
-    times = np.arange(period, spline.duration_s, period).tolist() + [spline.duration_s]
-    return times, [dict(zip(names, map(float, row))) for row in spline.evaluate(np.array(times))]
+    n = min(MAX_POINTS, max(1, math.ceil(spline.duration_s / DEFAULT_PERIOD_S)))
+    times = spline.duration_s * np.arange(1, n + 1) / n
+    return times.tolist(), [dict(zip(names, map(float, row))) for row in spline.evaluate(times)]

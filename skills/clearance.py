@@ -109,7 +109,8 @@ class Solids:
 
 @dataclass(frozen=True)
 class Sweep:
-    """The nearest the hand came to the valve on a move: distance (m) and where (0 start, 1 end)."""
+    """The nearest the arm came to a solid on a move: distance (m), when (0 start, 1 end) and which
+    of its points."""
 
     clearance_m: float
     at: float

@@ -10,8 +10,8 @@ judged by: the back-off, and a move to a via point pulled back out of the face t
 joint-space lines, directly or by a path `skills.arm_path` plans, each a rest-to-rest quintic
 within the joints' limits, which the arm follows where a far target's profiles would curve. Each
 move is judged by `skills.clearance` against the perceived valve and against what else the head
-camera saw (perception's obstacle map, the valve left out), and by the self-collision guard,
-before it is sent. Then the arm, the waist and the head are at the home posture and the groups are given back
+camera saw (perception's obstacle map, the valve left out), and the ways home also by the
+self-collision guard, before it is sent. Then the arm, the waist and the head are at the home posture and the groups are given back
 to the supervisor. It moves only through supervisor requests and reads no simulator state.
 """
 from __future__ import annotations
@@ -53,9 +53,9 @@ class ReleaseParams:
                                  min=1.0, max=30.0)
 
 
-#: The way home must keep every point of the hand this far from the valve's solid (m): the
-#: estimate's centre error (sigma about 1 cm) and the arm's lag behind its profile under load
-#: (1-2 cm at the hand).
+#: The way home must keep every point judged of the arm this far from the valve's solid and from
+#: the obstacle map's voxels (m): the estimate's centre error (sigma about 1 cm) and the arm's lag
+#: behind its reference under load (1-2 cm at the hand).
 WAY_HOME_CLEARANCE_M = 0.03
 #: A hand this far (m) off the valve goes home directly, or by a planned path if that is not clear.
 DIRECT_FROM_M = 0.25
@@ -164,7 +164,7 @@ class Release(Skill):
 
     def _line_clearance(self, solid: Solid, here: dict[str, float], line: list[IKResult]) -> float:
         postures = [here] + [r.joints for r in line]
-        return min(self._hand_clearance(solid, a, b) for a, b in zip(postures, postures[1:]))
+        return min(self._arm_clearance(solid, a, b) for a, b in zip(postures, postures[1:]))
 
     def _send_line(self, line: list[dict[str, float]], speed_m_s: float) -> None:
         """Send the line's postures as one trajectory; the phase ends LINE_SETTLE_S after its last."""
@@ -181,7 +181,7 @@ class Release(Skill):
         here = measured_joints(state)
         shape_robot = self._valve_in_robot(now_s, state)
         solids = self._surroundings(now_s, state, shape_robot)
-        start_clear = self._hand_clearance(solids, here, here)
+        start_clear = self._arm_clearance(solids, here, here)
         # the palm's y is the way it faces (into the valve while holding it): back off against it
         end = site.translation - self.params.backoff * site.rotation[:, 1]
         line = self._line(state, here, site, end, orientation=True)
@@ -212,14 +212,14 @@ class Release(Skill):
         shape_robot = self._valve_in_robot(now_s, state)
         solids = self._surroundings(now_s, state, shape_robot)
         site = self.m.site_pose(state)
-        direct = self._hand_clearance(solids, here, home)
+        direct = self._arm_clearance(solids, here, home)
         self.figures["direct_clearance_m"] = round(direct, 3)
         off = math.inf if shape is None else float(shape.distance(site.translation)[0])
         tried = 0
         for name, line, route in self._routes(state, here, home, site, shape, solids, far=off >= DIRECT_FROM_M):
             tried += 1
             postures = [here, *line, *route]
-            worst = min(self._hand_clearance(solids, a, b) for a, b in zip(postures, postures[1:]))
+            worst = min(self._arm_clearance(solids, a, b) for a, b in zip(postures, postures[1:]))
             if worst >= WAY_HOME_CLEARANCE_M and not self._collides(*postures):
                 self.figures.update(way_home=name, way_home_clearance_m=round(worst, 3))
                 self._route = route
@@ -231,8 +231,9 @@ class Release(Skill):
                 return SkillStatus.RUNNING
         self.m.release_all()
         return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
-                         f"the camera saw beside it (straight home it comes within {direct:.3f} m; none of "
-                         f"{tried} ways is clear and reachable): the hand is open, the arm holds where it is")
+                         f"the camera saw beside it (straight home it comes within {direct:.3f} m; {tried} ways "
+                         f"reached and judged, none clear; planner: {self.figures.get('path_why') or 'no path'}): "
+                         "the hand is open, the arm holds where it is")
 
     def _routes(self, state: np.ndarray, here: dict[str, float], home: dict[str, float], site: pin.SE3,
                 shape: ValveShape | None, solids: Solid, far: bool):
@@ -251,6 +252,8 @@ class Release(Skill):
         planned = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._guard).plan(
             PathRequest(here, home, self.m.ik.model.joint_names, solids, WAY_HOME_CLEARANCE_M))
         self.figures["path_edges_judged"] = planned.edges_checked
+        if planned.why:
+            self.figures["path_why"] = planned.why
         if planned.postures is not None:
             n = len(planned.postures)
             yield "direct" if n == 1 else f"a planned path ({n} joint-space lines)", [], planned.postures
@@ -281,8 +284,9 @@ class Release(Skill):
         shape = self._valve_shape(now_s)
         return None if shape is None else shape.moved(self.m.ik.robot_from_odom(state))
 
-    def _hand_clearance(self, solid: Solid, start: dict[str, float], end: dict[str, float]) -> float:
-        """The nearest the arm comes to `solid` (robot frame) on the joint-space move start -> end (m)."""
+    def _arm_clearance(self, solid: Solid, start: dict[str, float], end: dict[str, float]) -> float:
+        """The nearest the arm (`skills.clearance.ARM_FRAMES` and the forearm) comes to `solid` (robot
+        frame) on the joint-space move start -> end (m)."""
         return sweep(self.ctx.robot, self.m.ik.model, start, end, solid, self.m.hand).clearance_m
 
     def _collides(self, *postures: dict[str, float]) -> bool:

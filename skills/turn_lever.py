@@ -147,6 +147,7 @@ class PushLever(Skill):
         self._angle_arc = math.nan  # the hand's
         self._seen_fresh = False
         self._seen_s = -math.inf
+        self._seen_at_s = -math.inf
         self._push_end_s = math.inf
         unknown = sorted(set(goal) - {"valve"})  # the blackboard's estimate: perception's own is fresher
         if unknown:
@@ -296,9 +297,12 @@ class PushLever(Skill):
             self._figure("contact_by_look_deg", math.degrees(self._angle_seen - self._angle_start))
             self._progress = (now_s, self._angle())
             return self._go("push", now_s)
-        if self._seen_fresh or now_s - self._phase_s > CONFIRM_S:
-            seen = (f"the lever seen still at {math.degrees(self._angle_seen):.1f} deg" if self._seen_fresh
-                    else f"the lever not seen in {CONFIRM_S:g} s")
+        # unturned counts only in a look taken since the hand stopped: one from the descent may
+        # predate a light lever's yielding
+        looked = self._seen_fresh and self._seen_at_s >= self._phase_s
+        if looked or now_s - self._phase_s > CONFIRM_S:
+            seen = (f"the lever seen still at {math.degrees(self._angle_seen):.1f} deg" if looked
+                    else f"the lever not seen since the hand stopped ({CONFIRM_S:g} s)")
             self._abort(now_s, f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
                                f"down (wrist force {self._force:.1f} N; {seen})")
             return SkillStatus.RUNNING
@@ -500,6 +504,7 @@ class PushLever(Skill):
         self._seen_fresh = est is not None and est.kind == "lever" and est.age_s < FRESH_S
         if self._seen_fresh:
             self._angle_seen, self._seen_s = est.angle_rad, self.ctx.clock()
+            self._seen_at_s = self._seen_s - est.age_s  # when the frame behind it was taken
 
     def _angle(self) -> float:
         """The lever's angle: perception's while it sees the lever, else the hand's arc (the hand

@@ -18,6 +18,7 @@ from skills.arm_path import ArmPathPlanner, PathRequest, timed
 from skills.clearance import Solids, ValveShape, sweep
 from skills.ik import WholeBodyIK
 from supervisor.otg import limits_from_mjcf
+from supervisor.requests import MAX_POINTS
 from supervisor.self_collision import SelfCollisionGuard
 
 WOUND_UP = {"WST": 0.55, "RSP": -1.9, "RSR": 0.59, "RSY": -2.96, "REB": -1.87, "RWY": 1.57, "RWP": -1.44,
@@ -75,12 +76,32 @@ class Everywhere:
         return np.full(len(np.atleast_2d(points)), -1.0)
 
 
+class OnlyWhereTheArmIs:
+    """Free only where the arm's judged points are at two postures: every move between is blocked."""
+
+    def __init__(self, robot, model, postures):
+        self.seen = []
+        for p in postures:
+            sweep(robot, model, p, p, self, samples=1)
+        self.free = np.concatenate(self.seen)
+
+    def distance(self, points):
+        p = np.atleast_2d(points)
+        if not hasattr(self, "free"):
+            self.seen.append(p)
+            return np.zeros(len(p))
+        near = np.min(np.linalg.norm(p[:, None, :] - self.free[None], axis=2), axis=1) < 1e-6
+        return np.where(near, 1.0, -1.0)
+
+
 def test_no_path_is_reported_with_its_reason(robot, scene):
     model, start, home, _ = scene
-    result = ArmPathPlanner(robot, model).plan(
-        PathRequest(start, home, model.joint_names, Everywhere(), 0.03, max_edges=40))
+    result = ArmPathPlanner(robot, model).plan(PathRequest(
+        start, home, model.joint_names, OnlyWhereTheArmIs(robot, model, (start, home)), 0.03, max_edges=40))
     assert result.postures is None and "40" in result.why
     assert result.edges_checked >= 40
+    boxed_in = ArmPathPlanner(robot, model).plan(PathRequest(start, home, model.joint_names, Everywhere(), 0.03))
+    assert boxed_in.postures is None and "start itself" in boxed_in.why and boxed_in.edges_checked == 0
     with pytest.raises(ValueError, match="unknown joints"):
         ArmPathPlanner(robot, model).plan(PathRequest(start, home, ("XYZ",), Everywhere(), 0.03))
 
@@ -105,6 +126,9 @@ def test_a_timed_path_keeps_to_its_lines_and_within_the_limits(robot, scene):
     speed = np.abs(np.diff(np.vstack([vertices[0], q]), axis=0)) / dt[:, None]
     assert np.all(speed <= 0.3 * np.asarray(limits.v_max) * 1.01)
     print(f"{len(path)} lines in {times[-1]:.2f} s, fastest joint at {np.max(speed / limits.v_max):.2f} of its limit")
+    slow_times, slow = timed(start, path, limits, speed_scale=0.05)  # longer than one request at 20 ms
+    assert slow_times[-1] > MAX_POINTS * 0.02 and len(slow_times) <= MAX_POINTS
+    assert np.all(np.diff(slow_times) > 0) and slow[-1] == samples[-1]
     with pytest.raises(ValueError, match="speed_scale"):
         timed(start, path, limits, speed_scale=0.0)
 

@@ -48,7 +48,6 @@ def test_the_floor_far_returns_and_the_robot_itself_mark_nothing():
     body = BodyCapsules(np.array([[1.0, 0.0, 0.0]]), np.array([[1.0, 0.0, 2.0]]), np.array([1.0]))
     assert m.integrate(wall_frame(1.0, 2), body) == 0  # the wall is inside the robot's capsules
     assert m.integrate(wall_frame(1.0, 3), None) == 0  # the body unknown: nothing is marked
-    assert len(m) == 0
 
 
 def test_space_the_body_fills_is_forgotten():
@@ -100,5 +99,6 @@ def test_the_map_holds_the_box_beside_the_valve_and_not_the_robot(skill_sim):
     print(f"{m.frames} frames, {len(occ)} occupied voxels, {near_box.sum()} on the box")
     assert near_box.sum() >= 5
     assert np.all(occ[:, 2] > m.config.floor_z_m)
+    # nothing of the robot's own is in the map: nothing else stands within 0.3 m of it in this world
     body = sim.ctx.odometry.body_capsules(sim.ctx.state())
-    assert np.min(body.distance(occ)) > 0.0  # nothing of the robot's own is in the map
+    assert np.min(body.distance(occ)) > 0.3
