@@ -33,7 +33,7 @@ from lowlevel.camera_frame import CameraFrame
 class ObstacleMapConfig:
     voxel_m: float = 0.03  # edge of a voxel (m): a finger's width, the hand's sweep is judged to it
     pixel_stride: int = 6  # every 6th pixel each way: 1.4 cm apart at 1 m (640 x 480, 58 deg), half a voxel
-    max_range_m: float = 2.5  # beyond this the depth is too noisy to place a voxel, and too far to matter
+    max_range_m: float = 1.8  # farther than this is out of the arm's reach from anywhere near, and the map grows
     floor_z_m: float = 0.04  # returns this low are the floor
     min_hits: int = 2  # frames a voxel must be marked in to count as occupied
     self_margin_m: float = 0.05  # the body's capsules widened by this for the returns dropped as the robot's
@@ -136,6 +136,15 @@ class ObstacleMap:
         if not self._hits:
             return
         keys = np.array(list(self._hits), dtype=np.int64)
+        # only the voxels in the body's bounding box can be inside it: the capsule distances for
+        # the whole map cost more than the rest of a frame
+        ends = np.vstack([body.a, body.b])
+        r = float(np.max(body.radius))
+        lo = np.floor((ends.min(axis=0) - r) / self.config.voxel_m)
+        hi = np.floor((ends.max(axis=0) + r) / self.config.voxel_m)
+        keys = keys[np.all((keys >= lo) & (keys <= hi), axis=1)]
+        if not len(keys):
+            return
         inside = body.distance((keys + 0.5) * self.config.voxel_m) < 0.0
         for key in map(tuple, keys[inside]):
             del self._hits[key]

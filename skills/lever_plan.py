@@ -27,10 +27,6 @@ from supervisor.self_collision import SelfCollisionGuard
 #: The groups the push moves: the legs lower the pelvis, the waist and the arm follow the arc, the
 #: head keeps the lever in the camera's view (the only way to see it turn).
 PUSH_GROUPS: tuple[str, ...] = ("legs", "waist", "right_arm", "head")
-#: The gaze on the handle while the hand is on it weighs this little against the hand's place (1):
-#: the neck turns the camera at no cost to the hand, and where the neck runs out the waist and the
-#: pelvis must not be pulled off the hand's target for it.
-GAZE_COST = 0.03
 PALM_FRAME = "rightPalm"
 PELVIS_FRAME = "Body_Hip"
 #: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
@@ -244,23 +240,14 @@ class PushPlanner:
         above = self.lever.hand_pose(self.angle_start, self.radius, -self.clearance, hand)
         return pin.SE3(above.rotation, above.translation + RETREAT_M * self.lever.normal)
 
-    def reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True,
-              angle: float | None = None) -> IKResult:
+    def reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True) -> IKResult:
         """Whole-body IK for the hand pose (its position only, unless `orient`) with the pelvis `drop`
-        lower (feet held), warm-started from where the IK last was. The head looks at the middle
-        of the handle at `angle` (rad) while the hand is on it, else at a point of the arc's middle.
-
-        The middle of the handle where it is: from 0.3 m a 0.39 m handle fills most of the image,
-        and a gaze off its middle runs the grip out of the frame, where the detector does not take
-        a lever (world 9: not seen for the whole push)."""
+        lower (feet held), warm-started from where the IK last was."""
         ik = self.ik
         ik.set_hand_target("right", hand.translation, hand.rotation if orient else None)
         ik.set_frame_target(PELVIS_FRAME, self._pelvis0.translation - np.array([0.0, 0.0, drop]),
                             self._pelvis0.rotation, position_cost=0.3, orientation_cost=0.3)
-        if angle is None:
-            ik.set_gaze_target(self.lever.pivot + 0.5 * self.radius * self.lever.handle(math.pi / 4))
-        else:
-            ik.set_gaze_target(self.lever.pivot + 0.5 * self.lever.length_m * self.lever.handle(angle), cost=GAZE_COST)
+        ik.set_gaze_target(self.lever.pivot + 0.5 * self.radius * self.lever.handle(math.pi / 4))
         return ik.reach(max_iterations=iterations)
 
     def dry_run(self, hand: HandPosture, pelvis_drop: float) -> tuple[float, str]:
@@ -276,13 +263,12 @@ class PushPlanner:
         poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M) for name, p in way_in if p is not None]
         span = self.angle_goal - a0
         steps = max(1, math.ceil(span / PLAN_STEP_RAD))
-        poses = [(*p, None) for p in poses]
         poses += [("the arc", g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps,
-                   PLAN_ITERATIONS, PLAN_TOLERANCE_M, a0 + span * k / steps) for k in range(steps + 1)]
+                   PLAN_ITERATIONS, PLAN_TOLERANCE_M) for k in range(steps + 1)]
         worst = 0.0
         q_prev = self.ik.model.full_configuration(self.ik.q)
-        for name, pose, drop, iterations, tolerance, angle in poses:
-            error = self.reach(pose, drop, iterations, angle=angle).position_error_m
+        for name, pose, drop, iterations, tolerance in poses:
+            error = self.reach(pose, drop, iterations).position_error_m
             if error > tolerance:
                 return max(worst, error), f"{name} {1000 * error:.0f} mm off"
             if name == "the arc":

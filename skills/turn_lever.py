@@ -440,11 +440,9 @@ class PushLever(Skill):
         frac = (self._angle_cmd - self._angle_start) / span if span > 0 else 0.0
         return self._pelvis_drop * float(np.clip(frac, 0.0, 1.0))
 
-    def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True,
-               on_handle: bool = False) -> None:
-        """The planner's `reach` (the head on the handle while the hand is on it), then the
-        targets are sent; a pose out of reach raises IKError."""
-        res = self._planner.reach(hand, drop, iterations, orient, angle=self._angle_cmd if on_handle else None)
+    def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
+        """The planner's `reach`, then the targets are sent; a pose out of reach raises IKError."""
+        res = self._planner.reach(hand, drop, iterations, orient)
         if res.position_error_m > WAYPOINT_TOLERANCE_M:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
         joints = self.ctx.robot.joints
@@ -455,8 +453,7 @@ class PushLever(Skill):
 
     def _stream(self, angle: float) -> None:
         """One step of a followed path: the IK warm-started from the last step, a few iterations."""
-        self._solve(self._lever.hand_pose(angle, self._radius, self._depth, self._hand), self._drop(), iterations=30,
-                    on_handle=True)
+        self._solve(self._lever.hand_pose(angle, self._radius, self._depth, self._hand), self._drop(), iterations=30)
 
     def _send(self) -> None:
         for g in PUSH_GROUPS:
