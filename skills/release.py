@@ -179,8 +179,7 @@ class Release(Skill):
         site = self.m.site_pose(state)
         self.start_site = site.translation.copy()
         here = measured_joints(state)
-        shape_robot = self._valve_in_robot(now_s, state)
-        solids = self._surroundings(now_s, state, shape_robot)
+        _, shape_robot, solids = self._surroundings(now_s, state)
         start_clear = self._arm_clearance(solids, here, here)
         # the palm's y is the way it faces (into the valve while holding it): back off against it
         end = site.translation - self.params.backoff * site.rotation[:, 1]
@@ -208,9 +207,7 @@ class Release(Skill):
         none, fail with the arm held where it is."""
         here = measured_joints(state)
         home = {j: HOME_POSTURE.get(j, 0.0) for j in here}
-        shape = self._valve_shape(now_s)
-        shape_robot = self._valve_in_robot(now_s, state)
-        solids = self._surroundings(now_s, state, shape_robot)
+        shape, _, solids = self._surroundings(now_s, state)
         site = self.m.site_pose(state)
         direct = self._arm_clearance(solids, here, home)
         self.figures["direct_clearance_m"] = round(direct, 3)
@@ -247,9 +244,7 @@ class Release(Skill):
             line = self._line(state, here, site, target, orientation=False)
             if len(line) * LINE_STEP_M >= 0.9 * float(np.linalg.norm(target - site.translation)):
                 yield f"via {out:.1f} m out, {down:.1f} m down", [r.joints for r in line], [home]
-        if self._guard is None:
-            self._guard = SelfCollisionGuard(self.ctx.robot)
-        planned = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._guard).plan(
+        planned = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._self_collision()).plan(
             PathRequest(here, home, self.m.ik.model.joint_names, solids, WAY_HOME_CLEARANCE_M))
         self.figures["path_edges_judged"] = planned.edges_checked
         if planned.why:
@@ -258,17 +253,20 @@ class Release(Skill):
             n = len(planned.postures)
             yield "direct" if n == 1 else f"a planned path ({n} joint-space lines)", [], planned.postures
 
-    def _surroundings(self, now_s: float, state: np.ndarray, shape_robot: ValveShape | None) -> Solid:
-        """The valve (its estimate) and what else the head camera saw within reach, in the IK's
-        robot frame: what the arm must keep clear of."""
-        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
+    def _surroundings(self, now_s: float, state: np.ndarray) -> tuple[ValveShape | None, ValveShape | None, Solid]:
+        """The valve's solid as perception saw it (odometry frame; None without an estimate), the
+        same in the IK's robot frame, and there the valve with what else the head camera saw within
+        reach: what the arm must keep clear of. One estimate and one pelvis FK per planning step."""
         shape = self._valve_shape(now_s)
+        T = self.m.ik.robot_from_odom(state)
+        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
         exclude = None if shape is None else (
             lambda pts: (shape.distance(pts) < VALVE_VOXELS_M) | shape.around(pts, MOUNT_BEYOND_RIM_M, WORKED_IN_FRONT_M))
         seen = self.ctx.perception.obstacles.snapshot(pelvis, REACH_M, exclude)
         self.figures["obstacle_voxels"] = len(seen)
-        cloud = seen.moved(self.m.ik.robot_from_odom(state))
-        return Solids((cloud,) if shape_robot is None else (shape_robot, cloud))
+        cloud = seen.moved(T)
+        shape_robot = None if shape is None else shape.moved(T)
+        return shape, shape_robot, Solids((cloud,) if shape_robot is None else (shape_robot, cloud))
 
     def _valve_shape(self, now_s: float) -> ValveShape | None:
         """The valve's solid as perception last saw it (odometry frame), None without an estimate.
@@ -279,10 +277,11 @@ class Release(Skill):
             return None
         return ValveShape.of_estimate(est)
 
-    def _valve_in_robot(self, now_s: float, state: np.ndarray) -> ValveShape | None:
-        """The valve's solid in the IK's robot frame, where the hand's sweeps are judged."""
-        shape = self._valve_shape(now_s)
-        return None if shape is None else shape.moved(self.m.ik.robot_from_odom(state))
+    def _self_collision(self) -> SelfCollisionGuard:
+        """The supervisor's self-collision guard, built the first time a move is judged."""
+        if self._guard is None:
+            self._guard = SelfCollisionGuard(self.ctx.robot)
+        return self._guard
 
     def _arm_clearance(self, solid: Solid, start: dict[str, float], end: dict[str, float]) -> float:
         """The nearest the arm (`skills.clearance.ARM_FRAMES` and the forearm) comes to `solid` (robot
@@ -292,11 +291,9 @@ class Release(Skill):
     def _collides(self, *postures: dict[str, float]) -> bool:
         """Would the arm hit the body on the joint-space moves through `postures` (the supervisor
         would refuse them)?"""
-        if self._guard is None:
-            self._guard = SelfCollisionGuard(self.ctx.robot)
         model = self.m.ik.model
         qs = [model.full_configuration(model.configuration(p)) for p in postures]
-        return any(self._guard.check_motion(a, b) is not None for a, b in zip(qs, qs[1:]))
+        return any(self._self_collision().check_motion(a, b) is not None for a, b in zip(qs, qs[1:]))
 
     def _towards_valve(self, state: np.ndarray, site: pin.SE3) -> np.ndarray:
         """A lever has no face normal: the horizontal way from the pelvis to the hand."""
