@@ -27,6 +27,12 @@ from supervisor.self_collision import SelfCollisionGuard
 #: The groups the push moves: the legs lower the pelvis, the waist and the arm follow the arc, the
 #: head keeps the lever in the camera's view (the only way to see it turn).
 PUSH_GROUPS: tuple[str, ...] = ("legs", "waist", "right_arm", "head")
+#: The gaze's weight against the hand's place (1): on the arc's fixed point for the way in, and
+#: less on the handle once the hand is on it, where the neck turns the camera at no cost to the
+#: hand and, where the neck runs out, the waist and the pelvis must not be pulled off the hand's
+#: target for it (world 1's way in missed by 20-23 mm at 0.1 on the handle).
+GAZE_COST_ARC = 0.1
+GAZE_COST_HANDLE = 0.03
 PALM_FRAME = "rightPalm"
 PELVIS_FRAME = "Body_Hip"
 #: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
@@ -240,15 +246,30 @@ class PushPlanner:
         above = self.lever.hand_pose(self.angle_start, self.radius, -self.clearance, hand)
         return pin.SE3(above.rotation, above.translation + RETREAT_M * self.lever.normal)
 
-    def reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True) -> IKResult:
+    def reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True,
+              angle: float = 0.0, on_handle: float = 0.0) -> IKResult:
         """Whole-body IK for the hand pose (its position only, unless `orient`) with the pelvis `drop`
-        lower (feet held), warm-started from where the IK last was."""
+        lower (feet held), warm-started from where the IK last was, the head looking at
+        `gaze_point(angle, on_handle)`."""
         ik = self.ik
         ik.set_hand_target("right", hand.translation, hand.rotation if orient else None)
         ik.set_frame_target(PELVIS_FRAME, self._pelvis0.translation - np.array([0.0, 0.0, drop]),
                             self._pelvis0.rotation, position_cost=0.3, orientation_cost=0.3)
-        ik.set_gaze_target(self.lever.pivot + 0.5 * self.radius * self.lever.handle(math.pi / 4))
+        ik.set_gaze_target(*self.gaze_point(angle, on_handle))
         return ik.reach(max_iterations=iterations)
+
+    def gaze_point(self, angle: float, on_handle: float) -> tuple[np.ndarray, float]:
+        """Where the head looks and at what weight: a fixed point of the arc's middle while the hand
+        is off the handle (`on_handle` 0), the middle of the handle at `angle` (rad) while it is on
+        it (1), and in between on the line from one to the other, so the head never jumps.
+
+        The handle's middle where it is: from 0.3 m a 0.39 m handle fills most of the image, and a
+        gaze off its middle runs the grip out of the frame, where the detector does not take a lever
+        (world 9: not seen for the whole push)."""
+        w = float(np.clip(on_handle, 0.0, 1.0))
+        arc = self.lever.pivot + 0.5 * self.radius * self.lever.handle(math.pi / 4)
+        handle = self.lever.pivot + 0.5 * self.lever.length_m * self.lever.handle(angle)
+        return (1.0 - w) * arc + w * handle, (1.0 - w) * GAZE_COST_ARC + w * GAZE_COST_HANDLE
 
     def dry_run(self, hand: HandPosture, pelvis_drop: float) -> tuple[float, str]:
         """The worst hand position error (m) of the IK down the arc with this hand posture (the
@@ -260,15 +281,15 @@ class PushPlanner:
         g, r, a0 = self.lever, self.radius, self.angle_start
         way_in = [("raised", self.raised_pose(hand)), ("pulled back", self.back_pose(hand)),
                   ("above the handle", g.hand_pose(a0, r, -self.clearance, hand))]
-        poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M) for name, p in way_in if p is not None]
+        poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M, a0, 0.0) for name, p in way_in if p is not None]
         span = self.angle_goal - a0
         steps = max(1, math.ceil(span / PLAN_STEP_RAD))
         poses += [("the arc", g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps,
-                   PLAN_ITERATIONS, PLAN_TOLERANCE_M) for k in range(steps + 1)]
+                   PLAN_ITERATIONS, PLAN_TOLERANCE_M, a0 + span * k / steps, 1.0) for k in range(steps + 1)]
         worst = 0.0
         q_prev = self.ik.model.full_configuration(self.ik.q)
-        for name, pose, drop, iterations, tolerance in poses:
-            error = self.reach(pose, drop, iterations).position_error_m
+        for name, pose, drop, iterations, tolerance, angle, on_handle in poses:
+            error = self.reach(pose, drop, iterations, angle=angle, on_handle=on_handle).position_error_m
             if error > tolerance:
                 return max(worst, error), f"{name} {1000 * error:.0f} mm off"
             if name == "the arc":

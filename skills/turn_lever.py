@@ -141,6 +141,7 @@ class PushLever(Skill):
         self._angle_cmd = 0.0
         self._angle_start = 0.0
         self._depth = 0.0
+        self._on_handle = 0.0  # where the head looks: the arc's fixed point (0) to the handle (1)
         self._progress = (0.0, 0.0)  # (time, angle) of the last progress
         self._last_tick = self.started_s
         self._angle_seen = math.nan  # perception's
@@ -287,7 +288,7 @@ class PushLever(Skill):
         if self._depth > DESCEND_DEPTH_M:
             return self._go("confirm", now_s)
         self._depth += self.params.descend_speed * dt
-        self._stream(self._angle_cmd)
+        self._stream(self._angle_cmd, dt)
         return SkillStatus.RUNNING
 
     def _tick_confirm(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -337,7 +338,7 @@ class PushLever(Skill):
         self._force_sum += self._force
         self._force_n += 1
         self._force_max = max(self._force_max, self._force)
-        self._stream(self._angle_cmd)
+        self._stream(self._angle_cmd, dt)
         return SkillStatus.RUNNING
 
     def _tick_lift(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -442,7 +443,7 @@ class PushLever(Skill):
 
     def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
         """The planner's `reach`, then the targets are sent; a pose out of reach raises IKError."""
-        res = self._planner.reach(hand, drop, iterations, orient)
+        res = self._planner.reach(hand, drop, iterations, orient, angle=self._angle_cmd, on_handle=self._on_handle)
         if res.position_error_m > WAYPOINT_TOLERANCE_M:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
         joints = self.ctx.robot.joints
@@ -451,8 +452,13 @@ class PushLever(Skill):
                          for g in PUSH_GROUPS for j, v in res.group_targets()[g].items()}
         self._send()
 
-    def _stream(self, angle: float) -> None:
-        """One step of a followed path: the IK warm-started from the last step, a few iterations."""
+    def _stream(self, angle: float, dt: float) -> None:
+        """One step of a followed path: the IK warm-started from the last step, a few iterations.
+        The gaze slides from the arc's fixed point onto the handle at the descent's speed over the
+        clearance (2 s by default) and stays there for the push and the way back: a gaze target
+        that jumps as the descent begins swings the head and the waist at once and rocked the
+        lever mission's robot onto one sole."""
+        self._on_handle = min(1.0, self._on_handle + self.params.descend_speed * dt / self.params.clearance)
         self._solve(self._lever.hand_pose(angle, self._radius, self._depth, self._hand), self._drop(), iterations=30)
 
     def _send(self) -> None:

@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from lowlevel.joints import JOINT_SLOTS
-from skills.lever_plan import LeverGeometry
-from skills.turn_lever import PushLever
+from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
+from skills.lever_plan import LeverGeometry, PushPlanner
+from skills.turn_lever import PushLever, PushLeverParams
 from supervisor.requests import GROUPS
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
@@ -73,6 +73,56 @@ def test_the_hand_arc_inverts_to_the_lever_angle():
         # The hand pushes along the arc: the push direction is the handle's tangent, down at 0 deg.
         assert abs(geom.push_direction(a) @ geom.handle(a)) < 1e-12
     assert np.allclose(geom.push_direction(0.0), [0.0, 0.0, -1.0])
+
+
+def _in_image(planner: PushPlanner, points: list[np.ndarray]) -> float:
+    """The worst of |u|/half-width and |v|/half-height of the points in the head camera's 640 x 480,
+    58 deg image (hubo2plus.xml's head_camera, 9 cm ahead of and 3 cm above the neck's frame, image
+    right along the frame's -y) at the planner's IK posture: 1 or more is out of the frame."""
+    T = planner.ik.configuration.get_transform_frame_to_world("Body_NK2")
+    camera = T.act(np.array([0.09, 0.0, 0.03]))
+    f = 240.0 / math.tan(math.radians(29.0))
+    worst = 0.0
+    for point in points:
+        x, y, z = T.rotation.T @ (point - camera)
+        worst = max(worst, abs(f * y / x) / 320.0, abs(f * z / x) / 240.0)
+    return worst
+
+
+def test_a_near_lever_stays_in_view_and_the_head_never_jumps(robot):
+    """World 9's lever as its stance leaves it (0.39 m handle, 1.13 m high, the face 0.35 m from the
+    pelvis), walked through as the skill streams it (20 Hz, default parameters): on the arc's fixed
+    point the handle's tip is out of the image from the start (the detector takes no lever touching
+    the border); sliding onto the handle's middle over the descent, the head keeps the pivot and the
+    tip in the image for the first 60 deg of the push, and no joint of the head steps more than
+    0.03 rad a tick (the gaze target jumping onto the handle as the descent began stepped the neck
+    0.2 rad)."""
+    p, length, dt = PushLeverParams(), 0.39, 0.05
+    lever = LeverGeometry(np.array([0.38, p.grip_fraction * length - 0.28, 1.13]), np.array([-1.0, 0.0, 0.0]),
+                          np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, -1.0]), length)
+    planner = PushPlanner(robot, HOME_POSTURE, lever, angle_start=0.0, angle_goal=math.pi / 2,
+                          grip_fraction=p.grip_fraction, clearance=p.clearance, pelvis_drop=p.pelvis_drop)
+    plan = planner.plan()
+    assert plan is not None, planner.misses
+    whole = [lever.pivot, lever.pivot + length * lever.handle(0.0)]
+    planner.reach(planner.back_pose(plan.hand), 0.0, 300)
+    res = planner.reach(lever.hand_pose(0.0, planner.radius, -p.clearance, plan.hand), 0.0, 300)
+    assert _in_image(planner, whole) > 1.0  # the case: the fixed point does not show this lever
+    angle, depth, on_handle, head = 0.0, -p.clearance, 0.0, res.group_targets()["head"]
+    while angle < math.radians(60.0):
+        if depth < 0.0:
+            depth = min(0.0, depth + p.descend_speed * dt)
+        else:
+            angle += p.push_speed * dt / planner.radius
+        on_handle = min(1.0, on_handle + p.descend_speed * dt / p.clearance)
+        res = planner.reach(lever.hand_pose(angle, planner.radius, depth, plan.hand),
+                            plan.pelvis_drop_m * angle / (math.pi / 2), 30, angle=angle, on_handle=on_handle)
+        step = max(abs(v - head[j]) for j, v in res.group_targets()["head"].items())
+        assert step < 0.03, f"the head stepped {step:.3f} rad at {math.degrees(angle):.0f} deg, {depth:.3f} m deep"
+        head = res.group_targets()["head"]
+        if depth >= 0.0:
+            seen = _in_image(planner, [lever.pivot, lever.pivot + length * lever.handle(angle)])
+            assert seen < 1.0, f"the handle out of the image at {math.degrees(angle):.0f} deg ({seen:.2f})"
 
 
 # --- lock-step runs ----------------------------------------------------------------------------------
