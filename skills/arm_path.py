@@ -57,8 +57,13 @@ class PathResult:
     why: str = ""
 
 
+#: Random shortcuts tried across a found path.
+SHORTCUT_TRIES = 40
+
+
 class ArmPathPlanner:
-    """RRT-Connect over the requested joints, each edge judged before it joins a tree."""
+    """RRT-Connect over the requested joints, each edge judged before it joins a tree: `plan` runs
+    a search to its end, `search` gives one to advance a few edges at a time (a skill's ticks)."""
 
     def __init__(self, robot: RobotModel, ik_model: IKModel, hand: str = "right",
                  guard: SelfCollisionGuard | None = None):
@@ -67,8 +72,26 @@ class ArmPathPlanner:
         self.hand = hand
         self.guard = guard if guard is not None else SelfCollisionGuard(robot)
 
+    def search(self, req: PathRequest) -> PathSearch:
+        """A search for `req`, not yet started (a bad request raises ValueError here)."""
+        return PathSearch(self, req)
+
     def plan(self, req: PathRequest) -> PathResult:
-        unknown = [j for j in req.joints if j not in self.robot.joints]
+        search = self.search(req)
+        while (result := search.step(req.max_edges)) is None:
+            pass
+        return result
+
+
+class PathSearch:
+    """One RRT-Connect search, advanced by `step` about `edges` judged edges at a time (a connect
+    runs on to where it is blocked, and a shortcut is judged whole, so a step may judge a few more):
+    each edge costs a sweep and a self-collision check, 5-6 ms on world 2's scene, and a whole
+    search of a thousand edges inside one tick would stall a real-time executive for seconds."""
+
+    def __init__(self, planner: ArmPathPlanner, req: PathRequest):
+        robot = planner.robot
+        unknown = [j for j in req.joints if j not in robot.joints]
         if unknown:
             raise ValueError(f"arm path: unknown joints {unknown}")
         missing = sorted(j for j in req.joints if j not in req.start or j not in req.goal)
@@ -77,34 +100,66 @@ class ArmPathPlanner:
         if not req.step_rad > 0.0 or req.max_edges < 1:
             raise ValueError(f"arm path: step_rad must be positive and max_edges at least 1, got "
                              f"{req.step_rad}, {req.max_edges}")
-        self._req, self._checked = req, 0
-        lo = np.array([self.robot.joints[j].lower for j in req.joints])
-        hi = np.array([self.robot.joints[j].upper for j in req.joints])
-        a = np.clip([req.start[j] for j in req.joints], lo, hi)
-        b = np.clip([req.goal[j] for j in req.joints], lo, hi)
-        for name, q in (("start", a), ("goal", b)):
-            if not self._posture_ok(q):
-                return PathResult(None, self._checked, f"the {name} itself is within {req.clearance_m:g} m "
-                                                       "of the surroundings or collides with the body")
-        if self._edge_ok(a, b):
-            return PathResult([self._posture(b, last=True)], self._checked)  # the straight line is clear
-        rng = np.random.default_rng(req.seed)
-        trees = ([a], [-1]), ([b], [-1])  # nodes and parent indices, grown from the start and the goal
-        while self._checked < req.max_edges:
-            target = rng.uniform(lo, hi)
-            grown, other = trees
-            new = self._extend(grown, target)
+        self._planner, self._req, self._checked = planner, req, 0
+        self._lo = np.array([robot.joints[j].lower for j in req.joints])
+        self._hi = np.array([robot.joints[j].upper for j in req.joints])
+        self._a = np.clip([req.start[j] for j in req.joints], self._lo, self._hi)
+        self._b = np.clip([req.goal[j] for j in req.joints], self._lo, self._hi)
+        self._rng = np.random.default_rng(req.seed)
+        self._trees: tuple[tuple[list, list], tuple[list, list]] | None = None
+        self._found: list[np.ndarray] | None = None  # the trees' path, being shortcut
+        self._shortcuts_left = SHORTCUT_TRIES
+        self.result: PathResult | None = None
+
+    @property
+    def edges_checked(self) -> int:
+        return self._checked
+
+    def step(self, edges: int) -> PathResult | None:
+        """Judge about `edges` more edges; the result once the search has ended, else None. The
+        shortcuts of a found path are judged within the same budget, a try at a time."""
+        if self.result is not None:
+            return self.result
+        budget = self._checked + max(1, edges)
+        if self._trees is None:
+            self.result = self._ends()
+            if self.result is not None:
+                return self.result
+            self._trees = ([self._a], [-1]), ([self._b], [-1])  # nodes and parent indices
+        while self._found is None and self._checked < min(budget, self._req.max_edges):
+            grown, other = self._trees
+            new = self._extend(grown, self._rng.uniform(self._lo, self._hi))
             if new is not None:
                 joined = self._connect(other, grown[0][new])
                 if joined is not None:
                     path = self._path(grown, new)[::-1] + self._path(other, joined)
-                    if trees[0][0][0] is not a:  # the trees were swapped: the path runs goal -> start
-                        path = path[::-1]
-                    path = self._shortcut(path, rng)
-                    return PathResult([self._posture(q, last=k == len(path) - 2)
-                                       for k, q in enumerate(path[1:])], self._checked)
-            trees = trees[::-1]
-        return PathResult(None, self._checked, f"no path found in {req.max_edges} judged edges")
+                    # grown from the goal: the path runs goal -> start
+                    self._found = path[::-1] if grown[0][0] is not self._a else path
+                    break
+            self._trees = self._trees[::-1]
+        if self._found is None:
+            if self._checked >= self._req.max_edges:
+                self.result = PathResult(None, self._checked, f"no path found in {self._req.max_edges} judged edges")
+            return self.result
+        while self._shortcuts_left > 0 and self._checked < budget:
+            self._shortcut_once()
+        if self._shortcuts_left > 0:
+            return None
+        path = self._found
+        self.result = PathResult([self._posture(q, last=k == len(path) - 2) for k, q in enumerate(path[1:])],
+                                 self._checked)
+        return self.result
+
+    def _ends(self) -> PathResult | None:
+        """The search's first step: its end if the start or the goal is not clear, or the straight
+        line is; None when there is a search to run."""
+        for name, q in (("start", self._a), ("goal", self._b)):
+            if not self._posture_ok(q):
+                return PathResult(None, self._checked, f"the {name} itself is within {self._req.clearance_m:g} m "
+                                                       "of the surroundings or collides with the body")
+        if self._edge_ok(self._a, self._b):
+            return PathResult([self._posture(self._b, last=True)], self._checked)
+        return None
 
     # --- the search ----------------------------------------------------------------------------
 
@@ -148,16 +203,17 @@ class ArmPathPlanner:
             k = tree[1][k]
         return out
 
-    def _shortcut(self, path: list[np.ndarray], rng: np.random.Generator, tries: int = 40) -> list[np.ndarray]:
-        """Straight lines across the path where they are clear: a random tree's zigzags out."""
-        path = list(path)
-        for _ in range(tries):
-            if len(path) < 3:
-                break
-            i, j = sorted(rng.choice(len(path), 2, replace=False))
-            if j - i > 1 and self._edge_ok(path[i], path[j]):
-                path = path[:i + 1] + path[j:]
-        return path
+    def _shortcut_once(self) -> None:
+        """One try at a straight line across the found path where it is clear: a random tree's
+        zigzags out, SHORTCUT_TRIES times."""
+        self._shortcuts_left -= 1
+        path = self._found
+        if len(path) < 3:
+            self._shortcuts_left = 0
+            return
+        i, j = sorted(self._rng.choice(len(path), 2, replace=False))
+        if j - i > 1 and self._edge_ok(path[i], path[j]):
+            self._found = path[:i + 1] + path[j:]
 
     # --- judging -------------------------------------------------------------------------------
 
@@ -167,29 +223,29 @@ class ArmPathPlanner:
 
     def _posture_ok(self, q: np.ndarray) -> bool:
         """A posture every edge from it would start with: clear of the surroundings and the body."""
-        p = self._posture(q)
-        if sweep(self.robot, self.ik_model, p, p, self._req.solid, self.hand, samples=1).clearance_m \
+        pl, p = self._planner, self._posture(q)
+        if sweep(pl.robot, pl.ik_model, p, p, self._req.solid, pl.hand, samples=1).clearance_m \
                 < self._req.clearance_m:
             return False
-        return self.guard.first_collision(self.ik_model.full_configuration(self.ik_model.configuration(p))) is None
+        return pl.guard.first_collision(pl.ik_model.full_configuration(pl.ik_model.configuration(p))) is None
 
     def _edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
         """Clear of the surroundings and of the body on the straight line a -> b (a long line, as
         the direct one or a shortcut is, judged in step_rad pieces so that its sweep samples stay
         dense: 25 samples over 0.35 rad are 0.015 rad apart)."""
+        pl = self._planner
         n = max(1, int(np.ceil(np.max(np.abs(b - a)) / self._req.step_rad)))
         points = [a + (b - a) * k / n for k in range(n + 1)]
         for p, q in zip(points, points[1:]):
             self._checked += 1
             pa, pb = self._posture(p), self._posture(q)
-            if sweep(self.robot, self.ik_model, pa, pb, self._req.solid, self.hand).clearance_m < self._req.clearance_m:
+            if sweep(pl.robot, pl.ik_model, pa, pb, self._req.solid, pl.hand).clearance_m < self._req.clearance_m:
                 return False
-            qa = self.ik_model.full_configuration(self.ik_model.configuration(pa))
-            qb = self.ik_model.full_configuration(self.ik_model.configuration(pb))
-            if self.guard.check_motion(qa, qb) is not None:
+            qa = pl.ik_model.full_configuration(pl.ik_model.configuration(pa))
+            qb = pl.ik_model.full_configuration(pl.ik_model.configuration(pb))
+            if pl.guard.check_motion(qa, qb) is not None:
                 return False
         return True
-
 
 
 #: Peaks of a rest-to-rest quintic over a distance D in a time T: speed 15/8 D/T, acceleration

@@ -7,12 +7,13 @@ posture sent to the supervisor as a target is a curve of its profiles in joint s
 move can swing the open hand across the face. So every move here is sent as the path it was
 judged by: the back-off, and a move to a via point pulled back out of the face towards the chest
 (and down if need be), as straight lines of IK postures 2 cm apart; the way home as straight
-joint-space lines, directly or by a path `skills.arm_path` plans, each a rest-to-rest quintic
-within the joints' limits, which the arm follows where a far target's profiles would curve. Each
-move is judged by `skills.clearance` against the perceived valve and against what else the head
-camera saw (perception's obstacle map, the valve left out), and the ways home also by the
-self-collision guard, before it is sent. Then the arm, the waist and the head are at the home posture and the groups are given back
-to the supervisor. It moves only through supervisor requests and reads no simulator state.
+joint-space lines, directly or by a path `skills.arm_path` plans (searched a few edges a tick, so
+that no tick waits for the whole search), each a rest-to-rest quintic within the joints' limits,
+which the arm follows where a far target's profiles would curve. Each move is judged by
+`skills.clearance` against the perceived valve and against what else the head camera saw
+(perception's obstacle map, the valve left out), and the ways home also by the self-collision
+guard, before it is sent. Then the arm, the waist and the head are at the home posture and the
+groups are given back to the supervisor. It moves only through supervisor requests and reads no simulator state.
 """
 from __future__ import annotations
 
@@ -84,6 +85,9 @@ MOUNT_BEYOND_RIM_M = 0.15
 WORKED_IN_FRONT_M = 0.25
 #: Voxels farther than this from the pelvis are out of the arm's reach (m).
 REACH_M = 1.2
+#: The planner judges about this many edges a tick (5-6 ms each: some 45 ms of a 20 Hz tick), the
+#: arm held still at the end of its back-off meanwhile; world 8's 1002 edges take 6 s so.
+PLAN_EDGES_PER_TICK = 8
 
 
 class Release(Skill):
@@ -106,7 +110,9 @@ class Release(Skill):
         refused = self.m.poll()
         if refused:
             self.m.release_all()
-            return self.fail(f"the supervisor refused the {self.phase} motion: {refused[0]}")
+            # while the way home is planned, the last move sent is the back-off
+            move = "backoff" if self.phase == "plan" else self.phase
+            return self.fail(f"the supervisor refused the {move} motion: {refused[0]}")
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
@@ -128,6 +134,8 @@ class Release(Skill):
                 self.figures["backoff_m"] = round(float(np.linalg.norm(site - self.start_site)), 3)
                 return self._way_home(now_s, state)
             return SkillStatus.RUNNING
+        if self.phase == "plan":
+            return self._plan_step(now_s, state)
         if self.phase == "via":
             if waited >= self.line_s or waited > self.params.phase_timeout:
                 self._go_home(now_s)
@@ -201,57 +209,71 @@ class Release(Skill):
 
     def _way_home(self, now_s: float, state: np.ndarray) -> SkillStatus:
         """Home by the first way whose moves keep the arm clear of the valve and of what the camera
-        saw around it, and clear of the body: directly from a hand already DIRECT_FROM_M off the
-        valve; else by a via point pulled back towards the body (the space the robot walked
-        through), or by a path `skills.arm_path` plans (the straight way if that is clear); with
-        none, fail with the arm held where it is."""
+        saw around it, and clear of the body: by a via point pulled back towards the body (the space
+        the robot walked through); else by a path `skills.arm_path` plans over the next ticks (the
+        straight way if that is clear, which a hand already DIRECT_FROM_M off the valve takes first
+        thing); with none, fail with the arm held where it is."""
         here = measured_joints(state)
         home = {j: HOME_POSTURE.get(j, 0.0) for j in here}
         shape, _, solids = self._surroundings(now_s, state)
         site = self.m.site_pose(state)
-        direct = self._arm_clearance(solids, here, home)
-        self.figures["direct_clearance_m"] = round(direct, 3)
+        self._direct = self._arm_clearance(solids, here, home)
+        self.figures["direct_clearance_m"] = round(self._direct, 3)
         off = math.inf if shape is None else float(shape.distance(site.translation)[0])
-        tried = 0
-        for name, line, route in self._routes(state, here, home, site, shape, solids, far=off >= DIRECT_FROM_M):
-            tried += 1
-            postures = [here, *line, *route]
-            worst = min(self._arm_clearance(solids, a, b) for a, b in zip(postures, postures[1:]))
-            if worst >= WAY_HOME_CLEARANCE_M and not self._collides(*postures):
-                self.figures.update(way_home=name, way_home_clearance_m=round(worst, 3))
-                self._route = route
-                if line:
-                    self._send_line(line, VIA_SPEED_M_S)
-                    self.phase, self.phase_s = "via", now_s
-                else:
-                    self._go_home(now_s)
-                return SkillStatus.RUNNING
-        self.m.release_all()
-        return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
-                         f"the camera saw beside it (straight home it comes within {direct:.3f} m; {tried} ways "
-                         f"reached and judged, none clear; planner: {self.figures.get('path_why') or 'no path'}): "
-                         "the hand is open, the arm holds where it is")
-
-    def _routes(self, state: np.ndarray, here: dict[str, float], home: dict[str, float], site: pin.SE3,
-                shape: ValveShape | None, solids: Solid, far: bool):
-        """The ways home in the order they are tried, each as (name, IK line to send first, joint-space
-        postures after it); generated as they are tried (a via point's line costs an IK per 2 cm).
-        A hand `far` off the valve goes straight to the planner, which takes the straight way if it
-        is clear."""
-        away = shape.axis if shape is not None and shape.kind == "wheel" else -self._towards_valve(state, site)
-        for out, down in () if far else VIA_POINTS:
-            target = site.translation + out * away - np.array([0.0, 0.0, down])
-            line = self._line(state, here, site, target, orientation=False)
-            if len(line) * LINE_STEP_M >= 0.9 * float(np.linalg.norm(target - site.translation)):
-                yield f"via {out:.1f} m out, {down:.1f} m down", [r.joints for r in line], [home]
-        planned = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._self_collision()).plan(
+        self._ways_judged = 0
+        if off < DIRECT_FROM_M:
+            away = shape.axis if shape.kind == "wheel" else -self._towards_valve(state, site)
+            for out, down in VIA_POINTS:
+                target = site.translation + out * away - np.array([0.0, 0.0, down])
+                line = self._line(state, here, site, target, orientation=False)
+                if len(line) * LINE_STEP_M >= 0.9 * float(np.linalg.norm(target - site.translation)) and \
+                        self._take(f"via {out:.1f} m out, {down:.1f} m down", solids, here,
+                                   [r.joints for r in line], [home], now_s):
+                    return SkillStatus.RUNNING
+        self._solids = solids
+        self._search = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._self_collision()).search(
             PathRequest(here, home, self.m.ik.model.joint_names, solids, WAY_HOME_CLEARANCE_M))
+        self.phase, self.phase_s = "plan", now_s
+        return self._plan_step(now_s, state)
+
+    def _plan_step(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        """A few more edges of the way home's search; its path taken once found (judged from where
+        the arm is now, the search having taken ticks), else the failure."""
+        planned = self._search.step(PLAN_EDGES_PER_TICK)
+        if planned is None:
+            return SkillStatus.RUNNING
         self.figures["path_edges_judged"] = planned.edges_checked
+        self.figures["plan_s"] = round(now_s - self.phase_s, 2)
         if planned.why:
             self.figures["path_why"] = planned.why
         if planned.postures is not None:
             n = len(planned.postures)
-            yield "direct" if n == 1 else f"a planned path ({n} joint-space lines)", [], planned.postures
+            name = "direct" if n == 1 else f"a planned path ({n} joint-space lines)"
+            if self._take(name, self._solids, measured_joints(state), [], planned.postures, now_s):
+                return SkillStatus.RUNNING
+        self.m.release_all()
+        return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
+                         f"the camera saw beside it (straight home it comes within {self._direct:.3f} m; "
+                         f"{self._ways_judged} ways reached and judged, none clear; planner: "
+                         f"{self.figures.get('path_why') or 'no path'}): the hand is open, the arm holds where it is")
+
+    def _take(self, name: str, solids: Solid, here: dict[str, float], line: list[dict[str, float]],
+              route: list[dict[str, float]], now_s: float) -> bool:
+        """Send this way home (an IK line to a via point first, then joint-space postures) if all of
+        its moves keep WAY_HOME_CLEARANCE_M and none collides with the body."""
+        self._ways_judged += 1
+        postures = [here, *line, *route]
+        worst = min(self._arm_clearance(solids, a, b) for a, b in zip(postures, postures[1:]))
+        if worst < WAY_HOME_CLEARANCE_M or self._collides(*postures):
+            return False
+        self.figures.update(way_home=name, way_home_clearance_m=round(worst, 3))
+        self._route = route
+        if line:
+            self._send_line(line, VIA_SPEED_M_S)
+            self.phase, self.phase_s = "via", now_s
+        else:
+            self._go_home(now_s)
+        return True
 
     def _surroundings(self, now_s: float, state: np.ndarray) -> tuple[ValveShape | None, ValveShape | None, Solid]:
         """The valve's solid as perception saw it (odometry frame; None without an estimate), the

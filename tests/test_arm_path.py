@@ -61,8 +61,16 @@ def test_a_wound_up_arm_goes_home_around_the_box_and_the_wheel(robot, scene):
     guard = SelfCollisionGuard(robot)  # the supervisor's own: it would refuse what this one finds
     qs = [model.full_configuration(model.configuration(p)) for p in path]
     assert all(guard.check_motion(a, b) is None for a, b in zip(qs, qs[1:]))
-    again = planner.plan(PathRequest(start, home, model.joint_names, solids, clearance_m=0.03))
-    assert again.postures == result.postures  # seeded: the same scene gives the same path
+    # seeded: the same scene gives the same path, also searched a few edges at a time (a skill's
+    # ticks), none of which judges much more than it was given
+    search, judged_by_step, again = planner.search(PathRequest(start, home, model.joint_names, solids, 0.03)), [], None
+    while again is None:
+        again = search.step(8)
+        judged_by_step.append(search.edges_checked - sum(judged_by_step))
+    print(f"stepped: {len(judged_by_step)} steps, at most {max(judged_by_step)} edges in one")
+    assert again.postures == result.postures and again.edges_checked == result.edges_checked
+    assert len(judged_by_step) >= result.edges_checked // 30 and max(judged_by_step) <= 30
+    assert search.step(8) is again  # an ended search stays ended
 
 
 def test_a_clear_straight_way_is_taken_as_it_is(robot, scene):
