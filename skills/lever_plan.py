@@ -79,6 +79,7 @@ DEEP_DROP_M = 0.15
 PLAN_STEP_RAD = math.radians(6.0)  # the dry run's step along the arc
 PLAN_ITERATIONS = 60  # IK iterations per dry-run step, warm-started from the last
 PLAN_TOLERANCE_M = 0.01  # a hand posture whose dry run misses the arc by more than this is not used
+DESCENT_GAZE_STEPS = (1.0 / 3.0, 2.0 / 3.0)  # the dry run's descent poses, by how far the gaze is on the handle
 #: The way in's poses (raised, pulled back, above the handle) are waypoints in free space: 2 cm off
 #: one still leaves the hand clear of the handle (it passes `clearance`, 6 cm, above it). A high
 #: lever's way in is at the arm's reach, and the arc's tolerance there turned down hand postures
@@ -274,14 +275,18 @@ class PushPlanner:
     def dry_run(self, hand: HandPosture, pelvis_drop: float) -> tuple[float, str]:
         """The worst hand position error (m) of the IK down the arc with this hand posture (the
         pelvis lowering), and why the push cannot be done so ("" if it can): a pose of the way in
-        (raised, back, above) missed by over WAYPOINT_TOLERANCE_M, the arc by over PLAN_TOLERANCE_M,
-        or a self-collision on the way between poses as the supervisor's guard would see it.
+        (raised, back, above, the descent) missed by over WAYPOINT_TOLERANCE_M, the arc by over
+        PLAN_TOLERANCE_M, or a self-collision on the way between poses as the supervisor's guard
+        would see it.
         Nothing is sent."""
         self.reset()
         g, r, a0 = self.lever, self.radius, self.angle_start
         way_in = [("raised", self.raised_pose(hand)), ("pulled back", self.back_pose(hand)),
                   ("above the handle", g.hand_pose(a0, r, -self.clearance, hand))]
         poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M, a0, 0.0) for name, p in way_in if p is not None]
+        # the descent, the head sliding onto the handle as the skill streams it
+        poses += [("the descent", g.hand_pose(a0, r, -self.clearance * (1.0 - w), hand), 0.0, PLAN_ITERATIONS,
+                   WAYPOINT_TOLERANCE_M, a0, w) for w in DESCENT_GAZE_STEPS]
         span = self.angle_goal - a0
         steps = max(1, math.ceil(span / PLAN_STEP_RAD))
         poses += [("the arc", g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps,

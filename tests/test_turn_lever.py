@@ -16,7 +16,7 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from skills.lever_plan import LeverGeometry, PushPlanner
-from skills.turn_lever import PushLever, PushLeverParams
+from skills.turn_lever import OFF_HANDLE_RAD, PushLever, PushLeverParams, arc_lead
 from supervisor.requests import GROUPS
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
@@ -75,6 +75,16 @@ def test_the_hand_arc_inverts_to_the_lever_angle():
     assert np.allclose(geom.push_direction(0.0), [0.0, 0.0, -1.0])
 
 
+def test_the_hand_going_on_past_a_still_lever_is_off_the_handle():
+    """A light lever following the hand at 19 deg/s (0.06 m/s at a 0.18 m grip), seen by a look
+    0.4 s old, is not behind the hand; a lever that stays at 6 deg while the hand's arc goes on is."""
+    speed, t = math.radians(19.0), np.arange(0.0, 2.0, 0.05)
+    following = [(float(s), speed * float(s)) for s in t]
+    assert abs(arc_lead(following, speed * 1.55, seen_at_s=1.55)) < math.radians(1.0)
+    assert arc_lead(following, math.radians(6.0), seen_at_s=1.55) > OFF_HANDLE_RAD
+    assert arc_lead([], 0.0, 1.0) == -math.inf
+
+
 def _in_image(planner: PushPlanner, points: list[np.ndarray]) -> float:
     """The worst of |u|/half-width and |v|/half-height of the points in the head camera's 640 x 480,
     58 deg image (hubo2plus.xml's head_camera, 9 cm ahead of and 3 cm above the neck's frame, image
@@ -105,7 +115,10 @@ def test_a_near_lever_stays_in_view_and_the_head_never_jumps(robot):
     plan = planner.plan()
     assert plan is not None, planner.misses
     whole = [lever.pivot, lever.pivot + length * lever.handle(0.0)]
-    planner.reach(planner.back_pose(plan.hand), 0.0, 300)
+    planner.reset()  # the way in as _tick_plan and the phases after it send it
+    for pose in (planner.raised_pose(plan.hand), planner.back_pose(plan.hand)):
+        if pose is not None:
+            planner.reach(pose, 0.0, 300)
     res = planner.reach(lever.hand_pose(0.0, planner.radius, -p.clearance, plan.hand), 0.0, 300)
     assert _in_image(planner, whole) > 1.0  # the case: the fixed point does not show this lever
     angle, depth, on_handle, head = 0.0, -p.clearance, 0.0, res.group_targets()["head"]
