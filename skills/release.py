@@ -101,6 +101,10 @@ class Release(Skill):
         if unknown:
             raise ValueError(f"release: unknown goal keys {unknown}; it takes grasp (optional)")
         self.m = Manipulator(self.ctx)
+        # The arm is this skill's from its start (every tick's poll renews the leases): the skill
+        # that handed it over stopped renewing them, and a search over ticks outlasts a lease
+        # (world 3: waist, arm and head went quiet 1 s into the search and were held by the supervisor).
+        self.m.held.update(SAFE_GROUPS)
         self._guard: SelfCollisionGuard | None = None
         self._limits: JointLimits | None = None
         self.m.fingers(FINGERS_OPEN)
