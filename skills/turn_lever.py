@@ -20,12 +20,11 @@ a dry run of the whole-body IK over the whole approach and arc, and the first th
 it without a self-collision is kept; none: FAILURE, nothing moved) -> raise (a high lever: hand
 below and behind it) -> over (hand pulled back above the handle) -> above (hand over the contact
 point) -> descend (until the wrist FT sees contact, or perception sees the lever start to turn) ->
-confirm (4 cm down and neither: the hand holds still for perception to look again) -> push (its
-arc running ahead of the lever seen: the hand slid off the handle, a failure) -> lift (hand off
-along the push line) -> retreat (hand back towards the robot) -> clear -> stand (the start
-posture), then SUCCESS. Any failure after the hand moved goes through lift, retreat and stand
-before FAILURE; a standing-back move that is refused or out of reach is skipped for the start
-posture, so the robot is left standing upright, the hand off the valve.
+confirm (4 cm down and neither: the hand holds still for perception to look again) -> push ->
+lift (hand off along the push line) -> retreat (hand back towards the robot) -> clear -> stand
+(the start posture), then SUCCESS. Any failure after the hand moved goes through lift, retreat
+and stand before FAILURE; a standing-back move that is refused or out of reach is skipped for the
+start posture, so the robot is left standing upright, the hand off the valve.
 
 It moves the robot only through the supervisor (groups legs, waist, right_arm and head, which
 keeps the lever in view; the right hand's fingers stay as they are) and knows the valve only from
@@ -34,8 +33,6 @@ keeps the lever in view; the right hand's fingers stay as they are) and knows th
 from __future__ import annotations
 
 import math
-from collections import deque
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,7 +60,6 @@ LOOK_DWELL_S = 1.5  # how long each gaze is held for perception to confirm a lev
 #: the simulated sensor, sim_worlds/sensors.py, the same as the real Hubo's).
 FZ_SIGN = 1.0
 STANDING_BACK = ("lift", "retreat", "clear", "stand")
-ARC_HISTORY = 40  # hand arcs kept: 2 s at 20 Hz, beyond a fresh look's age
 LOOK_TIMEOUT_S = LOOK_DWELL_S * len(LOOK_GAZES)  # no lever in any gaze: fail with nothing moved
 LIMIT_MARGIN_RAD = 1e-3  # IK targets are kept this far inside the joint limits
 #: In the descent, a lever seen turning this much means the hand is on it, whatever the wrist reads
@@ -81,24 +77,8 @@ FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noi
 STALL_PROGRESS_RAD = math.radians(1.5)  # less progress than this over stall_time: stalled
 FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force more, up to the limit
 FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
-#: In the push, the hand's arc this far ahead of the lever seen (compared at the frame's time) means
-#: the hand has slid off the handle and is going down beside it: 15 deg is 5 cm below the handle at
-#: the grip of a 0.26 m handle (world 5's first push went on to 35 deg with the lever seen at 6-12
-#: deg, until the crouching robot stood on one foot).
-OFF_HANDLE_RAD = math.radians(15.0)
 #: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
 CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
-
-
-def arc_lead(arcs: Sequence[tuple[float, float]], seen_rad: float, seen_at_s: float) -> float:
-    """How far (rad) the hand's arc was ahead of the lever seen at `seen_rad` when that look's frame
-    was taken (`seen_at_s`): `arcs` are (time s, the hand's arc rad), oldest first; -inf without
-    any. Compared at the frame's time, a lever that follows the hand is not behind it by the look's
-    age."""
-    if not arcs:
-        return -math.inf
-    then = next((a for t, a in reversed(arcs) if t <= seen_at_s), arcs[0][1])
-    return then - seen_rad
 
 
 @dataclass(frozen=True)
@@ -166,7 +146,6 @@ class PushLever(Skill):
         self._last_tick = self.started_s
         self._angle_seen = math.nan  # perception's
         self._angle_arc = math.nan  # the hand's
-        self._arcs: deque[tuple[float, float]] = deque(maxlen=ARC_HISTORY)  # (time, hand's arc), recent
         self._seen_fresh = False
         self._seen_s = -math.inf
         self._seen_at_s = -math.inf
@@ -339,11 +318,6 @@ class PushLever(Skill):
         if angle >= goal - math.radians(p.angle_tolerance):
             self._figure("angle_turned_deg", math.degrees(angle - self._angle_start))
             return self._go_lift(now_s, None)
-        lead = self._arc_lead()
-        if lead > OFF_HANDLE_RAD:
-            self._abort(now_s, f"the hand slid off the handle: its arc {math.degrees(lead):.0f} deg ahead of the lever "
-                               f"seen at {math.degrees(self._angle_seen):.1f} deg (wrist force {self._force:.1f} N)")
-            return SkillStatus.RUNNING
         if self._force > 1.5 * p.force_limit:
             self._abort(now_s, f"wrist force {self._force:.0f} N beyond 1.5 x the limit {p.force_limit:g} N")
             return SkillStatus.RUNNING
@@ -529,7 +503,6 @@ class PushLever(Skill):
         if self._phase in ("push", "descend", "confirm"):
             contact = palm.translation + palm.rotation @ CONTACT_IN_PALM
             self._angle_arc = self._lever.angle_of(contact, self._radius, self._depth)
-            self._arcs.append((self.ctx.clock(), self._angle_arc))
         est = self.ctx.perception.estimate(self.ctx.clock())
         self._seen_fresh = est is not None and est.kind == "lever" and est.age_s < FRESH_S
         if self._seen_fresh:
@@ -542,11 +515,6 @@ class PushLever(Skill):
         if self._seen_fresh or not math.isfinite(self._angle_arc):
             return self._angle_seen if math.isfinite(self._angle_seen) else self._angle_start
         return self._angle_arc
-
-    def _arc_lead(self) -> float:
-        if not self._seen_fresh:
-            return -math.inf
-        return arc_lead(self._arcs, self._angle_seen, self._seen_at_s)
 
     def _figure(self, key: str, value: float) -> None:
         self.figures[key] = round(float(value), 4)

@@ -16,7 +16,7 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from skills.lever_plan import LeverGeometry, PushPlanner
-from skills.turn_lever import OFF_HANDLE_RAD, PushLever, PushLeverParams, arc_lead
+from skills.turn_lever import PushLever, PushLeverParams
 from supervisor.requests import GROUPS
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
@@ -73,16 +73,6 @@ def test_the_hand_arc_inverts_to_the_lever_angle():
         # The hand pushes along the arc: the push direction is the handle's tangent, down at 0 deg.
         assert abs(geom.push_direction(a) @ geom.handle(a)) < 1e-12
     assert np.allclose(geom.push_direction(0.0), [0.0, 0.0, -1.0])
-
-
-def test_the_hand_going_on_past_a_still_lever_is_off_the_handle():
-    """A light lever following the hand at 19 deg/s (0.06 m/s at a 0.18 m grip), seen by a look
-    0.4 s old, is not behind the hand; a lever that stays at 6 deg while the hand's arc goes on is."""
-    speed, t = math.radians(19.0), np.arange(0.0, 2.0, 0.05)
-    following = [(float(s), speed * float(s)) for s in t]
-    assert abs(arc_lead(following, speed * 1.55, seen_at_s=1.55)) < math.radians(1.0)
-    assert arc_lead(following, math.radians(6.0), seen_at_s=1.55) > OFF_HANDLE_RAD
-    assert arc_lead([], 0.0, 1.0) == -math.inf
 
 
 def _in_image(planner: PushPlanner, points: list[np.ndarray]) -> float:
