@@ -277,8 +277,7 @@ class PushPlanner:
         pelvis lowering), and why the push cannot be done so ("" if it can): a pose of the way in
         (raised, back, above, the descent) missed by over WAYPOINT_TOLERANCE_M, the arc by over
         PLAN_TOLERANCE_M, or a self-collision on the way between poses as the supervisor's guard
-        would see it.
-        Nothing is sent."""
+        would see it. Nothing is sent."""
         self.reset()
         g, r, a0 = self.lever, self.radius, self.angle_start
         way_in = [("raised", self.raised_pose(hand)), ("pulled back", self.back_pose(hand)),

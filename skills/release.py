@@ -13,7 +13,8 @@ which the arm follows where a far target's profiles would curve. Each move is ju
 `skills.clearance` against the perceived valve and against what else the head camera saw
 (perception's obstacle map, the valve left out), and the ways home also by the self-collision
 guard, before it is sent. Then the arm, the waist and the head are at the home posture and the
-groups are given back to the supervisor. It moves only through supervisor requests and reads no simulator state.
+groups are given back to the supervisor. It moves only through supervisor requests and reads no
+simulator state.
 """
 from __future__ import annotations
 
@@ -86,7 +87,7 @@ WORKED_IN_FRONT_M = 0.25
 #: Voxels farther than this from the pelvis are out of the arm's reach (m).
 REACH_M = 1.2
 #: The planner judges about this many edges a tick (5-6 ms each: some 45 ms of a 20 Hz tick), the
-#: arm held still at the end of its back-off meanwhile; world 8's 1002 edges take 6 s so.
+#: arm held still at the end of its back-off meanwhile: a thousand edges take about 6 s so.
 PLAN_EDGES_PER_TICK = 8
 
 
