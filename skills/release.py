@@ -175,8 +175,8 @@ class Release(Skill):
             out.append(res)
         return out
 
-    def _line_clearance(self, solid: Solid, here: dict[str, float], line: list[IKResult]) -> float:
-        postures = [here] + [r.joints for r in line]
+    def _path_clearance(self, solid: Solid, postures: list[dict[str, float]]) -> float:
+        """The nearest the arm comes to `solid` on the joint-space moves through `postures` (m)."""
         return min(self._arm_clearance(solid, a, b) for a, b in zip(postures, postures[1:]))
 
     def _send_line(self, line: list[dict[str, float]], speed_m_s: float) -> None:
@@ -197,8 +197,9 @@ class Release(Skill):
         # the palm's y is the way it faces (into the valve while holding it): back off against it
         end = site.translation - self.params.backoff * site.rotation[:, 1]
         line = self._line(state, here, site, end, orientation=True)
+        along = [here, *(r.joints for r in line)]
         if len(line) * LINE_STEP_M < MIN_BACKOFF_SHARE * self.params.backoff \
-                or self._line_clearance(solids, here, line) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
+                or self._path_clearance(solids, along) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
             line = []
         # only a hand perception places clear of the valve may skip the back-off
         if not line and not (shape_robot is not None and start_clear >= WAY_HOME_CLEARANCE_M):
@@ -268,7 +269,7 @@ class Release(Skill):
         its moves keep WAY_HOME_CLEARANCE_M and none collides with the body."""
         self._ways_judged += 1
         postures = [here, *line, *route]
-        worst = min(self._arm_clearance(solids, a, b) for a, b in zip(postures, postures[1:]))
+        worst = self._path_clearance(solids, postures)
         if worst < WAY_HOME_CLEARANCE_M or self._collides(*postures):
             return False
         self.figures.update(way_home=name, way_home_clearance_m=round(worst, 3))
