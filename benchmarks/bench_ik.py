@@ -31,10 +31,10 @@ import pinocchio as pin
 
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.scene import ROBOT_MJCF
-from skills.ik import WholeBodyIK, robot_frame_configuration
-from skills.jacobian_transpose import DEFAULT_MAX_STEP_RAD, JacobianTransposeIK
-from skills.srm import build_srm, choose_stance, wheel_rim_path
-from skills.velocity_line import NoVelocityLine, plan_velocity_line
+from motion.ik import WholeBodyIK, robot_frame_configuration
+from motion.jacobian_transpose import DEFAULT_MAX_STEP_RAD, JacobianTransposeIK
+from motion.srm import build_srm, choose_stance, wheel_rim_path
+from motion.velocity_line import NoVelocityLine, plan_velocity_line
 from supervisor.requests import GROUPS
 from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard

@@ -32,8 +32,8 @@ from lowlevel.messages import HUBO_STATE, read_state
 from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER
 from sim_worlds.referee import Referee
 from sim_worlds.world_file import World
-from skills.footsteps import Stance
-from skills.odometry import stance_pose
+from motion.footsteps import Stance
+from motion.odometry import stance_pose
 from supervisor.answer_log import AnswerLog
 from supervisor.requests import Guarantee, Verdict
 

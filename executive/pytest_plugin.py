@@ -30,7 +30,7 @@ from sim_worlds.lockstep import ORDER_EXECUTIVE
 from sim_worlds.random_world import random_world
 from sim_worlds.scene import VALVE_JOINT
 from sim_worlds.world_file import World, load_world, world_from_text
-from skills.footsteps import Footstep, FootstepLimits, Stance, stance_of
+from motion.footsteps import Footstep, FootstepLimits, Stance, stance_of
 from skills.skill import Skill, SkillStatus
 from supervisor.answer_log import AnswerLog
 from supervisor.requests import Verdict

@@ -1,4 +1,6 @@
-"""Skills (find the valve, approach, grasp, turn) and the motion generators they share.
+"""Skills (find the valve, approach, grasp, turn, push, release, retreat) and their contract.
 
-Skills never write `hubo-ref`: every motion goes to the supervisor as a request.
+A skill reads hubo-state and perception and moves the robot only by motion requests to the
+supervisor; the motion generators and planners it uses live in `motion/`. Skills never write
+`hubo-ref` and never read the simulator.
 """

@@ -29,16 +29,16 @@ import numpy as np
 from lowlevel.joints import JOINT_SLOTS
 from perception.tracker import ValveEstimate
 from skills.context import SkillContext
-from skills.footsteps import Footstep, Stance, stance_of
-from skills.leg_ik import FOOT_FRAMES
-from skills.lever_plan import LeverGeometry, PushPlanner
-from skills.odometry import stance_pose
+from motion.footsteps import Footstep, Stance, stance_of
+from motion.leg_ik import FOOT_FRAMES
+from motion.lever_plan import LeverGeometry, PushPlanner
+from motion.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
-from skills.srm import build_srm, choose_stance, lever_arc_path, wheel_rim_path
+from motion.srm import build_srm, choose_stance, lever_arc_path, wheel_rim_path
 from skills.turn_lever import PushLeverParams
-from skills.walker import stance_error
-from skills.walking import WalkStatus
+from motion.walker import stance_error
+from motion.walking import WalkStatus
 
 _NECK_FRAME = "Body_NKY"
 #: Lever stances tried after (lever_standoff, lever_lateral) when push_lever's planner finds no hand

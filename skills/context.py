@@ -16,13 +16,13 @@ import numpy as np
 from lowlevel.messages import HUBO_STATE, read_state
 from perception.obstacle_map import BodyCapsules
 from perception.valve_detector import ValveTarget
-from skills.odometry import Odometry
+from motion.odometry import Odometry
 from supervisor.client import SupervisorClient
 from supervisor.robot_model import RobotModel
 
 if TYPE_CHECKING:
     from perception.valve_perception import ValvePerception
-    from skills.walker import Walker
+    from motion.walker import Walker
 
 LogFn = Callable[[str, str], None]  # (level: INFO | WARN | ERROR, message)
 
@@ -65,7 +65,7 @@ def build_context(robot: RobotModel, namespace: Any, target: ValveTarget, clock:
     by the lock-step runner or by the executive process's loop in real time.
     """
     from perception.valve_perception import ValvePerception
-    from skills.walker import Walker
+    from motion.walker import Walker
 
     odometry = Odometry(robot)
     ctx = SkillContext(robot=robot, clock=clock, namespace=namespace, target=target, odometry=odometry,

@@ -21,10 +21,10 @@ import numpy as np
 from lowlevel.joint_limits import read_joint_limits
 from lowlevel.joints import JOINT_SLOTS
 from perception.tracker import ValveEstimate
-from skills.footsteps import Stance
+from motion.footsteps import Stance
 from skills.params import param
 from skills.skill import Skill, SkillStatus
-from skills.walking import WalkStatus
+from motion.walking import WalkStatus
 from supervisor.requests import Verdict
 
 HEAD = "head"

@@ -21,8 +21,8 @@ import pinocchio as pin
 
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import FT_LEFT_HAND, FT_RIGHT_HAND
-from skills.ik import IKError, IKModel, IKResult, WholeBodyIK
-from skills.odometry import Odometry
+from motion.ik import IKError, IKModel, IKResult, WholeBodyIK
+from motion.odometry import Odometry
 from supervisor.requests import GROUPS
 from supervisor.robot_model import RobotModel
 

@@ -7,10 +7,10 @@ posture sent to the supervisor as a target is a curve of its profiles in joint s
 move can swing the open hand across the face. So every move here is sent as the path it was
 judged by: the back-off, and a move to a via point pulled back out of the face towards the chest
 (and down if need be), as straight lines of IK postures 2 cm apart; the way home as straight
-joint-space lines, directly or by a path `skills.arm_path` plans (searched a few edges a tick, so
+joint-space lines, directly or by a path `motion.arm_path` plans (searched a few edges a tick, so
 that no tick waits for the whole search), each a rest-to-rest quintic within the joints' limits,
 which the arm follows where a far target's profiles would curve. Each move is judged by
-`skills.clearance` against the perceived valve and against what else the head camera saw
+`motion.clearance` against the perceived valve and against what else the head camera saw
 (perception's obstacle map, the valve left out), and the ways home also by the self-collision
 guard, before it is sent. Then the arm, the waist and the head are at the home posture and the
 groups are given back to the supervisor. It moves only through supervisor requests and reads no
@@ -26,10 +26,10 @@ import numpy as np
 import pinocchio as pin
 
 from lowlevel.joints import HOME_POSTURE
-from skills.arm_path import ArmPathPlanner, PathRequest, timed
-from skills.clearance import Solid, Solids, ValveShape, sweep
+from motion.arm_path import ArmPathPlanner, PathRequest, timed
+from motion.clearance import Solid, Solids, ValveShape, sweep
 from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
-from skills.ik import IKResult
+from motion.ik import IKResult
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.otg import JointLimits, limits_from_mjcf
@@ -216,7 +216,7 @@ class Release(Skill):
     def _way_home(self, now_s: float, state: np.ndarray) -> SkillStatus:
         """Home by the first way whose moves keep the arm clear of the valve and of what the camera
         saw around it, and clear of the body: by a via point pulled back towards the body (the space
-        the robot walked through); else by a path `skills.arm_path` plans over the next ticks (the
+        the robot walked through); else by a path `motion.arm_path` plans over the next ticks (the
         straight way if that is clear, which a hand already DIRECT_FROM_M off the valve takes first
         thing); with none, fail with the arm held where it is."""
         here = measured_joints(state)
@@ -312,7 +312,7 @@ class Release(Skill):
         return self._guard
 
     def _arm_clearance(self, solid: Solid, start: dict[str, float], end: dict[str, float]) -> float:
-        """The nearest the arm (`skills.clearance.ARM_FRAMES` and the forearm) comes to `solid` (robot
+        """The nearest the arm (`motion.clearance.ARM_FRAMES` and the forearm) comes to `solid` (robot
         frame) on the joint-space move start -> end (m)."""
         return sweep(self.ctx.robot, self.m.ik.model, start, end, solid, self.m.hand).clearance_m
 
@@ -331,7 +331,7 @@ class Release(Skill):
         return d / max(float(np.linalg.norm(d)), 1e-9)
 
     def _go_home(self, now_s: float) -> None:
-        """The chosen route's joint-space lines as one trajectory (`skills.arm_path.timed`)."""
+        """The chosen route's joint-space lines as one trajectory (`motion.arm_path.timed`)."""
         if self._limits is None:
             self._limits = limits_from_mjcf(self.ctx.robot.mjcf_path, [j for g in SAFE_GROUPS for j in GROUPS[g]])
         state = self.ctx.state()

@@ -11,7 +11,7 @@ from typing import Any
 
 from skills.params import param
 from skills.skill import Skill, SkillStatus
-from skills.walking import WalkStatus
+from motion.walking import WalkStatus
 
 
 @dataclass(frozen=True)

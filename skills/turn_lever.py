@@ -41,11 +41,11 @@ import pinocchio as pin
 
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.messages import FT_RIGHT_HAND
-from skills.footsteps import Stance
-from skills.ik import IKError
-from skills.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
+from motion.footsteps import Stance
+from motion.ik import IKError
+from motion.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
                                RETREAT_M, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
-from skills.odometry import stance_pose
+from motion.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.requests import GROUPS, Verdict

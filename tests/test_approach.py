@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from skills.approach import LEVER_STANCES_AFTER, Approach
-from skills.footsteps import Stance
-from skills.lever_plan import HAND_POSTURES
+from motion.footsteps import Stance
+from motion.lever_plan import HAND_POSTURES
 from skills.retreat import Retreat
-from skills.walker import stance_error
+from motion.walker import stance_error
 
 WORLD = """
 name: {name}

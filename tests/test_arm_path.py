@@ -14,9 +14,9 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE
 from perception.obstacle_map import ObstacleCloud
-from skills.arm_path import ArmPathPlanner, PathRequest, timed
-from skills.clearance import Solids, ValveShape, sweep
-from skills.ik import WholeBodyIK
+from motion.arm_path import ArmPathPlanner, PathRequest, timed
+from motion.clearance import Solids, ValveShape, sweep
+from motion.ik import WholeBodyIK
 from supervisor.otg import limits_from_mjcf
 from supervisor.requests import MAX_POINTS
 from supervisor.self_collision import SelfCollisionGuard

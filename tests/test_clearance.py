@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from skills.clearance import ValveShape
+from motion.clearance import ValveShape
 
 # a 0.14 m wheel 0.48 m ahead of the robot, facing it (-x), as perception places one
 WHEEL = ValveShape("wheel", np.array([0.483, 0.011, 0.848]), np.array([-1.0, 0.0, 0.0]), 0.14, 0.02)

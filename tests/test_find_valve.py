@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from skills.find_valve import FindValve, scan_points
-from skills.footsteps import Stance
+from motion.footsteps import Stance
 from supervisor.requests import GROUP_NAMES
 
 

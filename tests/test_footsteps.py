@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from skills.footsteps import (Footstep, FootstepLimits, Stance, feet_of, other, plan_footsteps, stance_of,
+from motion.footsteps import (Footstep, FootstepLimits, Stance, feet_of, other, plan_footsteps, stance_of,
                               wrap_angle)
 
 LIMITS = FootstepLimits()

@@ -9,8 +9,8 @@ import pinocchio as pin
 import pytest
 
 from lowlevel.joints import HOME_POSTURE
-from skills.ik import DEFAULT_COM_MARGIN_M, GazeTask, IKError, WholeBodyIK, robot_frame_configuration
-from skills.jacobian_transpose import JacobianTransposeIK
+from motion.ik import DEFAULT_COM_MARGIN_M, GazeTask, IKError, WholeBodyIK, robot_frame_configuration
+from motion.jacobian_transpose import JacobianTransposeIK
 from supervisor.requests import GROUPS
 from supervisor.robot_model import RobotModel, polygon_margin
 from supervisor.self_collision import SelfCollisionGuard

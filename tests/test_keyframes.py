@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from lowlevel.config_files import ConfigError
 from lowlevel.joints import HOME_POSTURE
-from skills.ik import robot_frame_configuration
-from skills.keyframes import KeyframeMotion, keyframes_from_text, load_keyframes, play
+from motion.ik import robot_frame_configuration
+from motion.keyframes import KeyframeMotion, keyframes_from_text, load_keyframes, play
 from supervisor.otg import limits_from_mjcf
 from supervisor.requests import GROUPS, MAX_POINTS
 from supervisor.self_collision import SelfCollisionGuard

@@ -8,7 +8,7 @@ import pinocchio as pin
 import pytest
 
 from lowlevel.joints import HOME_POSTURE
-from skills.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK, LegIKError
+from motion.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK, LegIKError
 from supervisor.robot_model import RobotModel
 
 LEG_NAMES = LEG_JOINTS["right"] + LEG_JOINTS["left"]

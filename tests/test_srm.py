@@ -9,8 +9,8 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.scene import ROBOT_MJCF
-from skills.ik import WholeBodyIK, robot_frame_configuration
-from skills.srm import (CACHE_ENV, SparseReachableMap, build_srm, choose_stance, lever_arc_path, stance_score,
+from motion.ik import WholeBodyIK, robot_frame_configuration
+from motion.srm import (CACHE_ENV, SparseReachableMap, build_srm, choose_stance, lever_arc_path, stance_score,
                         to_robot_frame, wheel_rim_path)
 from supervisor.robot_model import RobotModel
 

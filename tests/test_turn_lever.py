@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
-from skills.lever_plan import LeverGeometry, PushPlanner
+from motion.lever_plan import LeverGeometry, PushPlanner
 from skills.turn_lever import PushLever, PushLeverParams
 from supervisor.requests import GROUPS
 

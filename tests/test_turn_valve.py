@@ -8,7 +8,7 @@ import pytest
 from skills.hand import finger_positions
 from skills.release import Release
 from skills.turn_valve import TurnValve
-from skills.footsteps import Stance
+from motion.footsteps import Stance
 from tests.test_grasp import FRONT_OF_WHEEL, rim_distance_m
 
 

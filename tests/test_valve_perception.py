@@ -9,7 +9,7 @@ import pytest
 from perception.valve_detector import NotFound, ValveTarget
 from perception.valve_perception import ValvePerception
 from sim_worlds.lockstep import ORDER_EXECUTIVE
-from skills.footsteps import Stance
+from motion.footsteps import Stance
 
 NO_VALVE = """
 name: empty_wall

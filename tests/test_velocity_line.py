@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from skills.srm import build_srm
-from skills.velocity_line import NoVelocityLine, plan_velocity_line
+from motion.srm import build_srm
+from motion.velocity_line import NoVelocityLine, plan_velocity_line
 
 
 @pytest.fixture(scope="module")

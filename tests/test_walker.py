@@ -15,9 +15,9 @@ import pytest
 from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.world_file import world_from_text
-from skills.footsteps import Stance
-from skills.walker import stance_error
-from skills.walking import WalkStatus
+from motion.footsteps import Stance
+from motion.walker import stance_error
+from motion.walking import WalkStatus
 from supervisor.client import SupervisorClient
 from supervisor.requests import GROUP_NAMES, GROUPS, Guarantee, StreamPlan, Verdict
 

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from skills.zmp_preview import (GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, cart_table,
+from motion.zmp_preview import (GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, cart_table,
                                 preview_gains)
 
 DT = 0.005

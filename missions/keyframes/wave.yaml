@@ -1,5 +1,5 @@
 # The right arm waves: up to the side with the forearm raised, two waves of the forearm, and back
-# down to the home posture. Angles in rad; the format is described in skills/keyframes.py.
+# down to the home posture. Angles in rad; the format is described in motion/keyframes.py.
 # Each piece is timed to stay within the arm's limits in the supervisor (8 rad/s^2, 80 rad/s^3):
 # a rest-to-rest quintic over d rad in h s peaks at 5.77 d / h^2 and 60 d / h^3.
 name: wave

@@ -5,7 +5,7 @@ other joint (the static joints) held at a fixed posture; the self-collision guar
 collision-free samples, and for each the end-effector's position and orientation are stored with
 the joint values. Query: "the nearest known pose within distance d" through a KD-tree
 (scipy.spatial.cKDTree), optionally the best-oriented one among those within d. The map lives in
-the robot frame of `skills.ik` (the origin on the floor under the pelvis, x forward, z up).
+the robot frame of `motion.ik` (the origin on the floor under the pelvis, x forward, z up).
 Maps are cached on disk (default ~/.cache/hubo-drc/srm, or $HUBO_DRC_SRM_CACHE, or an argument),
 keyed by a hash of the MJCF file's contents, the chain, the frame, the static posture, the
 collision inflation, the seed and the sample count: a changed model can never load a stale map.
@@ -31,7 +31,7 @@ import pinocchio as pin
 from scipy.spatial import cKDTree
 
 from lowlevel.joints import HOME_POSTURE
-from skills.ik import joints_of_groups, robot_frame_configuration
+from motion.ik import joints_of_groups, robot_frame_configuration
 from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard
 

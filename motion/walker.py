@@ -22,12 +22,12 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from skills.footsteps import SIDES, Stance, wrap_angle
-from skills.leg_ik import FOOT_FRAMES
+from motion.footsteps import SIDES, Stance, wrap_angle
+from motion.leg_ik import FOOT_FRAMES
 from lowlevel.joints import JOINT_SLOTS
-from skills.odometry import Odometry
-from skills.swing import min_jerk
-from skills.walking import WalkingConfig, WalkingController, WalkingOutput, WalkStatus
+from motion.odometry import Odometry
+from motion.swing import min_jerk
+from motion.walking import WalkingConfig, WalkingController, WalkingOutput, WalkStatus
 from supervisor.client import SupervisorClient
 from supervisor.requests import StreamPlan, Verdict
 from supervisor.robot_model import RobotModel

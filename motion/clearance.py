@@ -122,7 +122,7 @@ def sweep(robot, ik_model, start: Mapping[str, float], end: Mapping[str, float],
     """The arm's nearest approach to `solid` (in the IK's robot frame) on the joint-space line from
     `start` to `end` (joints by name; the IK model's other joints stay locked).
 
-    robot: the `RobotModel`; ik_model: the `skills.ik.IKModel` that fixes the pelvis (robot frame).
+    robot: the `RobotModel`; ik_model: the `motion.ik.IKModel` that fixes the pelvis (robot frame).
     """
     frames = ARM_FRAMES[hand]
     names = (*frames, *(f"forearm {k + 1}/{FOREARM_POINTS + 1}" for k in range(FOREARM_POINTS)))

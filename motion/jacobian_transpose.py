@@ -17,7 +17,7 @@ from collections.abc import Sequence
 import numpy as np
 import pinocchio as pin
 
-from skills.ik import IKResult, joints_of_groups
+from motion.ik import IKResult, joints_of_groups
 from supervisor.robot_model import RobotModel
 
 #: With the adaptive gain a step along a badly conditioned direction can be huge (k ~ 1/sigma^2);

@@ -20,7 +20,7 @@ import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
-from skills.ik import IKResult, WholeBodyIK
+from motion.ik import IKResult, WholeBodyIK
 from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard
 

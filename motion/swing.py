@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from skills.footsteps import Footstep, wrap_angle
+from motion.footsteps import Footstep, wrap_angle
 
 
 def min_jerk(s: float) -> float:

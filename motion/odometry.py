@@ -17,8 +17,8 @@ import pinocchio as pin
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import IMU_BODY
 from perception.obstacle_map import BodyCapsules
-from skills.footsteps import Footstep, Stance, stance_of
-from skills.leg_ik import FOOT_FRAMES
+from motion.footsteps import Footstep, Stance, stance_of
+from motion.leg_ik import FOOT_FRAMES
 from supervisor.robot_model import RobotModel
 
 #: The head camera's mount on the neck's last body (the MJCF's `head_camera`: pos, and its axes

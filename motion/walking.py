@@ -30,11 +30,11 @@ import pinocchio as pin
 
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import FT_LEFT_FOOT, FT_RIGHT_FOOT, HUBO_STATE_DTYPE
-from skills.footsteps import (SIDES, Footstep, FootstepLimits, Side, Stance, feet_of, other, plan_footsteps,
+from motion.footsteps import (SIDES, Footstep, FootstepLimits, Side, Stance, feet_of, other, plan_footsteps,
                               stance_of, wrap_angle)
-from skills.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK
-from skills.swing import SwingProfile, min_jerk, placed_pose, swing_acceleration, swing_pose
-from skills.zmp_preview import GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, preview_gains
+from motion.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK
+from motion.swing import SwingProfile, min_jerk, placed_pose, swing_acceleration, swing_pose
+from motion.zmp_preview import GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, preview_gains
 from supervisor.robot_model import RobotModel, convex_hull
 
 LEG_JOINT_NAMES: tuple[str, ...] = LEG_JOINTS["right"] + LEG_JOINTS["left"]

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.jacobian_transpose import JacobianTransposeIK
-from skills.srm import SparseReachableMap
+from motion.jacobian_transpose import JacobianTransposeIK
+from motion.srm import SparseReachableMap
 from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard
 

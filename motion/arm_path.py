@@ -8,7 +8,7 @@ straight joint-space lines the path was judged by rather than cutting their corn
 For the moves no straight line or pulled-back via point serves: an arm wound up by a full turn of
 a wheel (the shoulder's yaw at its limit) that swings its hand sideways into whatever stands
 beside the valve on the straight way home, and folds its wrist into the torso on any straight
-pull-back. Every edge is a straight joint-space line, judged by `skills.clearance.sweep` against
+pull-back. Every edge is a straight joint-space line, judged by `motion.clearance.sweep` against
 the surroundings (the valve's estimate and the obstacle map) and by the supervisor's own
 self-collision guard; the result is the list of postures to send as one trajectory.
 
@@ -23,9 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from skills.clearance import Solid, sweep
-from skills.ik import IKModel
-from skills.keyframes import DEFAULT_PERIOD_S, QuinticSpline
+from motion.clearance import Solid, sweep
+from motion.ik import IKModel
+from motion.keyframes import DEFAULT_PERIOD_S, QuinticSpline
 from supervisor.otg import JointLimits
 from supervisor.requests import MAX_POINTS
 from supervisor.robot_model import RobotModel
