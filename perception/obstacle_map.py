@@ -65,6 +65,14 @@ class BodyCapsules:
         nearest = self.a + t[..., None] * ab
         return np.min(np.linalg.norm(p - nearest, axis=2) - self.radius, axis=1)
 
+    def near(self, points: np.ndarray, margin_m: float) -> np.ndarray:
+        """A mask of the points (N, 3) inside the body's bounding box widened by `margin_m`: only
+        those can lie within `margin_m` of a capsule, so the capsule distances need no others."""
+        ends = np.vstack([self.a, self.b])
+        r = float(np.max(self.radius)) + margin_m
+        lo, hi = ends.min(axis=0) - r, ends.max(axis=0) + r
+        return np.all((points >= lo) & (points <= hi), axis=1)
+
     def interpolated(self, other: BodyCapsules, alpha: float) -> BodyCapsules:
         """The body a fraction `alpha` of the way to `other` (the same skeleton at a later time)."""
         return BodyCapsules(self.a + alpha * (other.a - self.a), self.b + alpha * (other.b - self.b), self.radius)
@@ -122,13 +130,16 @@ class ObstacleMap:
         pts = pts @ T[:3, :3].T + T[:3, 3]
         pts = pts[pts[:, 2] > c.floor_z_m]
         if len(pts):
-            pts = pts[body.distance(pts) > c.self_margin_m]
+            near = np.flatnonzero(body.near(pts, c.self_margin_m))
+            keep = np.ones(len(pts), bool)
+            keep[near] = body.distance(pts[near]) > c.self_margin_m
+            pts = pts[keep]
         self._forget_inside(body)
         self.frames += 1
         if not len(pts):
             return 0
-        keys = np.unique(np.floor(pts / c.voxel_m).astype(np.int64), axis=0)
-        for key in map(tuple, keys):
+        keys = _unique_rows(np.floor(pts / c.voxel_m).astype(np.int64))
+        for key in map(tuple, keys.tolist()):
             self._hits[key] = self._hits.get(key, 0) + 1
         return len(keys)
 
@@ -136,17 +147,15 @@ class ObstacleMap:
         if not self._hits:
             return
         keys = np.array(list(self._hits), dtype=np.int64)
+        centres = (keys + 0.5) * self.config.voxel_m
         # only the voxels in the body's bounding box can be inside it: the capsule distances for
         # the whole map cost more than the rest of a frame
-        ends = np.vstack([body.a, body.b])
-        r = float(np.max(body.radius))
-        lo = np.floor((ends.min(axis=0) - r) / self.config.voxel_m)
-        hi = np.floor((ends.max(axis=0) + r) / self.config.voxel_m)
-        keys = keys[np.all((keys >= lo) & (keys <= hi), axis=1)]
+        near = body.near(centres, 0.0)
+        keys, centres = keys[near], centres[near]
         if not len(keys):
             return
-        inside = body.distance((keys + 0.5) * self.config.voxel_m) < 0.0
-        for key in map(tuple, keys[inside]):
+        inside = body.distance(centres) < 0.0
+        for key in map(tuple, keys[inside].tolist()):
             del self._hits[key]
 
     def occupied(self) -> np.ndarray:
@@ -168,3 +177,17 @@ class ObstacleMap:
 
     def __len__(self) -> int:
         return sum(n >= self.config.min_hits for n in self._hits.values())
+
+
+def _unique_rows(keys: np.ndarray) -> np.ndarray:
+    """The distinct rows of an (N, 3) int64 array, in ascending row order (as np.unique(axis=0)
+    gives them): the rows packed into one int64 each, 21 bits a column, since a 1-D unique is
+    an order of magnitude cheaper than the row-wise one. Voxel indices within +-2^20 of the
+    origin (31 km at 3 cm) pack exactly; the columns are offset to be non-negative first."""
+    off = keys + (1 << 20)
+    if off.min(initial=0) < 0 or off.max(initial=0) >= (1 << 21):
+        return np.unique(keys, axis=0)
+    packed = (off[:, 0] << 42) | (off[:, 1] << 21) | off[:, 2]
+    u = np.unique(packed)
+    mask = (1 << 21) - 1
+    return np.stack([(u >> 42) & mask, (u >> 21) & mask, u & mask], axis=1) - (1 << 20)

@@ -136,7 +136,14 @@ class Supervisor:
         self._ref["mode"][:] = REF
         self._status = np.zeros((), STATUS_DTYPE)
         self._status["min_self_distance_m"] = math.nan
-        self._q_idx = [robot.joints[j].q_indices for j in HUBO2PLUS_JOINTS]
+        # Each Hubo-Ach joint's value goes to one or more model coordinates (a finger's knuckles):
+        # the scatter as index arrays, built once, since it runs several times every cycle.
+        self._q_dst = np.array([i for j in HUBO2PLUS_JOINTS for i in robot.joints[j].q_indices], dtype=np.intp)
+        self._q_src = np.array([k for k, j in enumerate(HUBO2PLUS_JOINTS) for _ in robot.joints[j].q_indices],
+                               dtype=np.intp)
+        self._v_dst = np.array([i for j in HUBO2PLUS_JOINTS for i in robot.joints[j].v_indices], dtype=np.intp)
+        self._v_src = np.array([k for k, j in enumerate(HUBO2PLUS_JOINTS) for _ in robot.joints[j].v_indices],
+                               dtype=np.intp)
 
     @property
     def status(self) -> np.ndarray:
@@ -150,16 +157,12 @@ class Supervisor:
         q = self.robot.neutral()
         roll, pitch = self._tilt
         q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(roll, pitch, 0.0)).coeffs()
-        for value, idx in zip(joints, self._q_idx):
-            for i in idx:
-                q[i] = value
+        q[self._q_dst] = np.asarray(joints, dtype=float)[self._q_src]
         return q
 
     def _velocity_vector(self, joints_v: np.ndarray) -> np.ndarray:
         v = np.zeros(self.robot.model.nv)
-        for value, name in zip(joints_v, HUBO2PLUS_JOINTS):
-            for i in self.robot.joints[name].v_indices:
-                v[i] = value
+        v[self._v_dst] = np.asarray(joints_v, dtype=float)[self._v_src]
         return v
 
     # --- one cycle ---------------------------------------------------------------------------------
