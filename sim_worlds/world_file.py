@@ -10,22 +10,53 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
-from lowlevel.config_files import ConfigError, KeyPath, LoadedYaml, parse_yaml, read_yaml, validate
+from lowlevel.board_map import is_board
+from lowlevel.config_files import ConfigError, KeyPath, KeyProblems, LoadedYaml, parse_yaml, read_yaml, validate
+from sim_worlds.start_clearance import ARENA_HALF_M, start_problems
 
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 Rgb = Annotated[list[Annotated[float, Field(ge=0.0, le=1.0)]], Field(min_length=3, max_length=3)]
+DISTRACTOR_HEIGHT_M = (0.0, 3.0)
+VALVE_HEIGHT_M = (0.5, 1.6)
+
+
+def _in_arena(position: list[float]) -> list[float]:
+    for axis, value in zip("xy", position[:2], strict=True):
+        if not -ARENA_HALF_M <= value <= ARENA_HALF_M:
+            raise ValueError(f"{axis} {value:g} m is off the floor; x and y are within "
+                             f"{-ARENA_HALF_M:g} to {ARENA_HALF_M:g} m")
+    return position
+
+
+def _distractor_height(position: list[float]) -> list[float]:
+    lo, hi = DISTRACTOR_HEIGHT_M
+    if not lo <= position[2] <= hi:
+        raise ValueError(f"z {position[2]:g} m is outside {lo:g} to {hi:g} m (the floor is at z = 0)")
+    return position
+
+
+Position = Annotated[Vec3, AfterValidator(_in_arena)]
+Length = Annotated[float, Field(ge=0.01, le=3.0)]
 
 
 class _Strict(BaseModel):
-    # strict: a quoted "1.5" or `yes` is a mistake in a world file, not a number or a flag.
-    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)
+    # strict: a quoted "1.5" or `yes` is a mistake in a world file, not a number or a flag;
+    # no nan or inf: every number of a world is finite.
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True, allow_inf_nan=False)
+
+
+def _valve_height(position: list[float]) -> list[float]:
+    lo, hi = VALVE_HEIGHT_M
+    if not lo <= position[2] <= hi:
+        raise ValueError(f"the valve's height z {position[2]:g} m is outside {lo:g} to {hi:g} m (within the robot's reach)")
+    return position
 
 
 class Valve(_Strict):
     type: Literal["wheel", "lever"] = "wheel"
-    position: Vec3 = Field(default_factory=lambda: [1.6, 0.0, 1.02])
+    position: Annotated[Position, AfterValidator(_valve_height)] = Field(default_factory=lambda: [1.6, 0.0, 1.02])
     yaw_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = 180.0
     radius_m: Annotated[float, Field(ge=0.10, le=0.20)] = 0.19
     handle_length_m: Annotated[float, Field(ge=0.15, le=0.50)] = 0.33
@@ -35,16 +66,10 @@ class Valve(_Strict):
     spokes: Annotated[int, Field(ge=2, le=6)] = 3
     rim_tube_radius_m: Annotated[float, Field(ge=0.008, le=0.025)] = 0.014
 
-    @model_validator(mode="after")
-    def _height_in_reach(self) -> "Valve":
-        if not 0.5 <= self.position[2] <= 1.6:
-            raise ValueError(f"position z {self.position[2]} m is outside 0.5-1.6 m")
-        return self
-
 
 class Start(_Strict):
-    x: float = 0.0
-    y: float = 0.0
+    x: Annotated[float, Field(ge=-ARENA_HALF_M, le=ARENA_HALF_M)] = 0.0
+    y: Annotated[float, Field(ge=-ARENA_HALF_M, le=ARENA_HALF_M)] = 0.0
     yaw_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = 0.0
 
 
@@ -57,7 +82,7 @@ class Lighting(_Strict):
 
 
 class _Distractor(_Strict):
-    position: Vec3
+    position: Annotated[Position, AfterValidator(_distractor_height)]
     yaw_deg: Annotated[float, Field(ge=-180.0, le=180.0)] = 180.0
     color: Rgb = Field(default_factory=lambda: [0.1, 0.3, 0.8])
 
@@ -88,7 +113,7 @@ class Ball(_Distractor):
 
 class Box(_Distractor):
     kind: Literal["box"]
-    size_m: Vec3 = Field(default_factory=lambda: [0.2, 0.2, 0.2])
+    size_m: Annotated[list[Length], Field(min_length=3, max_length=3)] = Field(default_factory=lambda: [0.2, 0.2, 0.2])
 
 
 Distractor = Annotated[Union[Disk, Ring, Pipe, Ball, Box], Field(discriminator="kind")]
@@ -103,17 +128,43 @@ class Sensors(_Strict):
     color_noise: Annotated[float, Field(ge=0.0, le=50.0)] = 2.0
 
 
+def _board_ranges() -> str:
+    numbers = [n for n in range(64) if is_board(n)]
+    runs: list[list[int]] = []
+    for n in numbers:
+        if runs and n == runs[-1][-1] + 1:
+            runs[-1].append(n)
+        else:
+            runs.append([n])
+    return ", ".join(f"0x{r[0]:02X}" if len(r) == 1 else f"0x{r[0]:02X}-0x{r[-1]:02X}" for r in runs)
+
+
+_BOARD_RANGES = _board_ranges()
+
+
 class Bus(_Strict):
     drop_rate: Annotated[float, Field(ge=0.0, le=0.5)] = 0.0
     corrupt_rate: Annotated[float, Field(ge=0.0, le=0.5)] = 0.0
     silent_boards: list[Annotated[int, Field(ge=0, le=63)]] = Field(default_factory=list)
     bus_off: Literal["none", "lower", "upper"] = "none"
 
+    @model_validator(mode="after")
+    def _boards_exist(self) -> "Bus":
+        problems: list[tuple[KeyPath, str]] = []
+        for i, number in enumerate(self.silent_boards):
+            if not is_board(number):
+                problems.append((("silent_boards", i), f"no board 0x{number:02X}; the boards are {_BOARD_RANGES}"))
+            elif number in self.silent_boards[:i]:
+                problems.append((("silent_boards", i), f"board 0x{number:02X} is listed twice"))
+        if problems:
+            raise KeyProblems(problems)
+        return self
+
 
 class World(_Strict):
     """A whole world. `valve: null` builds a world with no valve (for "not found" tests)."""
 
-    name: str = "world"
+    name: Annotated[str, Field(min_length=1, max_length=200)] = "world"
     seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = 0
     valve: Valve | None = Field(default_factory=Valve)
     robot: Robot = Field(default_factory=Robot)
@@ -121,6 +172,13 @@ class World(_Strict):
     distractors: Annotated[list[Distractor], Field(max_length=16)] = Field(default_factory=list)
     sensors: Sensors = Field(default_factory=Sensors)
     bus: Bus = Field(default_factory=Bus)
+
+    @model_validator(mode="after")
+    def _clear_of_the_robot(self) -> "World":
+        problems = start_problems(self)
+        if problems:
+            raise KeyProblems(problems)
+        return self
 
 
 def _known_keys() -> dict[KeyPath, list[str]]:
