@@ -5,18 +5,25 @@ keys, and a tree of composites (sequence, selector, parallel), decorators (retry
 inverter, repeat, guard) and leaves from the registry with their parameters. Every mistake is
 reported in one pass as `file:line:col: path: what was found, what was expected`: unknown node
 types, unknown or missing parameters, wrong types and units, out-of-range values, undeclared
-blackboard keys or ones read before anything writes them, bad YAML. Loading only reads and
-checks; building the py_trees tree is `executive.tree`'s job.
+blackboard keys or ones read before anything writes them, bad YAML. Whether the world the mission
+names exists and is valid is checked by a `check_world` the caller passes (the mission format
+knows worlds only as a path or a mapping). Loading only reads and checks; building the py_trees
+tree is `executive.tree`'s job.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
+import re
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from executive.registry import Registry, resolve_params
 from skills.params import Param
-from lowlevel.config_files import ConfigError, KeyPath, LoadedYaml, parse_yaml, read_yaml
+from lowlevel.config_files import ConfigError, KeyPath, LoadedYaml, parse_yaml, read_yaml, short_repr, shorten_values
+from lowlevel.units import UNITS
 
 SCHEMA_VERSION = 1
 COMPOSITES = ("sequence", "selector", "parallel")
@@ -36,6 +43,28 @@ _NODE_FIELDS = {
 }
 _LEAF_FIELDS = ("name", "params", "budget")
 _TIME = Param("budget", "float", "time budget", unit="s", min=0.001, max=86400)
+_PARAMETER_KEYS = ("type", "value", "unit", "min", "max", "choices", "doc")
+_PARAMETER_TYPES = ("float", "int", "bool", "str", "choice")
+_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+# What a blackboard key's `initial` may be, by the key's type; structured values start empty.
+_INITIAL_TYPES: dict[str, tuple[type, ...]] = {"number": (int, float), "bool": (bool,), "string": (str,)}
+
+
+@dataclass(frozen=True)
+class WorldRef:
+    """The world a mission names: a file (`path` as written) or an inline mapping (`inline`).
+
+    `at` is where the mission names it (file:line:col), for errors about the world.
+    """
+
+    mission: str  # the mission file
+    at: str
+    mission_dir: Path
+    path: str | None = None
+    inline: LoadedYaml | None = None
+
+
+WorldCheck = Callable[[WorldRef], list[str]]
 
 
 @dataclass
@@ -57,7 +86,7 @@ class Mission:
     source: str
     name: str
     description: str
-    world: str | dict | None
+    world: WorldRef | None
     tick_hz: float
     budget_s: float
     parameters: dict[str, Any]
@@ -66,29 +95,31 @@ class Mission:
 
 
 class _Checker:
-    def __init__(self, doc: LoadedYaml, registry: Registry):
-        self.doc, self.registry = doc, registry
+    def __init__(self, doc: LoadedYaml, registry: Registry, check_world: WorldCheck | None):
+        self.doc, self.registry, self.check_world = doc, registry, check_world
         self.problems: list[str] = []
         self.parameters: dict[str, tuple[Any, str | None]] = {}  # name -> (value, unit)
+        self.bad_parameters: set[str] = set()  # declared, but the declaration is already reported
         self.names: dict[str, KeyPath] = {}
 
     def problem(self, path: KeyPath, message: str, key: bool = False) -> None:
-        where = self.doc.where(path, key=key)
-        label = ".".join(str(p) for p in path) or "(top level)"
-        self.problems.append(f"{where}: {label}: {message}")
+        self.problems.append(f"{self.doc.where(path, key=key)}: {self.doc.label(path)}: {message}")
 
     def convert(self, param: Param, value: Any, path: KeyPath) -> Any:
         if isinstance(value, str) and value.startswith("$"):
             ref = value[1:]
+            if ref in self.bad_parameters:
+                return None
             if ref not in self.parameters:
-                self.problem(path, f"{value!r} names no mission parameter; parameters: {', '.join(self.parameters) or 'none'}")
+                self.problem(path, f"{short_repr(value)} names no mission parameter; parameters: "
+                                   f"{', '.join(self.parameters) or 'none'}")
                 return None
             pvalue, punit = self.parameters[ref]
             value = f"{pvalue} {punit}" if punit else pvalue
         try:
             return param.convert(value)
         except ValueError as err:
-            self.problem(path, f"{err} (expected {param.describe()})")
+            self.problem(path, f"{shorten_values(str(err), value)} (expected {param.describe()})")
             return None
 
     # --- the top level ---------------------------------------------------------------------------
@@ -105,19 +136,23 @@ class _Checker:
             if key not in TOP_KEYS:
                 self.problem((key,), f"unknown key; expected one of: {', '.join(TOP_KEYS)}", key=True)
         version = data.get("schema_version")
-        if version != SCHEMA_VERSION:
-            self.problem(("schema_version",), f"expected {SCHEMA_VERSION}, got {version!r}")
+        if type(version) is not int or version != SCHEMA_VERSION:  # not `true`, not 1.0
+            self.problem(("schema_version",), f"expected {SCHEMA_VERSION} (the only schema version), "
+                                              f"got {short_repr(version)}")
         name = data.get("name")
-        if not isinstance(name, str) or not name:
-            self.problem(("name",), f"expected the mission's name (a string), got {name!r}")
-        world = data.get("world")
-        if world is not None and not isinstance(world, (str, dict)):
-            self.problem(("world",), f"expected a world file path or an inline world mapping, got {world!r}")
+        if not isinstance(name, str) or not name.strip():
+            self.problem(("name",), f"expected the mission's name (a non-empty string), got {short_repr(name)}")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            self.problem(("description",), f"expected text, got {short_repr(description)}")
+        world = self.world(data)
         tick = self.convert(Param("tick_hz", "float", "tick rate", unit="Hz", min=1, max=100),
                             data.get("tick_hz", 20), ("tick_hz",))
         budget = self.convert(_TIME, data.get("budget", "30 min"), ("budget",))
-        self.mission_parameters(data.get("parameters") or {})
-        blackboard = self.blackboard(data.get("blackboard") or {})
+        self.mission_parameters(data.get("parameters", {}))
+        blackboard = self.blackboard(data.get("blackboard", {}))
+        if world is not None and self.check_world is not None:
+            self.problems.extend(self.check_world(world))
         if "tree" not in data:
             self.problem(("tree",), "required key is missing: the mission's behaviour tree")
             return None
@@ -126,53 +161,129 @@ class _Checker:
             self.check_blackboard(root, blackboard)
         if self.problems or root is None:
             return None
-        return Mission(self.doc.source, name, data.get("description", ""), world, tick, budget,
+        return Mission(self.doc.source, name, description, world, tick, budget,
                        {k: v for k, (v, _) in self.parameters.items()}, blackboard, root)
 
+    def world(self, data: dict) -> WorldRef | None:
+        if "world" not in data or data["world"] is None:
+            return None
+        world, at = data["world"], self.doc.where(("world",))
+        mission_dir = Path(self.doc.source).parent
+        if isinstance(world, str) and world.strip():
+            return WorldRef(self.doc.source, at, mission_dir, path=world)
+        if isinstance(world, dict):
+            return WorldRef(self.doc.source, at, mission_dir, inline=self.doc.sub(("world",), world))
+        got = "an empty path" if isinstance(world, str) else short_repr(world)
+        self.problem(("world",), f"expected a world file path or an inline world mapping, got {got}")
+        return None
+
     def mission_parameters(self, params: Any) -> None:
+        if params is None:
+            return
         if not isinstance(params, dict):
             self.problem(("parameters",), "expected a mapping of parameter name -> {type, value, ...}")
             return
         for name, decl in params.items():
             path = ("parameters", name)
-            if not isinstance(decl, dict):
-                self.problem(path, "expected {type, value, unit?, min?, max?, doc?}")
-                continue
-            unknown = set(decl) - {"type", "value", "unit", "min", "max", "doc", "choices"}
-            for k in sorted(unknown):
-                self.problem(path + (k,), "unknown key; expected type, value, unit, min, max, choices, doc", key=True)
-            ptype = decl.get("type")
-            if ptype not in ("float", "int", "bool", "str", "choice"):
-                self.problem(path + ("type",), f"expected float, int, bool, str or choice, got {ptype!r}")
-                continue
-            try:
-                spec = Param(name, ptype, str(decl.get("doc", "")), unit=decl.get("unit"), min=decl.get("min"),
-                             max=decl.get("max"), choices=tuple(decl.get("choices", ())))
-            except ValueError as err:
-                self.problem(path + ("unit",), str(err))
-                continue
-            if "value" not in decl:
-                self.problem(path, "required key 'value' is missing")
+            before = len(self.problems)
+            spec = self.parameter_spec(name, decl, path)
+            if spec is None or len(self.problems) > before:
+                if isinstance(name, str):
+                    self.bad_parameters.add(name)
                 continue
             value = self.convert(spec, decl["value"], path + ("value",))
             if value is not None:
                 self.parameters[name] = (value, spec.unit)
+            elif isinstance(name, str):
+                self.bad_parameters.add(name)
+
+    def parameter_spec(self, name: Any, decl: Any, path: KeyPath) -> Param | None:
+        """The declared parameter, or None with every mistake in its declaration reported."""
+        if not isinstance(name, str) or not _IDENTIFIER.match(name):
+            self.problem(path, f"a parameter's name is letters, digits and _ (used as $name), got {short_repr(name)}",
+                         key=True)
+            return None
+        if not isinstance(decl, dict):
+            self.problem(path, "expected {type, value, unit?, min?, max?, choices?, doc?}")
+            return None
+        for k in decl:
+            if k not in _PARAMETER_KEYS:
+                self.problem(path + (k,), f"unknown key; expected {', '.join(_PARAMETER_KEYS)}", key=True)
+        ptype = decl.get("type")
+        if not isinstance(ptype, str) or ptype not in _PARAMETER_TYPES:
+            self.problem(path + ("type",), f"expected {', '.join(_PARAMETER_TYPES)}, got {short_repr(ptype)}")
+            return None
+        unit = decl.get("unit")
+        if unit is not None and (ptype != "float" or not isinstance(unit, str) or unit not in UNITS):
+            why = f"one of {', '.join(UNITS)}" if ptype == "float" else "no unit: only float parameters have one"
+            self.problem(path + ("unit",), f"expected {why}, got {short_repr(unit)}")
+        bounds: dict[str, float] = {}
+        for k in ("min", "max"):
+            if decl.get(k) is None:
+                continue
+            bound = decl[k]
+            if ptype not in ("float", "int"):
+                self.problem(path + (k,), f"only float and int parameters have a {k}")
+            elif isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound):
+                self.problem(path + (k,), f"expected a finite number (in the parameter's unit), got {short_repr(bound)}")
+            else:
+                bounds[k] = bound
+        if "min" in bounds and "max" in bounds and bounds["min"] > bounds["max"]:
+            self.problem(path + ("min",), f"min {bounds['min']:g} is above max {bounds['max']:g}")
+        choices = decl.get("choices")
+        if ptype == "choice":
+            if (not isinstance(choices, list) or not choices
+                    or not all(isinstance(c, str) and c for c in choices)):
+                self.problem(path + ("choices",), f"a choice parameter needs a non-empty list of strings, got "
+                                                  f"{short_repr(choices)}")
+                choices = []
+        elif choices is not None:
+            self.problem(path + ("choices",), "only choice parameters have choices")
+        doc = decl.get("doc", "")
+        if not isinstance(doc, str):
+            self.problem(path + ("doc",), f"expected text, got {short_repr(doc)}")
+        if "value" not in decl:
+            self.problem(path, "required key 'value' is missing")
+        return Param(name, ptype, doc if isinstance(doc, str) else "", unit=unit if unit in UNITS else None,
+                     min=bounds.get("min"), max=bounds.get("max"),
+                     choices=tuple(choices) if ptype == "choice" else ())
 
     def blackboard(self, decls: Any) -> dict[str, dict[str, Any]]:
+        if decls is None:
+            return {}
         if not isinstance(decls, dict):
             self.problem(("blackboard",), "expected a mapping of key -> {type, initial?, doc?}")
             return {}
         out = {}
         for key, decl in decls.items():
             path = ("blackboard", key)
-            if not isinstance(decl, dict) or decl.get("type") not in BLACKBOARD_TYPES:
-                got = decl.get("type") if isinstance(decl, dict) else decl
-                self.problem(path, f"expected {{type: ...}} with a type among {', '.join(BLACKBOARD_TYPES)}, got {got!r}")
+            if not isinstance(key, str) or not key:
+                self.problem(path, f"a blackboard key is a non-empty string, got {short_repr(key)}", key=True)
                 continue
-            for k in sorted(set(decl) - {"type", "initial", "doc"}):
-                self.problem(path + (k,), "unknown key; expected type, initial, doc", key=True)
+            btype = decl.get("type") if isinstance(decl, dict) else decl
+            if not isinstance(decl, dict) or not isinstance(btype, str) or btype not in BLACKBOARD_TYPES:
+                self.problem(path, f"expected {{type: ...}} with a type among {', '.join(BLACKBOARD_TYPES)}, "
+                                   f"got {short_repr(btype)}")
+                continue
+            for k in decl:
+                if k not in ("type", "initial", "doc"):
+                    self.problem(path + (k,), "unknown key; expected type, initial, doc", key=True)
+            if not isinstance(decl.get("doc", ""), str):
+                self.problem(path + ("doc",), f"expected text, got {short_repr(decl['doc'])}")
+            if "initial" in decl:
+                self.initial_value(btype, decl["initial"], path + ("initial",))
             out[key] = dict(decl)
         return out
+
+    def initial_value(self, btype: str, value: Any, path: KeyPath) -> None:
+        kinds = _INITIAL_TYPES.get(btype)
+        if kinds is None:
+            if value is not None:
+                self.problem(path, f"a {btype} key starts empty (initial: null) until a skill writes it, "
+                                   f"got {short_repr(value)}")
+        elif (isinstance(value, bool) and bool not in kinds) or not isinstance(value, kinds) \
+                or (isinstance(value, float) and not math.isfinite(value)):
+            self.problem(path, f"expected a {'finite number' if btype == 'number' else btype}, got {short_repr(value)}")
 
     # --- nodes -----------------------------------------------------------------------------------
 
@@ -186,7 +297,7 @@ class _Checker:
         if kind in LEAVES:
             return self.leaf(kind, body, here)
         if kind not in _NODE_FIELDS:
-            self.problem(path + (kind,), f"unknown node type {kind!r}; expected one of "
+            self.problem(path + (kind,), f"unknown node type {short_repr(kind)}; expected one of "
                                          f"{', '.join((*COMPOSITES, *DECORATORS, *LEAVES))}", key=True)
             return None
         if not isinstance(body, dict):
@@ -208,12 +319,12 @@ class _Checker:
             if kind == "parallel":
                 policy = body.get("policy", "all")
                 if policy not in ("all", "one"):
-                    self.problem(here + ("policy",), f"expected all (success when all succeed) or one, got {policy!r}")
+                    self.problem(here + ("policy",), f"expected all (success when all succeed) or one, got {short_repr(policy)}")
                 node.options["policy"] = policy
             else:
                 memory = body.get("memory", kind == "sequence")
                 if not isinstance(memory, bool):
-                    self.problem(here + ("memory",), f"expected true or false, got {memory!r}")
+                    self.problem(here + ("memory",), f"expected true or false, got {short_repr(memory)}")
                 node.options["memory"] = memory
             return node
         if kind == "guard":
@@ -248,24 +359,18 @@ class _Checker:
         if name is None:
             name = f"{kind}@{self.doc.mark_of(path).line}"
         elif not isinstance(name, str) or not name:
-            self.problem(path + ("name",), f"expected a non-empty string, got {name!r}")
+            self.problem(path + ("name",), f"expected a non-empty string, got {short_repr(name)}")
             return kind
         if name in self.names:
             first = self.doc.where(self.names[name])
-            self.problem(path + ("name",), f"node name {name!r} is used twice (first at {first})")
+            self.problem(path + ("name",), f"node name {short_repr(name)} is used twice (first at {first})")
         self.names[name] = path
         return name
 
     def leaf(self, kind: str, body: Any, path: KeyPath) -> Node | None:
         if isinstance(body, str):
-            body = {"__type": body}
+            type_name, body = body, {}
         elif isinstance(body, dict):
-            body = dict(body)
-        else:
-            self.problem(path, f"expected the {kind}'s name, or {{name of the {kind}: ...}}")
-            return None
-        type_name = body.pop("__type", None)
-        if type_name is None:
             candidates = [k for k in body if k not in _LEAF_FIELDS]
             if len(candidates) != 1:
                 self.problem(path, f"expected `{kind}: NAME` or `{kind}: {{NAME: ..., params: ...}}`")
@@ -273,11 +378,14 @@ class _Checker:
             type_name = candidates[0]
             if body[type_name] is not None:
                 self.problem(path + (type_name,), "write the leaf's settings under params, not here")
-            body.pop(type_name)
+            body = {k: v for k, v in body.items() if k != type_name}
+        else:
+            self.problem(path, f"expected the {kind}'s name, or {{name of the {kind}: ...}}")
+            return None
         spec = self.registry.get(type_name)
         if spec is None or spec.kind != kind:
             known = ", ".join(self.registry.names(kind)) or "none"
-            self.problem(path, f"unknown {kind} {type_name!r}; registered {kind}s: {known}")
+            self.problem(path, f"unknown {kind} {short_repr(type_name)}; registered {kind}s: {known}")
             return None
         for k in body:
             if k not in _LEAF_FIELDS:
@@ -287,16 +395,22 @@ class _Checker:
         if not isinstance(params, dict):
             self.problem(path + ("params",), "expected a mapping of parameter -> value")
             return node
-        given = {}
+        given, reported = {}, set()
         for key, value in params.items():
             p = spec.param(key)
             if p is not None and isinstance(value, str) and value.startswith("$"):
                 given[key] = self.convert(p, value, path + ("params", key))
+                if given[key] is None:  # the reference is already reported: not "missing" as well
+                    reported.add(key)
             else:
                 given[key] = value
-        values, problems = resolve_params(spec, {k: v for k, v in given.items() if v is not None})
+        checked = dataclasses.replace(spec, params=tuple(p for p in spec.params if p.name not in reported))
+        values, problems = resolve_params(checked, {k: v for k, v in given.items() if v is not None})
         for key, message in problems:
-            self.problem(path + ("params", key) if key else path, message, key=key is not None and spec.param(key) is None)
+            if key is not None:
+                message = shorten_values(message, given.get(key))
+            self.problem(path + ("params", key) if key is not None else path, message,
+                         key=key is not None and checked.param(key) is None)
         node.params = values
         if "budget" in body:
             node.budget_s = self.convert(_TIME, body["budget"], path + ("budget",))
@@ -331,18 +445,20 @@ class _Checker:
             self.problem(("blackboard", key), f"{node.name} uses {key!r} as {ktype}, declared {declared[key]['type']}")
 
 
-def load_mission_doc(doc: LoadedYaml, registry: Registry) -> Mission:
-    checker = _Checker(doc, registry)
+def load_mission_doc(doc: LoadedYaml, registry: Registry, check_world: WorldCheck | None = None) -> Mission:
+    """Check a parsed mission (and its world, when `check_world` is given); a ConfigError lists every problem."""
+    checker = _Checker(doc, registry, check_world)
     mission = checker.mission()
     if checker.problems:
         raise ConfigError(doc.source, checker.problems)
     return mission
 
 
-def load_mission(path: str | Path, registry: Registry) -> Mission:
+def load_mission(path: str | Path, registry: Registry, check_world: WorldCheck | None = None) -> Mission:
     """Read and check a mission file; a ConfigError lists every problem with its position."""
-    return load_mission_doc(read_yaml(path), registry)
+    return load_mission_doc(read_yaml(path), registry, check_world)
 
 
-def mission_from_text(text: str, registry: Registry, source: str = "<mission>") -> Mission:
-    return load_mission_doc(parse_yaml(text, source), registry)
+def mission_from_text(text: str, registry: Registry, source: str = "<mission>",
+                      check_world: WorldCheck | None = None) -> Mission:
+    return load_mission_doc(parse_yaml(text, source), registry, check_world)

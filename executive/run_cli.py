@@ -12,12 +12,11 @@ import argparse
 import datetime as dt
 from pathlib import Path
 
-import yaml
-
 from executive.mission import Mission, load_mission
+from executive.mission_world import mission_world, world_file
 from lowlevel.errors import UserError
 from sim_worlds.random_world import random_world
-from sim_worlds.world_file import World, load_world, world_from_text
+from sim_worlds.world_file import World, load_world
 
 DEFAULT_MISSION = Path("missions/valve_wheel.yaml")
 
@@ -54,15 +53,10 @@ def resolve_world(mission: Mission, world_path: Path | None, seed: int | None) -
         return random_world(seed), f"random_world({seed})"
     if world_path is not None:
         world, source = load_world(world_path), str(world_path)
-    elif isinstance(mission.world, dict):
-        world, source = world_from_text(yaml.safe_dump(mission.world), source=f"{mission.source}: world"), \
-            f"{mission.source} (inline world)"
-    elif isinstance(mission.world, str):
-        path = Path(mission.world)
-        if not path.is_absolute():  # relative to the mission file, as includes are; else to the working directory
-            beside = Path(mission.source).parent / path
-            path = beside if beside.exists() else path
-        world, source = load_world(path), str(path)
+    elif mission.world is not None:
+        world = mission_world(mission.world)
+        source = f"{mission.source} (inline world)" if mission.world.inline is not None \
+            else str(world_file(mission.world))
     else:
         raise UserError(f"{mission.source}: the mission names no world; give one with --world FILE or --seed N")
     if seed is not None:

@@ -1,7 +1,8 @@
 """`hubo-drc validate MISSION`, `hubo-drc nodes`, `hubo-drc schema`: the mission author's commands.
 
-`validate` checks a mission file without running it: exit 0 and a summary of the tree when the
-file is good, 2 with one line per problem (file:line:col) when not. `nodes` lists every leaf a
+`validate` checks a mission file without running it, its world included (the file it names, or
+the inline one): exit 0 and a summary of the tree when both are good, 2 with one line per
+problem (file:line:col) when not. `nodes` lists every leaf a
 mission may use with its parameters (type, unit, range, default). `schema` writes the JSON Schema
 for editor completion. They read and print; nothing moves.
 """
@@ -13,6 +14,7 @@ from pathlib import Path
 from executive import builtin_leaves, skill_leaves
 from executive.mission import Node, load_mission
 from executive.mission_schema import SCHEMA_PATH, schema_text
+from executive.mission_world import world_file, world_problems
 from executive.registry import Registry
 from lowlevel.errors import UserError
 
@@ -50,8 +52,14 @@ def _outline(node: Node, depth: int = 0) -> list[str]:
 
 
 def validate_command(args: argparse.Namespace) -> int:
-    mission = load_mission(args.mission, default_registry())
+    mission = load_mission(args.mission, default_registry(), check_world=world_problems)
     print(f"{args.mission}: mission {mission.name!r} is valid: {mission.tick_hz:g} Hz, budget {mission.budget_s:g} s")
+    if mission.world is None:
+        print("  world: none named (run it with --world FILE or --seed N)")
+    elif mission.world.inline is not None:
+        print("  world: inline, valid")
+    else:
+        print(f"  world: {world_file(mission.world)}, valid")
     print("\n".join(_outline(mission.root, 1)))
     return 0
 
