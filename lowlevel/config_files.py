@@ -102,6 +102,9 @@ _YAML12_FLOAT = re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[
 _BaseLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser when PyYAML has it
 
 
+_MERGE_TAG = "tag:yaml.org,2002:merge"
+
+
 class _MarkedLoader(_BaseLoader):
     """Safe loader that refuses duplicate keys (PyYAML silently keeps the last one)."""
 
@@ -109,6 +112,8 @@ class _MarkedLoader(_BaseLoader):
 def _construct_mapping(loader: _MarkedLoader, node: yaml.MappingNode, deep: bool = False) -> dict:
     seen: dict[Any, yaml.Node] = {}
     for key_node, _ in node.value:
+        if key_node.tag == _MERGE_TAG:  # `<<: *defaults`; the constructor merges, explicit keys win
+            continue
         key = loader.construct_object(key_node, deep=deep)
         try:
             first = seen.get(key)
@@ -215,8 +220,10 @@ class LoadedYaml:
 
     def label(self, path: KeyPath) -> str:
         """The dotted key of `path` as the user sees it in the file."""
-        full = self.root + path
-        return ".".join(_cut(str(p)) for p in full) or "(top level)"
+        parts = [_cut(str(p)) for p in self.root + path]
+        if len(parts) > 12:  # a path from a deeply nested file: its two ends say where
+            parts = [*parts[:6], f"...({len(parts) - 10} more)...", *parts[-4:]]
+        return ".".join(parts) or "(top level)"
 
     def mark_of(self, path: KeyPath, *, key: bool = False) -> Mark:
         """The closest known position to `path` (the key itself when `key`, else its value)."""
@@ -338,7 +345,11 @@ def _expected(err: dict) -> str:
         return str(ctx["error"])
     if kind == "finite_number":
         return "expected a finite number (not nan or inf)"
-    return err["msg"][0].lower() + err["msg"][1:]
+    if kind == "union_tag_invalid":
+        tag = err["input"].get(ctx["discriminator"].strip("'")) if isinstance(err["input"], dict) else ctx["tag"]
+        return f"expected one of {ctx['expected_tags']} (got {short_repr(tag)})"
+    text = shorten_values(err["msg"][0].lower() + err["msg"][1:], err.get("input"))
+    return text if len(text) <= 4 * _SHORT_REPR else f"{text[:4 * _SHORT_REPR]}... ({len(text)} characters, cut)"
 
 
 def _file_path(doc: LoadedYaml, loc: KeyPath) -> KeyPath:
@@ -362,9 +373,11 @@ def format_validation_error(doc: LoadedYaml, error: pydantic.ValidationError,
             for sub, message in raised.problems:
                 problems.append(f"{doc.where(loc + sub)}: {doc.label(loc + sub)}: {message}")
             continue
+        if err["type"] == "union_tag_invalid" and doc.has(loc + (err["ctx"]["discriminator"].strip("'"),)):
+            loc = loc + (err["ctx"]["discriminator"].strip("'"),)  # the tag's own key, not the whole item
         is_key_problem = err["type"] == "extra_forbidden"
         line = f"{doc.where(loc, key=is_key_problem)}: {doc.label(loc)}: {_expected(err)}"
-        if err["type"] not in ("missing", "extra_forbidden", "value_error"):
+        if err["type"] not in ("missing", "extra_forbidden", "value_error", "union_tag_invalid"):
             line += f" (got {short_repr(err['input'])})"
         elif is_key_problem and known is not None:
             allowed = known.get(tuple(p for p in loc[:-1] if not isinstance(p, int)))
