@@ -207,30 +207,39 @@ def test_nan_in_a_mission_is_refused(registry):
 
 
 @pytest.mark.parametrize("text, what", [
-    ("valve: {position: [0.3, 0.0, 1.0]}", "valve.position: the valve's stem reaches"),
-    ("valve: {position: [0.65, 0.0, 1.0], yaw_deg: 0}", "valve.position: the valve's wall reaches 0.02 m"),
-    ("valve: {position: [1.0, 0.6, 1.0], yaw_deg: 90}", "valve.position: the valve's wall reaches"),
-    ("valve: {position: [0.62, 0.0, 1.0], yaw_deg: 0, mount: stand}", "valve.position: the valve stand's foot"),
-    ("distractors: [{kind: box, position: [0.5, 0.0, 0.5], size_m: [0.2, 0.2, 0.2]}]", "distractors.0.position: the box"),
-    ("distractors: [{kind: pipe, position: [0.3, 1.0, 0.9], length_m: 2.5}]", "distractors.0.position: the pipe"),
-    ("robot: {start: {x: 1.3, y: 0.1}}", "valve.position: the valve's stem"),
+    ("valve: {position: [0.15, 0.0, 1.0]}", "valve.position: the valve's stem overlaps"),
+    ("valve: {position: [0.4, 0.0, 1.0], yaw_deg: 0}", "valve.position: the valve's wall overlaps"),
+    ("valve: {position: [1.0, 0.6, 1.0], yaw_deg: 90}", "valve.position: the valve's wall overlaps"),
+    ("valve: {position: [0.45, 0.0, 1.0], yaw_deg: 0, mount: stand}", "valve.position: the valve stand's foot overlaps"),
+    ("distractors: [{kind: box, position: [0.25, 0.0, 0.5], size_m: [0.2, 0.2, 0.2]}]",
+     "distractors.0.position: the box overlaps"),
+    ("distractors: [{kind: pipe, position: [0.2, 1.0, 0.9], length_m: 2.5}]", "distractors.0.position: the pipe overlaps"),
+    ("robot: {start: {x: 1.45, y: 0.1}}", "valve.position: the valve's stem overlaps"),
+    ("robot: {start: {yaw_deg: 90}}\ndistractors: [{kind: ball, position: [0.0, 0.3, 1.0]}]", "distractors.0.position: the ball overlaps the robot at its start"),
 ])
 def test_nothing_inside_the_robot_at_its_start(text, what):
     (p,) = world_problems_of(text)
-    assert what in p and "nothing may come within 0.45 m of the robot's start" in p, p
+    assert what in p and "nothing may come inside its body x -0.16 to 0.22 m, y -0.43 to 0.43 m" in p, p
+    assert "or its legs x -0.1 to 0.17 m, y -0.19 to 0.19 m, 0 to 0.55 m high" in p
 
 
 def test_the_start_volume_holds_the_standing_robot_and_what_passes_does_not_touch_it():
-    """The cylinder is measured on the model; worlds placed just clear of it have no contact at the start."""
-    close = [  # each just outside the cylinder by the check, on every side
-        "valve: {position: [0.67, 0.0, 1.0], yaw_deg: 0}",
-        "valve: {position: [0.66, 0.0, 1.0], yaw_deg: 180, type: lever, mount: stand}",
+    """The boxes are measured on the model; worlds placed just clear of them have no contact at the start."""
+    close = [  # each just outside the robot by the check, on every side
+        "valve: {position: [0.45, 0.0, 1.0], yaw_deg: 0}",
+        "valve: {position: [0.28, 0.0, 1.0], yaw_deg: 180, type: lever, mount: stand}",
         "valve: {position: [0.0, 0.67, 1.0], yaw_deg: 90}",
-        "valve: null\ndistractors: [{kind: box, position: [-0.56, 0.0, 0.5], size_m: [0.2, 0.2, 0.2]},"
-        " {kind: ball, position: [0.0, -0.56, 1.0], radius_m: 0.1},"
-        " {kind: pipe, position: [0.5, 0.0, 0.9], length_m: 2.5, radius_m: 0.04},"
-        " {kind: ring, position: [-0.4, 0.4, 1.0], radius_m: 0.1},"
-        " {kind: disk, position: [0.4, -0.4, 0.6], radius_m: 0.1}]",
+        "valve: null\ndistractors: [{kind: box, position: [-0.27, 0.0, 0.5], size_m: [0.2, 0.2, 0.2]},"
+        " {kind: ball, position: [0.0, -0.55, 1.0], radius_m: 0.1},"
+        " {kind: pipe, position: [0.27, 0.0, 0.9], length_m: 2.5, radius_m: 0.04},"
+        " {kind: ring, position: [-0.3, 0.5, 1.0], radius_m: 0.1},"
+        " {kind: disk, position: [0.3, -0.4, 0.4], radius_m: 0.1}]",
+        "robot: {start: {yaw_deg: 90}}\nvalve: null\ndistractors: [{kind: box, position: [0.0, 0.34, 0.8]},"
+        " {kind: ball, position: [0.5, 0.0, 1.0], radius_m: 0.05}]",
+        # the skill tests' starts: in front of a wheel, and beside a lever on a stand
+        "valve: {position: [1.6, 0.0, 1.02], yaw_deg: 180}\nrobot: {start: {x: 1.1, y: 0.0}}",
+        "valve: {type: lever, position: [1.5, 0.1, 1.0], yaw_deg: 180, mount: stand}\n"
+        "robot: {start: {x: 1.05, y: 0.15}}",
     ]
     for text in close:
         world = world_from_text(text)
@@ -240,17 +249,24 @@ def test_the_start_volume_holds_the_standing_robot_and_what_passes_does_not_touc
         mujoco.mj_forward(model, data)
         robot = {b for b in range(model.nbody) if model.body_rootid[b] != 0
                  and not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b).startswith(("valve", "distractor"))}
+        start = world.robot.start
+        yaw = np.radians(start.yaw_deg)
+        to_robot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
         for g in range(model.ngeom):
             if model.geom_bodyid[g] not in robot:
                 continue
-            centre = data.geom_xpos[g] + data.geom_xmat[g].reshape(3, 3) @ model.geom_aabb[g][:3]
-            half = np.abs(data.geom_xmat[g].reshape(3, 3)) @ model.geom_aabb[g][3:]
-            assert centre[2] + half[2] <= sc.ROBOT_HEIGHT_M
-            reach = np.hypot(np.abs(centre[0] - world.robot.start.x) + half[0], np.abs(centre[1]) + half[1])
-            assert reach <= sc.ROBOT_RADIUS_M + 0.01  # AABB corners: a little beyond the geoms themselves
-        touching = [(data.contact[i].geom1, data.contact[i].geom2) for i in range(data.ncon)]
-        for g1, g2 in touching:
-            bodies = {model.geom_bodyid[g1], model.geom_bodyid[g2]}
+            rot = to_robot @ data.geom_xmat[g].reshape(3, 3)[:2]
+            centre = to_robot @ (data.geom_xpos[g][:2] - [start.x, start.y]) + rot @ model.geom_aabb[g][:3]
+            half = np.abs(rot) @ model.geom_aabb[g][3:]
+            z = data.geom_xpos[g][2] + data.geom_xmat[g].reshape(3, 3)[2] @ model.geom_aabb[g][:3]
+            z_half = np.abs(data.geom_xmat[g].reshape(3, 3)[2]) @ model.geom_aabb[g][3:]
+            band = sc.LEGS if z - z_half < sc.LEGS.z[1] else sc.BODY
+            assert z + z_half <= sc.BODY.z[1]
+            name = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, model.geom_bodyid[g])
+            assert band.x[0] <= centre[0] - half[0] and centre[0] + half[0] <= band.x[1], (name, centre, half)
+            assert band.y[0] <= centre[1] - half[1] and centre[1] + half[1] <= band.y[1], (name, centre, half)
+        for i in range(data.ncon):
+            bodies = {model.geom_bodyid[data.contact[i].geom1], model.geom_bodyid[data.contact[i].geom2]}
             assert not (bodies & robot and bodies - robot - {0}), f"{text}: the robot touches the world at its start"
 
 
