@@ -169,6 +169,9 @@ class _Checker:
             return None
         world, at = data["world"], self.doc.where(("world",))
         mission_dir = Path(self.doc.source).parent
+        if isinstance(world, str) and any(ord(c) < 32 for c in world):
+            self.problem(("world",), f"a world file path has no control characters, got {short_repr(world)}")
+            return None
         if isinstance(world, str) and world.strip():
             return WorldRef(self.doc.source, at, mission_dir, path=world)
         if isinstance(world, dict):
@@ -356,9 +359,14 @@ class _Checker:
         return node
 
     def node_name(self, name: Any, kind: str, path: KeyPath) -> str:
-        if name is None:
-            name = f"{kind}@{self.doc.mark_of(path).line}"
-        elif not isinstance(name, str) or not name:
+        if name is None:  # named by where it is: its line, and its column when the line holds two
+            mark = self.doc.mark_of(path)
+            name = f"{kind}@{mark.line}"
+            if name in self.names:
+                name = f"{kind}@{mark.line}:{mark.column}"
+            self.names[name] = path
+            return name
+        if not isinstance(name, str) or not name:
             self.problem(path + ("name",), f"expected a non-empty string, got {short_repr(name)}")
             return kind
         if name in self.names:

@@ -96,14 +96,15 @@ def mission_schema(registry: Registry) -> dict[str, Any]:
         "additionalProperties": False,
         "required": ["schema_version", "name", "tree"],
         "properties": {
-            "schema_version": {"const": SCHEMA_VERSION},
+            "schema_version": {"type": "integer", "const": SCHEMA_VERSION},
             "name": {"type": "string", "minLength": 1},
             "description": {"type": "string"},
             "world": {"description": "a world file path (relative to the mission file) or an inline world",
-                      "anyOf": [{"type": "string"}, {"type": "object"}]},
+                      "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}]},
             "tick_hz": _quantity("Hz", "the tree's tick rate [1, 100]"),
             "budget": {"$ref": "#/$defs/duration"},
-            "parameters": {"type": "object", "additionalProperties": {"$ref": "#/$defs/mission_parameter"}},
+            "parameters": {"type": "object", "additionalProperties": {"$ref": "#/$defs/mission_parameter"},
+                           "propertyNames": {"pattern": r"^[A-Za-z_][A-Za-z0-9_]*$"}},
             "blackboard": {"type": "object", "additionalProperties": {
                 "type": "object", "additionalProperties": False, "required": ["type"],
                 "properties": {"type": {"enum": list(BLACKBOARD_TYPES)}, "initial": {}, "doc": {"type": "string"}}}},

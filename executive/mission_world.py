@@ -13,6 +13,20 @@ from executive.mission import WorldRef
 from lowlevel.config_files import ConfigError, short_repr
 from sim_worlds.world_file import World, load_world, world_from_doc
 
+_LONGEST_SHOWN_PATH = 300
+
+
+def _exists(path: Path) -> bool:
+    try:
+        return path.exists() or path.is_symlink()
+    except (OSError, ValueError):  # a name too long, or one the system cannot hold: it is not there
+        return False
+
+
+def _shown(path: Path) -> str:
+    text = str(path)
+    return text if len(text) <= _LONGEST_SHOWN_PATH else short_repr(text)
+
 
 def world_file(ref: WorldRef) -> Path:
     """Where a world path written in a mission points: beside the mission if there, else as written."""
@@ -20,7 +34,7 @@ def world_file(ref: WorldRef) -> Path:
     if path.is_absolute():
         return path
     beside = ref.mission_dir / path
-    return beside if beside.exists() or not path.exists() else path
+    return beside if _exists(beside) or not _exists(path) else path
 
 
 def _checked(ref: WorldRef) -> tuple[World | None, list[str]]:
@@ -32,9 +46,9 @@ def _checked(ref: WorldRef) -> tuple[World | None, list[str]]:
         if ref.inline is not None:  # its problems already name the mission's lines
             return None, err.problems
         path = world_file(ref)
-        if not path.exists() and not path.is_symlink():
+        if not _exists(path):
             beside = ref.mission_dir / ref.path
-            looked = str(beside) if beside == path else f"{beside} or {path}"
+            looked = _shown(beside) if beside == path else f"{_shown(beside)} or {_shown(path)}"
             return None, [f"{ref.at}: world: the world file {short_repr(ref.path)} does not exist (looked for {looked})"]
         noun = "problem" if len(err.problems) == 1 else "problems"
         return None, [f"{ref.at}: world: the world file {path} has {len(err.problems)} {noun}:", *err.problems]

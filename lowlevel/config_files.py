@@ -322,6 +322,8 @@ def read_text(path: str | Path) -> str:
         raise ConfigError(str(p), [f"{p}: no such file"]) from None
     except OSError as err:
         raise ConfigError(str(p), [f"{p}: cannot read: {err.strerror or err}"]) from None
+    except ValueError as err:  # a path the system cannot hold (a NUL character)
+        raise ConfigError(repr(str(p)), [f"{str(p)!r}: cannot read: {err}"]) from None
     if len(raw) > MAX_FILE_BYTES:  # a file that grew, or one whose size stat does not know (/proc)
         raise ConfigError(str(p), [f"{p}: over the {_size(MAX_FILE_BYTES)} limit for mission and world files"])
     return _decode(raw, str(p))

@@ -297,6 +297,20 @@ def test_an_empty_world_path_and_a_bad_inline_world(registry):
     assert any(p.startswith("m.yaml:3:48: world.lighting.scale:") for p in ps)
 
 
+def test_world_paths_a_system_cannot_hold(registry):
+    (p,) = mission_problems(mission(world='"a\\0b"'), registry)
+    assert p == "m.yaml:3:8: world: a world file path has no control characters, got 'a\\x00b'"
+    (p,) = mission_problems(mission(world="x" * 5000), registry)
+    assert "does not exist" in p and "(a string of 5000 characters, cut)" in p and len(p) < 400
+    with pytest.raises(ConfigError, match="cannot read: embedded null byte"):
+        read_yaml("a\0b")
+
+
+def test_nodes_named_by_position_do_not_collide(registry):
+    m = mission_from_text(mission(tree="{sequence: {children: [{action: succeed}, {action: succeed}]}}"), registry)
+    assert [c.name for c in m.root.children] == ["succeed@3", "succeed@3:58"]
+
+
 def test_schema_version_is_the_integer_one(registry):
     for bad in ("true", "1.0", "'1'", "2"):
         (p,) = mission_problems(mission(schema_version=bad), registry)
