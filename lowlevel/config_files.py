@@ -151,7 +151,8 @@ def _check_limits(text: str) -> None:
     total = 0
     for event in yaml.parse(text, Loader=_MarkedLoader):
         if isinstance(event, yaml.DocumentStartEvent) and total:
-            raise _TooBig(None, None, "more than one document (---) in the file; expected one", event.start_mark)
+            raise yaml.composer.ComposerError(None, None, "more than one document (---) in the file; expected one",
+                                              event.start_mark)
         if isinstance(event, (yaml.ScalarEvent, yaml.AliasEvent, yaml.CollectionStartEvent)):
             if isinstance(event, yaml.AliasEvent):
                 if event.anchor in open_anchors:

@@ -127,6 +127,21 @@ def test_deep_nesting_is_refused_with_the_limit():
     assert f"nested more than {MAX_DEPTH} levels deep" in p
 
 
+def test_the_limits_are_where_they_say(registry):
+    from lowlevel.config_files import parse_yaml
+
+    assert parse_yaml("a: " + "[" * (MAX_DEPTH - 1) + "]" * (MAX_DEPTH - 1), "x").data["a"]
+    with pytest.raises(ConfigError, match=f"nested more than {MAX_DEPTH} levels deep"):
+        parse_yaml("a: " + "[" * MAX_DEPTH + "]" * MAX_DEPTH, "x")
+    # 4540 leaves of 11 values each, just under the value limit: checked whole, about 1 s of CPU here
+    children = "".join(f"      - action: {{wait: , name: w{i}, params: {{duration: 1 s}}}}\n" for i in range(4540))
+    start = time.process_time()
+    m = mission_from_text(mission(tree=f"\n  sequence:\n    children:\n{children}"), registry)
+    assert len(m.root.children) == 4540 and time.process_time() - start < 3.0
+    with pytest.raises(ConfigError, match="more than 50000 values"):
+        mission_from_text(mission(tree=f"\n  sequence:\n    children:\n{children * 2}"), registry)
+
+
 def test_text_encodings(tmp_path):
     text = WHEEL_WORLD.read_text()
     for name, raw in (("bom8", b"\xef\xbb\xbf" + text.encode()), ("utf16", text.encode("utf-16")),
@@ -146,7 +161,7 @@ def test_text_encodings(tmp_path):
 
 def test_more_than_one_document_is_refused():
     (p,) = world_problems_of("seed: 1\n---\nseed: 2\n")
-    assert p.startswith("w.yaml:2:1:") and "more than one document" in p
+    assert p.startswith("w.yaml:2:1: not valid YAML: more than one document (---) in the file; expected one"), p
 
 
 def test_a_very_long_line_is_answered():
