@@ -2,9 +2,9 @@
 
 `validate` checks a mission file without running it, its world included (the file it names, or
 the inline one): exit 0 and a summary of the tree when both are good, 2 with one line per
-problem (file:line:col) when not. `nodes` lists every leaf a
-mission may use with its parameters (type, unit, range, default). `schema` writes the JSON Schema
-for editor completion. They read and print; nothing moves.
+problem (file:line:col) when not. `nodes` lists every leaf a mission may use with its parameters
+(type, unit, range, default). `schema` writes the JSON Schema for editor completion. They read
+and print; nothing moves.
 """
 from __future__ import annotations
 

@@ -2,8 +2,10 @@
 
 A world file (YAML) fully determines a simulated world: the valve, what it is mounted on, the
 robot's start pose, lighting, distractors, sensor noise and bus faults. Every default and every
-range lives in the models below (the README's table is checked against them by a test). This
-module only describes and validates; building the scene is `sim_worlds.scene`'s job.
+range lives in the models below (the README's table is checked against them by a test); every
+number is finite; nothing may overlap the robot at its start, and the valve must be within its
+reach (`sim_worlds.start_clearance` measures both). This module only describes and validates;
+building the scene is `sim_worlds.scene`'s job.
 """
 from __future__ import annotations
 
