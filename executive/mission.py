@@ -247,7 +247,8 @@ class _Checker:
             self.problem(path + ("doc",), f"expected text, got {short_repr(doc)}")
         if "value" not in decl:
             self.problem(path, "required key 'value' is missing")
-        return Param(name, ptype, doc if isinstance(doc, str) else "", unit=unit if unit in UNITS else None,
+        known_unit = unit if isinstance(unit, str) and unit in UNITS else None
+        return Param(name, ptype, doc if isinstance(doc, str) else "", unit=known_unit,
                      min=bounds.get("min"), max=bounds.get("max"),
                      choices=tuple(choices) if ptype == "choice" else ())
 

@@ -338,6 +338,7 @@ def test_wrong_types_in_every_part_of_a_mission(registry):
         ({"description": "[a]"}, "description: expected text"),
         ({"parameters": "5"}, "parameters: expected a mapping"),
         ({"parameters": "{x: {type: float, value: 1, unit: parsecs}}"}, "parameters.x.unit: expected one of s, ms"),
+        ({"parameters": "{x: {type: float, value: 1, unit: []}}"}, "parameters.x.unit: expected one of s, ms"),
         ({"parameters": "{x: {type: choice, value: a, choices: 3}}"}, "parameters.x.choices: a choice parameter needs"),
         ({"parameters": "{x: {type: bool, value: true, min: 0}}"}, "parameters.x.min: only float and int parameters"),
         ({"parameters": "{1x: {type: int, value: 1}}"}, "a parameter's name is letters, digits and _"),
