@@ -6,6 +6,7 @@ Command-line glue over `lowlevel.channel` and `lowlevel.messages`: user mistakes
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -13,14 +14,8 @@ from contextlib import contextmanager
 import numpy as np
 
 from lowlevel.ach_status import AchStatus, ChannelError
-from lowlevel.channel import (
-    DEFAULT_DIRECTORY,
-    DEFAULT_FRAME_COUNT,
-    DEFAULT_FRAME_SIZE,
-    DEFAULT_PREFIX,
-    Channel,
-    ShmNamespace,
-)
+from lowlevel.channel import DEFAULT_DIRECTORY, DEFAULT_FRAME_COUNT, DEFAULT_FRAME_SIZE, Channel, ShmNamespace
+from lowlevel.cli_args import add_prefix_argument, existing_directory, integer, non_negative_seconds
 from lowlevel.errors import UserError
 from lowlevel.joints import SLOT_NAMES
 from lowlevel.messages import (
@@ -39,6 +34,9 @@ _IMU_NAMES = ("left-foot", "right-foot", "body")
 _FT_NAMES = ("right-hand", "left-hand", "right-foot", "left-foot")
 _BUS_NAMES = ("lower", "upper")
 _HEX_WIDTH = 16
+# Each of frames and size stays below 2**30 so the file's geometry fits the header's 64-bit words;
+# what the channel directory has room for is checked when the channel is created.
+_GEOMETRY_MAX = 2**30
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -50,9 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     actions = ach.add_subparsers(dest="ach_action", metavar="ACTION", required=True)
 
     where = argparse.ArgumentParser(add_help=False)
-    where.add_argument("--prefix", default=DEFAULT_PREFIX,
-                       help=f"channel file name prefix (default {DEFAULT_PREFIX!r})")
-    where.add_argument("--dir", dest="directory", default=DEFAULT_DIRECTORY,
+    add_prefix_argument(where)
+    where.add_argument("--dir", dest="directory", type=existing_directory, default=DEFAULT_DIRECTORY,
                        help=f"directory of the channel files (default {DEFAULT_DIRECTORY})")
 
     ls = actions.add_parser("ls", parents=[where], help="list channels")
@@ -65,8 +62,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cat.add_argument("name", help="channel name")
     cat.add_argument("--last", action="store_true",
                      help="print only the newest frame at each wake-up, skipping older ones")
-    cat.add_argument("--count", type=int, metavar="N", help="stop after N frames")
-    cat.add_argument("--timeout", type=float, metavar="SECONDS",
+    cat.add_argument("--count", type=integer(1, 2**63 - 1), metavar="N", help="stop after N frames")
+    cat.add_argument("--timeout", type=non_negative_seconds, metavar="SECONDS",
                      help="give up (exit 1) when no new frame arrives for this long")
     cat.add_argument("--hex", action="store_true", help="show known layouts in hex too")
     cat.set_defaults(handler=_cat)
@@ -81,9 +78,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
     mk = actions.add_parser("mk", parents=[where], help="create a channel")
     mk.add_argument("name", help="channel name")
-    mk.add_argument("--frames", type=int, default=DEFAULT_FRAME_COUNT, metavar="N",
+    mk.add_argument("--frames", type=integer(1, _GEOMETRY_MAX), default=DEFAULT_FRAME_COUNT, metavar="N",
                     help=f"frames in the ring (default {DEFAULT_FRAME_COUNT})")
-    mk.add_argument("--size", type=int, metavar="BYTES",
+    mk.add_argument("--size", type=integer(1, _GEOMETRY_MAX), metavar="BYTES",
                     help=f"nominal frame size (default: the message size for {', '.join(MESSAGE_DTYPES)}, "
                          f"else {DEFAULT_FRAME_SIZE})")
     mk.add_argument("--mode", default="0600", metavar="OCTAL", help="permission bits (default 0600)")
@@ -91,10 +88,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _namespace(args: argparse.Namespace) -> ShmNamespace:
-    try:
-        return ShmNamespace(prefix=args.prefix, directory=args.directory)
-    except ValueError as err:
-        raise UserError(f"--prefix: {err}") from None
+    return ShmNamespace(prefix=args.prefix, directory=str(args.directory))
 
 
 @contextmanager
@@ -105,9 +99,20 @@ def _user_errors() -> Iterator[None]:
     except ChannelError as err:
         hint = "; see `hubo-drc ach ls`" if err.status is AchStatus.ENOENT else ""
         raise UserError(f"{err}{hint}") from None
+    except OSError as err:  # a file that cannot be mapped, a directory that cannot be written
+        raise UserError(_os_text(err)) from None
+    except ValueError as err:  # a size the channel directory has no room for
+        raise UserError(str(err)) from None
+
+
+def _os_text(err: OSError) -> str:
+    name = errno.errorcode.get(err.errno or 0, "OSError")
+    where = f"{err.filename}: " if err.filename else ""
+    return f"{where}{err.strerror or err} ({name})"
 
 
 def _open(ns: ShmNamespace, name: str) -> Channel:
+    """The channel, or a UserError naming what is wrong with it."""
     with _user_errors():
         return ns.open(name)
 
@@ -119,17 +124,19 @@ def _ls(args: argparse.Namespace) -> int:
     if not names:
         print(f"no channels in {ns.directory} with prefix {ns.prefix!r}", file=sys.stderr)
         return 0
-    rows = [("NAME", "FRAMES", "FRAME_SIZE", "LAST_SEQ", "MODE")]
+    rows = [("NAME", "FRAMES", "FRAME_SIZE", "LAST_SEQ", "MODE", "PROBLEM")]
     for name in names:
         try:
             with ns.open(name) as channel:
                 i = channel.info()
-            rows.append((name, str(i.frame_count), str(i.frame_size), str(i.last_seq), f"{i.mode:04o}"))
+            rows.append((name, str(i.frame_count), str(i.frame_size), str(i.last_seq), f"{i.mode:04o}", ""))
         except ChannelError as err:
-            rows.append((name, "-", "-", "-", err.status.name))
+            rows.append((name, "-", "-", "-", "-", str(err)))
+        except OSError as err:
+            rows.append((name, "-", "-", "-", "-", _os_text(err)))
     widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
     for row in rows:
-        print("  ".join(cell.ljust(width) for cell, width in zip(row, widths)).rstrip())
+        print("  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip())
     return 0
 
 
@@ -165,19 +172,12 @@ def _mk(args: argparse.Namespace) -> int:
         raise UserError(f"--mode {args.mode!r}: expected octal permission bits such as 0600 or 0644")
     dtype = MESSAGE_DTYPES.get(args.name)
     size = args.size if args.size is not None else (dtype.itemsize if dtype is not None else DEFAULT_FRAME_SIZE)
-    for option, value in (("--frames", args.frames), ("--size", size)):
-        if value < 1:
-            raise UserError(f"{option} {value}: must be at least 1")
     with _user_errors():
         ns.create(args.name, args.frames, size, mode=mode).close()
     return 0
 
 
 def _cat(args: argparse.Namespace) -> int:
-    if args.count is not None and args.count < 1:
-        raise UserError(f"--count {args.count}: must be at least 1")
-    if args.timeout is not None and not args.timeout >= 0:
-        raise UserError(f"--timeout {args.timeout}: must be a number of seconds >= 0")
     render = _renderer(args.name, args.hex)
     printed = 0
     with _open(_namespace(args), args.name) as channel:
@@ -254,16 +254,16 @@ def _render_ref(msg: np.ndarray) -> str:
 
 def _render_state(msg: np.ndarray) -> str:
     lines = [f"seq {int(msg['seq'])}  time {float(msg['time']):.6f} s"]
-    for label, imu in zip(_IMU_NAMES, msg["imu"]):
+    for label, imu in zip(_IMU_NAMES, msg["imu"], strict=True):
         lines.append(f"  imu {label:<10} a [{imu['ax']:+.3f} {imu['ay']:+.3f} {imu['az']:+.3f}] m/s2  "
                      f"w [{imu['wx']:+.3f} {imu['wy']:+.3f} {imu['wz']:+.3f}] rad/s")
-    for label, ft in zip(_FT_NAMES, msg["ft"]):
+    for label, ft in zip(_FT_NAMES, msg["ft"], strict=True):
         lines.append(f"  ft  {label:<10} mx {ft['mx']:+.3f}  my {ft['my']:+.3f} N m  fz {ft['fz']:+.2f} N")
     p, loop = msg["power"], msg["loop"]
     lines.append(f"  power {p['voltage']:.2f} V  {p['current']:.2f} A  {p['power']:.1f} W")
     lines.append(f"  loop cycles {int(loop['cycles'])}  late {int(loop['late_cycles'])}  "
                  f"without fresh ref {int(loop['ref_wait_cycles'])}  max jitter {loop['max_jitter'] * 1e6:.1f} us")
-    for label, bus in zip(_BUS_NAMES, msg["bus"]):
+    for label, bus in zip(_BUS_NAMES, msg["bus"], strict=True):
         lines.append(f"  bus {label:<5} sent {int(bus['frames_sent'])}  dropped {int(bus['frames_dropped'])}  "
                      f"corrupt {int(bus['frames_corrupt'])}  use {bus['utilisation'] * 100:.1f} %")
     lines.append("  joint       ref       pos       vel     cur    duty    heat    tmp  act zer cmp  status")

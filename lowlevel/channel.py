@@ -125,6 +125,15 @@ def validate_name(name: str) -> None:
         raise ChannelError(AchStatus.INVALID_NAME, name, "a name must not start with '.'")
 
 
+def _bytes(n: int) -> str:
+    """A byte count for people: 3.2 MB, 30 PB."""
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000:
+            return f"{n:.3g} {unit}"
+        n /= 1000
+    return f"{n:.3g} PB"
+
+
 def _round8(n: int) -> int:
     return (n + 7) & ~7
 
@@ -632,6 +641,7 @@ class ShmNamespace:
         path = self.path(name)
         geometry = _Geometry.for_channel(name, frame_count, frame_size)
         _check_mode(name, mode)
+        self._check_room(name, geometry)
         # Build the file under a hidden temporary name and link it into place, so no reader can
         # ever open a half-initialised channel and two creators cannot both succeed.
         temp = os.path.join(self.directory, f".{self.prefix}{name}.{os.getpid()}.{secrets.token_hex(4)}")
@@ -652,7 +662,26 @@ class ShmNamespace:
         finally:
             os.close(fd)
             os.unlink(temp)
-        return self.open(name)
+        try:
+            return self.open(name)
+        except BaseException:
+            os.unlink(path)  # a channel that cannot be opened must not be left behind
+            raise
+
+    def _check_room(self, name: str, geometry: _Geometry) -> None:
+        """ValueError unless the channel directory has room for the whole file.
+
+        A shared-memory file is sparse until written, so creating one larger than the memory
+        behind it succeeds and fails only when it is mapped; refuse it before creating anything.
+        """
+        try:
+            fs = os.statvfs(self.directory)
+        except OSError as err:
+            raise self._os_error(self.directory, err, "cannot check the channel directory") from None
+        free = fs.f_bavail * fs.f_frsize
+        if geometry.file_size > free:
+            raise ValueError(f"channel {name!r}: {geometry.frame_count} frames x {geometry.frame_size} B needs "
+                             f"a {_bytes(geometry.file_size)} file; {self.directory} has {_bytes(free)} free")
 
     def _open_matching(self, name: str, geometry: _Geometry) -> Channel:
         channel = self.open(name)
@@ -682,17 +711,18 @@ class ShmNamespace:
             size = os.fstat(fd).st_size
             if size < _Geometry.for_channel(name, 1, 1).file_size or size % _WORD:
                 raise ChannelError(AchStatus.CORRUPT, name, f"{path} is {size} bytes, not a channel file")
-            backing = _ShmBacking(fd, path, size, writable)
+            # The header is checked before the file is mapped: a foreign file of any size is
+            # refused as CORRUPT without asking for memory to map it.
+            with memoryview(os.pread(fd, _HEADER_WORDS * _WORD, 0)) as header, header.cast("Q") as words:
+                geometry = _Geometry.from_header(name, words, size)
+            try:
+                backing = _ShmBacking(fd, path, size, writable)
+            except OSError as err:
+                raise OSError(err.errno, f"cannot map {path} ({_bytes(size)}): {err.strerror}") from None
         except BaseException:
             os.close(fd)
             raise
-        try:
-            with memoryview(backing.buffer) as view, view.cast("Q") as words:
-                geometry = _Geometry.from_header(name, words, size)
-            channel = Channel(name, backing, geometry)
-        except BaseException:
-            backing.close()
-            raise
+        channel = Channel(name, backing, geometry)
         if not channel._intact():
             channel.close()
             raise ChannelError(AchStatus.CORRUPT, name, f"guard words of {path} are overwritten")
@@ -710,6 +740,10 @@ class ShmNamespace:
         """Names of the channel files in this namespace, sorted."""
         try:
             entries = os.listdir(self.directory)
+        except FileNotFoundError:
+            raise ChannelError(AchStatus.ENOENT, self.directory, "no such channel directory") from None
+        except NotADirectoryError:
+            raise ChannelError(AchStatus.ENOENT, self.directory, "not a directory") from None
         except OSError as err:
             raise self._os_error(self.directory, err, "cannot list the channel directory") from None
         names = []
@@ -728,10 +762,12 @@ class ShmNamespace:
     @staticmethod
     def _os_error(name: str, err: OSError, what: str) -> ChannelError | OSError:
         status = {errno.ENOENT: AchStatus.ENOENT, errno.EACCES: AchStatus.EACCES,
-                  errno.EPERM: AchStatus.EACCES, errno.EEXIST: AchStatus.EEXIST}.get(err.errno or 0)
+                  errno.EPERM: AchStatus.EACCES, errno.EEXIST: AchStatus.EEXIST,
+                  errno.EISDIR: AchStatus.CORRUPT}.get(err.errno or 0)
         if status is None:
             return err
-        detail = "no such channel" if status is AchStatus.ENOENT else err.strerror
+        detail = {AchStatus.ENOENT: "no such channel",
+                  AchStatus.CORRUPT: "a directory, not a channel file"}.get(status, err.strerror)
         return ChannelError(status, name, f"{what}: {detail}")
 
 

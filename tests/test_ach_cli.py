@@ -37,7 +37,7 @@ def test_mk_ls_info_rm(ns: ShmNamespace, capsys: pytest.CaptureFixture[str]) -> 
 
     assert ach(ns, "ls") == 0
     lines = capsys.readouterr().out.splitlines()
-    assert lines[0].split() == ["NAME", "FRAMES", "FRAME_SIZE", "LAST_SEQ", "MODE"]
+    assert lines[0].split() == ["NAME", "FRAMES", "FRAME_SIZE", "LAST_SEQ", "MODE", "PROBLEM"]
     assert [line.split() for line in lines[1:]] == [["cam", "4", "1000", "0", "0644"],
                                                     ["hubo-state", "16", "3064", "0", "0600"]]
 
@@ -160,10 +160,12 @@ def test_a_missing_channel_exits_2(ns: ShmNamespace, capsys: pytest.CaptureFixtu
     (["mk", "dup"], "already exists"),
     (["mk", "new", "--mode", "0999"], "--mode '0999': expected octal permission bits"),
     (["mk", "new", "--mode", "01777"], "--mode '01777'"),
-    (["mk", "new", "--frames", "0"], "--frames 0: must be at least 1"),
-    (["mk", "new", "--size", "-4"], "--size -4: must be at least 1"),
-    (["cat", "dup", "--count", "0"], "--count 0: must be at least 1"),
-    (["cat", "dup", "--timeout", "-1"], "--timeout -1.0"),
+    (["mk", "new", "--frames", "0"], "argument --frames: expected a whole number in [1, 1073741824], got 0"),
+    (["mk", "new", "--size", "-4"], "argument --size: expected a whole number in [1, 1073741824], got -4"),
+    (["mk", "new", "--frames", "100000000", "--size", "100000000"], "needs a 30 PB file; /dev/shm has"),
+    (["cat", "dup", "--count", "0"], "argument --count: expected a whole number in [1,"),
+    (["cat", "dup", "--timeout", "-1"], "argument --timeout: expected a duration in seconds >= 0, got '-1'"),
+    (["cat", "dup", "--timeout", "nan"], "argument --timeout: expected a finite number, got 'nan'"),
 ])
 def test_bad_arguments_exit_2_and_change_nothing(ns: ShmNamespace, capsys: pytest.CaptureFixture[str],
                                                  argv: list[str], message: str) -> None:
@@ -180,4 +182,29 @@ def test_a_corrupt_channel_is_reported_not_decoded(ns: ShmNamespace, capsys: pyt
     assert ach(ns, "cat", "broken") == 2
     assert "channel 'broken'" in capsys.readouterr().err
     assert ach(ns, "ls") == 0
-    assert capsys.readouterr().out.splitlines()[1].split() == ["broken", "-", "-", "-", "CORRUPT"]
+    row = capsys.readouterr().out.splitlines()[1]
+    assert row.split()[:5] == ["broken", "-", "-", "-", "-"] and "bad magic number" in row and "CORRUPT" in row
+
+
+def test_ls_and_info_report_foreign_files_and_directories(ns: ShmNamespace,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    ns.create("good").close()
+    with open(ns.path("short"), "wb") as f:
+        f.write(os.urandom(300))
+    with open(ns.path("huge"), "wb") as f:  # sparse, far larger than the memory that could map it
+        f.truncate(2**54)
+    os.mkdir(ns.path("folder"))
+    try:
+        assert ach(ns, "ls") == 0
+        rows = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()[1:]}
+        assert rows["good"].split() == ["good", "16", "512", "0", "0600"]
+        assert "300 bytes, not a channel file (CORRUPT)" in rows["short"]
+        assert "bad magic number" in rows["huge"]
+        for action in ("info", "cat", "rm"):
+            assert ach(ns, action, "folder") == 2
+            assert "a directory, not a channel file" in capsys.readouterr().err
+            assert ach(ns, action if action != "rm" else "info", "huge") == 2
+            assert "not a channel file (bad magic number)" in capsys.readouterr().err
+        assert os.path.isdir(ns.path("folder"))
+    finally:
+        os.rmdir(ns.path("folder"))

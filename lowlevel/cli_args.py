@@ -1,0 +1,157 @@
+"""Argument types and options the `hubo-drc` commands share: channel prefix, durations, numbers, files.
+
+Each type turns a command-line word into a checked value or raises `argparse.ArgumentTypeError`
+saying what was expected, so a mistake ends as one line and exit code 2 before anything starts;
+`channel_errors` does the same for a channel that cannot be created or opened at start-up. It
+checks arguments only: it opens no channel and starts nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import re
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from lowlevel.ach_status import AchStatus, ChannelError
+from lowlevel.channel import DEFAULT_PREFIX
+from lowlevel.errors import UserError
+
+# A prefix becomes part of file names (with the channel name and a temporary suffix), so it keeps
+# to the characters of a channel name and leaves room under the file system's 255-byte names.
+PREFIX_MAX = 128
+_PREFIX_RE = re.compile(r"[A-Za-z0-9_.\-]*")
+
+
+def channel_prefix(text: str) -> str:
+    """A channel file prefix: letters, digits, '-', '_' and '.', not starting with '.'."""
+    if len(text) > PREFIX_MAX:
+        raise argparse.ArgumentTypeError(f"prefix is {len(text)} characters long; at most {PREFIX_MAX} are allowed")
+    if not _PREFIX_RE.fullmatch(text) or text.startswith("."):
+        raise argparse.ArgumentTypeError(f"prefix {text!r}: use only A-Z a-z 0-9 - _ . (no path characters), "
+                                         "not starting with '.'")
+    return text
+
+
+def _number(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def positive_seconds(text: str) -> float:
+    """A finite duration in seconds, > 0."""
+    value = _number(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a duration in seconds > 0, got {text!r}")
+    return value
+
+
+def non_negative_seconds(text: str) -> float:
+    """A finite duration in seconds, >= 0."""
+    value = _number(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a duration in seconds >= 0, got {text!r}")
+    return value
+
+
+def integer(minimum: int, maximum: int) -> Callable[[str], int]:
+    """An argument type for a whole number in [minimum, maximum]."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"expected a whole number in [{minimum}, {maximum}], got {text}")
+        return value
+    parse.__name__ = "integer"
+    return parse
+
+
+def existing_file(text: str) -> Path:
+    """A file that exists and can be read (not a directory)."""
+    path = Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text}: no such file")
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"{text}: not a regular file")
+    if not os.access(path, os.R_OK):
+        raise argparse.ArgumentTypeError(f"{text}: not readable")
+    return path
+
+
+def existing_directory(text: str) -> Path:
+    """A directory that exists."""
+    path = Path(text)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"{text}: no such directory")
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: not a directory")
+    return path
+
+
+def _writable_ancestor(path: Path, text: str) -> None:
+    """The nearest existing ancestor of `path` is a directory we may create entries in."""
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {parent} is not a directory")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: cannot create it: {parent} is not writable")
+
+
+def output_file(text: str) -> Path:
+    """A file to write (created with its directories if missing), not a directory."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: is a directory, expected a file name")
+    if path.exists():
+        if not os.access(path, os.W_OK):
+            raise argparse.ArgumentTypeError(f"{text}: not writable")
+    else:
+        _writable_ancestor(path, text)
+    return path
+
+
+def output_directory(text: str) -> Path:
+    """A directory to write into (created if missing), not a file."""
+    path = Path(text)
+    if path.exists():
+        if not path.is_dir():
+            raise argparse.ArgumentTypeError(f"{text}: exists and is not a directory")
+        if not os.access(path, os.W_OK | os.X_OK):
+            raise argparse.ArgumentTypeError(f"{text}: not writable")
+    else:
+        _writable_ancestor(path, text)
+    return path
+
+
+def add_prefix_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--prefix", type=channel_prefix, default=DEFAULT_PREFIX,
+                   help=f"channel file prefix (default {DEFAULT_PREFIX})")
+
+
+def add_duration_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds of wall time")
+
+
+def add_stats_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--stats", type=output_file, help="also write the figures as JSON to this file")
+
+
+@contextmanager
+def channel_errors(what: str) -> Iterator[None]:
+    """A channel that cannot be created or opened becomes a UserError naming it (exit 2)."""
+    try:
+        yield
+    except ChannelError as err:
+        hint = "; see `hubo-drc ach ls`" if err.status in (AchStatus.ENOENT, AchStatus.CORRUPT) else ""
+        raise UserError(f"{what}: {err}{hint}") from None
