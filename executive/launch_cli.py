@@ -23,7 +23,8 @@ from pathlib import Path
 
 import yaml
 
-from executive.run_cli import add_mission_arguments, default_out_dir, load_checked, resolve_world
+from executive.run_args import add_mission_arguments, default_out_dir, load_checked, resolve_world
+from lowlevel.cli_args import integer, non_negative_seconds
 from lowlevel.errors import UserError
 
 GRACE_S = 5.0
@@ -74,9 +75,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("launch", help="run a mission in real time: sim, daemon, supervisor, executive as processes",
                        description="Start the simulated robot, hubo-daemon, the supervisor and the executive as "
                                    "processes on shared-memory channels; watch them; stop them cleanly.")
-    add_mission_arguments(p)
-    p.add_argument("--restarts", type=int, default=3, help="how often a dead executive is restarted (default 3)")
-    p.add_argument("--kill-executive-after", type=float, metavar="S",
+    add_mission_arguments(p, recording=False)
+    p.add_argument("--restarts", type=integer(0, 1000), default=3,
+                   help="how often a dead executive is restarted (default 3)")
+    p.add_argument("--kill-executive-after", type=non_negative_seconds, metavar="S",
                    help="fault injection: SIGKILL the executive once, S s after it started")
     p.set_defaults(handler=launch)
 
@@ -94,12 +96,13 @@ def _wait_for(path: Path, what: str, procs: list[_Proc]) -> None:
 
 
 def launch(args: argparse.Namespace) -> int:
+    if getattr(args, "rrd", None) is not None or getattr(args, "spawn", False):
+        raise UserError("--rrd and --spawn record a lock-step run; a real-time run writes OUT/*.log and "
+                        "OUT/*.json instead")
     mission, _ = load_checked(args.mission)
     world, source = resolve_world(mission, args.world, args.seed)
     restarts = getattr(args, "restarts", 3)  # `hubo-drc run --realtime` has no launcher options
     kill_after = getattr(args, "kill_executive_after", None)
-    if restarts < 0:
-        raise UserError(f"--restarts must be >= 0, got {restarts}")
     out = args.out or default_out_dir()
     out.mkdir(parents=True, exist_ok=True)
     world_file = out / "world.yaml"

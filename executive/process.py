@@ -15,32 +15,20 @@ import sys
 import time
 from pathlib import Path
 
-from executive.executive import Executive, Transition
-from executive.run_cli import load_checked, resolve_world
-from executive.sim_session import CONTROL_PERIOD_S, valve_target
-from executive.tree import BuildContext, build_tree
-from lowlevel.channel import DEFAULT_PREFIX, ShmNamespace
+from executive.run_args import add_mission_arguments, load_checked, resolve_world
+from lowlevel.channel import ShmNamespace
+from lowlevel.cli_args import DEFAULT_MODEL, add_prefix_argument
 from lowlevel.errors import UserError
-from lowlevel.messages import HUBO_STATE
-from lowlevel.periodic import LoopStats, run_periodic, stop_on_signals
-from skills.context import build_context
-from supervisor.process import DEFAULT_MODEL
-from supervisor.requests import REQUESTS
-from supervisor.robot_model import RobotModel
 
 CHANNEL_WAIT_S = 20.0
-_NEEDED = (HUBO_STATE, REQUESTS, "camera-head", "camera-head-request")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("executive", help="run a mission's executive (real time, its own process)",
                        description="Run a mission's behaviour tree on the wall clock against the shared-memory "
                                    "channels of a running supervisor and simulated (or real) robot.")
-    p.add_argument("mission", type=Path, help="mission file")
-    p.add_argument("--world", type=Path, help="world file (for what the valve looks like)")
-    p.add_argument("--seed", type=int, help="random world seed (as for `hubo-drc run`)")
-    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"channel file prefix (default {DEFAULT_PREFIX})")
-    p.add_argument("--out", type=Path, help="write result.json here (a directory)")
+    add_mission_arguments(p, default_mission=False, recording=False)
+    add_prefix_argument(p)
     p.set_defaults(handler=executive_command)
 
 
@@ -57,10 +45,19 @@ def wait_for_channels(ns: ShmNamespace, names: tuple[str, ...], timeout_s: float
 
 
 def executive_command(args: argparse.Namespace) -> int:
+    from executive.executive import Executive, Transition
+    from executive.sim_session import CONTROL_PERIOD_S, valve_target
+    from executive.tree import BuildContext, build_tree
+    from lowlevel.messages import HUBO_STATE
+    from lowlevel.periodic import LoopStats, run_periodic, stop_on_signals
+    from skills.context import build_context
+    from supervisor.requests import REQUESTS
+    from supervisor.robot_model import RobotModel
+
     mission, registry = load_checked(args.mission)
     world, _ = resolve_world(mission, args.world, args.seed)
     ns = ShmNamespace(prefix=args.prefix)
-    wait_for_channels(ns, _NEEDED, CHANNEL_WAIT_S)
+    wait_for_channels(ns, (HUBO_STATE, REQUESTS, "camera-head", "camera-head-request"), CHANNEL_WAIT_S)
     start = time.monotonic()
     clock = lambda: time.monotonic() - start  # noqa: E731
     events: list[dict] = []

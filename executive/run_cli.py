@@ -9,17 +9,9 @@ arguments and reports; the work is in mission_run.
 from __future__ import annotations
 
 import argparse
-import datetime as dt
-from pathlib import Path
 
-import yaml
-
-from executive.mission import Mission, load_mission
-from lowlevel.errors import UserError
-from sim_worlds.random_world import random_world
-from sim_worlds.world_file import World, load_world, world_from_text
-
-DEFAULT_MISSION = Path("missions/valve_wheel.yaml")
+from executive.launch_cli import launch
+from executive.run_args import add_mission_arguments, default_out_dir, load_checked, resolve_world
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,72 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run_command)
 
 
-def add_mission_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("mission", type=Path, nargs="?", default=DEFAULT_MISSION,
-                   help=f"mission file (default: {DEFAULT_MISSION})")
-    p.add_argument("--world", type=Path, help="world file instead of the mission's")
-    p.add_argument("--seed", type=int, help="without --world: a random world with this seed; "
-                                            "with --world or the mission's world: overrides its seed")
-    p.add_argument("--out", type=Path, help="output directory (default: runs/<timestamp>)")
-    p.add_argument("--rrd", type=Path, help="recording file (default: OUT/recording.rrd)")
-    p.add_argument("--spawn", action="store_true", help="also stream to a live rerun viewer")
-
-
-def _check_seed(seed: int | None) -> None:
-    if seed is not None and seed < 0:
-        raise UserError(f"--seed must be >= 0, got {seed}")
-
-
-def resolve_world(mission: Mission, world_path: Path | None, seed: int | None) -> tuple[World, str]:
-    """The world a run uses (command line over mission), and where it came from."""
-    _check_seed(seed)
-    if world_path is None and seed is not None:
-        return random_world(seed), f"random_world({seed})"
-    if world_path is not None:
-        world, source = load_world(world_path), str(world_path)
-    elif isinstance(mission.world, dict):
-        world, source = world_from_text(yaml.safe_dump(mission.world), source=f"{mission.source}: world"), \
-            f"{mission.source} (inline world)"
-    elif isinstance(mission.world, str):
-        path = Path(mission.world)
-        if not path.is_absolute():  # relative to the mission file, as includes are; else to the working directory
-            beside = Path(mission.source).parent / path
-            path = beside if beside.exists() else path
-        world, source = load_world(path), str(path)
-    else:
-        raise UserError(f"{mission.source}: the mission names no world; give one with --world FILE or --seed N")
-    if seed is not None:
-        world = world.model_copy(update={"seed": seed})
-    return world, source
-
-
-def default_out_dir(root: Path = Path("runs")) -> Path:
-    stamp = dt.datetime.now().strftime("%Y-%m-%dT%H-%M-%S")
-    out = root / stamp
-    n = 1
-    while out.exists():
-        n += 1
-        out = root / f"{stamp}-{n}"
-    return out
-
-
-def load_checked(path: Path):
-    """The mission and the registry it was checked against (ConfigError, exit 2, when it is bad)."""
-    from executive.validate_cli import default_registry
-
-    if not path.exists():
-        raise UserError(f"{path}: no such mission file")
-    registry = default_registry()
-    return load_mission(path, registry), registry
-
-
 def run_command(args: argparse.Namespace) -> int:
+    if args.realtime:
+        return launch(args)
     from executive.mission_run import RunOptions, run_mission
     from executive.sim_session import terminal_progress
 
-    if args.realtime:
-        from executive.launch_cli import launch
-        return launch(args)
     mission, registry = load_checked(args.mission)
     world, source = resolve_world(mission, args.world, args.seed)
     out = args.out or default_out_dir()

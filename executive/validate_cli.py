@@ -14,6 +14,7 @@ from executive import builtin_leaves, skill_leaves
 from executive.mission import Node, load_mission
 from executive.mission_schema import SCHEMA_PATH, schema_text
 from executive.registry import Registry
+from lowlevel.cli_args import existing_file
 from lowlevel.errors import UserError
 
 
@@ -29,7 +30,7 @@ def default_registry() -> Registry:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("validate", help="check a mission file without running it",
                        description="Check a mission file: schema, node types, parameters, units, ranges, blackboard.")
-    p.add_argument("mission", type=Path, help="mission file (YAML)")
+    p.add_argument("mission", type=existing_file, help="mission file (YAML)")
     p.set_defaults(handler=validate_command)
     n = sub.add_parser("nodes", help="list the leaves a mission may use, with their parameters",
                        description="List the registry's skills, conditions and actions with their parameters.")

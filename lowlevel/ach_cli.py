@@ -6,16 +6,15 @@ Command-line glue over `lowlevel.channel` and `lowlevel.messages`: user mistakes
 from __future__ import annotations
 
 import argparse
-import errno
 import sys
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 
 import numpy as np
 
 from lowlevel.ach_status import AchStatus, ChannelError
 from lowlevel.channel import DEFAULT_DIRECTORY, DEFAULT_FRAME_COUNT, DEFAULT_FRAME_SIZE, Channel, ShmNamespace
-from lowlevel.cli_args import add_prefix_argument, existing_directory, integer, non_negative_seconds
+from lowlevel.cli_args import (add_prefix_argument, channel_errors, existing_directory, integer, non_negative_seconds,
+                               os_error_text)
 from lowlevel.errors import UserError
 from lowlevel.joints import SLOT_NAMES
 from lowlevel.messages import (
@@ -91,35 +90,15 @@ def _namespace(args: argparse.Namespace) -> ShmNamespace:
     return ShmNamespace(prefix=args.prefix, directory=str(args.directory))
 
 
-@contextmanager
-def _user_errors() -> Iterator[None]:
-    """Channel errors from the user's arguments become UserError (one line, exit 2)."""
-    try:
-        yield
-    except ChannelError as err:
-        hint = "; see `hubo-drc ach ls`" if err.status is AchStatus.ENOENT else ""
-        raise UserError(f"{err}{hint}") from None
-    except OSError as err:  # a file that cannot be mapped, a directory that cannot be written
-        raise UserError(_os_text(err)) from None
-    except ValueError as err:  # a size the channel directory has no room for
-        raise UserError(str(err)) from None
-
-
-def _os_text(err: OSError) -> str:
-    name = errno.errorcode.get(err.errno or 0, "OSError")
-    where = f"{err.filename}: " if err.filename else ""
-    return f"{where}{err.strerror or err} ({name})"
-
-
 def _open(ns: ShmNamespace, name: str) -> Channel:
     """The channel, or a UserError naming what is wrong with it."""
-    with _user_errors():
+    with channel_errors():
         return ns.open(name)
 
 
 def _ls(args: argparse.Namespace) -> int:
     ns = _namespace(args)
-    with _user_errors():
+    with channel_errors():
         names = ns.list()
     if not names:
         print(f"no channels in {ns.directory} with prefix {ns.prefix!r}", file=sys.stderr)
@@ -133,7 +112,7 @@ def _ls(args: argparse.Namespace) -> int:
         except ChannelError as err:
             rows.append((name, "-", "-", "-", "-", str(err)))
         except OSError as err:
-            rows.append((name, "-", "-", "-", "-", _os_text(err)))
+            rows.append((name, "-", "-", "-", "-", os_error_text(err)))
     widths = [max(len(row[c]) for row in rows) for c in range(len(rows[0]))]
     for row in rows:
         print("  ".join(cell.ljust(width) for cell, width in zip(row, widths, strict=True)).rstrip())
@@ -157,7 +136,7 @@ def _info(args: argparse.Namespace) -> int:
 
 def _rm(args: argparse.Namespace) -> int:
     ns = _namespace(args)
-    with _user_errors():
+    with channel_errors():
         ns.unlink(args.name)
     return 0
 
@@ -172,7 +151,7 @@ def _mk(args: argparse.Namespace) -> int:
         raise UserError(f"--mode {args.mode!r}: expected octal permission bits such as 0600 or 0644")
     dtype = MESSAGE_DTYPES.get(args.name)
     size = args.size if args.size is not None else (dtype.itemsize if dtype is not None else DEFAULT_FRAME_SIZE)
-    with _user_errors():
+    with channel_errors():
         ns.create(args.name, args.frames, size, mode=mode).close()
     return 0
 

@@ -8,6 +8,7 @@ checks arguments only: it opens no channel and starts nothing.
 from __future__ import annotations
 
 import argparse
+import errno
 import math
 import os
 import re
@@ -18,6 +19,11 @@ from pathlib import Path
 from lowlevel.ach_status import AchStatus, ChannelError
 from lowlevel.channel import DEFAULT_PREFIX
 from lowlevel.errors import UserError
+
+#: A world's seed is a 32-bit unsigned number (the world file's range, and what numpy seeds from).
+SEED_MAX = 2**32 - 1
+#: The robot's MJCF: the daemon reads its joint limits from it, the supervisor its model.
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "sim_worlds" / "robots" / "hubo2plus.xml"
 
 # A prefix becomes part of file names (with the channel name and a temporary suffix), so it keeps
 # to the characters of a channel name and leaves room under the file system's 255-byte names.
@@ -143,15 +149,36 @@ def add_duration_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--duration", type=positive_seconds, metavar="S", help="stop after S seconds of wall time")
 
 
+def add_model_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--model", type=existing_file, default=DEFAULT_MODEL,
+                   help="robot MJCF (default: the Hubo2+ model shipped in sim_worlds/robots)")
+
+
 def add_stats_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stats", type=output_file, help="also write the figures as JSON to this file")
 
 
 @contextmanager
-def channel_errors(what: str) -> Iterator[None]:
-    """A channel that cannot be created or opened becomes a UserError naming it (exit 2)."""
+def channel_errors(what: str | None = None) -> Iterator[None]:
+    """A channel that cannot be created, opened or removed becomes a UserError naming it (exit 2).
+
+    Also a channel too large for its directory (ValueError) and one whose file cannot be mapped
+    or written (OSError); `what` names the command or process, when given.
+    """
+    lead = f"{what}: " if what else ""
     try:
         yield
     except ChannelError as err:
         hint = "; see `hubo-drc ach ls`" if err.status in (AchStatus.ENOENT, AchStatus.CORRUPT) else ""
-        raise UserError(f"{what}: {err}{hint}") from None
+        raise UserError(f"{lead}{err}{hint}") from None
+    except OSError as err:
+        raise UserError(f"{lead}{os_error_text(err)}") from None
+    except ValueError as err:
+        raise UserError(f"{lead}{err}") from None
+
+
+def os_error_text(err: OSError) -> str:
+    """One line for an OSError: the file, the reason, the errno name."""
+    name = errno.errorcode.get(err.errno or 0, "OSError")
+    where = f"{err.filename}: " if err.filename else ""
+    return f"{where}{err.strerror or err} ({name})"

@@ -14,17 +14,22 @@ import shlex
 import sys
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
 from lowlevel.ach_status import AchStatus, ChannelError
 from lowlevel.channel import DEFAULT_PREFIX, Channel, ShmNamespace
+from lowlevel.cli_args import DEFAULT_MODEL, add_model_argument, add_prefix_argument
 from lowlevel.errors import UserError
+from lowlevel.joint_limits import JointLimit, read_joint_limits
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import (ALL_JOINTS, HUBO_BOARD_CMD, HUBO_BOARD_CMD_DTYPE, HUBO_REF, HUBO_REF_DTYPE, HUBO_STATE,
                                HUBO_STATE_DTYPE, REF_FILTER, BoardCommand, JointStatus, from_bytes, to_bytes)
 
 HELP = __doc__.split("\n\n")[1]
+# A board counts its beep in tenths of a second, in one byte.
+BEEP_MAX_S = 25.5
 
 
 class ConsoleError(UserError):
@@ -36,13 +41,16 @@ class Console:
     ref: Channel
     state: Channel
     board_cmd: Channel
+    limits: dict[str, JointLimit]
     _seq: int = 0
 
     @classmethod
-    def connect(cls, prefix: str = DEFAULT_PREFIX) -> "Console":
+    def connect(cls, prefix: str = DEFAULT_PREFIX, model: str | Path = DEFAULT_MODEL) -> "Console":
+        """Open the daemon's channels; `model` is the MJCF whose joint ranges `goto` keeps to."""
+        limits = read_joint_limits(model)
         ns = ShmNamespace(prefix=prefix)
         try:
-            return cls(ns.open(HUBO_REF), ns.open(HUBO_STATE), ns.open(HUBO_BOARD_CMD))
+            return cls(ns.open(HUBO_REF), ns.open(HUBO_STATE), ns.open(HUBO_BOARD_CMD), limits)
         except ChannelError as err:
             raise UserError(f"console: {err} (is `hubo-drc daemon` running with --prefix {prefix}?)") from None
 
@@ -129,16 +137,24 @@ class Console:
     def _beep(self, args: list[str]) -> str:
         joint = self._joint(args, "beep JOINT [SECONDS]")
         seconds = _number(args[1], "beep duration") if len(args) > 1 else 0.5
+        if not 0 < seconds <= BEEP_MAX_S:
+            raise ConsoleError(f"beep duration must be in (0, {BEEP_MAX_S:g}] s, got {args[1]}")
         return self._send(BoardCommand.BEEP, joint, (seconds,))
 
     def _goto(self, args: list[str]) -> str:
         joint = self._joint(args, "goto JOINT RAD", 2)
         value = _number(args[1], "goto angle")
+        limit = self.limits[joint]
+        if not limit.lower <= value <= limit.upper:
+            raise ConsoleError(f"goto {joint} {args[1]}: outside {joint}'s range "
+                               f"[{limit.lower:+.4f}, {limit.upper:+.4f}] rad; nothing sent")
         ref = self._newest_ref()
         ref["ref"][JOINT_SLOTS[joint]] = value
         ref["seq"] += 1
         ref["time"] = time.monotonic()
-        self.ref.put(to_bytes(ref))
+        status = self.ref.put(to_bytes(ref))
+        if status is not AchStatus.OK:
+            raise UserError(f"console: could not write {HUBO_REF}: {status.name}")
         return f"goto {joint} {value:+.4f} rad"
 
     def _newest_ref(self) -> np.ndarray:
@@ -185,13 +201,14 @@ def _number(text: str, what: str) -> float:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("console", help="hubo-console commands against the running real-time stack",
                        description="hubo-console: " + HELP.replace("\n", " "))
-    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"channel file prefix (default {DEFAULT_PREFIX})")
+    add_prefix_argument(p)
+    add_model_argument(p)
     p.add_argument("words", nargs=argparse.REMAINDER, help="one command to run (interactive without)")
     p.set_defaults(handler=console_command)
 
 
 def console_command(args: argparse.Namespace) -> int:
-    console = Console.connect(args.prefix)
+    console = Console.connect(args.prefix, args.model)
     try:
         if args.words:
             print(console.run(shlex.join(args.words)))

@@ -8,35 +8,35 @@ its figures as JSON. It only parses arguments and wires; the loop is `lowlevel.d
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-import can
-
-from lowlevel import board_map as bm
-from lowlevel.channel import DEFAULT_PREFIX, ShmNamespace
-from lowlevel.daemon import DaemonConfig, HuboDaemon, create_channels
+from lowlevel.channel import ShmNamespace
+from lowlevel.cli_args import (add_duration_argument, add_model_argument, add_prefix_argument, add_stats_argument,
+                               channel_errors)
 from lowlevel.errors import UserError
-from lowlevel.joint_limits import read_joint_limits
-from lowlevel.periodic import report_figures, stop_on_signals
-DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "sim_worlds" / "robots" / "hubo2plus.xml"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("daemon", help="run hubo-daemon (real time, its own process)",
                        description="Run hubo-daemon on the shared-memory channels until stopped.")
-    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"channel file prefix (default {DEFAULT_PREFIX})")
+    add_prefix_argument(p)
     p.add_argument("--interface", default="hubosim", help="python-can interface of the buses (default hubosim)")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of wall time")
-    p.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="robot MJCF, for the joint limits")
-    p.add_argument("--stats", type=Path, help="also write the figures as JSON to this file")
+    add_duration_argument(p)
+    add_model_argument(p)
+    add_stats_argument(p)
     p.set_defaults(handler=daemon_command)
 
 
 def daemon_command(args: argparse.Namespace) -> int:
-    if args.duration is not None and args.duration <= 0:
-        raise UserError(f"--duration must be positive, got {args.duration}")
+    import can
+
+    from lowlevel import board_map as bm
+    from lowlevel.daemon import DaemonConfig, HuboDaemon, create_channels
+    from lowlevel.joint_limits import read_joint_limits
+    from lowlevel.periodic import report_figures, stop_on_signals
+
     limits = read_joint_limits(args.model)
-    ref, state, cmd = create_channels(ShmNamespace(prefix=args.prefix))
+    with channel_errors("daemon"):
+        ref, state, cmd = create_channels(ShmNamespace(prefix=args.prefix))
     kwargs = {"shm_prefix": args.prefix} if args.interface == "hubosim" else {}
     try:
         buses = {i: can.Bus(interface=args.interface, channel=name, **kwargs) for i, name in enumerate(bm.BUS_NAMES)}

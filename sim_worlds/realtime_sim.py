@@ -12,23 +12,10 @@ from __future__ import annotations
 
 import argparse
 import time
-from pathlib import Path
 
-import numpy as np
-
-from lowlevel import board_map as bm
-from lowlevel.channel import DEFAULT_PREFIX, ShmNamespace
-from lowlevel.errors import UserError
-from lowlevel.periodic import report_figures, stop_on_signals
-from lowlevel.simcan import SimCanBus
-from sim_worlds.boards import BoardRack
-from sim_worlds.camera import CAMERA_FRAME_PERIOD_S, CameraComponent, HeadCamera, create_camera_channels
-from sim_worlds.fall_detector import FallDetector
-from sim_worlds.physics import Physics
-from sim_worlds.robot_stack import bus_faults
-from sim_worlds.scene import build_scene
-from sim_worlds.sensors import SensorSuite
-from sim_worlds.world_file import DEFAULT_WORLD_PATH, load_world
+from lowlevel.channel import ShmNamespace
+from lowlevel.cli_args import add_duration_argument, add_prefix_argument, channel_errors, existing_file, output_file
+from sim_worlds.world_file import DEFAULT_WORLD_PATH
 
 MAX_CATCH_UP_STEPS = 5
 
@@ -37,28 +24,42 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sim", help="run the simulated robot (real time, its own process)",
                        description="Run the simulated world and robot on the wall clock, its boards on "
                                    "the shared-memory CAN buses, until stopped.")
-    p.add_argument("--world", type=Path, default=DEFAULT_WORLD_PATH, help="world file")
-    p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"bus channel prefix (default {DEFAULT_PREFIX})")
-    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
-    p.add_argument("--out", type=Path, help="write the result here as JSON")
+    p.add_argument("--world", type=existing_file, default=DEFAULT_WORLD_PATH, help="world file")
+    add_prefix_argument(p)
+    add_duration_argument(p)
+    p.add_argument("--out", type=output_file, help="write the result here as JSON")
     p.set_defaults(handler=sim_command)
 
 
 def sim_command(args: argparse.Namespace) -> int:
-    if args.duration is not None and args.duration <= 0:
-        raise UserError(f"--duration must be positive, got {args.duration}")
+    import numpy as np
+
+    from lowlevel import board_map as bm
+    from lowlevel.periodic import report_figures, stop_on_signals
+    from lowlevel.simcan import SimCanBus
+    from sim_worlds.boards import BoardRack
+    from sim_worlds.camera import CAMERA_FRAME_PERIOD_S, CameraComponent, HeadCamera, create_camera_channels
+    from sim_worlds.fall_detector import FallDetector
+    from sim_worlds.physics import Physics
+    from sim_worlds.robot_stack import bus_faults
+    from sim_worlds.scene import build_scene
+    from sim_worlds.sensors import SensorSuite
+    from sim_worlds.world_file import load_world
+
     world = load_world(args.world)
     scene = build_scene(world)
     physics = Physics(scene)
     sensors = SensorSuite(physics.model, physics.data, world.sensors, seed=world.seed)
     # Across processes each node applies faults to what it sends: the world's bus faults act on
     # the boards' replies, so drops, corruption and silent boards look the same to the daemon.
-    racks = [BoardRack(SimCanBus(channel=name, shm_prefix=args.prefix, faults=bus_faults(world, i)), i, physics,
-                       sensors) for i, name in enumerate(bm.BUS_NAMES)]
+    with channel_errors("sim"):
+        racks = [BoardRack(SimCanBus(channel=name, shm_prefix=args.prefix, faults=bus_faults(world, i)), i,
+                           physics, sensors) for i, name in enumerate(bm.BUS_NAMES)]
     falls = FallDetector(physics)
     camera = HeadCamera(physics.model, physics.data, world.sensors, np.random.default_rng(world.seed + 1000))
-    camera_component = CameraComponent(camera, *create_camera_channels(ShmNamespace(prefix=args.prefix),
-                                                                       camera.intrinsics))
+    with channel_errors("sim"):
+        camera_component = CameraComponent(camera, *create_camera_channels(ShmNamespace(prefix=args.prefix),
+                                                                           camera.intrinsics))
     stop = stop_on_signals()
     dt = physics.timestep_s
     camera_every = round(CAMERA_FRAME_PERIOD_S / dt)

@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lowlevel.cli_args import SEED_MAX, integer
 from sim_worlds.random_world import random_world
 from sim_worlds.world_file import World, load_world
 
@@ -16,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     wsub = p.add_subparsers(dest="world_command", metavar="ACTION", required=True)
     show = wsub.add_parser("show", help="validate a world file and print what it builds")
     show.add_argument("file", type=Path, nargs="?", help="world file (YAML)")
-    show.add_argument("--random", type=int, metavar="SEED", help="show random_world(SEED) instead")
+    show.add_argument("--random", type=integer(0, SEED_MAX), metavar="SEED", help="show random_world(SEED) instead")
     show.set_defaults(handler=show_command)
 
 
