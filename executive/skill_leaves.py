@@ -4,25 +4,28 @@
 the blackboard keys it reads as its goal, `update` ticks it on the run's clock, a SUCCESS copies its
 outputs to the blackboard keys it writes, and `terminate(INVALID)` (a parent preempting it, a
 timeout, a safe stop) halts it, which leaves the robot safe. `register` adds every skill of
-`skills/` and the conditions to a registry. It adapts; the skills decide.
+`skills/` and the conditions to a registry, described from the shipped skill catalogue: a skill's
+module (and Pinocchio, OpenCV with it) is imported only when a tree uses it. It adapts; the
+skills decide.
 """
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import py_trees
 from py_trees.common import Access, Status
 
 from executive.registry import LeafSpec, Registry
-from skills.skill import Skill, SkillStatus
+from executive.skill_catalogue import CATALOGUE_PATH, REGENERATE, SkillDescription, describe_class, load_catalogue
+
+if TYPE_CHECKING:
+    from skills.skill import Skill
 
 #: Blackboard keys the skills hand on, with their declared types (see mission.BLACKBOARD_TYPES).
 KEY_TYPES = {"valve": "valve_estimate", "stance": "stance", "grasp": "grasp"}
-
-_STATUS = {SkillStatus.RUNNING: Status.RUNNING, SkillStatus.SUCCESS: Status.SUCCESS,
-           SkillStatus.FAILURE: Status.FAILURE, SkillStatus.INVALID: Status.INVALID}
 
 
 @dataclass(frozen=True)
@@ -72,13 +75,14 @@ class SkillBehaviour(py_trees.behaviour.Behaviour):
         self.skill.start(goal)
 
     def update(self) -> Status:
-        status = self.skill.tick(self._clock())
+        # A SkillStatus has py_trees' status names (skills.skill), so the two map by name.
+        status = Status[self.skill.tick(self._clock()).name]
         self.feedback_message = self.skill.reason
-        if status is SkillStatus.SUCCESS:
+        if status is Status.SUCCESS:
             for key in self.entry.writes:
                 if key in self.skill.outputs:
                     self.bb.set(key, self.skill.outputs[key])
-        return _STATUS[status]
+        return status
 
     def terminate(self, new_status: Status) -> None:
         if new_status is Status.INVALID:
@@ -98,8 +102,12 @@ class ValveKnown(py_trees.behaviour.Behaviour):
         return Status.SUCCESS if known else Status.FAILURE
 
 
-def _skill_factory(entry: SkillEntry, cls: type[Skill]):
+def _skill_factory(entry: SkillEntry, described: SkillDescription):
     def make(name: str, params: dict, ctx) -> SkillBehaviour:
+        cls = skill_class(entry)
+        if describe_class(entry.name, cls) != described:
+            raise RuntimeError(f"{CATALOGUE_PATH} does not describe skill {entry.name} as {entry.cls} is now: "
+                               f"run `{REGENERATE}`")
         return SkillBehaviour(name, cls(ctx.services["skills"], params), entry, ctx.clock)
     return make
 
@@ -109,11 +117,13 @@ def _typed(keys: tuple[str, ...]) -> tuple[tuple[str, str], ...]:
 
 
 def register(registry: Registry) -> None:
+    catalogue = load_catalogue()
     for entry in SKILLS:
-        cls = skill_class(entry)
-        registry.register(LeafSpec(entry.name, "skill", cls.doc or (cls.__doc__ or "").strip().split("\n")[0],
-                                   _skill_factory(entry, cls), params=cls.parameters(),
-                                   reads=_typed(entry.reads), writes=_typed(entry.writes)))
+        described = catalogue.get(entry.name)
+        if described is None:
+            raise RuntimeError(f"{CATALOGUE_PATH} has no skill {entry.name}: run `{REGENERATE}`")
+        registry.register(LeafSpec(entry.name, "skill", described.doc, _skill_factory(entry, described),
+                                   params=described.params, reads=_typed(entry.reads), writes=_typed(entry.writes)))
     registry.register(LeafSpec(
         "valve_known", "condition", "True while perception holds a confident, fresh valve estimate.",
         lambda name, p, ctx: ValveKnown(name, ctx.services["skills"].perception, ctx.clock)))
