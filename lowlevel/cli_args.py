@@ -103,19 +103,15 @@ def existing_directory(text: str) -> Path:
     return path
 
 
-def _writable_ancestor(path: Path, text: str) -> None:
-    """The nearest existing ancestor of `path` is a directory we may create entries in."""
-    parent = path.absolute().parent
-    while not parent.exists():
-        parent = parent.parent
-    if not parent.is_dir():
-        raise argparse.ArgumentTypeError(f"{text}: {parent} is not a directory")
-    if not os.access(parent, os.W_OK | os.X_OK):
-        raise argparse.ArgumentTypeError(f"{text}: cannot create it: {parent} is not writable")
+def _writable_directory(directory: Path, text: str) -> None:
+    if not directory.is_dir():
+        raise argparse.ArgumentTypeError(f"{text}: {directory} is not a directory")
+    if not os.access(directory, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{text}: cannot create it: {directory} is not writable")
 
 
 def output_file(text: str) -> Path:
-    """A file to write (created with its directories if missing), not a directory."""
+    """A file to write in an existing directory, not a directory itself."""
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{text}: is a directory, expected a file name")
@@ -123,7 +119,10 @@ def output_file(text: str) -> Path:
         if not os.access(path, os.W_OK):
             raise argparse.ArgumentTypeError(f"{text}: not writable")
     else:
-        _writable_ancestor(path, text)
+        parent = path.absolute().parent
+        if not parent.exists():
+            raise argparse.ArgumentTypeError(f"{text}: no such directory {parent}")
+        _writable_directory(parent, text)
     return path
 
 
@@ -135,8 +134,11 @@ def output_directory(text: str) -> Path:
             raise argparse.ArgumentTypeError(f"{text}: exists and is not a directory")
         if not os.access(path, os.W_OK | os.X_OK):
             raise argparse.ArgumentTypeError(f"{text}: not writable")
-    else:
-        _writable_ancestor(path, text)
+    else:  # created with its parents: the nearest existing ancestor must take new entries
+        ancestor = path.absolute().parent
+        while not ancestor.exists():
+            ancestor = ancestor.parent
+        _writable_directory(ancestor, text)
     return path
 
 

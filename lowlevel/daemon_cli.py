@@ -27,24 +27,29 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def daemon_command(args: argparse.Namespace) -> int:
+    from lowlevel.joint_limits import read_joint_limits
+
+    limits = read_joint_limits(args.model)
+
     import can
 
     from lowlevel import board_map as bm
     from lowlevel.daemon import DaemonConfig, HuboDaemon, create_channels
-    from lowlevel.joint_limits import read_joint_limits
     from lowlevel.periodic import report_figures, stop_on_signals
 
-    limits = read_joint_limits(args.model)
+    if args.interface not in can.interfaces.VALID_INTERFACES:
+        raise UserError(f"daemon: --interface {args.interface!r} is not a python-can interface; known: "
+                        f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
     with channel_errors("daemon"):
         ref, state, cmd = create_channels(ShmNamespace(prefix=args.prefix))
     kwargs = {"shm_prefix": args.prefix} if args.interface == "hubosim" else {}
     try:
         buses = {i: can.Bus(interface=args.interface, channel=name, **kwargs) for i, name in enumerate(bm.BUS_NAMES)}
-    except (can.CanError, ValueError, ImportError) as err:
+    except (can.CanError, ValueError, ImportError, OSError) as err:
         raise UserError(f"daemon: cannot open the CAN buses with interface {args.interface!r}: {err}") from None
-    daemon = HuboDaemon(buses, ref, state, cmd, limits, DaemonConfig())
-    stop = stop_on_signals()
     try:
+        daemon = HuboDaemon(buses, ref, state, cmd, limits, DaemonConfig())
+        stop = stop_on_signals()
         daemon.run(stop, duration_s=args.duration)
     finally:
         for bus in buses.values():

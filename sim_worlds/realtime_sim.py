@@ -15,7 +15,7 @@ import time
 
 from lowlevel.channel import ShmNamespace
 from lowlevel.cli_args import add_duration_argument, add_prefix_argument, channel_errors, existing_file, output_file
-from sim_worlds.world_file import DEFAULT_WORLD_PATH
+from sim_worlds.world_file import DEFAULT_WORLD_PATH, load_world
 
 MAX_CATCH_UP_STEPS = 5
 
@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def sim_command(args: argparse.Namespace) -> int:
+    world = load_world(args.world)  # a bad world file is reported before the simulator loads
+
     import numpy as np
 
     from lowlevel import board_map as bm
@@ -44,9 +46,7 @@ def sim_command(args: argparse.Namespace) -> int:
     from sim_worlds.robot_stack import bus_faults
     from sim_worlds.scene import build_scene
     from sim_worlds.sensors import SensorSuite
-    from sim_worlds.world_file import load_world
 
-    world = load_world(args.world)
     scene = build_scene(world)
     physics = Physics(scene)
     sensors = SensorSuite(physics.model, physics.data, world.sensors, seed=world.seed)

@@ -29,24 +29,26 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def supervisor_command(args: argparse.Namespace) -> int:
-    from lowlevel.daemon import create_channels as create_lowlevel_channels
     from lowlevel.joint_limits import read_joint_limits
+
+    read_joint_limits(args.model)  # a file that is not the robot's MJCF is named here, before Pinocchio reads it
+
+    from lowlevel.daemon import create_channels as create_lowlevel_channels
     from lowlevel.periodic import LoopStats, report_figures, run_periodic, stop_on_signals
     from supervisor.loop import Supervisor, SupervisorChannels, SupervisorConfig
     from supervisor.requests import ANSWERS, REQUESTS, STATUS, create_channels
     from supervisor.robot_model import RobotModel
 
+    try:
+        model = RobotModel(args.model)
+    except (ValueError, RuntimeError) as err:
+        raise UserError(f"--model {args.model}: Pinocchio cannot build the robot from it: {err}") from None
     ns = ShmNamespace(prefix=args.prefix)
     with channel_errors("supervisor"):
         ref, state, _ = create_lowlevel_channels(ns)
         create_channels(ns)
         channels = SupervisorChannels(ref, state, ns.open(REQUESTS), ns.open(ANSWERS), ns.open(STATUS))
     config = SupervisorConfig(limiter=args.limiter, ankle_balance=not args.no_ankle_balance)
-    read_joint_limits(args.model)  # a file that is not the robot's MJCF is named here, before Pinocchio reads it
-    try:
-        model = RobotModel(args.model)
-    except (ValueError, RuntimeError) as err:
-        raise UserError(f"--model {args.model}: Pinocchio cannot build the robot from it: {err}") from None
     supervisor = Supervisor(model, channels, config)
     stop = stop_on_signals()
     loop = run_periodic(supervisor.step, config.period_s, stop, args.duration, stats=LoopStats())
