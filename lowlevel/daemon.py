@@ -353,8 +353,10 @@ class HuboDaemon:
         elif command in (C.INIT, C.RESET):
             self._send(board.bus, cp.command_frame(board.number, Command.INIT_BOARD))
         elif command is C.BEEP:
-            seconds = params[0] if params[0] > 0 else 0.1
-            self._send(board.bus, cp.command_frame(board.number, Command.BEEP, min(255, max(1, round(seconds * 10)))))
+            # The board counts tenths of a second in one byte: clamp before scaling, which keeps a
+            # huge (finite) duration from overflowing to infinity.
+            seconds = min(params[0], 25.5) if params[0] > 0 else 0.1
+            self._send(board.bus, cp.command_frame(board.number, Command.BEEP, max(1, round(seconds * 10))))
         else:
             return f"refused: {command.name} is not supported by the boards' protocol"
         return "sent"

@@ -265,12 +265,12 @@ class BoardRack:
         """Handle every frame waiting on the bus and send the replies."""
         replies: list[can.Message] = []
         while (msg := self.bus.recv(timeout=0.0)) is not None:
+            # A frame that decodes but asks for what the board cannot answer (an encoder group
+            # it does not have) is rejected like a malformed one: the board stays silent.
             try:
-                frame = cp.decode(msg)
+                replies.extend(self._handle(cp.decode(msg), now_s))
             except cp.CanProtocolError:
                 self.frames_rejected += 1
-                continue
-            replies.extend(self._handle(frame, now_s))
         if replies:
             self.bus.send_batch(replies)
 
