@@ -140,7 +140,7 @@ def test_cat_gives_up_after_the_timeout(ns: ShmNamespace, capsys: pytest.Capture
 
 
 @pytest.mark.parametrize("argv", [["cat", "bad/name"], ["info", ".hidden"], ["rm", "sp ace"],
-                                  ["mk", "x" * 64]])
+                                  ["mk", "x" * 64], ["mk", "nul\0byte"], ["mk", "../escape"]])
 def test_bad_names_exit_2_with_a_clear_message(ns: ShmNamespace, capsys: pytest.CaptureFixture[str],
                                                argv: list[str]) -> None:
     assert ach(ns, *argv) == 2
@@ -173,6 +173,7 @@ def test_bad_arguments_exit_2_and_change_nothing(ns: ShmNamespace, capsys: pytes
     assert ach(ns, *argv) == 2
     assert message in capsys.readouterr().err
     assert ns.list() == ["dup"]
+    assert not [f for f in os.listdir(ns.directory) if f.startswith(f".{ns.prefix}")]  # no temporary file either
 
 
 def test_a_corrupt_channel_is_reported_not_decoded(ns: ShmNamespace, capsys: pytest.CaptureFixture[str]) -> None:
