@@ -27,7 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("executive", help="run a mission's executive (real time, its own process)",
                        description="Run a mission's behaviour tree on the wall clock against the shared-memory "
                                    "channels of a running supervisor and simulated (or real) robot.")
-    add_mission_arguments(p, default_mission=False, recording=False)
+    add_mission_arguments(p, default_mission=False, recording=False,
+                          out_help="write result.json into this directory (default: none written)")
     add_prefix_argument(p)
     p.set_defaults(handler=executive_command)
 

@@ -23,8 +23,8 @@ from sim_worlds.world_file import World, load_world, world_from_text
 DEFAULT_MISSION = Path("missions/valve_wheel.yaml")
 
 
-def add_mission_arguments(p: argparse.ArgumentParser, *, default_mission: bool = True,
-                          recording: bool = True) -> None:
+def add_mission_arguments(p: argparse.ArgumentParser, *, default_mission: bool = True, recording: bool = True,
+                          out_help: str = "output directory (default: runs/<timestamp>)") -> None:
     """The mission (optional, with DEFAULT_MISSION, when `default_mission`), its world, seed and output."""
     if default_mission:
         p.add_argument("mission", type=existing_file, nargs="?", default=DEFAULT_MISSION,
@@ -34,7 +34,7 @@ def add_mission_arguments(p: argparse.ArgumentParser, *, default_mission: bool =
     p.add_argument("--world", type=existing_file, help="world file instead of the mission's")
     p.add_argument("--seed", type=integer(0, SEED_MAX), help="without --world: a random world with this seed; "
                                                              "with --world or the mission's world: overrides its seed")
-    p.add_argument("--out", type=output_directory, help="output directory (default: runs/<timestamp>)")
+    p.add_argument("--out", type=output_directory, help=out_help)
     if recording:
         p.add_argument("--rrd", type=output_file, help="recording file (default: OUT/recording.rrd)")
         p.add_argument("--spawn", action="store_true", help="also stream to a live rerun viewer")
