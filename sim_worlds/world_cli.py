@@ -5,9 +5,8 @@ Bad files get the loader's one clear message per problem and exit code 2. It rep
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-from lowlevel.cli_args import SEED_MAX, integer
+from lowlevel.cli_args import SEED_MAX, existing_file, integer
 from sim_worlds.random_world import random_world
 from sim_worlds.world_file import World, load_world
 
@@ -16,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("world", help="inspect world files", description="Inspect world files.")
     wsub = p.add_subparsers(dest="world_command", metavar="ACTION", required=True)
     show = wsub.add_parser("show", help="validate a world file and print what it builds")
-    show.add_argument("file", type=Path, nargs="?", help="world file (YAML)")
+    show.add_argument("file", type=existing_file, nargs="?", help="world file (YAML)")
     show.add_argument("--random", type=integer(0, SEED_MAX), metavar="SEED", help="show random_world(SEED) instead")
     show.set_defaults(handler=show_command)
 
