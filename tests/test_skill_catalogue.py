@@ -1,10 +1,13 @@
 """The shipped skill catalogue: what missions are checked against without importing the skills."""
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
+import pytest
 from py_trees.common import Status
 
+from executive import skill_leaves
 from executive.mission import mission_from_text
 from executive.skill_catalogue import CATALOGUE_PATH, REGENERATE, catalogue_text, describe_skills, load_catalogue
 from executive.skill_leaves import SKILLS
@@ -32,3 +35,11 @@ def test_a_skill_leaf_from_the_catalogue_builds_and_runs_the_real_skill(skill_si
             break
         sim.advance(0.05)
     assert tree.status is Status.SUCCESS, tree.feedback_message
+
+
+def test_a_skill_whose_description_is_stale_is_refused_when_a_tree_builds_it():
+    entry = next(e for e in SKILLS if e.name == "home")
+    stale = dataclasses.replace(load_catalogue()["home"], params=load_catalogue()["home"].params[:-1])
+    make = skill_leaves._skill_factory(entry, stale)
+    with pytest.raises(RuntimeError, match=f"does not describe skill home .* run `{REGENERATE}`"):
+        make("h", {}, BuildContext(clock=lambda: 0.0))
