@@ -2,10 +2,11 @@
 
 Random structures (messages of the right layout with any field values; frames with the
 protocol's identifiers and any payload) and random bytes go through the real channels, the real
-simulated bus and the real daemon and boards of one lock-step robot. Each must be answered by a
-refusal the code counts or reports (a channel status, a rejected reference, a refused command
-record, a rejected frame) or by a valid result (references finite and within the joints' ranges,
-the physics finite), never an exception, within 1 s (hypothesis's deadline).
+simulated bus and the real daemon and boards of one lock-step robot (the daemon reads the fuzzed
+CAN frames on the same bus too). Each must be answered by a refusal the code counts or reports (a
+channel status, a rejected reference, a refused command record, a rejected frame) or by a valid
+result (references finite and within the joints' ranges, the physics finite), never an
+exception, within 1 s (hypothesis's deadline).
 """
 from __future__ import annotations
 
