@@ -1,19 +1,19 @@
 """Simulated CAN bus: Hubo bus load at 200 Hz beside the thesis's 78 %, and bus throughput against python-can's `virtual`.
 
-Prints per-bus utilisation of the full hubo-daemon frame set (static bit count and a lock-step
+Reports (benchmarks/RESULTS.md) per-bus utilisation of the full hubo-daemon frame set (static bit count and a lock-step
 run through the simulated bus), frames per cycle and stuffing overhead; then frames/s through
 the in-process and shared-memory transports as ratios to python-can's own `virtual` interface,
 measured in the same run. Run: `python -m benchmarks.bench_can`.
 """
 from __future__ import annotations
 
-import platform
 import time
 import uuid
 from collections.abc import Callable
 
 import can
 
+from benchmarks.results import Report, Table
 from lowlevel import board_map as bm
 from lowlevel.can_protocol import frame_set_per_cycle
 from lowlevel.can_timing import CONTROL_RATE_HZ, THESIS_UTILISATION, hubo_bus_load
@@ -70,19 +70,26 @@ def _throughput(make_pair: Callable[[], tuple[can.BusABC, can.BusABC]], frames: 
 
 
 def main() -> None:
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"python-can {can.__version__}")
+    report = Report("bench_can", "The simulated CAN bus (`python -m benchmarks.bench_can`): the Hubo frame set's load "
+                    f"on 1 Mbit/s buses beside the thesis's {THESIS_UTILISATION:.0%}, and frames/s through our "
+                    f"transports beside python-can's own `virtual` interface; python-can {can.__version__}.")
     load = hubo_bus_load(cycles=50)
     lockstep = _lockstep_utilisation(LOCKSTEP_CYCLES)
-    print(f"\nHubo frame set at {CONTROL_RATE_HZ:.0f} Hz on 1 Mbit/s buses (thesis: {THESIS_UTILISATION:.0%})")
-    print(f"{'bus':11s} {'frames':>6s} {'bits':>6s} {'stuff':>6s} {'util':>6s} {'vs 78%':>7s} "
-          f"{'worst':>6s} {'lock-step mean/max':>19s}")
+    rows = []
     for bus, b in load.items():
         mean, peak = lockstep[bus]
-        print(f"{b.channel:11s} {b.frames:6d} {b.bits:6.0f} {b.stuffing_overhead:6.1%} {b.utilisation:6.1%} "
-              f"{b.utilisation / THESIS_UTILISATION:7.2f} {b.worst_case_utilisation:6.1%} {mean:9.1%} / {peak:6.1%}")
+        rows.append((b.channel, b.frames, f"{b.bits:.0f}", f"{b.stuffing_overhead:.1%}", f"{b.utilisation:.1%}",
+                     f"{b.utilisation / THESIS_UTILISATION:.2f}", f"{b.worst_case_utilisation:.1%}",
+                     f"{mean:.1%} / {peak:.1%}"))
     total = sum(b.frames for b in load.values())
-    print(f"frames per cycle, both buses: {total}")
+    report.add(Table(
+        f"Bus load at {CONTROL_RATE_HZ:.0f} Hz",
+        ("bus", "frames/cycle", "bits/cycle", "stuffing", "utilisation", f"vs thesis {THESIS_UTILISATION:.0%}",
+         "worst-case stuffing", f"lock-step run mean / max ({LOCKSTEP_CYCLES} cycles)"),
+        rows,
+        f"The daemon's frame set per 5 ms cycle ({total} frames on both buses), CAN 2.0A lengths with the "
+        "real bit stuffing of these payloads (worst case: every frame stuffed to the maximum); the baseline "
+        "is the thesis's measured 78 %."))
 
     frames = list(frame_set_per_cycle()[bm.LOWER_BUS])
     channel = f"bench-{uuid.uuid4().hex[:8]}"
@@ -106,13 +113,17 @@ def main() -> None:
         namespace = ShmNamespace(prefix=prefix)
         for name in namespace.list():
             namespace.unlink(name)
-    print(f"\nthroughput, one sender to one receiver, {THROUGHPUT_FRAMES} Hubo lower-bus frames, best of {REPEATS}")
-    print(f"{'transport':34s} {'frames/s':>10s} {'vs virtual':>10s}")
-    for label, rate in (("python-can virtual (baseline)", virtual), ("hubosim in-process (lock-step)", inproc),
-                        ("hubosim shared memory (real time)", shm)):
-        print(f"{label:34s} {rate:10.0f} {rate / virtual:10.2f}")
     needed = total * CONTROL_RATE_HZ
-    print(f"the daemon needs {needed:.0f} frames/s of simulated time; in-process runs {inproc / needed:.1f}x that")
+    report.add(Table(
+        "Throughput, one sender to one receiver",
+        ("transport", "frames/s", "vs python-can virtual"),
+        [(label, f"{rate:.0f}", f"{rate / virtual:.2f}")
+         for label, rate in (("python-can virtual (baseline)", virtual), ("hubosim in-process (lock-step)", inproc),
+                             ("hubosim shared memory (real time)", shm))],
+        f"{THROUGHPUT_FRAMES} Hubo lower-bus frames sent and received in batches of {BATCH}, best of {REPEATS}; "
+        f"the baseline is python-can's `virtual` bus in the same run. The daemon needs {needed:.0f} frames/s of "
+        f"simulated time: in-process runs {inproc / needed:.1f}x that."))
+    report.write()
 
 
 if __name__ == "__main__":

@@ -15,7 +15,6 @@ import multiprocessing
 import multiprocessing.connection
 import multiprocessing.synchronize
 import os
-import platform
 import statistics
 import struct
 import sys
@@ -23,6 +22,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
+from benchmarks.results import Report, Table
 from lowlevel.ach_status import AchStatus
 from lowlevel.channel import ShmNamespace
 
@@ -103,7 +103,7 @@ def _collect(transport: str, readers: int, conns: list[multiprocessing.connectio
              processes: list[multiprocessing.Process]) -> Run:
     latencies: list[float] = []
     missed = 0
-    for conn, process in zip(conns, processes):
+    for conn, process in zip(conns, processes, strict=True):
         if not conn.poll(READ_TIMEOUT_S * 5):
             raise RuntimeError(f"{transport} reader {process.pid} sent no results")
         values, reader_missed = conn.recv()
@@ -163,17 +163,6 @@ def _bench_channel(ns: ShmNamespace, readers: int, count: int, rate_hz: float) -
             ns.unlink(name)
 
 
-def _machine() -> str:
-    model = platform.processor() or "unknown CPU"
-    try:
-        with open("/proc/cpuinfo") as f:
-            model = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (f"{model}, {os.cpu_count()} CPUs, {platform.system()} {platform.release()}, "
-            f"Python {platform.python_version()}")
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m benchmarks.bench_channels", description=__doc__.split("\n")[0])
     parser.add_argument("--messages", type=int, default=1000, help="messages per run (default 1000)")
@@ -182,6 +171,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.messages <= WARM_UP or args.rate <= 0:
         parser.error(f"--messages must exceed {WARM_UP} and --rate must be positive")
 
+    report = Report("bench_channels", "Ach-style shared-memory channels (`python -m benchmarks.bench_channels`): "
+                    "put -> get latency from one writer to 1-8 reader processes, against os.pipe.")
     ns = ShmNamespace(prefix=f"bench-{os.getpid()}-")
     runs: list[tuple[Run, Run]] = []
     gc.disable()
@@ -194,18 +185,21 @@ def main(argv: list[str] | None = None) -> int:
         for name in ns.list():
             ns.unlink(name)
 
-    print(f"put -> get latency across processes: {args.messages} messages of {MESSAGE.size} B at "
-          f"{args.rate:g} Hz per run, first {WARM_UP} dropped; readers wait (channel) or block (pipe)")
-    print(f"machine: {_machine()}")
-    header = (f"{'writers/readers':<16}{'transport':<10}{'mean us':>9}{'p99 us':>9}{'max us':>9}"
-              f"{'missed':>8}{'mean/pipe':>11}{'p99/pipe':>10}{'max/pipe':>10}")
-    print(header)
-    print("-" * len(header))
+    rows = []
     for pipe, channel in runs:
         for run in (pipe, channel):
-            print(f"{f'1/{run.readers}':<16}{run.transport:<10}{run.mean:>9.1f}{run.p99:>9.1f}{run.max:>9.1f}"
-                  f"{run.missed:>8}{run.mean / pipe.mean:>11.2f}{run.p99 / pipe.p99:>10.2f}"
-                  f"{run.max / pipe.max:>10.2f}")
+            rows.append((f"1/{run.readers}", run.transport, f"{run.mean:.1f}", f"{run.p99:.1f}", f"{run.max:.1f}",
+                         run.missed, f"{run.mean / pipe.mean:.2f}", f"{run.p99 / pipe.p99:.2f}",
+                         f"{run.max / pipe.max:.2f}"))
+    report.add(Table(
+        "Put -> get latency across processes (µs)",
+        ("writers/readers", "transport", "mean µs", "p99 µs", "max µs", "missed", "mean vs pipe", "p99 vs pipe",
+         "max vs pipe"),
+        rows,
+        f"{args.messages} messages of {MESSAGE.size} B at {args.rate:g} Hz per run, the first {WARM_UP} dropped; "
+        "readers wait on the channel (`get(wait=True)`) or block on a pipe; the baseline is one os.pipe per "
+        "reader at the same fan-out, in the same run."))
+    report.write()
     return 0
 
 

@@ -1,7 +1,7 @@
 """hubo-daemon in real time: deadline misses and wake-up jitter over 60 s, with the simulated robot.
 
 Starts `hubo-drc sim` and `hubo-drc daemon` as separate processes on their own shared-memory
-prefix, lets them run (`--seconds`, default 60), and prints the daemon's cycle count against the
+prefix, lets them run (`--seconds`, default 60), and reports (benchmarks/RESULTS.md) the daemon's cycle count against the
 200 Hz it must keep, late cycles, p99 and max jitter, lost replies, and the bus utilisation the
 daemon saw, beside the robot's fall status. Run: `python -m benchmarks.bench_daemon`.
 """
@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.results import Report, Table
 from lowlevel.channel import ShmNamespace
 from lowlevel.messages import HUBO_STATE, HUBO_STATE_DTYPE, from_bytes
 
@@ -28,6 +28,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     args = ap.parse_args()
+    if args.seconds <= 0:
+        ap.error(f"--seconds must be positive, got {args.seconds:g}")
+    report = Report("bench_daemon", "hubo-daemon in real time (`python -m benchmarks.bench_daemon`): `hubo-drc sim` and "
+                    "`hubo-drc daemon` as separate processes on the wall clock, joined by shared-memory channels.")
     prefix = f"bench-{uuid.uuid4().hex[:8]}-"
     env = dict(os.environ, MUJOCO_GL="egl")
     cli = [sys.executable, "-m", "executive.cli"]
@@ -54,8 +58,6 @@ def main() -> None:
         f.unlink()
     expected = round(args.seconds * 200)
     u = np.array(utilisation) if utilisation else np.zeros((1, 2))
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}")
-    print(f"{'figure':36s} {'value':>12s}")
     rows = [
         ("wall time (s)", f"{args.seconds:.0f}"),
         ("daemon cycles / expected at 200 Hz", f"{d['cycles']}/{expected}"),
@@ -69,9 +71,13 @@ def main() -> None:
         ("sim: late 1 ms ticks", f"{s['late_ticks']}"),
         ("robot fell", f"{s['fell']}"),
     ]
-    for label, value in rows:
-        print(f"{label:36s} {value:>12s}")
-
+    report.add(Table(
+        f"Daemon and simulated robot, {args.seconds:g} s of wall time",
+        ("figure", "value"),
+        rows,
+        "Cycles kept against the 200 Hz the daemon must keep (the baseline), deadline misses, wake-up jitter, "
+        "lost board replies and bus use as the daemon saw them, beside the robot's fall status."))
+    report.write()
 
 if __name__ == "__main__":
     main()

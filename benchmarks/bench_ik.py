@@ -12,15 +12,13 @@ starts from the home posture and must come within 1 mm in at most MAX_ITERATIONS
 Then: IK time per step with every task on (right hand pose, gaze, feet, COM limit, posture), the
 SRM's build, cache-load and query times, stance selection, and velocity lines. Success and
 iterations are counts; times are stated against the transpose's own time per iteration measured
-here, and absolutely for the machine printed in the header.
+here, and absolutely for the machine its RESULTS.md section names.
 Run: `python -m benchmarks.bench_ik`.
 """
 from __future__ import annotations
 
 import gc
 import math
-import os
-import platform
 import tempfile
 import time
 from collections.abc import Callable
@@ -29,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from benchmarks.results import Report, Table
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.scene import ROBOT_MJCF
 from motion.ik import WholeBodyIK, robot_frame_configuration
@@ -56,14 +55,14 @@ class Row:
     iterations: np.ndarray
     seconds: np.ndarray
 
-    def line(self, jt_us_per_iteration: float) -> str:
+    def cells(self, jt_us_per_iteration: float) -> tuple[str, ...]:
         ok = self.converged
         its, ms = self.iterations[ok], 1e3 * self.seconds[ok]
         per_it = 1e6 * self.seconds.sum() / max(1, self.iterations.sum())
-        med = lambda a: f"{np.median(a):6.1f}" if len(a) else "     -"  # noqa: E731
-        p90 = lambda a: f"{np.percentile(a, 90):6.1f}" if len(a) else "     -"  # noqa: E731
-        return (f"| {self.name:<26} | {100 * ok.mean():5.1f} % | {med(its)} | {p90(its)} | {med(ms)} | {p90(ms)} "
-                f"| {per_it:7.1f} | {per_it / jt_us_per_iteration:5.1f} |")
+        med = lambda a: f"{np.median(a):.1f}" if len(a) else "-"  # noqa: E731
+        p90 = lambda a: f"{np.percentile(a, 90):.1f}" if len(a) else "-"  # noqa: E731
+        return (self.name, f"{100 * ok.mean():.1f} %", med(its), p90(its), med(ms), p90(ms), f"{per_it:.1f}",
+                f"{per_it / jt_us_per_iteration:.1f}")
 
 
 def random_targets(robot: RobotModel, guard: SelfCollisionGuard, n: int, seed: int) -> np.ndarray:
@@ -157,8 +156,8 @@ def step_times(ik: WholeBodyIK, samples: int) -> np.ndarray:
 
 
 def main() -> None:
-    print(f"# IK benchmark: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
-          f"Python {platform.python_version()}, pinocchio {pin.__version__}")
+    report = Report("bench_ik", "IK, the sparse reachable map and velocity lines (`python -m benchmarks.bench_ik`): "
+                    f"our QP IK against the thesis's Jacobian transpose; Pinocchio {pin.__version__}.")
     robot = RobotModel(ROBOT_MJCF)
     guard = SelfCollisionGuard(robot)
     targets = random_targets(robot, guard, TARGETS, seed=2026)
@@ -185,12 +184,13 @@ def main() -> None:
     ]
     jt = rows[0]
     jt_us = 1e6 * jt.seconds.sum() / jt.iterations.sum()
-    print(f"\n## {TARGETS} random reachable right-hand targets, from home, to {TOLERANCE_M * 1e3:g} mm, "
-          f"at most {MAX_ITERATIONS} iterations")
-    print("| solver | success | median it | p90 it | median ms | p90 ms | µs/it | x transpose µs/it |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for r in rows:
-        print(r.line(jt_us))
+    report.add(Table(
+        f"{TARGETS} random reachable right-hand targets, from home, to {TOLERANCE_M * 1e3:g} mm",
+        ("solver", "success", "median it", "p90 it", "median ms", "p90 ms", "µs/it", "µs/it vs transpose"),
+        [r.cells(jt_us) for r in rows],
+        f"Targets from random collision-free arm postures; every solver starts from home, at most {MAX_ITERATIONS} "
+        "iterations; iterations and times over the successes. The baseline is the thesis's Jacobian transpose "
+        "(equations 10-17, adaptive k) in the same run."))
 
     ik = WholeBodyIK(robot)
     x = targets[0]
@@ -202,13 +202,15 @@ def main() -> None:
     arm_ik.set_hand_target("right", x)
     step_times(arm_ik, 100)
     arm = step_times(arm_ik, STEP_SAMPLES)
-    print(f"\n## IK time per step ({STEP_SAMPLES} steps; goal <= 1 ms)")
-    print("| IK | nv | median ms | p99 ms | x transpose iteration |")
-    print("| --- | --- | --- | --- | --- |")
-    print(f"| whole body: hand pose + gaze + feet + COM limit + posture | {ik.model.model.nv} | "
-          f"{np.median(wb):.3f} | {np.percentile(wb, 99):.3f} | {1e3 * np.median(wb) / jt_us:.1f} |")
-    print(f"| right arm: hand position + posture | {arm_ik.model.model.nv} | {np.median(arm):.3f} | "
-          f"{np.percentile(arm, 99):.3f} | {1e3 * np.median(arm) / jt_us:.1f} |")
+    report.add(Table(
+        f"IK time per step ({STEP_SAMPLES} steps; goal <= 1 ms)",
+        ("IK", "nv", "median ms", "p99 ms", "vs a transpose iteration"),
+        [("whole body: hand pose + gaze + feet + COM limit + posture", ik.model.model.nv, f"{np.median(wb):.3f}",
+          f"{np.percentile(wb, 99):.3f}", f"{1e3 * np.median(wb) / jt_us:.1f}"),
+         ("right arm: hand position + posture", arm_ik.model.model.nv, f"{np.median(arm):.3f}",
+          f"{np.percentile(arm, 99):.3f}", f"{1e3 * np.median(arm) / jt_us:.1f}")],
+        "One QP step (pink tasks, daqp) with every task on; the baseline is one Jacobian-transpose iteration "
+        "measured above."))
 
     rng = np.random.default_rng(1)
     lo, hi = srm.positions.min(axis=0), srm.positions.max(axis=0)
@@ -226,20 +228,21 @@ def main() -> None:
     t0 = time.perf_counter()
     stance = choose_stance(rim, np.array([-1.0, 0.0, 0.0]), [grasp])
     stance_s = time.perf_counter() - t0
-    print(f"\n## Sparse reachable map (right arm, {SRM_SAMPLES} draws)")
-    print("| what | figure |")
-    print("| --- | --- |")
-    print(f"| kept (collision-free) | {len(srm)} of {SRM_SAMPLES} ({100 * len(srm) / SRM_SAMPLES:.1f} %) |")
-    print(f"| build | {build_s:.2f} s ({1e6 * build_s / SRM_SAMPLES:.0f} µs a draw) |")
-    print(f"| load from the cache | {1e3 * load_s:.1f} ms ({build_s / load_s:.0f}x faster than building) |")
-    print(f"| nearest within d (one query) | {single_us:.1f} µs |")
-    print(f"| within d (batch of 100000) | {batch_us:.2f} µs a point |")
-    print(f"| stance for a 0.19 m wheel (36 rim points, margin 3 cm) | {1e3 * stance_s:.0f} ms, score "
-          f"{stance.score:.2f}, robust {stance.robust_scores[0]:.2f}/{stance.robust_scores[1]:.2f} |")
+    report.add(Table(
+        f"Sparse reachable map (right arm, {SRM_SAMPLES} draws)",
+        ("what", "figure"),
+        [("kept (collision-free)", f"{len(srm)} of {SRM_SAMPLES} ({100 * len(srm) / SRM_SAMPLES:.1f} %)"),
+         ("build", f"{build_s:.2f} s ({1e6 * build_s / SRM_SAMPLES:.0f} µs a draw)"),
+         ("load from the cache", f"{1e3 * load_s:.1f} ms ({build_s / load_s:.0f}x faster than building)"),
+         ("nearest within d (one query)", f"{single_us:.1f} µs"),
+         ("within d (batch of 100000)", f"{batch_us:.2f} µs a point"),
+         ("stance for a 0.19 m wheel (36 rim points, margin 3 cm)",
+          f"{1e3 * stance_s:.0f} ms, score {stance.score:.2f}, robust {stance.robust_scores[0]:.2f}/"
+          f"{stance.robust_scores[1]:.2f}")],
+        "Uniform collision-free samples of the right arm, KD-tree queries with d = 3 cm; the baseline of the "
+        "cache load is the build measured just before it."))
 
-    print("\n## Velocity lines (thesis 0.5.3; T_r = 5 ms, d = 3 cm, the 20000-draw palm map)")
-    print("| V_d (m/s) | t_e | draws | plan time | worst velocity error |")
-    print("| --- | --- | --- | --- | --- |")
+    lines = []
     for v, te in (((1.0, 0.0, 0.5), 0.1), ((2.0, 0.0, 1.0), 0.1), ((4.9 * math.cos(math.pi / 3), 0.0,
                                                                      4.9 * math.sin(math.pi / 3)), 0.05)):
         v_d = np.array(v)
@@ -247,11 +250,18 @@ def main() -> None:
         try:
             line = plan_velocity_line(robot, srm, v_d, te, d=0.03, guard=guard, seed=0)
             err = np.max(np.linalg.norm(line.velocities() - v_d, axis=1)) / np.linalg.norm(v_d)
-            result = f"{line.draws} | {1e3 * (time.perf_counter() - t0):.0f} ms | {100 * err:.2f} %"
+            found = (line.draws, f"{1e3 * (time.perf_counter() - t0):.0f} ms", f"{100 * err:.2f} %")
         except NoVelocityLine as exc:
-            result = f"none found | {1e3 * (time.perf_counter() - t0):.0f} ms | {str(exc).split('(')[-1].rstrip(')')}"
-        print(f"| {np.round(v_d, 2).tolist()} (|V| {np.linalg.norm(v_d):.1f}) | {te * 1e3:.0f} ms | {result} |")
-
+            found = ("none found", f"{1e3 * (time.perf_counter() - t0):.0f} ms",
+                     str(exc).split("(")[-1].rstrip(")"))
+        lines.append((f"{np.round(v_d, 2).tolist()} (|V| {np.linalg.norm(v_d):.1f})", f"{te * 1e3:.0f} ms", *found))
+    report.add(Table(
+        "Velocity lines (thesis 0.5.3; T_r = 5 ms, d = 3 cm, the 20000-draw palm map)",
+        ("V_d (m/s)", "t_e", "draws", "plan time", "worst velocity error"),
+        lines,
+        "A straight end-effector line at the velocity V_d for t_e, planned from the map; the figure is the "
+        "worst velocity error along it as a fraction of |V_d| (the thesis holds it within 2 %)."))
+    report.write()
 
 if __name__ == "__main__":
     main()

@@ -5,19 +5,19 @@ regimes: steady cycles, where ruckig only samples the trajectory it already has 
 two postures, the goal still between them), and new-trajectory cycles, where the goal moves every
 cycle (a streamed motion) and ruckig replans each time. ruckig's bare `update` on the same inputs
 shows what the limiter's own work (input checks, range extrema, clamping, array copies) adds.
-Absolute times hold for the machine printed in the header; the ratios are the figures to compare.
+Absolute times hold for the machine its RESULTS.md section names; the ratios are the figures to compare.
 Run: `python -m benchmarks.bench_limiters`.
 """
 from __future__ import annotations
 
 import gc
-import platform
 import time
 from collections.abc import Callable
 
 import numpy as np
 import ruckig
 
+from benchmarks.results import Report, Table
 from lowlevel.joints import HUBO2PLUS_JOINTS
 from sim_worlds.scene import ROBOT_MJCF
 from supervisor.limiters import make_limiter
@@ -127,22 +127,27 @@ def main() -> None:
         "ruckig limiter": _limiter_runs("ruckig", lim, goals),
         "bare ruckig update": _bare_ruckig_runs(lim, goals),
     }
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"numpy {np.__version__}, ruckig {ruckig.__version__}")
-    print(f"{lim.dofs} joints, {CYCLE * 1e3:g} ms cycle, {SAMPLES} cycles per run after {WARMUP} warm-up; "
-          "times in µs per cycle")
-    header = (f"{'regime':15s} {'limiter':23s} {'cycles':>6s} {'mean':>7s} {'p99':>7s} "
-              f"{'mean/TMP':>8s} {'p99/TMP':>8s} {'p99/cycle':>9s}")
-    print(header)
+    report = Report("bench_limiters", "The supervisor's joint limiters (`python -m benchmarks.bench_limiters`): "
+                    f"per-cycle cost on all {lim.dofs} joints, ruckig against the thesis's TMP; numpy {np.__version__}, "
+                    f"ruckig {ruckig.__version__}.")
+    rows = []
     for regime in ("steady", "new trajectory"):
         base = runs["TMP limiter (baseline)"][regime]
         base_mean, base_p99 = base.mean(), np.percentile(base, 99)
         for label, by_regime in runs.items():
             dt = by_regime[regime]
             mean, p99 = dt.mean(), np.percentile(dt, 99)
-            print(f"{regime:15s} {label:23s} {dt.size:6d} {mean:7.1f} {p99:7.1f} "
-                  f"{mean / base_mean:8.2f} {p99 / base_p99:8.2f} {p99 / (CYCLE * 1e6):9.2%}")
-
+            rows.append((regime, label, dt.size, f"{mean:.1f}", f"{p99:.1f}", f"{mean / base_mean:.2f}",
+                         f"{p99 / base_p99:.2f}", f"{p99 / (CYCLE * 1e6):.2%}"))
+    report.add(Table(
+        f"Limiter cycle, {lim.dofs} joints, {CYCLE * 1e3:g} ms cycle (µs per cycle)",
+        ("regime", "limiter", "cycles", "mean µs", "p99 µs", "mean vs TMP", "p99 vs TMP", "p99 of the cycle"),
+        rows,
+        f"{SAMPLES} cycles per run after {WARMUP} of warm-up. Steady: moves between two postures, ruckig only "
+        "samples its trajectory; new trajectory: the goal moves every cycle (a streamed motion) and ruckig "
+        "replans. The baseline is the TMP limiter in the same run; bare ruckig `update` shows what the "
+        "limiter's own checks and copies add."))
+    report.write()
 
 if __name__ == "__main__":
     main()

@@ -2,9 +2,10 @@
 
 For each condition of issue 6 (nominal, lighting 0.3x and 2x, half occluded, distractors, noisy
 depth, 0.8 m and 2.5 m range, +-30 deg yaw) it stages views of `sim_worlds.random_world` worlds
-with known valve poses and angles, runs `perception.valve_detector` on each frame, and prints
+with known valve poses and angles, runs `perception.valve_detector` on each frame, and reports
 recall, wrong detections, centre error (overall and along the line of sight), normal, size and
-angle errors and the detector's time per frame, beside the render time measured in the same run.
+angle errors and the detector's time per frame, beside the render time measured in the same run
+(benchmarks/RESULTS.md).
 False positives are counted on valve-absent worlds with distractors (some in the target's colour)
 and on worlds whose only valve has another colour than the one asked for.
 
@@ -26,7 +27,6 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import argparse  # noqa: E402
 import colorsys  # noqa: E402
 import math  # noqa: E402
-import platform  # noqa: E402
 import time  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 from dataclasses import dataclass, field  # noqa: E402
@@ -35,6 +35,7 @@ import cv2  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks.results import Report, Table  # noqa: E402
 from lowlevel.camera_frame import CameraFrame  # noqa: E402
 from perception.geometry import wrap_angle  # noqa: E402
 from perception.valve_detector import (LeverDetection, NotFound, ValveDetector, ValveTarget,  # noqa: E402
@@ -386,32 +387,21 @@ def _pair(values: list[float], fmt: str = "{:.1f}") -> str:
     return "-" if math.isnan(med) else f"{fmt.format(med)}/{fmt.format(p95)}"
 
 
-HEADER = (f"{'condition':22s} {'kind':5s} {'n':>4s} {'recall':>7s} {'wrong':>5s} {'centre mm':>10s} "
-          f"{'depth mm':>10s} {'normal deg':>10s} {'size mm':>8s} {'angle deg':>10s} {'det ms':>10s}")
-NOTE = ("errors: median/p95 over the frames detected; depth = along the line of sight; size = |radius| or "
-        "|length| error, median; angle = spoke angle (wheel) or handle angle (lever); det ms = detector CPU "
-        "time, median/p95")
+COLUMNS = ("condition", "kind", "n", "recall", "wrong", "centre mm", "depth mm", "normal deg", "size mm",
+           "angle deg", "detector ms")
+NOTE = ("Errors median/p95 over the frames detected, by ground truth from the world and the simulator; depth = "
+        "along the line of sight; size = |radius| or |length| error, median; angle = spoke angle (wheel) or "
+        "handle angle (lever); detector ms = its CPU time on one thread, median/p95.")
 
 
-def _row(name: str, kind: str, scores: list[Score]) -> str:
+def _row(name: str, kind: str, scores: list[Score]) -> tuple[str, ...]:
     n = len(scores)
     found = [s for s in scores if s.found]
     recall = 100.0 * len(found) / n if n else math.nan
-    return (f"{name:22s} {kind:5s} {n:4d} {recall:6.1f}% {sum(s.wrong for s in scores):5d} "
-            f"{_pair([s.centre_mm for s in found]):>10s} {_pair([s.depth_mm for s in found]):>10s} "
-            f"{_pair([s.normal_deg for s in found], '{:.2f}'):>10s} {_stat([s.size_mm for s in found], 50):8.1f} "
-            f"{_pair([s.angle_deg for s in found], '{:.2f}'):>10s} {_pair([s.detect_ms for s in scores]):>10s}")
-
-
-def _cpu_name() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    return (name, kind, str(n), f"{recall:.1f} %", str(sum(s.wrong for s in scores)),
+            _pair([s.centre_mm for s in found]), _pair([s.depth_mm for s in found]),
+            _pair([s.normal_deg for s in found], "{:.2f}"), f"{_stat([s.size_mm for s in found], 50):.1f}",
+            _pair([s.angle_deg for s in found], "{:.2f}"), _pair([s.detect_ms for s in scores]))
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -423,6 +413,10 @@ def main(argv: list[str] | None = None) -> None:
                         help="list the frames missed, wrong, or with errors above the goals")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
+    report = Report("bench_perception", "Valve perception against ground truth (`python -m benchmarks.bench_perception`): "
+                    "head-camera views of random worlds, rendered and detected; MuJoCo "
+                    f"{mujoco.__version__}, OpenCV {cv2.__version__}, the detector on one thread and told the "
+                    "valve's colour and spoke count.")
     conditions = [
         Condition("nominal 1-2 m", nominal),
         Condition("lighting 0.3x", lighting(0.3)),
@@ -448,30 +442,37 @@ def main(argv: list[str] | None = None) -> None:
             seed += 1
     wall = time.perf_counter() - wall0
 
-    print(f"machine: {_cpu_name()}, {os.cpu_count()} cores, python {platform.python_version()}, "
-          f"mujoco {mujoco.__version__}, opencv {cv2.__version__}; detector on 1 thread")
-    print(NOTE)
-    print(HEADER)
     all_scores = []
+    rows = []
     for cond in conditions:
         all_scores.extend(cond.scores)
         for kind in ("wheel", "lever"):
             subset = [s for s in cond.scores if s.kind == kind]
             if subset:
-                print(_row(cond.name, kind, subset))
-    print()
-    for cond in false_sets:
-        fp = sum(s.found for s in cond.scores)
-        print(f"{cond.name:22s} {len(cond.scores):4d} frames: {fp} false positive(s)  ({cond.note})")
+                rows.append(_row(cond.name, kind, subset))
+    occluded_note = ""
     if occlusion:
-        print(f"half occluded: hidden fraction of the wheel's pixels mean {np.mean(occlusion):.2f}, "
-              f"max {np.max(occlusion):.2f}")
+        occluded_note = (f" Half occluded: a box hides a mean {np.mean(occlusion):.0%} (max {np.max(occlusion):.0%}) "
+                         "of the wheel's pixels.")
+    report.add(Table(f"Detection per condition ({args.frames} views each, seeds from {args.seed})", COLUMNS, rows,
+                     NOTE + occluded_note))
+    report.add(Table(
+        "False positives",
+        ("set", "frames", "false positives", "what is in view"),
+        [(cond.name, len(cond.scores), sum(s.found for s in cond.scores), cond.note) for cond in false_sets],
+        "Any detection counts as false: valve-absent worlds with distractors where the valve would be, and worlds "
+        "whose only valve has another hue than the one asked for."))
     render = [s.render_ms for s in all_scores if not s.first_render]
     first = [s.render_ms for s in all_scores if s.first_render]
     detect = [s.detect_ms for s in all_scores]
-    print(f"time per 640x480 frame: detector {_pair(detect)} ms CPU on one thread (median/p95); "
-          f"render RGB+depth+noise {_pair(render)} ms wall ({_stat(first, 50):.0f} ms for a new renderer's "
-          f"first frame); detector/render {np.median(detect) / np.median(render):.2f}")
+    report.add(Table(
+        "Time per 640x480 frame",
+        ("what", "median / p95 ms", "vs render"),
+        [("detector, CPU time on one thread", _pair(detect), f"{np.median(detect) / np.median(render):.2f}"),
+         ("render RGB + depth + noise (baseline), wall", _pair(render), "1.00"),
+         ("a new renderer's first frame, wall", f"{_stat(first, 50):.0f}", f"{_stat(first, 50) / np.median(render):.2f}")],
+        "The baseline is the simulator's render of the same frames in the same run (Mesa may use several "
+        "threads; wall time)."))
     if args.show_failures:
         print("\nfailures:")
         for cond in conditions:
@@ -484,7 +485,6 @@ def main(argv: list[str] | None = None) -> None:
                 if s.found:
                     print(f"  {cond.name:22s} seed {s.seed}: {s.note}")
 
-    print("\ngoals (issue 6); accuracy over every condition's frames at 1-2 m but the occluded ones:")
     not_occluded = [s for c in conditions if c.make is not occluded for s in c.scores]
     at_1_2 = [s for s in not_occluded if s.found and 1.0 <= s.range_m <= 2.0]
     occ_scores = next(c for c in conditions if c.make is occluded).scores
@@ -506,10 +506,17 @@ def main(argv: list[str] | None = None) -> None:
         ]
     checks += [("detector CPU ms per frame, median", _stat(detect, 50), 15.0, "<="),
                ("detector CPU ms per frame, p95", _stat(detect, 95), 15.0, "<=")]
+    goals = []
     for label, value, goal, op in checks:
         ok = value >= goal if op == ">=" else value <= goal
-        print(f"  {label:44s} {value:8.2f}  (goal {op} {goal:g})  {'met' if ok else 'NOT MET'}")
-    print(f"\n{len(all_scores) + sum(len(c.scores) for c in false_sets)} frames in {wall:.0f} s")
+        goals.append((label, f"{value:.2f}", f"{op} {goal:g}", "met" if ok else "NOT MET"))
+    frames = len(all_scores) + sum(len(c.scores) for c in false_sets)
+    report.add(Table(
+        "Goals",
+        ("goal", "reached", "target", "verdict"),
+        goals,
+        f"Accuracy over every condition's frames at 1-2 m but the occluded ones; {frames} frames in {wall:.0f} s."))
+    report.write()
 
 
 if __name__ == "__main__":

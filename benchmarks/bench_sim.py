@@ -1,19 +1,19 @@
 """Simulation throughput: the lock-step stack against a bare `mj_step` loop on the same model.
 
-Prints real-time factors and ratios measured in one run: bare physics (baseline), physics with the
+Reports (benchmarks/RESULTS.md) real-time factors and ratios measured in one run: bare physics (baseline), physics with the
 robot's contacts switched off (what the contacts cost), and the full default run (posture hold,
 fall detection, rerun logging) through the lock-step runner.
 Run: `python -m benchmarks.bench_sim`.
 """
 from __future__ import annotations
 
-import platform
 import tempfile
 import time
 from pathlib import Path
 
 import mujoco
 
+from benchmarks.results import Report, Table
 from executive.recording import Recording
 from executive.sim_session import SimSession
 from sim_worlds.world_file import DEFAULT_WORLD_PATH, load_world
@@ -35,6 +35,8 @@ def _bare(session: SimSession, seconds: float) -> float:
 
 
 def main() -> None:
+    report = Report("bench_sim", "Simulation throughput (`python -m benchmarks.bench_sim`): the lock-step run against "
+                    f"a bare `mj_step` loop on the same model; MuJoCo {mujoco.__version__}.")
     world = load_world(DEFAULT_WORLD_PATH)
     bare = _bare(SimSession(world), SIM_SECONDS)
     nocontact = SimSession(world)
@@ -48,14 +50,17 @@ def main() -> None:
         s.close()
         full = time.perf_counter() - t0
     steps = SIM_SECONDS / 0.001
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"mujoco {mujoco.__version__}")
-    print(f"{'configuration':44s} {'x real time':>11s} {'us/step':>8s} {'vs bare':>8s}")
-    for label, t in (("bare mj_step, standing robot (baseline)", bare),
-                     ("bare mj_step, contacts disabled", no_contact),
-                     ("lock-step run: hold + fall check + rerun", full)):
-        print(f"{label:44s} {SIM_SECONDS / t:11.2f} {t / steps * 1e6:8.1f} {t / bare:8.2f}")
-
+    report.add(Table(
+        f"{SIM_SECONDS:g} s simulated, default world, standing robot",
+        ("configuration", "x real time", "µs/step", "vs bare"),
+        [(label, f"{SIM_SECONDS / t:.2f}", f"{t / steps * 1e6:.1f}", f"{t / bare:.2f}")
+         for label, t in (("bare mj_step, standing robot (baseline)", bare),
+                          ("bare mj_step, contacts disabled", no_contact),
+                          ("lock-step run: hold + fall check + rerun logging", full))],
+        "Wall time of 1 ms physics steps; the baseline is bare `mj_step` on the standing robot in the same run; "
+        "contacts disabled shows what the floor contacts cost; the lock-step run holds the home posture, checks "
+        "for falls and writes a rerun recording."))
+    report.write()
 
 if __name__ == "__main__":
     main()

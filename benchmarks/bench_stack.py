@@ -2,7 +2,7 @@
 
 Builds the `skill_sim` stack (physics, boards, CAN buses, hubo-daemon, supervisor, head camera,
 perception, walker) on `valve_wheel.yaml`, lets it settle, then times every scheduled component's
-`step` over SIM_SECONDS of standing. Prints wall seconds per simulated second per component and
+`step` over SIM_SECONDS of standing. Reports (benchmarks/RESULTS.md) wall seconds per simulated second per component and
 the whole stack's wall time as a ratio to bare `mj_step` on a copy of the same settled state,
 measured in the same process. It changes nothing in the stack; it only wraps `step` with a timer.
 Run: `python -m benchmarks.bench_stack`.
@@ -13,7 +13,6 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-import platform  # noqa: E402
 import time  # noqa: E402
 from collections import Counter  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -21,6 +20,7 @@ from collections.abc import Callable  # noqa: E402
 import mujoco  # noqa: E402
 
 from benchmarks.bench_sim import mj_step_seconds  # noqa: E402
+from benchmarks.results import Report, Table  # noqa: E402
 from executive.pytest_plugin import SkillSim  # noqa: E402
 from sim_worlds.world_file import load_world  # noqa: E402
 
@@ -45,6 +45,9 @@ def _bare_physics(sim: SkillSim, seconds: float) -> float:
 
 
 def main() -> None:
+    report = Report("bench_stack", "The lock-step stack's cost per component (`python -m benchmarks.bench_stack`): the "
+                    "`skill_sim` stack (physics, boards, CAN buses, hubo-daemon, supervisor, head camera, perception, "
+                    f"walker) standing on {WORLD}; MuJoCo {mujoco.__version__}.")
     sim = SkillSim(load_world(WORLD))
     spent: Counter = Counter()
     for entry in sim.session.runner._entries:
@@ -55,16 +58,18 @@ def main() -> None:
     stack = time.perf_counter() - t0
     bare = _bare_physics(sim, SIM_SECONDS)
     sim.close()
-    print(f"machine: {platform.processor() or platform.machine()}, python {platform.python_version()}, "
-          f"mujoco {mujoco.__version__}; {WORLD}, standing {SIM_SECONDS:g} s simulated")
-    print(f"{'component':32s} {'wall s / sim s':>14s} {'share':>6s}")
-    for name, t in spent.most_common():
-        print(f"{name:32s} {t / SIM_SECONDS:14.3f} {t / stack:6.1%}")
     other = stack - sum(spent.values())
-    print(f"{'(runner, scheduling)':32s} {other / SIM_SECONDS:14.3f} {other / stack:6.1%}")
-    print(f"whole stack: {stack / SIM_SECONDS:.3f} wall s / sim s ({SIM_SECONDS / stack:.2f}x real time); "
-          f"bare mj_step: {bare / SIM_SECONDS:.3f} wall s / sim s; stack / physics alone = {stack / bare:.2f}")
-
+    rows = [(name, f"{t / SIM_SECONDS:.3f}", f"{t / stack:.1%}") for name, t in spent.most_common()]
+    rows.append(("(runner, scheduling)", f"{other / SIM_SECONDS:.3f}", f"{other / stack:.1%}"))
+    rows.append(("**whole stack**", f"**{stack / SIM_SECONDS:.3f}** ({SIM_SECONDS / stack:.2f}x real time)", "100 %"))
+    rows.append(("bare `mj_step` (baseline)", f"{bare / SIM_SECONDS:.3f}", f"stack = {stack / bare:.2f}x physics alone"))
+    report.add(Table(
+        f"Standing {SIM_SECONDS:g} s simulated: wall seconds per simulated second, per component",
+        ("component", "wall s / sim s", "share"),
+        rows,
+        "Every scheduled component's `step` timed in the lock-step runner after the stack settles; the baseline "
+        "is bare `mj_step` from a copy of the same settled state, in the same process."))
+    report.write()
 
 if __name__ == "__main__":
     main()

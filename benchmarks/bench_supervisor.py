@@ -8,13 +8,12 @@ Run: `python -m benchmarks.bench_supervisor`.
 """
 from __future__ import annotations
 
-import os
-import platform
 import time
 
 import numpy as np
 import pinocchio as pin
 
+from benchmarks.results import Report, Table
 from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE, HUBO2PLUS_JOINTS
 from sim_worlds.lockstep import ORDER_SUPERVISOR
@@ -98,14 +97,18 @@ def cycle_figures(seconds: float = 4.0) -> list[tuple[str, float, float]]:
 
 
 def main() -> None:
-    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, python {platform.python_version()}, "
-          f"load average {os.getloadavg()[0]:.1f}")
+    report = Report("bench_supervisor", "The supervisor's costs in one run (`python -m benchmarks.bench_supervisor`): "
+                    "self-collision per posture, one limiter cycle, the whole 200 Hz cycle.")
     rows = [*collision_figures(), *limiter_figures(), *cycle_figures()]
     base = rows[0][1]
-    print(f"{'what':62s} {'mean us':>9s} {'p99 us':>9s} {'vs first':>9s} {'of 5 ms':>8s}")
-    for label, mean, p99 in rows:
-        print(f"{label:62s} {mean:9.1f} {p99:9.1f} {mean / base:9.2f} {mean / 5000:8.1%}")
-
+    report.add(Table(
+        "Supervisor costs (µs)",
+        ("what", "mean µs", "p99 µs", "vs first", "of the 5 ms cycle"),
+        [(label, f"{mean:.1f}", f"{p99:.1f}", f"{mean / base:.2f}", f"{mean / 5000:.1%}") for label, mean, p99 in rows],
+        "Self-collision on 2000 random arm and waist postures (about a third colliding); limiter cycles for all 38 "
+        "joints with a new goal every cycle; the whole cycle standing in lock-step with the low level under it. "
+        "The baseline is the first row, testing every pair, in the same run."))
+    report.write()
 
 if __name__ == "__main__":
     main()

@@ -15,9 +15,9 @@ Run from the repository root: `python -m benchmarks.bench_walking`.
 from __future__ import annotations
 
 import math
-import platform
 import sys
 
+from benchmarks.results import Report, Table
 from tests.test_walking import WalkResult, ahead, walk
 
 SCENARIOS = {
@@ -29,31 +29,40 @@ SCENARIOS = {
 }
 
 
-def report(name: str, r: WalkResult) -> str:
+def cells(name: str, r: WalkResult) -> tuple[str, ...]:
     dead_reckoning = math.hypot(r.dead_reckoned.x - r.reached.x, r.dead_reckoned.y - r.reached.y)
     turned = math.degrees(abs(r.reached.yaw - r.start.yaw))
     pace = f"{r.speed_m_s:.3f} m/s" if r.distance_m > 0.05 else f"{r.turn_rate_deg_s:.1f} deg/s"
-    return (f"  {name:<24} fell {int(r.fell)}  stance error {1000 * r.position_error_m:5.1f} mm "
-            f"{r.yaw_error_deg:5.2f} deg  dead reckoning off {1000 * dead_reckoning:5.1f} mm  "
-            f"moved {r.distance_m:5.3f} m {turned:5.1f} deg in {r.walk_time_s:5.1f} s = {pace:<11} "
-            f"steps {r.steps:2d}  margins: CoP {1000 * r.min_cop_margin_m:4.1f} mm, FT ZMP "
-            f"{1000 * r.min_sensed_zmp_margin_m:4.1f} mm, planned ZMP {1000 * r.min_planned_zmp_margin_m:4.1f} mm  "
-            f"controller {r.controller_wall_s / r.wall_s:4.1%} of the run"
-            + (f"  FALL {r.fall}" if r.fell else ""))
+    return (name, f"yes: {r.fall}" if r.fell else "no",
+            f"{1000 * r.position_error_m:.1f} mm, {r.yaw_error_deg:.2f} deg", f"{1000 * dead_reckoning:.1f} mm",
+            f"{r.distance_m:.3f} m, {turned:.1f} deg in {r.walk_time_s:.1f} s", pace, str(r.steps),
+            f"{1000 * r.min_cop_margin_m:.1f} / {1000 * r.min_sensed_zmp_margin_m:.1f} / "
+            f"{1000 * r.min_planned_zmp_margin_m:.1f}", f"{r.controller_wall_s / r.wall_s:.1%}")
 
 
 def main() -> int:
-    print(f"walking benchmark: {platform.processor() or platform.machine()}, Python {platform.python_version()}")
+    report = Report("bench_walking", "Walking in simulation (`python -m benchmarks.bench_walking`): the walking "
+                    "controller alone (a harness writes its leg targets to hubo-ref) walks the MuJoCo robot "
+                    "through the whole low level.")
     falls = 0
+    rows = []
     for name, kwargs in SCENARIOS.items():
         r = walk(**kwargs)
         falls += r.fell
-        print(report(name, r), flush=True)
+        rows.append(cells(name, r))
+        print(" | ".join(rows[-1]), flush=True)
         for e in r.events:
             print(f"      {e}")
-    print(f"  falls: {falls} of {len(SCENARIOS)}")
+    report.add(Table(
+        f"Walking scenarios ({falls} falls of {len(SCENARIOS)})",
+        ("scenario", "fell", "stance error", "dead reckoning off", "moved", "speed", "steps",
+         "least margin mm: CoP / FT ZMP / planned ZMP", "controller share of the run"),
+        rows,
+        "Stance error: the true stance (midway between the soles, from the physics) against the target; speed "
+        "over the time from the request to STOPPED, start hold and settle included; margins inside the support "
+        "polygon. The controller's share is against the whole run's wall time (low level and physics the rest)."))
+    report.write()
     return 1 if falls else 0
-
 
 if __name__ == "__main__":
     sys.exit(main())
