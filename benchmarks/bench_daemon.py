@@ -20,8 +20,24 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.results import Report, Table
-from lowlevel.channel import ShmNamespace
+from lowlevel.ach_status import ChannelError
+from lowlevel.channel import Channel, ShmNamespace
 from lowlevel.messages import HUBO_STATE, HUBO_STATE_DTYPE, from_bytes
+
+STARTUP_TIMEOUT_S = 60.0
+
+
+def _open_when_made(namespace: ShmNamespace, daemon: subprocess.Popen) -> Channel:
+    """hubo-state once the daemon has made it: a loaded machine can take seconds to start a process."""
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while True:
+        try:
+            return namespace.open(HUBO_STATE)
+        except ChannelError:
+            if daemon.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"hubo-daemon made no {HUBO_STATE} channel within {STARTUP_TIMEOUT_S:g} s "
+                                   f"(exit code {daemon.poll()})") from None
+            time.sleep(0.2)
 
 
 def main() -> None:
@@ -39,23 +55,29 @@ def main() -> None:
         sim_out, daemon_out = Path(tmp) / "sim.json", Path(tmp) / "daemon.json"
         sim = subprocess.Popen([*cli, "sim", "--prefix", prefix, "--duration", str(args.seconds + 3),
                                 "--out", str(sim_out)], env=env, stdout=subprocess.DEVNULL)
-        time.sleep(1.0)
-        daemon = subprocess.Popen([*cli, "daemon", "--prefix", prefix, "--duration", str(args.seconds),
-                                   "--stats", str(daemon_out)], env=env, stdout=subprocess.DEVNULL)
-        utilisation = []
-        time.sleep(2.0)
-        state = ShmNamespace(prefix=prefix).open(HUBO_STATE)
-        while daemon.poll() is None:
-            got = state.get(last=True, copy=True)
-            if got.data is not None:
-                utilisation.append(from_bytes(got.data, HUBO_STATE_DTYPE)["bus"]["utilisation"].copy())
-            time.sleep(0.5)
-        state.close()
-        sim.wait(timeout=60)
-        d = json.loads(daemon_out.read_text())
-        s = json.loads(sim_out.read_text())
-    for f in Path("/dev/shm").glob(f"{prefix}*"):
-        f.unlink()
+        daemon = None
+        try:
+            time.sleep(1.0)
+            daemon = subprocess.Popen([*cli, "daemon", "--prefix", prefix, "--duration", str(args.seconds),
+                                       "--stats", str(daemon_out)], env=env, stdout=subprocess.DEVNULL)
+            state = _open_when_made(ShmNamespace(prefix=prefix), daemon)
+            utilisation = []
+            while daemon.poll() is None:
+                got = state.get(last=True, copy=True)
+                if got.data is not None:
+                    utilisation.append(from_bytes(got.data, HUBO_STATE_DTYPE)["bus"]["utilisation"].copy())
+                time.sleep(0.5)
+            state.close()
+            sim.wait(timeout=60)
+            d = json.loads(daemon_out.read_text())
+            s = json.loads(sim_out.read_text())
+        finally:
+            for process in (daemon, sim):
+                if process is not None and process.poll() is None:
+                    process.terminate()
+                    process.wait(timeout=30)
+            for f in Path("/dev/shm").glob(f"{prefix}*"):
+                f.unlink()
     expected = round(args.seconds * 200)
     u = np.array(utilisation) if utilisation else np.zeros((1, 2))
     rows = [
