@@ -23,8 +23,10 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q --durations=15
 
+# Writes benchmarks/RESULTS.md, a stamped section per benchmark; BENCH="can ik" runs only those.
+BENCH ?=
 bench: $(STAMP)
-	$(BIN)/python -m benchmarks
+	$(BIN)/python -m benchmarks $(BENCH)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
