@@ -18,6 +18,7 @@ from pathlib import Path
 
 from lowlevel.ach_status import AchStatus, ChannelError
 from lowlevel.channel import DEFAULT_PREFIX
+from lowlevel.config_files import file_kind
 from lowlevel.errors import UserError
 
 #: A world's seed is a 32-bit unsigned number (the world file's range, and what numpy seeds from).
@@ -86,8 +87,9 @@ def existing_file(text: str) -> Path:
     path = Path(text)
     if not path.exists():
         raise argparse.ArgumentTypeError(f"{text}: no such file")
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"{text}: not a regular file")
+    kind = file_kind(path.stat().st_mode)
+    if kind is not None:
+        raise argparse.ArgumentTypeError(f"{text}: is {kind}, not a regular file")
     if not os.access(path, os.R_OK):
         raise argparse.ArgumentTypeError(f"{text}: not readable")
     return path

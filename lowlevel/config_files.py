@@ -304,14 +304,20 @@ def _decode(raw: bytes, source: str) -> str:
     return text
 
 
+def file_kind(mode: int) -> str | None:
+    """What a file that is not a regular file is ("a directory", "a FIFO (named pipe)", ...), from
+    its stat mode; None for a regular file."""
+    if stat.S_ISREG(mode):
+        return None
+    return next((name for test, name in _FILE_KINDS if test(mode)), "not a regular file")
+
+
 def read_text(path: str | Path) -> str:
     """A mission or world file's text, refusing what is not a regular file or is over the size limit."""
     p = Path(path)
     try:
         info = os.stat(p)  # stat, not open: opening a FIFO would block until a writer came
-        kind = next((name for test, name in _FILE_KINDS if test(info.st_mode)), None)
-        if kind is None and not stat.S_ISREG(info.st_mode):
-            kind = "not a regular file"
+        kind = file_kind(info.st_mode)
         if kind is not None:
             raise ConfigError(str(p), [f"{p}: is {kind}, not a mission or world file"])
         if info.st_size > MAX_FILE_BYTES:

@@ -92,7 +92,7 @@ def test_devices_are_refused_by_what_they_are(device, capsys):
         pytest.skip(f"no {device} here")
     start = time.monotonic()
     code, out = validate(Path(device), capsys)
-    assert code == 2 and f"{device}: is a character device, not a mission or world file" in out
+    assert code == 2 and f"{device}: is a character device" in out
     assert time.monotonic() - start < 30  # the registry's imports, not the refusal
 
 

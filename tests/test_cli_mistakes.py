@@ -76,7 +76,7 @@ MISTAKES: list[tuple[list[str], str]] = [
     # the mission author's commands
     (["validate"], "the following arguments are required: mission"),
     (["validate", "{tmp}/missing.yaml"], "missing.yaml: no such file"),
-    (["validate", "{tmp}/dir"], "dir: not a regular file"),
+    (["validate", "{tmp}/dir"], "dir: is a directory, not a regular file"),
     (["validate", "{tmp}/garbage.yaml"], "garbage.yaml:2:118: not UTF-8 text"),
     (["validate", "{tmp}/bad_mission.yaml"], "weeks"),
     (["nodes", "extra"], "unrecognized arguments: extra"),
@@ -85,16 +85,16 @@ MISTAKES: list[tuple[list[str], str]] = [
     (["world"], "the following arguments are required: ACTION"),
     (["world", "show"], "give a FILE or --random SEED"),
     (["world", "show", "{tmp}/missing.yaml"], "missing.yaml: no such file"),
-    (["world", "show", "{tmp}/dir"], "argument file: {tmp}/dir: not a regular file"),
-    (["world", "show", "/dev/zero"], "argument file: /dev/zero: not a regular file"),
-    (["validate", "/dev/zero"], "argument mission: /dev/zero: not a regular file"),
+    (["world", "show", "{tmp}/dir"], "argument file: {tmp}/dir: is a directory, not a regular file"),
+    (["world", "show", "/dev/zero"], "argument file: /dev/zero: is a character device, not a regular file"),
+    (["validate", "/dev/zero"], "argument mission: /dev/zero: is a character device, not a regular file"),
     (["world", "show", "{tmp}/garbage.yaml"], "garbage.yaml:2:118: not UTF-8 text"),
     (["world", "show", "--random", "-1"], "argument --random: expected a whole number in [0, 4294967295], got -1"),
     (["world", "show", "--random", "4294967296"], "argument --random: expected a whole number in [0, 4294967295]"),
     (["world", "show", "--random", "two"], "argument --random: expected a whole number, got 'two'"),
     # running missions
     (["run", "{tmp}/missing.yaml"], "argument mission: {tmp}/missing.yaml: no such file"),
-    (["run", "{tmp}/dir"], "argument mission: {tmp}/dir: not a regular file"),
+    (["run", "{tmp}/dir"], "argument mission: {tmp}/dir: is a directory, not a regular file"),
     (["run", "{tmp}/bad_mission.yaml", "--out", "{tmp}/run-bad"], "weeks"),
     (["run", STAND, "--world", "{tmp}/missing.yaml"], "argument --world: {tmp}/missing.yaml: no such file"),
     (["run", STAND, "--world", "{tmp}/garbage.yaml", "--out", "{tmp}/run-garbage"], "garbage.yaml:2:118: not UTF-8 text"),
@@ -152,7 +152,7 @@ MISTAKES: list[tuple[list[str], str]] = [
     (["console", "--prefix", "{daemon}", "frobnicate"], "unknown command 'frobnicate'"),
     (["console", "--prefix", "{daemon}", "goto", "'RSP", "0"], "unknown joint \"'RSP\""),
     (["console", "--prefix", "{daemon}", "--model", "{tmp}/notxml.xml", "status"], "cannot read the robot model"),
-    (["console", "--prefix", "{daemon}", "--model", "{tmp}/dir", "status"], "argument --model: {tmp}/dir: not a regular"),
+    (["console", "--prefix", "{daemon}", "--model", "{tmp}/dir", "status"], "argument --model: {tmp}/dir: is a directory, not a regular file"),
     # the real-time processes
     (["daemon", "--prefix", "a/b"], "argument --prefix: prefix 'a/b'"),
     (["daemon", "--duration", "0"], "argument --duration: expected a duration in seconds > 0, got '0'"),
@@ -183,7 +183,9 @@ MISTAKES: list[tuple[list[str], str]] = [
 @pytest.mark.parametrize("argv, says", MISTAKES, ids=[" ".join(a)[:60] or "(nothing)" for a, _ in MISTAKES])
 def test_a_mistake_exits_2_with_one_line_naming_it(place: Place, argv: list[str], says: str) -> None:
     before = sorted(p.name for p in place.tmp.iterdir())
-    shm_before = sorted(p.name for p in Path("/dev/shm").glob("mistake-*"))
+    # only this module's prefixes: another test worker's channels come and go meanwhile
+    ours = place.empty.removesuffix("empty-") + "*"
+    shm_before = sorted(p.name for p in Path("/dev/shm").glob(ours))
     done = hubo_drc(*(place.fill(word) for word in argv))
     assert "Traceback" not in done.stderr, done.stderr
     assert done.returncode == 2, done.stderr
@@ -193,7 +195,7 @@ def test_a_mistake_exits_2_with_one_line_naming_it(place: Place, argv: list[str]
     assert lines[0].startswith("hubo-drc")
     assert done.stdout == ""
     assert sorted(p.name for p in place.tmp.iterdir()) == before, "a mistake left files behind"
-    assert sorted(p.name for p in Path("/dev/shm").glob("mistake-*")) == shm_before, "a mistake changed channels"
+    assert sorted(p.name for p in Path("/dev/shm").glob(ours)) == shm_before, "a mistake changed channels"
 
 
 def test_goto_out_of_range_writes_nothing_to_hubo_ref(place: Place) -> None:
