@@ -18,7 +18,7 @@ EXIT_USAGE = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from executive import launch_cli, run_cli, validate_cli
+    from executive import campaign_cli, launch_cli, run_cli, validate_cli
     from executive import process as executive_process
     from lowlevel import ach_cli, console, daemon_cli
     from sim_worlds import realtime_sim, world_cli
@@ -39,6 +39,7 @@ def build_parser() -> argparse.ArgumentParser:
     daemon_cli.register(sub)
     console.register(sub)
     supervisor_process.register(sub)
+    campaign_cli.register(sub)
     return parser
 
 

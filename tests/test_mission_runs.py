@@ -1,8 +1,9 @@
 """The shipped missions end to end in the lock-step simulation, judged by the simulator's ground truth.
 
-Each runs `hubo-drc run`'s code path on a world and checks what a user relies on: the mission
-succeeds, the valve turned by the requested angle (within 10 deg), no fall, no self-collision
-contact, no actuator at its force limit, and the result and recording say so. Slow (minutes).
+Each runs `hubo-drc run`'s code path on a world and checks what a user relies on: the run is OK by
+executive.judge (the mission succeeds, the valve turned by the requested angle, no fall, no
+self-collision contact, no actuator at its force limit), and the result and recording say so.
+Slow (minutes).
 """
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from executive.judge import judge
 from executive.mission_run import RunOptions, run_mission
 from executive.run_cli import load_checked, resolve_world
 
@@ -29,12 +31,9 @@ def _run(mission_file: str, tmp_path: Path, world=None) -> dict:
 
 
 def _judge(result: dict) -> None:
-    assert result["outcome"] == "success", result["reason"]
-    assert result["fell"] is False
-    valve = result["valve"]
-    assert abs(abs(valve["turned_deg"]) - valve["requested_deg"]) <= 10.0, valve
-    assert result["referee"]["self_collision_cycles"] == 0, result["referee"]
-    assert result["referee"]["torque_limit_cycles"] == 0, result["referee"]
+    verdict = judge(result)
+    assert verdict.ok, verdict.reasons
+    # Beyond the judge (which counts refusals and shows them): the shipped worlds need none of these.
     assert result["supervisor"]["torque_refusals"] == 0 and result["supervisor"]["self_collision_refusals"] == 0
 
 
