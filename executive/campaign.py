@@ -158,8 +158,10 @@ def _totals(judged: dict[str, WorldEntry], request: CampaignRequest, pool: str, 
     n = len(judged)
     ok = sum(e.ok for e in judged.values())
     faults = {"source": request.faults.source, "sections": request.faults.sections} if request.faults else None
+    ci = wilson_95(ok, n)
     return Totals(
-        worlds=n, ok=ok, failed=n - ok, success_rate=round(ok / n, 4) if n else None, wilson_95=wilson_95(ok, n),
+        worlds=n, ok=ok, failed=n - ok, success_rate=round(ok / n, 4) if n else None,
+        wilson_95=(round(ci[0], 4), round(ci[1], 4)) if ci else None,
         refusals=sum(e.refusals_total for e in judged.values()), complete=complete, commit=_commit(),
         machine=_machine(judged), pool=pool, mission=str(request.mission.resolve()) if request.mission else BY_VALVE_TYPE,
         faults=faults, held_out_seeds=touches_held_out(request.worlds), wall_time_s=round(wall_s, 1),

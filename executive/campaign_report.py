@@ -30,7 +30,7 @@ def wilson_95(ok: int, n: int) -> tuple[float, float] | None:
     if n == 0:
         return None
     ci = binomtest(ok, n).proportion_ci(confidence_level=0.95, method="wilson")
-    return round(float(ci.low), 4), round(float(ci.high), 4)
+    return float(ci.low), float(ci.high)
 
 
 def rate_text(ok: int, n: int) -> str:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import enum
 import re
 import signal
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from executive.skill_leaves import SKILLS
@@ -54,8 +54,10 @@ _REFUSAL_CAUSES = {"balance": Cause.REFUSED_BALANCE, "self_collision": Cause.REF
 
 @dataclass(frozen=True)
 class Failure:
-    """Where a failed run failed: the skill kind and tree node (None when no single one is to blame)."""
+    """One broken rule: why, its cause, and the skill kind and tree node it broke in (None when no
+    single one is to blame)."""
 
+    reason: str
     cause: Cause
     skill: str | None
     node: str | None
@@ -64,27 +66,30 @@ class Failure:
 @dataclass(frozen=True)
 class Verdict:
     ok: bool
-    reasons: tuple[str, ...]  # one line per broken rule; empty when ok
-    failure: Failure | None  # None when ok
+    failures: tuple[Failure, ...]  # every broken rule, the deciding one first; empty when ok
     refusals: int = 0  # supervisor refusals over the run: shown, not judged
     valve: str | None = None  # "wheel" or "lever" when the mission turns a valve
 
-    def to_json(self) -> dict[str, Any]:
-        d = asdict(self)
-        d["reasons"] = list(self.reasons)
-        if self.failure is not None:
-            d["failure"]["cause"] = str(self.failure.cause)
-        return d
+    @property
+    def reasons(self) -> tuple[str, ...]:
+        return tuple(f.reason for f in self.failures)
+
+    @property
+    def failure(self) -> Failure | None:
+        """The deciding failure: what a report groups this run by."""
+        return self.failures[0] if self.failures else None
+
+    @property
+    def causes(self) -> tuple[Cause, ...]:
+        return tuple(f.cause for f in self.failures)
 
 
-@dataclass
 class _Rules:
-    reasons: list[str] = field(default_factory=list)
-    causes: list[tuple[Cause, str | None, str | None]] = field(default_factory=list)
+    def __init__(self) -> None:
+        self.failures: list[Failure] = []
 
     def broke(self, reason: str, cause: Cause, node: tuple[str | None, str | None]) -> None:
-        self.reasons.append(reason)
-        self.causes.append((cause, *node))
+        self.failures.append(Failure(reason, cause, *node))
 
 
 def judge(result: dict[str, Any]) -> Verdict:
@@ -108,10 +113,7 @@ def judge(result: dict[str, Any]) -> Verdict:
     kind = _valve_kind(result)
     if kind is not None and valve["requested_deg"] is not None:
         _judge_turn(rules, kind, float(valve["requested_deg"]), valve["turned_deg"], _turning_node(result))
-    if not rules.reasons:
-        return Verdict(True, (), None, refusals, kind)
-    cause, skill, node = rules.causes[0]
-    return Verdict(False, tuple(rules.reasons), Failure(cause, skill, node), refusals, kind)
+    return Verdict(not rules.failures, tuple(rules.failures), refusals, kind)
 
 
 def crashed(returncode: int | None, stderr_tail: str) -> Verdict:
@@ -124,7 +126,7 @@ def crashed(returncode: int | None, stderr_tail: str) -> Verdict:
     else:
         how = f"exit code {returncode}"
     last = _first_line(stderr_tail.strip().splitlines()[-1]) if stderr_tail.strip() else "no output"
-    return Verdict(False, (f"the world process crashed ({how}): {last}",), Failure(Cause.CRASHED, None, None))
+    return Verdict(False, (Failure(f"the world process crashed ({how}): {last}", Cause.CRASHED, None, None),))
 
 
 def _judge_turn(rules: _Rules, kind: str, requested: float, turned: float | None,
