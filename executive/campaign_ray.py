@@ -51,12 +51,11 @@ class RayPool:
         env = {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
         try:
             if address is None:
-                ray.init(num_cpus=slots, include_dashboard=False, log_to_driver=False,
-                         logging_level=logging.WARNING, runtime_env={"env_vars": env})
+                self._start_local(slots, env)
             else:
                 ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING,
                          runtime_env={"env_vars": env})
-        except ConnectionError as err:
+        except (ConnectionError, ValueError) as err:
             raise UserError(f"--ray {address}: no Ray cluster reached ({err}); start one with `ray start --head` "
                             f"or run `--ray` alone for a local one") from None
         self._started = address is None
@@ -66,6 +65,18 @@ class RayPool:
         where = "a local Ray instance" if address is None else f"the Ray cluster at {address}"
         self.description = f"{where}, {cpus} CPUs, {self.slots} worlds at a time"
         self._task = ray.remote(num_cpus=1, max_retries=0)(_world_task)
+
+    def _start_local(self, slots: int | None, env: dict[str, str]) -> None:
+        """A local Ray instance; tried twice, as its raylet has only 30 s to register on a loaded machine."""
+        for attempt in (1, 2):
+            try:
+                self._ray.init(num_cpus=slots, include_dashboard=False, log_to_driver=False,
+                               logging_level=logging.WARNING, runtime_env={"env_vars": env})
+                return
+            except Exception as err:  # Ray raises a bare Exception when its node times out starting
+                self._ray.shutdown()
+                if attempt == 2 or "timed out during startup" not in str(err):
+                    raise
 
     def run(self, jobs: list[WorldJob], on_start: Callable[[WorldJob], None]) -> Iterator[tuple[WorldJob, WorldRun]]:
         ray = self._ray
@@ -98,7 +109,4 @@ class RayPool:
         out.mkdir(parents=True, exist_ok=True)
         for name, data in payload["files"].items():
             (out / name).write_bytes(data)
-        run = WorldRun(**payload["run"])
-        if run.result is not None:
-            run.result["recording"] = str(out / RECORDING)
-        return run
+        return WorldRun(**payload["run"])

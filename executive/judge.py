@@ -100,7 +100,7 @@ def judge(result: dict[str, Any]) -> Verdict:
     refusals = sum(result["supervisor"]["refusals"].values())
     if outcome != "success":
         rules.broke(f"outcome {outcome}: {reason}", _cause_of_text(result), _culprit(result))
-    if result["fell"]:
+    if result["fell"] and Cause.FELL not in (f.cause for f in rules.failures):
         fall = result.get("fall") or {}
         rules.broke(f"fell at {fall.get('time_s', float('nan')):.2f} s: {fall.get('reason', '')}".rstrip(": "),
                     Cause.FELL, _culprit(result) if outcome != "success" else _last_skill(result))

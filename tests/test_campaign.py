@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from executive.campaign_report import RESULTS_HEADING, rate_text, wilson_95
-from executive.campaign_worlds import FAULT_KEYS, load_faults, seed_worlds
+from executive.campaign_worlds import FAULT_KEYS, dir_worlds, load_faults, seed_worlds
 from executive.cli import main
 from lowlevel.errors import UserError
 
@@ -75,6 +75,19 @@ def test_without_a_mission_each_world_gets_the_shipped_mission_for_its_valve():
     for w in worlds:
         assert w.mission == REPO / "missions" / f"valve_{w.valve}.yaml"
         assert w.source == f"random_world({w.world.seed})" and w.id == f"seed{w.world.seed}"
+
+
+def test_a_worlds_directory_gives_one_world_per_file_by_name(tmp_path):
+    (tmp_path / "near.yaml").write_text("valve: {type: lever, position: [1.2, 0.0, 0.9]}\n")
+    (tmp_path / "far.yml").write_text("valve: {type: wheel, position: [2.2, 0.3, 1.1]}\n")
+    (tmp_path / "notes.txt").write_text("not a world\n")
+    worlds = dir_worlds(tmp_path, None, None)
+    assert [(w.id, w.valve) for w in worlds] == [("far", "wheel"), ("near", "lever")]
+    assert worlds[1].source == str(tmp_path / "near.yaml") and worlds[1].features()["height_m"] == 0.9
+    (tmp_path / "empty.yaml").write_text("valve: null\n")
+    with pytest.raises(UserError, match=r"empty.yaml: the world has no valve, so no shipped mission fits it"):
+        dir_worlds(tmp_path, None, None)
+    assert len(dir_worlds(tmp_path, Path(BLINK), None)) == 3  # with a MISSION, any world will do
 
 
 def test_faults_lay_their_keys_on_every_world_and_leave_the_rest(tmp_path):
