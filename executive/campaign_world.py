@@ -71,8 +71,11 @@ def run_world_process(job: WorldJob, stop: threading.Event | None = None,
         try:
             if on_start is not None:
                 on_start(proc.pid)
-            proc.stdin.write(job.model_dump_json().encode())
-            proc.stdin.close()
+            try:
+                proc.stdin.write(job.model_dump_json().encode())
+                proc.stdin.close()
+            except BrokenPipeError:
+                pass  # it died before reading its job: its exit code below says how
             while True:
                 try:
                     proc.wait(timeout=_POLL_S)

@@ -162,10 +162,9 @@ def test_a_campaign_judges_every_world_and_writes_its_report(local_campaign):
 @pytest.mark.slow
 def test_running_again_skips_the_judged_worlds(local_campaign, capsys):
     before = {p: p.stat().st_mtime_ns for p in local_campaign.glob("worlds/*/entry.json")}
-    t0 = time.monotonic()
     assert _campaign(local_campaign, "--jobs", "2") == 0
-    assert "2 already judged (skipped)" in capsys.readouterr().out
-    assert time.monotonic() - t0 < 20.0  # nothing ran
+    out = capsys.readouterr().out
+    assert "2 already judged (skipped)" in out and "started" not in out  # no world process ran
     assert {p: p.stat().st_mtime_ns for p in local_campaign.glob("worlds/*/entry.json")} == before
 
 
