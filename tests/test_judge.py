@@ -1,7 +1,12 @@
-"""The judge on real result.json files (tests/data/results/, each written by a lock-step run of this
-project's stack): every rule can fail a run, failures are classified by skill and cause, and a
-campaign's report groups them so. A rule is broken by changing the one figure it reads in a real
-result; every other figure stays what the run measured.
+"""The judge on real result.json files: every rule can fail a run, failures are classified by skill
+and cause, and a campaign's report groups them so. A rule is broken by changing the one figure it
+reads in a real result; every other figure stays what the run measured.
+
+tests/data/results/ holds results written by `hubo-drc run` (lock-step, commit 19307f4's stack):
+stand_blink (tests/data/campaign_blink.yaml on random_world(0)), find_timeout
+(tests/data/campaign_find_briefly.yaml in a world with `valve: null`), valve_wheel_20s
+(missions/valve_wheel.yaml on its world with `budget: 20 s`) and valve_lever
+(missions/valve_lever.yaml on its world).
 """
 from __future__ import annotations
 
@@ -104,16 +109,24 @@ def test_a_wheel_must_turn_the_requested_way_within_5_deg(wheel, turned, cause):
         assert turn.reason.startswith(f"wheel turned {turned:.1f} deg of 360 requested")
 
 
+def test_a_lever_mission_that_succeeds_with_the_lever_short_of_88_deg_fails():
+    # missions/valve_lever.yaml on its world: push_lever ended "pushed to 15.2 deg (asked 90)" and the
+    # mission succeeded; by ground truth the lever turned 16.0 deg.
+    verdict = judge(_result("valve_lever"))
+    assert not verdict.ok and verdict.valve == "lever"
+    assert verdict.causes == (Cause.TURNED_SHORT,)
+    assert (verdict.failure.skill, verdict.failure.node) == ("push_lever", "push_down")
+    assert verdict.reasons == ("lever at 16.0 deg, short of 88 deg (requested 90)",)
+
+
 @pytest.mark.parametrize("turned, short", [(88.0, False), (90.0, False), (87.9, True), (45.0, True)])
-def test_a_lever_must_end_at_88_deg_or_more(stand, turned, short):
-    # The lever mission's tree as its result reports it: a push_lever node asked for 90 deg.
-    stand["nodes"]["push_down"] = {"kind": "push_lever", "parent": None, "final_status": "success",
-                                   "running_s": 20.0, "ticks": 400}
-    stand["valve"].update(requested_deg=90.0, turned_deg=turned)
-    verdict = judge(stand)
-    assert verdict.valve == "lever" and verdict.ok is not short
+def test_a_lever_must_end_at_88_deg_or_more(turned, short):
+    lever = _result("valve_lever")
+    lever["valve"]["turned_deg"] = turned
+    verdict = judge(lever)
+    assert verdict.ok is not short, verdict.reasons
     if short:
-        assert verdict.causes == (Cause.TURNED_SHORT,) and verdict.failure.skill == "push_lever"
+        assert verdict.causes == (Cause.TURNED_SHORT,)
         assert verdict.reasons == (f"lever at {turned:.1f} deg, short of 88 deg (requested 90)",)
 
 
