@@ -13,8 +13,12 @@ import datetime as dt
 import os
 import shlex
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from lowlevel.errors import UserError
+
+if TYPE_CHECKING:
+    from executive.campaign import CampaignRequest
 
 LOCAL_RAY = "local"
 USAGE = ("hubo-drc campaign [MISSION] (--seeds A-B | --worlds DIR) [--jobs N] [--ray [ADDRESS]] [--out DIR]\n"
@@ -85,7 +89,7 @@ def compare_command(outs: list[str]) -> int:
     return 0
 
 
-def _request(args: argparse.Namespace):
+def _request(args: argparse.Namespace) -> "CampaignRequest":
     from executive.campaign import CampaignRequest
     from executive.campaign_worlds import dir_worlds, load_faults, parse_seeds, seed_worlds
     from executive.run_cli import load_checked
