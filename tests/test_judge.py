@@ -3,8 +3,9 @@ and cause, and a campaign's report groups them so. A rule is broken by changing 
 reads in a real result; every other figure stays what the run measured.
 
 tests/data/results/ holds results written by `hubo-drc run` (lock-step, commit 19307f4's stack):
-stand_blink (tests/data/campaign_blink.yaml on random_world(0)), find_timeout
-(tests/data/campaign_find_briefly.yaml in a world with `valve: null`), valve_wheel_20s
+stand_blink (tests/data/campaign_blink.yaml on random_world(0)), find_timeout and find_nothing
+(tests/data/campaign_find_briefly.yaml and campaign_find_nothing.yaml in a world with
+`valve: null`), valve_wheel_20s
 (missions/valve_wheel.yaml on its world with `budget: 20 s`) and valve_lever
 (missions/valve_lever.yaml on its world).
 """
@@ -45,6 +46,13 @@ def wheel() -> dict:
 def test_a_run_that_breaks_no_rule_is_ok(stand):
     verdict = judge(stand)
     assert verdict.ok and verdict.failures == () and verdict.failure is None and verdict.valve is None
+
+
+def test_a_valve_not_found_fails_in_find_valve():
+    verdict = judge(_result("find_nothing"))  # find_valve giving up after 1 s in a world without a valve
+    assert not verdict.ok and verdict.causes == (Cause.NOT_FOUND,)
+    assert (verdict.failure.skill, verdict.failure.node) == ("find_valve", "look")
+    assert verdict.reasons[0].startswith("outcome failure: look: valve not found after 1.1 s")
 
 
 def test_a_skill_out_of_its_budget_fails_by_timeout_in_that_skill():
