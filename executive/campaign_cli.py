@@ -64,6 +64,8 @@ def campaign_command(args: argparse.Namespace) -> int:
     def make_pool():
         if args.ray is not None:
             from executive.campaign_ray import RayPool
+            print("campaign: starting Ray" if args.ray == LOCAL_RAY else f"campaign: joining Ray at {args.ray}",
+                  flush=True)
             return RayPool(None if args.ray == LOCAL_RAY else args.ray, jobs, request.keep_recordings)
         from executive.campaign_pool import LocalPool
         return LocalPool(jobs or os.cpu_count() or 1)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
 
 from executive.campaign_store import WorldEntry
 
@@ -47,6 +48,7 @@ def _valve_types(path: Path, worlds: list[WorldEntry]) -> Path:
     ax.bar(x + 0.2, failed, 0.4, color=FAILED_COLOUR, label="failed")
     ax.set_xticks(x, types)
     ax.set_ylabel("worlds")
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_title("OK and failed worlds by valve type")
     ax.legend()
     return _save(fig, path)
