@@ -173,9 +173,14 @@ def _cause_of_text(result: dict[str, Any]) -> Cause:
 
 
 def _culprit(result: dict[str, Any]) -> tuple[str | None, str | None]:
-    """The skill a failed mission failed in: the last skill that failed or was halted while running,
-    else the last node of any kind that failed."""
+    """The skill a failed mission failed in: the skill its reason names (the executive's reason
+    starts with the failed node's name; a node's budget is named `<node> budget`), else the last
+    skill that failed or was halted while running, else the last node of any kind that failed."""
     kinds = {name: rec["kind"] for name, rec in result.get("nodes", {}).items()}
+    named = result["reason"].split(": ", 1)[0]
+    for name in (named, named.removesuffix(" budget")):
+        if kinds.get(name) in SKILL_KINDS:
+            return kinds[name], name
     last_skill = last_any = None
     for t in result.get("history", []):
         kind = kinds.get(t["node"])
