@@ -177,6 +177,21 @@ def test_resuming_with_other_faults_is_refused(local_campaign, tmp_path, capsys)
 
 
 @pytest.mark.slow
+def test_faults_reach_every_world_process(tmp_path):
+    faults = tmp_path / "lossy.yaml"
+    faults.write_text("bus:\n  drop_rate: 0.05\n")
+    out = tmp_path / "out"
+    assert main(["campaign", BLINK, "--seeds", "0-0", "--faults", str(faults), "--out", str(out)]) == 0
+    [w] = _worlds(out)
+    result = json.loads((out / w["result"]).read_text())
+    for bus in ("lower", "upper"):  # about 5 % of each bus's frames dropped
+        assert 0.03 < result["bus"][bus]["frames_dropped"] / result["bus"][bus]["frames_sent"] < 0.07
+    totals = json.loads((out / "campaign.json").read_text())["totals"]
+    assert totals["faults"] == {"source": str(faults), "sections": {"bus": {"drop_rate": 0.05}}}
+    assert w["faults"] is not None
+
+
+@pytest.mark.slow
 def test_compare_names_the_worlds_that_changed_verdict(local_campaign, tmp_path, capsys):
     other = tmp_path / "other"
     (other).mkdir()
