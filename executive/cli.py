@@ -30,6 +30,7 @@ COMMAND_MODULES: dict[str, str] = {
     "nodes": "executive.validate_cli",
     "schema": "executive.validate_cli",
     "launch": "executive.launch_cli",
+    "campaign": "executive.campaign_cli",
     "executive": "executive.process",
     "world": "sim_worlds.world_cli",
     "ach": "lowlevel.ach_cli",
