@@ -15,6 +15,10 @@ by the ZMP margin, and the measured (foot FT) ZMP inside the soles in contact, w
 the static COM and capture-point margins, which normal single support breaks, are not applied. The
 ankle balance controller then holds the pelvis tilt the walk plans, not the one the (sag-corrected)
 leg references imply.
+Nothing raises out of `step`: a hubo-state with NaN or inf in what the loop reads, a limiter that
+cannot plan, a check that cannot be computed (a singular matrix, a coal error) or any other error
+holds the last reference sent, stops every motion and refuses it to its owner, naming the
+guarantee (or the input) and the error; the next cycle starts again from the held reference.
 The same object runs in lock-step (`step`) and in its own process (`supervisor.process`).
 """
 from __future__ import annotations
@@ -35,7 +39,7 @@ from supervisor.ankle_balance import AnkleBalanceController, AnkleGains, referen
 from supervisor.balance import BalanceConfig, BalanceGuard, signed_distance
 from supervisor.finger_drive import FINGER_INDEX, finger_duties
 from supervisor.limiters import make_limiter
-from supervisor.otg import limits_from_mjcf
+from supervisor.otg import LimiterError, limits_from_mjcf
 from supervisor.requests import (GROUP_NAMES, GROUPS, MAX_POINTS, STATUS_DTYPE, Answer, Guarantee, MotionRequest,
                                  RequestKind, StreamPlan, Verdict)
 from supervisor.robot_model import RobotModel, shrink_polygon
@@ -45,6 +49,25 @@ from supervisor.torque_guard import TorqueGuard, TorqueRefusal
 _SLOTS = np.array([JOINT_SLOTS[j] for j in HUBO2PLUS_JOINTS])
 _INDEX = {j: i for i, j in enumerate(HUBO2PLUS_JOINTS)}
 _GROUP_IDX = {g: np.array([_INDEX[j] for j in joints]) for g, joints in GROUPS.items()}
+
+
+def _state_problem(state: np.ndarray) -> str | None:
+    """What in a hubo-state the loop cannot use (a NaN or inf joint position, IMU or foot FT
+    reading, naming the first), or None."""
+    pos = np.asarray(state["joint"]["pos"])[_SLOTS]
+    bad = np.flatnonzero(~np.isfinite(pos))
+    if bad.size:
+        return f"{HUBO2PLUS_JOINTS[int(bad[0])]} position is {float(pos[bad[0]])}"
+    imu = state["imu"][IMU_BODY]
+    for key in ("ax", "ay", "wx", "wy"):
+        if not math.isfinite(float(imu[key])):
+            return f"IMU {key} is {float(imu[key])}"
+    for name, slot in (("right foot", FT_RIGHT_FOOT), ("left foot", FT_LEFT_FOOT)):
+        for key in ("mx", "my", "fz"):
+            value = float(state["ft"][slot][key])
+            if not math.isfinite(value):
+                return f"{name} FT {key} is {value}"
+    return None
 
 
 @dataclass(frozen=True)
@@ -101,6 +124,8 @@ class SupervisorStats:
     vetoed_references: int = 0
     last_veto: str = ""
     last_refusal: str = ""
+    faults: int = 0  # cycles held because something could not be computed or read
+    last_fault: str = ""
     history: list[Answer] = field(default_factory=list)
 
 
@@ -137,6 +162,7 @@ class Supervisor:
         self._status = np.zeros((), STATUS_DTYPE)
         self._status["min_self_distance_m"] = math.nan
         self._q_idx = [robot.joints[j].q_indices for j in HUBO2PLUS_JOINTS]
+        self._checking = Guarantee.NONE  # the guarantee being computed, named if it cannot be
 
     @property
     def status(self) -> np.ndarray:
@@ -165,8 +191,19 @@ class Supervisor:
     # --- one cycle ---------------------------------------------------------------------------------
 
     def step(self, now_s: float) -> None:
+        """One cycle; never raises (see the module's docstring)."""
+        try:
+            self._step(now_s)
+        except Exception as err:  # the safety layer holds rather than dies, whatever failed
+            self._hold(now_s, Guarantee.NONE, "supervisor", f"{type(err).__name__}: {err}")
+
+    def _step(self, now_s: float) -> None:
         state = self._read_state()
         if state is None:
+            return
+        problem = _state_problem(state)
+        if problem is not None:
+            self._hold(now_s, Guarantee.INPUT, "hubo-state", problem)
             return
         measured = np.asarray(state["joint"]["pos"])[_SLOTS]
         imu = state["imu"][IMU_BODY]
@@ -174,7 +211,9 @@ class Supervisor:
         self.feet = self.balance.feet_in_contact(float(state["ft"]["fz"][FT_RIGHT_FOOT]),
                                                  float(state["ft"]["fz"][FT_LEFT_FOOT]))
         if self._cmd is None:
-            self._cmd, self._goal = measured.copy(), measured.copy()
+            # An encoder a hair past a bound is still where the robot is: start from the range.
+            self._cmd = np.clip(measured, self.lower, self.upper)
+            self._goal = self._cmd.copy()
             self.limiter.reset(self._cmd)
         ft = state["ft"]
         self._measured_q = self.configuration(measured)
@@ -192,7 +231,11 @@ class Supervisor:
             q_next, v, a = self._cmd.copy(), np.zeros_like(self._v), np.zeros_like(self._a)
         else:
             scale = min([g.scale for g in self.groups.values() if g.owner] or [1.0])
-            q_next, v, a = self.limiter.step(self._goal, time_scale=scale)
+            try:
+                q_next, v, a = self.limiter.step(self._goal, time_scale=scale)
+            except LimiterError as err:
+                self._hold(now_s, Guarantee.JOINT_LIMITS, err.joint, f"joint limiter: {err}")
+                return
             q_next, v, a = self._apply_streams(now_s, q_next, v, a)
             veto = self._check_reference(q_next, v, a)
             if veto is not None:
@@ -219,6 +262,28 @@ class Supervisor:
         self._publish_status(now_s)
         self._cycle += 1
 
+    def _hold(self, now_s: float, guarantee: Guarantee, subject: str, detail: str) -> None:
+        """Hold the last reference sent and stop every motion, telling each owner why.
+
+        The limiter restarts at rest on the held reference. Before any reference was sent there is
+        nothing to hold: the daemon holds its own last one. Should holding itself fail (a channel
+        gone), the daemon's stale-reference hold keeps the robot where it was.
+        """
+        self.stats.faults += 1
+        self.stats.last_fault = f"{subject + ': ' if subject else ''}{detail}"
+        if self._cmd is None:
+            return
+        try:
+            answer = Answer(0, "", Verdict.REFUSED, guarantee, subject, 0.0, f"held: {self.stats.last_fault}")
+            self._veto(now_s, answer, count=False)
+            self._v, self._a = np.zeros_like(self._v), np.zeros_like(self._a)
+            self.limiter.reset(self._cmd)
+            self._status["reference"][_SLOTS] = self._cmd
+            self._write_ref(now_s, self._cmd)
+            self._publish_status(now_s)
+        except Exception as err:
+            self.stats.last_fault += f"; holding failed too ({type(err).__name__}: {err})"
+
     def _read_state(self) -> np.ndarray | None:
         got = self.ch.state.get(last=True, copy=True)
         if got.data is None:
@@ -231,6 +296,20 @@ class Supervisor:
     # --- guarantees on the reference -------------------------------------------------------------
 
     def _check_reference(self, q_next: np.ndarray, v: np.ndarray, a: np.ndarray) -> Answer | None:
+        """The first guarantee the reference breaks, as a refusal; a check that cannot be computed
+        (an exception in the model, a NaN) refuses it too, naming that guarantee."""
+        try:
+            return self._check_reference_guarantees(q_next, v, a)
+        except Exception as err:
+            return self._uncomputable(0, "", err)
+
+    def _uncomputable(self, seq: int, requester: str, err: Exception) -> Answer:
+        name = self._checking.name.lower().replace("_", "-") if self._checking is not Guarantee.NONE else "a"
+        return Answer(seq, requester, Verdict.REFUSED, self._checking, detail=f"the {name} check could not be "
+                      f"computed ({type(err).__name__}: {err})")
+
+    def _check_reference_guarantees(self, q_next: np.ndarray, v: np.ndarray, a: np.ndarray) -> Answer | None:
+        self._checking = Guarantee.SELF_COLLISION
         q1 = self.configuration(q_next)
         pair = self.collision.first_collision(q1)
         if pair is None:
@@ -239,6 +318,7 @@ class Supervisor:
         if pair is not None:
             return Answer(0, "", Verdict.REFUSED, Guarantee.SELF_COLLISION, f"{pair[0]}-{pair[1]}",
                           detail=f"reference would bring {pair[0]} and {pair[1]} into contact")
+        self._checking = Guarantee.BALANCE
         walk = self._walk_plan()
         # A walk knows which foot it swings: the FT threshold still counts a lifting foot as support.
         feet = walk.support if walk is not None else self.feet
@@ -261,6 +341,7 @@ class Supervisor:
             self._status["com_margin_m"] = self._status["capture_margin_m"] = math.nan
             self._status["zmp_margin_m"] = self._walk_zmp_margin
             self._status["zmp_model_xy"] = (math.nan, math.nan)
+        self._checking = Guarantee.TORQUE
         torque = self.torque.torques(q1, vq, aq, feet)
         self._status["max_torque_ratio"] = torque.max_ratio
         self._status["torque_joint"] = torque.joint.encode()
@@ -283,9 +364,10 @@ class Supervisor:
             return False
         return report.com_margin_m < held.com_margin_m - 1e-4 or report.zmp_margin_m < held.zmp_margin_m - 1e-4
 
-    def _veto(self, now_s: float, answer: Answer) -> None:
+    def _veto(self, now_s: float, answer: Answer, count: bool = True) -> None:
         """A reference failed a check: hold, stop every moving group, tell its owners why."""
-        self.stats.vetoed_references += 1
+        if count:
+            self.stats.vetoed_references += 1
         self.stats.last_veto = answer.detail
         self._goal = self._cmd.copy()
         for name, g in self.groups.items():
@@ -310,7 +392,13 @@ class Supervisor:
             except MessageError as err:
                 self._answer(now_s, Answer(0, "?", Verdict.REFUSED, Guarantee.INPUT, detail=str(err)))
                 continue
-            answer = self._decide(now_s, req)
+            self._checking = Guarantee.NONE
+            try:
+                answer = self._decide(now_s, req)
+            except Exception as err:  # a check that cannot be computed refuses the request
+                if req.group in GROUPS:
+                    self._end_stream(req.group)
+                answer = self._uncomputable(req.seq, req.requester, err)
             if answer is not None:
                 self._answer(now_s, answer)
 
@@ -448,11 +536,13 @@ class Supervisor:
                 return refuse(Guarantee.INPUT, "the stream plan's ZMP, support polygon or tilt is not finite")
         full = self._goal.copy()
         full[idx] = posture
+        self._checking = Guarantee.SELF_COLLISION
         pair = self.collision.first_collision(self.configuration(full))
         if pair is not None:
             return refuse(Guarantee.SELF_COLLISION, f"streamed {req.group} posture brings {pair[0]} and {pair[1]} "
                           f"into contact", f"{pair[0]}-{pair[1]}")
         if plan is not None:
+            self._checking = Guarantee.BALANCE
             margin = self.balance.config.zmp_margin_m
             planned = signed_distance(shrink_polygon(np.asarray(plan.polygon, float), margin), plan.zmp_xy)
             self._walk_zmp_margin = planned
@@ -526,6 +616,7 @@ class Supervisor:
         """
         qs = [self.configuration(p) for p in path]
         for k, q in enumerate(qs[1:], start=1):
+            self._checking = Guarantee.SELF_COLLISION
             pair = self.collision.first_collision(q)
             where = f"at point {k - 1}"
             if pair is None:
@@ -537,11 +628,13 @@ class Supervisor:
                               f"{pair[0]}-{pair[1]}", abs(depth),
                               f"{pair[0]} and {pair[1]} would collide {where}")
             zero = np.zeros(self.robot.model.nv)
+            self._checking = Guarantee.BALANCE
             report = self.balance.check(q, zero, zero, self.feet)
             refusal = self.balance.refusal(report) if static_balance else None
             if refusal is not None:
                 return Answer(req.seq, req.requester, Verdict.REFUSED, Guarantee.BALANCE, "support polygon",
                               report.com_margin_m, f"{refusal} at point {k - 1}")
+            self._checking = Guarantee.TORQUE
             torque = self.torque.torques(q, zero, zero, self.feet)
             if not torque.within_limits:
                 return Answer(req.seq, req.requester, Verdict.REFUSED, Guarantee.TORQUE, torque.joint,
@@ -549,6 +642,7 @@ class Supervisor:
         return None
 
     def _trajectory_time_scale(self, times: np.ndarray, path: np.ndarray) -> float | Answer:
+        self._checking = Guarantee.TORQUE
         dt = np.diff(np.concatenate([[0.0], times]))
         start = np.vstack([self._cmd, path])
         v = np.diff(start, axis=0) / dt[:, None]

@@ -12,6 +12,7 @@ It must not import MuJoCo: the MJCF is read as plain XML.
 """
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -27,6 +28,20 @@ from supervisor.tmp import (joint_label, joint_vector, positive_scalar, positive
 #: How far (rad) a planned trajectory may stray past the range before it counts as leaving it:
 #: ruckig's extrema carry float rounding of this order.
 _RANGE_TOL = 1e-9
+_RUCKIG_DOF = re.compile(r"dof:? (\d+)")
+
+
+class LimiterError(RuntimeError):
+    """The limiter could not compute a reference from its current state; nothing was changed.
+
+    `joint` names the joint ruckig failed on ("" when it did not say); the state stays the one
+    before the failed step, so the caller can hold the last reference and reset from it.
+    """
+
+    def __init__(self, joint: str, reason: str) -> None:
+        super().__init__(f"{joint + ': ' if joint else ''}{reason}")
+        self.joint = joint
+        self.reason = reason
 
 
 @dataclass(frozen=True)
@@ -205,6 +220,15 @@ class RuckigLimiter:
       unsynchronised with the full (unscaled) limits: the range outranks a slow-down request.
       What is still left over (e.g. from a `reset` state too fast to stop in range) is reported
       by `excursion`, for the supervisor to refuse or report.
+
+    A time scale slows the motion it plans, not the braking of the motion under way: while a
+    joint's state is beyond its scaled limits (a scale dropped mid-motion, a measured state after
+    a push), its acceleration and jerk limits stay unscaled, so ruckig brakes it into s v_max at
+    the full limits (braking 4 rad/s at s^2 a_max, s^3 j_max takes minutes for s = 0.02, past
+    what ruckig can compute), unsynchronised; once its state is within the scaled limits its
+    plan is fully scaled, and a plan within the limits keeps it there. Should ruckig still fail, the step is replanned
+    unsynchronised at the full limits; if that fails too, `step` raises `LimiterError` naming the
+    joint and leaves the state as it was.
     """
 
     def __init__(self, dofs: int, cycle_s: float, limits: JointLimits) -> None:
@@ -220,8 +244,11 @@ class RuckigLimiter:
         self._out = ruckig.OutputParameter(self._dofs)
         self._zeros = [0.0] * self._dofs
         self._inp.target_acceleration = self._zeros
-        self._written_scale: float | None = None
-        self._request: tuple[bytes, bytes, float] | None = None
+        self._written_limits: tuple[float, bytes] | None = None
+        self._request: tuple[bytes, bytes, float, bytes] | None = None
+        self._state_v = np.zeros(self._dofs)
+        self._state_a = np.zeros(self._dofs)
+        self._no_braking = np.zeros(self._dofs, dtype=bool)
         self._fallback = False
         self._coasting = False
         self._arrived_moving = False
@@ -229,6 +256,7 @@ class RuckigLimiter:
         self._settled = False
         self._replanned = False
         self._excursion = np.zeros(self._dofs)
+        self._failure, self._failed_joint = "", ""
 
     @property
     def dofs(self) -> int:
@@ -272,6 +300,7 @@ class RuckigLimiter:
         self._inp.current_position = q.tolist()
         self._inp.current_velocity = v.tolist()
         self._inp.current_acceleration = a.tolist()
+        self._state_v, self._state_a = v.copy(), a.copy()
         self._request = None
         self._coasting = self._arrived_moving = False
         self._ready = True
@@ -288,7 +317,7 @@ class RuckigLimiter:
         |goal_v| must not exceed v_max; near a bound it is capped (see the class). The goal's
         acceleration is taken as zero, so a streamed goal on a curved path is followed with a
         lag that grows with the path's acceleration. Bad input raises ValueError and changes
-        nothing.
+        nothing; a state ruckig cannot plan from raises `LimiterError` and changes nothing.
         """
         if not self._ready:
             raise RuntimeError("RuckigLimiter.step before reset(): the current state is unknown")
@@ -312,14 +341,15 @@ class RuckigLimiter:
 
         # Compared as bytes (exact, and cheaper than np.array_equal every cycle); adding 0.0
         # turns -0.0 into 0.0 so the two zeros are one request.
-        request = ((target + 0.0).tobytes(), (target_v + 0.0).tobytes(), s)
+        braking = self._braking(s)
+        request = ((target + 0.0).tobytes(), (target_v + 0.0).tobytes(), s, braking.tobytes())
         if request != self._request:
             self._request = request
             self._coasting = False
             self._inp.control_interface = ruckig.ControlInterface.Position
             self._inp.target_position = target.tolist()
             self._inp.target_velocity = target_v.tolist()
-            self._set_mode(fallback=False, time_scale=s)
+            self._set_mode(fallback=False, time_scale=s, braking=braking)
         elif self._arrived_moving:
             # The moving goal was reached and no newer one came: brake to rest where the
             # velocity cap guarantees room, rather than run on at goal_v as ruckig would.
@@ -328,13 +358,24 @@ class RuckigLimiter:
             self._inp.target_velocity = self._zeros
 
         result = self._update()
+        if result is None and not self._fallback:
+            # The input has not been passed on yet, so this replans from the same state.
+            self._set_mode(fallback=True, time_scale=1.0, braking=self._no_braking)
+            result = self._update()
+        if result is None:
+            self._request = None  # the next step plans afresh
+            raise LimiterError(self._failed_joint, f"ruckig could not plan from the current state "
+                               f"({self._failure})")
         self._replanned = bool(self._out.new_calculation)
         if self._replanned:
             excursion = self._plan_excursion()
             if excursion.any() and not self._fallback:
-                # The input has not been passed on yet, so this replans from the same state.
-                self._set_mode(fallback=True, time_scale=1.0)
+                self._set_mode(fallback=True, time_scale=1.0, braking=self._no_braking)
                 result = self._update()
+                if result is None:
+                    self._request = None
+                    raise LimiterError(self._failed_joint, f"ruckig could not replan within the range "
+                                       f"({self._failure})")
                 excursion = self._plan_excursion()
             self._excursion = excursion
 
@@ -344,29 +385,51 @@ class RuckigLimiter:
         v = np.fromiter(out.new_velocity, float, n)
         a = np.fromiter(out.new_acceleration, float, n)
         out.pass_to_input(self._inp)
+        self._state_v, self._state_a = v, a
         finished = result == ruckig.Result.Finished
         moving_goal = np.count_nonzero(target_v) > 0
         self._arrived_moving = finished and moving_goal and not self._coasting
         self._settled = finished and (self._coasting or not moving_goal)
         return q, v, a
 
-    def _set_mode(self, fallback: bool, time_scale: float) -> None:
-        self._fallback = fallback
-        self._inp.synchronization = ruckig.Synchronization.No if fallback else ruckig.Synchronization.Time
-        if time_scale != self._written_scale:  # a streamed goal keeps its scale: skip the copies
-            lim = self._limits
-            self._inp.max_velocity = (lim.v_max * time_scale).tolist()
-            self._inp.max_acceleration = (lim.a_max * time_scale ** 2).tolist()
-            self._inp.max_jerk = (lim.j_max * time_scale ** 3).tolist()
-            self._written_scale = time_scale
+    def _braking(self, s: float) -> np.ndarray:
+        """Per joint, whether its current state is beyond the limits scaled by `s`."""
+        if s >= 1.0:
+            return self._no_braking
+        lim = self._limits
+        return (np.abs(self._state_v) > s * lim.v_max) | (np.abs(self._state_a) > (s * s) * lim.a_max)
 
-    def _update(self) -> ruckig.Result:
+    def _set_mode(self, fallback: bool, time_scale: float, braking: np.ndarray) -> None:
+        self._fallback = fallback
+        # Joints braking at the full limits beside joints planned at the scaled ones cannot share
+        # one duration (a braking joint stretched to a slowed one's time swings far past its
+        # goal): until every joint is within its scaled limits, each arrives on its own.
+        together = not fallback and not braking.any()
+        self._inp.synchronization = ruckig.Synchronization.Time if together else ruckig.Synchronization.No
+        written = (time_scale, braking.tobytes())
+        if written != self._written_limits:  # a streamed goal keeps its scale: skip the copies
+            lim = self._limits
+            s_a = np.where(braking, 1.0, time_scale ** 2)
+            s_j = np.where(braking, 1.0, time_scale ** 3)
+            self._inp.max_velocity = (lim.v_max * time_scale).tolist()
+            self._inp.max_acceleration = (lim.a_max * s_a).tolist()
+            self._inp.max_jerk = (lim.j_max * s_j).tolist()
+            self._written_limits = written
+
+    def _update(self) -> ruckig.Result | None:
+        """One ruckig update; None when it cannot plan (why in `_failure`, the joint in `_failed_joint`)."""
         try:
             result = self._otg.update(self._inp, self._out)
-        except ruckig.RuckigError as exc:
-            raise RuntimeError(f"ruckig could not plan from the current state: {exc}") from exc
+        except (ruckig.RuckigError, ValueError) as exc:
+            # ValueError: the binding meets a result code its enum lacks (e.g. -101, duration).
+            text = " ".join(str(exc).split())
+            self._failure = text.split(" input:")[0][:200]
+            match = _RUCKIG_DOF.search(text)
+            self._failed_joint = "" if match is None else joint_label(int(match.group(1)), self._limits.names)
+            return None
         if result not in (ruckig.Result.Working, ruckig.Result.Finished):
-            raise RuntimeError(f"ruckig update failed: {result}")
+            self._failure, self._failed_joint = f"ruckig update: {result.name}", ""
+            return None
         return result
 
     def _plan_excursion(self) -> np.ndarray:

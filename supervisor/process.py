@@ -49,6 +49,7 @@ def supervisor_command(args: argparse.Namespace) -> int:
     loop = run_periodic(supervisor.step, config.period_s, stop, args.duration, stats=LoopStats())
     report_figures({**loop.figures(), "refusals": supervisor.stats.refusals,
                     "vetoed_references": supervisor.stats.vetoed_references,
-                    "held_stale": supervisor.stats.held_stale, "last_refusal": supervisor.stats.last_refusal,
+                    "held_stale": supervisor.stats.held_stale, "faults": supervisor.stats.faults,
+                    "last_fault": supervisor.stats.last_fault, "last_refusal": supervisor.stats.last_refusal,
                     "last_veto": supervisor.stats.last_veto}, args.stats)
     return 0

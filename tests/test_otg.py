@@ -11,7 +11,7 @@ import ruckig
 from lowlevel.joints import HUBO2PLUS_JOINTS
 from sim_worlds.scene import ROBOT_MJCF
 from supervisor.limiters import JointLimiter, TmpLimiter, make_limiter
-from supervisor.otg import CLASS_DYNAMICS, JointLimits, RuckigLimiter, limits_from_mjcf
+from supervisor.otg import CLASS_DYNAMICS, JointLimits, LimiterError, RuckigLimiter, limits_from_mjcf
 
 CYCLE = 0.005
 BODY_JOINTS = HUBO2PLUS_JOINTS[:28]  # waist, legs, arms, neck: everything but the fingers
@@ -256,6 +256,72 @@ def test_a_reset_state_too_fast_to_stop_in_range_is_reported():
     limiter.reset([0.4], [3.0])
     limiter.step([0.4])
     assert limiter.excursion[0] > 0.1
+
+
+def _plain_ruckig_fails(inp_state, goal, lim: JointLimits, s: float) -> bool:
+    """Whether ruckig, given the scaled limits as they are, cannot plan this state."""
+    q, v, a = inp_state
+    n = lim.dofs
+    otg, inp, out = ruckig.Ruckig(n, CYCLE), ruckig.InputParameter(n), ruckig.OutputParameter(n)
+    inp.current_position, inp.current_velocity, inp.current_acceleration = list(q), list(v), list(a)
+    inp.target_position = list(goal)
+    inp.max_velocity = list(lim.v_max * s)
+    inp.max_acceleration = list(lim.a_max * s ** 2)
+    inp.max_jerk = list(lim.j_max * s ** 3)
+    try:
+        return otg.update(inp, out) not in (ruckig.Result.Working, ruckig.Result.Finished)
+    except (ruckig.RuckigError, ValueError):
+        return True
+
+
+def test_a_time_scale_dropped_mid_motion_brakes_at_the_full_limits_into_the_slowed_ones(all_limits):
+    # Every joint under way to a goal when the scale drops to 0.02 (a slow request on another
+    # group, the torque guard): plain ruckig with the scaled limits cannot brake that state (the
+    # failure that ended runs with a traceback); the limiter brakes at the full limits instead.
+    lim, n = all_limits, all_limits.dofs
+    rng = np.random.default_rng(3)
+    q0 = lim.q_min + rng.uniform(0.3, 0.7, n) * (lim.q_max - lim.q_min)
+    goal = lim.q_min + rng.uniform(0.3, 0.7, n) * (lim.q_max - lim.q_min)
+    limiter = RuckigLimiter(n, CYCLE, lim)
+    limiter.reset(q0)
+    q1, v1, a1 = drive(limiter, goal, 60, until_settled=False)
+    s = 0.02
+    assert _plain_ruckig_fails((q1[-1], v1[-1], a1[-1]), goal, lim, s)
+    q, v, a = drive(limiter, goal, 400, time_scale=s, until_settled=False)
+    # Every joint within its scaled limits after about the time braking at the full limits
+    # takes (|v| / a_max, plus the jerk's ramps from full acceleration to full deceleration and
+    # back), and the full limits and the range kept all along.
+    brake_s = float(np.max(np.abs(v1[-1]) / lim.a_max + 3.0 * lim.a_max / lim.j_max))
+    inside = np.flatnonzero(np.all(np.abs(v) <= s * lim.v_max * (1 + REL) + 1e-9, axis=1))
+    assert inside.size and inside[0] * CYCLE < 1.5 * brake_s
+    assert_positions_within_limits(q0, np.vstack([q1, q]), lim)
+
+
+@pytest.mark.parametrize("s", [1.0, 0.3, 0.05])
+def test_a_measured_state_beyond_the_limits_is_braked_into_them(all_limits, s):
+    # After a push the measured state can be beyond every limit: the limiter plans from it.
+    lim, n = all_limits, all_limits.dofs
+    q0 = 0.5 * (lim.q_min + lim.q_max)
+    limiter = RuckigLimiter(n, CYCLE, lim)
+    limiter.reset(q0, 2.5 * lim.v_max * np.cos(np.arange(n)) * 0.2, 2.0 * lim.a_max * np.sin(np.arange(n)))
+    _, v, _ = drive(limiter, q0, 4000, time_scale=s)
+    assert limiter.is_settled and np.allclose(v[-1], 0.0)
+
+
+def test_a_state_ruckig_cannot_plan_from_raises_limiter_error_naming_the_joint(all_limits):
+    lim, n = all_limits, all_limits.dofs
+    q0 = 0.5 * (lim.q_min + lim.q_max)
+    v0 = np.zeros(n)
+    v0[17] = 1e9  # no brake profile exists for this (ruckig's step 1 fails on it)
+    limiter = RuckigLimiter(n, CYCLE, lim)
+    limiter.reset(q0, v0)
+    for _ in range(2):  # the state is left as it was: the same error again
+        with pytest.raises(LimiterError, match=r"joint 17 \(RWY\): ruckig could not plan") as err:
+            limiter.step(q0)
+        assert err.value.joint == "joint 17 (RWY)"
+    limiter.reset(q0)  # from a state it can plan, it plans again
+    q, _, _ = drive(limiter, q0, 10)
+    np.testing.assert_allclose(q[-1], q0)
 
 
 @pytest.mark.parametrize("call, match", [
