@@ -60,6 +60,27 @@ def _walk(root: py_trees.behaviour.Behaviour):
         stack.extend((c, node) for c in reversed(list(node.children)))
 
 
+@dataclass(frozen=True)
+class TreeError:
+    """An exception raised in a tick of the tree: the node that raised it (`name (kind)`), the
+    error (`Type: message`) and the formatted traceback."""
+
+    node: str
+    error: str
+    traceback: str
+
+
+def _raising_node(err: BaseException) -> py_trees.behaviour.Behaviour | None:
+    """The innermost behaviour on the exception's traceback: the node whose code raised."""
+    node, tb = None, err.__traceback__
+    while tb is not None:
+        candidate = tb.tb_frame.f_locals.get("self")
+        if isinstance(candidate, py_trees.behaviour.Behaviour):
+            node = candidate
+        tb = tb.tb_next
+    return node
+
+
 class Executive:
     name = "executive"
 
@@ -78,6 +99,7 @@ class Executive:
         self.history: list[Transition] = []
         self.result = ExecutiveResult()
         self.started_s: float | None = None
+        self.tree_error: TreeError | None = None  # the exception in the tree that stopped it
 
     @property
     def done(self) -> bool:
@@ -94,7 +116,11 @@ class Executive:
         try:
             self.root.tick_once()
         except Exception as err:  # a skill's bug must not leave the robot half-commanded
-            self.stop(f"{type(err).__name__} in the tree: {err}\n{traceback.format_exc(limit=4)}", now_s)
+            node = _raising_node(err)
+            where = "the tree" if node is None else \
+                f"{node.name} ({getattr(node, 'leaf_type', type(node).__name__)})"
+            self.tree_error = TreeError(where, f"{type(err).__name__}: {err}", traceback.format_exc())
+            self.stop(f"{where} raised {self.tree_error.error}", now_s)
             return
         self._record(now_s)
         if self.root.status is Status.SUCCESS:

@@ -2,9 +2,17 @@
 
 `run_mission` builds the world's session with the whole stack and the skills' services, builds the
 mission's tree, adds the executive at the mission's tick rate and the views and the referee, and
-runs until the tree ends, the robot falls, the budget is spent or the user interrupts (Ctrl-C):
-each of the last three is a safe stop (the tree halted, the robot held standing for a moment so
-the recording shows it settle). It writes the recording and `result.json` and returns the result.
+runs until the tree ends, the robot falls, the budget is spent, the user interrupts (Ctrl-C or
+SIGTERM) or a component fails: each of the last four is a safe stop (the tree halted, the robot
+held standing for a moment so the recording shows it settle). It writes the recording and
+`result.json` and returns the result, whatever failed.
+
+A run is never lost: an exception escaping any component's step (perception, the supervisor, a
+board, a view of the recording, the executive) is caught by the runner, which takes that
+component off the schedule; the run then stops as above, its outcome `aborted` with the reason
+naming the component and the error, and the traceback goes to `error.txt` in the run directory
+(as do those of a skill that raised in the tree, and of anything failing while the result is
+made or the recording closed). A failed supervisor leaves hubo-daemon holding its last hubo-ref.
 It wires and reports; the executive ticks and the skills act.
 """
 from __future__ import annotations
@@ -26,10 +34,10 @@ from executive.recording import Recording
 from executive.registry import Registry
 from executive.result import RunResult
 from executive.run_views import BalanceView, CameraView, ObstacleView, StateView, TreeView
-from executive.sim_session import CONTROL_PERIOD_S, LOG_PERIOD_S, SimSession, terminal_progress
+from executive.sim_session import CONTROL_PERIOD_S, LOG_PERIOD_S, SimSession
 from executive.tree import BuildContext, build_tree
 from lowlevel.messages import HUBO_STATE, read_state
-from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER
+from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER, ComponentFailure, LockstepRunner
 from sim_worlds.referee import Referee
 from sim_worlds.world_file import World
 from motion.footsteps import Stance
@@ -106,22 +114,43 @@ def run_mission(mission: Mission, registry: Registry, world: World, world_source
     out = options.out_dir
     out.mkdir(parents=True, exist_ok=True)
     rrd = options.rrd or out / "recording.rrd"
-    recording = Recording(rrd, spawn=options.spawn)
-    session = SimSession(world, recording)
-    try:
-        result = _execute(mission, registry, session, world_source, rrd, progress)
-    finally:
-        session.close()
+    with _stop_signals() as stop:  # from before the world is built: a signal then still leaves a result
+        recording = Recording(rrd, spawn=options.spawn)
+        session = SimSession(world, recording, contain_failures=True)
+        runner = session.runner
+        wall0 = time.monotonic()
+        try:
+            result = _execute(mission, registry, session, world_source, rrd, progress, stop)
+        except Exception as err:  # the run's own wiring or reporting failed: still a result
+            runner.failures.append(ComponentFailure.of("mission run", runner.now_s, err))
+            failure = runner.failures[0]
+            result = RunResult(outcome="aborted", reason=failure.reason, fell=session.falls.fell,
+                               sim_time_s=round(runner.now_s, 3), wall_time_s=round(time.monotonic() - wall0, 2),
+                               mission=mission.name, world=world_source, seed=world.seed, recording=str(rrd),
+                               extra={"interrupted": stop.received is not None})
+        session.close()  # each part even if one fails; what fails joins runner.failures
+    failures = runner.failures
+    if failures:
+        if result.outcome != "aborted":  # an aborted run's reason already names what stopped it
+            result.outcome, result.reason = "aborted", failures[0].reason
+        result.extra["failures"] = [{"component": f.component, "time_s": round(f.time_s, 3), "error": f.error}
+                                    for f in failures]
+        (out / "error.txt").write_text("\n".join(f"{f.reason}\n{f.traceback}" for f in failures))
+        result.extra["error_file"] = str(out / "error.txt")
     result.write(out / "result.json")
     return result
 
 
 def _execute(mission: Mission, registry: Registry, session: SimSession, world_source: str, rrd: Path,
-             progress: Callable[[float], None] | None) -> RunResult:
+             progress: Callable[[float], None] | None, stop: _Signals) -> RunResult:
     recording, world = session.recording, session.world
 
     def log(level: str, message: str) -> None:
-        recording.event(session.runner.now_s, message, level=level)
+        try:
+            recording.event(session.runner.now_s, message, level=level)
+        except Exception as err:  # a recorder that fails must not take the skill that logs with it
+            if not any(f.component == "recording" for f in session.runner.failures):
+                session.runner.failures.append(ComponentFailure.of("recording", session.runner.now_s, err))
 
     ctx = session.attach_skills(log=log)
     clock = ctx.clock
@@ -146,24 +175,39 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
                          f"budget {mission.budget_s:g} s, {mission.tick_hz:g} Hz")
     wall0 = time.monotonic()
     limit = mission.budget_s + 2.0 * HOLD_AFTER_STOP_S
-    with _interrupt_flag() as interrupted:
-        runner.run(limit, should_stop=lambda: executive.done or session.falls.fell or interrupted.is_set(),
+    if stop.received is None:
+        runner.run(limit, should_stop=lambda: executive.done or session.falls.fell or stop.received is not None,
                    on_tick=_progress_hook(progress))
-    interrupted = interrupted.is_set()
     now = runner.now_s
     fall = session.falls.fall
-    if not executive.done:
-        why = ("interrupted (Ctrl-C)" if interrupted else f"fell at {fall.time_s:.2f} s: {fall.reason}" if fall
-               else f"the mission's budget of {mission.budget_s:g} s is spent")
-        executive.stop(why, now)
-    if not session.falls.fell:
-        runner.run(HOLD_AFTER_STOP_S, should_stop=lambda: session.falls.fell)
+    failed = runner.failures[0] if runner.failures else None
+    if failed is not None:
+        why = failed.reason
+    elif stop.received is not None:
+        why = f"interrupted ({stop.received})"
+    elif fall is not None:
+        why = f"fell at {fall.time_s:.2f} s: {fall.reason}"
+    else:
+        why = f"the mission's budget of {mission.budget_s:g} s is spent"
+    if not executive.done or failed is not None:
+        try:
+            executive.stop(why, now)  # the tree halted: every running skill halts and leaves the robot safe
+        except Exception as err:
+            runner.failures.append(ComponentFailure.of("executive", now, err))
+    _hold(runner, session)
+    interrupted = stop.received is not None
+    tree_error = executive.tree_error
+    if tree_error is not None:
+        runner.failures.append(ComponentFailure(tree_error.node, executive.result.end_s, tree_error.error,
+                                                tree_error.traceback))
     wall = time.monotonic() - wall0
     fall = session.falls.fall
     outcome, reason = executive.result.outcome, executive.result.reason
+    if runner.failures and not (outcome == "aborted" and tree_error is not None):
+        outcome, reason = "aborted", runner.failures[0].reason
     if fall is not None and outcome == "success":
         outcome, reason = "failure", f"fell at {fall.time_s:.2f} s after the mission ended: {fall.reason}"
-    recording.event(runner.now_s, f"{outcome}: {reason}", level="INFO" if outcome == "success" else "ERROR")
+    log("INFO" if outcome == "success" else "ERROR", f"{outcome}: {reason}")
     angle1 = session.valve_angle_deg()
     requested = requested_turn_deg(mission.root)
     sup = session.supervisor
@@ -183,6 +227,7 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
                       else round(abs(angle1 - angle0) - requested, 2)},
             "supervisor": {"refusals": figures.refusals, "shaped": figures.shaped,
                            "vetoed_references": sup.stats.vetoed_references, "last_refusals": figures.last_refusals,
+                           "faults": sup.stats.faults, "last_fault": sup.stats.last_fault,
                            "self_collision_refusals": figures.refusals.get(Guarantee.SELF_COLLISION.name.lower(), 0),
                            "torque_refusals": figures.refusals.get(Guarantee.TORQUE.name.lower(), 0)},
             "referee": referee.figures(),
@@ -196,18 +241,41 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
     return result
 
 
+def _hold(runner: LockstepRunner, session: SimSession) -> None:
+    """Run on for the hold period (what has not failed keeps stepping: the supervisor or, failing
+    it, hubo-daemon holds the robot), unless it fell or the physics itself failed."""
+    end = runner.now_s + HOLD_AFTER_STOP_S
+    while runner.now_s < end - 0.5 * runner.base_period_s and not session.falls.fell \
+            and runner.is_scheduled(session.physics):
+        runner.run(end - runner.now_s, should_stop=lambda: session.falls.fell)
+
+
+class _Signals:
+    """Which stop signal arrived ("Ctrl-C" or "SIGTERM"), or None."""
+
+    def __init__(self) -> None:
+        self.received: str | None = None
+
+
 @contextlib.contextmanager
-def _interrupt_flag() -> Iterator[threading.Event]:
-    """Ctrl-C sets a flag the run checks between ticks, so a stop never lands inside a component's step."""
-    flag = threading.Event()
+def _stop_signals() -> Iterator[_Signals]:
+    """SIGINT (Ctrl-C) and SIGTERM set a flag the run checks between ticks, so a stop never lands
+    inside a component's step, and a second signal during the safe stop does not cut it short."""
+    flag = _Signals()
     if threading.current_thread() is not threading.main_thread():
         yield flag
         return
-    previous = signal.signal(signal.SIGINT, lambda *_: flag.set())
+    names = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+    def received(signum: int, _frame) -> None:
+        flag.received = flag.received or names[signal.Signals(signum)]
+
+    previous = {sig: signal.signal(sig, received) for sig in names}
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def _progress_hook(progress: Callable[[float], None] | None) -> Callable[[float], None] | None:

@@ -93,6 +93,11 @@ class Recording:
         self._scalar_values.clear()
 
     def close(self) -> None:
-        self.flush()
-        self.stream.flush()
-        self.stream.disconnect()
+        """Send what is buffered and close the file; the file is closed even if sending fails."""
+        try:
+            self.flush()
+        finally:
+            try:
+                self.stream.flush()
+            finally:
+                self.stream.disconnect()

@@ -41,7 +41,8 @@ class RunResult:
 
 
 def _plain(value: Any) -> Any:
-    """numpy scalars and arrays (in a skill's figures) as JSON numbers and lists."""
+    """numpy scalars and arrays (in a skill's figures) as JSON numbers and lists; anything else
+    JSON has no form for as its text, so an odd figure never costs the run its result."""
     if hasattr(value, "tolist"):
         return value.tolist()
-    raise TypeError(f"{type(value).__name__} is not JSON serialisable")
+    return str(value)

@@ -17,7 +17,7 @@ from executive.recording import Recording
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.fall_detector import FallDetector, tilt_deg
 from sim_worlds.lockstep import (ORDER_ACTUATION, ORDER_EXECUTIVE, ORDER_OBSERVER, ORDER_PHYSICS, ORDER_SUPERVISOR,
-                                LockstepRunner)
+                                ComponentFailure, LockstepRunner)
 from sim_worlds.physics import Physics, PostureHold
 from sim_worlds.rerun_bodies import BodyPoseLogger
 from sim_worlds.robot_stack import PostureReference, SimulatedLowLevel
@@ -72,10 +72,14 @@ class MetricsLogger:
 class SimSession:
     """One world on one simulated clock, with fall detection and (optionally) a recording."""
 
-    def __init__(self, world: World, recording: Recording | None = None):
+    def __init__(self, world: World, recording: Recording | None = None, contain_failures: bool = False):
+        """`contain_failures`: a component that raises is taken off the schedule and its failure
+        kept in `runner.failures` (see `LockstepRunner`), and `close` does the same with a part
+        that fails to close; without it (tests of one part) exceptions propagate."""
         self.world = world
         self.scene = build_scene(world)
-        self.runner = LockstepRunner(base_period_s=float(self.scene.model.opt.timestep))
+        self.runner = LockstepRunner(base_period_s=float(self.scene.model.opt.timestep),
+                                     contain_failures=contain_failures)
         self.physics = Physics(self.scene)
         self.falls = FallDetector(self.physics)
         self.recording = recording
@@ -180,12 +184,27 @@ class SimSession:
         return self.runner.run(duration_s, should_stop=lambda: self.falls.fell, on_tick=on_tick)
 
     def close(self) -> None:
+        """Close the buses, flush the poses and close the recording, each even if one before failed
+        (the recording is always closed, so the file is complete); a failure is kept in
+        `runner.failures` with `contain_failures`, else the first is raised after all are done."""
+        parts = []
         if self.low_level is not None:
-            self.low_level.close()
+            parts.append(("low level", self.low_level.close))
         if self._pose_logger is not None:
-            self._pose_logger.flush()
+            parts.append((self._pose_logger.name, self._pose_logger.flush))
         if self.recording is not None:
-            self.recording.close()
+            parts.append(("recording", self.recording.close))
+        first: Exception | None = None
+        for name, close in parts:
+            try:
+                close()
+            except Exception as err:
+                if not self.runner.contain_failures:
+                    first = first or err
+                    continue
+                self.runner.failures.append(ComponentFailure.of(name, self.runner.now_s, err))
+        if first is not None:
+            raise first
 
 
 def terminal_progress(total_s: float, label: str) -> Callable[[float], None] | None:

@@ -3,9 +3,16 @@
 Time is an integer count of base ticks (1 ms by default), so periods never drift and a run is
 deterministic: components due on the same tick always run in the same order (by `order`, then by
 registration). It knows nothing of physics or robots; it only schedules `step(now_s)` calls.
+
+With `contain_failures`, an exception escaping a component's step does not escape the runner: the
+component is taken off the schedule (its state is unknown), the failure (which component, when,
+the error and its traceback) is kept in `failures`, the rest of the tick runs, and `run` returns
+after that tick so its caller can stop safely. Without it (tests of one part), the exception
+propagates as raised.
 """
 from __future__ import annotations
 
+import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
@@ -28,6 +35,26 @@ class Component(Protocol):
     def step(self, now_s: float) -> None: ...
 
 
+@dataclass(frozen=True)
+class ComponentFailure:
+    """An exception that escaped one component: its name, the simulated time, the error
+    (`Type: message`) and the formatted traceback."""
+
+    component: str
+    time_s: float
+    error: str
+    traceback: str
+
+    @classmethod
+    def of(cls, component: str, time_s: float, err: BaseException) -> ComponentFailure:
+        return cls(component, time_s, f"{type(err).__name__}: {err}",
+                   "".join(traceback.format_exception(type(err), err, err.__traceback__)))
+
+    @property
+    def reason(self) -> str:
+        return f"{self.component} failed at {self.time_s:.3f} s: {self.error}"
+
+
 @dataclass
 class _Scheduled:
     component: Component
@@ -39,10 +66,12 @@ class _Scheduled:
 class LockstepRunner:
     """Steps components on a shared simulated clock; `now_s` is the time of the tick being run."""
 
-    def __init__(self, base_period_s: float = BASE_PERIOD_S):
+    def __init__(self, base_period_s: float = BASE_PERIOD_S, contain_failures: bool = False):
         if base_period_s <= 0:
             raise ValueError(f"base period must be positive, got {base_period_s}")
         self.base_period_s = base_period_s
+        self.contain_failures = contain_failures
+        self.failures: list[ComponentFailure] = []
         self._tick = 0
         self._entries: list[_Scheduled] = []
 
@@ -68,20 +97,38 @@ class LockstepRunner:
         """Stop stepping `component` (a process that dies, in a test of what survives it)."""
         self._entries = [e for e in self._entries if e.component is not component]
 
+    def is_scheduled(self, component: Component) -> bool:
+        return any(e.component is component for e in self._entries)
+
     def step_once(self) -> None:
         """Run every component due on the current tick, then advance the clock by one tick."""
         now = self.now_s
+        failed = []
         for e in self._entries:
             if self._tick % e.period_ticks == 0:
-                e.component.step(now)
+                try:
+                    e.component.step(now)
+                except Exception as err:
+                    if not self.contain_failures:
+                        raise
+                    name = getattr(e.component, "name", type(e.component).__name__)
+                    self.failures.append(ComponentFailure.of(name, now, err))
+                    failed.append(e)
+        if failed:
+            gone = {id(e) for e in failed}
+            self._entries = [e for e in self._entries if id(e) not in gone]
         self._tick += 1
 
     def run(self, duration_s: float, should_stop: Callable[[], bool] | None = None,
             on_tick: Callable[[float], None] | None = None) -> float:
-        """Run for `duration_s` of simulated time or until `should_stop()`; returns the time reached."""
+        """Run for `duration_s` of simulated time, until `should_stop()` or until a component fails
+        (with `contain_failures`); returns the time reached."""
         end_tick = self._tick + round(duration_s / self.base_period_s)
+        failures = len(self.failures)
         while self._tick < end_tick:
             self.step_once()
+            if len(self.failures) > failures:
+                break
             if on_tick is not None:
                 on_tick(self.now_s)
             if should_stop is not None and should_stop():
