@@ -3,8 +3,10 @@
 It starts the simulated robot (`hubo-drc sim`), hubo-daemon, the supervisor and the executive on
 one fresh channel prefix, in that order (each waits for what it needs), watches them, restarts
 the executive if it dies (up to `--restarts` times; meanwhile the supervisor holds the robot
-standing), and when the executive finishes, the budget is spent or the user presses Ctrl-C, stops
-them all cleanly (SIGINT, then SIGKILL after a grace period) and removes the channel files.
+standing), and when the executive finishes, the budget is spent, the user presses Ctrl-C or the
+launcher gets SIGTERM, stops them all cleanly (SIGINT, then SIGKILL after a grace period) and
+removes the channel files. launch.json names a process that failed, its exit code and the last
+line of its log (a Python error's `Type: message`).
 Progress goes to the terminal; every process's output goes to OUT/<name>.log. It supervises
 processes; it runs no robot code itself.
 """
@@ -70,6 +72,20 @@ class _Proc:
         return self.popen.returncode
 
 
+def last_log_line(log: Path) -> str:
+    """The last non-empty line of a process's log: for a process that died of an exception, the
+    error (`Type: message`) its traceback ends with."""
+    try:
+        with log.open("rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(0, f.tell() - 4096))
+            tail = f.read().decode(errors="replace")
+    except OSError:
+        return ""
+    lines = [line.strip() for line in tail.splitlines() if line.strip()]
+    return lines[-1][:300] if lines else ""
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("launch", help="run a mission in real time: sim, daemon, supervisor, executive as processes",
                        description="Start the simulated robot, hubo-daemon, the supervisor and the executive as "
@@ -118,8 +134,14 @@ def launch(args: argparse.Namespace) -> int:
     }
     procs = {name: _Proc(name, argv[name], out / f"{name}.log") for name in _BOOT_ORDER}
     shm = Path("/dev/shm")
-    stop_requested = [False]
-    previous = signal.signal(signal.SIGINT, lambda *_: stop_requested.__setitem__(0, True))
+    stop_requested: list[str | None] = [None]
+    names = {signal.SIGINT: "Ctrl-C", signal.SIGTERM: "SIGTERM"}
+
+    def on_signal(signum: int, _frame) -> None:
+        stop_requested[0] = stop_requested[0] or names[signal.Signals(signum)]
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in names}
+    failed: dict | None = None
     progress = sys.stderr.isatty()
     started = time.monotonic()
     outcome, reason = "aborted", ""
@@ -142,14 +164,17 @@ def launch(args: argparse.Namespace) -> int:
                 ex.popen.kill()
                 killed_once = True
             if stop_requested[0]:
-                outcome, reason = "aborted", "interrupted (Ctrl-C)"
+                outcome, reason = "aborted", f"interrupted ({stop_requested[0]})"
                 break
             if now > budget + 30.0:
                 outcome, reason = "aborted", f"the mission's budget of {budget:g} s is spent"
                 break
             others = [p for n, p in procs.items() if n != "executive" and not p.alive()]
             if others:
-                outcome, reason = "failure", f"{others[0].name} exited with {others[0].popen.returncode} (see its log)"
+                dead = others[0]
+                failed = {"process": dead.name, "exit_code": dead.popen.returncode, "error": last_log_line(dead.log)}
+                outcome, reason = "failure", f"{dead.name} exited with {dead.popen.returncode}: {failed['error']} " \
+                                             f"(see {dead.log})"
                 break
             if not ex.alive():
                 code = ex.popen.returncode
@@ -159,7 +184,9 @@ def launch(args: argparse.Namespace) -> int:
                     reason = "the executive finished"
                     break
                 if ex.starts > restarts:
-                    outcome, reason = "failure", f"the executive died {ex.starts} times (last exit {code})"
+                    failed = {"process": ex.name, "exit_code": code, "error": last_log_line(ex.log)}
+                    outcome, reason = "failure", f"the executive died {ex.starts} times (last exit {code}: " \
+                                                 f"{failed['error']})"
                     break
                 print(f"launch: executive exited with {code}: restarting it", file=sys.stderr)
                 ex.start(env)
@@ -169,7 +196,8 @@ def launch(args: argparse.Namespace) -> int:
                 sys.stderr.write(f"\rlaunch: {now:6.1f} s  {states}   ")
                 sys.stderr.flush()
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
         codes = {name: procs[name].stop() for name in reversed(_BOOT_ORDER)}
         for f in shm.glob(f"{prefix}*"):
             f.unlink(missing_ok=True)
@@ -178,12 +206,18 @@ def launch(args: argparse.Namespace) -> int:
     executive_result = out / "result.json"
     detail = json.loads(executive_result.read_text()) if executive_result.exists() else {}
     sim = json.loads((out / "sim.json").read_text()) if (out / "sim.json").exists() else {}
+    if detail.get("failures"):  # the executive stopped safely because one of its parts raised
+        outcome = "aborted"
+        failed = {"process": "executive", "exit_code": procs["executive"].exits[-1] if procs["executive"].exits
+                  else None, "error": detail["failures"][0]}
     if sim.get("fell"):
         outcome, reason = "failure", f"the robot fell: {sim.get('fall')}"
-    summary = {"outcome": outcome, "reason": detail.get("reason") or reason, "mission": mission.name,
+    # The executive's own account when it ended the run; the launcher's when it stopped it.
+    own = detail.get("reason") or reason if reason == "the executive finished" else reason
+    summary = {"outcome": outcome, "reason": own, "mission": mission.name,
                "world": source, "wall_time_s": round(time.monotonic() - started, 2), "fell": bool(sim.get("fell")),
                "executive_starts": procs["executive"].starts, "executive_exits": procs["executive"].exits,
-               "exit_codes": codes, "prefix": prefix, "sim": sim}
+               "exit_codes": codes, "failed_process": failed, "prefix": prefix, "sim": sim}
     (out / "launch.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"{outcome}: {summary['reason']} (executive started {procs['executive'].starts}x); see {out}")
     return 0 if outcome == "success" else 1

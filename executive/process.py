@@ -6,6 +6,11 @@ cycle, perception at its period, the tree at the mission's tick rate. SIGINT/SIG
 mission's budget or the end of the tree stop it; a stop halts the tree (the skills release their
 groups) and the supervisor holds the robot. If this process dies instead, its leases expire and
 the supervisor holds the robot standing just the same. It writes result.json when given --out.
+
+An exception in a part of the loop (walker, perception, the executive) stops the loop as a
+signal would: the tree is halted, so the skills release their groups and the supervisor holds,
+the outcome is `aborted` with the part and the error as the reason, and its traceback goes to
+OUT/error.txt; the process exits 1 with a one-line message, not a traceback.
 """
 from __future__ import annotations
 
@@ -13,6 +18,7 @@ import argparse
 import json
 import sys
 import time
+import traceback
 from pathlib import Path
 
 from executive.executive import Executive, Transition
@@ -80,28 +86,52 @@ def executive_command(args: argparse.Namespace) -> int:
     perception_every = max(1, round(ctx.perception.period_s / CONTROL_PERIOD_S))
     tick_every = max(1, round(1.0 / mission.tick_hz / CONTROL_PERIOD_S))
     cycle = [0]
+    failure: list[tuple[str, str]] = []  # (reason, traceback) of the part that raised
 
     def step(_: float) -> None:
         now = clock()
-        ctx.walker.step(now)
-        if cycle[0] % perception_every == 0:
-            ctx.perception.step(now)
-        if cycle[0] % tick_every == 0:
-            executive.step(now)
+        part = "walker"
+        try:
+            ctx.walker.step(now)
+            if cycle[0] % perception_every == 0:
+                part = "perception"
+                ctx.perception.step(now)
+            if cycle[0] % tick_every == 0:
+                part = "executive"
+                executive.step(now)
+        except Exception as err:  # the process stops safely, as on a signal, and says why
+            failure.append((f"{part} failed at {now:.3f} s: {type(err).__name__}: {err}", traceback.format_exc()))
+            stop.set()
+            return
         cycle[0] += 1
         if executive.done:
             stop.set()
 
     log("INFO", f"mission {mission.name!r}: budget {mission.budget_s:g} s, {mission.tick_hz:g} Hz")
     loop = run_periodic(step, CONTROL_PERIOD_S, stop, stats=LoopStats())
-    if not executive.done:
+    if failure and executive.tree_error is None:
+        try:
+            executive.stop(failure[0][0], clock())
+        except Exception as err:
+            failure.append((f"executive failed at {clock():.3f} s: {type(err).__name__}: {err}",
+                            traceback.format_exc()))
+    elif not executive.done:
         executive.stop("stopped by a signal", clock())
+    if executive.tree_error is not None:
+        e = executive.tree_error
+        failure.append((f"{e.node} failed at {executive.result.end_s:.3f} s: {e.error}", e.traceback))
     outcome, reason = executive.result.outcome, executive.result.reason
+    if failure and outcome != "aborted":
+        outcome, reason = "aborted", failure[0][0]
     log("INFO" if outcome == "success" else "ERROR", f"{outcome}: {reason}")
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
+        extra = {}
+        if failure:
+            (args.out / "error.txt").write_text("\n".join(f"{why}\n{tb}" for why, tb in failure))
+            extra = {"failures": [why for why, _ in failure], "error_file": str(args.out / "error.txt")}
         (args.out / "result.json").write_text(json.dumps({
             "outcome": outcome, "reason": reason, "mission": mission.name, "wall_time_s": round(clock(), 3),
             "loop": loop.figures(), "nodes": executive.node_report(), "history": executive.history_json(),
-            "events": events}, indent=2) + "\n")
+            "events": events, **extra}, indent=2) + "\n")
     return 0 if outcome == "success" else 1

@@ -117,3 +117,36 @@ def test_a_run_stopped_by_sigterm_leaves_its_result_and_recording(tmp_path):
     assert result["interrupted"] is True and result["fell"] is False
     assert "aborted: interrupted (SIGTERM)" in stdout
     verify_recording(out / "recording.rrd")
+
+
+@pytest.mark.slow
+def test_sigterm_to_launch_stops_every_process_and_says_so(tmp_path):
+    """`hubo-drc launch` sent SIGTERM (as a service manager stops it): every process stopped, the
+    channels removed, launch.json and the executive's result written, the robot standing."""
+    mission = tmp_path / "stand.yaml"
+    mission.write_text(f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
+                       "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 60 s}}\n")
+    out = tmp_path / "launch"
+    proc = subprocess.Popen([sys.executable, "-m", "executive.cli", "launch", str(mission), "--out", str(out)],
+                            cwd=REPO, env=dict(os.environ, MUJOCO_GL="egl"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        log = out / "executive.log"
+        while time.monotonic() < deadline and proc.poll() is None and \
+                not (log.exists() and "mission 'stand'" in log.read_text()):
+            time.sleep(0.5)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, stdout + stderr
+    summary = json.loads((out / "launch.json").read_text())
+    assert summary["outcome"] == "aborted" and summary["reason"] == "interrupted (SIGTERM)"
+    assert summary["fell"] is False and summary["failed_process"] is None
+    assert all(code is not None for code in summary["exit_codes"].values())  # every process ended
+    result = json.loads((out / "result.json").read_text())
+    assert result["outcome"] == "aborted" and result["reason"] == "stopped by a signal"
+    assert not list(Path("/dev/shm").glob(f"{summary['prefix']}*")), "channel files left behind"
