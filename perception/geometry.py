@@ -4,6 +4,10 @@ Vectorised RANSAC (all hypotheses scored in one array operation) and least-squar
 so a fit costs a millisecond or two on a few thousand points. Plain geometry on numpy arrays, in
 a frame whose origin is the viewpoint and whose z axis is the viewing direction where that
 matters (inverse-depth fits): it must not know about images, valves or the simulator.
+
+No fit raises on what a sensor can give it: too few points, NaN or inf coordinates, repeated or
+collinear points, zero weights, coordinates so large their squares overflow; each answers
+`NoFit` with the reason instead.
 """
 from __future__ import annotations
 
@@ -13,6 +17,35 @@ import numpy as np
 
 
 ARC_SECTORS = 36  # sectors of a ring hypothesis whose inlier counts are capped separately
+#: A point set whose second principal spread is below this share of its first is a line (or a
+#: point): no plane or circle is determined by it.
+_FLAT = 1e-9
+#: Beyond this (m) coordinates' squares and products leave float range: no metric fit is sensible.
+_MAX_COORD = 1e100
+
+
+@dataclass(frozen=True)
+class NoFit:
+    """No fit from the points given, and why."""
+
+    reason: str
+
+
+def _unusable(points: np.ndarray, needed: int, what: str = "points") -> NoFit | None:
+    """Why (N, d) points cannot be fitted at all (too few, non-finite, huge), or None."""
+    if len(points) < needed:
+        return NoFit(f"{len(points)} {what}, at least {needed} needed")
+    if not np.all(np.isfinite(points)):
+        return NoFit(f"{int((~np.isfinite(points)).any(axis=1).sum())} of the {what} are NaN or inf")
+    if np.abs(points).max() > _MAX_COORD:
+        return NoFit(f"{what} beyond {_MAX_COORD:g} m from the origin")
+    return None
+
+
+def _finite_rows(points: np.ndarray) -> np.ndarray:
+    """Indices of the rows of `points` that are finite and within float range for a fit."""
+    p = np.asarray(points, dtype=float)
+    return np.flatnonzero(np.all(np.isfinite(p), axis=1) & (np.abs(p).max(axis=1, initial=0.0) <= _MAX_COORD))
 
 
 @dataclass(frozen=True)
@@ -22,16 +55,28 @@ class PlaneFit:
     inliers: np.ndarray  # (N,) bool over the input points
 
 
-def plane_lstsq(points: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(unit normal, centroid) of the total-least-squares plane through (N >= 3, 3) points."""
-    w = np.ones(len(points)) if weights is None else weights
+def plane_lstsq(points: np.ndarray, weights: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray] | NoFit:
+    """(unit normal, centroid) of the total-least-squares plane through (N >= 3, 3) points, or
+    NoFit when no plane is determined (repeated or collinear points, no weight)."""
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    w = np.ones(len(points)) if weights is None else np.asarray(weights, dtype=float)
+    bad = _unusable(points, 3)
+    if bad is not None:
+        return bad
+    if w.shape != (len(points),) or not np.all(np.isfinite(w)) or np.any(w < 0.0):
+        return NoFit("weights must be one finite, non-negative value per point")
+    if np.count_nonzero(w) < 3:
+        return NoFit(f"{np.count_nonzero(w)} points with weight, at least 3 needed")
     centroid = (points * w[:, None]).sum(0) / w.sum()
     q = (points - centroid) * np.sqrt(w)[:, None]
-    _, _, vt = np.linalg.svd(q.T @ q)
+    _, sv, vt = np.linalg.svd(q.T @ q)
+    if not sv[1] > _FLAT * sv[0]:
+        return NoFit("the points are repeated or on one line: no plane through them")
     return vt[2], centroid
 
 
-def plane_inverse_depth(points: np.ndarray) -> tuple[np.ndarray, float]:
+def plane_inverse_depth(points: np.ndarray) -> tuple[np.ndarray, float] | NoFit:
     """(unit normal, offset d: normal . p = d) of the plane through camera-frame points whose
     error is depth noise along the lines of sight, growing as depth squared.
 
@@ -41,10 +86,20 @@ def plane_inverse_depth(points: np.ndarray) -> tuple[np.ndarray, float]:
     (noise assumed the same in all directions) tilts an oblique plane towards the view. For flat
     surfaces: the visible half of a tube has depth structure of its own, better left to 3D.
     """
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
+    bad = _unusable(points, 3)
+    if bad is not None:
+        return bad
+    if not np.all(points[:, 2] > 0.0):
+        return NoFit(f"{int((points[:, 2] <= 0.0).sum())} points at or behind the viewpoint (z <= 0)")
     z = points[:, 2]
     A = np.stack([points[:, 0] / z, points[:, 1] / z, np.ones_like(z)], axis=1)
-    abc, *_ = np.linalg.lstsq(A, 1.0 / z, rcond=None)
+    if not np.all(np.isfinite(A)):
+        return NoFit("points too close to the viewpoint's plane for their lines of sight")
+    abc, _, rank, _ = np.linalg.lstsq(A, 1.0 / z, rcond=None)
     norm = float(np.linalg.norm(abc))
+    if rank < 3 or not (np.isfinite(norm) and norm > 0.0):
+        return NoFit("the points are repeated or on one line of sight's plane: no plane through them")
     return abc / norm, 1.0 / norm
 
 
@@ -55,15 +110,19 @@ def _scoring_subset(n: int, rng: np.random.Generator, size: int) -> np.ndarray:
 
 def fit_plane_ransac(points: np.ndarray, threshold_m: float, rng: np.random.Generator,
                      hypotheses: int = 96, scoring_points: int = 500, containing: np.ndarray | None = None,
-                     max_tilt_deg: float = 10.0) -> PlaneFit | None:
-    """The plane most points lie within `threshold_m` of, refined by least squares; None if degenerate.
+                     max_tilt_deg: float = 10.0) -> PlaneFit | NoFit:
+    """The plane most points lie within `threshold_m` of, refined by least squares; NoFit if
+    degenerate. Non-finite points are left out (never inliers).
 
     `containing`: a direction the plane is known to contain (within `max_tilt_deg`); hypotheses
     that do not are dropped, the refinement is left free.
     """
+    all_points = np.asarray(points, dtype=float).reshape(-1, 3)
+    keep = _finite_rows(all_points)
+    points = all_points[keep]
     n = len(points)
     if n < 3:
-        return None
+        return NoFit(f"{n} usable points, at least 3 needed")
     idx = rng.integers(0, n, size=(hypotheses, 3))
     a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
     normals = np.cross(b - a, c - a)
@@ -72,24 +131,32 @@ def fit_plane_ransac(points: np.ndarray, threshold_m: float, rng: np.random.Gene
     if containing is not None:
         ok &= np.abs(normals @ containing) <= np.sin(np.radians(max_tilt_deg)) * np.maximum(norms, 1e-12)
     if not ok.any():
-        return None
+        return NoFit("no three points span a plane" + ("" if containing is None else
+                                                          " containing the direction given"))
     normals, a = normals[ok] / norms[ok, None], a[ok]
     sub = points[_scoring_subset(n, rng, scoring_points)]
     dist = np.abs(sub @ normals.T - np.einsum("ij,ij->i", a, normals)[None, :])
     best = int(np.argmax((dist < threshold_m).sum(0)))
     inliers = np.abs((points - a[best]) @ normals[best]) < threshold_m
     if inliers.sum() < 3:
-        return None
+        return NoFit(f"the best plane has {int(inliers.sum())} inliers, at least 3 needed")
     # Two refinement rounds: the first least-squares plane can pick up a few more inliers.
     for _ in range(2):
-        normal, centroid = plane_lstsq(points[inliers])
+        fit = plane_lstsq(points[inliers])
+        if isinstance(fit, NoFit):
+            return fit
+        normal, centroid = fit
         d = np.abs((points - centroid) @ normal)
         refined = d < threshold_m
         if refined.sum() < 3:
             break
         inliers = refined
-    normal, centroid = plane_lstsq(points[inliers])
-    return PlaneFit(normal, centroid, inliers)
+    fit = plane_lstsq(points[inliers])
+    if isinstance(fit, NoFit):
+        return fit
+    mask = np.zeros(len(all_points), dtype=bool)
+    mask[keep[inliers]] = True
+    return PlaneFit(fit[0], fit[1], mask)
 
 
 def plane_basis(normal: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -110,18 +177,39 @@ def plane_basis(normal: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndar
 
 
 def circle_geometric(xy: np.ndarray, centre: np.ndarray, radius: float, weights: np.ndarray | None = None,
-                     iterations: int = 5) -> tuple[np.ndarray, float]:
-    """Gauss-Newton on the (weighted) geometric residuals |p - c| - r, from an initial circle."""
-    c, r = centre.astype(float).copy(), float(radius)
-    w = np.ones(len(xy)) if weights is None else weights
+                     iterations: int = 5) -> tuple[np.ndarray, float] | NoFit:
+    """Gauss-Newton on the (weighted) geometric residuals |p - c| - r, from an initial circle;
+    NoFit when the points do not determine a circle (fewer than 3 with weight, repeated or
+    collinear points) or the iteration leaves the finite numbers."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    c, r = np.asarray(centre, dtype=float).reshape(2).copy(), float(radius)
+    w = np.ones(len(xy)) if weights is None else np.asarray(weights, dtype=float)
+    bad = _unusable(xy, 3)
+    if bad is not None:
+        return bad
+    if not (np.all(np.isfinite(c)) and np.isfinite(r)):
+        return NoFit("the initial circle is not finite")
+    if w.shape != (len(xy),) or not np.all(np.isfinite(w)) or np.any(w < 0.0):
+        return NoFit("weights must be one finite, non-negative value per point")
+    used = xy[w > 0.0]
+    if len(used) < 3:
+        return NoFit(f"{len(used)} points with weight, at least 3 needed")
+    spread = np.linalg.svd(used - used.mean(0), compute_uv=False)
+    if not spread[1] > _FLAT * spread[0]:
+        return NoFit("the points are repeated or on one line: no circle through them")
     for _ in range(iterations):
         d = xy - c
         dist = np.maximum(np.linalg.norm(d, axis=1), 1e-12)
         J = np.column_stack([-d[:, 0] / dist, -d[:, 1] / dist, -np.ones_like(dist)])
         Jw = J * w[:, None]
-        step = np.linalg.solve(Jw.T @ J + 1e-12 * np.eye(3), -Jw.T @ (dist - r))
+        try:
+            step = np.linalg.solve(Jw.T @ J + 1e-12 * np.eye(3), -Jw.T @ (dist - r))
+        except np.linalg.LinAlgError:
+            return NoFit("the circle is not determined from here (a singular step)")
         c += step[:2]
         r += step[2]
+        if not (np.all(np.isfinite(c)) and np.isfinite(r)):
+            return NoFit("the circle fit diverged")
         if np.abs(step).max() < 1e-7:
             break
     return c, r
@@ -157,7 +245,7 @@ class RingFit:
 def fit_ring_ransac(points: np.ndarray, plane_threshold: float, radial_threshold: float,
                     radius_range: tuple[float, float], rng: np.random.Generator,
                     view: np.ndarray, facing_points_per_m: float, hypotheses: int = 128,
-                    scoring_points: int = 250, max_rounds: int = 5) -> RingFit | None:
+                    scoring_points: int = 250, max_rounds: int = 5) -> RingFit | NoFit:
     """The 3D circle (a ring: plane and circle at once) that most of (N, 3) points lie on.
 
     Three points fix a hypothesis; a point is an inlier within `plane_threshold` of its plane
@@ -169,10 +257,14 @@ def fit_ring_ransac(points: np.ndarray, plane_threshold: float, radial_threshold
     an all-inlier triple has been drawn with 99 % probability: when other things of the same
     colour outnumber the ring, it takes more draws to hit it.
     Unrefined: the caller refines with the model it knows (the winner's inliers are returned).
+    Non-finite points are left out (never inliers); NoFit says why there is no ring.
     """
+    all_points = np.asarray(points, dtype=float).reshape(-1, 3)
+    keep = _finite_rows(all_points)
+    points = all_points[keep]
     n = len(points)
     if n < 3:
-        return None
+        return NoFit(f"{n} usable points, at least 3 needed")
     sub = points[_scoring_subset(n, rng, scoring_points)]
     best: tuple[float, np.ndarray, np.ndarray, float] | None = None
     best_ratio, drawn = 0.0, 0
@@ -185,15 +277,19 @@ def fit_ring_ransac(points: np.ndarray, plane_threshold: float, radial_threshold
         if 1.0 - (1.0 - best_ratio**3) ** drawn >= 0.99:
             break
     if best is None:
-        return None
-    _, centre, normal, radius = best
+        return NoFit(f"no three points span a ring of radius {radius_range[0]:g}-{radius_range[1]:g} m")
+    score, centre, normal, radius = best
+    if not score > 0.0:
+        return NoFit("no ring hypothesis faces the viewer (every one is seen edge-on)")
     q = points - centre
     along = q @ normal
     radial = np.linalg.norm(q - along[:, None] * normal, axis=1)
     inliers = (np.abs(along) < plane_threshold) & (np.abs(radial - radius) < radial_threshold)
     if inliers.sum() < 3:
-        return None
-    return RingFit(centre, normal, radius, inliers)
+        return NoFit(f"the best ring has {int(inliers.sum())} inliers, at least 3 needed")
+    mask = np.zeros(len(all_points), dtype=bool)
+    mask[keep[inliers]] = True
+    return RingFit(centre, normal, radius, mask)
 
 
 def _ring_round(sub: np.ndarray, points: np.ndarray, plane_threshold: float, radial_threshold: float,

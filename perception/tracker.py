@@ -113,6 +113,20 @@ class _World:
     confidence: float
 
 
+def _unusable(det: WheelDetection | LeverDetection) -> str | None:
+    """Why a detection cannot be fused (a non-finite value, a centre at the camera), or None."""
+    values = [det.centre, det.normal, det.T_world_camera, det.confidence,
+              det.radius_m if isinstance(det, WheelDetection) else det.length_m,
+              det.spoke_angle_rad if isinstance(det, WheelDetection) else det.angle_rad]
+    if isinstance(det, LeverDetection):
+        values.append(det.direction)
+    if not all(np.all(np.isfinite(v)) for v in values):
+        return "a value of the detection is NaN or inf"
+    if not np.linalg.norm(det.centre) > 1e-6 or not np.linalg.norm(det.normal) > 1e-6:
+        return "its centre is at the camera, or its normal is zero"
+    return None
+
+
 class ValveTracker:
     """`update(detection)` after every detection; `estimate(now_s)` whenever the estimate is needed."""
 
@@ -132,6 +146,9 @@ class ValveTracker:
             self.misses += 1
             return TrackUpdate(False, f"not found: {detection.reason}")
         self.misses = 0
+        problem = _unusable(detection)
+        if problem is not None:
+            return TrackUpdate(False, f"rejected: {problem}")
         m = self._to_world(detection)
         t = self._track
         if t is None:

@@ -7,7 +7,9 @@ by plane and circle least squares; the spokes on lines through its centre; a loo
 wheel between them) or as a lever (principal axis, the hub at its pivot end, the bar's width,
 the plane of the wall or plate it is mounted on). A candidate is accepted only when every piece
 of geometric evidence is plausible; the weakest piece is the detection's confidence, and the
-reason of a "not found".
+reason of a "not found". Whatever the frame shows (holes, NaN or inf depth, a valve seen edge-on
+or end-on, a few pixels), `detect` answers; a fit that cannot be made is a rejected candidate
+with the fit's reason, never an exception.
 
 Everything is in the camera frame of the frame given (OpenCV: x right, y down, z forward); the
 frame's pose is kept with the detection so a tracker can move it to the world. This module reads
@@ -24,8 +26,8 @@ import cv2
 import numpy as np
 
 from lowlevel.camera_frame import CameraFrame
-from perception.geometry import (ARC_SECTORS, circle_geometric, fit_plane_ransac, fit_ring_ransac, plane_basis,
-                                 plane_inverse_depth, plane_lstsq, sector_weights, wrap_angle)
+from perception.geometry import (ARC_SECTORS, NoFit, circle_geometric, fit_plane_ransac, fit_ring_ransac,
+                                 plane_basis, plane_inverse_depth, plane_lstsq, sector_weights, wrap_angle)
 
 
 @dataclass(frozen=True)
@@ -267,8 +269,9 @@ class ValveDetector:
         rng = np.random.default_rng(cfg.seed)
         depth = frame.depth_m
         mask = self.colour_mask(frame.rgb)
-        # Depth holes (NaN, or 0 from a real sensor) cannot be fitted: drop them from the mask.
-        mask[~(depth > 0.0)] = 0
+        # Depth holes (NaN, or 0 from a real sensor) and non-returns read as inf cannot be fitted:
+        # drop them from the mask.
+        mask[~((depth > 0.0) & np.isfinite(depth))] = 0
         # Opening removes single-pixel colour noise; the thinnest valve part (a spoke at 2.5 m)
         # is still 3 px wide. Grouping dilates, so a rim cut by an occluder stays one candidate.
         mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, self._open)
@@ -350,8 +353,8 @@ class ValveDetector:
         # A rim seen face on holds about two tube radii x points_per_m2 per metre of its length.
         ring = fit_ring_ransac(pts, plane_thr, circle_thr, (r_lo - 0.03, r_hi + 0.03), rng, view,
                                1.2 * 2.0 * tube * facing_points_per_m2)
-        if ring is None:
-            return _Rejected("wheel", 0.0, "no ring")
+        if isinstance(ring, NoFit):
+            return _Rejected("wheel", 0.0, f"no ring: {ring.reason}")
         rim = ring.inliers
         n = ring.normal if ring.normal @ view < 0 else -ring.normal
         radius = ring.radius
@@ -367,12 +370,18 @@ class ValveDetector:
             e_r, e_u = plane_basis(n, up)
             rel = pts[rim] - centre3
             weights = sector_weights(np.arctan2(rel @ e_u, rel @ e_r), per_sector)
-            n_new, point = plane_lstsq(pts[rim], weights)
+            plane = plane_lstsq(pts[rim], weights)
+            if isinstance(plane, NoFit):
+                return _Rejected("wheel", 0.0, f"no plane through the rim: {plane.reason}")
+            n_new, point = plane
             n = n_new if n_new @ view < 0 else -n_new
             e_r, e_u = plane_basis(n, up)
             xy = np.stack([(pts - point) @ e_r, (pts - point) @ e_u], axis=1)
             c2 = np.array([(centre3 - point) @ e_r, (centre3 - point) @ e_u])
-            c2, radius = circle_geometric(xy[rim], c2, radius, weights, iterations=3)
+            circle = circle_geometric(xy[rim], c2, radius, weights, iterations=3)
+            if isinstance(circle, NoFit):
+                return _Rejected("wheel", 0.0, f"no circle through the rim: {circle.reason}")
+            c2, radius = circle
             centre3 = point + c2[0] * e_r + c2[1] * e_u
             radial = np.linalg.norm(xy - c2, axis=1)
             rim = (np.abs(radial - radius) < circle_thr) & (np.abs((pts - point) @ n) < plane_thr)
@@ -540,6 +549,8 @@ class ValveDetector:
         axis = evecs[:, 2]
         view = c / np.linalg.norm(c)
         w = np.cross(axis, view)
+        if not np.linalg.norm(w) > 1e-6:
+            return _Rejected("lever", 0.0, "seen end-on (its axis along the line of sight)")
         w /= np.linalg.norm(w)
         along, across = q @ axis, q @ w
         flat, round_ = self._ends_along(cand, c, axis, frame)
@@ -586,6 +597,8 @@ class ValveDetector:
         # bar's and tilts the axis a degree or two towards it), so the axis goes into the plane,
         # and the bar's end is found along that.
         d = d - (d @ normal) * normal
+        if not np.linalg.norm(d) > 1e-6:
+            return _Rejected("lever", 0.0, "its axis is square to the mount plane")
         d /= np.linalg.norm(d)
         end_point = bar_mean + to_end * d
         # The bar's visible surface (its front face, and the side face turned to the camera) lies
@@ -643,7 +656,9 @@ class ValveDetector:
         """(u, v, camera points) of valid-depth pixels of a square image window around a 3D point."""
         k = ctx.frame.intrinsics
         u0, v0 = k.project(centre[None])[0]
-        half = int(radius_m * k.fx / float(centre[2])) + 1
+        if not (np.isfinite(u0) and np.isfinite(v0) and abs(u0) < 1e6 and abs(v0) < 1e6):
+            return None  # behind the camera, or nowhere near the image
+        half = int(min(radius_m * k.fx / float(centre[2]), max(k.width, k.height))) + 1
         x0, x1 = max(int(u0) - half, 0), min(int(u0) + half + 1, k.width)
         y0, y1 = max(int(v0) - half, 0), min(int(v0) + half + 1, k.height)
         if x1 - x0 < 3 or y1 - y0 < 3:
@@ -680,7 +695,9 @@ class ValveDetector:
         puts it (by image distance, which depth noise does not move).
         """
         fallback = -view - (-view @ d) * d
-        fallback /= np.linalg.norm(fallback)
+        if not np.linalg.norm(fallback) > 1e-6:
+            fallback = -view  # a handle along the line of sight: the face is the one seen
+        fallback = fallback / np.linalg.norm(fallback)
         win = self._window(ctx, face_point, 0.11, max_samples=50)
         if win is None:
             return fallback, 0.0
@@ -706,9 +723,12 @@ class ValveDetector:
         for _ in range(2):
             # The handle turns in the face: the mount's plane contains its direction.
             plane = fit_plane_ransac(p[keep], threshold, ctx.rng, containing=d)
-            if plane is None:
+            if isinstance(plane, NoFit):
                 return fallback, 0.0
-            n, _ = plane_inverse_depth(p[keep][plane.inliers])
+            inverse = plane_inverse_depth(p[keep][plane.inliers])
+            if isinstance(inverse, NoFit):
+                return fallback, 0.0
+            n, _ = inverse
             n = n if n @ view < 0 else -n
             stem = k.project(np.stack([face_point, face_point - 0.18 * n]))  # a straight segment in the image too
             keep = base & (_distance_to_polyline(pixels, stem) > 0.035 * k.fx / z)
