@@ -35,7 +35,6 @@ import cv2  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
-from lowlevel.camera_frame import CameraFrame  # noqa: E402
 from perception.geometry import wrap_angle  # noqa: E402
 from perception.valve_detector import (LeverDetection, NotFound, ValveDetector, ValveTarget,  # noqa: E402
                                        WheelDetection)
@@ -91,7 +90,7 @@ class Score:
     first_render: bool = False
 
 
-def score(det: WheelDetection | LeverDetection | NotFound, truth: Truth, frame: CameraFrame) -> Score:
+def score(det: WheelDetection | LeverDetection | NotFound, truth: Truth, camera_at: np.ndarray) -> Score:
     if isinstance(det, NotFound):
         return Score(False, False, kind=truth.kind, note=det.reason)
     centre = det.centre_world()
@@ -99,7 +98,7 @@ def score(det: WheelDetection | LeverDetection | NotFound, truth: Truth, frame: 
     if det.kind != truth.kind or np.linalg.norm(err) > WRONG_DETECTION_M:
         return Score(False, True, kind=truth.kind,
                      note=f"{det.kind} detected {np.linalg.norm(err):.2f} m from the {truth.kind}")
-    ray = centre - frame.T_world_camera[:3, 3]
+    ray = centre - camera_at
     ray /= np.linalg.norm(ray)
     normal_deg = math.degrees(math.acos(float(np.clip(det.normal_world() @ truth.normal, -1.0, 1.0))))
     if isinstance(det, WheelDetection):
@@ -342,21 +341,21 @@ def run_world(make: Callable[[int, np.random.Generator], Staged], seed: int,
         data.joint("NK1").qpos = data.joint("NK2").qpos = pitch / math.sqrt(2.0)
         mujoco.mj_forward(scene.model, data)
         t0 = time.perf_counter()
-        frame = camera.capture(0.0)
+        frame, pose = camera.capture(0.0), camera.pose()  # the simulator's pose: the truth it is judged by
         render_ms = (time.perf_counter() - t0) * 1e3
         # The detector's CPU time on its one thread: what it costs the robot, whatever else the
         # machine runs. The render is the simulator's cost (Mesa may use several threads): wall.
         t0 = time.process_time()
-        det = detector.detect(frame)
+        det = detector.detect(frame, pose)
         detect_ms = (time.process_time() - t0) * 1e3
         if world.valve is None or not staged.valve_is_target:
             found = not isinstance(det, NotFound)
             s = Score(found, False, note=f"{det.kind} detected at {det.centre_world().round(3)}" if found else "")
         else:
-            s = score(det, valve_truth(world, angle), frame)
+            s = score(det, valve_truth(world, angle), pose[:3, 3])
         # A new renderer's first frame also uploads the scene (slower than later ones): kept apart.
         s.detect_ms, s.render_ms, s.first_render, s.seed = detect_ms, render_ms, view == 0, seed
-        s.range_m = float(np.linalg.norm(staged.aim - frame.T_world_camera[:3, 3]))
+        s.range_m = float(np.linalg.norm(staged.aim - pose[:3, 3]))
         scores.append(s)
         if seg is not None:
             body = scene.model.body(f"distractor_{staged.occluder}").id

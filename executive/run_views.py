@@ -98,18 +98,23 @@ class CameraView:
         s.set_time(TIMELINE, duration=frame.time_s)
         s.log("camera/image", rr.Image(frame.rgb))
         det = self._p.last_detection
-        strips, label, colour = self.outline(frame, det)
+        strips, label, colour = self.outline(frame, self._p.last_pose, det)
         # The verdict goes to the text log: a label on the image would hide the wheel's hub.
         s.log("camera/image/detection", rr.LineStrips2D(strips, colors=colour, radii=1.5) if strips
               else rr.Clear(recursive=False))
         s.log("camera/verdict", rr.TextLog(label))
 
     @staticmethod
-    def outline(frame, det) -> tuple[list[np.ndarray], str, tuple[int, int, int]]:
+    def outline(frame, T_world_camera: np.ndarray | None, det) -> tuple[list[np.ndarray], str, tuple[int, int, int]]:
+        """The detection drawn on `frame`, whose camera perception placed at `T_world_camera` (its
+        own estimate, as the detection's pose is: frames carry no pose)."""
         if not isinstance(det, (WheelDetection, LeverDetection)):
             return [], f"not found: {getattr(det, 'reason', 'no detection yet')}", (220, 50, 47)
         kind = det.kind
-        T = frame.T_camera_world @ det.T_world_camera  # the detection's camera frame into this frame's
+        if T_world_camera is None:
+            return [], f"{kind}: no camera pose to draw it with", (60, 180, 75)
+        # The detection's camera frame into this frame's.
+        T = np.linalg.inv(np.asarray(T_world_camera, float)) @ det.T_world_camera
         k = frame.intrinsics
         if kind == "wheel":
             n = det.normal / np.linalg.norm(det.normal)

@@ -1,4 +1,4 @@
-"""Camera frames: one RGB-D image with its time, intrinsics and pose, and its fixed binary layout.
+"""Camera frames: one RGB-D image with its time and intrinsics, and its fixed binary layout.
 
 The layout both the simulated sensor (`sim_worlds.camera`) and perception share, so a frame can go
 over an Ach-style channel in real-time mode or be handed over as an object in lock-step mode. This
@@ -7,7 +7,9 @@ channels itself.
 
 Conventions: OpenCV camera frame (x right, y down, z forward); pixel (u, v) = (column, row) with
 the centre of the top-left pixel at (0, 0); depth is metric along the optical axis (z), NaN or 0
-where the sensor has no return.
+where the sensor has no return. A frame carries no camera pose: where the camera was is the
+robot's own estimate (perception computes it from odometry and the measured joints), never the
+simulator's.
 
 Wire layout: a `FRAME_HEADER_DTYPE` header (little-endian, C-aligned, pinned by tests), then the
 RGB bytes (height x width x 3, row-major), then the depth as little-endian float32 (height x width).
@@ -27,14 +29,13 @@ CAMERA_REQUESTS: Final = "camera-head-request"
 """Channel on which perception asks the head camera for a frame (`FRAME_REQUEST_DTYPE`)."""
 
 FRAME_MAGIC: Final = int.from_bytes(b"HCAM", "little")
-FRAME_VERSION: Final = 1
+FRAME_VERSION: Final = 2  # 2: no camera pose in the header
 
 FRAME_HEADER_DTYPE: Final = np.dtype([
     ("magic", "<u4"), ("version", "<u2"), ("header_size", "<u2"),
     ("seq", "<u8"), ("time", "<f8"),
     ("width", "<u4"), ("height", "<u4"),
     ("fx", "<f8"), ("fy", "<f8"), ("cx", "<f8"), ("cy", "<f8"),
-    ("T_world_camera", "<f8", (4, 4)),
 ], align=True)
 
 FRAME_REQUEST_DTYPE: Final = np.dtype([("seq", "<u8"), ("time", "<f8")], align=True)
@@ -90,7 +91,6 @@ class CameraFrame:
     rgb: np.ndarray  # (H, W, 3) uint8
     depth_m: np.ndarray  # (H, W) float32, metric along the optical axis; NaN/0 = no return
     intrinsics: Intrinsics
-    T_world_camera: np.ndarray  # (4, 4), maps OpenCV camera coordinates to world coordinates
 
     def __post_init__(self) -> None:
         k = self.intrinsics
@@ -99,18 +99,6 @@ class CameraFrame:
         if self.depth_m.shape != (k.height, k.width) or self.depth_m.dtype != np.float32:
             raise CameraFrameError(f"depth must be {k.height}x{k.width} float32, "
                                    f"got {self.depth_m.shape} {self.depth_m.dtype}")
-        T = self.T_world_camera
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
-            raise CameraFrameError(f"T_world_camera must be a finite 4x4 homogeneous transform, got {T!r}")
-        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
-            raise CameraFrameError("T_world_camera's rotation is not orthonormal")
-
-    @property
-    def T_camera_world(self) -> np.ndarray:
-        R, t = self.T_world_camera[:3, :3], self.T_world_camera[:3, 3]
-        out = np.eye(4)
-        out[:3, :3], out[:3, 3] = R.T, -R.T @ t
-        return out
 
     def to_bytes(self) -> bytes:
         header = np.zeros((), dtype=FRAME_HEADER_DTYPE)
@@ -120,7 +108,6 @@ class CameraFrame:
         header["seq"], header["time"] = self.seq, self.time_s
         header["width"], header["height"] = k.width, k.height
         header["fx"], header["fy"], header["cx"], header["cy"] = k.fx, k.fy, k.cx, k.cy
-        header["T_world_camera"] = self.T_world_camera
         depth = np.ascontiguousarray(self.depth_m, dtype="<f4")
         return b"".join((header.tobytes(), np.ascontiguousarray(self.rgb).tobytes(), depth.tobytes()))
 
@@ -143,7 +130,7 @@ class CameraFrame:
         rgb = np.frombuffer(view[hsize:rgb_end], dtype=np.uint8).reshape(height, width, 3).copy()
         depth = np.frombuffer(view[rgb_end:], dtype="<f4").reshape(height, width).astype(np.float32)
         k = Intrinsics(float(h["fx"]), float(h["fy"]), float(h["cx"]), float(h["cy"]), width, height)
-        return cls(float(h["time"]), int(h["seq"]), rgb, depth, k, np.array(h["T_world_camera"], dtype=float))
+        return cls(float(h["time"]), int(h["seq"]), rgb, depth, k)
 
 
 def frame_nbytes(width: int, height: int) -> int:

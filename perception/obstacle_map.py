@@ -106,11 +106,12 @@ class ObstacleMap:
         self._hits: dict[tuple[int, int, int], int] = {}
         self.frames = 0
 
-    def integrate(self, frame: CameraFrame, body: BodyCapsules | None) -> int:
-        """Mark the voxels this frame's depth returns fall in (frame.T_world_camera: the camera in
-        the map's frame; `body`: the robot there at the frame's time, or None if not known, when
-        the frame marks nothing); returns how many voxels it marked."""
-        if body is None:
+    def integrate(self, frame: CameraFrame, T_map_camera: np.ndarray, body: BodyCapsules | None) -> int:
+        """Mark the voxels this frame's depth returns fall in (`T_map_camera`: the camera in the
+        map's frame at the frame's time, as the robot computed it; `body`: the robot there then,
+        or None if not known, when the frame marks nothing); returns how many voxels it marked."""
+        T = np.asarray(T_map_camera, float)
+        if body is None or T.shape != (4, 4) or not np.all(np.isfinite(T)):
             return 0
         c = self.config
         k = frame.intrinsics
@@ -118,7 +119,6 @@ class ObstacleMap:
         z = frame.depth_m[vv, uu].astype(float)
         ok = np.isfinite(z) & (z > 0.0) & (z < c.max_range_m)
         pts = k.backproject(uu[ok], vv[ok], z[ok])
-        T = np.asarray(frame.T_world_camera, float)
         pts = pts @ T[:3, :3].T + T[:3, 3]
         pts = pts[pts[:, 2] > c.floor_z_m]
         if len(pts):

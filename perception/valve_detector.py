@@ -11,9 +11,11 @@ reason of a "not found". Whatever the frame shows (holes, NaN or inf depth, a va
 or end-on, a few pixels), `detect` answers; a fit that cannot be made is a rejected candidate
 with the fit's reason, never an exception.
 
-Everything is in the camera frame of the frame given (OpenCV: x right, y down, z forward); the
-frame's pose is kept with the detection so a tracker can move it to the world. This module reads
-camera frames only: it must not import the simulator or read any ground truth.
+Everything is in the camera frame of the frame given (OpenCV: x right, y down, z forward). The
+camera's pose comes with the frame as a separate argument, the pose the robot computed for it
+(frames carry none); it gives the world's up direction and is kept with the detection so a
+tracker can move it to the world. This module reads camera frames only: it must not import the
+simulator or read any ground truth.
 """
 from __future__ import annotations
 
@@ -79,7 +81,8 @@ class DetectorConfig:
 
 @dataclass(frozen=True)
 class WheelDetection:
-    """A handwheel, in the camera frame of frame `seq`.
+    """A handwheel, in the camera frame of frame `seq`, placed by `T_world_camera`: the camera pose
+    perception gave with the frame (its odometry frame as the world).
 
     `normal` points out of the face towards the camera. `spoke_angle_rad` is the angle of the
     spoke nearest to 'up', counter-clockwise as seen from the front, from the face's up direction
@@ -109,7 +112,7 @@ class WheelDetection:
 
 @dataclass(frozen=True)
 class LeverDetection:
-    """A lever (ball valve handle), in the camera frame of frame `seq`.
+    """A lever (ball valve handle), in the camera frame of frame `seq` (placed as a wheel is).
 
     `pivot` is on the hinge axis; `direction` is the unit vector from the pivot to the handle's
     end; `angle_rad` is the handle's angle below the face's horizontal, positive pushing the
@@ -183,6 +186,7 @@ class _Rejected:
 @dataclass(frozen=True)
 class _FrameContext:
     frame: CameraFrame
+    T_world_camera: np.ndarray  # the camera pose given with the frame
     mask: np.ndarray  # the target-colour mask, as used for the candidates
     up: np.ndarray  # world up in the camera frame
     rng: np.random.Generator
@@ -264,7 +268,13 @@ class ValveDetector:
             mask = m if mask is None else cv2.bitwise_or(mask, m)
         return mask
 
-    def detect(self, frame: CameraFrame) -> Detection:
+    def detect(self, frame: CameraFrame, T_world_camera: np.ndarray) -> Detection:
+        """The target valve in `frame`, the camera at `T_world_camera` (4x4, camera to world), or
+        NotFound with the reason."""
+        T = np.asarray(T_world_camera, dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or \
+                not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
+            return NotFound(frame.seq, frame.time_s, "no valid camera pose given with the frame")
         cfg = self.config
         rng = np.random.default_rng(cfg.seed)
         depth = frame.depth_m
@@ -282,8 +292,8 @@ class ValveDetector:
         small = cv2.resize(mask, (mask.shape[1] // 2, mask.shape[0] // 2), interpolation=cv2.INTER_AREA)
         _, labels, stats, _ = cv2.connectedComponentsWithStats(cv2.dilate(small, self._group), connectivity=8)
         order = [i for i in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1][:cfg.max_candidates]
-        up = frame.T_world_camera[:3, :3].T @ np.array([0.0, 0.0, 1.0])
-        ctx = _FrameContext(frame, mask, up, rng)
+        up = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
+        ctx = _FrameContext(frame, T.copy(), mask, up, rng)
         k = frame.intrinsics
         best: Detection | None = None
         rejected: list[_Rejected] = []
@@ -439,7 +449,7 @@ class ValveDetector:
         if conf < self.config.min_confidence:
             return _Rejected("wheel", conf, f"weakest evidence: {weakest} ({details})")
         centre3 = centre3 + (math.pi / 4.0) * tube * centre3 / distance
-        return WheelDetection(frame.seq, frame.time_s, frame.T_world_camera.copy(), centre3, n, float(radius),
+        return WheelDetection(frame.seq, frame.time_s, ctx.T_world_camera.copy(), centre3, n, float(radius),
                               spoke_angle, spoke_count, conf, coverage, cand.area_px)
 
     def _inside_census(self, ctx: _FrameContext, centre: np.ndarray, n: np.ndarray, e_r: np.ndarray,
@@ -622,7 +632,7 @@ class ValveDetector:
         if conf < self.config.min_confidence:
             return _Rejected("lever", conf, f"weakest evidence: {weakest} (length {length:.3f} m, "
                              f"width {thin:.3f} m for {expected:.3f}, hub {hub:.2f})")
-        return LeverDetection(frame.seq, frame.time_s, frame.T_world_camera.copy(), pivot, d, normal,
+        return LeverDetection(frame.seq, frame.time_s, ctx.T_world_camera.copy(), pivot, d, normal,
                               float(angle), float(length), conf, cand.area_px)
 
     @staticmethod

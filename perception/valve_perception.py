@@ -2,11 +2,11 @@
 
 `ValvePerception` is a runner component (`step(now_s)` every `period_s`): each step it takes the
 newest frame the camera has answered with, runs `ValveDetector` on it and feeds `ValveTracker`,
-then asks for the next frame. The frame's own pose (`T_world_camera`) is the simulator's: it is
-not the robot's belief and is thrown away. The camera pose used instead is `camera_pose()` (the
+then asks for the next frame. Frames carry no pose: the camera pose is `camera_pose()` (the
 robot's T_odom_camera from measured joints and odometry), sampled every step and interpolated to
-the frame's timestamp, so the detections and the estimate are in the odometry frame and walking
-drift is seen as the valve "moving" (which visual servoing then corrects). Each placed frame also
+the frame's timestamp and handed to the detector and the obstacle map with the frame (and kept as
+`last_pose` beside `last_frame`), so the detections and the estimate are in the odometry frame
+and walking drift is seen as the valve "moving" (which visual servoing then corrects). Each placed frame also
 goes to `obstacles` (`perception.obstacle_map`), with the robot's body at the frame's time (from
 the `body` source, sampled alongside the camera pose), so that what stands around the valve is
 remembered too.
@@ -16,7 +16,6 @@ ground truth, or command any motion.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from collections import deque
 from collections.abc import Callable
@@ -117,6 +116,7 @@ class ValvePerception:
         self._poses: deque[_PoseSample] = deque(maxlen=POSE_HISTORY)
         self.last_detection: Detection | None = None
         self.last_frame: CameraFrame | None = None
+        self.last_pose: np.ndarray | None = None  # T_odom_camera of last_frame
         self.last_update_s = -math.inf
         self.frames_processed = 0
         self.frames_skipped = 0
@@ -192,10 +192,9 @@ class ValvePerception:
         if T_odom_camera is None:
             self._skip(f"no valid camera pose at the frame's time {frame.time_s:.3f} s")
             return
-        frame = dataclasses.replace(frame, T_world_camera=T_odom_camera)
-        self.obstacles.integrate(frame, body)
-        detection = self._detector.detect(frame)
-        self.last_frame, self.last_detection = frame, detection
+        self.obstacles.integrate(frame, T_odom_camera, body)
+        detection = self._detector.detect(frame, T_odom_camera)
+        self.last_frame, self.last_pose, self.last_detection = frame, T_odom_camera, detection
         self.frames_processed += 1
         if isinstance(detection, NotFound):
             self.tracker.update(detection)

@@ -50,7 +50,8 @@ class HeadCamera:
         self._depth_bank: np.ndarray | None = None
 
     def pose(self) -> np.ndarray:
-        """T_world_camera (OpenCV convention) at the current state of `data`."""
+        """T_world_camera (OpenCV convention) at the current state of `data`: the simulator's truth,
+        for tests and benchmarks that judge perception; frames never carry it."""
         T = np.eye(4)
         T[:3, :3] = self._data.cam_xmat[self._cam].reshape(3, 3) @ _MUJOCO_TO_OPENCV
         T[:3, 3] = self._data.cam_xpos[self._cam]
@@ -67,7 +68,7 @@ class HeadCamera:
         finally:
             r.disable_depth_rendering()
         self._seq += 1
-        return CameraFrame(now_s, self._seq, self._noisy_rgb(), self._noisy_depth(), self.intrinsics, self.pose())
+        return CameraFrame(now_s, self._seq, self._noisy_rgb(), self._noisy_depth(), self.intrinsics)
 
     def _noise_window(self, bank: np.ndarray, n: int) -> np.ndarray:
         """n consecutive draws from `bank`, starting at a random offset (seeded with the camera)."""

@@ -39,11 +39,11 @@ def _wall_world(sensors: dict, distance_m: float = 2.0) -> dict:
 
 
 @pytest.fixture(scope="module")
-def wall_frame() -> tuple[CameraFrame, float]:
+def wall_frame() -> tuple[CameraFrame, float, np.ndarray]:
     cam, _, _ = _camera(_wall_world(QUIET))
-    frame = cam.capture(0.0)
+    frame, pose = cam.capture(0.0), cam.pose()
     cam.close()
-    return frame, 2.0
+    return frame, 2.0, pose
 
 
 def test_intrinsics_come_from_the_mjcf_fovy_and_resolution():
@@ -62,7 +62,7 @@ def test_intrinsics_come_from_the_mjcf_fovy_and_resolution():
 def test_pose_is_in_the_opencv_convention():
     """At home the head looks along world +x: OpenCV z forward = +x, x right = -y, y down = -z."""
     cam, _, _ = _camera({"valve": None})
-    T = cam.capture(0.0).T_world_camera
+    T = cam.pose()
     np.testing.assert_allclose(T[:3, 2], [1, 0, 0], atol=1e-6)
     np.testing.assert_allclose(T[:3, 0], [0, -1, 0], atol=1e-6)
     np.testing.assert_allclose(T[:3, 1], [0, 0, -1], atol=1e-6)
@@ -76,11 +76,11 @@ def test_known_points_project_within_half_a_pixel():
     doc = {"valve": None, "sensors": QUIET, "distractors": [
         {"kind": "ball", "position": p, "radius_m": 0.02, "color": [0.1, 0.9, 0.1]} for p in points]}
     cam, _, _ = _camera(doc)
-    frame = cam.capture(0.0)
+    frame, T_world_camera = cam.capture(0.0), cam.pose()
     cam.close()
     rgb = frame.rgb.astype(int)
     green = (rgb[:, :, 1] > 60) & (rgb[:, :, 1] > 2 * rgb[:, :, 0]) & (rgb[:, :, 1] > 2 * rgb[:, :, 2])
-    T = frame.T_camera_world
+    T = np.linalg.inv(T_world_camera)
     for p in points:
         expected = frame.intrinsics.project((T[:3, :3] @ p + T[:3, 3])[None])[0]
         near = np.zeros_like(green)
@@ -92,12 +92,12 @@ def test_known_points_project_within_half_a_pixel():
 
 
 def test_depth_is_metric_along_the_optical_axis_within_1_mm_at_2_m(wall_frame):
-    frame, distance = wall_frame
+    frame, distance, pose = wall_frame
     k = frame.intrinsics
     vv, uu = np.mgrid[0:k.height, 0:k.width]
     rays = k.backproject(uu, vv, np.ones(uu.shape))
     # The wall's front face is the plane x_world = camera x + distance; cut each ray with it.
-    R, t = frame.T_world_camera[:3, :3], frame.T_world_camera[:3, 3]
+    R, t = pose[:3, :3], pose[:3, 3]
     along_x = rays @ R[0]
     z_expected = (CAMERA_X_M + distance - t[0]) / along_x
     hit = R @ np.array([0, 0, 1.0])
@@ -182,7 +182,7 @@ def test_frames_cross_a_shared_memory_channel_between_handles():
         got = ns.open(CAMERA_FRAMES).get(last=True)
         frame = CameraFrame.from_bytes(got.data)
         assert frame.time_s == 1.25
-        np.testing.assert_array_equal(frame.T_world_camera, component.latest.T_world_camera)
+        np.testing.assert_array_equal(frame.rgb, component.latest.rgb)
         assert frames.info().frame_size == frame_nbytes(640, 480)
     finally:
         for name in (CAMERA_FRAMES, CAMERA_REQUESTS):
@@ -195,30 +195,27 @@ def _frame(seed: int = 3) -> CameraFrame:
     k = Intrinsics.from_fovy(58.0, 64, 48)
     depth = rng.uniform(0.5, 3.0, (48, 64)).astype(np.float32)
     depth[0, :5] = np.nan
-    T = np.eye(4)
-    T[:3, :3] = [[0, 0, 1], [-1, 0, 0], [0, -1, 0]]
-    T[:3, 3] = [0.1, -0.2, 1.2]
-    return CameraFrame(12.5, 42, rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), depth, k, T)
+    return CameraFrame(12.5, 42, rng.integers(0, 256, (48, 64, 3), dtype=np.uint8), depth, k)
 
 
 def test_frame_bytes_round_trip_and_header_layout_is_pinned():
     frame = _frame()
     data = frame.to_bytes()
-    assert len(data) == frame_nbytes(64, 48) == 192 + 64 * 48 * 7
-    assert FRAME_HEADER_DTYPE.itemsize == 192
+    assert len(data) == frame_nbytes(64, 48) == 64 + 64 * 48 * 7
+    assert FRAME_HEADER_DTYPE.itemsize == 64
     offsets = {name: FRAME_HEADER_DTYPE.fields[name][1] for name in FRAME_HEADER_DTYPE.names}
+    # No camera pose on the wire: where the camera was is the robot's estimate, not the simulator's.
     assert offsets == {"magic": 0, "version": 4, "header_size": 6, "seq": 8, "time": 16, "width": 24,
-                       "height": 28, "fx": 32, "fy": 40, "cx": 48, "cy": 56, "T_world_camera": 64}
+                       "height": 28, "fx": 32, "fy": 40, "cx": 48, "cy": 56}
     back = CameraFrame.from_bytes(data)
     assert (back.time_s, back.seq, back.intrinsics) == (frame.time_s, frame.seq, frame.intrinsics)
     np.testing.assert_array_equal(back.rgb, frame.rgb)
     np.testing.assert_array_equal(back.depth_m, frame.depth_m)  # NaN where NaN
-    np.testing.assert_array_equal(back.T_world_camera, frame.T_world_camera)
-    np.testing.assert_allclose(back.T_camera_world @ frame.T_world_camera, np.eye(4), atol=1e-12)
+    assert not hasattr(back, "T_world_camera")
 
 
 @pytest.mark.parametrize("mangle, message", [
-    (lambda b: b[:100], "shorter than"),
+    (lambda b: b[:40], "shorter than"),
     (lambda b: b[:-1], "must be"),
     (lambda b: b"XXXX" + b[4:], "bad magic"),
 ])
@@ -230,13 +227,9 @@ def test_bad_frame_bytes_are_refused_with_a_reason(mangle, message):
 def test_frames_with_wrong_arrays_are_refused():
     f = _frame()
     with pytest.raises(CameraFrameError, match="rgb"):
-        CameraFrame(0.0, 1, f.rgb[:, :-1], f.depth_m, f.intrinsics, f.T_world_camera)
+        CameraFrame(0.0, 1, f.rgb[:, :-1], f.depth_m, f.intrinsics)
     with pytest.raises(CameraFrameError, match="depth"):
-        CameraFrame(0.0, 1, f.rgb, f.depth_m.astype(np.float64), f.intrinsics, f.T_world_camera)
-    bad = f.T_world_camera.copy()
-    bad[:3, :3] *= 2.0
-    with pytest.raises(CameraFrameError, match="orthonormal"):
-        CameraFrame(0.0, 1, f.rgb, f.depth_m, f.intrinsics, bad)
+        CameraFrame(0.0, 1, f.rgb, f.depth_m.astype(np.float64), f.intrinsics)
 
 
 def test_project_and_backproject_are_inverse():
@@ -266,5 +259,3 @@ def test_in_lock_step_a_request_is_answered_on_the_next_camera_tick():
     assert component.captures == 1
     frame = component.latest
     assert frame.time_s == pytest.approx(2 * CAMERA_FRAME_PERIOD_S)  # the first camera tick after 0.05 s
-    camera_now = physics.data.cam_xpos[physics.model.camera("head_camera").id]
-    np.testing.assert_allclose(frame.T_world_camera[:3, 3], camera_now, atol=5e-3)  # the robot stands still

@@ -167,13 +167,13 @@ def test_the_camera_view_draws_a_detection_and_names_a_miss():
     from perception.valve_detector import NotFound, WheelDetection
 
     k = Intrinsics.from_fovy(58.0, 640, 480)
-    frame = CameraFrame(1.0, 7, np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), k, np.eye(4))
-    strips, label, _ = CameraView.outline(frame, NotFound(7, 1.0, "no pixels of the target colour"))
+    frame = CameraFrame(1.0, 7, np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), k)
+    strips, label, _ = CameraView.outline(frame, np.eye(4), NotFound(7, 1.0, "no pixels of the target colour"))
     assert strips == [] and label == "not found: no pixels of the target colour"
     wheel = WheelDetection(7, 1.0, np.eye(4), centre=np.array([0.0, 0.0, 1.5]), normal=np.array([0.0, 0.0, -1.0]),
                            radius_m=0.19, spoke_angle_rad=0.0, spoke_count=3, confidence=0.9, rim_coverage=1.0,
                            pixels=5000)
-    strips, label, _ = CameraView.outline(frame, wheel)
+    strips, label, _ = CameraView.outline(frame, np.eye(4), wheel)
     uv = strips[0]
     radius_px = np.hypot(uv[:, 0] - k.cx, uv[:, 1] - k.cy)
     assert np.allclose(radius_px, k.fx * 0.19 / 1.5, rtol=1e-6)  # the rim, projected where it is

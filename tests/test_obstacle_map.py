@@ -20,16 +20,16 @@ FAR_BODY = BodyCapsules(np.array([[-5.0, 0.0, 0.0]]), np.array([[-5.0, 0.0, 1.0]
 
 
 def wall_frame(depth_m: float, seq: int = 0) -> CameraFrame:
-    """A flat wall `depth_m` ahead of the camera, filling the image."""
+    """A flat wall `depth_m` ahead of the camera, filling the image (seen from T_LOOK_AHEAD)."""
     return CameraFrame(0.1 * seq, seq, np.zeros((K.height, K.width, 3), np.uint8),
-                       np.full((K.height, K.width), depth_m, np.float32), K, T_LOOK_AHEAD)
+                       np.full((K.height, K.width), depth_m, np.float32), K)
 
 
 def test_a_wall_seen_twice_is_occupied_where_it_stands():
     m = ObstacleMap(ObstacleMapConfig(pixel_stride=2))
-    assert m.integrate(wall_frame(1.0), FAR_BODY) > 0
+    assert m.integrate(wall_frame(1.0), T_LOOK_AHEAD, FAR_BODY) > 0
     assert len(m) == 0  # seen once: could be noise
-    m.integrate(wall_frame(1.0, 1), FAR_BODY)
+    m.integrate(wall_frame(1.0, 1), T_LOOK_AHEAD, FAR_BODY)
     occ = m.occupied()
     assert len(occ) > 10
     assert np.all(np.abs(occ[:, 0] - 1.0) < m.config.voxel_m)  # the wall's voxels, 1 m ahead
@@ -41,22 +41,22 @@ def test_a_wall_seen_twice_is_occupied_where_it_stands():
 
 def test_the_floor_far_returns_and_the_robot_itself_mark_nothing():
     m = ObstacleMap()
-    assert m.integrate(wall_frame(3.0), FAR_BODY) == 0  # beyond the useful range
+    assert m.integrate(wall_frame(3.0), T_LOOK_AHEAD, FAR_BODY) == 0  # beyond the useful range
     floor = wall_frame(0.5)
     look_down = np.array([[0.0, -1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.5], [0.0, 0.0, 0.0, 1.0]])
-    assert m.integrate(CameraFrame(0.0, 1, floor.rgb, floor.depth_m, K, look_down), FAR_BODY) == 0  # all floor
+    assert m.integrate(floor, look_down, FAR_BODY) == 0  # all floor
     body = BodyCapsules(np.array([[1.0, 0.0, 0.0]]), np.array([[1.0, 0.0, 2.0]]), np.array([1.0]))
-    assert m.integrate(wall_frame(1.0, 2), body) == 0  # the wall is inside the robot's capsules
-    assert m.integrate(wall_frame(1.0, 3), None) == 0  # the body unknown: nothing is marked
+    assert m.integrate(wall_frame(1.0, 2), T_LOOK_AHEAD, body) == 0  # the wall is inside the robot's capsules
+    assert m.integrate(wall_frame(1.0, 3), T_LOOK_AHEAD, None) == 0  # the body unknown: nothing is marked
 
 
 def test_space_the_body_fills_is_forgotten():
     m = ObstacleMap()
     for seq in range(3):
-        m.integrate(wall_frame(1.0, seq), FAR_BODY)
+        m.integrate(wall_frame(1.0, seq), T_LOOK_AHEAD, FAR_BODY)
     before = len(m)
     arm = BodyCapsules(np.array([[1.0, 0.0, 0.9]]), np.array([[1.0, 0.0, 1.1]]), np.array([0.1]))
-    m.integrate(wall_frame(2.9, 3), arm)  # nothing new in range; the arm stands in the wall
+    m.integrate(wall_frame(2.9, 3), T_LOOK_AHEAD, arm)  # nothing new in range; the arm stands in the wall
     occ = m.occupied()
     assert 0 < len(occ) < before
     assert np.all(arm.distance(occ) >= 0.0)

@@ -168,14 +168,14 @@ def frames(draw) -> CameraFrame:
     for _ in range(draw(st.integers(0, 4))):
         y0, x0 = draw(st.integers(0, HEAD.height - 1)), draw(st.integers(0, HEAD.width - 1))
         depth[y0:y0 + draw(st.integers(1, 240)), x0:x0 + draw(st.integers(1, 320))] = draw(depth_value)
-    return CameraFrame(0.0, 1, rgb, depth, HEAD, np.eye(4))
+    return CameraFrame(0.0, 1, rgb, depth, HEAD)
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(frames(), st.sampled_from(["wheel", "lever", None]))
 def test_the_detector_answers_any_frame_with_a_detection_or_a_reason(frame, kind):
     detector = ValveDetector(ValveTarget((0.80, 0.08, 0.06), kind=kind))
-    found = detector.detect(frame)
+    found = detector.detect(frame, np.eye(4))
     assert isinstance(found, (WheelDetection, LeverDetection, NotFound))
     if isinstance(found, NotFound):
         assert found.reason
@@ -188,7 +188,7 @@ def test_the_detector_answers_any_frame_with_a_detection_or_a_reason(frame, kind
 def test_the_obstacle_map_takes_any_frame(frame):
     body = BodyCapsules(np.array([[0.0, 0.0, -0.5]]), np.array([[0.0, 0.0, -0.2]]), np.array([0.1]))
     obstacles = ObstacleMap()
-    marked = obstacles.integrate(frame, body)
+    marked = obstacles.integrate(frame, np.eye(4), body)
     assert marked >= 0 and np.isfinite(obstacles.occupied()).all()
 
 

@@ -166,7 +166,7 @@ def test_tracks_a_rendered_valve_while_the_robot_walks_past():
         data.joint("NKY").qpos = math.atan2(d[1], d[0])
         data.joint("NK1").qpos = data.joint("NK2").qpos = math.atan2(-d[2], math.hypot(d[0], d[1])) / math.sqrt(2)
         mujoco.mj_forward(scene.model, data)
-        det = detector.detect(camera.capture(0.5 * k))
+        det = detector.detect(camera.capture(0.5 * k), camera.pose())
         assert isinstance(det, WheelDetection), det
         errors.append(np.linalg.norm(det.centre_world() - VALVE))
         assert tracker.update(det).accepted

@@ -43,6 +43,7 @@ class Truth:
 @dataclass(frozen=True)
 class View:
     frame: CameraFrame
+    pose: np.ndarray  # T_world_camera, the simulator's: here the detector is judged in the world frame
     truth: Truth | None
     hidden: float  # fraction of the valve's pixels hidden by distractors
 
@@ -91,12 +92,12 @@ def stage(valve: dict | None, *, range_m: float = 1.5, bearing_deg: float = 8.0,
     data.joint("NK1").qpos = data.joint("NK2").qpos = math.atan2(-d[2], math.hypot(d[0], d[1])) / math.sqrt(2)
     mujoco.mj_forward(scene.model, data)
     camera = HeadCamera(scene.model, data, world.sensors, np.random.default_rng(seed))
-    frame = camera.capture(1.0)
+    frame, pose = camera.capture(1.0), camera.pose()
     camera.close()
     hidden = 0.0
     if measure_hidden:
         hidden = _hidden_fraction(scene.model, data)
-    return View(frame, _truth(world, angle) if world.valve is not None else None, hidden)
+    return View(frame, pose, _truth(world, angle) if world.valve is not None else None, hidden)
 
 
 def _hidden_fraction(model: mujoco.MjModel, data: mujoco.MjData) -> float:
@@ -135,7 +136,7 @@ def errors(det: WheelDetection | LeverDetection, view: View) -> Errors:
     t = view.truth
     centre = det.centre_world()
     err = centre - t.centre
-    ray = centre - view.frame.T_world_camera[:3, 3]
+    ray = centre - view.pose[:3, 3]
     ray /= np.linalg.norm(ray)
     normal = math.degrees(math.acos(float(np.clip(det.normal_world() @ t.normal, -1, 1))))
     if isinstance(det, WheelDetection):
@@ -148,7 +149,7 @@ def errors(det: WheelDetection | LeverDetection, view: View) -> Errors:
 
 def detect(view: View, color: list[float] = RED, **target) -> WheelDetection | LeverDetection | NotFound:
     target.setdefault("spokes", 3)
-    return ValveDetector(ValveTarget(tuple(color), **target)).detect(view.frame)
+    return ValveDetector(ValveTarget(tuple(color), **target)).detect(view.frame, view.pose)
 
 
 def assert_found(view: View, det, kind: str, centre_mm: float, normal_deg: float, size_mm: float,
@@ -309,8 +310,8 @@ def test_kind_asked_for_is_respected_and_zero_depth_reads_as_no_return():
     view = stage(_valve("lever"), angle=0.4, seed=24)
     assert isinstance(detect(view, kind="wheel"), NotFound)
     f = view.frame
-    zeroed = CameraFrame(f.time_s, f.seq, f.rgb, np.nan_to_num(f.depth_m, nan=0.0), f.intrinsics, f.T_world_camera)
-    det = ValveDetector(ValveTarget(tuple(RED), kind="lever")).detect(zeroed)
+    zeroed = CameraFrame(f.time_s, f.seq, f.rgb, np.nan_to_num(f.depth_m, nan=0.0), f.intrinsics)
+    det = ValveDetector(ValveTarget(tuple(RED), kind="lever")).detect(zeroed, view.pose)
     assert_found(view, det, "lever", **LEVER)
     assert det.seq == f.seq and det.time_s == f.time_s
 

@@ -113,3 +113,25 @@ def test_bad_construction_is_a_clear_error():
         ValvePerception(None, target, None)
     with pytest.raises(ValueError, match="target"):
         ValvePerception(None, (0.8, 0.1, 0.1), lambda: None)
+
+
+def test_the_valve_is_placed_by_the_robot_s_camera_pose_alone(skill_sim):
+    """Frames carry no pose: shift the pose perception is given and the estimate moves with it."""
+    sim = skill_sim(world="sim_worlds/worlds/valve_wheel.yaml")
+    sim.ctx.perception.enabled = False  # only the perceptions under test ask for frames
+    shift = np.array([0.0, 0.3, 0.0])
+
+    def shifted() -> np.ndarray:
+        T = sim.ctx.odometry.camera_pose(sim.ctx.state()).copy()
+        T[:3, 3] += shift
+        return T
+
+    honest = ValvePerception(sim.ctx.namespace, sim.ctx.target, lambda: sim.ctx.odometry.camera_pose(sim.ctx.state()))
+    moved = ValvePerception(sim.ctx.namespace, sim.ctx.target, shifted)
+    for p in (honest, moved):
+        sim.session.runner.add(p, p.period_s, ORDER_EXECUTIVE)
+    sim.advance(2.0)
+    a, b = honest.estimate(sim.now_s), moved.estimate(sim.now_s)
+    assert a is not None and b is not None
+    np.testing.assert_allclose(b.centre - a.centre, shift, atol=0.01)
+    np.testing.assert_allclose(moved.last_pose[:3, 3] - honest.last_pose[:3, 3], shift, atol=0.01)
