@@ -1,11 +1,12 @@
 """What a mission run logs to rerun, beyond the bodies: the tree, the camera, balance and the robot's state.
 
-- `TreeView`: the behaviour tree as a graph (`tree`), each node coloured by its status, re-logged
-  at every transition, and the transitions as text (`log/tree`);
-- `CameraView`: each frame perception used (`camera/image`) with the detection drawn on it (the rim
-  or the lever projected back into the image) and its verdict as text;
+- `TreeView`: the behaviour tree as an indented outline of graph nodes (`tree`), each labelled and
+  coloured by its status, re-logged at every transition, and the transitions as text (`log/tree`);
+- `CameraView`: each frame perception used (`camera/image`, JPEG) with the detection drawn on it
+  (the rim or the lever projected back into the image) and its verdict as text;
 - `ObstacleView`: what perception's obstacle map holds (`world/perceived_obstacles`, voxels as
-  points), in the 3D world where the robot's odometry places them;
+  points, logged by blocks of space as they change), in the 3D world where the robot's odometry
+  places them; the blueprint hides it until a person switches it on;
 - `BalanceView`: the true COM (projected on the floor), centre of pressure and support polygon in
   the 3D world, and the supervisor's margins as time series;
 - `StateView`: joint tracking error per group (reference - encoder) and CAN bus utilisation, from
@@ -22,7 +23,7 @@ import py_trees
 import rerun as rr
 
 from executive.executive import Transition
-from executive.recording import Recording
+from executive.recording import OBSTACLES, Recording
 from perception.valve_detector import LeverDetection, WheelDetection
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.ref_filter import RefFilterConfig
@@ -37,40 +38,49 @@ STATUS_COLOURS = {"INVALID": (150, 150, 150), "RUNNING": (240, 190, 40), "SUCCES
 _LEVEL = {"SUCCESS": "INFO", "RUNNING": "DEBUG", "FAILURE": "WARN", "INVALID": "DEBUG"}
 
 
-def _tree_layout(root: py_trees.behaviour.Behaviour) -> tuple[list[str], list[tuple[float, float]], list[tuple[str, str]]]:
-    """Node names, positions (leaves spread along x, depth down y) and parent->child edges."""
-    names, positions, edges = [], [], []
-    next_x = [0.0]
+TREE_ROW = 24.0  # graph units between rows of the tree view: a label's height and a small gap
+TREE_INDENT = 30.0  # graph units a child's label starts right of its parent's
+TREE_CHAR = 6.4  # graph units one character of a label takes (the viewer's label font)
 
-    def place(node, depth: int) -> float:
-        kids = list(node.children)
-        xs = [place(c, depth + 1) for c in kids]
-        x = sum(xs) / len(xs) if xs else next_x[0]
-        if not xs:
-            next_x[0] += 160.0
+
+def _tree_label(name: str, status: str) -> str:
+    return f"{name}: {status.lower()}"  # every status is 7 letters: a node's label keeps its width
+
+
+def _tree_layout(root: py_trees.behaviour.Behaviour) -> tuple[list[str], list[tuple[float, float]]]:
+    """Node names and positions, laid out as an indented outline (py_trees' ascii tree): one row per
+    node in depth-first order, each child's label starting an indent right of its parent's.
+
+    A row per label keeps every label readable in a narrow panel whatever the tree's breadth (a
+    layout with the leaves side by side shrinks the text as the tree grows wide), and the indent
+    says who is whose child without edges, which would cross the labels between a parent and its
+    later children. The viewer centres a label on its node, so a node sits half its label's width
+    right of where the label starts."""
+    names, positions = [], []
+
+    def place(node, depth: int) -> None:
+        width = TREE_CHAR * len(_tree_label(node.name, "INVALID"))
         names.append(node.name)
-        positions.append((x, depth * 110.0))
-        edges.extend((node.name, c.name) for c in kids)
-        return x
+        positions.append((depth * TREE_INDENT + 0.5 * width, len(positions) * TREE_ROW))
+        for child in node.children:
+            place(child, depth + 1)
 
     place(root, 0)
-    return names, positions, edges
+    return names, positions
 
 
 class TreeView:
     def __init__(self, recording: Recording, root: py_trees.behaviour.Behaviour):
         self._rec = recording
-        self._names, positions, edges = _tree_layout(root)
+        self._names, self._positions = _tree_layout(root)
         self._status = dict.fromkeys(self._names, "INVALID")
-        self._rec.stream.log("tree", rr.GraphEdges(edges, graph_type="directed"), static=True)
-        self._positions = positions
         self._log(0.0)
 
     def _log(self, now_s: float) -> None:
         s = self._rec.stream
         s.set_time(TIMELINE, duration=now_s)
         s.log("tree", rr.GraphNodes(self._names, positions=self._positions,
-                                    labels=[f"{n}\n{self._status[n].lower()}" for n in self._names],
+                                    labels=[_tree_label(n, self._status[n]) for n in self._names],
                                     colors=[STATUS_COLOURS[self._status[n]] for n in self._names]))
 
     def on_transition(self, t: Transition) -> None:
@@ -81,12 +91,18 @@ class TreeView:
 
 
 class CameraView:
-    """Logs each new frame perception used, with its detection; a component at perception's rate."""
+    """Logs each new frame perception used, with its detection; a component at perception's rate.
+
+    Frames go out as JPEG (`jpeg_quality`): a tenth of the raw RGB's size or less at the default,
+    with the wheel's rim and spokes and the distractors' edges still sharp to the eye."""
 
     name = "camera_view"
 
-    def __init__(self, recording: Recording, perception):
+    def __init__(self, recording: Recording, perception, jpeg_quality: int = 85):
+        if not (isinstance(jpeg_quality, int) and 1 <= jpeg_quality <= 100):
+            raise ValueError(f"CameraView: jpeg_quality must be an integer in 1..100, got {jpeg_quality!r}")
         self._rec, self._p = recording, perception
+        self._quality = jpeg_quality
         self._last_seq = -1
 
     def step(self, now_s: float) -> None:
@@ -96,7 +112,7 @@ class CameraView:
         self._last_seq = frame.seq
         s = self._rec.stream
         s.set_time(TIMELINE, duration=frame.time_s)
-        s.log("camera/image", rr.Image(frame.rgb))
+        s.log("camera/image", rr.Image(frame.rgb).compress(jpeg_quality=self._quality))
         det = self._p.last_detection
         strips, label, colour = self.outline(frame, det)
         # The verdict goes to the text log: a label on the image would hide the wheel's hub.
@@ -130,28 +146,52 @@ class CameraView:
 
 
 class ObstacleView:
-    """Logs the obstacle map's occupied voxels when their count changes; a component at a slow rate.
+    """Logs the obstacle map's occupied voxels, block by block, each block when it changes; a
+    component at a slow rate.
 
     The map is in the odometry frame; `T_world_odom` (4x4: the robot's spawn stance) puts it in
     the world the bodies are drawn in, so odometry drift shows as the voxels' offset from the
-    things they stand for."""
+    things they stand for. The map is cut into cubes of `block_m` (`world/perceived_obstacles/<block>`):
+    a wall seen once is logged once, not again each time a stray voxel elsewhere joins the map,
+    and a block the map empties is cleared. Rerun shows the latest state of every block, so the
+    view is the whole map at any time."""
 
     name = "obstacle_view"
 
-    def __init__(self, recording: Recording, perception, T_world_odom: np.ndarray):
+    def __init__(self, recording: Recording, perception, T_world_odom: np.ndarray, block_m: float = 0.6):
+        if not (math.isfinite(block_m) and block_m > 0.0):
+            raise ValueError(f"ObstacleView: block_m must be a positive length in m, got {block_m!r}")
         self._rec, self._p = recording, perception
         self._T = np.asarray(T_world_odom, float)
+        self._block_m = block_m
         self._count = -1
+        self._logged: dict[str, int] = {}  # block entity -> digest of the voxels last logged there
 
     def step(self, now_s: float) -> None:
         m = self._p.obstacles
         if len(m) == self._count:
             return
         self._count = len(m)
-        pts = m.occupied() @ self._T[:3, :3].T + self._T[:3, 3]
+        pts = m.occupied()
+        blocks = np.floor(pts / self._block_m).astype(np.int64)
+        # sorted by block, then voxel: a block's digest depends only on the voxels in it
+        order = np.lexsort((pts[:, 2], pts[:, 1], pts[:, 0], blocks[:, 2], blocks[:, 1], blocks[:, 0]))
+        pts, blocks = pts[order], blocks[order]
+        keys, starts = np.unique(blocks.reshape(-1, 3), axis=0, return_index=True)
+        ends = np.r_[starts[1:], len(pts)] if len(pts) else starts
         s = self._rec.stream
         s.set_time(TIMELINE, duration=now_s)
-        s.log("world/perceived_obstacles", rr.Points3D(pts, radii=0.5 * m.config.voxel_m, colors=(235, 130, 40)))
+        now: dict[str, int] = {}
+        for (i, j, k), lo, hi in zip(keys, starts, ends, strict=True):
+            path = f"{OBSTACLES}/x{i}_y{j}_z{k}"
+            block = pts[lo:hi]
+            now[path] = hash(block.tobytes())
+            if self._logged.get(path) != now[path]:
+                s.log(path, rr.Points3D(block @ self._T[:3, :3].T + self._T[:3, 3],
+                                        radii=0.3 * m.config.voxel_m, colors=(235, 130, 40)))
+        for path in self._logged.keys() - now.keys():
+            s.log(path, rr.Clear(recursive=False))
+        self._logged = now
 
 
 class BalanceView:
