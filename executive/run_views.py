@@ -164,14 +164,10 @@ class ObstacleView:
         self._rec, self._p = recording, perception
         self._T = np.asarray(T_world_odom, float)
         self._block_m = block_m
-        self._count = -1
         self._logged: dict[str, int] = {}  # block entity -> digest of the voxels last logged there
 
     def step(self, now_s: float) -> None:
         m = self._p.obstacles
-        if len(m) == self._count:
-            return
-        self._count = len(m)
         pts = m.occupied()
         blocks = np.floor(pts / self._block_m).astype(np.int64)
         # sorted by block, then voxel: a block's digest depends only on the voxels in it
