@@ -3,8 +3,10 @@
 Every control cycle it reads MuJoCo's state and keeps: the whole-body centre of mass, the centre of
 pressure of the floor contacts and the support polygon of the soles that carry load (the figures a
 person checks balance with), the margin of the CoP in that polygon, contacts between two robot
-bodies (self-collisions), and actuators at their force limit (torque-limit events). It is how a
-test or a result file judges a run; skills never see it. It only observes.
+bodies (self-collisions; among them, counted apart too, those of a palm or a finger against the
+body or the other hand: a hand never collides with itself in the model), and actuators at their
+force limit (torque-limit events). It is how a test or a result file judges a run; skills never
+see it. It only observes.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ import numpy as np
 from sim_worlds.physics import Physics
 from sim_worlds.scene import FLOOR_GEOM, ROOT_BODY
 from supervisor.robot_model import convex_hull, polygon_margin
+from supervisor.self_collision import hand_of
 
 _SOLES = ("rightFoot", "leftFoot")
 _LOADED_N = 10.0  # a sole carrying less than this is not part of the support polygon
@@ -48,6 +51,7 @@ class Referee:
         self.min_cop_margin_m = math.inf
         self.self_collision_cycles = 0
         self.self_collision_pairs: dict[str, int] = {}
+        self.hand_contact_cycles = 0
         self.torque_limit_cycles = 0
         self.torque_limit_actuators: dict[str, int] = {}
         self.cycles = 0
@@ -74,6 +78,8 @@ class Referee:
             load[body] += self._force[0]
         if pairs:
             self.self_collision_cycles += 1
+            if any(hand_of(body) for p in pairs for body in p.split("-")):
+                self.hand_contact_cycles += 1
             for p in pairs:
                 self.self_collision_pairs[p] = self.self_collision_pairs.get(p, 0) + 1
         saturated = self._limited & (np.abs(d.actuator_force) >= _SATURATED * np.abs(m.actuator_forcerange[:, 1]))
@@ -112,6 +118,7 @@ class Referee:
             "min_cop_margin_m": round(self.min_cop_margin_m, 4) if math.isfinite(self.min_cop_margin_m) else None,
             "self_collision_cycles": self.self_collision_cycles,
             "self_collision_pairs": dict(sorted(self.self_collision_pairs.items())),
+            "hand_contact_cycles": self.hand_contact_cycles,
             "torque_limit_cycles": self.torque_limit_cycles,
             "torque_limit_actuators": dict(sorted(self.torque_limit_actuators.items())),
         }

@@ -9,8 +9,12 @@ Pairs not checked, and why (the same list the simulator uses, so the guard and t
 - the pairs the MJCF excludes in `<contact><exclude>` (primitives that overlap at every posture:
   pelvis-thighs, torso-head, torso-shoulder links, torso-upper arms, shank-ankle, elbow-hand);
 - pairs that already touch at the home posture once inflated (printed by `pair_report`);
-- fingers and palms: each hand is represented by its hand box (Body_xWP), which keeps the check
-  inside its time budget; fingers only ever meet the world.
+- a hand's own parts (palm and phalanges) against each other: its fingers touch each other and the
+  palm whenever it closes, and the simulator does not collide them either.
+The hands are in the model: each palm box, and each phalanx as the one capsule along it that
+encloses its box and knuckle cylinder (half the shapes, so the broad phase's overlaps within a
+closed hand stay few), against the body (torso, hips, thighs, neck, the other arm and the other
+hand), the fingers at the posture's finger values.
 It answers questions about postures; it never changes a reference.
 """
 from __future__ import annotations
@@ -27,6 +31,13 @@ from supervisor.robot_model import RobotModel
 
 INFLATION_VOLUME = 0.05
 _HAND_PARTS = ("Proximal", "Medial", "Distal", "Palm")
+
+
+def hand_of(body: str) -> str | None:
+    """'right' or 'left' for a palm or phalanx body, None for the rest of the robot."""
+    if any(part in body for part in _HAND_PARTS):
+        return "right" if body.startswith("right") else "left" if body.startswith("left") else None
+    return None
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,36 @@ def _inflated(geometry: coal.CollisionGeometry, scale: float) -> coal.CollisionG
     raise TypeError(f"no inflation rule for {type(geometry).__name__}")
 
 
+_CYLINDER_RIM_POINTS = 16
+
+
+def _corners(obj: pin.GeometryObject) -> np.ndarray:
+    """The shape's vertices (a cylinder's rims as polygons slightly outside them) in its joint frame."""
+    g, M = obj.geometry, obj.placement
+    if isinstance(g, coal.Box):
+        local = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * g.halfSide
+    elif isinstance(g, coal.Cylinder):
+        a = np.linspace(0.0, 2.0 * np.pi, _CYLINDER_RIM_POINTS, endpoint=False)
+        r = g.radius / np.cos(np.pi / _CYLINDER_RIM_POINTS)  # the polygon circumscribes the rim
+        local = np.array([[r * np.cos(t), r * np.sin(t), z] for t in a for z in (-g.halfLength, g.halfLength)])
+    else:
+        raise TypeError(f"no vertices for a phalanx's {type(g).__name__}")
+    return local @ M.rotation.T + M.translation
+
+
+def _phalanx_capsule(objs: list[pin.GeometryObject], frame: pin.SE3) -> tuple[coal.Capsule, pin.SE3]:
+    """The capsule along the phalanx frame's x axis enclosing its shapes, and its placement in the
+    joint frame: radius the farthest vertex from the axis, ends as near as every vertex allows."""
+    pts = (np.vstack([_corners(o) for o in objs]) - frame.translation) @ frame.rotation  # in the phalanx frame
+    rho = np.hypot(pts[:, 1], pts[:, 2])
+    radius = float(rho.max())
+    reach = np.sqrt(np.maximum(radius ** 2 - rho ** 2, 0.0))
+    a, b = float(np.min(pts[:, 0] + reach)), float(np.max(pts[:, 0] - reach))
+    a, b = min(a, b), max(a, b)
+    along_x = pin.SE3(pin.utils.rotate("y", np.pi / 2.0), np.array([0.5 * (a + b), 0.0, 0.0]))
+    return coal.Capsule(radius, b - a), frame * along_x
+
+
 def _excluded_in_mjcf(robot: RobotModel) -> set[frozenset[str]]:
     root = ET.parse(robot.mjcf_path).getroot()
     return {frozenset((e.get("body1"), e.get("body2"))) for e in root.iter("exclude")}
@@ -67,14 +108,22 @@ class SelfCollisionGuard:
         src = robot.collision_model
         gm = pin.GeometryModel()
         body_of: list[str] = []
+        phalanges: dict[int, list[pin.GeometryObject]] = {}
         for obj in src.geometryObjects:
             body = model.frames[obj.parentFrame].name
-            if any(part in body for part in _HAND_PARTS):
+            if hand_of(body) is not None and "Palm" not in body:
+                phalanges.setdefault(obj.parentFrame, []).append(obj)
                 continue
             inflated = pin.GeometryObject(obj.name, obj.parentJoint, obj.parentFrame, obj.placement,
                                           _inflated(obj.geometry, self.scale))
             gm.addGeometryObject(inflated)
             body_of.append(body)
+        for frame_id, objs in phalanges.items():
+            frame = model.frames[frame_id]
+            shape, placement = _phalanx_capsule(objs, frame.placement)
+            gm.addGeometryObject(pin.GeometryObject(frame.name, objs[0].parentJoint, frame_id, placement,
+                                                    _inflated(shape, self.scale)))
+            body_of.append(frame.name)
         self._body_of = body_of
         excluded = _excluded_in_mjcf(robot)
         parent_joint = {i: model.parents[i] for i in range(model.njoints)}
@@ -87,6 +136,8 @@ class SelfCollisionGuard:
                 if parent_joint[a.parentJoint] == b.parentJoint or parent_joint[b.parentJoint] == a.parentJoint:
                     continue
                 if frozenset((body_of[i], body_of[j])) in excluded:
+                    continue
+                if hand_of(body_of[i]) is not None and hand_of(body_of[i]) == hand_of(body_of[j]):
                     continue
                 candidates.append((i, j))
         for i, j in candidates:

@@ -129,6 +129,13 @@ def capsule(p0, p1, r: float, **kw) -> dict:
     return dict(type="capsule", fromto=(*p0, *p1), size=(r,), **kw)
 
 
+FINGER_NAMES = ("Thumb", "Index", "Middle", "Ring", "Pinky")
+#: Collision bits: 1 world, 2 robot body, 4 right hand, 8 left hand (palm and fingers). A hand hits
+#: the world, the body and the other hand, never itself: its fingers touch each other and the palm
+#: whenever it closes.
+HAND_CONTACT = {"R": dict(contype=4, conaffinity=1 | 2 | 8), "L": dict(contype=8, conaffinity=1 | 2 | 4)}
+
+
 def box(centre, half, quat=None, **kw) -> dict:
     g = dict(type="box", pos=centre, size=half, **kw)
     if quat is not None:
@@ -231,14 +238,15 @@ def finger_chain(side: str, finger_no: int, base: np.ndarray, direction: np.ndar
     quat = quat_from_matrix(r_palm.T @ r_wp_phalanx)
     name = f"{side}F{finger_no}"
     prefix = "right" if side == "R" else "left"
-    finger = ("Thumb", "Index", "Middle", "Ring", "Pinky")[finger_no - 1]
+    finger = FINGER_NAMES[finger_no - 1]
     lim = dict(lo_deg=-1.0, hi_deg=91.0, vmax=6.0, tau=20.0, cls="finger")
+    bits = HAND_CONTACT[side]
     distal = BodySpec(
         f"{prefix}{finger}Distal", (0.025, 0.0, 0.0),
         box_inertia(0.010, (0.010, 0.008, 0.008), com=(-0.004, 0.0, 0.0)),
         JointSpec(f"{name}_k3", (0, 0, -1), **lim),
-        geoms=[box((-0.004, 0, 0), (0.010, 0.008, 0.008), cls="finger"),
-               dict(type="cylinder", pos=(0.006, 0, 0), size=(0.011, 0.008), cls="finger")],
+        geoms=[box((-0.004, 0, 0), (0.010, 0.008, 0.008), cls="finger", **bits),
+               dict(type="cylinder", pos=(0.006, 0, 0), size=(0.011, 0.008), cls="finger", **bits)],
         sites=[dict(name=f"{prefix}{finger}Tip", pos=(0.017, 0, 0), size=(0.004,))],
     )
     distal.joint_pos = (-0.014, 0.0, 0.0)
@@ -246,8 +254,8 @@ def finger_chain(side: str, finger_no: int, base: np.ndarray, direction: np.ndar
         f"{prefix}{finger}Medial", (0.027, 0.0, 0.0),
         box_inertia(0.006, (0.011, 0.008, 0.008)),
         JointSpec(f"{name}_k2", (0, 0, -1), **lim),
-        geoms=[box((0, 0, 0), (0.011, 0.008, 0.008), cls="finger"),
-               dict(type="cylinder", pos=(0.011, 0, 0), size=(0.008, 0.008), cls="finger")],
+        geoms=[box((0, 0, 0), (0.011, 0.008, 0.008), cls="finger", **bits),
+               dict(type="cylinder", pos=(0.011, 0, 0), size=(0.008, 0.008), cls="finger", **bits)],
         children=[distal],
     )
     medial.joint_pos = (-0.011, 0.0, 0.0)
@@ -256,8 +264,8 @@ def finger_chain(side: str, finger_no: int, base: np.ndarray, direction: np.ndar
         box_inertia(0.012, (0.016, 0.008, 0.008)),
         JointSpec(f"{name}_k1", (0, 0, -1), **lim),
         quat=quat,
-        geoms=[box((0, 0, 0), (0.016, 0.008, 0.008), cls="finger"),
-               dict(type="cylinder", pos=(0.016, 0, 0), size=(0.008, 0.008), cls="finger")],
+        geoms=[box((0, 0, 0), (0.016, 0.008, 0.008), cls="finger", **bits),
+               dict(type="cylinder", pos=(0.016, 0, 0), size=(0.008, 0.008), cls="finger", **bits)],
         children=[medial],
     )
     proximal.joint_pos = (-0.016, 0.0, 0.0)
@@ -283,7 +291,7 @@ def hand(side: str) -> BodySpec:
                                    np.array([s, 0.0, 0.0]), r_palm, o_palm))
     return BodySpec(
         f"{prefix}Palm", tuple(o_palm), box_inertia(0.06, half), quat=quat_from_matrix(r_palm),
-        geoms=[box((0, 0, 0), half, cls="palm")],
+        geoms=[box((0, 0, 0), half, cls="palm", **HAND_CONTACT[side])],
         sites=[dict(name=f"{prefix}PalmFT", pos=(0, 0, 0), size=(0.01,)),
                dict(name=f"{prefix}Grasp", pos=(0, 0.035, 0), size=(0.006,))],
         children=fingers,
@@ -425,15 +433,14 @@ def build_xml() -> str:
     ET.SubElement(root, "size", nuser_jnt="2")
     default = ET.SubElement(root, "default")
     ET.SubElement(default, "joint", limited="true")
-    # Collision bits: 1 world, 2 robot body, 4 fingers. Body parts hit the world and each other;
-    # fingers and palms hit only the world (they touch each other when the hand closes).
+    # Collision bits (HAND_CONTACT): body parts hit the world, each other and the hands.
     ET.SubElement(default, "geom", contype="2", conaffinity="3", condim="3", friction="1.0 0.02 0.001",
                   rgba="0.75 0.75 0.78 1", group="1")
     geom_classes = {
         "body": {},
         "sole": dict(rgba="0.2 0.2 0.22 1", friction="1.2 0.02 0.001", solref="0.004 1"),
-        "palm": dict(contype="4", conaffinity="1", rgba="0.25 0.25 0.28 1", friction="1.5 0.05 0.001"),
-        "finger": dict(contype="4", conaffinity="1", rgba="0.3 0.3 0.33 1", friction="1.5 0.05 0.001"),
+        "palm": dict(rgba="0.25 0.25 0.28 1", friction="1.5 0.05 0.001"),
+        "finger": dict(rgba="0.3 0.3 0.33 1", friction="1.5 0.05 0.001"),
     }
     for cls in dict.fromkeys([*ACTUATOR_CLASSES, *geom_classes]):
         d = ET.SubElement(default, "default")
@@ -455,6 +462,11 @@ def build_xml() -> str:
                  ("Body_LKP", "Body_LAR"), ("Body_REP", "Body_RWP"), ("Body_LEP", "Body_LWP"),
                  ("Body_Torso", "Body_RSR"), ("Body_Torso", "Body_LSR")):
         ET.SubElement(contact, "exclude", body1=a, body2=b)
+    # A closed hand's fingers curl onto its own wrist link (the palm's parent) at every grip.
+    for side, prefix in (("R", "right"), ("L", "left")):
+        for finger in FINGER_NAMES:
+            for phalanx in ("Proximal", "Medial", "Distal"):
+                ET.SubElement(contact, "exclude", body1=f"Body_{side}WP", body2=f"{prefix}{finger}{phalanx}")
 
     equality = ET.SubElement(root, "equality")
     actuator = ET.SubElement(root, "actuator")

@@ -29,7 +29,7 @@
     <default class="finger">
       <joint armature="0.0005" damping="0.02" />
       <position kp="8" kv="0.1" />
-      <geom contype="4" conaffinity="1" rgba="0.3 0.3 0.33 1" friction="1.5 0.05 0.001" />
+      <geom rgba="0.3 0.3 0.33 1" friction="1.5 0.05 0.001" />
     </default>
     <default class="body">
       <geom />
@@ -38,7 +38,7 @@
       <geom rgba="0.2 0.2 0.22 1" friction="1.2 0.02 0.001" solref="0.004 1" />
     </default>
     <default class="palm">
-      <geom contype="4" conaffinity="1" rgba="0.25 0.25 0.28 1" friction="1.5 0.05 0.001" />
+      <geom rgba="0.25 0.25 0.28 1" friction="1.5 0.05 0.001" />
     </default>
   </default>
   <worldbody>
@@ -76,24 +76,24 @@
                     <geom type="box" pos="0 -0.012 -0.055" size="0.04 0.028 0.025" class="body" />
                     <body name="rightPalm" pos="0 0.0010681 -0.0777371" quat="0.653281482438 -0.270598050073 0.653281482438 -0.270598050073">
                       <inertial pos="0 0 0" mass="0.06" fullinertia="2.83476805e-05 3.6067745545e-05 7.880065045e-06 0 0 0" />
-                      <geom type="box" pos="0 0 0" size="0.0197485 0.002 0.037595" class="palm" />
+                      <geom type="box" pos="0 0 0" size="0.0197485 0.002 0.037595" contype="4" conaffinity="11" class="palm" />
                       <site name="rightPalmFT" pos="0 0 0" size="0.01" />
                       <site name="rightGrasp" pos="0 0.035 0" size="0.006" />
                       <body name="rightThumbProximal" pos="-0.0357311076222 -0.0109998945095 0.020489" quat="4.73817313492e-17 3.06161699787e-17 1.49050516777e-33 1">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="RF1_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                         <body name="rightThumbMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="RF1_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                           <body name="rightThumbDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="RF1_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="4" conaffinity="11" class="finger" />
                             <site name="rightThumbTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -101,18 +101,18 @@
                       <body name="rightIndexProximal" pos="0.0357289863019 -0.0110006016163 0.028499" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="RF2_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                         <body name="rightIndexMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="RF2_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                           <body name="rightIndexDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="RF2_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="4" conaffinity="11" class="finger" />
                             <site name="rightIndexTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -120,18 +120,18 @@
                       <body name="rightMiddleProximal" pos="0.0357289863019 -0.0110006016163 0.009499" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="RF3_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                         <body name="rightMiddleMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="RF3_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                           <body name="rightMiddleDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="RF3_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="4" conaffinity="11" class="finger" />
                             <site name="rightMiddleTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -139,18 +139,18 @@
                       <body name="rightRingProximal" pos="0.0357289863019 -0.0110006016163 -0.009501" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="RF4_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                         <body name="rightRingMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="RF4_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                           <body name="rightRingDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="RF4_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="4" conaffinity="11" class="finger" />
                             <site name="rightRingTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -158,18 +158,18 @@
                       <body name="rightPinkyProximal" pos="0.0357289863019 -0.0110006016163 -0.028501" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="RF5_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                         <body name="rightPinkyMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="RF5_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="4" conaffinity="11" class="finger" />
                           <body name="rightPinkyDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="RF5_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="4" conaffinity="11" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="4" conaffinity="11" class="finger" />
                             <site name="rightPinkyTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -205,24 +205,24 @@
                     <geom type="box" pos="0 0.012 -0.055" size="0.04 0.028 0.025" class="body" />
                     <body name="leftPalm" pos="0 -0.0010681 -0.0777371" quat="0.653281482438 0.270598050073 0.653281482438 0.270598050073">
                       <inertial pos="0 0 0" mass="0.06" fullinertia="2.83476805e-05 3.6067745545e-05 7.880065045e-06 0 0 0" />
-                      <geom type="box" pos="0 0 0" size="0.0197485 0.002 0.037595" class="palm" />
+                      <geom type="box" pos="0 0 0" size="0.0197485 0.002 0.037595" contype="8" conaffinity="7" class="palm" />
                       <site name="leftPalmFT" pos="0 0 0" size="0.01" />
                       <site name="leftGrasp" pos="0 0.035 0" size="0.006" />
                       <body name="leftThumbProximal" pos="-0.0357452497579 0.0109998945095 0.020489" quat="3.06161699787e-17 4.73817313492e-17 -1 -1.49050516777e-33">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="LF1_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                         <body name="leftThumbMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="LF1_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                           <body name="leftThumbDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="LF1_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="8" conaffinity="7" class="finger" />
                             <site name="leftThumbTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -230,18 +230,18 @@
                       <body name="leftIndexProximal" pos="0.0357431284375 0.0110006016163 0.028499" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="LF2_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                         <body name="leftIndexMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="LF2_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                           <body name="leftIndexDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="LF2_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="8" conaffinity="7" class="finger" />
                             <site name="leftIndexTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -249,18 +249,18 @@
                       <body name="leftMiddleProximal" pos="0.0357431284375 0.0110006016163 0.009499" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="LF3_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                         <body name="leftMiddleMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="LF3_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                           <body name="leftMiddleDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="LF3_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="8" conaffinity="7" class="finger" />
                             <site name="leftMiddleTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -268,18 +268,18 @@
                       <body name="leftRingProximal" pos="0.0357431284375 0.0110006016163 -0.009501" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="LF4_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                         <body name="leftRingMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="LF4_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                           <body name="leftRingDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="LF4_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="8" conaffinity="7" class="finger" />
                             <site name="leftRingTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -287,18 +287,18 @@
                       <body name="leftPinkyProximal" pos="0.0357431284375 0.0110006016163 -0.028501" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
                         <joint name="LF5_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
-                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
-                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
+                        <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                        <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                         <body name="leftPinkyMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
                           <joint name="LF5_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
-                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
-                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
+                          <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                          <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" contype="8" conaffinity="7" class="finger" />
                           <body name="leftPinkyDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
                             <joint name="LF5_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
-                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
-                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
+                            <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" contype="8" conaffinity="7" class="finger" />
+                            <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" contype="8" conaffinity="7" class="finger" />
                             <site name="leftPinkyTip" pos="0.017 0 0" size="0.004" />
                           </body>
                         </body>
@@ -419,6 +419,36 @@
     <exclude body1="Body_LEP" body2="Body_LWP" />
     <exclude body1="Body_Torso" body2="Body_RSR" />
     <exclude body1="Body_Torso" body2="Body_LSR" />
+    <exclude body1="Body_RWP" body2="rightThumbProximal" />
+    <exclude body1="Body_RWP" body2="rightThumbMedial" />
+    <exclude body1="Body_RWP" body2="rightThumbDistal" />
+    <exclude body1="Body_RWP" body2="rightIndexProximal" />
+    <exclude body1="Body_RWP" body2="rightIndexMedial" />
+    <exclude body1="Body_RWP" body2="rightIndexDistal" />
+    <exclude body1="Body_RWP" body2="rightMiddleProximal" />
+    <exclude body1="Body_RWP" body2="rightMiddleMedial" />
+    <exclude body1="Body_RWP" body2="rightMiddleDistal" />
+    <exclude body1="Body_RWP" body2="rightRingProximal" />
+    <exclude body1="Body_RWP" body2="rightRingMedial" />
+    <exclude body1="Body_RWP" body2="rightRingDistal" />
+    <exclude body1="Body_RWP" body2="rightPinkyProximal" />
+    <exclude body1="Body_RWP" body2="rightPinkyMedial" />
+    <exclude body1="Body_RWP" body2="rightPinkyDistal" />
+    <exclude body1="Body_LWP" body2="leftThumbProximal" />
+    <exclude body1="Body_LWP" body2="leftThumbMedial" />
+    <exclude body1="Body_LWP" body2="leftThumbDistal" />
+    <exclude body1="Body_LWP" body2="leftIndexProximal" />
+    <exclude body1="Body_LWP" body2="leftIndexMedial" />
+    <exclude body1="Body_LWP" body2="leftIndexDistal" />
+    <exclude body1="Body_LWP" body2="leftMiddleProximal" />
+    <exclude body1="Body_LWP" body2="leftMiddleMedial" />
+    <exclude body1="Body_LWP" body2="leftMiddleDistal" />
+    <exclude body1="Body_LWP" body2="leftRingProximal" />
+    <exclude body1="Body_LWP" body2="leftRingMedial" />
+    <exclude body1="Body_LWP" body2="leftRingDistal" />
+    <exclude body1="Body_LWP" body2="leftPinkyProximal" />
+    <exclude body1="Body_LWP" body2="leftPinkyMedial" />
+    <exclude body1="Body_LWP" body2="leftPinkyDistal" />
   </contact>
   <equality>
     <joint joint1="RF1_k2" joint2="RF1_k1" polycoef="0 1 0 0 0" solref="0.005 1" />
