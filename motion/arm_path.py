@@ -8,9 +8,14 @@ straight joint-space lines the path was judged by rather than cutting their corn
 For the moves no straight line or pulled-back via point serves: an arm wound up by a full turn of
 a wheel (the shoulder's yaw at its limit) that swings its hand sideways into whatever stands
 beside the valve on the straight way home, and folds its wrist into the torso on any straight
-pull-back. Every edge is a straight joint-space line, judged by `motion.clearance.sweep` against
-the surroundings (the valve's estimate and the obstacle map) and by the supervisor's own
-self-collision guard; the result is the list of postures to send as one trajectory.
+pull-back; and for a hand still at the rim, which no straight back-off frees. Every edge is a
+straight joint-space line, judged by `motion.clearance.sweep` against the surroundings (the valve's
+estimate and the obstacle map) and by the supervisor's own checks (`motion.body_checks`: the
+self-collision guard on the whole line, static balance and holding torque along it), so that the
+supervisor never refuses what was planned; the result is the list of postures to send as one
+trajectory. A start nearer the surroundings than the clearance asked (a hand just let go of the
+rim) may only leave them: inside the clearance every edge ends no nearer than it starts, and
+comes no nearer on the way than that less LEAVE_SLACK_M.
 
 It plans only: it sends nothing and reads no simulator state. The search is seeded, so the same
 scene gives the same path.
@@ -23,20 +28,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from motion.body_checks import BodyChecks, Stand
 from motion.clearance import Solid, sweep
 from motion.ik import IKModel
 from motion.keyframes import DEFAULT_PERIOD_S, QuinticSpline
 from supervisor.otg import JointLimits
 from supervisor.requests import MAX_POINTS
 from supervisor.robot_model import RobotModel
-from supervisor.self_collision import SelfCollisionGuard
 
 
 @dataclass(frozen=True)
 class PathRequest:
     """What to plan: from `start` to `goal` (joints by name; `joints` are the ones the path moves,
     the others keep their start values until the last posture) keeping `clearance_m` from `solid`
-    (the IK's robot frame)."""
+    (the IK's robot frame), the robot standing as `stand` says (None: on both feet, level, the
+    start's other joints)."""
 
     start: Mapping[str, float]
     goal: Mapping[str, float]
@@ -44,8 +50,9 @@ class PathRequest:
     solid: Solid
     clearance_m: float
     step_rad: float = 0.35  # longest edge, the largest joint change
-    max_edges: int = 1500  # edges judged before giving up (5-6 ms each on world 2's scene)
+    max_edges: int = 1500  # edges judged before giving up (5-10 ms each with an obstacle map)
     seed: int = 0
+    stand: Stand | None = None
 
 
 @dataclass(frozen=True)
@@ -59,18 +66,21 @@ class PathResult:
 
 #: Random shortcuts tried across a found path.
 SHORTCUT_TRIES = 40
+#: Inside the clearance an edge may come this much nearer on the way than it starts (m): the
+#: sweep's samples of a hand turning away from a rim it is beside dip a few mm before they rise.
+LEAVE_SLACK_M = 0.005
 
 
 class ArmPathPlanner:
     """RRT-Connect over the requested joints, each edge judged before it joins a tree: `plan` runs
     a search to its end, `search` gives one to advance a few edges at a time (a skill's ticks)."""
 
-    def __init__(self, robot: RobotModel, ik_model: IKModel, hand: str = "right",
-                 guard: SelfCollisionGuard | None = None):
+    def __init__(self, robot: RobotModel, ik_model: IKModel, hand: str = "right", body: BodyChecks | None = None):
         self.robot = robot
         self.ik_model = ik_model
         self.hand = hand
-        self.guard = guard if guard is not None else SelfCollisionGuard(robot)
+        self.body = body if body is not None else BodyChecks(robot)
+        self.data = robot.model.createData()  # the sweeps' own
 
     def search(self, req: PathRequest) -> PathSearch:
         """A search for `req`, not yet started (a bad request raises ValueError here)."""
@@ -86,7 +96,7 @@ class ArmPathPlanner:
 class PathSearch:
     """One RRT-Connect search, advanced by `step` about `edges` judged edges at a time (a connect
     runs on to where it is blocked, and a shortcut is judged whole, so a step may judge a few more):
-    each edge costs a sweep and a self-collision check, 5-6 ms on world 2's scene, and a whole
+    each edge costs a sweep and the supervisor's checks, 5-10 ms with an obstacle map, and a whole
     search of a thousand edges inside one tick would stall a real-time executive for seconds."""
 
     def __init__(self, planner: ArmPathPlanner, req: PathRequest):
@@ -106,6 +116,8 @@ class PathSearch:
         self._a = np.clip([req.start[j] for j in req.joints], self._lo, self._hi)
         self._b = np.clip([req.goal[j] for j in req.joints], self._lo, self._hi)
         self._rng = np.random.default_rng(req.seed)
+        self._stand = req.stand if req.stand is not None else Stand(dict(req.start))
+        self._floor: float | None = None  # the clearance the start has, once judged
         self._trees: tuple[tuple[list, list], tuple[list, list]] | None = None
         self._found: list[np.ndarray] | None = None  # the trees' path, being shortcut
         self._shortcuts_left = SHORTCUT_TRIES
@@ -151,12 +163,14 @@ class PathSearch:
         return self.result
 
     def _ends(self) -> PathResult | None:
-        """The search's first step: its end if the start or the goal is not clear, or the straight
-        line is; None when there is a search to run."""
+        """The search's first step: its end if the start or the goal is not clear (the start may
+        be within the clearance, to leave it), or the straight line is; None when there is a search
+        to run."""
         for name, q in (("start", self._a), ("goal", self._b)):
-            if not self._posture_ok(q):
-                return PathResult(None, self._checked, f"the {name} itself is within {self._req.clearance_m:g} m "
-                                                       "of the surroundings or collides with the body")
+            problem = self._posture_problem(q, need_clearance=name == "goal")
+            if problem is not None:
+                return PathResult(None, self._checked, f"the {name} itself {problem}")
+        self._floor = self._clearance(self._a)
         if self._edge_ok(self._a, self._b):
             return PathResult([self._posture(self._b, last=True)], self._checked)
         return None
@@ -174,7 +188,7 @@ class PathSearch:
     def _extend(self, tree: tuple[list, list], target: np.ndarray) -> int | None:
         near = self._nearest(tree, target)
         q = self._steer(tree[0][near], target)
-        if not self._edge_ok(tree[0][near], q):
+        if not self._tree_edge_ok(tree, tree[0][near], q):
             return None
         tree[0].append(q)
         tree[1].append(near)
@@ -185,7 +199,7 @@ class PathSearch:
         k = self._nearest(tree, target)
         while self._checked < self._req.max_edges:
             q = self._steer(tree[0][k], target)
-            if not self._edge_ok(tree[0][k], q):
+            if not self._tree_edge_ok(tree, tree[0][k], q):
                 return None
             tree[0].append(q)
             tree[1].append(k)
@@ -219,31 +233,45 @@ class PathSearch:
 
     def _posture(self, q: np.ndarray, last: bool = False) -> dict[str, float]:
         base = self._req.goal if last else self._req.start
-        return {**base, **dict(zip(self._req.joints, map(float, q)))}
+        return {**base, **dict(zip(self._req.joints, map(float, q), strict=False))}
 
-    def _posture_ok(self, q: np.ndarray) -> bool:
-        """A posture every edge from it would start with: clear of the surroundings and the body."""
+    def _clearance(self, q: np.ndarray) -> float:
         pl, p = self._planner, self._posture(q)
-        if sweep(pl.robot, pl.ik_model, p, p, self._req.solid, pl.hand, samples=1).clearance_m \
-                < self._req.clearance_m:
-            return False
-        return pl.guard.first_collision(pl.ik_model.full_configuration(pl.ik_model.configuration(p))) is None
+        return sweep(pl.robot, pl.ik_model, p, p, self._req.solid, pl.hand, samples=1, data=pl.data).clearance_m
+
+    def _posture_problem(self, q: np.ndarray, need_clearance: bool) -> str | None:
+        """Why a path could not start or end at q: within the clearance (if it must keep it), or refused
+        by the supervisor's checks; None if it could."""
+        if need_clearance and self._clearance(q) < self._req.clearance_m:
+            return f"is within {self._req.clearance_m:g} m of the surroundings"
+        problem = self._planner.body.posture_problem(self._stand, self._posture(q))
+        return None if problem is None else f"would be refused: {problem}"
+
+    def _tree_edge_ok(self, tree: tuple[list, list], parent: np.ndarray, child: np.ndarray) -> bool:
+        """An edge of a tree judged in the path's direction: away from the root in the start's tree,
+        towards it in the goal's."""
+        return self._edge_ok(parent, child) if tree[0][0] is self._a else self._edge_ok(child, parent)
 
     def _edge_ok(self, a: np.ndarray, b: np.ndarray) -> bool:
-        """Clear of the surroundings and of the body on the straight line a -> b (a long line, as
-        the direct one or a shortcut is, judged in step_rad pieces so that its sweep samples stay
-        dense: 25 samples over 0.35 rad are 0.015 rad apart)."""
-        pl = self._planner
-        n = max(1, int(np.ceil(np.max(np.abs(b - a)) / self._req.step_rad)))
+        """Clear of the surroundings and accepted by the supervisor's checks on the straight line
+        a -> b, in the path's direction (a long line, as the direct one or a shortcut is, judged in
+        step_rad pieces so that its sweep samples stay dense: 25 samples over 0.35 rad are 0.015 rad
+        apart). A piece that comes within the clearance must leave: start within it, end no nearer
+        than it starts, and come no nearer than that on the way, less LEAVE_SLACK_M; and never
+        nearer than the path's start does."""
+        pl, req = self._planner, self._req
+        n = max(1, int(np.ceil(np.max(np.abs(b - a)) / req.step_rad)))
         points = [a + (b - a) * k / n for k in range(n + 1)]
-        for p, q in zip(points, points[1:]):
+        for p, q in zip(points, points[1:], strict=False):
             self._checked += 1
             pa, pb = self._posture(p), self._posture(q)
-            if sweep(pl.robot, pl.ik_model, pa, pb, self._req.solid, pl.hand).clearance_m < self._req.clearance_m:
-                return False
-            qa = pl.ik_model.full_configuration(pl.ik_model.configuration(pa))
-            qb = pl.ik_model.full_configuration(pl.ik_model.configuration(pb))
-            if pl.guard.check_motion(qa, qb) is not None:
+            nearest = sweep(pl.robot, pl.ik_model, pa, pb, req.solid, pl.hand, data=pl.data).clearance_m
+            if nearest < req.clearance_m:
+                here = self._clearance(p)
+                if not (self._floor - LEAVE_SLACK_M <= here < req.clearance_m and nearest >= here - LEAVE_SLACK_M
+                        and self._clearance(q) >= here):
+                    return False
+            if pl.body.motion_problem(self._stand, pa, pb) is not None:
                 return False
         return True
 
@@ -273,4 +301,4 @@ def timed(start: Mapping[str, float], postures: Sequence[Mapping[str, float]], l
     spline = QuinticSpline(np.array(knots), values, np.zeros_like(values))
     n = min(MAX_POINTS, max(1, math.ceil(spline.duration_s / DEFAULT_PERIOD_S)))
     times = spline.duration_s * np.arange(1, n + 1) / n
-    return times.tolist(), [dict(zip(names, map(float, row))) for row in spline.evaluate(times)]
+    return times.tolist(), [dict(zip(names, map(float, row), strict=False)) for row in spline.evaluate(times)]

@@ -118,18 +118,20 @@ class Sweep:
 
 
 def sweep(robot, ik_model, start: Mapping[str, float], end: Mapping[str, float], solid: Solid,
-          hand: str = "right", samples: int = SWEEP_SAMPLES) -> Sweep:
+          hand: str = "right", samples: int = SWEEP_SAMPLES, data: pin.Data | None = None) -> Sweep:
     """The arm's nearest approach to `solid` (in the IK's robot frame) on the joint-space line from
     `start` to `end` (joints by name; the IK model's other joints stay locked).
 
-    robot: the `RobotModel`; ik_model: the `motion.ik.IKModel` that fixes the pelvis (robot frame).
+    robot: the `RobotModel`; ik_model: the `motion.ik.IKModel` that fixes the pelvis (robot frame);
+    data: the caller's own `robot.model.createData()` to compute in (making one costs tens of ms,
+    far more than a sweep: a planner judging many moves keeps one).
     """
     frames = ARM_FRAMES[hand]
     names = (*frames, *(f"forearm {k + 1}/{FOREARM_POINTS + 1}" for k in range(FOREARM_POINTS)))
     ids = [robot.frame_id(f) for f in frames]
     along = np.arange(1, FOREARM_POINTS + 1)[:, None] / (FOREARM_POINTS + 1)
     a, b = ik_model.configuration(start), ik_model.configuration(end)
-    data = robot.model.createData()
+    data = robot.model.createData() if data is None else data
     at = np.linspace(0.0, 1.0, samples)
     pts = []
     for s in at:

@@ -257,9 +257,9 @@ class Approach(Skill):
     def _replan_lever_close_up(self, wanted: Stance) -> bool:
         """A lever stance chosen from afar is planned again, once, from within LEVER_REPLAN_M of it.
 
-        From 2.4 m the lever's height and length are a few centimetres off (sigma 13 mm), and
-        push_lever, planning from the stance with its close look, then missed the arc by 10-20 mm
-        (random world 1). The walk goes on to the old stance while the new plan is made.
+        From 2.4 m the lever's height and length are a few centimetres off (sigma 13 mm), and a
+        stance planned from them leaves push_lever, planning again with its close look, missing the
+        arc by 10-20 mm. The walk goes on to the old stance while the new plan is made.
         """
         if self.params.placement != "lever" or self._lever_replanned:
             return False

@@ -1,20 +1,19 @@
-"""The `release` skill: let go of the rim (or handle), back the hand off out of the face, and bring
-the arm to a safe posture without touching the valve or what stands beside it on the way.
+"""The `release` skill: let go of the rim (or handle), free the hand from it, and bring the arm to
+a safe posture without touching the valve, what stands beside it, or the body on the way.
 
-The fingers open first (the hand must not drag the wheel), then the grasp site backs off along the
-palm's normal, which faces into the valve while it is held, so the fingers clear it. One far
-posture sent to the supervisor as a target is a curve of its profiles in joint space, and such a
-move can swing the open hand across the face. So every move here is sent as the path it was
-judged by: the back-off, and a move to a via point pulled back out of the face towards the chest
-(and down if need be), as straight lines of IK postures 2 cm apart; the way home as straight
-joint-space lines, directly or by a path `motion.arm_path` plans (searched a few edges a tick, so
-that no tick waits for the whole search), each a rest-to-rest quintic within the joints' limits,
-which the arm follows where a far target's profiles would curve. Each move is judged by
-`motion.clearance` against the perceived valve and against what else the head camera saw
-(perception's obstacle map, the valve left out), and the ways home also by the self-collision
-guard, before it is sent. Then the arm, the waist and the head are at the home posture and the
-groups are given back to the supervisor. It moves only through supervisor requests and reads no
-simulator state.
+The fingers open first (the hand must not drag the wheel). Then `motion.release_plan` chooses the
+moves: a back-off that frees the open hand (along the palm's normal, else the wheel's, else out
+and along the rim's tangent, else out and off the rim), then home by a via point pulled back out of
+the face, or by a path `motion.arm_path` plans (searched a few edges a tick, so that no tick waits
+for the whole search), from the backed-off posture or, when no back-off serves, from the rim
+itself. Every move is judged before it is sent, against the perceived valve and what else the
+head camera saw (perception's obstacle map, the valve left out), and by the supervisor's own
+self-collision, balance and torque checks on every posture and every line between two: the
+supervisor is not asked for a move it would refuse. Lines of IK postures go as one trajectory;
+the way home as straight joint-space lines, each a rest-to-rest quintic within the joints' limits,
+which the arm follows where a far target's profiles would curve. Then the arm, the waist and the
+head are at the home posture and the groups are given back to the supervisor. It moves only
+through supervisor requests and reads no simulator state.
 """
 from __future__ import annotations
 
@@ -26,15 +25,15 @@ import numpy as np
 import pinocchio as pin
 
 from lowlevel.joints import HOME_POSTURE
-from motion.arm_path import ArmPathPlanner, PathRequest, timed
-from motion.clearance import Solid, Solids, ValveShape, sweep
+from motion.arm_path import PathSearch, timed
+from motion.body_checks import BodyChecks, stand_of
+from motion.clearance import Solid, Solids, ValveShape
+from motion.release_plan import LINE_STEP_M, WAY_HOME_CLEARANCE_M, Move, ReleasePlanner, ReleaseScene
 from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
-from motion.ik import IKResult
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from supervisor.otg import JointLimits, limits_from_mjcf
 from supervisor.requests import GROUPS
-from supervisor.self_collision import SelfCollisionGuard
 
 SAFE_GROUPS = ("waist", "right_arm", "head")
 #: Fingers open: the hand backs off as soon as every finger is below this...
@@ -55,39 +54,23 @@ class ReleaseParams:
                                  min=1.0, max=30.0)
 
 
-#: The way home must keep every point judged of the arm this far from the valve's solid and from
-#: the obstacle map's voxels (m): the estimate's centre error (sigma about 1 cm) and the arm's lag
-#: behind its reference under load (1-2 cm at the hand).
-WAY_HOME_CLEARANCE_M = 0.03
-#: A hand this far (m) off the valve goes home directly, or by a planned path if that is not clear.
-DIRECT_FROM_M = 0.25
-#: A back-off or a move to a via point may bring the hand no nearer the valve than it starts, less
-#: this (m): the IK's answers for a straight pull-back move it a few mm sideways.
-VIA_SLACK_M = 0.005
-#: The back-off and the way to a via point go as straight lines of IK postures this far apart (m)...
-LINE_STEP_M = 0.02
-#: ...at these hand speeds (m/s); the back-off must reach this share of `backoff` to count.
+#: The back-off and the way to a via point go at these hand speeds (m/s).
 BACKOFF_SPEED_M_S = 0.06
 VIA_SPEED_M_S = 0.08
-MIN_BACKOFF_SHARE = 0.25
 LINE_SETTLE_S = 0.4
-#: Via points tried in order as (out of the face along its normal, down) from the backed-off grasp
-#: site (m), the hand free to turn: nearest the chest first, level, then up or down (from a low
-#: wheel the way back at its height runs into the thighs).
-VIA_POINTS = tuple((out, down) for out in (0.3, 0.2, 0.1) for down in (0.0, -0.1, 0.1, -0.2, 0.2, 0.3))
 #: Obstacle-map voxels this near the valve's solid are the valve itself and the estimate's error
 #: (m). Those about a wheel's axis within MOUNT_BEYOND_RIM_M of its rim, from behind it to
 #: WORKED_IN_FRONT_M in front, are its wall, panel or stand, and the space the hand has just turned
-#: it in, known free: the fingers wrap behind the rim, 2-3 cm from a wall (worlds 3 and 8, both on
-#: walls, failed every back-off with the voxels there judged as obstacles). The valve is judged by
-#: its estimate; what stands further out (world 2's box, 0.49 m from the axis) stays an obstacle.
+#: it in, known free: the fingers wrap behind the rim, 2-3 cm from a wall or panel, where the map
+#: cannot tell the mount from the rim. The valve is judged by its estimate; what stands further
+#: out (a box beside the wheel, half a metre from its axis) stays an obstacle.
 VALVE_VOXELS_M = 0.06
 MOUNT_BEYOND_RIM_M = 0.15
 WORKED_IN_FRONT_M = 0.25
 #: Voxels farther than this from the pelvis are out of the arm's reach (m).
 REACH_M = 1.2
-#: The planner judges about this many edges a tick (5-6 ms each: some 45 ms of a 20 Hz tick), the
-#: arm held still at the end of its back-off meanwhile: a thousand edges take about 6 s so.
+#: The planner judges about this many edges a tick (5-10 ms each: some 60 ms of a 20 Hz tick), the
+#: arm held still meanwhile: a thousand edges take some 6 s so.
 PLAN_EDGES_PER_TICK = 8
 
 
@@ -103,10 +86,9 @@ class Release(Skill):
             raise ValueError(f"release: unknown goal keys {unknown}; it takes grasp (optional)")
         self.m = Manipulator(self.ctx)
         # The arm is this skill's from its start (every tick's poll renews the leases): the skill
-        # that handed it over stopped renewing them, and a search over ticks outlasts a lease
-        # (world 3: waist, arm and head went quiet 1 s into the search and were held by the supervisor).
+        # that handed it over stopped renewing them, and a search over ticks outlasts a lease.
         self.m.held.update(SAFE_GROUPS)
-        self._guard: SelfCollisionGuard | None = None
+        self._planner: ReleasePlanner | None = None
         self._limits: JointLimits | None = None
         self.m.fingers(FINGERS_OPEN)
         self.phase, self.phase_s = "open", self.ctx.clock()
@@ -140,7 +122,7 @@ class Release(Skill):
                 return self._way_home(now_s, state)
             return SkillStatus.RUNNING
         if self.phase == "plan":
-            return self._plan_step(now_s, state)
+            return self._plan_step(now_s)
         if self.phase == "via":
             if waited >= self.line_s or waited > self.params.phase_timeout:
                 self._go_home(now_s)
@@ -153,31 +135,28 @@ class Release(Skill):
             self.m.release_all()
             if worst >= math.radians(3.0):
                 return self.fail(f"the arm did not reach the safe posture ({math.degrees(worst):.1f} deg off)")
-            return self.succeed(f"hand open, backed off {self.figures['backoff_m']:.2f} m, arm at home")
+            return self.succeed(f"hand open, backed off {self.figures.get('backoff_m', 0.0):.2f} m, "
+                                f"home {self.figures['way_home']}")
         return SkillStatus.RUNNING
 
-    def _line(self, state: np.ndarray, here: dict[str, float], start: pin.SE3, end: np.ndarray,
-              orientation: bool) -> list[IKResult]:
-        """IK postures every LINE_STEP_M along the straight line from the site's pose `start` to the
-        point `end` (the rotation kept, or free), each seeded by the last: as far as the arm reaches.
+    def _plan(self) -> ReleasePlanner:
+        """The planner, with the supervisor's checks, built the first time a move is judged."""
+        if self._planner is None:
+            self._planner = ReleasePlanner(self.ctx.robot, self.m.ik.model, self._solve, self.m.hand,
+                                           BodyChecks(self.ctx.robot))
+        return self._planner
 
-        Sent as one trajectory, the hand follows the line: one far posture would leave the path to
-        the supervisor's profiles, which can swing the open hand across the face on the way."""
-        T = self.m.ik.robot_from_odom(state)
-        steps = max(1, math.ceil(float(np.linalg.norm(end - start.translation)) / LINE_STEP_M))
-        seed, out = here, []
-        for k in range(1, steps + 1):
-            target = pin.SE3(start.rotation, start.translation + (end - start.translation) * k / steps)
-            res = self.m.ik.solve(seed, target, T, max_iterations=100, orientation=orientation)
-            if res is None:
-                break
-            seed = {**seed, **res.joints}
-            out.append(res)
-        return out
+    def _solve(self, seed: dict[str, float], target: pin.SE3, orientation: bool) -> dict[str, float] | None:
+        """The IK's joints for a grasp-site target in the IK's robot frame, or None."""
+        res = self.m.ik.solve(seed, target, pin.SE3.Identity(), max_iterations=100, orientation=orientation)
+        return None if res is None else res.joints
 
-    def _path_clearance(self, solid: Solid, postures: list[dict[str, float]]) -> float:
-        """The nearest the arm comes to `solid` on the joint-space moves through `postures` (m)."""
-        return min(self._arm_clearance(solid, a, b) for a, b in zip(postures, postures[1:]))
+    def _scene(self, now_s: float, state: np.ndarray) -> ReleaseScene:
+        """Where the arm is and what is around it (the IK's robot frame), and how the robot stands."""
+        _, shape_robot, solids = self._surroundings(now_s, state)
+        here = measured_joints(state)
+        site = self.m.ik.robot_from_odom(state) * self.m.site_pose(state)
+        return ReleaseScene(here, site, shape_robot, solids, stand_of(state, here, self._plan().body.balance))
 
     def _send_line(self, line: list[dict[str, float]], speed_m_s: float) -> None:
         """Send the line's postures as one trajectory; the phase ends LINE_SETTLE_S after its last."""
@@ -186,100 +165,89 @@ class Release(Skill):
         self.line_s = dt * len(line) + LINE_SETTLE_S
 
     def _back_off(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        """The open hand straight back along the palm's normal, as far as the arm reaches (at least
-        MIN_BACKOFF_SHARE of the way) without bringing it nearer the valve; skipped when
-        perception places the hand clear of the valve already."""
-        site = self.m.site_pose(state)
-        self.start_site = site.translation.copy()
-        here = measured_joints(state)
-        _, shape_robot, solids = self._surroundings(now_s, state)
-        start_clear = self._arm_clearance(solids, here, here)
-        # the palm's y is the way it faces (into the valve while holding it): back off against it
-        end = site.translation - self.params.backoff * site.rotation[:, 1]
-        line = self._line(state, here, site, end, orientation=True)
-        along = [here, *(r.joints for r in line)]
-        if len(line) * LINE_STEP_M < MIN_BACKOFF_SHARE * self.params.backoff \
-                or self._path_clearance(solids, along) < min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M:
-            line = []
-        # only a hand perception places clear of the valve may skip the back-off
-        if not line and not (shape_robot is not None and start_clear >= WAY_HOME_CLEARANCE_M):
-            self.m.release_all()
-            return self.fail("no back-off the arm reaches keeps the open hand off the valve: the hand is open, "
-                             "the arm holds where it is")
-        if line:
-            self._send_line([r.joints for r in line], BACKOFF_SPEED_M_S)
-        else:  # turn_valve already backed the open hand off: straight to the safe posture
-            self.line_s = 0.0
+        """The open hand freed from the rim by the first back-off `motion.release_plan` finds; none
+        needed when perception places the arm clear of the valve already; with none, the way home
+        is planned from the rim itself."""
+        self.start_site = self.m.site_pose(state).translation.copy()
+        scene = self._scene(now_s, state)
+        move = self._plan().back_off(scene, self.params.backoff)
+        self.line_s = 0.0
         self.phase, self.phase_s = "backoff", now_s
-        return SkillStatus.RUNNING
+        if move is not None:
+            self.figures["backoff_way"] = move.name
+            self._send_line(move.postures, BACKOFF_SPEED_M_S)
+            return SkillStatus.RUNNING
+        here = scene.posture
+        if scene.valve is not None and self._plan().clearance(scene.solids, [here, here]) >= WAY_HOME_CLEARANCE_M:
+            self.figures["backoff_way"] = "none needed"  # turn_valve already backed the open hand off
+            return SkillStatus.RUNNING
+        self.figures["backoff_way"] = "none: a path planned from the rim"
+        return self._search(now_s, scene)
 
     def _way_home(self, now_s: float, state: np.ndarray) -> SkillStatus:
         """Home by the first way whose moves keep the arm clear of the valve and of what the camera
-        saw around it, and clear of the body: by a via point pulled back towards the body (the space
-        the robot walked through); else by a path `motion.arm_path` plans over the next ticks (the
-        straight way if that is clear, which a hand already DIRECT_FROM_M off the valve takes first
-        thing); with none, fail with the arm held where it is."""
-        here = measured_joints(state)
-        home = {j: HOME_POSTURE.get(j, 0.0) for j in here}
-        shape, _, solids = self._surroundings(now_s, state)
-        site = self.m.site_pose(state)
-        self._direct = self._arm_clearance(solids, here, home)
-        self.figures["direct_clearance_m"] = round(self._direct, 3)
-        off = math.inf if shape is None else float(shape.distance(site.translation)[0])
-        self._ways_judged = 0
-        if off < DIRECT_FROM_M:
-            away = shape.axis if shape.kind == "wheel" else -self._towards_valve(state, site)
-            for out, down in VIA_POINTS:
-                target = site.translation + out * away - np.array([0.0, 0.0, down])
-                line = self._line(state, here, site, target, orientation=False)
-                if len(line) * LINE_STEP_M >= 0.9 * float(np.linalg.norm(target - site.translation)) and \
-                        self._take(f"via {out:.1f} m out, {down:.1f} m down", solids, here,
-                                   [r.joints for r in line], [home], now_s):
-                    return SkillStatus.RUNNING
-        self._solids = solids
-        self._search = ArmPathPlanner(self.ctx.robot, self.m.ik.model, self.m.hand, self._self_collision()).search(
-            PathRequest(here, home, self.m.ik.model.joint_names, solids, WAY_HOME_CLEARANCE_M))
-        self.phase, self.phase_s = "plan", now_s
-        return self._plan_step(now_s, state)
+        saw around it, and that the supervisor's checks accept: by a via point pulled back towards
+        the body (the space the robot walked through); else by a path `motion.arm_path` plans over
+        the next ticks (the straight way if that is clear, which a hand already
+        `motion.release_plan.DIRECT_FROM_M` off the valve takes first thing); with none, fail with the arm held where it is."""
+        scene = self._scene(now_s, state)
+        home = self._home(scene.posture)
+        plan = self._plan()
+        self.figures["direct_clearance_m"] = round(plan.clearance(scene.solids, [dict(scene.posture), home]), 3)
+        v = scene.valve
+        away = None if v is None else v.axis if v.kind == "wheel" else -self._towards_valve(state, scene)
+        way = plan.search_home(scene, home) if away is None else plan.way_home(scene, home, away)
+        if isinstance(way, Move):
+            self._route = [way.postures[-1]]
+            self._taken(way)
+            self._send_line(way.postures[:-1], VIA_SPEED_M_S)
+            self.phase, self.phase_s = "via", now_s
+            return SkillStatus.RUNNING
+        return self._search(now_s, scene, way)
 
-    def _plan_step(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        """A few more edges of the way home's search; its path taken once found (judged from where
-        the arm is now, the search having taken ticks), else the failure."""
-        planned = self._search.step(PLAN_EDGES_PER_TICK)
+    def _search(self, now_s: float, scene: ReleaseScene, search: PathSearch | None = None) -> SkillStatus:
+        """Plan the way home from where the arm is, over the next ticks."""
+        self._search_from = scene
+        self._path_search = search if search is not None else self._plan().search_home(scene, self._home(scene.posture))
+        self.phase, self.phase_s = "plan", now_s
+        return self._plan_step(now_s)
+
+    def _plan_step(self, now_s: float) -> SkillStatus:
+        """A few more edges of the way home's search; its path taken once found (the arm held
+        where the search started meanwhile), else the failure."""
+        planned = self._path_search.step(PLAN_EDGES_PER_TICK)
         if planned is None:
             return SkillStatus.RUNNING
         self.figures["path_edges_judged"] = planned.edges_checked
         self.figures["plan_s"] = round(now_s - self.phase_s, 2)
         if planned.why:
             self.figures["path_why"] = planned.why
-        if planned.postures is not None:
-            n = len(planned.postures)
-            name = "direct" if n == 1 else f"a planned path ({n} joint-space lines)"
-            if self._take(name, self._solids, measured_joints(state), [], planned.postures, now_s):
-                return SkillStatus.RUNNING
-        self.m.release_all()
-        return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
-                         f"the camera saw beside it (straight home it comes within {self._direct:.3f} m; "
-                         f"{self._ways_judged} ways reached and judged, none clear; planner: "
-                         f"{self.figures.get('path_why') or 'no path'}): the hand is open, the arm holds where it is")
+        if planned.postures is None:
+            self.m.release_all()
+            direct = self.figures.get("direct_clearance_m")
+            straight = "" if direct is None else f"straight home it comes within {direct:.3f} m; "
+            return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
+                             f"the camera saw beside it and passes the supervisor's checks ({straight}"
+                             f"back-off: {self.figures['backoff_way']}; planner: {planned.why}): the hand is open, "
+                             "the arm holds where it is")
+        n = len(planned.postures)
+        name = "direct" if n == 1 else f"a planned path ({n} joint-space lines)"
+        start = dict(self._search_from.posture)
+        self._taken(Move(name, planned.postures, self._plan().clearance(self._search_from.solids,
+                                                                        [start, *planned.postures])))
+        self._route = planned.postures
+        self._go_home(now_s)
+        return SkillStatus.RUNNING
 
-    def _take(self, name: str, solids: Solid, here: dict[str, float], line: list[dict[str, float]],
-              route: list[dict[str, float]], now_s: float) -> bool:
-        """Send this way home (an IK line to a via point first, then joint-space postures) if all of
-        its moves keep WAY_HOME_CLEARANCE_M and none collides with the body."""
-        self._ways_judged += 1
-        postures = [here, *line, *route]
-        worst = self._path_clearance(solids, postures)
-        if worst < WAY_HOME_CLEARANCE_M or self._collides(*postures):
-            return False
-        self.figures.update(way_home=name, way_home_clearance_m=round(worst, 3))
-        self._route = route
-        if line:
-            self._send_line(line, VIA_SPEED_M_S)
-            self.phase, self.phase_s = "via", now_s
-        else:
-            self._go_home(now_s)
-        return True
+    def _taken(self, move: Move) -> None:
+        self.figures.update(way_home=move.name, way_home_clearance_m=round(move.clearance_m, 3))
+
+    @staticmethod
+    def _home(posture: dict[str, float]) -> dict[str, float]:
+        """The posture with the safe groups' joints at home, the rest (legs, the other arm, the
+        fingers) as they are."""
+        safe = {j for g in SAFE_GROUPS for j in GROUPS[g]}
+        return {j: (HOME_POSTURE.get(j, 0.0) if j in safe else v) for j, v in posture.items()}
 
     def _surroundings(self, now_s: float, state: np.ndarray) -> tuple[ValveShape | None, ValveShape | None, Solid]:
         """The valve's solid as perception saw it (odometry frame; None without an estimate), the
@@ -305,28 +273,10 @@ class Release(Skill):
             return None
         return ValveShape.of_estimate(est)
 
-    def _self_collision(self) -> SelfCollisionGuard:
-        """The supervisor's self-collision guard, built the first time a move is judged."""
-        if self._guard is None:
-            self._guard = SelfCollisionGuard(self.ctx.robot)
-        return self._guard
-
-    def _arm_clearance(self, solid: Solid, start: dict[str, float], end: dict[str, float]) -> float:
-        """The nearest the arm (`motion.clearance.ARM_FRAMES` and the forearm) comes to `solid` (robot
-        frame) on the joint-space move start -> end (m)."""
-        return sweep(self.ctx.robot, self.m.ik.model, start, end, solid, self.m.hand).clearance_m
-
-    def _collides(self, *postures: dict[str, float]) -> bool:
-        """Would the arm hit the body on the joint-space moves through `postures` (the supervisor
-        would refuse them)?"""
-        model = self.m.ik.model
-        qs = [model.full_configuration(model.configuration(p)) for p in postures]
-        return any(self._self_collision().check_motion(a, b) is not None for a, b in zip(qs, qs[1:]))
-
-    def _towards_valve(self, state: np.ndarray, site: pin.SE3) -> np.ndarray:
-        """A lever has no face normal: the horizontal way from the pelvis to the hand."""
-        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
-        d = site.translation - pelvis
+    def _towards_valve(self, state: np.ndarray, scene: ReleaseScene) -> np.ndarray:
+        """A lever has no face normal: the horizontal way from the pelvis to the hand (robot frame)."""
+        pelvis = self.m.ik.robot_from_odom(state).act(self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation)
+        d = scene.site.translation - pelvis
         d[2] = 0.0
         return d / max(float(np.linalg.norm(d)), 1e-9)
 

@@ -1,9 +1,11 @@
-"""The arm's path planner: home from world 2's wound-up arm, around the box the camera saw beside the wheel.
+"""The arm's path planner: home from an arm wound up by a full turn, around a box the camera saw
+beside the wheel.
 
-The start is the posture release measured in world 2 after a full turn of a 0.12 m wheel (the
-shoulder's yaw at its -170 deg limit, the waist turned 31 deg); the box is where the obstacle map
-placed it (robot frame), the wheel where perception did. The straight way home sweeps the hand
-through the box; the planned path must not, nor through the wheel, nor into the body.
+The start is an arm after a full turn of a 0.12 m wheel (the shoulder's yaw at its -170 deg limit,
+the waist turned 31 deg); the box stands beside the wheel where an obstacle map places one (robot
+frame), the wheel where perception does. The straight way home sweeps the hand through the box;
+the planned path must not, nor through the wheel, nor into the body, nor be one the supervisor's
+checks refuse.
 """
 from __future__ import annotations
 
@@ -28,7 +30,7 @@ VOXEL_M = 0.03
 
 
 def box_cloud(centre, half) -> ObstacleCloud:
-    axes = [np.arange(c - h, c + h + 1e-9, VOXEL_M) for c, h in zip(centre, half)]
+    axes = [np.arange(c - h, c + h + 1e-9, VOXEL_M) for c, h in zip(centre, half, strict=False)]
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     return ObstacleCloud(pts, 0.5 * math.sqrt(3.0) * VOXEL_M)
 
@@ -44,7 +46,7 @@ def scene(robot):
 
 
 def judged(robot, model, solids, postures, samples=100) -> float:
-    return min(sweep(robot, model, a, b, solids, samples=samples).clearance_m for a, b in zip(postures, postures[1:]))
+    return min(sweep(robot, model, a, b, solids, samples=samples).clearance_m for a, b in zip(postures, postures[1:], strict=False))
 
 
 def test_a_wound_up_arm_goes_home_around_the_box_and_the_wheel(robot, scene):
@@ -60,7 +62,7 @@ def test_a_wound_up_arm_goes_home_around_the_box_and_the_wheel(robot, scene):
     assert judged(robot, model, solids, path) >= 0.025  # 3 cm as planned, less the coarser samples' miss
     guard = SelfCollisionGuard(robot)  # the supervisor's own: it would refuse what this one finds
     qs = [model.full_configuration(model.configuration(p)) for p in path]
-    assert all(guard.check_motion(a, b) is None for a, b in zip(qs, qs[1:]))
+    assert all(guard.check_motion(a, b) is None for a, b in zip(qs, qs[1:], strict=False))
     # seeded: the same scene gives the same path, also searched a few edges at a time (a skill's
     # ticks), none of which judges much more than it was given
     search, judged_by_step, again = planner.search(PathRequest(start, home, model.joint_names, solids, 0.03)), [], None
@@ -109,7 +111,8 @@ def test_no_path_is_reported_with_its_reason(robot, scene):
     assert result.postures is None and "40" in result.why
     assert result.edges_checked >= 40
     boxed_in = ArmPathPlanner(robot, model).plan(PathRequest(start, home, model.joint_names, Everywhere(), 0.03))
-    assert boxed_in.postures is None and "start itself" in boxed_in.why and boxed_in.edges_checked == 0
+    # a start within the clearance may leave it; a goal within it cannot be reached
+    assert boxed_in.postures is None and "goal itself" in boxed_in.why and boxed_in.edges_checked == 0
     with pytest.raises(ValueError, match="unknown joints"):
         ArmPathPlanner(robot, model).plan(PathRequest(start, home, ("XYZ",), Everywhere(), 0.03))
 
@@ -126,7 +129,7 @@ def test_a_timed_path_keeps_to_its_lines_and_within_the_limits(robot, scene):
     # every sample on one of the path's straight lines (rest at each vertex: no corner cut)
     for row in q:
         off = []
-        for a, b in zip(vertices, vertices[1:]):
+        for a, b in zip(vertices, vertices[1:], strict=False):
             t = np.clip(np.dot(row - a, b - a) / np.dot(b - a, b - a), 0.0, 1.0)
             off.append(np.max(np.abs(a + t * (b - a) - row)))
         assert min(off) < 1e-6

@@ -95,7 +95,7 @@ robot: {start: {x: 1.1, y: 0.0, yaw_deg: 0.0}}
 
 
 def test_release_goes_home_around_a_small_high_wheel(skill_sim):
-    # World 8's wheel: after a turn the waist is 60 deg round and the arm folded, and the straight
+    # A small wheel high up: after a turn the waist is 60 deg round and the arm folded, and the straight
     # joint-space way home swings the open hand back through the rim (it dragged the wheel 40 deg).
     sim = skill_sim(text=SMALL_HIGH_WHEEL)
     assert sim.run(TurnValve(sim.ctx, {"angle": "70 deg"}), timeout_s=40).succeeded
