@@ -69,9 +69,9 @@ MOUNT_BEYOND_RIM_M = 0.15
 WORKED_IN_FRONT_M = 0.25
 #: Voxels farther than this from the pelvis are out of the arm's reach (m).
 REACH_M = 1.2
-#: The planner judges about this many edges a tick (5-10 ms each: some 60 ms of a 20 Hz tick), the
-#: arm held still meanwhile: a thousand edges take some 6 s so.
-PLAN_EDGES_PER_TICK = 8
+#: The planner judges about this many edges a tick (about 7 ms of CPU each with the supervisor's
+#: checks: some 40 ms of a 20 Hz tick), the arm held still meanwhile: a thousand edges take 8 s so.
+PLAN_EDGES_PER_TICK = 6
 
 
 class Release(Skill):

@@ -7,7 +7,8 @@ calibration errors cannot turn a "free" posture into a real contact: every shape
 Pairs not checked, and why (the same list the simulator uses, so the guard and the world agree):
 - shapes on the same body, and parent-child bodies (they touch at their joint by construction);
 - the pairs the MJCF excludes in `<contact><exclude>` (primitives that overlap at every posture:
-  pelvis-thighs, torso-head, torso-shoulder links, torso-upper arms, shank-ankle, elbow-hand);
+  pelvis-thighs, torso-head, torso-shoulder links, torso-upper arms, shank-ankle, elbow-hand; and
+  each hand against its own wrist's two links, which it sits on);
 - pairs that already touch at the home posture once inflated (printed by `pair_report`);
 - a hand's own parts (palm and phalanges) against each other: its fingers touch each other and the
   palm whenever it closes, and the simulator does not collide them either.

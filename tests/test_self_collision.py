@@ -76,11 +76,12 @@ def test_pair_list_excludes_adjacent_and_mjcf_excluded_bodies(guard):
     assert frozenset(("Body_Hip", "Body_RHP")) not in names  # excluded in the MJCF
     assert frozenset(("Body_RKP", "Body_RHP")) not in names  # parent and child
     assert frozenset(("Body_Torso", "Body_RWY")) in names
-    # the hands against the body and the other hand, never against themselves or their own wrist
+    # the hands against the body and the other hand, never against themselves or their own wrist's links
     assert {frozenset(("Body_Torso", "rightPalm")), frozenset(("Body_Hip", "rightIndexDistal")),
             frozenset(("rightPalm", "leftPalm")), frozenset(("Body_LWY", "rightThumbDistal"))} <= names
     assert frozenset(("rightPalm", "rightIndexDistal")) not in names
     assert frozenset(("Body_RWP", "rightIndexDistal")) not in names
+    assert frozenset(("Body_RWY", "rightThumbProximal")) not in names
 
 
 def test_a_closed_hand_at_home_is_free(guard):

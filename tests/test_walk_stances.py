@@ -1,7 +1,8 @@
 """Every stance a walk can stand in is one the supervisor's self-collision guard accepts: the
 footstep planner's double-support stances (each step's, so a walk stopped after any step), on
 walks to targets all round, re-planned mid-walk to new targets from the next foot on (as a retarget
-does), the legs solved for the pelvis over the stance."""
+does) or stopped (the other foot put beside the one that landed, as a stop does), the legs solved
+for the pelvis over the stance."""
 from __future__ import annotations
 
 import math
@@ -37,7 +38,7 @@ def test_no_stance_a_walk_stands_in_is_refused_by_the_guard(robot, guard):
         feet = {"right": right, "left": left}
         target = Stance(rng.uniform(-1.0, 2.0), rng.uniform(-1.0, 1.0), rng.uniform(-math.pi, math.pi))
         first = None
-        for leg in range(3):  # two retargets after a random number of steps, then to the end
+        for leg in range(3):  # a retarget or a stop twice after a random number of steps, then to the end
             steps = plan_footsteps(feet["right"], feet["left"], target, limits, first_swing=first)
             if not steps:
                 break
@@ -48,8 +49,13 @@ def test_no_stance_a_walk_stands_in_is_refused_by_the_guard(robot, guard):
                 pair = guard.first_collision(standing(robot, ik, feet["right"], feet["left"], limits))
                 if pair is not None:
                     refused.append((pair, feet["right"], feet["left"]))
-            first = other(steps[cut - 1].side)
-            target = target.compose(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-1.5, 1.5))
+            landed = steps[cut - 1]
+            first = other(landed.side)
+            if rng.random() < 0.5:  # a retarget
+                target = target.compose(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5), rng.uniform(-1.5, 1.5))
+            else:  # a stop: the other foot beside the one that landed, as WalkingController.stop plans it
+                s = 1.0 if landed.side == "left" else -1.0
+                target = limits.sole_middle(landed).compose(0.0, -s * 0.5 * limits.width_m)
     print(f"{judged} stances judged, {len(refused)} refused")
     assert judged > 1000
     assert not refused, refused[:3]

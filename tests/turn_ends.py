@@ -19,7 +19,8 @@ from lowlevel.joints import HOME_POSTURE
 from motion.clearance import WHEEL_HALF_THICKNESS_M, Solids, ValveShape, sweep
 from perception.obstacle_map import ObstacleCloud
 from sim_worlds.random_world import VALVE_HEIGHT_M, VALVE_YAW_OFF_FACING_DEG, WHEEL_RADIUS_M
-from skills.hand import FINGERS_OPEN, GRASP_SITES, ArmIK, Rim, fingers_posture, rim_angle_clear_of_spokes
+from motion.body_checks import BodyChecks, Stand
+from skills.hand import FINGERS_CLOSED, FINGERS_OPEN, GRASP_SITES, ArmIK, Rim, fingers_posture, rim_angle_clear_of_spokes
 
 #: approach's facing stance puts the pelvis this far from the valve's centre (m), give or take the
 #: walk's error; the turn's grasp aims at GRASP_ANGLE (turn_valve's default) and each grasp turns
@@ -71,8 +72,10 @@ def box_beside(rim: Rim, rng: np.random.Generator) -> ObstacleCloud:
     return ObstacleCloud(points, 0.5 * math.sqrt(3.0) * VOXEL_M)
 
 
-def turn_end(ik: ArmIK, rng: np.random.Generator) -> TurnEnd | None:
-    """One placement drawn from the ranges, grasped and turned; None when the arm cannot grasp it."""
+def turn_end(ik: ArmIK, body: BodyChecks, rng: np.random.Generator) -> TurnEnd | None:
+    """One placement drawn from the ranges, grasped and turned; None when the arm cannot grasp it
+    (or the supervisor would refuse the grasp). A turn ends where the IK stops or at the last
+    posture before one the supervisor's checks would refuse."""
     radius = float(rng.uniform(*WHEEL_RADIUS_M))
     height = float(rng.uniform(*VALVE_HEIGHT_M))
     yaw = math.radians(float(rng.uniform(*VALVE_YAW_OFF_FACING_DEG)))
@@ -81,17 +84,18 @@ def turn_end(ik: ArmIK, rng: np.random.Generator) -> TurnEnd | None:
     spokes = int(rng.integers(3, 7))
     phi0 = rim_angle_clear_of_spokes(GRASP_ANGLE, float(rng.uniform(0.0, 2.0 * math.pi / spokes)), spokes)
     seed = {j: HOME_POSTURE.get(j, 0.0) for j in ik.robot.joints}
+    stand, closed = Stand(seed), fingers_posture(FINGERS_CLOSED)
     phi, n = phi0, int(math.ceil(TURN_STEP / ARC_STEP))
     # grasp-turn cycles, each regrasp solved from where the last turn left the arm, as turn_valve's
     # IK does: the arm winds up over a full turn
     for _ in range(int(rng.integers(1, CYCLES + 1))):
         at = ik.solve(seed, rim.grasp_pose(phi0), pin.SE3.Identity(), max_iterations=300)
-        if at is None:
+        if at is None or body.posture_problem(stand, {**seed, **at.joints, **closed}) is not None:
             return None
         seed, phi = {**seed, **at.joints}, phi0
         for k in range(1, n + 1):
             res = ik.solve(seed, rim.grasp_pose(phi0 + TURN_STEP * k / n), pin.SE3.Identity(), max_iterations=80)
-            if res is None:
+            if res is None or body.posture_problem(stand, {**seed, **res.joints, **closed}) is not None:
                 break
             seed, phi = {**seed, **res.joints}, phi0 + TURN_STEP * k / n
     valve = ValveShape("wheel", rim.centre, rim.normal, radius + WHEEL_HALF_THICKNESS_M, WHEEL_HALF_THICKNESS_M)
@@ -104,11 +108,11 @@ def turn_end(ik: ArmIK, rng: np.random.Generator) -> TurnEnd | None:
 
 def turn_ends(robot, count: int, seed: int) -> list[TurnEnd]:
     """`count` turn ends on placements drawn with `seed` (those the arm cannot grasp redrawn)."""
-    ik = ArmIK(robot, None, "right")
+    ik, body = ArmIK(robot, None, "right"), BodyChecks(robot)
     rng = np.random.default_rng(seed)
     out: list[TurnEnd] = []
     while len(out) < count:
-        end = turn_end(ik, rng)
+        end = turn_end(ik, body, rng)
         if end is not None:
             out.append(end)
     return out

@@ -462,11 +462,15 @@ def build_xml() -> str:
                  ("Body_LKP", "Body_LAR"), ("Body_REP", "Body_RWP"), ("Body_LEP", "Body_LWP"),
                  ("Body_Torso", "Body_RSR"), ("Body_Torso", "Body_LSR")):
         ET.SubElement(contact, "exclude", body1=a, body2=b)
-    # A closed hand's fingers curl onto its own wrist link (the palm's parent) at every grip.
+    # A hand sits on its wrist's two links: a closed hand's fingers curl onto the wrist pitch link
+    # (the palm's parent) at every grip, and the thumb meets the wrist yaw link with the wrist
+    # pitched far; the hand collides with the rest of its own arm (it cannot reach it) and the body.
     for side, prefix in (("R", "right"), ("L", "left")):
-        for finger in FINGER_NAMES:
-            for phalanx in ("Proximal", "Medial", "Distal"):
-                ET.SubElement(contact, "exclude", body1=f"Body_{side}WP", body2=f"{prefix}{finger}{phalanx}")
+        parts = [f"{prefix}{finger}{phalanx}" for finger in FINGER_NAMES for phalanx in ("Proximal", "Medial", "Distal")]
+        for part in parts:
+            ET.SubElement(contact, "exclude", body1=f"Body_{side}WP", body2=part)
+        for part in (f"{prefix}Palm", *parts):
+            ET.SubElement(contact, "exclude", body1=f"Body_{side}WY", body2=part)
 
     equality = ET.SubElement(root, "equality")
     actuator = ET.SubElement(root, "actuator")

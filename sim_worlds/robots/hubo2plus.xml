@@ -434,6 +434,22 @@
     <exclude body1="Body_RWP" body2="rightPinkyProximal" />
     <exclude body1="Body_RWP" body2="rightPinkyMedial" />
     <exclude body1="Body_RWP" body2="rightPinkyDistal" />
+    <exclude body1="Body_RWY" body2="rightPalm" />
+    <exclude body1="Body_RWY" body2="rightThumbProximal" />
+    <exclude body1="Body_RWY" body2="rightThumbMedial" />
+    <exclude body1="Body_RWY" body2="rightThumbDistal" />
+    <exclude body1="Body_RWY" body2="rightIndexProximal" />
+    <exclude body1="Body_RWY" body2="rightIndexMedial" />
+    <exclude body1="Body_RWY" body2="rightIndexDistal" />
+    <exclude body1="Body_RWY" body2="rightMiddleProximal" />
+    <exclude body1="Body_RWY" body2="rightMiddleMedial" />
+    <exclude body1="Body_RWY" body2="rightMiddleDistal" />
+    <exclude body1="Body_RWY" body2="rightRingProximal" />
+    <exclude body1="Body_RWY" body2="rightRingMedial" />
+    <exclude body1="Body_RWY" body2="rightRingDistal" />
+    <exclude body1="Body_RWY" body2="rightPinkyProximal" />
+    <exclude body1="Body_RWY" body2="rightPinkyMedial" />
+    <exclude body1="Body_RWY" body2="rightPinkyDistal" />
     <exclude body1="Body_LWP" body2="leftThumbProximal" />
     <exclude body1="Body_LWP" body2="leftThumbMedial" />
     <exclude body1="Body_LWP" body2="leftThumbDistal" />
@@ -449,6 +465,22 @@
     <exclude body1="Body_LWP" body2="leftPinkyProximal" />
     <exclude body1="Body_LWP" body2="leftPinkyMedial" />
     <exclude body1="Body_LWP" body2="leftPinkyDistal" />
+    <exclude body1="Body_LWY" body2="leftPalm" />
+    <exclude body1="Body_LWY" body2="leftThumbProximal" />
+    <exclude body1="Body_LWY" body2="leftThumbMedial" />
+    <exclude body1="Body_LWY" body2="leftThumbDistal" />
+    <exclude body1="Body_LWY" body2="leftIndexProximal" />
+    <exclude body1="Body_LWY" body2="leftIndexMedial" />
+    <exclude body1="Body_LWY" body2="leftIndexDistal" />
+    <exclude body1="Body_LWY" body2="leftMiddleProximal" />
+    <exclude body1="Body_LWY" body2="leftMiddleMedial" />
+    <exclude body1="Body_LWY" body2="leftMiddleDistal" />
+    <exclude body1="Body_LWY" body2="leftRingProximal" />
+    <exclude body1="Body_LWY" body2="leftRingMedial" />
+    <exclude body1="Body_LWY" body2="leftRingDistal" />
+    <exclude body1="Body_LWY" body2="leftPinkyProximal" />
+    <exclude body1="Body_LWY" body2="leftPinkyMedial" />
+    <exclude body1="Body_LWY" body2="leftPinkyDistal" />
   </contact>
   <equality>
     <joint joint1="RF1_k2" joint2="RF1_k1" polycoef="0 1 0 0 0" solref="0.005 1" />
