@@ -19,10 +19,10 @@ valve: {{type: wheel, position: [1.6, {y}, {z}], yaw_deg: {yaw}, radius_m: {r}, 
 robot: {{start: {{x: 1.1, y: 0.0, yaw_deg: 0.0}}}}
 """
 #: (radius m, centre height m, face yaw deg, lateral m) across random_world's ranges.
-PLACEMENTS = [(0.12, 1.15, 195.0, 0.03), (0.19, 0.86, 168.0, -0.03), (0.15, 1.02, 180.0, 0.0)]
+PLACEMENTS = [(0.12, 1.15, -165.0, 0.03), (0.17, 0.95, 165.0, -0.03), (0.15, 1.02, 180.0, 0.0)]
 
 
-@pytest.mark.slow  # two to four minutes of wall time each
+@pytest.mark.slow  # minutes of wall time each (a turn of two grasps, then the release)
 @pytest.mark.parametrize("radius, height, yaw, lateral", PLACEMENTS)
 def test_after_a_turn_release_gets_home_untouched(skill_sim, radius, height, yaw, lateral):
     sim = skill_sim(text=WHEEL.format(r=radius, z=height, yaw=yaw, y=lateral))
