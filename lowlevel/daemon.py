@@ -15,7 +15,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import can
 import numpy as np
@@ -82,9 +82,13 @@ class HuboDaemon:
                  cmd_channel: Channel, limits: dict[str, JointLimit], config: DaemonConfig = DaemonConfig()):
         self.buses, self.config = buses, config
         self._ref_ch, self._state_ch, self._cmd_ch = ref_channel, state_channel, cmd_channel
-        self.filter = RefFilter(limits, config.ref_filter)
-        self.state = np.zeros((), dtype=HUBO_STATE_DTYPE)
         self.boards = {b.number: b for bus in buses for b in bm.boards_on_bus(bus)}
+        # A hand board's references are PWM duties, not positions: the filter's clamp for its
+        # joints is the duty range (a finger's position range would let it open at 1.7 % duty).
+        duty = {j for b in self.boards.values() if b.layout is BoardLayout.HAND for j in b.joint_names}
+        self.filter = RefFilter({n: replace(lim, lower=-1.0, upper=1.0) if n in duty else lim
+                                 for n, lim in limits.items()}, config.ref_filter)
+        self.state = np.zeros((), dtype=HUBO_STATE_DTYPE)
         self.sensors = {s.number: s for bus in buses for s in bm.sensors_on_bus(bus)}
         self.health = {n: BoardHealth() for n in [*self.boards, *self.sensors]}
         self.commands: list[CommandRecord] = []

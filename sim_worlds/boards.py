@@ -76,8 +76,11 @@ class MotorBoardSim:
             a = m.actuator(drive.joint)
             joint_id = int(m.actuator_trnid[a.id, 0])
             lo, hi = m.jnt_range[joint_id]
+            # a hand board's full PWM duty is its finger motor's stall torque (the actuator's user
+            # value), below the gear train's force range; a position board's limit is its force range
+            tau = float(m.actuator_user[a.id, 0]) if self.is_hand else float(m.actuator_forcerange[a.id, 1])
             ch = _Channel(drive.joint, a.id, int(m.jnt_qposadr[joint_id]), float(lo), float(hi),
-                          drive.counts_per_rad, float(m.actuator_forcerange[a.id, 1]),
+                          drive.counts_per_rad, tau,
                           float(m.actuator_gainprm[a.id, 0]), homed=ready, driver_on=ready, ctrl_on=ready)
             q = float(self._data.ctrl[a.id]) if ready else self.position(ch)
             ch.seg_from = ch.seg_to = ch.target = q

@@ -1,9 +1,11 @@
 """Fingers through the supervisor: position targets in, PWM duties to the hand boards, the hand opens and closes."""
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 
 from lowlevel.joints import JOINT_SLOTS
+from sim_worlds.scene import ROBOT_MJCF
 from supervisor.finger_drive import finger_duties
 from supervisor.requests import GROUPS
 
@@ -33,3 +35,21 @@ def test_the_hand_closes_and_opens_again_on_request(skill_sim):
     assert np.all(opened < 0.15), opened
     sim.advance(2.0)  # held open: the fingers do not creep closed
     assert np.all(_fingers(sim) < 0.15)
+
+
+def test_a_finger_presses_about_10_n_at_full_duty_without_reaching_its_force_limit():
+    """The model's finger motor (its stall torque, the hand board's full duty) presses a straight
+    finger's tip with about 10 N, through the coupled knuckles' moment arms, and stays below the
+    actuator's force range (the gear train's rating)."""
+    m = mujoco.MjModel.from_xml_path(str(ROBOT_MJCF))
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    for finger, tip in (("RF2", "rightIndexTip"), ("LF1", "leftThumbTip")):
+        stall = float(m.actuator(finger).user[0])
+        assert 0.0 < stall < 0.9 * float(m.actuator(finger).forcerange[1])
+        jac = np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jac, None, m.site(tip).id)
+        # the three knuckles turn together: the tip's velocity per rad/s of the motor
+        v = sum(jac[:, m.joint(f"{finger}_k{k}").dofadr[0]] for k in (1, 2, 3))
+        tip_force = stall / float(np.linalg.norm(v))  # virtual work: tau dq = F . v dq
+        assert 8.0 < tip_force < 12.0, tip_force

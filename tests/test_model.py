@@ -71,7 +71,7 @@ def test_limits_and_torques_come_from_the_data(mj):
     assert tuple(mj.jnt_user[jnt("RSP").id][:2]) == (12.38, 35.0)
     assert tuple(mj.jnt_user[jnt("RAP").id][:2]) == (18.0, 71.0)
     assert np.allclose(mj.actuator("RKN").forcerange, [-95, 95])
-    assert np.allclose(mj.actuator("RF1").forcerange, [-20, 20])
+    assert np.allclose(mj.actuator("RF1").forcerange, [-3.38, 3.38])  # the finger gear, 2 x the motor's stall torque
 
 
 def _mj_to_pin_q(q_mj: np.ndarray) -> np.ndarray:

@@ -14,6 +14,16 @@ Departures from the OpenRAVE data, on purpose (each one documented in the README
 - The three knuckles of each finger are coupled by equality constraints and driven by one actuator
   (one motor per finger, as on the robot). Fingers hang off the palm, so the palm FT sensor feels
   the grip; their poses are the data's, expressed in the palm frame.
+- The fingers are as strong as the Hubo2+ hand's small finger motors, not the data's 20 N m per
+  knuckle (a figure no finger-sized motor and gear reaches): the motor's stall torque at knuckle 1
+  gives FINGERTIP_FORCE_N = 10 N at the tip of a straight finger, the order of what one small geared
+  DC motor in a finger of a humanoid hand of that class presses with (a curled finger presses harder
+  on the medial phalanx, nearer the knuckles). Through the 1:1:1 coupling a tip force F loads the
+  motor with F times the sum of the three knuckles' distances to the tip (0.085 + 0.053 + 0.031 m),
+  so the stall torque is 10 N x 0.169 m = 1.69 N m. The hand board's full PWM duty gives that stall
+  torque (the actuator's `user` value, which the simulated board reads); the actuator's force range is
+  the finger gear train's rating, FINGER_GEAR_RATING times the stall torque, so a finger gripping at
+  full duty, or back-driven by the rim, is not an actuator at its force limit.
 - Collision geometry for links that only had meshes is a primitive sized from the hull bounding box.
 - The torso COM (missing) is the centre of its hull box; NK1 and the right palm get box/sphere inertias.
 """
@@ -29,6 +39,14 @@ import numpy as np
 
 OUT_PATH = Path(__file__).with_name("hubo2plus.xml")
 DEG = math.pi / 180.0
+#: The force a straight finger's tip presses with at full PWM duty (see the module docstring).
+FINGERTIP_FORCE_N = 10.0
+#: Knuckle 1, 2 and 3 to the fingertip, finger straight (reference table 1b): the coupled finger's
+#: moment arms for a force at the tip.
+KNUCKLE_TO_TIP_M = (0.085, 0.053, 0.031)
+FINGER_STALL_NM = FINGERTIP_FORCE_N * sum(KNUCKLE_TO_TIP_M)
+#: The finger gear train's torque rating as a multiple of the motor's stall torque.
+FINGER_GEAR_RATING = 2.0
 MICRO = 1e-6  # inertias in the tables are in 1e-6 kg m^2
 
 # Position-loop classes: stiffness (N m/rad), damping (N m s/rad), reflected rotor inertia (kg m^2).
@@ -232,7 +250,7 @@ def finger_chain(side: str, finger_no: int, base: np.ndarray, direction: np.ndar
     name = f"{side}F{finger_no}"
     prefix = "right" if side == "R" else "left"
     finger = ("Thumb", "Index", "Middle", "Ring", "Pinky")[finger_no - 1]
-    lim = dict(lo_deg=-1.0, hi_deg=91.0, vmax=6.0, tau=20.0, cls="finger")
+    lim = dict(lo_deg=-1.0, hi_deg=91.0, vmax=6.0, tau=FINGER_GEAR_RATING * FINGER_STALL_NM, cls="finger")
     distal = BodySpec(
         f"{prefix}{finger}Distal", (0.025, 0.0, 0.0),
         box_inertia(0.010, (0.010, 0.008, 0.008), com=(-0.004, 0.0, 0.0)),
@@ -422,7 +440,7 @@ def build_xml() -> str:
     ET.SubElement(root, "compiler", angle="radian", autolimits="true", inertiafromgeom="false")
     ET.SubElement(root, "option", timestep="0.001", integrator="implicitfast", cone="elliptic",
                   impratio="10")
-    ET.SubElement(root, "size", nuser_jnt="2")
+    ET.SubElement(root, "size", nuser_jnt="2", nuser_actuator="1")
     default = ET.SubElement(root, "default")
     ET.SubElement(default, "joint", limited="true")
     # Collision bits: 1 world, 2 robot body, 4 fingers. Body parts hit the world and each other;
@@ -475,6 +493,8 @@ def build_xml() -> str:
                           ctrlrange=f"{j.lo_deg * DEG:.12g} {j.hi_deg * DEG:.12g}",
                           forcerange=f"{-j.tau:.12g} {j.tau:.12g}")
         a.set("class", j.cls)
+        if j.cls == "finger":
+            a.set("user", f"{FINGER_STALL_NM:.12g}")  # the motor's stall torque: the board's full duty
     for name in HUBO2PLUS_JOINTS:
         jn = by_name[name].name
         ET.SubElement(sensor, "jointpos", name=f"q_{name}", joint=jn)

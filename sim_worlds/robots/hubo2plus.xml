@@ -2,7 +2,7 @@
 <mujoco model="hubo2plus">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false" />
   <option timestep="0.001" integrator="implicitfast" cone="elliptic" impratio="10" />
-  <size nuser_jnt="2" />
+  <size nuser_jnt="2" nuser_actuator="1" />
   <default>
     <joint limited="true" />
     <geom contype="2" conaffinity="3" condim="3" friction="1.0 0.02 0.001" rgba="0.75 0.75 0.78 1" group="1" />
@@ -81,17 +81,17 @@
                       <site name="rightGrasp" pos="0 0.035 0" size="0.006" />
                       <body name="rightThumbProximal" pos="-0.0357311076222 -0.0109998945095 0.020489" quat="4.73817313492e-17 3.06161699787e-17 1.49050516777e-33 1">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="RF1_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="RF1_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="rightThumbMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="RF1_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="RF1_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="rightThumbDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="RF1_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="RF1_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="rightThumbTip" pos="0.017 0 0" size="0.004" />
@@ -100,17 +100,17 @@
                       </body>
                       <body name="rightIndexProximal" pos="0.0357289863019 -0.0110006016163 0.028499" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="RF2_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="RF2_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="rightIndexMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="RF2_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="RF2_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="rightIndexDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="RF2_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="RF2_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="rightIndexTip" pos="0.017 0 0" size="0.004" />
@@ -119,17 +119,17 @@
                       </body>
                       <body name="rightMiddleProximal" pos="0.0357289863019 -0.0110006016163 0.009499" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="RF3_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="RF3_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="rightMiddleMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="RF3_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="RF3_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="rightMiddleDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="RF3_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="RF3_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="rightMiddleTip" pos="0.017 0 0" size="0.004" />
@@ -138,17 +138,17 @@
                       </body>
                       <body name="rightRingProximal" pos="0.0357289863019 -0.0110006016163 -0.009501" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="RF4_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="RF4_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="rightRingMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="RF4_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="RF4_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="rightRingDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="RF4_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="RF4_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="rightRingTip" pos="0.017 0 0" size="0.004" />
@@ -157,17 +157,17 @@
                       </body>
                       <body name="rightPinkyProximal" pos="0.0357289863019 -0.0110006016163 -0.028501" quat="1.49050516777e-33 1 -4.73817313492e-17 -3.06161699787e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="RF5_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="RF5_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="rightPinkyMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="RF5_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="RF5_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="rightPinkyDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="RF5_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="RF5_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="rightPinkyTip" pos="0.017 0 0" size="0.004" />
@@ -210,17 +210,17 @@
                       <site name="leftGrasp" pos="0 0.035 0" size="0.006" />
                       <body name="leftThumbProximal" pos="-0.0357452497579 0.0109998945095 0.020489" quat="3.06161699787e-17 4.73817313492e-17 -1 -1.49050516777e-33">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="LF1_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="LF1_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="leftThumbMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="LF1_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="LF1_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="leftThumbDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="LF1_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="LF1_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="leftThumbTip" pos="0.017 0 0" size="0.004" />
@@ -229,17 +229,17 @@
                       </body>
                       <body name="leftIndexProximal" pos="0.0357431284375 0.0110006016163 0.028499" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="LF2_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="LF2_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="leftIndexMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="LF2_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="LF2_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="leftIndexDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="LF2_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="LF2_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="leftIndexTip" pos="0.017 0 0" size="0.004" />
@@ -248,17 +248,17 @@
                       </body>
                       <body name="leftMiddleProximal" pos="0.0357431284375 0.0110006016163 0.009499" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="LF3_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="LF3_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="leftMiddleMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="LF3_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="LF3_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="leftMiddleDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="LF3_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="LF3_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="leftMiddleTip" pos="0.017 0 0" size="0.004" />
@@ -267,17 +267,17 @@
                       </body>
                       <body name="leftRingProximal" pos="0.0357431284375 0.0110006016163 -0.009501" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="LF4_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="LF4_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="leftRingMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="LF4_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="LF4_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="leftRingDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="LF4_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="LF4_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="leftRingTip" pos="0.017 0 0" size="0.004" />
@@ -286,17 +286,17 @@
                       </body>
                       <body name="leftPinkyProximal" pos="0.0357431284375 0.0110006016163 -0.028501" quat="1 1.49050516777e-33 3.06161699787e-17 4.73817313492e-17">
                         <inertial pos="0 0 0" mass="0.012" fullinertia="5.12e-07 1.28e-06 1.28e-06 0 0 0" />
-                        <joint name="LF5_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.016 0 0" />
+                        <joint name="LF5_k1" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.016 0 0" />
                         <geom type="box" pos="0 0 0" size="0.016 0.008 0.008" class="finger" />
                         <geom type="cylinder" pos="0.016 0 0" size="0.008 0.008" class="finger" />
                         <body name="leftPinkyMedial" pos="0.027 0 0">
                           <inertial pos="0 0 0" mass="0.006" fullinertia="2.56e-07 3.7e-07 3.7e-07 0 0 0" />
-                          <joint name="LF5_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.011 0 0" />
+                          <joint name="LF5_k2" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.011 0 0" />
                           <geom type="box" pos="0 0 0" size="0.011 0.008 0.008" class="finger" />
                           <geom type="cylinder" pos="0.011 0 0" size="0.008 0.008" class="finger" />
                           <body name="leftPinkyDistal" pos="0.025 0 0">
                             <inertial pos="-0.004 0 0" mass="0.01" fullinertia="4.26666666667e-07 5.46666666667e-07 5.46666666667e-07 0 0 0" />
-                            <joint name="LF5_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-20 20" user="6 20" pos="-0.014 0 0" />
+                            <joint name="LF5_k3" axis="0 0 -1" range="-0.0174532925199 1.58824961931" class="finger" actuatorfrcrange="-3.38 3.38" user="6 3.38" pos="-0.014 0 0" />
                             <geom type="box" pos="-0.004 0 0" size="0.01 0.008 0.008" class="finger" />
                             <geom type="cylinder" pos="0.006 0 0" size="0.011 0.008" class="finger" />
                             <site name="leftPinkyTip" pos="0.017 0 0" size="0.004" />
@@ -471,16 +471,16 @@
     <position name="NKY" joint="NKY" ctrlrange="-2.96705972839 2.96705972839" forcerange="-2.7 2.7" class="neck" />
     <position name="NK1" joint="NK1" ctrlrange="-0.523598775598 0.523598775598" forcerange="-2.7 2.7" class="neck" />
     <position name="NK2" joint="NK2" ctrlrange="-0.523598775598 0.523598775598" forcerange="-2.7 2.7" class="neck" />
-    <position name="RF1" joint="RF1_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="RF2" joint="RF2_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="RF3" joint="RF3_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="RF4" joint="RF4_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="RF5" joint="RF5_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="LF1" joint="LF1_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="LF2" joint="LF2_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="LF3" joint="LF3_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="LF4" joint="LF4_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
-    <position name="LF5" joint="LF5_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-20 20" class="finger" />
+    <position name="RF1" joint="RF1_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="RF2" joint="RF2_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="RF3" joint="RF3_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="RF4" joint="RF4_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="RF5" joint="RF5_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="LF1" joint="LF1_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="LF2" joint="LF2_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="LF3" joint="LF3_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="LF4" joint="LF4_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
+    <position name="LF5" joint="LF5_k1" ctrlrange="-0.0174532925199 1.58824961931" forcerange="-3.38 3.38" class="finger" user="1.69" />
   </actuator>
   <sensor>
     <jointpos name="q_WST" joint="WST" />
