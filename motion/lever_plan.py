@@ -35,6 +35,19 @@ GAZE_COST_ARC = 0.1
 GAZE_COST_HANDLE = 0.03
 PALM_FRAME = "rightPalm"
 PELVIS_FRAME = "Body_Hip"
+#: The lever valve's stop: the handle pushed straight down. A goal at or past STOP_REACHED_RAD is
+#: the stop itself: the push plans its arc STOP_OVERTRAVEL_RAD past it, so the hand's compliance
+#: and the angle's measuring error cannot leave the handle short of it (the stop holds the handle
+#: and the push's admittance holds the force there), and the lever counts as at its stop from
+#: STOP_REACHED_RAD, the stop less what perception's angle is good to.
+STOP_RAD = math.pi / 2
+STOP_REACHED_RAD = math.radians(88.0)
+STOP_OVERTRAVEL_RAD = math.radians(3.0)
+
+
+def arc_end(angle_goal: float) -> float:
+    """Where the push's arc ends for a lever asked to `angle_goal` (rad): past the stop for the stop."""
+    return STOP_RAD + STOP_OVERTRAVEL_RAD if angle_goal >= STOP_REACHED_RAD else angle_goal
 #: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
 #: and this thick (radius of the grip): the hand lands on its top, not on its axis.
 HANDLE_OFFSET_M = 0.03
@@ -181,7 +194,8 @@ class PushPlanner:
                  pelvis_drop: float) -> None:
         self.lever = lever
         self.radius = grip_fraction * lever.length_m
-        self.angle_start, self.angle_goal, self.clearance = angle_start, angle_goal, clearance
+        self.angle_start, self.clearance = angle_start, clearance
+        self.angle_goal = arc_end(angle_goal)  # the arc's end: past the stop for a goal at it
         self._posture = dict(posture)
         self.ik = WholeBodyIK(robot, groups=PUSH_GROUPS)
         self._guard = SelfCollisionGuard(robot)

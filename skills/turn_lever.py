@@ -20,7 +20,10 @@ a dry run of the whole-body IK over the whole approach and arc, and the first th
 it without a self-collision is kept; none: FAILURE, nothing moved) -> raise (a high lever: hand
 below and behind it) -> over (hand pulled back above the handle) -> above (hand over the contact
 point) -> descend (until the wrist FT sees contact, or perception sees the lever start to turn) ->
-confirm (4 cm down and neither: the hand holds still for perception to look again) -> push ->
+confirm (4 cm down and neither: the hand holds still for perception to look again) -> push (a
+goal at the lever's stop, 88 deg or more, is pushed along an arc planned 3 deg past the stop, and
+is done once the lever is measured at 88 deg or more and the hand has run that arc or the stop has
+held it under the push force; any other goal is done within `angle_tolerance`) ->
 lift (hand off along the push line) -> retreat (hand back towards the robot) -> clear -> stand
 (the start posture), then SUCCESS. Any failure after the hand moved goes through lift, retreat
 and stand before FAILURE; a standing-back move that is refused or out of reach is skipped for the
@@ -44,7 +47,7 @@ from lowlevel.messages import FT_RIGHT_HAND
 from motion.footsteps import Stance
 from motion.ik import IKError
 from motion.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
-                               RETREAT_M, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
+                               RETREAT_M, STOP_REACHED_RAD, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
 from motion.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
@@ -76,6 +79,9 @@ MOVE_TIMEOUT_S = 12.0  # a posture not reached in this long: the supervisor is h
 FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noise is ~0.5 N)
 STALL_PROGRESS_RAD = math.radians(1.5)  # less progress than this over stall_time: stalled
 FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force more, up to the limit
+#: At the stop the handle holds the hand and the admittance's force builds up: a lever seen at the
+#: stop that has not moved for this long under most of the push force is at it (the stop holds it).
+STOP_SETTLE_S = 0.5
 FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
 #: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
 CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
@@ -223,7 +229,10 @@ class PushLever(Skill):
         self._angle_start = self._angle_cmd = float(np.clip(est.angle_rad, 0.0, math.pi / 2))
         self._angle_seen = est.angle_rad
         goal = math.radians(self.params.angle)
-        if self._angle_start >= goal - math.radians(self.params.angle_tolerance):
+        # a goal at the stop is done once the lever is seen at it; any other within the tolerance
+        self._done_rad = (STOP_REACHED_RAD if goal >= STOP_REACHED_RAD
+                          else goal - math.radians(self.params.angle_tolerance))
+        if self._angle_start >= self._done_rad:
             self.figures["angle_turned_deg"] = 0.0
             return self.succeed(f"the lever is already at {math.degrees(est.angle_rad):.1f} deg "
                                 f"(asked {self.params.angle:g} deg): nothing to push")
@@ -313,9 +322,11 @@ class PushLever(Skill):
 
     def _tick_push(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         p = self.params
-        goal = math.radians(p.angle)
+        # the hand may lead a goal short of the stop by 2 deg (the arm's compliance); a goal at the
+        # stop has its arc planned past it
+        end = max(self._planner.angle_goal, math.radians(p.angle + 2.0))
         angle = self._angle()
-        if angle >= goal - math.radians(p.angle_tolerance):
+        if angle >= self._done_rad and self._pushed_home(now_s):
             self._figure("angle_turned_deg", math.degrees(angle - self._angle_start))
             return self._go_lift(now_s, None)
         if self._force > 1.5 * p.force_limit:
@@ -333,8 +344,7 @@ class PushLever(Skill):
         # The admittance: the commanded place on the arc yields to the measured force.
         k_a = p.push_speed / p.push_force
         speed = float(np.clip(k_a * (self._desired_force - self._force), -p.push_speed, p.push_speed))
-        self._angle_cmd = float(np.clip(self._angle_cmd + speed * dt / self._radius,
-                                        self._angle_start, goal + math.radians(2.0)))
+        self._angle_cmd = float(np.clip(self._angle_cmd + speed * dt / self._radius, self._angle_start, end))
         self._force_sum += self._force
         self._force_n += 1
         self._force_max = max(self._force_max, self._force)
@@ -388,6 +398,15 @@ class PushLever(Skill):
                             f"pelvis down {self.figures.get('pelvis_drop_mm', 0.0):.0f} mm, standing again")
 
     # --- helpers ---------------------------------------------------------------------------------
+
+    def _pushed_home(self, now_s: float) -> bool:
+        """Whether the push may end at a lever at its goal: any goal but the stop at once; the stop
+        once the hand has run its arc past it, or the lever has held the hand under most of the
+        push force for STOP_SETTLE_S (the stop holds it there)."""
+        if self._planner.angle_goal <= math.radians(self.params.angle):
+            return True
+        held = now_s - self._progress[0] > STOP_SETTLE_S and self._force > 0.8 * self._desired_force
+        return self._angle_cmd >= self._planner.angle_goal - 1e-3 or held
 
     def _go(self, phase: str, now_s: float) -> SkillStatus:
         self._phase, self._phase_s = phase, now_s

@@ -160,3 +160,32 @@ def test_a_goal_it_does_not_take_fails_before_anything_moves(skill_sim):
     run = sim.run(PushLever(sim.ctx, {}), goal={"angle": 90}, timeout_s=5)
     assert run.status.value == "failure" and "goal" in run.reason
     assert np.max(np.abs(body_joints(sim) - before)) < 0.01
+
+
+def test_the_push_plans_past_the_stop_and_only_a_goal_at_the_stop(robot):
+    """A goal at the stop (88 deg or more) gets an arc 3 deg past it, which the stop absorbs; a goal
+    short of the stop is planned to the goal itself."""
+    lever = LeverGeometry(np.array([0.45, -0.05, 0.2]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, -1.0, 0.0]),
+                          np.array([0.0, 0.0, -1.0]), 0.33)
+
+    def planned(goal_deg: float) -> float:
+        return math.degrees(PushPlanner(robot, HOME_POSTURE, lever, angle_start=0.0, angle_goal=math.radians(goal_deg),
+                                        grip_fraction=0.7, clearance=0.06, pelvis_drop=0.08).angle_goal)
+
+    assert planned(90.0) == pytest.approx(93.0) and planned(88.0) == pytest.approx(93.0)
+    assert planned(60.0) == pytest.approx(60.0)
+
+
+@pytest.mark.slow  # a few minutes of wall time
+@pytest.mark.parametrize("resistance", [12.0, 30.0])
+def test_a_lever_is_pushed_onto_its_stop(skill_sim, resistance):
+    """Asked for 90 deg, the push goes on until the lever is at its stop (at least 88 deg by
+    ground truth, the skill's own measure agreeing), then the robot stands up again."""
+    sim = skill_sim(text=lever_world(resistance_n=resistance))
+    run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
+    assert run.succeeded, run.reason
+    truth = sim.truth.valve_angle_deg()
+    assert truth >= 88.0, (truth, run.figures)
+    assert run.figures["lever_angle_deg"] >= 88.0 and abs(run.figures["lever_angle_deg"] - truth) <= 2.0, run.figures
+    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
+    assert run.max_torque_ratio < 1.0
