@@ -101,6 +101,28 @@ class _Figures:
         return out
 
 
+def cop_margin_by_skill(referee: Referee, executive: Executive, registry: Registry, end_s: float) -> dict[str, float]:
+    """The referee's least CoP margin (m) while each skill ran, by skill name, over all its runs
+    (the executive's history says when each skill's node ran)."""
+    least: dict[str, float] = {}
+    started: dict[str, float] = {}
+    spans = []
+    for t in executive.history:
+        if t.new == "RUNNING":
+            started.setdefault(t.node, t.time_s)
+        elif t.new in ("SUCCESS", "FAILURE") or t.node in started:
+            # straight from INVALID: it ended on its first tick
+            spans.append((t.node, started.pop(t.node, t.time_s), t.time_s))
+    spans += [(node, t0, end_s) for node, t0 in started.items()]
+    for node, t0, t1 in spans:
+        kind = executive.nodes[node].kind
+        spec = registry.get(kind)
+        margin = referee.min_cop_margin_between(t0, t1) if spec is not None and spec.kind == "skill" else None
+        if margin is not None:
+            least[kind] = round(min(least.get(kind, math.inf), margin), 4)
+    return dict(sorted(least.items()))
+
+
 def run_mission(mission: Mission, registry: Registry, world: World, world_source: str, options: RunOptions,
                 progress: Callable[[float], None] | None = None) -> RunResult:
     out = options.out_dir
@@ -185,7 +207,8 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
                            "vetoed_references": sup.stats.vetoed_references, "last_refusals": figures.last_refusals,
                            "self_collision_refusals": figures.refusals.get(Guarantee.SELF_COLLISION.name.lower(), 0),
                            "torque_refusals": figures.refusals.get(Guarantee.TORQUE.name.lower(), 0)},
-            "referee": referee.figures(),
+            "referee": {**referee.figures(),
+                        "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, executive, registry, now)},
             "bus": figures.bus_figures(),
             "nodes": executive.node_report(),
             "attempts": executive.attempts(),

@@ -2,9 +2,10 @@
 
 Every control cycle it reads MuJoCo's state and keeps: the whole-body centre of mass, the centre of
 pressure of the floor contacts and the support polygon of the soles that carry load (the figures a
-person checks balance with), the margin of the CoP in that polygon, contacts between two robot
-bodies (self-collisions), and actuators at their force limit (torque-limit events). It is how a
-test or a result file judges a run; skills never see it. It only observes.
+person checks balance with), the margin of the CoP in that polygon (and its series over time, so a
+result can say which skill brought it closest to the edge), contacts between two robot bodies
+(self-collisions), and actuators at their force limit (torque-limit events). It is how a test or a
+result file judges a run; skills never see it. It only observes.
 """
 from __future__ import annotations
 
@@ -46,6 +47,8 @@ class Referee:
         self._force = np.zeros(6)
         self.latest: BalanceTruth | None = None
         self.min_cop_margin_m = math.inf
+        self._times: list[float] = []  # every cycle with support: when, and the CoP's margin then
+        self._margins: list[float] = []
         self.self_collision_cycles = 0
         self.self_collision_pairs: dict[str, int] = {}
         self.torque_limit_cycles = 0
@@ -92,7 +95,17 @@ class Referee:
         margin = polygon_margin(polygon, cop) if polygon is not None else math.nan
         if math.isfinite(margin):
             self.min_cop_margin_m = min(self.min_cop_margin_m, margin)
+            self._times.append(now_s)
+            self._margins.append(margin)
         self.latest = BalanceTruth(com, cop, polygon, margin)
+
+    def min_cop_margin_between(self, start_s: float, end_s: float) -> float | None:
+        """The CoP's least margin (m) from the cycle under way at `start_s` to `end_s` (s), None
+        if none had support then."""
+        t = np.asarray(self._times)
+        lo = max(int(np.searchsorted(t, start_s, "right")) - 1, 0)
+        hi = int(np.searchsorted(t, end_s, "right"))
+        return float(min(self._margins[lo:hi])) if hi > lo else None
 
     def _sole_corners(self, body: str) -> np.ndarray:
         """The sole boxes' bottom corners, world x-y."""
