@@ -192,6 +192,10 @@ class Grasp(Skill):
         e = pose_error(measured, self._grasp_target())
         p = self.params
         if np.linalg.norm(e[:3]) < p.position_tolerance and np.linalg.norm(e[3:]) < math.radians(p.angle_tolerance):
+            # what the servo's integration added to the pose it measures (the arm's sag under
+            # gravity): the pull, and turn_valve's arcs, command their poses with it
+            self.offset_m = self.cmd.translation - measured.translation
+            self.offset_rotation = self.cmd.rotation @ measured.rotation.T
             self.figures["servo_error_mm"] = round(float(np.linalg.norm(e[:3])) * 1e3, 2)
             self.figures["servo_error_deg"] = round(math.degrees(float(np.linalg.norm(e[3:]))), 2)
             self.figures.setdefault("servo_s", round(now_s - self.phase_s, 2))
@@ -225,9 +229,9 @@ class Grasp(Skill):
         self.figures["finger_positions_rad"] = str(np.round(finger_positions(state), 2).tolist())
         self.fz0 = hand_ft(state)[2]
         self.fz_peak = 0.0
-        base = self.m.site_pose(state)
-        self.closed_at = self.rim.angle_of(base.translation)
-        self.cmd = pin.SE3(base.rotation, base.translation + self.params.pull * self.rim.tangent(self.phi))
+        self.closed_at = self.rim.angle_of(self.m.site_pose(state).translation)
+        # from the servo's last command, not the measured pose: that would drop the sag it took up
+        self.cmd = pin.SE3(self.cmd.rotation, self.cmd.translation + self.params.pull * self.rim.tangent(self.phi))
         self._send_cmd(state)
         self._enter("pull", now_s)
         return SkillStatus.RUNNING
@@ -254,6 +258,7 @@ class Grasp(Skill):
             "measured_rim_angle_deg": math.degrees(held_at), "pull_travel_deg": math.degrees(travel),
             **self.rim.as_dict(), "finger_positions_rad": fingers.tolist(), "pull_force_n": self.fz_peak,
             "attempts": self.attempt,
+            "command_offset_m": self.offset_m.tolist(), "command_rotation": pin.log3(self.offset_rotation).tolist(),
         }
         return self.succeed(f"rim held at {math.degrees(self.phi):.0f} deg after {self.attempt} attempt(s), "
                             f"pull {self.fz_peak:.1f} N")

@@ -63,6 +63,16 @@ def fingers_posture(value: float, hand: str = "right") -> dict[str, float]:
     return {n: value for n in GROUPS[HAND_GROUPS[hand]]}
 
 
+#: Where the closed fingers hold the rim's tube (28 mm across, the detector's figure) in the grasp
+#: site's frame, measured: 10 mm nearer the palm and 10 mm along the site's x than the site. The
+#: grasp poses put the tube there, so the closing fingers pull it hardly at all and the palm does
+#: not press it: a tube held short of the seat is pulled to it and the stiff arm, holding the hand
+#: where it was, pulls the robot towards the wheel with the fingers' whole grip (30-40 N at 9 mm
+#: short: the centre of pressure onto the toes); a seat 2 mm deeper has the servo press the palm on
+#: the tube about as hard (onto the heels).
+TUBE_SEAT_IN_SITE = np.array([-0.010, -0.010, 0.0])
+
+
 @dataclass(frozen=True)
 class Rim:
     """A handwheel's rim in the odometry frame: centre, face normal (out of the face, towards the
@@ -111,10 +121,10 @@ class Rim:
 
     def grasp_pose(self, phi: float, radial_offset_m: float = 0.0, standoff_m: float = 0.0) -> pin.SE3:
         """The grasp site's pose holding the rim at phi (palm z along the tangent, palm y into the
-        face), moved `standoff_m` out of the face towards the robot."""
+        face, the tube at TUBE_SEAT_IN_SITE), moved `standoff_m` out of the face towards the robot."""
         y, z = self.look, self.tangent(phi)
         R = np.column_stack([np.cross(y, z), y, z])
-        return pin.SE3(R, self.point(phi, radial_offset_m) + standoff_m * self.normal)
+        return pin.SE3(R, self.point(phi, radial_offset_m) + standoff_m * self.normal - R @ TUBE_SEAT_IN_SITE)
 
     def angle_of(self, point: np.ndarray) -> float:
         """The rim angle of a point's projection on the face."""

@@ -7,19 +7,23 @@ what is left to turn; the postures go to the supervisor as one timed trajectory 
 grasp takes the rim perception saw before the arm rose in front of it, at a rim angle clear of the
 spokes.
 
-The angle turned is read at rest: before the first grasp and after every cycle, once the fingers
-have opened on the rim and perception has fused a few fresh detections that agree. While the hand
+The angle turned is read at rest, by perception's spoke angle: before the first grasp, after every
+grasp (the fingers closed on the rim, the hand still: the grasp's check pull turns a held wheel by
+some share of its 1-2 cm, which only a reading tells), and after every arc, once the fingers have
+opened on the rim and perception has fused a few fresh detections that agree. While the hand
 turns the wheel the tracker lags the motion and the arm hides spokes, so a spoke angle read then
-can be off by tens of degrees; at rest it is good to about a degree. (Read before the hand backs
+can be off by tens of degrees; at rest it is good to a degree or two. (Read before the hand backs
 off, not after: backed off towards the camera, the forearm hides every spoke and the detector
 finds no wheel; the back-off's own drag, if any, shows in the next reading.) The tracker's spoke
 angle is known only modulo the spoke pitch, so the reading is unwrapped against the hand's travel
 along the rim since the last reading (scaled by the wheel's turn per hand travel measured in
-earlier cycles), which is good to a few degrees per cycle. The hand's travel includes the grasp's
-check pull along the rim, which turns the held wheel 4-8 deg per regrasp on a small wheel. The last cycle is planned to what the
-reading at rest says is left, and the skill succeeds on such a reading within tolerance (or, if
-perception does not confirm it at rest, on the calibrated hand travel, and it says so), once the
-open hand has backed off the rim.
+earlier arcs), which is good to a few degrees per cycle. Each arc starts where the hand holds the
+rim and is planned to what the last reading says is left plus the arm's lag (the hand ends an arc
+short of its last posture by the deflection that holds the wheel's resistance: a few degrees,
+whatever the arc's length, read after each arc), so the last arc lands on the request; the skill
+succeeds on a reading within `tolerance` (2 deg) of it, short by more another cycle turns the rest,
+or, if perception does not confirm it at rest, on the calibrated hand travel, and it says so, once
+the open hand has backed off the rim.
 
 A hand that travels while the wheel does not (read at rest) is slipping: the skill lets go and
 regrasps, the fingers closed further. Without a reading at rest (on a small or low wheel the arm
@@ -71,10 +75,13 @@ REST_MARGIN_RAD = math.radians(12.0)
 #: it was is pushed again, this much longer, before the wheel counts as stuck.
 SHORT_ARC_RAD = math.radians(20.0)
 PUSH_MORE_RAD = math.radians(10.0)
-#: The most the planned arc exceeds what is left to turn: the compliance loses about 10 % of an
-#: arc (measured), and an efficiency read low once (a reading at rest a few degrees off) would
-#: otherwise plan the last arc past the request (random world 8: 14 deg past).
-ARC_GAIN_MAX = 1.15
+#: The arm's and the grip's compliance: the hand ends an arc short of the posture it was sent to,
+#: by the deflection that holds the wheel's resistance (the wheel stops when the push drops below
+#: its friction), whatever the arc's length. The planned arc is what is left plus that lag, read at
+#: rest after each arc (before the first, LAG_PRIOR_RAD: 2.7 deg measured at 15 N on the rim), at
+#: most LAG_MAX_RAD: one reading a few degrees off must not make the last arc overshoot.
+LAG_PRIOR_RAD = math.radians(3.0)
+LAG_MAX_RAD = math.radians(15.0)
 #: After a slip the regrasp closes the fingers this much further (as a share of closed), up to closed.
 GRIP_STEP = 0.3
 
@@ -91,10 +98,9 @@ class TurnValveParams:
                         min=10.0, max=150.0)
     grasp_angle: float = param(-45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0)
     turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
-    tolerance: float = param(6.0, "turned when the angle read at rest is within this of the requested angle "
-                                  "(the reading is good to a few degrees; a last arc shorter than the arm's "
-                                  "compliance is held back by the wheel and pushed again, well past)",
-                             unit="deg", min=0.5, max=30.0)
+    tolerance: float = param(2.0, "turned when the angle read at rest is within this of the requested angle "
+                                  "(the reading at rest is good to a degree or two; short by more, another cycle "
+                                  "turns the rest)", unit="deg", min=0.5, max=30.0)
     slip_ratio: float = param(0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1",
                               min=0.05, max=0.95)
     max_cycles: int = param(10, "grasp-turn-release cycles before giving up", min=1, max=30)
@@ -158,9 +164,10 @@ class TurnValve(Skill):
         self.hand_turned = 0.0
         self.confirmed = False  # `turned` is a reading at rest (not a prediction)
         self.min_arc = 0.0  # rad: the next arc's least (a short arc the wheel held back, pushed again)
-        self.efficiency = 0.9  # the wheel's turn per planned rad (the arm's and grip's compliance)
+        self.lag = LAG_PRIOR_RAD  # the planned arc the wheel did not turn (the arm's and grip's compliance)
         self.hand_ratio = 0.95  # the wheel's turn per rad of the hand's travel
         self.done = ""  # the success reason, once the turn is read within tolerance (the hand backs off)
+        self.holding = False  # the fingers closed on the rim after a grasp, the arc not yet turned
         self.phase, self.phase_s = "look", self.ctx.clock()
         self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
@@ -275,26 +282,26 @@ class TurnValve(Skill):
         self.m.held |= self.child.m.held
         if self.grip < 1.0:
             self._grip()
-        self.phase, self.phase_s = "plan", now_s
+        # the pull turned the wheel by some share of the hand's travel (the grip's and the arm's
+        # compliance take up the rest): the arc is planned from a reading at rest, the hand holding
+        self.holding = True
+        self._enter_rest(now_s)
         return SkillStatus.RUNNING
 
     def _tick_plan(self, now_s: float, state: np.ndarray) -> SkillStatus:
         site = self.m.site_pose(state)
-        phi0 = math.radians(self.held["rim_angle_deg"])
+        # the arc starts where the hand holds the rim: the grasp's check pull moved it along
+        phi0 = math.radians(self.held.get("measured_rim_angle_deg", self.held["rim_angle_deg"]))
         remaining = math.radians(self.params.angle) - self.turned
-        # the arm's and the grip's compliance lose part of the planned arc (about 10 % measured, the
-        # hand lagging the posture under the wheel's resistance): aim for what is left divided by
-        # the share of the planned arc that reached the wheel, as read at rest
-        # (at most ARC_GAIN_MAX of it: one low reading must not make the last arc overshoot)
-        ahead = min(remaining / self.efficiency, ARC_GAIN_MAX * remaining) + math.radians(1.0)
-        want = min(math.radians(self.params.step), max(ahead, self.min_arc))
+        want = min(math.radians(self.params.step), max(remaining + self.lag, self.min_arc))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
         n = max(2, int(math.ceil(want / ARC_STEP_RAD)))
         for k in range(1, n + 1):
             phi = phi0 + want * k / n
-            res = self.m.ik.solve(seed, self.rim.grasp_pose(phi), T, self.rim.centre, max_iterations=150 if k == 1 else 80)
+            res = self.m.ik.solve(seed, self._commanded(self.rim.grasp_pose(phi)), T, self.rim.centre,
+                                  max_iterations=150 if k == 1 else 80)
             if res is None:
                 break
             seed = {**seed, **res.joints}
@@ -314,6 +321,14 @@ class TurnValve(Skill):
         self.figures["cycles"] = self.cycles
         self.phase, self.phase_s = "turning", now_s
         return SkillStatus.RUNNING
+
+    def _commanded(self, pose: pin.SE3) -> pin.SE3:
+        """The pose to command for the grasp site to be at `pose`: with what the grasp's servo
+        added to take up the arm's sag (without it the arm sags off the held rim, which holds it
+        up: the arm then pushes on the wheel and the wheel on the robot)."""
+        offset = np.asarray(self.held.get("command_offset_m", (0.0, 0.0, 0.0)), float)
+        rotation = pin.exp3(np.asarray(self.held.get("command_rotation", (0.0, 0.0, 0.0)), float))
+        return pin.SE3(rotation @ pose.rotation, pose.translation + offset)
 
     def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
@@ -349,6 +364,10 @@ class TurnValve(Skill):
             return self._stop(f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
                               f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
                               f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg")
+        return self._let_go(now_s)
+
+    def _let_go(self, now_s: float) -> SkillStatus:
+        self.holding = False
         self.m.fingers(FINGERS_OPEN)
         self.phase, self.phase_s = "letgo", now_s
         return SkillStatus.RUNNING
@@ -396,8 +415,14 @@ class TurnValve(Skill):
             return SkillStatus.RUNNING
         if self.origin is None:
             return self._at_origin(now_s, reading)
-        self._count_turn(reading)
+        self._count_turn(reading, held=self.holding)
         turned_deg = math.degrees(self.turned)
+        if self.holding:
+            # the rim held after a grasp: turn what is left, or let go if the pull turned it
+            if turned_deg >= self.params.angle - self.params.tolerance:
+                return self._let_go(now_s)
+            self.phase, self.phase_s = "plan", now_s
+            return SkillStatus.RUNNING
         how = "read at rest" if self.confirmed else "by the hand's travel (perception did not confirm it at rest)"
         self.figures.update(turned_deg=round(turned_deg, 1))
         if turned_deg >= self.params.angle - self.params.tolerance:
@@ -438,9 +463,10 @@ class TurnValve(Skill):
         possible = [nearest + k * self.period for k in range(k_lo, k_hi + 1)]
         return min(possible, key=lambda c: abs(c - predicted)) if possible else nearest
 
-    def _count_turn(self, reading: float | None) -> None:
+    def _count_turn(self, reading: float | None, held: bool = False) -> None:
         """Take a reading at rest (unwrapped against the hand's travel) or, without one, the hand's
-        travel; judge slip; recalibrate the plan's efficiency and the hand's ratio."""
+        travel; after an arc (not `held`, the reading after a grasp's pull) judge slip and
+        recalibrate the arc's lag and the hand's ratio."""
         predicted = self.at_rest + self.hand_ratio * self.hand_since_rest
         total = None if reading is None else self._unwrap(reading, predicted)
         if total is None:
@@ -449,7 +475,8 @@ class TurnValve(Skill):
         else:
             self.figures["rest_readings"] += 1
             wheel = total - self.at_rest
-        slipped = total is not None and wheel < self.params.slip_ratio * self.hand_since_rest
+        # a pull's few degrees of hand travel the grip's compliance may take up whole: not a slip
+        slipped = not held and total is not None and wheel < self.params.slip_ratio * self.hand_since_rest
         if slipped:
             self.slips += 1
             self.grip = min(self.grip + GRIP_STEP, 1.0)
@@ -458,8 +485,8 @@ class TurnValve(Skill):
                                  f"the wheel {math.degrees(wheel):.0f} deg; regrasping, the fingers "
                                  f"{self.grip:.0%} closed")
         if total is not None:
-            if not slipped and self.arc_since_rest > math.radians(5.0):
-                self.efficiency = min(max(wheel / self.arc_since_rest, 0.5), 1.0)
+            if not held and not slipped and self.arc_since_rest > math.radians(5.0):
+                self.lag = min(max(self.arc_since_rest - wheel, 0.0), LAG_MAX_RAD)
                 self.hand_ratio = min(max(wheel / self.hand_since_rest, 0.5), 1.1)
             self.at_rest, self.turned, self.confirmed = total, total, True
         else:

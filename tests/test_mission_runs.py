@@ -1,8 +1,9 @@
 """The shipped missions end to end in the lock-step simulation, judged by the simulator's ground truth.
 
 Each runs `hubo-drc run`'s code path on a world and checks what a user relies on: the mission
-succeeds, the valve turned by the requested angle (within 10 deg), no fall, no self-collision
-contact, no actuator at its force limit, and the result and recording say so. Slow (minutes).
+succeeds, the valve turned by the requested angle (a wheel within 5 deg, a lever onto its stop,
+88 deg or more), no fall, the true centre of pressure 1 cm or more inside the support polygon, no
+self-collision contact, no actuator at its force limit, and the result says so. Slow (minutes).
 """
 from __future__ import annotations
 
@@ -32,7 +33,9 @@ def _judge(result: dict) -> None:
     assert result["outcome"] == "success", result["reason"]
     assert result["fell"] is False
     valve = result["valve"]
-    assert abs(abs(valve["turned_deg"]) - valve["requested_deg"]) <= 10.0, valve
+    assert abs(abs(valve["turned_deg"]) - valve["requested_deg"]) <= 5.0, valve
+    # the true centre of pressure at least 1 cm inside the support polygon throughout, every skill
+    assert result["referee"]["min_cop_margin_m"] >= 0.01, result["referee"]["min_cop_margin_by_skill_m"]
     assert result["referee"]["self_collision_cycles"] == 0, result["referee"]
     assert result["referee"]["torque_limit_cycles"] == 0, result["referee"]
     assert result["supervisor"]["torque_refusals"] == 0 and result["supervisor"]["self_collision_refusals"] == 0
@@ -45,7 +48,8 @@ def test_the_lever_mission_pushes_the_lever_down_90_deg(tmp_path):
     assert {"find_valve", "approach", "push_lever", "home", "retreat"} <= kinds
     assert result["nodes"]["push_down"]["final_status"] == "success"
     push = [a for a in result["attempts"] if a["kind"] == "push_lever" and a["outcome"] == "success"][-1]
-    assert abs(push["figures"]["lever_angle_deg"] - 90.0) <= 10.0  # the skill's own measure, in the result
+    assert result["valve"]["turned_deg"] >= 88.0  # at its stop (90 deg), by ground truth
+    assert push["figures"]["lever_angle_deg"] >= 88.0  # the skill's own measure, in the result
 
 
 

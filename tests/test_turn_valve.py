@@ -5,11 +5,22 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from executive.sim_session import CONTROL_PERIOD_S
+from sim_worlds.lockstep import ORDER_OBSERVER
+from sim_worlds.referee import Referee
 from skills.hand import finger_positions
 from skills.release import Release
 from skills.turn_valve import TurnValve
 from motion.footsteps import Stance
 from tests.test_grasp import FRONT_OF_WHEEL, rim_distance_m
+
+
+def referee(sim) -> Referee:
+    """The referee on the run's clock, as a mission run has it: the true centre of pressure in the
+    support polygon every control cycle, and actuators at their force limit."""
+    ref = Referee(sim.session.physics)
+    sim.session.runner.add(ref, CONTROL_PERIOD_S, ORDER_OBSERVER)
+    return ref
 
 
 def assert_released(sim, rel, angle_before: float) -> None:
@@ -24,19 +35,23 @@ def arm_ghosts(sim) -> int:
     own arm has been (FRONT_OF_WHEEL has nothing else there): the map must hold none."""
     occ = sim.ctx.perception.obstacles.occupied()
     world = [sim.truth.odom_to_world(Stance(float(p[0]), float(p[1]), 0.0)) for p in occ]
-    between = [(1.3 < w.x < 1.5) and abs(w.y) < 0.45 and p[2] > 0.5 for w, p in zip(world, occ)]
+    between = [(1.3 < w.x < 1.5) and abs(w.y) < 0.45 and p[2] > 0.5 for w, p in zip(world, occ, strict=True)]
     return int(sum(between))
 
 
 def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
     sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    ref = referee(sim)
     run = sim.run(TurnValve(sim.ctx, {"angle": "60 deg"}), timeout_s=40)
     assert run.succeeded, run.reason
     assert not run.fell
     assert run.max_torque_ratio <= 1.0
     truth = sim.truth.valve_angle_deg()
-    assert abs(truth - 60.0) < 10.0, (truth, run.figures)
+    assert abs(truth - 60.0) <= 5.0, (truth, run.figures)
+    assert abs(run.figures["turned_deg"] - truth) <= 2.0, (truth, run.figures)  # the skill's own reading
     assert run.figures["cycles"] == 1
+    assert ref.min_cop_margin_m >= 0.01, ref.min_cop_margin_m
+    assert ref.torque_limit_cycles == 0, ref.torque_limit_actuators
     assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
     assert arm_ghosts(sim) == 0
 
@@ -53,7 +68,7 @@ def test_a_slipping_grip_is_regrasped_firmer(skill_sim):
     assert run.figures["grip"] > 0.4
     assert run.figures["hand_turned_deg"] > run.figures["turned_deg"] + 30.0  # the hand slid that far
     truth = sim.truth.valve_angle_deg()
-    assert abs(truth - 120.0) < 10.0, (truth, run.figures)
+    assert abs(truth - 120.0) <= 5.0, (truth, run.figures)
     assert not run.fell and run.max_torque_ratio < 1.0
 
 
@@ -65,10 +80,36 @@ def test_a_60_n_wheel_turns_within_the_torque_limits(skill_sim):
     run = sim.run(TurnValve(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
     assert run.succeeded, run.reason
     truth = sim.truth.valve_angle_deg()
-    assert abs(truth - 90.0) < 10.0, (truth, run.figures)
+    assert abs(truth - 90.0) <= 5.0, (truth, run.figures)
     assert not run.fell
     assert run.max_torque_ratio < 1.0
     assert not run.refusals, run.refusals
+
+
+WHEEL = """
+name: wheel_{radius}_{height}
+valve: {{type: wheel, position: [1.6, 0.0, {height}], yaw_deg: 180, radius_m: {radius}, resistance_n: 22}}
+robot: {{start: {{x: {x}, y: 0.0, yaw_deg: 0.0}}}}
+"""
+
+
+@pytest.mark.slow  # a few minutes of wall time each
+@pytest.mark.parametrize("radius, height, x", [(0.19, 1.02, 1.1), (0.144, 1.13, 1.1), (0.2, 0.85, 1.12)])
+def test_the_fingers_turn_a_22_n_wheel_to_the_angle_with_the_cop_inside(skill_sim, radius, height, x):
+    """The DRC's stiffest wheel (22 N on the rim) held by 10 N fingers: 150 deg in two cycles, no
+    slip, ended within 5 deg of the request by ground truth, the skill's reading within 3 deg of
+    it, and the true centre of pressure at least 1 cm inside the support polygon throughout."""
+    sim = skill_sim(text=WHEEL.format(radius=radius, height=height, x=x))
+    ref = referee(sim)
+    run = sim.run(TurnValve(sim.ctx, {"angle": "150 deg"}), timeout_s=120)
+    assert run.succeeded, run.reason
+    truth = sim.truth.valve_angle_deg()
+    assert ref.min_cop_margin_m >= 0.01, ref.min_cop_margin_m
+    assert abs(truth - 150.0) <= 5.0, (truth, run.figures)
+    assert abs(run.figures["turned_deg"] - truth) <= 3.0, (truth, run.figures)
+    assert run.figures["slips"] == 0, run.figures
+    assert ref.torque_limit_cycles == 0, ref.torque_limit_actuators
+    assert ref.self_collision_cycles == 0, ref.self_collision_pairs
 
 
 def test_bad_parameters_and_goals_are_refused(skill_sim):
