@@ -47,7 +47,7 @@ from lowlevel.messages import FT_RIGHT_HAND
 from motion.footsteps import Stance
 from motion.ik import IKError
 from motion.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
-                               RETREAT_M, STOP_REACHED_RAD, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
+                               RETREAT_M, STOP_RAD, STOP_REACHED_RAD, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
 from motion.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
@@ -355,9 +355,10 @@ class PushLever(Skill):
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         # Away from the handle (back along the push line) and towards the robot, still crouched.
-        pose = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand)
+        at = self._handle_angle()
+        pose = self._lever.hand_pose(at, self._radius, -self.params.clearance, self._hand)
         away = pin.SE3(pose.rotation, pose.translation + RETREAT_M * (
-            self._lever.normal - 0.5 * self._lever.push_direction(self._angle_cmd)))
+            self._lever.normal - 0.5 * self._lever.push_direction(at)))
         # Out of reach, the hand's place matters more than its orientation; and with neither, the
         # hand goes out to the side from here: straight to the start posture it would sweep down
         # through the handle (world 9: 46 deg more on a light lever, and the robot onto one foot).
@@ -399,6 +400,11 @@ class PushLever(Skill):
 
     # --- helpers ---------------------------------------------------------------------------------
 
+    def _handle_angle(self) -> float:
+        """Where the handle is, for the hand's way off it: where the push sent the hand, but never
+        past the stop, which holds the handle there."""
+        return min(self._angle_cmd, STOP_RAD)
+
     def _pushed_home(self, now_s: float) -> bool:
         """Whether the push may end at a lever at its goal: any goal but the stop at once; the stop
         once the hand has run its arc past it, or the lever has held the hand under most of the
@@ -416,7 +422,7 @@ class PushLever(Skill):
         self._push_end_s = min(self._push_end_s, now_s)
         if failure is not None and self._failure is None:
             self._failure = failure
-        off = self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand)
+        off = self._lever.hand_pose(self._handle_angle(), self._radius, -self.params.clearance, self._hand)
         try:
             self._solve(off, self._drop())
         except IKError:

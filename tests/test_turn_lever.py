@@ -183,8 +183,8 @@ def test_a_lever_is_pushed_onto_its_stop(skill_sim, resistance):
     ground truth, the skill's own measure agreeing), then the robot stands up again."""
     sim = skill_sim(text=lever_world(resistance_n=resistance))
     run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
-    assert run.succeeded, run.reason
     truth = sim.truth.valve_angle_deg()
+    assert run.succeeded, (run.reason, truth, run.figures)
     assert truth >= 88.0, (truth, run.figures)
     assert run.figures["lever_angle_deg"] >= 88.0 and abs(run.figures["lever_angle_deg"] - truth) <= 2.0, run.figures
     assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
