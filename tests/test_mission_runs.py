@@ -1,9 +1,9 @@
 """The shipped missions end to end in the lock-step simulation, judged by the simulator's ground truth.
 
 Each runs `hubo-drc run`'s code path on a world and checks what a user relies on: the run is OK by
-executive.judge (the mission succeeds, the valve turned by the requested angle, no fall, no
-self-collision contact, no actuator at its force limit), and the result and recording say so.
-Slow (minutes).
+executive.judge (the mission succeeds, a wheel turned within 5 deg of the request, a lever onto its
+stop at 88 deg or more, no fall, no self-collision contact, no actuator at its force limit), and the
+result says so, with the true centre of pressure's least margin per skill. Slow (minutes).
 """
 from __future__ import annotations
 
@@ -33,6 +33,7 @@ def _run(mission_file: str, tmp_path: Path, world=None) -> dict:
 def _judge(result: dict) -> None:
     verdict = judge(result)
     assert verdict.ok, verdict.reasons
+    assert set(result["referee"]["min_cop_margin_by_skill_m"]) >= {"find_valve", "approach"}
     # Beyond the judge (which counts refusals and shows them): the shipped worlds need none of these.
     assert result["supervisor"]["torque_refusals"] == 0 and result["supervisor"]["self_collision_refusals"] == 0
 
@@ -44,7 +45,8 @@ def test_the_lever_mission_pushes_the_lever_down_90_deg(tmp_path):
     assert {"find_valve", "approach", "push_lever", "home", "retreat"} <= kinds
     assert result["nodes"]["push_down"]["final_status"] == "success"
     push = [a for a in result["attempts"] if a["kind"] == "push_lever" and a["outcome"] == "success"][-1]
-    assert abs(push["figures"]["lever_angle_deg"] - 90.0) <= 10.0  # the skill's own measure, in the result
+    assert result["valve"]["turned_deg"] >= 88.0  # at its stop (90 deg), by ground truth
+    assert push["figures"]["lever_angle_deg"] >= 88.0  # the skill's own measure, in the result
 
 
 
