@@ -4,6 +4,7 @@ Each benchmark writes its own stamped section of benchmarks/RESULTS.md. One that
 writing a new section loses its old one: a figure in RESULTS.md is either current or gone.
 NAME picks the benchmarks whose module name contains it (`python -m benchmarks can ik`).
 """
+
 from __future__ import annotations
 
 import pkgutil
@@ -21,8 +22,10 @@ def main() -> int:
     if len(sys.argv) > 1:
         unknown = [arg for arg in sys.argv[1:] if not any(arg in n for n in names)]
         if unknown:
-            print(f"python -m benchmarks: no benchmark matches {', '.join(unknown)} "
-                  f"(there are: {', '.join(names)})", file=sys.stderr)
+            print(
+                f"python -m benchmarks: no benchmark matches {', '.join(unknown)} (there are: {', '.join(names)})",
+                file=sys.stderr,
+            )
             return 2
         names = [n for n in names if any(arg in n for arg in sys.argv[1:])]
     failed = []

@@ -5,6 +5,7 @@ run through the simulated bus), frames per cycle and stuffing overhead; then fra
 the in-process and shared-memory transports as ratios to python-can's own `virtual` interface,
 measured in the same run. Run: `python -m benchmarks.bench_can`.
 """
+
 from __future__ import annotations
 
 import time
@@ -70,26 +71,49 @@ def _throughput(make_pair: Callable[[], tuple[can.BusABC, can.BusABC]], frames: 
 
 
 def main() -> None:
-    report = Report("bench_can", "The simulated CAN bus (`python -m benchmarks.bench_can`): the Hubo frame set's load "
-                    f"on 1 Mbit/s buses beside the thesis's {THESIS_UTILISATION:.0%}, and frames/s through our "
-                    f"transports beside python-can's own `virtual` interface; python-can {can.__version__}.")
+    report = Report(
+        "bench_can",
+        "The simulated CAN bus (`python -m benchmarks.bench_can`): the Hubo frame set's load "
+        f"on 1 Mbit/s buses beside the thesis's {THESIS_UTILISATION:.0%}, and frames/s through our "
+        f"transports beside python-can's own `virtual` interface; python-can {can.__version__}.",
+    )
     load = hubo_bus_load(cycles=50)
     lockstep = _lockstep_utilisation(LOCKSTEP_CYCLES)
     rows = []
     for bus, b in load.items():
         mean, peak = lockstep[bus]
-        rows.append((b.channel, b.frames, f"{b.bits:.0f}", f"{b.stuffing_overhead:.1%}", f"{b.utilisation:.1%}",
-                     f"{b.utilisation / THESIS_UTILISATION:.2f}", f"{b.worst_case_utilisation:.1%}",
-                     f"{mean:.1%} / {peak:.1%}"))
+        rows.append(
+            (
+                b.channel,
+                b.frames,
+                f"{b.bits:.0f}",
+                f"{b.stuffing_overhead:.1%}",
+                f"{b.utilisation:.1%}",
+                f"{b.utilisation / THESIS_UTILISATION:.2f}",
+                f"{b.worst_case_utilisation:.1%}",
+                f"{mean:.1%} / {peak:.1%}",
+            )
+        )
     total = sum(b.frames for b in load.values())
-    report.add(Table(
-        f"Bus load at {CONTROL_RATE_HZ:.0f} Hz",
-        ("bus", "frames/cycle", "bits/cycle", "stuffing", "utilisation", f"vs thesis {THESIS_UTILISATION:.0%}",
-         "worst-case stuffing", f"lock-step run mean / max ({LOCKSTEP_CYCLES} cycles)"),
-        rows,
-        f"The daemon's frame set per 5 ms cycle ({total} frames on both buses), CAN 2.0A lengths with the "
-        "real bit stuffing of these payloads (worst case: every frame stuffed to the maximum); the baseline "
-        "is the thesis's measured 78 %."))
+    report.add(
+        Table(
+            f"Bus load at {CONTROL_RATE_HZ:.0f} Hz",
+            (
+                "bus",
+                "frames/cycle",
+                "bits/cycle",
+                "stuffing",
+                "utilisation",
+                f"vs thesis {THESIS_UTILISATION:.0%}",
+                "worst-case stuffing",
+                f"lock-step run mean / max ({LOCKSTEP_CYCLES} cycles)",
+            ),
+            rows,
+            f"The daemon's frame set per 5 ms cycle ({total} frames on both buses), CAN 2.0A lengths with the "
+            "real bit stuffing of these payloads (worst case: every frame stuffed to the maximum); the baseline "
+            "is the thesis's measured 78 %.",
+        )
+    )
 
     frames = list(frame_set_per_cycle()[bm.LOWER_BUS])
     channel = f"bench-{uuid.uuid4().hex[:8]}"
@@ -114,15 +138,23 @@ def main() -> None:
         for name in namespace.list():
             namespace.unlink(name)
     needed = total * CONTROL_RATE_HZ
-    report.add(Table(
-        "Throughput, one sender to one receiver",
-        ("transport", "frames/s", "vs python-can virtual"),
-        [(label, f"{rate:.0f}", f"{rate / virtual:.2f}")
-         for label, rate in (("python-can virtual (baseline)", virtual), ("hubosim in-process (lock-step)", inproc),
-                             ("hubosim shared memory (real time)", shm))],
-        f"{THROUGHPUT_FRAMES} Hubo lower-bus frames sent and received in batches of {BATCH}, best of {REPEATS}; "
-        f"the baseline is python-can's `virtual` bus in the same run. The daemon needs {needed:.0f} frames/s of "
-        f"simulated time: in-process runs {inproc / needed:.1f}x that."))
+    report.add(
+        Table(
+            "Throughput, one sender to one receiver",
+            ("transport", "frames/s", "vs python-can virtual"),
+            [
+                (label, f"{rate:.0f}", f"{rate / virtual:.2f}")
+                for label, rate in (
+                    ("python-can virtual (baseline)", virtual),
+                    ("hubosim in-process (lock-step)", inproc),
+                    ("hubosim shared memory (real time)", shm),
+                )
+            ],
+            f"{THROUGHPUT_FRAMES} Hubo lower-bus frames sent and received in batches of {BATCH}, best of {REPEATS}; "
+            f"the baseline is python-can's `virtual` bus in the same run. The daemon needs {needed:.0f} frames/s of "
+            f"simulated time: in-process runs {inproc / needed:.1f}x that.",
+        )
+    )
     report.write()
 
 

@@ -7,6 +7,7 @@ the baseline: every channel figure is also given as a ratio to the pipe at the s
 Run: `python -m benchmarks.bench_channels` (about 15 s). It must not be imported by the
 project's code.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,8 +55,13 @@ class Run:
         return max(self.latencies_us)
 
 
-def _channel_reader(prefix: str, name: str, count: int, barrier: multiprocessing.synchronize.Barrier,
-                    conn: multiprocessing.connection.Connection) -> None:
+def _channel_reader(
+    prefix: str,
+    name: str,
+    count: int,
+    barrier: multiprocessing.synchronize.Barrier,
+    conn: multiprocessing.connection.Connection,
+) -> None:
     gc.disable()
     latencies, missed = [], 0
     with ShmNamespace(prefix=prefix).open(name) as channel:
@@ -74,8 +80,9 @@ def _channel_reader(prefix: str, name: str, count: int, barrier: multiprocessing
     conn.send((latencies, missed))
 
 
-def _pipe_reader(fd: int, count: int, barrier: multiprocessing.synchronize.Barrier,
-                 conn: multiprocessing.connection.Connection) -> None:
+def _pipe_reader(
+    fd: int, count: int, barrier: multiprocessing.synchronize.Barrier, conn: multiprocessing.connection.Connection
+) -> None:
     gc.disable()
     latencies = []
     barrier.wait()
@@ -99,8 +106,12 @@ def _paced_writes(count: int, rate_hz: float, send: Callable[[int], None]) -> No
         send(index)
 
 
-def _collect(transport: str, readers: int, conns: list[multiprocessing.connection.Connection],
-             processes: list[multiprocessing.Process]) -> Run:
+def _collect(
+    transport: str,
+    readers: int,
+    conns: list[multiprocessing.connection.Connection],
+    processes: list[multiprocessing.Process],
+) -> Run:
     latencies: list[float] = []
     missed = 0
     for conn, process in zip(conns, processes, strict=True):
@@ -171,15 +182,19 @@ def main(argv: list[str] | None = None) -> int:
     if args.messages <= WARM_UP or args.rate <= 0:
         parser.error(f"--messages must exceed {WARM_UP} and --rate must be positive")
 
-    report = Report("bench_channels", "Ach-style shared-memory channels (`python -m benchmarks.bench_channels`): "
-                    "put -> get latency from one writer to 1-8 reader processes, against os.pipe.")
+    report = Report(
+        "bench_channels",
+        "Ach-style shared-memory channels (`python -m benchmarks.bench_channels`): "
+        "put -> get latency from one writer to 1-8 reader processes, against os.pipe.",
+    )
     ns = ShmNamespace(prefix=f"bench-{os.getpid()}-")
     runs: list[tuple[Run, Run]] = []
     gc.disable()
     try:
         for readers in FAN_OUTS:
-            runs.append((_bench_pipe(readers, args.messages, args.rate),
-                         _bench_channel(ns, readers, args.messages, args.rate)))
+            runs.append(
+                (_bench_pipe(readers, args.messages, args.rate), _bench_channel(ns, readers, args.messages, args.rate))
+            )
     finally:
         gc.enable()
         for name in ns.list():
@@ -188,17 +203,39 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for pipe, channel in runs:
         for run in (pipe, channel):
-            rows.append((f"1/{run.readers}", run.transport, f"{run.mean:.1f}", f"{run.p99:.1f}", f"{run.max:.1f}",
-                         run.missed, f"{run.mean / pipe.mean:.2f}", f"{run.p99 / pipe.p99:.2f}",
-                         f"{run.max / pipe.max:.2f}"))
-    report.add(Table(
-        "Put -> get latency across processes (µs)",
-        ("writers/readers", "transport", "mean µs", "p99 µs", "max µs", "missed", "mean vs pipe", "p99 vs pipe",
-         "max vs pipe"),
-        rows,
-        f"{args.messages} messages of {MESSAGE.size} B at {args.rate:g} Hz per run, the first {WARM_UP} dropped; "
-        "readers wait on the channel (`get(wait=True)`) or block on a pipe; the baseline is one os.pipe per "
-        "reader at the same fan-out, in the same run."))
+            rows.append(
+                (
+                    f"1/{run.readers}",
+                    run.transport,
+                    f"{run.mean:.1f}",
+                    f"{run.p99:.1f}",
+                    f"{run.max:.1f}",
+                    run.missed,
+                    f"{run.mean / pipe.mean:.2f}",
+                    f"{run.p99 / pipe.p99:.2f}",
+                    f"{run.max / pipe.max:.2f}",
+                )
+            )
+    report.add(
+        Table(
+            "Put -> get latency across processes (µs)",
+            (
+                "writers/readers",
+                "transport",
+                "mean µs",
+                "p99 µs",
+                "max µs",
+                "missed",
+                "mean vs pipe",
+                "p99 vs pipe",
+                "max vs pipe",
+            ),
+            rows,
+            f"{args.messages} messages of {MESSAGE.size} B at {args.rate:g} Hz per run, the first {WARM_UP} dropped; "
+            "readers wait on the channel (`get(wait=True)`) or block on a pipe; the baseline is one os.pipe per "
+            "reader at the same fan-out, in the same run.",
+        )
+    )
     report.write()
     return 0
 

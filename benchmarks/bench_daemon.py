@@ -5,6 +5,7 @@ prefix, lets them run (`--seconds`, default 60), and reports (benchmarks/RESULTS
 200 Hz it must keep, late cycles, p99 and max jitter, lost replies, and the bus utilisation the
 daemon saw, beside the robot's fall status. Run: `python -m benchmarks.bench_daemon`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -35,8 +36,10 @@ def _open_when_made(namespace: ShmNamespace, daemon: subprocess.Popen) -> Channe
             return namespace.open(HUBO_STATE)
         except ChannelError:
             if daemon.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError(f"hubo-daemon made no {HUBO_STATE} channel within {STARTUP_TIMEOUT_S:g} s "
-                                   f"(exit code {daemon.poll()})") from None
+                raise RuntimeError(
+                    f"hubo-daemon made no {HUBO_STATE} channel within {STARTUP_TIMEOUT_S:g} s "
+                    f"(exit code {daemon.poll()})"
+                ) from None
             time.sleep(0.2)
 
 
@@ -46,20 +49,29 @@ def main() -> None:
     args = ap.parse_args()
     if args.seconds <= 0:
         ap.error(f"--seconds must be positive, got {args.seconds:g}")
-    report = Report("bench_daemon", "hubo-daemon in real time (`python -m benchmarks.bench_daemon`): `hubo-drc sim` and "
-                    "`hubo-drc daemon` as separate processes on the wall clock, joined by shared-memory channels.")
+    report = Report(
+        "bench_daemon",
+        "hubo-daemon in real time (`python -m benchmarks.bench_daemon`): `hubo-drc sim` and "
+        "`hubo-drc daemon` as separate processes on the wall clock, joined by shared-memory channels.",
+    )
     prefix = f"bench-{uuid.uuid4().hex[:8]}-"
     env = dict(os.environ, MUJOCO_GL="egl")
     cli = [sys.executable, "-m", "executive.cli"]
     with tempfile.TemporaryDirectory() as tmp:
         sim_out, daemon_out = Path(tmp) / "sim.json", Path(tmp) / "daemon.json"
-        sim = subprocess.Popen([*cli, "sim", "--prefix", prefix, "--duration", str(args.seconds + 3),
-                                "--out", str(sim_out)], env=env, stdout=subprocess.DEVNULL)
+        sim = subprocess.Popen(
+            [*cli, "sim", "--prefix", prefix, "--duration", str(args.seconds + 3), "--out", str(sim_out)],
+            env=env,
+            stdout=subprocess.DEVNULL,
+        )
         daemon = None
         try:
             time.sleep(1.0)
-            daemon = subprocess.Popen([*cli, "daemon", "--prefix", prefix, "--duration", str(args.seconds),
-                                       "--stats", str(daemon_out)], env=env, stdout=subprocess.DEVNULL)
+            daemon = subprocess.Popen(
+                [*cli, "daemon", "--prefix", prefix, "--duration", str(args.seconds), "--stats", str(daemon_out)],
+                env=env,
+                stdout=subprocess.DEVNULL,
+            )
             state = _open_when_made(ShmNamespace(prefix=prefix), daemon)
             utilisation = []
             while daemon.poll() is None:
@@ -93,13 +105,17 @@ def main() -> None:
         ("sim: late 1 ms ticks", f"{s['late_ticks']}"),
         ("robot fell", f"{s['fell']}"),
     ]
-    report.add(Table(
-        f"Daemon and simulated robot, {args.seconds:g} s of wall time",
-        ("figure", "value"),
-        rows,
-        "Cycles kept against the 200 Hz the daemon must keep (the baseline), deadline misses, wake-up jitter, "
-        "lost board replies and bus use as the daemon saw them, beside the robot's fall status."))
+    report.add(
+        Table(
+            f"Daemon and simulated robot, {args.seconds:g} s of wall time",
+            ("figure", "value"),
+            rows,
+            "Cycles kept against the 200 Hz the daemon must keep (the baseline), deadline misses, wake-up jitter, "
+            "lost board replies and bus use as the daemon saw them, beside the robot's fall status.",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

@@ -15,6 +15,7 @@ iterations are counts; times are stated against the transpose's own time per ite
 here, and absolutely for the machine its RESULTS.md section names.
 Run: `python -m benchmarks.bench_ik`.
 """
+
 from __future__ import annotations
 
 import gc
@@ -61,8 +62,16 @@ class Row:
         per_it = 1e6 * self.seconds.sum() / max(1, self.iterations.sum())
         med = lambda a: f"{np.median(a):.1f}" if len(a) else "-"  # noqa: E731
         p90 = lambda a: f"{np.percentile(a, 90):.1f}" if len(a) else "-"  # noqa: E731
-        return (self.name, f"{100 * ok.mean():.1f} %", med(its), p90(its), med(ms), p90(ms), f"{per_it:.1f}",
-                f"{per_it / jt_us_per_iteration:.1f}")
+        return (
+            self.name,
+            f"{100 * ok.mean():.1f} %",
+            med(its),
+            p90(its),
+            med(ms),
+            p90(ms),
+            f"{per_it:.1f}",
+            f"{per_it / jt_us_per_iteration:.1f}",
+        )
 
 
 def random_targets(robot: RobotModel, guard: SelfCollisionGuard, n: int, seed: int) -> np.ndarray:
@@ -156,8 +165,11 @@ def step_times(ik: WholeBodyIK, samples: int) -> np.ndarray:
 
 
 def main() -> None:
-    report = Report("bench_ik", "IK, the sparse reachable map and velocity lines (`python -m benchmarks.bench_ik`): "
-                    f"our QP IK against the thesis's Jacobian transpose; Pinocchio {pin.__version__}.")
+    report = Report(
+        "bench_ik",
+        "IK, the sparse reachable map and velocity lines (`python -m benchmarks.bench_ik`): "
+        f"our QP IK against the thesis's Jacobian transpose; Pinocchio {pin.__version__}.",
+    )
     robot = RobotModel(ROBOT_MJCF)
     guard = SelfCollisionGuard(robot)
     targets = random_targets(robot, guard, TARGETS, seed=2026)
@@ -172,25 +184,37 @@ def main() -> None:
         load_s = time.perf_counter() - t0
 
     rows = [
-        run("Jacobian transpose (thesis)", targets, jt_solver(JacobianTransposeIK(robot, "right_arm", "rightPalm"),
-                                                               q_home)),
-        run(f"Jacobian transpose, k = {FIXED_GAIN:g}", targets,
-            jt_solver(JacobianTransposeIK(robot, "right_arm", "rightPalm", gain=FIXED_GAIN), q_home)),
+        run(
+            "Jacobian transpose (thesis)",
+            targets,
+            jt_solver(JacobianTransposeIK(robot, "right_arm", "rightPalm"), q_home),
+        ),
+        run(
+            f"Jacobian transpose, k = {FIXED_GAIN:g}",
+            targets,
+            jt_solver(JacobianTransposeIK(robot, "right_arm", "rightPalm", gain=FIXED_GAIN), q_home),
+        ),
         run(f"DLS, lambda = {DLS_LAMBDA:g}", targets, dls_solver(robot)),
         run("QP arm (ours)", targets, qp_solver(WholeBodyIK(robot, groups=("right_arm",), floating_base=False))),
-        run("QP arm, SRM seed (ours)", targets,
-            qp_solver(WholeBodyIK(robot, groups=("right_arm",), floating_base=False), srm)),
+        run(
+            "QP arm, SRM seed (ours)",
+            targets,
+            qp_solver(WholeBodyIK(robot, groups=("right_arm",), floating_base=False), srm),
+        ),
         run("QP whole body (ours)", targets, qp_solver(WholeBodyIK(robot))),
     ]
     jt = rows[0]
     jt_us = 1e6 * jt.seconds.sum() / jt.iterations.sum()
-    report.add(Table(
-        f"{TARGETS} random reachable right-hand targets, from home, to {TOLERANCE_M * 1e3:g} mm",
-        ("solver", "success", "median it", "p90 it", "median ms", "p90 ms", "µs/it", "µs/it vs transpose"),
-        [r.cells(jt_us) for r in rows],
-        f"Targets from random collision-free arm postures; every solver starts from home, at most {MAX_ITERATIONS} "
-        "iterations; iterations and times over the successes. The baseline is the thesis's Jacobian transpose "
-        "(equations 10-17, adaptive k) in the same run."))
+    report.add(
+        Table(
+            f"{TARGETS} random reachable right-hand targets, from home, to {TOLERANCE_M * 1e3:g} mm",
+            ("solver", "success", "median it", "p90 it", "median ms", "p90 ms", "µs/it", "µs/it vs transpose"),
+            [r.cells(jt_us) for r in rows],
+            f"Targets from random collision-free arm postures; every solver starts from home, at most {MAX_ITERATIONS} "
+            "iterations; iterations and times over the successes. The baseline is the thesis's Jacobian transpose "
+            "(equations 10-17, adaptive k) in the same run.",
+        )
+    )
 
     ik = WholeBodyIK(robot)
     x = targets[0]
@@ -202,15 +226,30 @@ def main() -> None:
     arm_ik.set_hand_target("right", x)
     step_times(arm_ik, 100)
     arm = step_times(arm_ik, STEP_SAMPLES)
-    report.add(Table(
-        f"IK time per step ({STEP_SAMPLES} steps; goal <= 1 ms)",
-        ("IK", "nv", "median ms", "p99 ms", "vs a transpose iteration"),
-        [("whole body: hand pose + gaze + feet + COM limit + posture", ik.model.model.nv, f"{np.median(wb):.3f}",
-          f"{np.percentile(wb, 99):.3f}", f"{1e3 * np.median(wb) / jt_us:.1f}"),
-         ("right arm: hand position + posture", arm_ik.model.model.nv, f"{np.median(arm):.3f}",
-          f"{np.percentile(arm, 99):.3f}", f"{1e3 * np.median(arm) / jt_us:.1f}")],
-        "One QP step (pink tasks, daqp) with every task on; the baseline is one Jacobian-transpose iteration "
-        "measured above."))
+    report.add(
+        Table(
+            f"IK time per step ({STEP_SAMPLES} steps; goal <= 1 ms)",
+            ("IK", "nv", "median ms", "p99 ms", "vs a transpose iteration"),
+            [
+                (
+                    "whole body: hand pose + gaze + feet + COM limit + posture",
+                    ik.model.model.nv,
+                    f"{np.median(wb):.3f}",
+                    f"{np.percentile(wb, 99):.3f}",
+                    f"{1e3 * np.median(wb) / jt_us:.1f}",
+                ),
+                (
+                    "right arm: hand position + posture",
+                    arm_ik.model.model.nv,
+                    f"{np.median(arm):.3f}",
+                    f"{np.percentile(arm, 99):.3f}",
+                    f"{1e3 * np.median(arm) / jt_us:.1f}",
+                ),
+            ],
+            "One QP step (pink tasks, daqp) with every task on; the baseline is one Jacobian-transpose iteration "
+            "measured above.",
+        )
+    )
 
     rng = np.random.default_rng(1)
     lo, hi = srm.positions.min(axis=0), srm.positions.max(axis=0)
@@ -228,23 +267,33 @@ def main() -> None:
     t0 = time.perf_counter()
     stance = choose_stance(rim, np.array([-1.0, 0.0, 0.0]), [grasp])
     stance_s = time.perf_counter() - t0
-    report.add(Table(
-        f"Sparse reachable map (right arm, {SRM_SAMPLES} draws)",
-        ("what", "figure"),
-        [("kept (collision-free)", f"{len(srm)} of {SRM_SAMPLES} ({100 * len(srm) / SRM_SAMPLES:.1f} %)"),
-         ("build", f"{build_s:.2f} s ({1e6 * build_s / SRM_SAMPLES:.0f} µs a draw)"),
-         ("load from the cache", f"{1e3 * load_s:.1f} ms ({build_s / load_s:.0f}x faster than building)"),
-         ("nearest within d (one query)", f"{single_us:.1f} µs"),
-         ("within d (batch of 100000)", f"{batch_us:.2f} µs a point"),
-         ("stance for a 0.19 m wheel (36 rim points, margin 3 cm)",
-          f"{1e3 * stance_s:.0f} ms, score {stance.score:.2f}, robust {stance.robust_scores[0]:.2f}/"
-          f"{stance.robust_scores[1]:.2f}")],
-        "Uniform collision-free samples of the right arm, KD-tree queries with d = 3 cm; the baseline of the "
-        "cache load is the build measured just before it."))
+    report.add(
+        Table(
+            f"Sparse reachable map (right arm, {SRM_SAMPLES} draws)",
+            ("what", "figure"),
+            [
+                ("kept (collision-free)", f"{len(srm)} of {SRM_SAMPLES} ({100 * len(srm) / SRM_SAMPLES:.1f} %)"),
+                ("build", f"{build_s:.2f} s ({1e6 * build_s / SRM_SAMPLES:.0f} µs a draw)"),
+                ("load from the cache", f"{1e3 * load_s:.1f} ms ({build_s / load_s:.0f}x faster than building)"),
+                ("nearest within d (one query)", f"{single_us:.1f} µs"),
+                ("within d (batch of 100000)", f"{batch_us:.2f} µs a point"),
+                (
+                    "stance for a 0.19 m wheel (36 rim points, margin 3 cm)",
+                    f"{1e3 * stance_s:.0f} ms, score {stance.score:.2f}, robust {stance.robust_scores[0]:.2f}/"
+                    f"{stance.robust_scores[1]:.2f}",
+                ),
+            ],
+            "Uniform collision-free samples of the right arm, KD-tree queries with d = 3 cm; the baseline of the "
+            "cache load is the build measured just before it.",
+        )
+    )
 
     lines = []
-    for v, te in (((1.0, 0.0, 0.5), 0.1), ((2.0, 0.0, 1.0), 0.1), ((4.9 * math.cos(math.pi / 3), 0.0,
-                                                                     4.9 * math.sin(math.pi / 3)), 0.05)):
+    for v, te in (
+        ((1.0, 0.0, 0.5), 0.1),
+        ((2.0, 0.0, 1.0), 0.1),
+        ((4.9 * math.cos(math.pi / 3), 0.0, 4.9 * math.sin(math.pi / 3)), 0.05),
+    ):
         v_d = np.array(v)
         t0 = time.perf_counter()
         try:
@@ -252,16 +301,19 @@ def main() -> None:
             err = np.max(np.linalg.norm(line.velocities() - v_d, axis=1)) / np.linalg.norm(v_d)
             found = (line.draws, f"{1e3 * (time.perf_counter() - t0):.0f} ms", f"{100 * err:.2f} %")
         except NoVelocityLine as exc:
-            found = ("none found", f"{1e3 * (time.perf_counter() - t0):.0f} ms",
-                     str(exc).split("(")[-1].rstrip(")"))
+            found = ("none found", f"{1e3 * (time.perf_counter() - t0):.0f} ms", str(exc).split("(")[-1].rstrip(")"))
         lines.append((f"{np.round(v_d, 2).tolist()} (|V| {np.linalg.norm(v_d):.1f})", f"{te * 1e3:.0f} ms", *found))
-    report.add(Table(
-        "Velocity lines (thesis 0.5.3; T_r = 5 ms, d = 3 cm, the 20000-draw palm map)",
-        ("V_d (m/s)", "t_e", "draws", "plan time", "worst velocity error"),
-        lines,
-        "A straight end-effector line at the velocity V_d for t_e, planned from the map; the figure is the "
-        "worst velocity error along it as a fraction of |V_d| (the thesis holds it within 2 %)."))
+    report.add(
+        Table(
+            "Velocity lines (thesis 0.5.3; T_r = 5 ms, d = 3 cm, the 20000-draw palm map)",
+            ("V_d (m/s)", "t_e", "draws", "plan time", "worst velocity error"),
+            lines,
+            "A straight end-effector line at the velocity V_d for t_e, planned from the map; the figure is the "
+            "worst velocity error along it as a fraction of |V_d| (the thesis holds it within 2 %).",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

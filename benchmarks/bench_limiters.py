@@ -8,6 +8,7 @@ shows what the limiter's own work (input checks, range extrema, clamping, array 
 Absolute times hold for the machine its RESULTS.md section names; the ratios are the figures to compare.
 Run: `python -m benchmarks.bench_limiters`.
 """
+
 from __future__ import annotations
 
 import gc
@@ -89,8 +90,7 @@ def _limiter_runs(kind: str, lim: JointLimits, goals: np.ndarray) -> dict[str, n
 def _bare_ruckig_runs(lim: JointLimits, goals: np.ndarray) -> dict[str, np.ndarray]:
     n = lim.dofs
     otg, inp, out = ruckig.Ruckig(n, CYCLE), ruckig.InputParameter(n), ruckig.OutputParameter(n)
-    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lim.v_max.tolist(), lim.a_max.tolist(),
-                                                            lim.j_max.tolist())
+    inp.max_velocity, inp.max_acceleration, inp.max_jerk = (lim.v_max.tolist(), lim.a_max.tolist(), lim.j_max.tolist())
     a, b = _postures(lim)
     target = [b]
 
@@ -127,9 +127,12 @@ def main() -> None:
         "ruckig limiter": _limiter_runs("ruckig", lim, goals),
         "bare ruckig update": _bare_ruckig_runs(lim, goals),
     }
-    report = Report("bench_limiters", "The supervisor's joint limiters (`python -m benchmarks.bench_limiters`): "
-                    f"per-cycle cost on all {lim.dofs} joints, ruckig against the thesis's TMP; numpy {np.__version__}, "
-                    f"ruckig {ruckig.__version__}.")
+    report = Report(
+        "bench_limiters",
+        "The supervisor's joint limiters (`python -m benchmarks.bench_limiters`): "
+        f"per-cycle cost on all {lim.dofs} joints, ruckig against the thesis's TMP; numpy {np.__version__}, "
+        f"ruckig {ruckig.__version__}.",
+    )
     rows = []
     for regime in ("steady", "new trajectory"):
         base = runs["TMP limiter (baseline)"][regime]
@@ -137,17 +140,31 @@ def main() -> None:
         for label, by_regime in runs.items():
             dt = by_regime[regime]
             mean, p99 = dt.mean(), np.percentile(dt, 99)
-            rows.append((regime, label, dt.size, f"{mean:.1f}", f"{p99:.1f}", f"{mean / base_mean:.2f}",
-                         f"{p99 / base_p99:.2f}", f"{p99 / (CYCLE * 1e6):.2%}"))
-    report.add(Table(
-        f"Limiter cycle, {lim.dofs} joints, {CYCLE * 1e3:g} ms cycle (µs per cycle)",
-        ("regime", "limiter", "cycles", "mean µs", "p99 µs", "mean vs TMP", "p99 vs TMP", "p99 of the cycle"),
-        rows,
-        f"{SAMPLES} cycles per run after {WARMUP} of warm-up. Steady: moves between two postures, ruckig only "
-        "samples its trajectory; new trajectory: the goal moves every cycle (a streamed motion) and ruckig "
-        "replans. The baseline is the TMP limiter in the same run; bare ruckig `update` shows what the "
-        "limiter's own checks and copies add."))
+            rows.append(
+                (
+                    regime,
+                    label,
+                    dt.size,
+                    f"{mean:.1f}",
+                    f"{p99:.1f}",
+                    f"{mean / base_mean:.2f}",
+                    f"{p99 / base_p99:.2f}",
+                    f"{p99 / (CYCLE * 1e6):.2%}",
+                )
+            )
+    report.add(
+        Table(
+            f"Limiter cycle, {lim.dofs} joints, {CYCLE * 1e3:g} ms cycle (µs per cycle)",
+            ("regime", "limiter", "cycles", "mean µs", "p99 µs", "mean vs TMP", "p99 vs TMP", "p99 of the cycle"),
+            rows,
+            f"{SAMPLES} cycles per run after {WARMUP} of warm-up. Steady: moves between two postures, ruckig only "
+            "samples its trajectory; new trajectory: the goal moves every cycle (a streamed motion) and ruckig "
+            "replans. The baseline is the TMP limiter in the same run; bare ruckig `update` shows what the "
+            "limiter's own checks and copies add.",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

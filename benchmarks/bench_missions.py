@@ -9,6 +9,7 @@ the same OUT skips the worlds already judged (delete OUT to measure again).
 Run from the repository root: `python -m benchmarks.bench_missions [CAMPAIGN FLAGS]`, e.g.
 `--jobs 2`, `--seeds 0-4`, `--ray auto`, `--out DIR`; any flag of `hubo-drc campaign` passes through.
 """
+
 from __future__ import annotations
 
 import sys
@@ -21,6 +22,7 @@ OUT = "runs/bench_missions"
 
 def campaign_argv(argv: list[str]) -> list[str]:
     """`hubo-drc campaign` with the benchmark's worlds and OUT unless the caller names their own."""
+
     def given(*flags: str) -> bool:
         return any(a == f or a.startswith(f + "=") for a in argv for f in flags)
 

@@ -16,6 +16,7 @@ spoke count, and decides itself whether it sees a wheel or a lever.
 Run: `python -m benchmarks.bench_perception [--frames N] [--absent M] [--seed S] [--show-failures]`
 (N views per condition, default 40; M valve-absent views, default 120; a few minutes).
 """
+
 from __future__ import annotations
 
 import os
@@ -37,8 +38,13 @@ import numpy as np  # noqa: E402
 
 from benchmarks.results import Report, Table  # noqa: E402
 from perception.geometry import wrap_angle  # noqa: E402
-from perception.valve_detector import (LeverDetection, NotFound, ValveDetector, ValveTarget,  # noqa: E402
-                                       WheelDetection)
+from perception.valve_detector import (
+    LeverDetection,
+    NotFound,
+    ValveDetector,
+    ValveTarget,  # noqa: E402
+    WheelDetection,
+)
 from sim_worlds.camera import HeadCamera  # noqa: E402
 from sim_worlds.random_world import DISTRACTOR_COLORS, VALVE_COLORS, random_world  # noqa: E402
 from sim_worlds.scene import VALVE_BODY, VALVE_JOINT, build_scene  # noqa: E402
@@ -97,8 +103,9 @@ def score(det: WheelDetection | LeverDetection | NotFound, truth: Truth, camera_
     centre = det.centre_world()
     err = centre - truth.centre
     if det.kind != truth.kind or np.linalg.norm(err) > WRONG_DETECTION_M:
-        return Score(False, True, kind=truth.kind,
-                     note=f"{det.kind} detected {np.linalg.norm(err):.2f} m from the {truth.kind}")
+        return Score(
+            False, True, kind=truth.kind, note=f"{det.kind} detected {np.linalg.norm(err):.2f} m from the {truth.kind}"
+        )
     ray = centre - camera_at
     ray /= np.linalg.norm(ray)
     normal_deg = math.degrees(math.acos(float(np.clip(det.normal_world() @ truth.normal, -1.0, 1.0))))
@@ -108,8 +115,16 @@ def score(det: WheelDetection | LeverDetection | NotFound, truth: Truth, camera_
     else:
         size = det.length_m - truth.size_m
         angle = float(wrap_angle(det.angle_rad - truth.angle_rad))
-    return Score(True, False, float(np.linalg.norm(err)) * 1e3, abs(float(err @ ray)) * 1e3, normal_deg,
-                 abs(size) * 1e3, abs(math.degrees(angle)), kind=truth.kind)
+    return Score(
+        True,
+        False,
+        float(np.linalg.norm(err)) * 1e3,
+        abs(float(err @ ray)) * 1e3,
+        normal_deg,
+        abs(size) * 1e3,
+        abs(math.degrees(angle)),
+        kind=truth.kind,
+    )
 
 
 # ---------------------------------------------------------------------- staging views
@@ -132,8 +147,9 @@ def _valve_frame(v: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return np.array(v["position"], dtype=float), normal, np.cross([0.0, 0.0, 1.0], normal)
 
 
-def _place_robot(doc: dict, aim: np.ndarray, range_m: float, rng: np.random.Generator,
-                 bearing_deg: float = 20.0) -> None:
+def _place_robot(
+    doc: dict, aim: np.ndarray, range_m: float, rng: np.random.Generator, bearing_deg: float = 20.0
+) -> None:
     """Stand the robot (facing +x) so that its head camera is `range_m` from `aim`."""
     dz = aim[2] - CAMERA_HEIGHT_M
     horizontal = math.sqrt(max(range_m**2 - dz**2, 0.09))
@@ -159,8 +175,9 @@ def _base(seed: int, rng: np.random.Generator, range_m: tuple[float, float] = (1
 
 def _staged(doc: dict, occluder: int | None = None) -> Staged:
     world = World.model_validate(doc, strict=False)
-    return Staged(world, _target(doc["valve"]["color"], doc["valve"]["spokes"]), np.array(doc["valve"]["position"]),
-                  occluder)
+    return Staged(
+        world, _target(doc["valve"]["color"], doc["valve"]["spokes"]), np.array(doc["valve"]["position"]), occluder
+    )
 
 
 def nominal(seed: int, rng: np.random.Generator) -> Staged:
@@ -172,12 +189,14 @@ def lighting(scale: float) -> Callable[[int, np.random.Generator], Staged]:
         doc = _base(seed, rng)
         doc["lighting"] = {"scale": scale}
         return _staged(doc)
+
     return make
 
 
 def at_range(range_m: float) -> Callable[[int, np.random.Generator], Staged]:
     def make(seed: int, rng: np.random.Generator) -> Staged:
         return _staged(_base(seed, rng, (range_m, range_m)))
+
     return make
 
 
@@ -194,14 +213,16 @@ def yawed(seed: int, rng: np.random.Generator) -> Staged:
     return _staged(doc)
 
 
-def _distractor(kind: str, position: np.ndarray, yaw_deg: float, color: list[float],
-                rng: np.random.Generator) -> dict:
+def _distractor(kind: str, position: np.ndarray, yaw_deg: float, color: list[float], rng: np.random.Generator) -> dict:
     d: dict = {"kind": kind, "position": [float(c) for c in position], "yaw_deg": yaw_deg, "color": list(color)}
     if kind in ("disk", "ring"):
         d["radius_m"] = float(rng.uniform(0.08, 0.22))
     elif kind == "pipe":
-        d.update(radius_m=float(rng.uniform(0.02, 0.06)), length_m=float(rng.uniform(0.4, 1.2)),
-                 vertical=bool(rng.random() < 0.5))
+        d.update(
+            radius_m=float(rng.uniform(0.02, 0.06)),
+            length_m=float(rng.uniform(0.4, 1.2)),
+            vertical=bool(rng.random() < 0.5),
+        )
     elif kind == "ball":
         d["radius_m"] = float(rng.uniform(0.05, 0.15))
     else:
@@ -209,13 +230,24 @@ def _distractor(kind: str, position: np.ndarray, yaw_deg: float, color: list[flo
     return d
 
 
-def _scatter(doc: dict, around: np.ndarray, normal: np.ndarray, lateral: np.ndarray, count: int,
-             target_color: list[float], rng: np.random.Generator) -> None:
+def _scatter(
+    doc: dict,
+    around: np.ndarray,
+    normal: np.ndarray,
+    lateral: np.ndarray,
+    count: int,
+    target_color: list[float],
+    rng: np.random.Generator,
+) -> None:
     """Distractors as random_world places them, about half of them in the target's colour."""
     yaw = math.degrees(math.atan2(normal[1], normal[0]))
     while len(doc["distractors"]) < count:
-        p = around + lateral * rng.uniform(-0.9, 0.9) + np.array([0, 0, rng.uniform(-0.45, 0.45)]) \
+        p = (
+            around
+            + lateral * rng.uniform(-0.9, 0.9)
+            + np.array([0, 0, rng.uniform(-0.45, 0.45)])
             + normal * rng.uniform(0.0, 0.05)
+        )
         if np.linalg.norm(p - around) < 0.45 or not 0.15 < p[2] < 1.9:
             continue
         kind = ("disk", "ring", "pipe", "ball", "box")[int(rng.integers(5))]
@@ -248,16 +280,24 @@ def occluded(seed: int, rng: np.random.Generator) -> Staged:
     position = edge + side * (reach / 2.0 + rng.uniform(0.0, 0.25) * r)
     horizontal = abs(side[2]) < 0.5
     size = [0.04, reach, 2 * r + 0.2] if horizontal else [0.04, 2 * r + 0.2, reach]
-    doc["distractors"] = [{"kind": "box", "position": [float(c) for c in position], "yaw_deg": v["yaw_deg"],
-                           "size_m": size, "color": list(DISTRACTOR_COLORS[int(rng.integers(3))])}]
+    doc["distractors"] = [
+        {
+            "kind": "box",
+            "position": [float(c) for c in position],
+            "yaw_deg": v["yaw_deg"],
+            "size_m": size,
+            "color": list(DISTRACTOR_COLORS[int(rng.integers(3))]),
+        }
+    ]
     return _staged(doc, occluder=0)
 
 
 def _distinct_color(color: list[float], rng: np.random.Generator) -> list[float]:
     """Another valve colour whose hue is far from this one's (orange and yellow are too close)."""
     hue = colorsys.rgb_to_hsv(*color)[0] * 360.0
-    far = [list(c) for c in VALVE_COLORS
-           if abs((colorsys.rgb_to_hsv(*c)[0] * 360.0 - hue + 180.0) % 360.0 - 180.0) > 45.0]
+    far = [
+        list(c) for c in VALVE_COLORS if abs((colorsys.rgb_to_hsv(*c)[0] * 360.0 - hue + 180.0) % 360.0 - 180.0) > 45.0
+    ]
     return far[int(rng.integers(len(far)))]
 
 
@@ -279,8 +319,7 @@ def other_colour(seed: int, rng: np.random.Generator) -> Staged:
     """A valve alone in view, of another colour than the one asked for."""
     doc = _base(seed, rng)
     staged = _staged(doc)
-    return Staged(staged.world, _target(_distinct_color(doc["valve"]["color"], rng)), staged.aim,
-                  valve_is_target=False)
+    return Staged(staged.world, _target(_distinct_color(doc["valve"]["color"], rng)), staged.aim, valve_is_target=False)
 
 
 @dataclass
@@ -310,8 +349,9 @@ def _visible_valve_pixels(model: mujoco.MjModel, data: mujoco.MjData, renderer: 
     return int((np.isin(seg[:, :, 0], geoms) & (seg[:, :, 1] == int(mujoco.mjtObj.mjOBJ_GEOM))).sum())
 
 
-def run_world(make: Callable[[int, np.random.Generator], Staged], seed: int,
-              views: int) -> tuple[list[Score], list[float]]:
+def run_world(
+    make: Callable[[int, np.random.Generator], Staged], seed: int, views: int
+) -> tuple[list[Score], list[float]]:
     """Stage world `seed` of a condition, render `views` views of it, detect and score; also the
     occluded fractions of the valve. Everything random in it follows from `seed`."""
     rng = np.random.default_rng(seed)
@@ -386,21 +426,43 @@ def _pair(values: list[float], fmt: str = "{:.1f}") -> str:
     return "-" if math.isnan(med) else f"{fmt.format(med)}/{fmt.format(p95)}"
 
 
-COLUMNS = ("condition", "kind", "n", "recall", "wrong", "centre mm", "depth mm", "normal deg", "size mm",
-           "angle deg", "detector ms")
-NOTE = ("Errors median/p95 over the frames detected, by ground truth from the world and the simulator; depth = "
-        "along the line of sight; size = |radius| or |length| error, median; angle = spoke angle (wheel) or "
-        "handle angle (lever); detector ms = its CPU time on one thread, median/p95.")
+COLUMNS = (
+    "condition",
+    "kind",
+    "n",
+    "recall",
+    "wrong",
+    "centre mm",
+    "depth mm",
+    "normal deg",
+    "size mm",
+    "angle deg",
+    "detector ms",
+)
+NOTE = (
+    "Errors median/p95 over the frames detected, by ground truth from the world and the simulator; depth = "
+    "along the line of sight; size = |radius| or |length| error, median; angle = spoke angle (wheel) or "
+    "handle angle (lever); detector ms = its CPU time on one thread, median/p95."
+)
 
 
 def _row(name: str, kind: str, scores: list[Score]) -> tuple[str, ...]:
     n = len(scores)
     found = [s for s in scores if s.found]
     recall = 100.0 * len(found) / n if n else math.nan
-    return (name, kind, str(n), f"{recall:.1f} %", str(sum(s.wrong for s in scores)),
-            _pair([s.centre_mm for s in found]), _pair([s.depth_mm for s in found]),
-            _pair([s.normal_deg for s in found], "{:.2f}"), f"{_stat([s.size_mm for s in found], 50):.1f}",
-            _pair([s.angle_deg for s in found], "{:.2f}"), _pair([s.detect_ms for s in scores]))
+    return (
+        name,
+        kind,
+        str(n),
+        f"{recall:.1f} %",
+        str(sum(s.wrong for s in scores)),
+        _pair([s.centre_mm for s in found]),
+        _pair([s.depth_mm for s in found]),
+        _pair([s.normal_deg for s in found], "{:.2f}"),
+        f"{_stat([s.size_mm for s in found], 50):.1f}",
+        _pair([s.angle_deg for s in found], "{:.2f}"),
+        _pair([s.detect_ms for s in scores]),
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -408,14 +470,18 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--frames", type=int, default=40, help="views per condition (default 40)")
     parser.add_argument("--absent", type=int, default=120, help="valve-absent views (default 120)")
     parser.add_argument("--seed", type=int, default=1000, help="first random-world seed")
-    parser.add_argument("--show-failures", action="store_true",
-                        help="list the frames missed, wrong, or with errors above the goals")
+    parser.add_argument(
+        "--show-failures", action="store_true", help="list the frames missed, wrong, or with errors above the goals"
+    )
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    report = Report("bench_perception", "Valve perception against ground truth (`python -m benchmarks.bench_perception`): "
-                    "head-camera views of random worlds, rendered and detected; MuJoCo "
-                    f"{mujoco.__version__}, OpenCV {cv2.__version__}, the detector on one thread and told the "
-                    "valve's colour and spoke count.")
+    report = Report(
+        "bench_perception",
+        "Valve perception against ground truth (`python -m benchmarks.bench_perception`): "
+        "head-camera views of random worlds, rendered and detected; MuJoCo "
+        f"{mujoco.__version__}, OpenCV {cv2.__version__}, the detector on one thread and told the "
+        "valve's colour and spoke count.",
+    )
     conditions = [
         Condition("nominal 1-2 m", nominal),
         Condition("lighting 0.3x", lighting(0.3)),
@@ -427,8 +493,10 @@ def main(argv: list[str] | None = None) -> None:
         Condition("far 2.5 m", at_range(2.5)),
         Condition("yaw +-30 deg", yawed),
     ]
-    false_sets = [Condition("valve absent", absent, "distractors, ~half in the target colour"),
-                  Condition("other-colour valve", other_colour, "only valve has another hue")]
+    false_sets = [
+        Condition("valve absent", absent, "distractors, ~half in the target colour"),
+        Condition("other-colour valve", other_colour, "only valve has another hue"),
+    ]
     occlusion: list[float] = []
     wall0 = time.perf_counter()
     for ci, cond in enumerate(conditions + false_sets):
@@ -451,34 +519,60 @@ def main(argv: list[str] | None = None) -> None:
                 rows.append(_row(cond.name, kind, subset))
     occluded_note = ""
     if occlusion:
-        occluded_note = (f" Half occluded: a box hides a mean {np.mean(occlusion):.0%} (max {np.max(occlusion):.0%}) "
-                         "of the wheel's pixels.")
-    report.add(Table(f"Detection per condition ({args.frames} views each, seeds from {args.seed})", COLUMNS, rows,
-                     NOTE + occluded_note))
-    report.add(Table(
-        "False positives",
-        ("set", "frames", "false positives", "what is in view"),
-        [(cond.name, len(cond.scores), sum(s.found for s in cond.scores), cond.note) for cond in false_sets],
-        "Any detection counts as false: valve-absent worlds with distractors where the valve would be, and worlds "
-        "whose only valve has another hue than the one asked for."))
+        occluded_note = (
+            f" Half occluded: a box hides a mean {np.mean(occlusion):.0%} (max {np.max(occlusion):.0%}) "
+            "of the wheel's pixels."
+        )
+    report.add(
+        Table(
+            f"Detection per condition ({args.frames} views each, seeds from {args.seed})",
+            COLUMNS,
+            rows,
+            NOTE + occluded_note,
+        )
+    )
+    report.add(
+        Table(
+            "False positives",
+            ("set", "frames", "false positives", "what is in view"),
+            [(cond.name, len(cond.scores), sum(s.found for s in cond.scores), cond.note) for cond in false_sets],
+            "Any detection counts as false: valve-absent worlds with distractors where the valve would be, and worlds "
+            "whose only valve has another hue than the one asked for.",
+        )
+    )
     render = [s.render_ms for s in all_scores if not s.first_render]
     first = [s.render_ms for s in all_scores if s.first_render]
     detect = [s.detect_ms for s in all_scores]
-    report.add(Table(
-        "Time per 640x480 frame",
-        ("what", "median / p95 ms", "vs render"),
-        [("detector, CPU time on one thread", _pair(detect), f"{np.median(detect) / np.median(render):.2f}"),
-         ("render RGB + depth + noise (baseline), wall", _pair(render), "1.00"),
-         ("a new renderer's first frame, wall", f"{_stat(first, 50):.0f}", f"{_stat(first, 50) / np.median(render):.2f}")],
-        "The baseline is the simulator's render of the same frames in the same run (Mesa may use several "
-        "threads; wall time)."))
+    report.add(
+        Table(
+            "Time per 640x480 frame",
+            ("what", "median / p95 ms", "vs render"),
+            [
+                ("detector, CPU time on one thread", _pair(detect), f"{np.median(detect) / np.median(render):.2f}"),
+                ("render RGB + depth + noise (baseline), wall", _pair(render), "1.00"),
+                (
+                    "a new renderer's first frame, wall",
+                    f"{_stat(first, 50):.0f}",
+                    f"{_stat(first, 50) / np.median(render):.2f}",
+                ),
+            ],
+            "The baseline is the simulator's render of the same frames in the same run (Mesa may use several "
+            "threads; wall time).",
+        )
+    )
     if args.show_failures:
         print("\nfailures:")
         for cond in conditions:
             for s in cond.scores:
                 if not s.found or s.centre_mm > 10.0 or s.angle_deg > 2.0 or s.normal_deg > 1.0:
-                    print(f"  {cond.name:22s} seed {s.seed} {s.kind}: " + (s.note if not s.found else
-                          f"centre {s.centre_mm:.1f} mm, normal {s.normal_deg:.2f} deg, angle {s.angle_deg:.2f} deg"))
+                    print(
+                        f"  {cond.name:22s} seed {s.seed} {s.kind}: "
+                        + (
+                            s.note
+                            if not s.found
+                            else f"centre {s.centre_mm:.1f} mm, normal {s.normal_deg:.2f} deg, angle {s.angle_deg:.2f} deg"
+                        )
+                    )
         for cond in false_sets:
             for s in cond.scores:
                 if s.found:
@@ -490,8 +584,12 @@ def main(argv: list[str] | None = None) -> None:
     checks = [
         ("recall >= 99 % (all but occluded)", 100.0 * np.mean([s.found for s in not_occluded]), 99.0, ">="),
         ("recall >= 95 % half occluded", 100.0 * np.mean([s.found for s in occ_scores]), 95.0, ">="),
-        (f"false positives in {len(false_sets[0].scores)} valve-absent frames",
-         sum(s.found for s in false_sets[0].scores), 0, "<="),
+        (
+            f"false positives in {len(false_sets[0].scores)} valve-absent frames",
+            sum(s.found for s in false_sets[0].scores),
+            0,
+            "<=",
+        ),
         ("wrong detections with the valve in view", sum(s.wrong for c in conditions for s in c.scores), 0, "<="),
     ]
     for label in ("wheel", "lever"):
@@ -503,18 +601,23 @@ def main(argv: list[str] | None = None) -> None:
             (f"{label} angle error median, deg", _stat([s.angle_deg for s in subset], 50), 2.0, "<="),
             (f"{label} angle error p95, deg", _stat([s.angle_deg for s in subset], 95), 2.0, "<="),
         ]
-    checks += [("detector CPU ms per frame, median", _stat(detect, 50), 15.0, "<="),
-               ("detector CPU ms per frame, p95", _stat(detect, 95), 15.0, "<=")]
+    checks += [
+        ("detector CPU ms per frame, median", _stat(detect, 50), 15.0, "<="),
+        ("detector CPU ms per frame, p95", _stat(detect, 95), 15.0, "<="),
+    ]
     goals = []
     for label, value, goal, op in checks:
         ok = value >= goal if op == ">=" else value <= goal
         goals.append((label, f"{value:.2f}", f"{op} {goal:g}", "met" if ok else "NOT MET"))
     frames = len(all_scores) + sum(len(c.scores) for c in false_sets)
-    report.add(Table(
-        "Goals",
-        ("goal", "reached", "target", "verdict"),
-        goals,
-        f"Accuracy over every condition's frames at 1-2 m but the occluded ones; {frames} frames in {wall:.0f} s."))
+    report.add(
+        Table(
+            "Goals",
+            ("goal", "reached", "target", "verdict"),
+            goals,
+            f"Accuracy over every condition's frames at 1-2 m but the occluded ones; {frames} frames in {wall:.0f} s.",
+        )
+    )
     report.write()
 
 

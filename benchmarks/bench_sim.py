@@ -5,6 +5,7 @@ robot's contacts switched off (what the contacts cost), and the full default run
 fall detection, rerun logging) through the lock-step runner.
 Run: `python -m benchmarks.bench_sim`.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -35,8 +36,11 @@ def _bare(session: SimSession, seconds: float) -> float:
 
 
 def main() -> None:
-    report = Report("bench_sim", "Simulation throughput (`python -m benchmarks.bench_sim`): the lock-step run against "
-                    f"a bare `mj_step` loop on the same model; MuJoCo {mujoco.__version__}.")
+    report = Report(
+        "bench_sim",
+        "Simulation throughput (`python -m benchmarks.bench_sim`): the lock-step run against "
+        f"a bare `mj_step` loop on the same model; MuJoCo {mujoco.__version__}.",
+    )
     world = load_world(DEFAULT_WORLD_PATH)
     bare = _bare(SimSession(world), SIM_SECONDS)
     nocontact = SimSession(world)
@@ -50,17 +54,25 @@ def main() -> None:
         s.close()
         full = time.perf_counter() - t0
     steps = SIM_SECONDS / 0.001
-    report.add(Table(
-        f"{SIM_SECONDS:g} s simulated, default world, standing robot",
-        ("configuration", "x real time", "µs/step", "vs bare"),
-        [(label, f"{SIM_SECONDS / t:.2f}", f"{t / steps * 1e6:.1f}", f"{t / bare:.2f}")
-         for label, t in (("bare mj_step, standing robot (baseline)", bare),
-                          ("bare mj_step, contacts disabled", no_contact),
-                          ("lock-step run: hold + fall check + rerun logging", full))],
-        "Wall time of 1 ms physics steps; the baseline is bare `mj_step` on the standing robot in the same run; "
-        "contacts disabled shows what the floor contacts cost; the lock-step run holds the home posture, checks "
-        "for falls and writes a rerun recording."))
+    report.add(
+        Table(
+            f"{SIM_SECONDS:g} s simulated, default world, standing robot",
+            ("configuration", "x real time", "µs/step", "vs bare"),
+            [
+                (label, f"{SIM_SECONDS / t:.2f}", f"{t / steps * 1e6:.1f}", f"{t / bare:.2f}")
+                for label, t in (
+                    ("bare mj_step, standing robot (baseline)", bare),
+                    ("bare mj_step, contacts disabled", no_contact),
+                    ("lock-step run: hold + fall check + rerun logging", full),
+                )
+            ],
+            "Wall time of 1 ms physics steps; the baseline is bare `mj_step` on the standing robot in the same run; "
+            "contacts disabled shows what the floor contacts cost; the lock-step run holds the home posture, checks "
+            "for falls and writes a rerun recording.",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

@@ -7,6 +7,7 @@ the whole stack's wall time as a ratio to bare `mj_step` on a copy of the same s
 measured in the same process. It changes nothing in the stack; it only wraps `step` with a timer.
 Run: `python -m benchmarks.bench_stack`.
 """
+
 from __future__ import annotations
 
 import os
@@ -33,6 +34,7 @@ def _timed(step: Callable[[float], None], name: str, spent: Counter) -> Callable
         t0 = time.perf_counter()
         step(now_s)
         spent[name] += time.perf_counter() - t0
+
     return run
 
 
@@ -45,9 +47,12 @@ def _bare_physics(sim: SkillSim, seconds: float) -> float:
 
 
 def main() -> None:
-    report = Report("bench_stack", "The lock-step stack's cost per component (`python -m benchmarks.bench_stack`): the "
-                    "`skill_sim` stack (physics, boards, CAN buses, hubo-daemon, supervisor, head camera, perception, "
-                    f"walker) standing on {WORLD}; MuJoCo {mujoco.__version__}.")
+    report = Report(
+        "bench_stack",
+        "The lock-step stack's cost per component (`python -m benchmarks.bench_stack`): the "
+        "`skill_sim` stack (physics, boards, CAN buses, hubo-daemon, supervisor, head camera, perception, "
+        f"walker) standing on {WORLD}; MuJoCo {mujoco.__version__}.",
+    )
     sim = SkillSim(load_world(WORLD))
     spent: Counter = Counter()
     for entry in sim.session.runner._entries:
@@ -62,14 +67,20 @@ def main() -> None:
     rows = [(name, f"{t / SIM_SECONDS:.3f}", f"{t / stack:.1%}") for name, t in spent.most_common()]
     rows.append(("(runner, scheduling)", f"{other / SIM_SECONDS:.3f}", f"{other / stack:.1%}"))
     rows.append(("**whole stack**", f"**{stack / SIM_SECONDS:.3f}** ({SIM_SECONDS / stack:.2f}x real time)", "100 %"))
-    rows.append(("bare `mj_step` (baseline)", f"{bare / SIM_SECONDS:.3f}", f"stack = {stack / bare:.2f}x physics alone"))
-    report.add(Table(
-        f"Standing {SIM_SECONDS:g} s simulated: wall seconds per simulated second, per component",
-        ("component", "wall s / sim s", "share"),
-        rows,
-        "Every scheduled component's `step` timed in the lock-step runner after the stack settles; the baseline "
-        "is bare `mj_step` from a copy of the same settled state, in the same process."))
+    rows.append(
+        ("bare `mj_step` (baseline)", f"{bare / SIM_SECONDS:.3f}", f"stack = {stack / bare:.2f}x physics alone")
+    )
+    report.add(
+        Table(
+            f"Standing {SIM_SECONDS:g} s simulated: wall seconds per simulated second, per component",
+            ("component", "wall s / sim s", "share"),
+            rows,
+            "Every scheduled component's `step` timed in the lock-step runner after the stack settles; the baseline "
+            "is bare `mj_step` from a copy of the same settled state, in the same process.",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

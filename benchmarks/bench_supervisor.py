@@ -6,6 +6,7 @@
 - the whole supervisor cycle in lock-step with the low level under it, as a share of its 5 ms.
 Run: `python -m benchmarks.bench_supervisor`.
 """
+
 from __future__ import annotations
 
 import time
@@ -52,8 +53,10 @@ def collision_figures(n: int = 2000) -> list[tuple[str, float, float]]:
         t = time.perf_counter()
         pin.computeCollisions(robot.model, data, guard.geometry_model, guard.geometry_data, q, True)
         pairs.append(time.perf_counter() - t)
-    return [("self-collision, every pair tested (baseline)", *_stats(pairs)),
-            (f"self-collision, broad phase + pairs ({guard.pair_count} pairs)", *_stats(broad))]
+    return [
+        ("self-collision, every pair tested (baseline)", *_stats(pairs)),
+        (f"self-collision, broad phase + pairs ({guard.pair_count} pairs)", *_stats(broad)),
+    ]
 
 
 def limiter_figures(cycles: int = 3000) -> list[tuple[str, float, float]]:
@@ -97,18 +100,28 @@ def cycle_figures(seconds: float = 4.0) -> list[tuple[str, float, float]]:
 
 
 def main() -> None:
-    report = Report("bench_supervisor", "The supervisor's costs in one run (`python -m benchmarks.bench_supervisor`): "
-                    "self-collision per posture, one limiter cycle, the whole 200 Hz cycle.")
+    report = Report(
+        "bench_supervisor",
+        "The supervisor's costs in one run (`python -m benchmarks.bench_supervisor`): "
+        "self-collision per posture, one limiter cycle, the whole 200 Hz cycle.",
+    )
     rows = [*collision_figures(), *limiter_figures(), *cycle_figures()]
     base = rows[0][1]
-    report.add(Table(
-        "Supervisor costs (µs)",
-        ("what", "mean µs", "p99 µs", "vs first", "of the 5 ms cycle"),
-        [(label, f"{mean:.1f}", f"{p99:.1f}", f"{mean / base:.2f}", f"{mean / 5000:.1%}") for label, mean, p99 in rows],
-        "Self-collision on 2000 random arm and waist postures (about a third colliding); limiter cycles for all 38 "
-        "joints with a new goal every cycle; the whole cycle standing in lock-step with the low level under it. "
-        "The baseline is the first row, testing every pair, in the same run."))
+    report.add(
+        Table(
+            "Supervisor costs (µs)",
+            ("what", "mean µs", "p99 µs", "vs first", "of the 5 ms cycle"),
+            [
+                (label, f"{mean:.1f}", f"{p99:.1f}", f"{mean / base:.2f}", f"{mean / 5000:.1%}")
+                for label, mean, p99 in rows
+            ],
+            "Self-collision on 2000 random arm and waist postures (about a third colliding); limiter cycles for all 38 "
+            "joints with a new goal every cycle; the whole cycle standing in lock-step with the low level under it. "
+            "The baseline is the first row, testing every pair, in the same run.",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

@@ -7,6 +7,7 @@ per requested motion: its time on a 100-sample segment (a fast arm swing), besid
 calls. Absolute times hold for the machine its RESULTS.md section names.
 Run: `python -m benchmarks.bench_torque_guard`.
 """
+
 from __future__ import annotations
 
 import gc
@@ -70,36 +71,63 @@ def main() -> None:
     a = np.zeros(model.nv)
     a[6:] = rng.normal(scale=2.0, size=model.nv - 6)
 
-    report = Report("bench_torque_guard", "The supervisor's torque guard (`python -m benchmarks.bench_torque_guard`): "
-                    f"floating-base joint torques against a bare Pinocchio RNEA; Pinocchio {pin.__version__}, "
-                    f"nv = {model.nv}.")
+    report = Report(
+        "bench_torque_guard",
+        "The supervisor's torque guard (`python -m benchmarks.bench_torque_guard`): "
+        f"floating-base joint torques against a bare Pinocchio RNEA; Pinocchio {pin.__version__}, "
+        f"nv = {model.nv}.",
+    )
     rnea = _timed(lambda: pin.rnea(model, data, q, v, a), CALLS)
     rows = [("bare pin.rnea (baseline)", f"{rnea.mean():.1f}", f"{np.percentile(rnea, 99):.1f}", "1.0", "")]
-    for label, feet in (("double support", ("rightFoot", "leftFoot")), ("single support", ("rightFoot",)),
-                        ("flight", ())):
+    for label, feet in (
+        ("double support", ("rightFoot", "leftFoot")),
+        ("single support", ("rightFoot",)),
+        ("flight", ()),
+    ):
         t = _timed(lambda feet=feet: guard.torques(q, v, a, feet), CALLS)
-        rows.append((f"torques, {label}", f"{t.mean():.1f}", f"{np.percentile(t, 99):.1f}",
-                     f"{t.mean() / rnea.mean():.1f}", f"{np.percentile(t, 99) / CYCLE_BUDGET_US:.1%}"))
-    report.add(Table(
-        "Torques per supervisor cycle (µs per call)",
-        ("call", "mean µs", "p99 µs", "mean vs rnea", f"p99 of the {CYCLE_BUDGET_US:.0f} µs budget"),
-        rows,
-        f"`TorqueGuard.torques` (RNEA with minimum-norm contact wrenches) on one random moving state, {CALLS} calls "
-        f"after {WARMUP} of warm-up; the baseline is `pin.rnea` on the same model and state in the same run."))
+        rows.append(
+            (
+                f"torques, {label}",
+                f"{t.mean():.1f}",
+                f"{np.percentile(t, 99):.1f}",
+                f"{t.mean() / rnea.mean():.1f}",
+                f"{np.percentile(t, 99) / CYCLE_BUDGET_US:.1%}",
+            )
+        )
+    report.add(
+        Table(
+            "Torques per supervisor cycle (µs per call)",
+            ("call", "mean µs", "p99 µs", "mean vs rnea", f"p99 of the {CYCLE_BUDGET_US:.0f} µs budget"),
+            rows,
+            f"`TorqueGuard.torques` (RNEA with minimum-norm contact wrenches) on one random moving state, {CALLS} calls "
+            f"after {WARMUP} of warm-up; the baseline is `pin.rnea` on the same model and state in the same run.",
+        )
+    )
 
     qs, vs, accs = _arm_swing(robot, q)
     feet = ("rightFoot", "leftFoot")
     per_call = _timed(lambda: guard.torques(qs[0], vs[0], accs[0], feet), CALLS)
     segment = _timed(lambda: guard.time_scale_for(qs, vs, accs, feet), SEGMENT_RUNS, warmup=3)
     s = guard.time_scale_for(qs, vs, accs, feet)
-    report.add(Table(
-        f"Time scaling of a requested motion ({SEGMENT_SAMPLES} samples)",
-        ("call", "mean ms", "p99 ms", f"vs {SEGMENT_SAMPLES} torques calls", "time scale found"),
-        [("time_scale_for, fast arm swing", f"{segment.mean() / 1000:.2f}", f"{np.percentile(segment, 99) / 1000:.2f}",
-          f"{segment.mean() / (SEGMENT_SAMPLES * per_call.mean()):.2f}", f"{s:.3f}")],
-        "Once per requested motion: RSP -1.5 -> 0 rad in 0.15 s on a minimum-jerk profile, double support; "
-        f"the baseline is {SEGMENT_SAMPLES} `torques` calls on its samples in the same run."))
+    report.add(
+        Table(
+            f"Time scaling of a requested motion ({SEGMENT_SAMPLES} samples)",
+            ("call", "mean ms", "p99 ms", f"vs {SEGMENT_SAMPLES} torques calls", "time scale found"),
+            [
+                (
+                    "time_scale_for, fast arm swing",
+                    f"{segment.mean() / 1000:.2f}",
+                    f"{np.percentile(segment, 99) / 1000:.2f}",
+                    f"{segment.mean() / (SEGMENT_SAMPLES * per_call.mean()):.2f}",
+                    f"{s:.3f}",
+                )
+            ],
+            "Once per requested motion: RSP -1.5 -> 0 rad in 0.15 s on a minimum-jerk profile, double support; "
+            f"the baseline is {SEGMENT_SAMPLES} `torques` calls on its samples in the same run.",
+        )
+    )
     report.write()
+
 
 if __name__ == "__main__":
     main()

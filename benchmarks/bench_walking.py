@@ -12,6 +12,7 @@ run's wall time (the simulated low level and physics are the rest, measured in t
 The harness that stands in for the supervisor is the tests' (tests/test_walking.py).
 Run from the repository root: `python -m benchmarks.bench_walking`.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,17 +34,27 @@ def cells(name: str, r: WalkResult) -> tuple[str, ...]:
     dead_reckoning = math.hypot(r.dead_reckoned.x - r.reached.x, r.dead_reckoned.y - r.reached.y)
     turned = math.degrees(abs(r.reached.yaw - r.start.yaw))
     pace = f"{r.speed_m_s:.3f} m/s" if r.distance_m > 0.05 else f"{r.turn_rate_deg_s:.1f} deg/s"
-    return (name, f"yes: {r.fall}" if r.fell else "no",
-            f"{1000 * r.position_error_m:.1f} mm, {r.yaw_error_deg:.2f} deg", f"{1000 * dead_reckoning:.1f} mm",
-            f"{r.distance_m:.3f} m, {turned:.1f} deg in {r.walk_time_s:.1f} s", pace, str(r.steps),
-            f"{1000 * r.min_cop_margin_m:.1f} / {1000 * r.min_sensed_zmp_margin_m:.1f} / "
-            f"{1000 * r.min_planned_zmp_margin_m:.1f}", f"{r.controller_wall_s / r.wall_s:.1%}")
+    return (
+        name,
+        f"yes: {r.fall}" if r.fell else "no",
+        f"{1000 * r.position_error_m:.1f} mm, {r.yaw_error_deg:.2f} deg",
+        f"{1000 * dead_reckoning:.1f} mm",
+        f"{r.distance_m:.3f} m, {turned:.1f} deg in {r.walk_time_s:.1f} s",
+        pace,
+        str(r.steps),
+        f"{1000 * r.min_cop_margin_m:.1f} / {1000 * r.min_sensed_zmp_margin_m:.1f} / "
+        f"{1000 * r.min_planned_zmp_margin_m:.1f}",
+        f"{r.controller_wall_s / r.wall_s:.1%}",
+    )
 
 
 def main() -> int:
-    report = Report("bench_walking", "Walking in simulation (`python -m benchmarks.bench_walking`): the walking "
-                    "controller alone (a harness writes its leg targets to hubo-ref) walks the MuJoCo robot "
-                    "through the whole low level.")
+    report = Report(
+        "bench_walking",
+        "Walking in simulation (`python -m benchmarks.bench_walking`): the walking "
+        "controller alone (a harness writes its leg targets to hubo-ref) walks the MuJoCo robot "
+        "through the whole low level.",
+    )
     falls = 0
     rows = []
     for name, kwargs in SCENARIOS.items():
@@ -53,16 +64,29 @@ def main() -> int:
         print(" | ".join(rows[-1]), flush=True)
         for e in r.events:
             print(f"      {e}")
-    report.add(Table(
-        f"Walking scenarios ({falls} falls of {len(SCENARIOS)})",
-        ("scenario", "fell", "stance error", "dead reckoning off", "moved", "speed", "steps",
-         "least margin mm: CoP / FT ZMP / planned ZMP", "controller share of the run"),
-        rows,
-        "Stance error: the true stance (midway between the soles, from the physics) against the target; speed "
-        "over the time from the request to STOPPED, start hold and settle included; margins inside the support "
-        "polygon. The controller's share is against the whole run's wall time (low level and physics the rest)."))
+    report.add(
+        Table(
+            f"Walking scenarios ({falls} falls of {len(SCENARIOS)})",
+            (
+                "scenario",
+                "fell",
+                "stance error",
+                "dead reckoning off",
+                "moved",
+                "speed",
+                "steps",
+                "least margin mm: CoP / FT ZMP / planned ZMP",
+                "controller share of the run",
+            ),
+            rows,
+            "Stance error: the true stance (midway between the soles, from the physics) against the target; speed "
+            "over the time from the request to STOPPED, start hold and settle included; margins inside the support "
+            "polygon. The controller's share is against the whole run's wall time (low level and physics the rest).",
+        )
+    )
     report.write()
     return 1 if falls else 0
+
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -6,6 +6,7 @@ report at the end. Writing replaces that benchmark's own section of RESULTS.md a
 other section as it was, so `python -m benchmarks.bench_x` alone updates only bench_x's figures.
 It measures nothing and judges nothing: the figures, their baselines and notes are the callers'.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -16,7 +17,7 @@ import subprocess
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import datetime, UTC
 from pathlib import Path
 
 BENCHMARKS_DIR = Path(__file__).resolve().parent
@@ -55,12 +56,13 @@ class Table:
             raise ValueError(f"table {self.title!r}: no columns")
         for k, row in enumerate(self.rows):
             if len(row) != len(self.columns):
-                raise ValueError(f"table {self.title!r}, row {k}: {len(row)} cells for "
-                                 f"{len(self.columns)} columns {list(self.columns)}")
+                raise ValueError(
+                    f"table {self.title!r}, row {k}: {len(row)} cells for "
+                    f"{len(self.columns)} columns {list(self.columns)}"
+                )
 
     def markdown(self) -> str:
-        lines = [f"### {self.title}", "", self.note, "",
-                 _line(self.columns), _line(["---"] * len(self.columns))]
+        lines = [f"### {self.title}", "", self.note, "", _line(self.columns), _line(["---"] * len(self.columns))]
         lines += [_line([_cell(c) for c in row]) for row in self.rows]
         return "\n".join(lines) + "\n"
 
@@ -87,8 +89,10 @@ class Stamp:
     load_average: float
 
     def line(self) -> str:
-        return (f"commit `{self.commit}`, {self.date}; {self.cpu}, {self.cores} cores, "
-                f"Python {self.python}, load average {self.load_average:.2f} at start")
+        return (
+            f"commit `{self.commit}`, {self.date}; {self.cpu}, {self.cores} cores, "
+            f"Python {self.python}, load average {self.load_average:.2f} at start"
+        )
 
 
 def _git(repo: Path, *args: str) -> subprocess.CompletedProcess[str] | None:
@@ -104,8 +108,9 @@ def commit_id(repo: Path = REPO_ROOT) -> str:
     if head is None or head.returncode != 0:
         return "unknown (not a git checkout)"
     # RESULTS.md is what the benchmarks write: it must not mark the runs after the first one dirty.
-    status = _git(repo, "status", "--porcelain", "--untracked-files=no", "--", ".",
-                  ":(top,exclude)benchmarks/RESULTS.md")
+    status = _git(
+        repo, "status", "--porcelain", "--untracked-files=no", "--", ".", ":(top,exclude)benchmarks/RESULTS.md"
+    )
     dirty = status is None or status.returncode != 0 or bool(status.stdout.strip())
     return head.stdout.strip() + ("+dirty" if dirty else "")
 
@@ -122,9 +127,14 @@ def cpu_model() -> str:
 
 
 def take_stamp() -> Stamp:
-    return Stamp(commit=commit_id(), date=datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-                 cpu=cpu_model(), cores=os.cpu_count() or 1, python=platform.python_version(),
-                 load_average=os.getloadavg()[0])
+    return Stamp(
+        commit=commit_id(),
+        date=datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        cpu=cpu_model(),
+        cores=os.cpu_count() or 1,
+        python=platform.python_version(),
+        load_average=os.getloadavg()[0],
+    )
 
 
 def read_sections(path: Path = RESULTS_PATH) -> dict[str, str]:
@@ -189,8 +199,10 @@ class Report:
 
     def section(self) -> str:
         body = "\n".join(t.markdown() for t in self.tables)
-        return (f"<!-- begin {self.name} -->\n## {self.name}\n\n{self.summary}\n\n{self.stamp.line()}\n\n"
-                f"{body}<!-- end {self.name} -->\n")
+        return (
+            f"<!-- begin {self.name} -->\n## {self.name}\n\n{self.summary}\n\n{self.stamp.line()}\n\n"
+            f"{body}<!-- end {self.name} -->\n"
+        )
 
     def write(self) -> Path:
         if not self.tables:

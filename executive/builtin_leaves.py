@@ -2,6 +2,7 @@
 
 Registered by `register(registry)`; they only pass time on the run's clock or return a status.
 """
+
 from __future__ import annotations
 
 import py_trees
@@ -33,15 +34,25 @@ class Fixed(py_trees.behaviour.Behaviour):
 
 
 def register(registry: Registry) -> None:
-    registry.register(LeafSpec(
-        "wait", "action", "Do nothing for a while (RUNNING until the duration has passed).",
-        lambda name, p, ctx: Wait(name, p["duration"], ctx.clock),
-        params=(Param("duration", "float", "how long to wait", unit="s", min=0.0, max=3600.0),)))
-    registry.register(LeafSpec("succeed", "action", "Succeed at once.",
-                               lambda name, p, ctx: Fixed(name, Status.SUCCESS)))
-    registry.register(LeafSpec("fail", "action", "Fail at once.",
-                               lambda name, p, ctx: Fixed(name, Status.FAILURE)))
-    registry.register(LeafSpec(
-        "is", "condition", "A fixed condition: true or false (for trying out a tree).",
-        lambda name, p, ctx: Fixed(name, Status.SUCCESS if p["value"] else Status.FAILURE),
-        params=(Param("value", "bool", "the condition's value"),)))
+    registry.register(
+        LeafSpec(
+            "wait",
+            "action",
+            "Do nothing for a while (RUNNING until the duration has passed).",
+            lambda name, p, ctx: Wait(name, p["duration"], ctx.clock),
+            params=(Param("duration", "float", "how long to wait", unit="s", min=0.0, max=3600.0),),
+        )
+    )
+    registry.register(
+        LeafSpec("succeed", "action", "Succeed at once.", lambda name, p, ctx: Fixed(name, Status.SUCCESS))
+    )
+    registry.register(LeafSpec("fail", "action", "Fail at once.", lambda name, p, ctx: Fixed(name, Status.FAILURE)))
+    registry.register(
+        LeafSpec(
+            "is",
+            "condition",
+            "A fixed condition: true or false (for trying out a tree).",
+            lambda name, p, ctx: Fixed(name, Status.SUCCESS if p["value"] else Status.FAILURE),
+            params=(Param("value", "bool", "the condition's value"),),
+        )
+    )

@@ -6,6 +6,7 @@ world runs), picks the pool (this machine, or Ray with `--ray`), shows progress 
 outcome. Exit code 0 when every world was judged (whatever the verdicts), 1 when interrupted,
 2 on bad input. The work is in executive.campaign.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,31 +22,52 @@ if TYPE_CHECKING:
     from executive.campaign import CampaignRequest
 
 LOCAL_RAY = "local"
-USAGE = ("hubo-drc campaign [MISSION] (--seeds A-B | --worlds DIR) [--jobs N] [--ray [ADDRESS]] [--out DIR]\n"
-         "                         [--faults FILE] [--keep-recordings]\n"
-         "       hubo-drc campaign compare OUT_A OUT_B")
+USAGE = (
+    "hubo-drc campaign [MISSION] (--seeds A-B | --worlds DIR) [--jobs N] [--ray [ADDRESS]] [--out DIR]\n"
+    "                         [--faults FILE] [--keep-recordings]\n"
+    "       hubo-drc campaign compare OUT_A OUT_B"
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "campaign", usage=USAGE, help="run a mission on many worlds and report how often it works",
+        "campaign",
+        usage=USAGE,
+        help="run a mission on many worlds and report how often it works",
         description="Run MISSION (default: the shipped mission for each world's valve type) on every world, "
-                    "each in its own process, judge each run, and write OUT/campaign.json, OUT/report.md and "
-                    "plots. Run again with the same --out to resume. `campaign compare OUT_A OUT_B` prints "
-                    "which worlds changed verdict.")
+        "each in its own process, judge each run, and write OUT/campaign.json, OUT/report.md and "
+        "plots. Run again with the same --out to resume. `campaign compare OUT_A OUT_B` prints "
+        "which worlds changed verdict.",
+    )
     p.add_argument("mission", nargs="*", metavar="MISSION", help="mission file (or: compare OUT_A OUT_B)")
     which = p.add_mutually_exclusive_group()
-    which.add_argument("--seeds", metavar="A-B", help="random_world seeds A to B, inclusive (1000-1199 are held out: "
-                                                      "for reporting only)")
+    which.add_argument(
+        "--seeds",
+        metavar="A-B",
+        help="random_world seeds A to B, inclusive (1000-1199 are held out: for reporting only)",
+    )
     which.add_argument("--worlds", type=Path, metavar="DIR", help="every world file (*.yaml) in DIR")
-    p.add_argument("--jobs", type=int, metavar="N", help="worlds at a time (default: this machine's cores; with "
-                                                         "--ray: the cluster's CPUs)")
-    p.add_argument("--ray", nargs="?", const=LOCAL_RAY, metavar="ADDRESS",
-                   help="run each world as a Ray task: `auto` joins a running cluster, ADDRESS a given one, "
-                        "alone it starts a local one (needs pip install 'hubo-drc[cluster]')")
+    p.add_argument(
+        "--jobs",
+        type=int,
+        metavar="N",
+        help="worlds at a time (default: this machine's cores; with --ray: the cluster's CPUs)",
+    )
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const=LOCAL_RAY,
+        metavar="ADDRESS",
+        help="run each world as a Ray task: `auto` joins a running cluster, ADDRESS a given one, "
+        "alone it starts a local one (needs pip install 'hubo-drc[cluster]')",
+    )
     p.add_argument("--out", type=Path, metavar="DIR", help="campaign directory (default: runs/campaigns/<timestamp>)")
-    p.add_argument("--faults", type=Path, metavar="FILE",
-                   help="a world file whose fault and disturbance keys (sensors, bus) apply to every world")
+    p.add_argument(
+        "--faults",
+        type=Path,
+        metavar="FILE",
+        help="a world file whose fault and disturbance keys (sensors, bus) apply to every world",
+    )
     p.add_argument("--keep-recordings", action="store_true", help="keep every world's recording, not only failed ones")
     p.set_defaults(handler=campaign_command)
 
@@ -64,10 +86,14 @@ def campaign_command(args: argparse.Namespace) -> int:
     def make_pool():
         if args.ray is not None:
             from executive.campaign_ray import RayPool
-            print("campaign: starting Ray" if args.ray == LOCAL_RAY else f"campaign: joining Ray at {args.ray}",
-                  flush=True)
+
+            print(
+                "campaign: starting Ray" if args.ray == LOCAL_RAY else f"campaign: joining Ray at {args.ray}",
+                flush=True,
+            )
             return RayPool(None if args.ray == LOCAL_RAY else args.ray, jobs, request.keep_recordings)
         from executive.campaign_pool import LocalPool
+
         return LocalPool(jobs or os.cpu_count() or 1)
 
     summary = run_campaign(request, make_pool, make_progress())
@@ -91,7 +117,7 @@ def compare_command(outs: list[str]) -> int:
     return 0
 
 
-def _request(args: argparse.Namespace) -> "CampaignRequest":
+def _request(args: argparse.Namespace) -> CampaignRequest:
     from executive.campaign import CampaignRequest
     from executive.campaign_worlds import dir_worlds, load_faults, parse_seeds, seed_worlds
     from executive.run_cli import load_checked
@@ -106,8 +132,11 @@ def _request(args: argparse.Namespace) -> "CampaignRequest":
     if mission is not None:
         load_checked(mission)
     faults = load_faults(args.faults) if args.faults is not None else None
-    worlds = (seed_worlds(parse_seeds(args.seeds), mission, faults) if args.seeds is not None
-              else dir_worlds(args.worlds, mission, faults))
+    worlds = (
+        seed_worlds(parse_seeds(args.seeds), mission, faults)
+        if args.seeds is not None
+        else dir_worlds(args.worlds, mission, faults)
+    )
     for path in sorted({w.mission for w in worlds} - ({mission.resolve()} if mission else set())):
         load_checked(path)
     out = args.out or Path("runs/campaigns") / dt.datetime.now().strftime("%Y-%m-%dT%H-%M-%S")

@@ -4,6 +4,7 @@ worlds (valve type, distance, height, face yaw, lighting), and the distribution 
 It draws from the judged entries only, with matplotlib's object API (no pyplot state), and
 returns the files it wrote; it judges and computes nothing the report does not show.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -16,8 +17,12 @@ from executive.campaign_store import WorldEntry
 
 OK_COLOUR, FAILED_COLOUR = "#2a9d3a", "#c8312b"
 #: Numeric features of a world, with their axis labels, in the order the report shows them.
-FEATURES = (("distance_m", "valve distance from the start (m)"), ("height_m", "valve height (m)"),
-            ("face_yaw_deg", "valve face yaw off facing the robot (deg)"), ("lighting", "lighting scale"))
+FEATURES = (
+    ("distance_m", "valve distance from the start (m)"),
+    ("height_m", "valve height (m)"),
+    ("face_yaw_deg", "valve face yaw off facing the robot (deg)"),
+    ("lighting", "lighting scale"),
+)
 
 
 def write_plots(directory: Path, worlds: list[WorldEntry]) -> list[Path]:
@@ -79,8 +84,13 @@ def _skill_times(path: Path, worlds: list[WorldEntry]) -> Path:
         for w in worlds:
             for a in w.attempts:
                 if a.kind == kind:
-                    ax.scatter([i], [a.duration_s], s=14, zorder=3,
-                               color=OK_COLOUR if a.outcome == "success" else FAILED_COLOUR)
+                    ax.scatter(
+                        [i],
+                        [a.duration_s],
+                        s=14,
+                        zorder=3,
+                        color=OK_COLOUR if a.outcome == "success" else FAILED_COLOUR,
+                    )
     ax.set_ylabel("simulated time of an attempt (s)")
     ax.set_title("Each skill's time (green: succeeded, red: failed)")
     return _save(fig, path)

@@ -6,6 +6,7 @@ caller's thread. Closing the iterator (a Ctrl-C in the caller included) stops ev
 running and drops the ones not started: a stopped world is never yielded. It runs world processes;
 it neither judges them nor writes anything of the campaign's.
 """
+
 from __future__ import annotations
 
 import queue

@@ -3,6 +3,7 @@
 Both show the worlds done of the total, OK and failed so far, the elapsed time, an estimate of
 the rest and the worlds running now. They display; they decide nothing about the campaign.
 """
+
 from __future__ import annotations
 
 import sys
@@ -10,15 +11,22 @@ import time
 from typing import TextIO
 
 from rich.console import Console
-from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TaskID, TextColumn, TimeElapsedColumn,
-                           TimeRemainingColumn)
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TaskID,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 
 from executive.campaign_store import WorldEntry
 
 _SHOWN_RUNNING = 6  # running worlds named on the bar; more are counted
 
 
-def make_progress(stream: TextIO | None = None) -> "RichProgress | PlainProgress":
+def make_progress(stream: TextIO | None = None) -> RichProgress | PlainProgress:
     console = Console(file=stream or sys.stdout)
     return RichProgress(console) if console.is_terminal else PlainProgress(stream or sys.stdout)
 
@@ -80,9 +88,11 @@ class PlainProgress:
         c = self._c
         c.finished(entry)
         verdict = "OK" if entry.ok else f"FAILED ({entry.skill or '-'}: {entry.cause}) {entry.reasons[0]}"
-        self._print(f"[{c.done}/{c.total}] {entry.id} {entry.valve or '-'}: {verdict}; {c.ok} OK, {c.failed} failed, "
-                    f"{_clock(time.monotonic() - c.t0)} elapsed, about {_clock(c.remaining_s())} left; "
-                    f"running: {c.running_text()}")
+        self._print(
+            f"[{c.done}/{c.total}] {entry.id} {entry.valve or '-'}: {verdict}; {c.ok} OK, {c.failed} failed, "
+            f"{_clock(time.monotonic() - c.t0)} elapsed, about {_clock(c.remaining_s())} left; "
+            f"running: {c.running_text()}"
+        )
 
     def end(self, interrupted: bool) -> None:
         if interrupted:
@@ -94,10 +104,17 @@ class RichProgress:
 
     def __init__(self, console: Console):
         self._console, self._c = console, _Counts()
-        self._bar = Progress(TextColumn("campaign"), BarColumn(), MofNCompleteColumn(),
-                             TextColumn("[green]{task.fields[ok]} OK[/] [red]{task.fields[failed]} failed[/]"),
-                             TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
-                             TextColumn("running: {task.fields[running]}"), console=console)
+        self._bar = Progress(
+            TextColumn("campaign"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TextColumn("[green]{task.fields[ok]} OK[/] [red]{task.fields[failed]} failed[/]"),
+            TimeElapsedColumn(),
+            TextColumn("left"),
+            TimeRemainingColumn(),
+            TextColumn("running: {task.fields[running]}"),
+            console=console,
+        )
         self._task: TaskID | None = None
 
     def begin(self, total: int, judged_before: int, pool: str) -> None:
@@ -115,7 +132,9 @@ class RichProgress:
         c = self._c
         c.finished(entry)
         if not entry.ok:
-            self._bar.console.print(f"[red]FAILED[/] {entry.id}: {entry.skill or '-'}: {entry.cause}: {entry.reasons[0]}")
+            self._bar.console.print(
+                f"[red]FAILED[/] {entry.id}: {entry.skill or '-'}: {entry.cause}: {entry.reasons[0]}"
+            )
         self._bar.update(self._task, completed=c.done, ok=c.ok, failed=c.failed, running=c.running_text())
 
     def end(self, interrupted: bool) -> None:

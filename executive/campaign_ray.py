@@ -8,6 +8,7 @@ OUT looks the same whichever pool ran it. Like the local pool it yields (job, Wo
 worlds end and stops every running world when closed. Every machine needs this project installed
 at the same path (the mission files are read there). It runs and ships; it does not judge.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -53,11 +54,14 @@ class RayPool:
             if address is None:
                 self._start_local(slots, env)
             else:
-                ray.init(address=address, log_to_driver=False, logging_level=logging.WARNING,
-                         runtime_env={"env_vars": env})
+                ray.init(
+                    address=address, log_to_driver=False, logging_level=logging.WARNING, runtime_env={"env_vars": env}
+                )
         except (ConnectionError, ValueError) as err:
-            raise UserError(f"--ray {address}: no Ray cluster reached ({err}); start one with `ray start --head` "
-                            f"or run `--ray` alone for a local one") from None
+            raise UserError(
+                f"--ray {address}: no Ray cluster reached ({err}); start one with `ray start --head` "
+                f"or run `--ray` alone for a local one"
+            ) from None
         self._started = address is None
         cpus = int(ray.cluster_resources().get("CPU", 1))
         # No more tasks in flight than CPUs: the ones in flight are the worlds running now.
@@ -70,8 +74,13 @@ class RayPool:
         """A local Ray instance; tried twice, as its raylet has only 30 s to register on a loaded machine."""
         for attempt in (1, 2):
             try:
-                self._ray.init(num_cpus=slots, include_dashboard=False, log_to_driver=False,
-                               logging_level=logging.WARNING, runtime_env={"env_vars": env})
+                self._ray.init(
+                    num_cpus=slots,
+                    include_dashboard=False,
+                    log_to_driver=False,
+                    logging_level=logging.WARNING,
+                    runtime_env={"env_vars": env},
+                )
                 return
             except Exception as err:  # Ray raises a bare Exception when its node times out starting
                 self._ray.shutdown()

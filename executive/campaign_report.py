@@ -5,6 +5,7 @@ The report's first section (what ran, where, when) is the only part that depends
 or the pool: everything after it follows from the judged worlds alone. It formats; it judges
 nothing (the entries carry the judge's verdicts).
 """
+
 from __future__ import annotations
 
 import statistics
@@ -20,9 +21,11 @@ from executive.judge import LEVER_SHORT_DEG, WHEEL_TOLERANCE_DEG
 REPORT = "report.md"
 RESULTS_HEADING = "## Success rate"
 NO_SKILL = "(whole run)"
-_JUDGE_RULE = (f"OK: the mission succeeds, no fall, no self-collision contact, no actuator at its force limit, "
-               f"a wheel turned in the requested direction to within {WHEEL_TOLERANCE_DEG:g} deg of the request, "
-               f"a lever at most {LEVER_SHORT_DEG:g} deg short of it (88 of 90 deg). Refusals are counted, not judged.")
+_JUDGE_RULE = (
+    f"OK: the mission succeeds, no fall, no self-collision contact, no actuator at its force limit, "
+    f"a wheel turned in the requested direction to within {WHEEL_TOLERANCE_DEG:g} deg of the request, "
+    f"a lever at most {LEVER_SHORT_DEG:g} deg short of it (88 of 90 deg). Refusals are counted, not judged."
+)
 
 
 def wilson_95(ok: int, n: int) -> tuple[float, float] | None:
@@ -48,20 +51,30 @@ def write_report(out: Path, campaign: CampaignFile, plots: list[Path]) -> Path:
 
 def report_text(campaign: CampaignFile, plots: list[Path]) -> str:
     t, worlds = campaign.totals, campaign.worlds
-    lines = ["# Campaign report", "",
-             f"- mission: {t.mission}",
-             f"- faults: {t.faults['source'] if t.faults else 'none'}",
-             f"- commit: {t.commit}",
-             f"- machine: {t.machine['processor']}, {t.machine['cpus']} CPUs, python {t.machine['python']} "
-             f"({t.machine['host']}); worlds ran on {', '.join(t.machine['world_hosts']) or '-'}",
-             f"- pool: {t.pool}",
-             f"- finished: {t.finished}, this run's wall time {t.wall_time_s:.0f} s"
-             + ("" if t.complete else "; **incomplete**: interrupted, run again with the same --out to resume"),
-             ]
+    lines = [
+        "# Campaign report",
+        "",
+        f"- mission: {t.mission}",
+        f"- faults: {t.faults['source'] if t.faults else 'none'}",
+        f"- commit: {t.commit}",
+        f"- machine: {t.machine['processor']}, {t.machine['cpus']} CPUs, python {t.machine['python']} "
+        f"({t.machine['host']}); worlds ran on {', '.join(t.machine['world_hosts']) or '-'}",
+        f"- pool: {t.pool}",
+        f"- finished: {t.finished}, this run's wall time {t.wall_time_s:.0f} s"
+        + ("" if t.complete else "; **incomplete**: interrupted, run again with the same --out to resume"),
+    ]
     if t.held_out_seeds:
         lines.append("- held-out seeds (random_world 1000-1199) included: for reporting only, never for tuning")
-    lines += ["", RESULTS_HEADING, "", f"**{rate_text(t.ok, t.worlds)}**", "", _JUDGE_RULE,
-              f"Supervisor refusals over all worlds: {t.refusals}.", ""]
+    lines += [
+        "",
+        RESULTS_HEADING,
+        "",
+        f"**{rate_text(t.ok, t.worlds)}**",
+        "",
+        _JUDGE_RULE,
+        f"Supervisor refusals over all worlds: {t.refusals}.",
+        "",
+    ]
     lines += _world_table(worlds) + [""] + _skill_table(worlds) + [""] + _failure_table(worlds)
     if plots:
         lines += ["", "## Plots", ""] + [f"![{p.stem.replace('_', ' ')}]({p.as_posix()})" for p in plots]
@@ -69,15 +82,22 @@ def report_text(campaign: CampaignFile, plots: list[Path]) -> str:
 
 
 def _world_table(worlds: list[WorldEntry]) -> list[str]:
-    rows = ["## Worlds", "",
-            "| world | valve | verdict | outcome | turned / requested | falls | self-collision | force limit "
-            "| refusals | sim time | failed in | cause |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "## Worlds",
+        "",
+        "| world | valve | verdict | outcome | turned / requested | falls | self-collision | force limit "
+        "| refusals | sim time | failed in | cause |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for w in worlds:
-        turned = "-" if w.requested_deg is None or w.turned_deg is None else f"{w.turned_deg:.1f} / {w.requested_deg:g} deg"
-        rows.append(f"| {w.id} | {w.valve or '-'} | {'OK' if w.ok else 'FAILED'} | {w.outcome} | {turned} | {w.falls} "
-                    f"| {w.self_collision_cycles} | {w.torque_limit_cycles} | {w.refusals_total} | {w.sim_time_s:.1f} s "
-                    f"| {_skill(w) if not w.ok else '-'} | {w.cause or '-'} |")
+        turned = (
+            "-" if w.requested_deg is None or w.turned_deg is None else f"{w.turned_deg:.1f} / {w.requested_deg:g} deg"
+        )
+        rows.append(
+            f"| {w.id} | {w.valve or '-'} | {'OK' if w.ok else 'FAILED'} | {w.outcome} | {turned} | {w.falls} "
+            f"| {w.self_collision_cycles} | {w.torque_limit_cycles} | {w.refusals_total} | {w.sim_time_s:.1f} s "
+            f"| {_skill(w) if not w.ok else '-'} | {w.cause or '-'} |"
+        )
     return rows
 
 
@@ -94,8 +114,14 @@ def skill_rows(worlds: list[WorldEntry]) -> list[tuple[str, int, int, int, float
 
 
 def _skill_table(worlds: list[WorldEntry]) -> list[str]:
-    rows = ["## Skills", "", "Worlds it ran in, its attempts, the attempts that succeeded, and the median simulated "
-            "time of a success.", "", "| skill | worlds | attempts | successes | median time |", "|---|---|---|---|---|"]
+    rows = [
+        "## Skills",
+        "",
+        "Worlds it ran in, its attempts, the attempts that succeeded, and the median simulated time of a success.",
+        "",
+        "| skill | worlds | attempts | successes | median time |",
+        "|---|---|---|---|---|",
+    ]
     table = skill_rows(worlds)
     for kind, ran, tries, won, median in table:
         rows.append(f"| {kind} | {ran} | {tries} | {won} | {'-' if median is None else f'{median:.1f} s'} |")
@@ -123,8 +149,10 @@ def _skill(w: WorldEntry) -> str:
 def compare_text(a: CampaignFile, b: CampaignFile, name_a: str, name_b: str) -> str:
     """Which worlds changed verdict from campaign A to campaign B, and the two success rates."""
     wa, wb = {w.id: w for w in a.worlds}, {w.id: w for w in b.worlds}
-    lines = [f"A {name_a}: {rate_text(a.totals.ok, a.totals.worlds)}",
-             f"B {name_b}: {rate_text(b.totals.ok, b.totals.worlds)}"]
+    lines = [
+        f"A {name_a}: {rate_text(a.totals.ok, a.totals.worlds)}",
+        f"B {name_b}: {rate_text(b.totals.ok, b.totals.worlds)}",
+    ]
     both = [i for i in wa if i in wb]
     changed = [i for i in both if wa[i].ok != wb[i].ok]
     lines.append(f"changed verdict: {len(changed)} of {len(both)} worlds in both")

@@ -6,6 +6,7 @@ exactly when its entry exists, so an interrupted campaign resumes by running the
 one. `OUT/campaign.json` holds every judged world of OUT and the totals. The models here are the
 file formats. It reads and writes files; it runs and judges nothing.
 """
+
 from __future__ import annotations
 
 import json
@@ -102,8 +103,10 @@ class CampaignStore:
             try:
                 entry = WorldEntry.model_validate_json(path.read_text())
             except (ValidationError, ValueError) as err:
-                raise UserError(f"{path}: not a campaign world entry ({str(err).splitlines()[0]}); "
-                                f"delete its directory to run that world again") from None
+                raise UserError(
+                    f"{path}: not a campaign world entry ({str(err).splitlines()[0]}); "
+                    f"delete its directory to run that world again"
+                ) from None
             entries[entry.id] = entry
         return entries
 

@@ -6,6 +6,7 @@ exactly as `hubo-drc run` does. `run_world_process` starts that process from a c
 pool's threads and a Ray task alike), waits for it, and returns what it left, including how it
 died when it crashed. Neither judges the run (see executive.judge) nor knows about the others.
 """
+
 from __future__ import annotations
 
 import json
@@ -57,8 +58,9 @@ class WorldStopped(Exception):
     """The campaign stopped this world before it ended (Ctrl-C): it is not judged, and runs again on resume."""
 
 
-def run_world_process(job: WorldJob, stop: threading.Event | None = None,
-                      on_start: Callable[[int], None] | None = None) -> WorldRun:
+def run_world_process(
+    job: WorldJob, stop: threading.Event | None = None, on_start: Callable[[int], None] | None = None
+) -> WorldRun:
     """Run the job in a fresh Python process (in its own session: a Ctrl-C reaches the campaign only)."""
     out = Path(job.out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -66,8 +68,14 @@ def run_world_process(job: WorldJob, stop: threading.Event | None = None,
     env = {**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
     t0 = time.monotonic()
     with stderr_path.open("wb") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "executive.campaign_world"], stdin=subprocess.PIPE,
-                                stdout=subprocess.DEVNULL, stderr=err, env=env, start_new_session=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "executive.campaign_world"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.DEVNULL,
+            stderr=err,
+            env=env,
+            start_new_session=True,
+        )
         try:
             if on_start is not None:
                 on_start(proc.pid)

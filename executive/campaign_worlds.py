@@ -5,6 +5,7 @@ faults file or mission is a `UserError` naming what and where, and no world star
 with no MISSION gets the shipped mission for its valve type. It chooses and describes worlds; it
 must not run them.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -52,9 +53,14 @@ class CampaignWorld:
             return {"valve": None, "lighting": self.world.lighting.scale}
         dx, dy = v.position[0] - start.x, v.position[1] - start.y
         facing = start.yaw_deg + 180.0  # the yaw of a face looking back along the robot's start heading
-        return {"valve": v.type, "distance_m": round(math.hypot(dx, dy), 3), "height_m": round(v.position[2], 3),
-                "face_yaw_deg": round((v.yaw_deg - facing + 180.0) % 360.0 - 180.0, 2),
-                "lighting": round(self.world.lighting.scale, 3), "resistance_n": round(v.resistance_n, 2)}
+        return {
+            "valve": v.type,
+            "distance_m": round(math.hypot(dx, dy), 3),
+            "height_m": round(v.position[2], 3),
+            "face_yaw_deg": round((v.yaw_deg - facing + 180.0) % 360.0 - 180.0, 2),
+            "lighting": round(self.world.lighting.scale, 3),
+            "resistance_n": round(v.resistance_n, 2),
+        }
 
 
 @dataclass(frozen=True)
@@ -95,15 +101,16 @@ def load_faults(path: Path) -> Faults:
     checked = world_from_doc(doc)  # every value checked, with file:line:col on a mistake
     scene = [k for k in doc.data if k in SCENE_KEYS]
     if scene:
-        raise UserError(f"{doc.where((scene[0],), key=True)}: {scene[0]}: a faults file sets only fault and "
-                        f"disturbance keys ({', '.join(FAULT_KEYS)}), not the scene")
+        raise UserError(
+            f"{doc.where((scene[0],), key=True)}: {scene[0]}: a faults file sets only fault and "
+            f"disturbance keys ({', '.join(FAULT_KEYS)}), not the scene"
+        )
     sections: dict[str, Any] = {}
     for key, written in doc.data.items():
         value = getattr(checked, key)
         if isinstance(value, BaseModel):
             if not isinstance(written, dict) or not written:
-                raise UserError(f"{doc.where((key,))}: {key}: expected a mapping of "
-                                f"{', '.join(KNOWN_KEYS[(key,)])}")
+                raise UserError(f"{doc.where((key,))}: {key}: expected a mapping of {', '.join(KNOWN_KEYS[(key,)])}")
             sections[key] = {f: getattr(value, f) for f in written}
         else:
             sections[key] = value

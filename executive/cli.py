@@ -5,6 +5,7 @@ the module of the command being run (so `hubo-drc ach ls` never loads the simula
 user's mistake (`UserError`, a bad argument) into one line and exit code 2, and ends quietly when
 its output goes to a pipe that was closed. It must not hold any command's logic.
 """
+
 from __future__ import annotations
 
 import argparse

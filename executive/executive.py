@@ -7,6 +7,7 @@ budget is spent. `stop(reason)` is the safe stop (budget overrun, Ctrl-C, a fall
 skill): the whole tree is halted, so every running skill halts and leaves the robot safe, and the
 supervisor holds the posture it was left in. It ticks and records; the skills move the robot.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,8 +42,13 @@ class NodeRecord:
     _since: float = math.nan
 
     def to_json(self) -> dict:
-        return {"kind": self.kind, "parent": self.parent, "final_status": self.status.lower(),
-                "running_s": round(self.running_s, 3), "ticks": self.ticks}
+        return {
+            "kind": self.kind,
+            "parent": self.parent,
+            "final_status": self.status.lower(),
+            "running_s": round(self.running_s, 3),
+            "ticks": self.ticks,
+        }
 
 
 @dataclass
@@ -84,9 +90,14 @@ def _raising_node(err: BaseException) -> py_trees.behaviour.Behaviour | None:
 class Executive:
     name = "executive"
 
-    def __init__(self, root: py_trees.behaviour.Behaviour, budget_s: float, clock: Callable[[], float],
-                 on_transition: Callable[[Transition], None] | None = None,
-                 on_end: Callable[[ExecutiveResult], None] | None = None):
+    def __init__(
+        self,
+        root: py_trees.behaviour.Behaviour,
+        budget_s: float,
+        clock: Callable[[], float],
+        on_transition: Callable[[Transition], None] | None = None,
+        on_end: Callable[[ExecutiveResult], None] | None = None,
+    ):
         self.root, self.budget_s, self._clock = root, budget_s, clock
         self._on_transition, self._on_end = on_transition, on_end
         self.nodes: dict[str, NodeRecord] = {}
@@ -117,8 +128,7 @@ class Executive:
             self.root.tick_once()
         except Exception as err:  # a skill's bug must not leave the robot half-commanded
             node = _raising_node(err)
-            where = "the tree" if node is None else \
-                f"{node.name} ({getattr(node, 'leaf_type', type(node).__name__)})"
+            where = "the tree" if node is None else f"{node.name} ({getattr(node, 'leaf_type', type(node).__name__)})"
             self.tree_error = TreeError(where, f"{type(err).__name__}: {err}", traceback.format_exc())
             self.stop(f"{where} raised {self.tree_error.error}", now_s)
             return
@@ -189,11 +199,26 @@ class Executive:
             elif t.new in ("SUCCESS", "FAILURE"):
                 # Straight from INVALID: it finished on its first tick (e.g. approach already there).
                 t0 = started.pop(t.node, t.time_s)
-                out.append({"node": t.node, "kind": self.nodes[t.node].kind, "outcome": t.new.lower(),
-                            "duration_s": round(t.time_s - t0, 3), "message": t.message,
-                            **({"figures": t.figures} if t.figures is not None else {})})
+                out.append(
+                    {
+                        "node": t.node,
+                        "kind": self.nodes[t.node].kind,
+                        "outcome": t.new.lower(),
+                        "duration_s": round(t.time_s - t0, 3),
+                        "message": t.message,
+                        **({"figures": t.figures} if t.figures is not None else {}),
+                    }
+                )
         return out
 
     def history_json(self) -> list[dict]:
-        return [{"t": round(t.time_s, 3), "node": t.node, "from": t.old.lower(), "to": t.new.lower(),
-                 **({"message": t.message} if t.message else {})} for t in self.history]
+        return [
+            {
+                "t": round(t.time_s, 3),
+                "node": t.node,
+                "from": t.old.lower(),
+                "to": t.new.lower(),
+                **({"message": t.message} if t.message else {}),
+            }
+            for t in self.history
+        ]

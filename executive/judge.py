@@ -9,6 +9,7 @@ skill (and node) it failed in and a cause from a small fixed set. It is the one 
 for the tests, the benchmarks and `hubo-drc campaign`; it reads a result and must not run,
 change or re-score anything else.
 """
+
 from __future__ import annotations
 
 import enum
@@ -48,8 +49,12 @@ class Cause(enum.StrEnum):
     SKILL_FAILED = "skill failed"
 
 
-_REFUSAL_CAUSES = {"balance": Cause.REFUSED_BALANCE, "self_collision": Cause.REFUSED_SELF_COLLISION,
-                   "torque": Cause.REFUSED_TORQUE, "joint_limits": Cause.REFUSED_JOINT_LIMITS}
+_REFUSAL_CAUSES = {
+    "balance": Cause.REFUSED_BALANCE,
+    "self_collision": Cause.REFUSED_SELF_COLLISION,
+    "torque": Cause.REFUSED_TORQUE,
+    "joint_limits": Cause.REFUSED_JOINT_LIMITS,
+}
 
 
 @dataclass(frozen=True)
@@ -102,14 +107,25 @@ def judge(result: dict[str, Any]) -> Verdict:
         rules.broke(f"outcome {outcome}: {reason}", _cause_of_text(result), _culprit(result))
     if result["fell"] and Cause.FELL not in (f.cause for f in rules.failures):
         fall = result.get("fall") or {}
-        rules.broke(f"fell at {fall.get('time_s', float('nan')):.2f} s: {fall.get('reason', '')}".rstrip(": "),
-                    Cause.FELL, _culprit(result) if outcome != "success" else _last_skill(result))
+        rules.broke(
+            f"fell at {fall.get('time_s', float('nan')):.2f} s: {fall.get('reason', '')}".rstrip(": "),
+            Cause.FELL,
+            _culprit(result) if outcome != "success" else _last_skill(result),
+        )
     if referee["self_collision_cycles"] > 0:
-        rules.broke(f"self-collision contact in {referee['self_collision_cycles']} cycles "
-                    f"({_top(referee.get('self_collision_pairs', {}))})", Cause.SELF_COLLISION, (None, None))
+        rules.broke(
+            f"self-collision contact in {referee['self_collision_cycles']} cycles "
+            f"({_top(referee.get('self_collision_pairs', {}))})",
+            Cause.SELF_COLLISION,
+            (None, None),
+        )
     if referee["torque_limit_cycles"] > 0:
-        rules.broke(f"an actuator at its force limit in {referee['torque_limit_cycles']} cycles "
-                    f"({_top(referee.get('torque_limit_actuators', {}))})", Cause.FORCE_LIMIT, (None, None))
+        rules.broke(
+            f"an actuator at its force limit in {referee['torque_limit_cycles']} cycles "
+            f"({_top(referee.get('torque_limit_actuators', {}))})",
+            Cause.FORCE_LIMIT,
+            (None, None),
+        )
     kind = _valve_kind(result)
     if kind is not None and valve["requested_deg"] is not None:
         _judge_turn(rules, kind, float(valve["requested_deg"]), valve["turned_deg"], _turning_node(result))
@@ -119,8 +135,11 @@ def judge(result: dict[str, Any]) -> Verdict:
 def crashed(returncode: int | None, stderr_tail: str) -> Verdict:
     """The verdict on a world whose process died without a result (a crash, a kill, an exception)."""
     if returncode is not None and returncode < 0:
-        how = f"killed by {signal.Signals(-returncode).name}" if -returncode in signal.valid_signals() \
+        how = (
+            f"killed by {signal.Signals(-returncode).name}"
+            if -returncode in signal.valid_signals()
             else f"killed by signal {-returncode}"
+        )
     elif returncode is None:
         how = "lost (no exit code)"
     else:
@@ -129,15 +148,19 @@ def crashed(returncode: int | None, stderr_tail: str) -> Verdict:
     return Verdict(False, (Failure(f"the world process crashed ({how}): {last}", Cause.CRASHED, None, None),))
 
 
-def _judge_turn(rules: _Rules, kind: str, requested: float, turned: float | None,
-                node: tuple[str | None, str | None]) -> None:
+def _judge_turn(
+    rules: _Rules, kind: str, requested: float, turned: float | None, node: tuple[str | None, str | None]
+) -> None:
     if turned is None:
         rules.broke(f"no valve in the world to turn {requested:g} deg", Cause.NOT_FOUND, node)
         return
     if kind == "lever":
         if turned < requested - LEVER_SHORT_DEG:
-            rules.broke(f"lever at {turned:.1f} deg, short of {requested - LEVER_SHORT_DEG:g} deg "
-                        f"(requested {requested:g})", Cause.TURNED_SHORT, node)
+            rules.broke(
+                f"lever at {turned:.1f} deg, short of {requested - LEVER_SHORT_DEG:g} deg (requested {requested:g})",
+                Cause.TURNED_SHORT,
+                node,
+            )
         return
     error = turned - requested
     if abs(error) <= WHEEL_TOLERANCE_DEG:
@@ -148,8 +171,11 @@ def _judge_turn(rules: _Rules, kind: str, requested: float, turned: float | None
         cause, word = Cause.TURNED_SHORT, "short"
     else:
         cause, word = Cause.TURNED_OVER, "over"
-    rules.broke(f"wheel turned {turned:.1f} deg of {requested:g} requested: {word} by more than "
-                f"{WHEEL_TOLERANCE_DEG:g} deg", cause, node)
+    rules.broke(
+        f"wheel turned {turned:.1f} deg of {requested:g} requested: {word} by more than {WHEEL_TOLERANCE_DEG:g} deg",
+        cause,
+        node,
+    )
 
 
 def _cause_of_text(result: dict[str, Any]) -> Cause:

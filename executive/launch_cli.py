@@ -10,6 +10,7 @@ line of its log (a Python error's `Type: message`).
 Progress goes to the terminal; every process's output goes to OUT/<name>.log. It supervises
 processes; it runs no robot code itself.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,9 +54,14 @@ class _Proc:
     def start(self, env: dict) -> None:
         self.starts += 1
         mode = "a" if self.starts > 1 else "w"
-        self.popen = subprocess.Popen([sys.executable, "-m", "executive.cli", *self.argv], env=env,
-                                      stdout=self.log.open(mode), stderr=subprocess.STDOUT,
-                                      start_new_session=True, preexec_fn=restore_sigint)
+        self.popen = subprocess.Popen(
+            [sys.executable, "-m", "executive.cli", *self.argv],
+            env=env,
+            stdout=self.log.open(mode),
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+            preexec_fn=restore_sigint,
+        )
 
     def alive(self) -> bool:
         return self.popen is not None and self.popen.poll() is None
@@ -88,14 +94,22 @@ def last_log_line(log: Path) -> str:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("launch", help="run a mission in real time: sim, daemon, supervisor, executive as processes",
-                       description="Start the simulated robot, hubo-daemon, the supervisor and the executive as "
-                                   "processes on shared-memory channels; watch them; stop them cleanly.")
+    p = sub.add_parser(
+        "launch",
+        help="run a mission in real time: sim, daemon, supervisor, executive as processes",
+        description="Start the simulated robot, hubo-daemon, the supervisor and the executive as "
+        "processes on shared-memory channels; watch them; stop them cleanly.",
+    )
     add_mission_arguments(p, recording=False)
-    p.add_argument("--restarts", type=integer(0, 1000), default=3,
-                   help="how often a dead executive is restarted (default 3)")
-    p.add_argument("--kill-executive-after", type=non_negative_seconds, metavar="S",
-                   help="fault injection: SIGKILL the executive once, S s after it started")
+    p.add_argument(
+        "--restarts", type=integer(0, 1000), default=3, help="how often a dead executive is restarted (default 3)"
+    )
+    p.add_argument(
+        "--kill-executive-after",
+        type=non_negative_seconds,
+        metavar="S",
+        help="fault injection: SIGKILL the executive once, S s after it started",
+    )
     p.set_defaults(handler=launch)
 
 
@@ -104,8 +118,7 @@ def _wait_for(path: Path, what: str, procs: list[_Proc]) -> None:
     while not path.exists():
         dead = [p for p in procs if p.popen is not None and not p.alive()]
         if dead:
-            raise UserError(f"{dead[0].name} exited with {dead[0].popen.returncode} while starting: "
-                            f"see {dead[0].log}")
+            raise UserError(f"{dead[0].name} exited with {dead[0].popen.returncode} while starting: see {dead[0].log}")
         if time.monotonic() > deadline:
             raise UserError(f"{what} did not appear within {START_TIMEOUT_S:g} s")
         time.sleep(0.1)
@@ -113,8 +126,9 @@ def _wait_for(path: Path, what: str, procs: list[_Proc]) -> None:
 
 def launch(args: argparse.Namespace) -> int:
     if getattr(args, "rrd", None) is not None or getattr(args, "spawn", False):
-        raise UserError("--rrd and --spawn record a lock-step run; a real-time run writes OUT/*.log and "
-                        "OUT/*.json instead")
+        raise UserError(
+            "--rrd and --spawn record a lock-step run; a real-time run writes OUT/*.log and OUT/*.json instead"
+        )
     mission, _ = load_checked(args.mission)
     world, source = resolve_world(mission, args.world, args.seed)
     restarts = getattr(args, "restarts", 3)  # `hubo-drc run --realtime` has no launcher options
@@ -127,13 +141,37 @@ def launch(args: argparse.Namespace) -> int:
     env = dict(os.environ, MUJOCO_GL=os.environ.get("MUJOCO_GL", "egl"))
     budget = mission.budget_s
     argv = {
-        "sim": ["sim", "--world", str(world_file), "--prefix", prefix, "--duration", f"{budget + 60:g}",
-                "--out", str(out / "sim.json")],
+        "sim": [
+            "sim",
+            "--world",
+            str(world_file),
+            "--prefix",
+            prefix,
+            "--duration",
+            f"{budget + 60:g}",
+            "--out",
+            str(out / "sim.json"),
+        ],
         "daemon": ["daemon", "--prefix", prefix, "--duration", f"{budget + 60:g}", "--stats", str(out / "daemon.json")],
-        "supervisor": ["supervisor", "--prefix", prefix, "--duration", f"{budget + 60:g}",
-                       "--stats", str(out / "supervisor.json")],
-        "executive": ["executive", str(args.mission), "--world", str(world_file), "--prefix", prefix,
-                      "--out", str(out)],
+        "supervisor": [
+            "supervisor",
+            "--prefix",
+            prefix,
+            "--duration",
+            f"{budget + 60:g}",
+            "--stats",
+            str(out / "supervisor.json"),
+        ],
+        "executive": [
+            "executive",
+            str(args.mission),
+            "--world",
+            str(world_file),
+            "--prefix",
+            prefix,
+            "--out",
+            str(out),
+        ],
     }
     procs = {name: _Proc(name, argv[name], out / f"{name}.log") for name in _BOOT_ORDER}
     shm = Path("/dev/shm")
@@ -162,8 +200,12 @@ def launch(args: argparse.Namespace) -> int:
             time.sleep(0.2)
             now = time.monotonic() - started
             ex = procs["executive"]
-            if kill_after is not None and not killed_once and \
-                    time.monotonic() - exec_started >= kill_after and ex.alive():
+            if (
+                kill_after is not None
+                and not killed_once
+                and time.monotonic() - exec_started >= kill_after
+                and ex.alive()
+            ):
                 ex.popen.kill()
                 killed_once = True
             if stop_requested[0]:
@@ -176,8 +218,10 @@ def launch(args: argparse.Namespace) -> int:
             if others:
                 dead = others[0]
                 failed = {"process": dead.name, "exit_code": dead.popen.returncode, "error": last_log_line(dead.log)}
-                outcome, reason = "failure", f"{dead.name} exited with {dead.popen.returncode}: {failed['error']} " \
-                                             f"(see {dead.log})"
+                outcome, reason = (
+                    "failure",
+                    f"{dead.name} exited with {dead.popen.returncode}: {failed['error']} (see {dead.log})",
+                )
                 break
             if not ex.alive():
                 code = ex.popen.returncode
@@ -188,8 +232,10 @@ def launch(args: argparse.Namespace) -> int:
                     break
                 if ex.starts > restarts:
                     failed = {"process": ex.name, "exit_code": code, "error": last_log_line(ex.log)}
-                    outcome, reason = "failure", f"the executive died {ex.starts} times (last exit {code}: " \
-                                                 f"{failed['error']})"
+                    outcome, reason = (
+                        "failure",
+                        f"the executive died {ex.starts} times (last exit {code}: {failed['error']})",
+                    )
                     break
                 print(f"launch: executive exited with {code}: restarting it", file=sys.stderr)
                 ex.start(env)
@@ -211,16 +257,29 @@ def launch(args: argparse.Namespace) -> int:
     sim = json.loads((out / "sim.json").read_text()) if (out / "sim.json").exists() else {}
     if detail.get("failures"):  # the executive stopped safely because one of its parts raised
         outcome = "aborted"
-        failed = {"process": "executive", "exit_code": procs["executive"].exits[-1] if procs["executive"].exits
-                  else None, "error": detail["failures"][0]}
+        failed = {
+            "process": "executive",
+            "exit_code": procs["executive"].exits[-1] if procs["executive"].exits else None,
+            "error": detail["failures"][0],
+        }
     if sim.get("fell"):
         outcome, reason = "failure", f"the robot fell: {sim.get('fall')}"
     # The executive's own account when it ended the run; the launcher's when it stopped it.
     own = detail.get("reason") or reason if reason == "the executive finished" else reason
-    summary = {"outcome": outcome, "reason": own, "mission": mission.name,
-               "world": source, "wall_time_s": round(time.monotonic() - started, 2), "fell": bool(sim.get("fell")),
-               "executive_starts": procs["executive"].starts, "executive_exits": procs["executive"].exits,
-               "exit_codes": codes, "failed_process": failed, "prefix": prefix, "sim": sim}
+    summary = {
+        "outcome": outcome,
+        "reason": own,
+        "mission": mission.name,
+        "world": source,
+        "wall_time_s": round(time.monotonic() - started, 2),
+        "fell": bool(sim.get("fell")),
+        "executive_starts": procs["executive"].starts,
+        "executive_exits": procs["executive"].exits,
+        "exit_codes": codes,
+        "failed_process": failed,
+        "prefix": prefix,
+        "sim": sim,
+    }
     (out / "launch.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"{outcome}: {summary['reason']} (executive started {procs['executive'].starts}x); see {out}")
     return 0 if outcome == "success" else 1

@@ -10,6 +10,7 @@ names exists and is valid is checked by a `check_world` the caller passes (the m
 knows worlds only as a path or a mapping). Loading only reads and checks; building the py_trees
 tree is `executive.tree`'s job.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -74,7 +75,7 @@ class Node:
     kind: str
     name: str
     path: KeyPath
-    children: list["Node"] = field(default_factory=list)
+    children: list[Node] = field(default_factory=list)
     options: dict[str, Any] = field(default_factory=dict)  # memory, policy, attempts, duration, count
     leaf: str | None = None  # the registry name for leaves
     params: dict[str, Any] = field(default_factory=dict)
@@ -111,8 +112,11 @@ class _Checker:
             if ref in self.bad_parameters:
                 return None
             if ref not in self.parameters:
-                self.problem(path, f"{short_repr(value)} names no mission parameter; parameters: "
-                                   f"{', '.join(self.parameters) or 'none'}")
+                self.problem(
+                    path,
+                    f"{short_repr(value)} names no mission parameter; parameters: "
+                    f"{', '.join(self.parameters) or 'none'}",
+                )
                 return None
             pvalue, punit = self.parameters[ref]
             value = f"{pvalue} {punit}" if punit else pvalue
@@ -137,8 +141,9 @@ class _Checker:
                 self.problem((key,), f"unknown key; expected one of: {', '.join(TOP_KEYS)}", key=True)
         version = data.get("schema_version")
         if type(version) is not int or version != SCHEMA_VERSION:  # not `true`, not 1.0
-            self.problem(("schema_version",), f"expected {SCHEMA_VERSION} (the only schema version), "
-                                              f"got {short_repr(version)}")
+            self.problem(
+                ("schema_version",), f"expected {SCHEMA_VERSION} (the only schema version), got {short_repr(version)}"
+            )
         name = data.get("name")
         if not isinstance(name, str) or not name.strip():
             self.problem(("name",), f"expected the mission's name (a non-empty string), got {short_repr(name)}")
@@ -146,8 +151,9 @@ class _Checker:
         if not isinstance(description, str):
             self.problem(("description",), f"expected text, got {short_repr(description)}")
         world = self.world(data)
-        tick = self.convert(Param("tick_hz", "float", "tick rate", unit="Hz", min=1, max=100),
-                            data.get("tick_hz", 20), ("tick_hz",))
+        tick = self.convert(
+            Param("tick_hz", "float", "tick rate", unit="Hz", min=1, max=100), data.get("tick_hz", 20), ("tick_hz",)
+        )
         budget = self.convert(_TIME, data.get("budget", "30 min"), ("budget",))
         self.mission_parameters(data.get("parameters", {}))
         blackboard = self.blackboard(data.get("blackboard", {}))
@@ -161,8 +167,17 @@ class _Checker:
             self.check_blackboard(root, blackboard)
         if self.problems or root is None:
             return None
-        return Mission(self.doc.source, name, description, world, tick, budget,
-                       {k: v for k, (v, _) in self.parameters.items()}, blackboard, root)
+        return Mission(
+            self.doc.source,
+            name,
+            description,
+            world,
+            tick,
+            budget,
+            {k: v for k, (v, _) in self.parameters.items()},
+            blackboard,
+            root,
+        )
 
     def world(self, data: dict) -> WorldRef | None:
         if "world" not in data or data["world"] is None:
@@ -203,8 +218,9 @@ class _Checker:
     def parameter_spec(self, name: Any, decl: Any, path: KeyPath) -> Param | None:
         """The declared parameter, or None with every mistake in its declaration reported."""
         if not isinstance(name, str) or not _IDENTIFIER.match(name):
-            self.problem(path, f"a parameter's name is letters, digits and _ (used as $name), got {short_repr(name)}",
-                         key=True)
+            self.problem(
+                path, f"a parameter's name is letters, digits and _ (used as $name), got {short_repr(name)}", key=True
+            )
             return None
         if not isinstance(decl, dict):
             self.problem(path, "expected {type, value, unit?, min?, max?, choices?, doc?}")
@@ -228,17 +244,20 @@ class _Checker:
             if ptype not in ("float", "int"):
                 self.problem(path + (k,), f"only float and int parameters have a {k}")
             elif isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound):
-                self.problem(path + (k,), f"expected a finite number (in the parameter's unit), got {short_repr(bound)}")
+                self.problem(
+                    path + (k,), f"expected a finite number (in the parameter's unit), got {short_repr(bound)}"
+                )
             else:
                 bounds[k] = bound
         if "min" in bounds and "max" in bounds and bounds["min"] > bounds["max"]:
             self.problem(path + ("min",), f"min {bounds['min']:g} is above max {bounds['max']:g}")
         choices = decl.get("choices")
         if ptype == "choice":
-            if (not isinstance(choices, list) or not choices
-                    or not all(isinstance(c, str) and c for c in choices)):
-                self.problem(path + ("choices",), f"a choice parameter needs a non-empty list of strings, got "
-                                                  f"{short_repr(choices)}")
+            if not isinstance(choices, list) or not choices or not all(isinstance(c, str) and c for c in choices):
+                self.problem(
+                    path + ("choices",),
+                    f"a choice parameter needs a non-empty list of strings, got {short_repr(choices)}",
+                )
                 choices = []
         elif choices is not None:
             self.problem(path + ("choices",), "only choice parameters have choices")
@@ -248,9 +267,15 @@ class _Checker:
         if "value" not in decl:
             self.problem(path, "required key 'value' is missing")
         known_unit = unit if isinstance(unit, str) and unit in UNITS else None
-        return Param(name, ptype, doc if isinstance(doc, str) else "", unit=known_unit,
-                     min=bounds.get("min"), max=bounds.get("max"),
-                     choices=tuple(choices) if ptype == "choice" else ())
+        return Param(
+            name,
+            ptype,
+            doc if isinstance(doc, str) else "",
+            unit=known_unit,
+            min=bounds.get("min"),
+            max=bounds.get("max"),
+            choices=tuple(choices) if ptype == "choice" else (),
+        )
 
     def blackboard(self, decls: Any) -> dict[str, dict[str, Any]]:
         if decls is None:
@@ -266,8 +291,10 @@ class _Checker:
                 continue
             btype = decl.get("type") if isinstance(decl, dict) else decl
             if not isinstance(decl, dict) or not isinstance(btype, str) or btype not in BLACKBOARD_TYPES:
-                self.problem(path, f"expected {{type: ...}} with a type among {', '.join(BLACKBOARD_TYPES)}, "
-                                   f"got {short_repr(btype)}")
+                self.problem(
+                    path,
+                    f"expected {{type: ...}} with a type among {', '.join(BLACKBOARD_TYPES)}, got {short_repr(btype)}",
+                )
                 continue
             for k in decl:
                 if k not in ("type", "initial", "doc"):
@@ -283,33 +310,46 @@ class _Checker:
         kinds = _INITIAL_TYPES.get(btype)
         if kinds is None:
             if value is not None:
-                self.problem(path, f"a {btype} key starts empty (initial: null) until a skill writes it, "
-                                   f"got {short_repr(value)}")
-        elif (isinstance(value, bool) and bool not in kinds) or not isinstance(value, kinds) \
-                or (isinstance(value, float) and not math.isfinite(value)):
+                self.problem(
+                    path, f"a {btype} key starts empty (initial: null) until a skill writes it, got {short_repr(value)}"
+                )
+        elif (
+            (isinstance(value, bool) and bool not in kinds)
+            or not isinstance(value, kinds)
+            or (isinstance(value, float) and not math.isfinite(value))
+        ):
             self.problem(path, f"expected a {'finite number' if btype == 'number' else btype}, got {short_repr(value)}")
 
     # --- nodes -----------------------------------------------------------------------------------
 
     def node(self, raw: Any, path: KeyPath) -> Node | None:
         if not isinstance(raw, dict) or len(raw) != 1:
-            self.problem(path, "a node is a mapping with exactly one key, its type "
-                               f"({', '.join((*COMPOSITES, *DECORATORS, *LEAVES))})")
+            self.problem(
+                path,
+                "a node is a mapping with exactly one key, its type "
+                f"({', '.join((*COMPOSITES, *DECORATORS, *LEAVES))})",
+            )
             return None
-        (kind, body), = raw.items()
+        ((kind, body),) = raw.items()
         here = path + (kind,)
         if kind in LEAVES:
             return self.leaf(kind, body, here)
         if kind not in _NODE_FIELDS:
-            self.problem(path + (kind,), f"unknown node type {short_repr(kind)}; expected one of "
-                                         f"{', '.join((*COMPOSITES, *DECORATORS, *LEAVES))}", key=True)
+            self.problem(
+                path + (kind,),
+                f"unknown node type {short_repr(kind)}; expected one of "
+                f"{', '.join((*COMPOSITES, *DECORATORS, *LEAVES))}",
+                key=True,
+            )
             return None
         if not isinstance(body, dict):
             self.problem(here, f"expected the {kind}'s fields ({', '.join(_NODE_FIELDS[kind])})")
             return None
         for k in body:
             if k not in _NODE_FIELDS[kind]:
-                self.problem(here + (k,), f"unknown field for {kind}; expected {', '.join(_NODE_FIELDS[kind])}", key=True)
+                self.problem(
+                    here + (k,), f"unknown field for {kind}; expected {', '.join(_NODE_FIELDS[kind])}", key=True
+                )
         node = Node(kind, self.node_name(body.get("name"), kind, here), here)
         if "budget" in body:
             node.budget_s = self.convert(_TIME, body["budget"], here + ("budget",))
@@ -323,7 +363,9 @@ class _Checker:
             if kind == "parallel":
                 policy = body.get("policy", "all")
                 if policy not in ("all", "one"):
-                    self.problem(here + ("policy",), f"expected all (success when all succeed) or one, got {short_repr(policy)}")
+                    self.problem(
+                        here + ("policy",), f"expected all (success when all succeed) or one, got {short_repr(policy)}"
+                    )
                 node.options["policy"] = policy
             else:
                 memory = body.get("memory", kind == "sequence")
@@ -346,12 +388,15 @@ class _Checker:
         elif (c := self.node(child, here + ("child",))) is not None:
             node.children.append(c)
         if kind == "retry":
-            node.options["attempts"] = self.convert(Param("attempts", "int", "", min=1, max=100),
-                                                    body.get("attempts", None) if "attempts" in body else 3,
-                                                    here + ("attempts",))
+            node.options["attempts"] = self.convert(
+                Param("attempts", "int", "", min=1, max=100),
+                body.get("attempts", None) if "attempts" in body else 3,
+                here + ("attempts",),
+            )
         elif kind == "repeat":
-            node.options["count"] = self.convert(Param("count", "int", "", min=1, max=10000),
-                                                 body.get("count", 1), here + ("count",))
+            node.options["count"] = self.convert(
+                Param("count", "int", "", min=1, max=10000), body.get("count", 1), here + ("count",)
+            )
         elif kind == "timeout":
             if "duration" not in body:
                 self.problem(here, "a timeout needs a duration (e.g. '30 s')")
@@ -418,8 +463,11 @@ class _Checker:
         for key, message in problems:
             if key is not None:
                 message = shorten_values(message, given.get(key))
-            self.problem(path + ("params", key) if key is not None else path, message,
-                         key=key is not None and checked.param(key) is None)
+            self.problem(
+                path + ("params", key) if key is not None else path,
+                message,
+                key=key is not None and checked.param(key) is None,
+            )
         node.params = values
         if "budget" in body:
             node.budget_s = self.convert(_TIME, body["budget"], path + ("budget",))
@@ -436,8 +484,11 @@ class _Checker:
                 for key, ktype in spec.reads:
                     self.key_use(node, key, ktype, declared)
                     if key not in written:
-                        self.problem(node.path, f"{node.name} reads blackboard key {key!r} before anything writes it "
-                                                f"(give it an initial value, or write it earlier)")
+                        self.problem(
+                            node.path,
+                            f"{node.name} reads blackboard key {key!r} before anything writes it "
+                            f"(give it an initial value, or write it earlier)",
+                        )
                 for key, ktype in spec.writes:
                     self.key_use(node, key, ktype, declared)
                     written.add(key)
@@ -448,8 +499,11 @@ class _Checker:
 
     def key_use(self, node: Node, key: str, ktype: str, declared: dict[str, dict[str, Any]]) -> None:
         if key not in declared:
-            self.problem(node.path, f"{node.name} uses blackboard key {key!r} ({ktype}), which the mission does "
-                                    f"not declare under blackboard")
+            self.problem(
+                node.path,
+                f"{node.name} uses blackboard key {key!r} ({ktype}), which the mission does "
+                f"not declare under blackboard",
+            )
         elif declared[key]["type"] != ktype:
             self.problem(("blackboard", key), f"{node.name} uses {key!r} as {ktype}, declared {declared[key]['type']}")
 
@@ -468,6 +522,7 @@ def load_mission(path: str | Path, registry: Registry, check_world: WorldCheck |
     return load_mission_doc(read_yaml(path), registry, check_world)
 
 
-def mission_from_text(text: str, registry: Registry, source: str = "<mission>",
-                      check_world: WorldCheck | None = None) -> Mission:
+def mission_from_text(
+    text: str, registry: Registry, source: str = "<mission>", check_world: WorldCheck | None = None
+) -> Mission:
     return load_mission_doc(parse_yaml(text, source), registry, check_world)

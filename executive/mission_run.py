@@ -15,6 +15,7 @@ naming the component and the error, and the traceback goes to `error.txt` in the
 made or the recording closed). A failed supervisor leaves hubo-daemon holding its last hubo-ref.
 It wires and reports; the executive ticks and the skills act.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -97,15 +98,24 @@ class _Figures:
         bus = state["bus"]
         for i in range(2):
             self.util[i].append(float(bus[i]["utilisation"]))
-        self.bus = {name: {"frames_sent": int(bus[i]["frames_sent"]), "frames_dropped": int(bus[i]["frames_dropped"]),
-                           "frames_corrupt": int(bus[i]["frames_corrupt"])} for i, name in enumerate(("lower", "upper"))}
+        self.bus = {
+            name: {
+                "frames_sent": int(bus[i]["frames_sent"]),
+                "frames_dropped": int(bus[i]["frames_dropped"]),
+                "frames_corrupt": int(bus[i]["frames_corrupt"]),
+            }
+            for i, name in enumerate(("lower", "upper"))
+        }
 
     def bus_figures(self) -> dict:
         out = {}
         for i, name in enumerate(("lower", "upper")):
             u = np.array(self.util[i]) if self.util[i] else np.zeros(1)
-            out[name] = {**self.bus.get(name, {}), "utilisation_mean_pct": round(100 * float(u.mean()), 1),
-                         "utilisation_max_pct": round(100 * float(u.max()), 1)}
+            out[name] = {
+                **self.bus.get(name, {}),
+                "utilisation_mean_pct": round(100 * float(u.mean()), 1),
+                "utilisation_max_pct": round(100 * float(u.max()), 1),
+            }
         return out
 
 
@@ -131,8 +141,14 @@ def cop_margin_by_skill(referee: Referee, executive: Executive, registry: Regist
     return dict(sorted(least.items()))
 
 
-def run_mission(mission: Mission, registry: Registry, world: World, world_source: str, options: RunOptions,
-                progress: Callable[[float], None] | None = None) -> RunResult:
+def run_mission(
+    mission: Mission,
+    registry: Registry,
+    world: World,
+    world_source: str,
+    options: RunOptions,
+    progress: Callable[[float], None] | None = None,
+) -> RunResult:
     out = options.out_dir
     out.mkdir(parents=True, exist_ok=True)
     rrd = options.rrd or out / "recording.rrd"
@@ -146,25 +162,41 @@ def run_mission(mission: Mission, registry: Registry, world: World, world_source
         except Exception as err:  # the run's own wiring or reporting failed: still a result
             runner.failures.append(ComponentFailure.of("mission run", runner.now_s, err))
             failure = runner.failures[0]
-            result = RunResult(outcome="aborted", reason=failure.reason, fell=session.falls.fell,
-                               sim_time_s=round(runner.now_s, 3), wall_time_s=round(time.monotonic() - wall0, 2),
-                               mission=mission.name, world=world_source, seed=world.seed, recording=str(rrd),
-                               extra={"interrupted": stop.received is not None})
+            result = RunResult(
+                outcome="aborted",
+                reason=failure.reason,
+                fell=session.falls.fell,
+                sim_time_s=round(runner.now_s, 3),
+                wall_time_s=round(time.monotonic() - wall0, 2),
+                mission=mission.name,
+                world=world_source,
+                seed=world.seed,
+                recording=str(rrd),
+                extra={"interrupted": stop.received is not None},
+            )
         session.close()  # each part even if one fails; what fails joins runner.failures
     failures = runner.failures
     if failures:
         if result.outcome != "aborted":  # an aborted run's reason already names what stopped it
             result.outcome, result.reason = "aborted", failures[0].reason
-        result.extra["failures"] = [{"component": f.component, "time_s": round(f.time_s, 3), "error": f.error}
-                                    for f in failures]
+        result.extra["failures"] = [
+            {"component": f.component, "time_s": round(f.time_s, 3), "error": f.error} for f in failures
+        ]
         (out / "error.txt").write_text("\n".join(f"{f.reason}\n{f.traceback}" for f in failures))
         result.extra["error_file"] = str(out / "error.txt")
     result.write(out / "result.json")
     return result
 
 
-def _execute(mission: Mission, registry: Registry, session: SimSession, world_source: str, rrd: Path,
-             progress: Callable[[float], None] | None, stop: _Signals) -> RunResult:
+def _execute(
+    mission: Mission,
+    registry: Registry,
+    session: SimSession,
+    world_source: str,
+    rrd: Path,
+    progress: Callable[[float], None] | None,
+    stop: _Signals,
+) -> RunResult:
     recording, world = session.recording, session.world
 
     def log(level: str, message: str) -> None:
@@ -187,19 +219,29 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
     runner.add(figures, CONTROL_PERIOD_S, ORDER_OBSERVER)
     runner.add(CameraView(recording, ctx.perception), ctx.perception.period_s, ORDER_OBSERVER)
     start = world.robot.start  # where the odometry frame's origin is in the world (the spawn stance)
-    runner.add(ObstacleView(recording, ctx.perception,
-                            stance_pose(Stance(start.x, start.y, math.radians(start.yaw_deg))).homogeneous),
-               OBSTACLE_LOG_PERIOD_S, ORDER_OBSERVER)
+    runner.add(
+        ObstacleView(
+            recording, ctx.perception, stance_pose(Stance(start.x, start.y, math.radians(start.yaw_deg))).homogeneous
+        ),
+        OBSTACLE_LOG_PERIOD_S,
+        ORDER_OBSERVER,
+    )
     runner.add(BalanceView(recording, referee, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
     runner.add(StateView(recording, session.namespace, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
     angle0 = session.valve_angle_deg()
-    recording.event(0.0, f"mission {mission.name!r} in world {world.name!r} ({world_source}), "
-                         f"budget {mission.budget_s:g} s, {mission.tick_hz:g} Hz")
+    recording.event(
+        0.0,
+        f"mission {mission.name!r} in world {world.name!r} ({world_source}), "
+        f"budget {mission.budget_s:g} s, {mission.tick_hz:g} Hz",
+    )
     wall0 = time.monotonic()
     limit = mission.budget_s + 2.0 * HOLD_AFTER_STOP_S
     if stop.received is None:
-        runner.run(limit, should_stop=lambda: executive.done or session.falls.fell or stop.received is not None,
-                   on_tick=_progress_hook(progress))
+        runner.run(
+            limit,
+            should_stop=lambda: executive.done or session.falls.fell or stop.received is not None,
+            on_tick=_progress_hook(progress),
+        )
     now = runner.now_s
     fall = session.falls.fall
     failed = runner.failures[0] if runner.failures else None
@@ -220,8 +262,9 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
     interrupted = stop.received is not None
     tree_error = executive.tree_error
     if tree_error is not None:
-        runner.failures.append(ComponentFailure(tree_error.node, executive.result.end_s, tree_error.error,
-                                                tree_error.traceback))
+        runner.failures.append(
+            ComponentFailure(tree_error.node, executive.result.end_s, tree_error.error, tree_error.traceback)
+        )
     wall = time.monotonic() - wall0
     fall = session.falls.fall
     outcome, reason = executive.result.outcome, executive.result.reason
@@ -234,8 +277,14 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
     requested = requested_turn_deg(mission.root)
     sup = session.supervisor
     result = RunResult(
-        outcome=outcome, reason=reason, fell=fall is not None, sim_time_s=round(runner.now_s, 3),
-        wall_time_s=round(wall, 2), mission=mission.name, world=world_source, seed=world.seed,
+        outcome=outcome,
+        reason=reason,
+        fell=fall is not None,
+        sim_time_s=round(runner.now_s, 3),
+        wall_time_s=round(wall, 2),
+        mission=mission.name,
+        world=world_source,
+        seed=world.seed,
         fall={"time_s": fall.time_s, "reason": fall.reason} if fall else None,
         realtime_factor=round(runner.now_s / wall, 2) if wall > 0 else 0.0,
         valve_angle_deg=None if angle1 is None else round(angle1, 2),
@@ -243,17 +292,27 @@ def _execute(mission: Mission, registry: Registry, session: SimSession, world_so
         min_pelvis_height_m=round(session.falls.min_pelvis_height_seen_m, 4),
         recording=str(rrd),
         extra={
-            "valve": {"requested_deg": requested,
-                      "turned_deg": None if angle0 is None else round(angle1 - angle0, 2),
-                      "error_deg": None if angle0 is None or requested is None
-                      else round(abs(angle1 - angle0) - requested, 2)},
-            "supervisor": {"refusals": figures.refusals, "shaped": figures.shaped,
-                           "vetoed_references": sup.stats.vetoed_references, "last_refusals": figures.last_refusals,
-                           "faults": sup.stats.faults, "last_fault": sup.stats.last_fault,
-                           "self_collision_refusals": figures.refusals.get(Guarantee.SELF_COLLISION.name.lower(), 0),
-                           "torque_refusals": figures.refusals.get(Guarantee.TORQUE.name.lower(), 0)},
-            "referee": {**referee.figures(),
-                        "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, executive, registry, now)},
+            "valve": {
+                "requested_deg": requested,
+                "turned_deg": None if angle0 is None else round(angle1 - angle0, 2),
+                "error_deg": None
+                if angle0 is None or requested is None
+                else round(abs(angle1 - angle0) - requested, 2),
+            },
+            "supervisor": {
+                "refusals": figures.refusals,
+                "shaped": figures.shaped,
+                "vetoed_references": sup.stats.vetoed_references,
+                "last_refusals": figures.last_refusals,
+                "faults": sup.stats.faults,
+                "last_fault": sup.stats.last_fault,
+                "self_collision_refusals": figures.refusals.get(Guarantee.SELF_COLLISION.name.lower(), 0),
+                "torque_refusals": figures.refusals.get(Guarantee.TORQUE.name.lower(), 0),
+            },
+            "referee": {
+                **referee.figures(),
+                "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, executive, registry, now),
+            },
             "bus": figures.bus_figures(),
             "nodes": executive.node_report(),
             "attempts": executive.attempts(),
@@ -268,8 +327,11 @@ def _hold(runner: LockstepRunner, session: SimSession) -> None:
     """Run on for the hold period (what has not failed keeps stepping: the supervisor or, failing
     it, hubo-daemon holds the robot), unless it fell or the physics itself failed."""
     end = runner.now_s + HOLD_AFTER_STOP_S
-    while runner.now_s < end - 0.5 * runner.base_period_s and not session.falls.fell \
-            and runner.is_scheduled(session.physics):
+    while (
+        runner.now_s < end - 0.5 * runner.base_period_s
+        and not session.falls.fell
+        and runner.is_scheduled(session.physics)
+    ):
         runner.run(end - runner.now_s, should_stop=lambda: session.falls.fell)
 
 
@@ -312,5 +374,3 @@ def _progress_hook(progress: Callable[[float], None] | None) -> Callable[[float]
             progress(now)
 
     return on_tick
-
-

@@ -6,6 +6,7 @@ types, leaf names and their parameters from it and flag unknown keys while typin
 order); the schema is generated from the same registry so the two cannot drift apart (a test
 compares the shipped `missions/mission.schema.json` with a fresh one). It describes; it checks nothing.
 """
+
 from __future__ import annotations
 
 import json
@@ -23,8 +24,10 @@ _QUANTITY = r"^\s*-?[0-9.eE+-]+\s*[A-Za-z/%]*\s*$"
 def _quantity(unit: str | None, doc: str) -> dict[str, Any]:
     if unit is None:
         return {"type": "number", "description": doc}
-    return {"description": f"{doc} ({unit}; or a string with a unit, e.g. '1.5 {unit}')".strip(),
-            "anyOf": [{"type": "number"}, {"type": "string", "pattern": _QUANTITY}]}
+    return {
+        "description": f"{doc} ({unit}; or a string with a unit, e.g. '1.5 {unit}')".strip(),
+        "anyOf": [{"type": "number"}, {"type": "string", "pattern": _QUANTITY}],
+    }
 
 
 def _param(p: Param) -> dict[str, Any]:
@@ -45,13 +48,24 @@ def _param(p: Param) -> dict[str, Any]:
 
 
 def _leaf(spec: LeafSpec) -> dict[str, Any]:
-    params = {"type": "object", "additionalProperties": False,
-              "properties": {p.name: _param(p) for p in spec.params},
-              "required": [p.name for p in spec.params if p.required]}
-    return {"type": "object", "description": spec.doc, "additionalProperties": False,
-            "required": [spec.name],
-            "properties": {spec.name: {"type": "null"}, "name": {"type": "string"}, "params": params,
-                           "budget": {"$ref": "#/$defs/duration"}}}
+    params = {
+        "type": "object",
+        "additionalProperties": False,
+        "properties": {p.name: _param(p) for p in spec.params},
+        "required": [p.name for p in spec.params if p.required],
+    }
+    return {
+        "type": "object",
+        "description": spec.doc,
+        "additionalProperties": False,
+        "required": [spec.name],
+        "properties": {
+            spec.name: {"type": "null"},
+            "name": {"type": "string"},
+            "params": params,
+            "budget": {"$ref": "#/$defs/duration"},
+        },
+    }
 
 
 def _node_kinds(registry: Registry) -> dict[str, Any]:
@@ -60,28 +74,40 @@ def _node_kinds(registry: Registry) -> dict[str, Any]:
     common = {"name": {"type": "string"}, "budget": {"$ref": "#/$defs/duration"}}
 
     def body(props: dict, required: list[str]) -> dict:
-        return {"type": "object", "additionalProperties": False, "properties": {**common, **props},
-                "required": required}
+        return {
+            "type": "object",
+            "additionalProperties": False,
+            "properties": {**common, **props},
+            "required": required,
+        }
 
     kinds = {
         "sequence": body({"memory": {"type": "boolean", "default": True}, "children": children}, ["children"]),
         "selector": body({"memory": {"type": "boolean", "default": False}, "children": children}, ["children"]),
         "parallel": body({"policy": {"enum": ["all", "one"], "default": "all"}, "children": children}, ["children"]),
-        "retry": body({"attempts": {"type": "integer", "minimum": 1, "maximum": 100, "default": 3}, "child": node},
-                      ["child"]),
+        "retry": body(
+            {"attempts": {"type": "integer", "minimum": 1, "maximum": 100, "default": 3}, "child": node}, ["child"]
+        ),
         "timeout": body({"duration": {"$ref": "#/$defs/duration"}, "child": node}, ["duration", "child"]),
         "inverter": body({"child": node}, ["child"]),
-        "repeat": body({"count": {"type": "integer", "minimum": 1, "maximum": 10000, "default": 1}, "child": node},
-                       ["child"]),
+        "repeat": body(
+            {"count": {"type": "integer", "minimum": 1, "maximum": 10000, "default": 1}, "child": node}, ["child"]
+        ),
         "guard": body({"condition": {"$ref": "#/$defs/condition_node"}, "child": node}, ["condition", "child"]),
     }
-    out = {k: {"type": "object", "additionalProperties": False, "required": [k], "properties": {k: v}}
-           for k, v in kinds.items()}
+    out = {
+        k: {"type": "object", "additionalProperties": False, "required": [k], "properties": {k: v}}
+        for k, v in kinds.items()
+    }
     for kind in ("skill", "condition", "action"):
         leaves = [_leaf(registry.get(n)) for n in registry.names(kind)]
         names = {"type": "string", "enum": registry.names(kind)}
-        out[kind] = {"type": "object", "additionalProperties": False, "required": [kind],
-                     "properties": {kind: {"anyOf": [names, *leaves]}}}
+        out[kind] = {
+            "type": "object",
+            "additionalProperties": False,
+            "required": [kind],
+            "properties": {kind: {"anyOf": [names, *leaves]}},
+        }
     return out
 
 
@@ -99,25 +125,44 @@ def mission_schema(registry: Registry) -> dict[str, Any]:
             "schema_version": {"type": "integer", "const": SCHEMA_VERSION},
             "name": {"type": "string", "minLength": 1},
             "description": {"type": "string"},
-            "world": {"description": "a world file path (relative to the mission file) or an inline world",
-                      "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}]},
+            "world": {
+                "description": "a world file path (relative to the mission file) or an inline world",
+                "anyOf": [{"type": "string", "minLength": 1}, {"type": "object"}],
+            },
             "tick_hz": _quantity("Hz", "the tree's tick rate [1, 100]"),
             "budget": {"$ref": "#/$defs/duration"},
-            "parameters": {"type": "object", "additionalProperties": {"$ref": "#/$defs/mission_parameter"},
-                           "propertyNames": {"pattern": r"^[A-Za-z_][A-Za-z0-9_]*$"}},
-            "blackboard": {"type": "object", "additionalProperties": {
-                "type": "object", "additionalProperties": False, "required": ["type"],
-                "properties": {"type": {"enum": list(BLACKBOARD_TYPES)}, "initial": {}, "doc": {"type": "string"}}}},
+            "parameters": {
+                "type": "object",
+                "additionalProperties": {"$ref": "#/$defs/mission_parameter"},
+                "propertyNames": {"pattern": r"^[A-Za-z_][A-Za-z0-9_]*$"},
+            },
+            "blackboard": {
+                "type": "object",
+                "additionalProperties": {
+                    "type": "object",
+                    "additionalProperties": False,
+                    "required": ["type"],
+                    "properties": {"type": {"enum": list(BLACKBOARD_TYPES)}, "initial": {}, "doc": {"type": "string"}},
+                },
+            },
             "tree": {"$ref": "#/$defs/node"},
         },
         "$defs": {
             "duration": _quantity("s", "a time"),
             "mission_parameter": {
-                "type": "object", "additionalProperties": False, "required": ["type", "value"],
-                "properties": {"type": {"enum": ["float", "int", "bool", "str", "choice"]}, "value": {},
-                               "unit": {"enum": sorted(UNITS)}, "min": {"type": "number"},
-                               "max": {"type": "number"}, "choices": {"type": "array", "items": {"type": "string"}},
-                               "doc": {"type": "string"}}},
+                "type": "object",
+                "additionalProperties": False,
+                "required": ["type", "value"],
+                "properties": {
+                    "type": {"enum": ["float", "int", "bool", "str", "choice"]},
+                    "value": {},
+                    "unit": {"enum": sorted(UNITS)},
+                    "min": {"type": "number"},
+                    "max": {"type": "number"},
+                    "choices": {"type": "array", "items": {"type": "string"}},
+                    "doc": {"type": "string"},
+                },
+            },
             "node": {"oneOf": [{"$ref": f"#/$defs/{k}"} for k in kinds]},
             "condition_node": {"$ref": "#/$defs/condition"},
             **kinds,

@@ -5,6 +5,7 @@ directory) or an inline mapping. `world_problems` is the check `validate` and `r
 `validate` refuses every world `run` would; `mission_world` is the loaded world. Both only read
 and validate (sim_worlds.world_file, no physics); building the scene is the runner's job.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -49,7 +50,9 @@ def _checked(ref: WorldRef) -> tuple[World | None, list[str]]:
         if not _exists(path):
             beside = ref.mission_dir / ref.path
             looked = _shown(beside) if beside == path else f"{_shown(beside)} or {_shown(path)}"
-            return None, [f"{ref.at}: world: the world file {short_repr(ref.path)} does not exist (looked for {looked})"]
+            return None, [
+                f"{ref.at}: world: the world file {short_repr(ref.path)} does not exist (looked for {looked})"
+            ]
         noun = "problem" if len(err.problems) == 1 else "problems"
         return None, [f"{ref.at}: world: the world file {path} has {len(err.problems)} {noun}:", *err.problems]
 

@@ -12,6 +12,7 @@ signal would: the tree is halted, so the skills release their groups and the sup
 the outcome is `aborted` with the part and the error as the reason, and its traceback goes to
 OUT/error.txt; the process exits 1 with a one-line message, not a traceback.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,11 +31,18 @@ CHANNEL_WAIT_S = 20.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("executive", help="run a mission's executive (real time, its own process)",
-                       description="Run a mission's behaviour tree on the wall clock against the shared-memory "
-                                   "channels of a running supervisor and simulated (or real) robot.")
-    add_mission_arguments(p, default_mission=False, recording=False,
-                          out_help="write result.json into this directory (default: none written)")
+    p = sub.add_parser(
+        "executive",
+        help="run a mission's executive (real time, its own process)",
+        description="Run a mission's behaviour tree on the wall clock against the shared-memory "
+        "channels of a running supervisor and simulated (or real) robot.",
+    )
+    add_mission_arguments(
+        p,
+        default_mission=False,
+        recording=False,
+        out_help="write result.json into this directory (default: none written)",
+    )
     add_prefix_argument(p)
     p.set_defaults(handler=executive_command)
 
@@ -47,8 +55,10 @@ def wait_for_channels(ns: ShmNamespace, names: tuple[str, ...], timeout_s: float
         if missing:
             time.sleep(0.1)
     if missing:
-        raise UserError(f"channels {', '.join(missing)} do not exist after {timeout_s:g} s: "
-                        f"start the sim, daemon and supervisor first (or use `hubo-drc launch`)")
+        raise UserError(
+            f"channels {', '.join(missing)} do not exist after {timeout_s:g} s: "
+            f"start the sim, daemon and supervisor first (or use `hubo-drc launch`)"
+        )
 
 
 def executive_command(args: argparse.Namespace) -> int:
@@ -111,8 +121,9 @@ def executive_command(args: argparse.Namespace) -> int:
         try:
             executive.stop(failure[0][0], clock())
         except Exception as err:
-            failure.append((f"executive failed at {clock():.3f} s: {type(err).__name__}: {err}",
-                            traceback.format_exc()))
+            failure.append(
+                (f"executive failed at {clock():.3f} s: {type(err).__name__}: {err}", traceback.format_exc())
+            )
     elif not executive.done:
         executive.stop("stopped by a signal", clock())
     if executive.tree_error is not None:
@@ -128,8 +139,21 @@ def executive_command(args: argparse.Namespace) -> int:
         if failure:
             (args.out / "error.txt").write_text("\n".join(f"{why}\n{tb}" for why, tb in failure))
             extra = {"failures": [why for why, _ in failure], "error_file": str(args.out / "error.txt")}
-        (args.out / "result.json").write_text(json.dumps({
-            "outcome": outcome, "reason": reason, "mission": mission.name, "wall_time_s": round(clock(), 3),
-            "loop": loop.figures(), "nodes": executive.node_report(), "history": executive.history_json(),
-            "events": events, **extra}, indent=2) + "\n")
+        (args.out / "result.json").write_text(
+            json.dumps(
+                {
+                    "outcome": outcome,
+                    "reason": reason,
+                    "mission": mission.name,
+                    "wall_time_s": round(clock(), 3),
+                    "loop": loop.figures(),
+                    "nodes": executive.node_report(),
+                    "history": executive.history_json(),
+                    "events": events,
+                    **extra,
+                },
+                indent=2,
+            )
+            + "\n"
+        )
     return 0 if outcome == "success" else 1

@@ -8,6 +8,7 @@ the referee's view of the simulator (valve angle, where the robot really stands)
 only, never for a skill. Installed as a pytest11 entry point, so a user's own repository gets the
 fixture by installing hubo-drc. It runs skills; it judges nothing itself.
 """
+
 from __future__ import annotations
 
 import os
@@ -123,8 +124,13 @@ class SkillSim:
         """Let the robot be (held by the supervisor) for a while."""
         self.session.run(duration_s)
 
-    def run(self, skill: Skill, goal: Mapping[str, Any] | None = None, timeout_s: float = 60.0,
-            tick_hz: float = DEFAULT_TICK_HZ) -> SkillRun:
+    def run(
+        self,
+        skill: Skill,
+        goal: Mapping[str, Any] | None = None,
+        timeout_s: float = 60.0,
+        tick_hz: float = DEFAULT_TICK_HZ,
+    ) -> SkillRun:
         """Start `skill` with `goal` and tick it until it ends, the robot falls or `timeout_s` passes."""
         sup = self.supervisor
         answers = AnswerLog(self.session.namespace)
@@ -149,9 +155,22 @@ class SkillSim:
             status, reason = SkillStatus.FAILURE, f"still running after {timeout_s:g} s (halted)"
         fall = falls.fall
         if sup.stats.vetoed_references > vetoes0:
-            refusals.append(f"{sup.stats.vetoed_references - vetoes0} vetoed references, last: {sup.stats.last_veto or last_veto0}")
-        return SkillRun(skill.name, status, reason, self.now_s - t0, time.monotonic() - wall0, fall is not None,
-                        fall.reason if fall else "", dict(skill.outputs), dict(skill.figures), refusals, max_torque)
+            refusals.append(
+                f"{sup.stats.vetoed_references - vetoes0} vetoed references, last: {sup.stats.last_veto or last_veto0}"
+            )
+        return SkillRun(
+            skill.name,
+            status,
+            reason,
+            self.now_s - t0,
+            time.monotonic() - wall0,
+            fall is not None,
+            fall.reason if fall else "",
+            dict(skill.outputs),
+            dict(skill.figures),
+            refusals,
+            max_torque,
+        )
 
     def close(self) -> None:
         self.session.close()
@@ -175,8 +194,13 @@ def skill_sim() -> Iterator[Callable[..., SkillSim]]:
     """A factory: `skill_sim(world=PATH | seed=N | text=YAML, settle_s=1.0)` -> SkillSim (closed after the test)."""
     made: list[SkillSim] = []
 
-    def make(world: str | Path | World | None = None, *, seed: int | None = None, text: str | None = None,
-             settle_s: float = SETTLE_S) -> SkillSim:
+    def make(
+        world: str | Path | World | None = None,
+        *,
+        seed: int | None = None,
+        text: str | None = None,
+        settle_s: float = SETTLE_S,
+    ) -> SkillSim:
         sim = SkillSim(_world(world, seed, text), settle_s)
         made.append(sim)
         return sim

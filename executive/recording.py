@@ -7,6 +7,7 @@ supervisor decisions. Other modules log into `Recording.stream`; this module own
 life cycle (batching, compaction when closed), the layout and the small helpers for scalars and
 events.
 """
+
 from __future__ import annotations
 
 import logging
@@ -43,16 +44,27 @@ def blueprint() -> rrb.Blueprint:
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(name="World", origin="world", eye_controls=eye, background=dark,
-                                  overrides={OBSTACLES: rrb.EntityBehavior(visible=False)}),
+                rrb.Spatial3DView(
+                    name="World",
+                    origin="world",
+                    eye_controls=eye,
+                    background=dark,
+                    overrides={OBSTACLES: rrb.EntityBehavior(visible=False)},
+                ),
                 rrb.Spatial2DView(name="Head camera and detection", origin="camera/image"),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.GraphView(name="Behaviour tree (node: status)", origin="tree",
-                              background=rrb.archetypes.GraphBackground(color=dark)),
-                rrb.TextLogView(name="Tree transitions and supervisor decisions", origin="log",
-                                contents=["log/tree", "log/supervisor"]),
+                rrb.GraphView(
+                    name="Behaviour tree (node: status)",
+                    origin="tree",
+                    background=rrb.archetypes.GraphBackground(color=dark),
+                ),
+                rrb.TextLogView(
+                    name="Tree transitions and supervisor decisions",
+                    origin="log",
+                    contents=["log/tree", "log/supervisor"],
+                ),
                 rrb.TextLogView(name="Events and detections", origin="/", contents=["log", "camera/verdict"]),
                 row_shares=[5, 2, 2],
             ),
@@ -62,13 +74,22 @@ def blueprint() -> rrb.Blueprint:
                 rrb.Tabs(
                     rrb.TimeSeriesView(name="Torso tilt (deg)", origin="metrics/tilt_deg", plot_legend=alone),
                     rrb.TimeSeriesView(name="Pelvis height (m)", origin="metrics/height_m", plot_legend=alone),
-                    rrb.TimeSeriesView(name="Foot loads (N, FT normal force)", origin="metrics/foot_load_n",
-                                       plot_legend=corner),
+                    rrb.TimeSeriesView(
+                        name="Foot loads (N, FT normal force)", origin="metrics/foot_load_n", plot_legend=corner
+                    ),
                 ),
-                rrb.TimeSeriesView(name="Joint tracking error (deg)", origin="metrics/tracking_error_deg",
-                                   plot_legend=corner, axis_y=rrb.ScalarAxis(range=(0.0, 5.0))),
-                rrb.TimeSeriesView(name="CAN bus load (%)", origin="metrics/bus_utilisation_pct", plot_legend=corner,
-                                   axis_y=rrb.ScalarAxis(range=(0.0, 100.0))),
+                rrb.TimeSeriesView(
+                    name="Joint tracking error (deg)",
+                    origin="metrics/tracking_error_deg",
+                    plot_legend=corner,
+                    axis_y=rrb.ScalarAxis(range=(0.0, 5.0)),
+                ),
+                rrb.TimeSeriesView(
+                    name="CAN bus load (%)",
+                    origin="metrics/bus_utilisation_pct",
+                    plot_legend=corner,
+                    axis_y=rrb.ScalarAxis(range=(0.0, 100.0)),
+                ),
             ),
             column_shares=[4, 3, 3],
         ),
@@ -109,8 +130,12 @@ class Recording:
         times = self._scalar_times.pop(path, [])
         values = self._scalar_values.pop(path, [])
         if times:
-            rr.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times))],
-                            columns=rr.Scalars.columns(scalars=np.asarray(values)), recording=self.stream)
+            rr.send_columns(
+                path,
+                indexes=[rr.TimeColumn(TIMELINE, duration=np.asarray(times))],
+                columns=rr.Scalars.columns(scalars=np.asarray(values)),
+                recording=self.stream,
+            )
 
     def flush(self) -> None:
         for path in list(self._scalar_times):

@@ -5,6 +5,7 @@ entry point: each is a function `register(registry)`), so a mission cannot run a
 Each leaf declares its parameters (type, unit, range, default) and the blackboard keys it reads and
 writes; the mission loader checks them before anything moves. It stores specs; it builds nothing.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
@@ -12,7 +13,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from typing import Any, Literal
 
-from skills.params import REQUIRED, Param
+from skills.params import Param
 
 ENTRY_POINT_GROUP = "hubo_drc.nodes"
 LeafKind = Literal["skill", "condition", "action"]

@@ -3,6 +3,7 @@
 The keys `outcome`, `fell`, `sim_time_s` and `wall_time_s` are a contract: later layers add keys,
 never rename these. This module only shapes and writes the result; it decides nothing.
 """
+
 from __future__ import annotations
 
 import json

@@ -6,6 +6,7 @@ makes the file about a third smaller and quicker to open. It must never lose a r
 writes the compacted file beside the original, checks it with `rerun rrd verify`, and only then
 replaces the original; on any failure the original stays as written and the reason is returned.
 """
+
 from __future__ import annotations
 
 import os
@@ -18,8 +19,7 @@ TIMEOUT_S = 600.0  # a `make run` recording takes seconds; a stuck optimiser mus
 
 def _rerun(*args: str) -> subprocess.CompletedProcess:
     # the CLI that ships with rerun-sdk, from this interpreter's environment: no PATH lookup
-    return subprocess.run([sys.executable, "-m", "rerun_cli", *args], capture_output=True, text=True,
-                          timeout=TIMEOUT_S)
+    return subprocess.run([sys.executable, "-m", "rerun_cli", *args], capture_output=True, text=True, timeout=TIMEOUT_S)
 
 
 def _last_line(text: str) -> str:

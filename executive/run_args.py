@@ -5,6 +5,7 @@ Defined once, so the three commands take the same words with the same checks: th
 `resolve_world` turn them into a checked mission and its world. It reads and checks; it builds no
 robot and runs nothing.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -22,17 +23,30 @@ from sim_worlds.world_file import World, load_world
 DEFAULT_MISSION = Path("missions/valve_wheel.yaml")
 
 
-def add_mission_arguments(p: argparse.ArgumentParser, *, default_mission: bool = True, recording: bool = True,
-                          out_help: str = "output directory (default: runs/<timestamp>)") -> None:
+def add_mission_arguments(
+    p: argparse.ArgumentParser,
+    *,
+    default_mission: bool = True,
+    recording: bool = True,
+    out_help: str = "output directory (default: runs/<timestamp>)",
+) -> None:
     """The mission (optional, with DEFAULT_MISSION, when `default_mission`), its world, seed and output."""
     if default_mission:
-        p.add_argument("mission", type=existing_file, nargs="?", default=DEFAULT_MISSION,
-                       help=f"mission file (default: {DEFAULT_MISSION})")
+        p.add_argument(
+            "mission",
+            type=existing_file,
+            nargs="?",
+            default=DEFAULT_MISSION,
+            help=f"mission file (default: {DEFAULT_MISSION})",
+        )
     else:
         p.add_argument("mission", type=existing_file, help="mission file")
     p.add_argument("--world", type=existing_file, help="world file instead of the mission's")
-    p.add_argument("--seed", type=integer(0, SEED_MAX), help="without --world: a random world with this seed; "
-                                                             "with --world or the mission's world: overrides its seed")
+    p.add_argument(
+        "--seed",
+        type=integer(0, SEED_MAX),
+        help="without --world: a random world with this seed; with --world or the mission's world: overrides its seed",
+    )
     p.add_argument("--out", type=output_directory, help=out_help)
     if recording:
         p.add_argument("--rrd", type=output_file, help="recording file (default: OUT/recording.rrd)")
@@ -49,8 +63,9 @@ def resolve_world(mission: Mission, world_path: Path | None, seed: int | None) -
         world, source = load_world(world_path), str(world_path)
     elif mission.world is not None:
         world = mission_world(mission.world)
-        source = f"{mission.source} (inline world)" if mission.world.inline is not None \
-            else str(world_file(mission.world))
+        source = (
+            f"{mission.source} (inline world)" if mission.world.inline is not None else str(world_file(mission.world))
+        )
     else:
         raise UserError(f"{mission.source}: the mission names no world; give one with --world FILE or --seed N")
     if seed is not None:

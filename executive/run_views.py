@@ -14,6 +14,7 @@
   as text (`log/supervisor`).
 They only observe and log; nothing here changes the run.
 """
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,12 @@ from sim_worlds.rerun_bodies import TIMELINE
 from supervisor.answer_log import AnswerLog
 from supervisor.requests import GROUPS, Verdict
 
-STATUS_COLOURS = {"INVALID": (150, 150, 150), "RUNNING": (240, 190, 40), "SUCCESS": (60, 180, 75),
-                  "FAILURE": (220, 50, 47)}
+STATUS_COLOURS = {
+    "INVALID": (150, 150, 150),
+    "RUNNING": (240, 190, 40),
+    "SUCCESS": (60, 180, 75),
+    "FAILURE": (220, 50, 47),
+}
 _LEVEL = {"SUCCESS": "INFO", "RUNNING": "DEBUG", "FAILURE": "WARN", "INVALID": "DEBUG"}
 
 
@@ -79,9 +84,15 @@ class TreeView:
     def _log(self, now_s: float) -> None:
         s = self._rec.stream
         s.set_time(TIMELINE, duration=now_s)
-        s.log("tree", rr.GraphNodes(self._names, positions=self._positions,
-                                    labels=[_tree_label(n, self._status[n]) for n in self._names],
-                                    colors=[STATUS_COLOURS[self._status[n]] for n in self._names]))
+        s.log(
+            "tree",
+            rr.GraphNodes(
+                self._names,
+                positions=self._positions,
+                labels=[_tree_label(n, self._status[n]) for n in self._names],
+                colors=[STATUS_COLOURS[self._status[n]] for n in self._names],
+            ),
+        )
 
     def on_transition(self, t: Transition) -> None:
         self._status[t.node] = t.new
@@ -116,8 +127,10 @@ class CameraView:
         det = self._p.last_detection
         strips, label, colour = self.outline(frame, self._p.last_pose, det)
         # The verdict goes to the text log: a label on the image would hide the wheel's hub.
-        s.log("camera/image/detection", rr.LineStrips2D(strips, colors=colour, radii=1.5) if strips
-              else rr.Clear(recursive=False))
+        s.log(
+            "camera/image/detection",
+            rr.LineStrips2D(strips, colors=colour, radii=1.5) if strips else rr.Clear(recursive=False),
+        )
         s.log("camera/verdict", rr.TextLog(label))
 
     @staticmethod
@@ -188,8 +201,12 @@ class ObstacleView:
             block = pts[lo:hi]
             now[path] = hash(block.tobytes())
             if self._logged.get(path) != now[path]:
-                s.log(path, rr.Points3D(block @ self._T[:3, :3].T + self._T[:3, 3],
-                                        radii=0.3 * m.config.voxel_m, colors=(235, 130, 40)))
+                s.log(
+                    path,
+                    rr.Points3D(
+                        block @ self._T[:3, :3].T + self._T[:3, 3], radii=0.3 * m.config.voxel_m, colors=(235, 130, 40)
+                    ),
+                )
         for path in self._logged.keys() - now.keys():
             s.log(path, rr.Clear(recursive=False))
         self._logged = now
@@ -215,19 +232,27 @@ class BalanceView:
         limited = self._ref.torque_limit_actuators
         now = {a for a, n in limited.items() if n > self._limited_seen.get(a, 0)}
         if now - self._limited_now:
-            s.log("log/referee", rr.TextLog(f"at the force limit (simulator truth): {', '.join(sorted(now))}",
-                                            level="WARN"))
+            s.log(
+                "log/referee",
+                rr.TextLog(f"at the force limit (simulator truth): {', '.join(sorted(now))}", level="WARN"),
+            )
         self._limited_seen, self._limited_now = dict(limited), now
         com = truth.com
-        s.log("world/balance/com", rr.Points3D([[com[0], com[1], 0.002]], radii=0.015, colors=(40, 120, 240),
-                                                labels="COM"))
+        s.log(
+            "world/balance/com",
+            rr.Points3D([[com[0], com[1], 0.002]], radii=0.015, colors=(40, 120, 240), labels="COM"),
+        )
         if truth.cop is not None:
-            s.log("world/balance/zmp", rr.Points3D([[truth.cop[0], truth.cop[1], 0.003]], radii=0.012,
-                                                    colors=(240, 120, 40), labels="ZMP"))
+            s.log(
+                "world/balance/zmp",
+                rr.Points3D([[truth.cop[0], truth.cop[1], 0.003]], radii=0.012, colors=(240, 120, 40), labels="ZMP"),
+            )
         if truth.support_polygon is not None:
             poly = np.vstack([truth.support_polygon, truth.support_polygon[:1]])
-            s.log("world/balance/support", rr.LineStrips3D([np.c_[poly, np.full(len(poly), 0.002)]],
-                                                           colors=(60, 180, 75), radii=0.003))
+            s.log(
+                "world/balance/support",
+                rr.LineStrips3D([np.c_[poly, np.full(len(poly), 0.002)]], colors=(60, 180, 75), radii=0.003),
+            )
         status = self._sup.status
         for key, path in (("com_margin_m", "com"), ("zmp_margin_m", "zmp")):
             value = float(status[key])
@@ -247,8 +272,9 @@ class StateView:
         self._ch = namespace.open(HUBO_STATE)
         self._answers = AnswerLog(namespace)
         # The hands' references are PWM duties, not positions: no tracking error to speak of.
-        self._slots = {g: np.array([JOINT_SLOTS[j] for j in joints]) for g, joints in GROUPS.items()
-                       if not g.endswith("_hand")}
+        self._slots = {
+            g: np.array([JOINT_SLOTS[j] for j in joints]) for g, joints in GROUPS.items() if not g.endswith("_hand")
+        }
         self._vetoes_seen = 0
 
     def step(self, now_s: float) -> None:
@@ -258,8 +284,9 @@ class StateView:
             for group, slots in self._slots.items():
                 self._rec.scalar(f"metrics/tracking_error_deg/{group}", now_s, math.degrees(float(err[slots].max())))
             for bus, name in ((BUS_LOWER, "lower"), (BUS_UPPER, "upper")):
-                self._rec.scalar(f"metrics/bus_utilisation_pct/{name}", now_s,
-                                 100.0 * float(state["bus"][bus]["utilisation"]))
+                self._rec.scalar(
+                    f"metrics/bus_utilisation_pct/{name}", now_s, 100.0 * float(state["bus"][bus]["utilisation"])
+                )
             # what the supervisor counts a foot in contact by (its FT normal force against the
             # contact threshold): a sole unloading below it shrinks the support polygon to the other
             for slot, name in ((FT_RIGHT_FOOT, "right"), (FT_LEFT_FOOT, "left")):
@@ -269,8 +296,10 @@ class StateView:
         s.set_time(TIMELINE, duration=now_s)
         for a in self._answers.new():
             if a.verdict is not Verdict.ACCEPTED:
-                s.log("log/supervisor", rr.TextLog(f"{a.requester}: {a}",
-                                                   level="WARN" if a.verdict is Verdict.REFUSED else "INFO"))
+                s.log(
+                    "log/supervisor",
+                    rr.TextLog(f"{a.requester}: {a}", level="WARN" if a.verdict is Verdict.REFUSED else "INFO"),
+                )
         if stats.vetoed_references > self._vetoes_seen:
             self._vetoes_seen = stats.vetoed_references
             s.log("log/supervisor", rr.TextLog(f"reference vetoed: {stats.last_veto}", level="WARN"))

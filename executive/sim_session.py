@@ -5,6 +5,7 @@ request the low level (boards, buses, hubo-daemon), the supervisor, and what ski
 camera, perception, walker). The executive and tests add their own components to the same runner.
 It owns no robot behaviour: what the robot does comes from the components added.
 """
+
 from __future__ import annotations
 
 import math
@@ -16,8 +17,15 @@ from typing import TYPE_CHECKING
 from executive.recording import Recording
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.fall_detector import FallDetector, tilt_deg
-from sim_worlds.lockstep import (ORDER_ACTUATION, ORDER_EXECUTIVE, ORDER_OBSERVER, ORDER_PHYSICS, ORDER_SUPERVISOR,
-                                ComponentFailure, LockstepRunner)
+from sim_worlds.lockstep import (
+    ORDER_ACTUATION,
+    ORDER_EXECUTIVE,
+    ORDER_OBSERVER,
+    ORDER_PHYSICS,
+    ORDER_SUPERVISOR,
+    ComponentFailure,
+    LockstepRunner,
+)
 from sim_worlds.physics import Physics, PostureHold
 from sim_worlds.rerun_bodies import BodyPoseLogger
 from sim_worlds.robot_stack import PostureReference, SimulatedLowLevel
@@ -32,7 +40,7 @@ CONTROL_PERIOD_S = 0.005  # 200 Hz, Hubo-Ach's cycle
 LOG_PERIOD_S = 1.0 / 25.0  # poses and metrics in the recording
 
 
-def valve_target(world: World) -> "ValveTarget":
+def valve_target(world: World) -> ValveTarget:
     """What the mission tells perception to look for in this world: the valve's colour, kind and,
     for a wheel, its spoke count.
 
@@ -78,8 +86,9 @@ class SimSession:
         that fails to close; without it (tests of one part) exceptions propagate."""
         self.world = world
         self.scene = build_scene(world)
-        self.runner = LockstepRunner(base_period_s=float(self.scene.model.opt.timestep),
-                                     contain_failures=contain_failures)
+        self.runner = LockstepRunner(
+            base_period_s=float(self.scene.model.opt.timestep), contain_failures=contain_failures
+        )
         self.physics = Physics(self.scene)
         self.falls = FallDetector(self.physics)
         self.recording = recording
@@ -125,7 +134,7 @@ class SimSession:
         self.runner.add(self.supervisor, CONTROL_PERIOD_S, ORDER_SUPERVISOR)
         return self.supervisor
 
-    def attach_skills(self, target: "ValveTarget | None" = None, log=None) -> "SkillContext":
+    def attach_skills(self, target: ValveTarget | None = None, log=None) -> SkillContext:
         """Everything a skill needs (the supervisor too, if not attached yet), stepped on this runner.
 
         The head camera answers frame requests on its channels; perception asks for frames and
@@ -142,13 +151,19 @@ class SimSession:
             self.attach_supervisor()
         if target is None:
             target = valve_target(self.world)
-        camera = HeadCamera(self.physics.model, self.physics.data, self.world.sensors,
-                            np.random.default_rng(self.world.seed + 1000))
+        camera = HeadCamera(
+            self.physics.model, self.physics.data, self.world.sensors, np.random.default_rng(self.world.seed + 1000)
+        )
         frames, requests = create_camera_channels(self.namespace, camera.intrinsics)
         self.camera = CameraComponent(camera, frames, requests)
         self.runner.add(self.camera, CAMERA_FRAME_PERIOD_S, ORDER_OBSERVER)
-        ctx = build_context(self.supervisor.robot, self.namespace, target, lambda: self.runner.now_s,
-                            log or (lambda level, message: None))
+        ctx = build_context(
+            self.supervisor.robot,
+            self.namespace,
+            target,
+            lambda: self.runner.now_s,
+            log or (lambda level, message: None),
+        )
         self.runner.add(ctx.perception, ctx.perception.period_s, ORDER_EXECUTIVE)
         self.runner.add(ctx.walker, CONTROL_PERIOD_S, ORDER_EXECUTIVE)
         self.skills = ctx

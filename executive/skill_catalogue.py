@@ -7,6 +7,7 @@ skill classes; a test checks that the shipped file equals a fresh one, and
 builder imports the class itself and checks it against its description. It describes skills; it
 builds none.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -65,8 +66,10 @@ def load_catalogue(path: Path = CATALOGUE_PATH) -> dict[str, SkillDescription]:
     data = json.loads(path.read_text())
     out = {}
     for name, skill in data["skills"].items():
-        params = tuple(Param(**{**p, "choices": tuple(p["choices"]), "default": p.get("default", REQUIRED)})
-                       for p in skill["params"])
+        params = tuple(
+            Param(**{**p, "choices": tuple(p["choices"]), "default": p.get("default", REQUIRED)})
+            for p in skill["params"]
+        )
         out[name] = SkillDescription(name, skill["doc"], params)
     return out
 

@@ -8,6 +8,7 @@ timeout, a safe stop) halts it, which leaves the robot safe. `register` adds eve
 module (and Pinocchio, OpenCV with it) is imported only when a tree uses it. It adapts; the
 skills decide.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -70,8 +71,7 @@ class SkillBehaviour(py_trees.behaviour.Behaviour):
             self.bb.register_key(key, access=Access.WRITE)
 
     def initialise(self) -> None:
-        goal = {key: self.bb.get(key) for key in (*self.entry.reads, *self.entry.optional_reads)
-                if self.bb.exists(key)}
+        goal = {key: self.bb.get(key) for key in (*self.entry.reads, *self.entry.optional_reads) if self.bb.exists(key)}
         self.skill.start(goal)
 
     def update(self) -> Status:
@@ -106,9 +106,11 @@ def _skill_factory(entry: SkillEntry, described: SkillDescription):
     def make(name: str, params: dict, ctx) -> SkillBehaviour:
         cls = skill_class(entry)
         if describe_class(entry.name, cls) != described:
-            raise RuntimeError(f"{CATALOGUE_PATH} does not describe skill {entry.name} as {entry.cls} is now: "
-                               f"run `{REGENERATE}`")
+            raise RuntimeError(
+                f"{CATALOGUE_PATH} does not describe skill {entry.name} as {entry.cls} is now: run `{REGENERATE}`"
+            )
         return SkillBehaviour(name, cls(ctx.services["skills"], params), entry, ctx.clock)
+
     return make
 
 
@@ -122,9 +124,22 @@ def register(registry: Registry) -> None:
         described = catalogue.get(entry.name)
         if described is None:
             raise RuntimeError(f"{CATALOGUE_PATH} has no skill {entry.name}: run `{REGENERATE}`")
-        registry.register(LeafSpec(entry.name, "skill", described.doc, _skill_factory(entry, described),
-                                   params=described.params, reads=_typed(entry.reads), writes=_typed(entry.writes)))
-    registry.register(LeafSpec(
-        "valve_known", "condition", "True while perception holds a confident, fresh valve estimate.",
-        lambda name, p, ctx: ValveKnown(name, ctx.services["skills"].perception, ctx.clock)))
-
+        registry.register(
+            LeafSpec(
+                entry.name,
+                "skill",
+                described.doc,
+                _skill_factory(entry, described),
+                params=described.params,
+                reads=_typed(entry.reads),
+                writes=_typed(entry.writes),
+            )
+        )
+    registry.register(
+        LeafSpec(
+            "valve_known",
+            "condition",
+            "True while perception holds a confident, fresh valve estimate.",
+            lambda name, p, ctx: ValveKnown(name, ctx.services["skills"].perception, ctx.clock),
+        )
+    )

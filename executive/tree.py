@@ -4,6 +4,7 @@ Time is the run's clock (simulated in lock-step), never the wall clock: py_trees
 `time.monotonic`, so timeouts and node budgets use `ClockTimeout` here. A node's `budget` becomes a
 ClockTimeout around it. It builds behaviours; it does not tick them.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -28,8 +29,7 @@ class BuildContext:
 class ClockTimeout(py_trees.decorators.Decorator):
     """FAILURE when the child is still RUNNING `duration_s` after it started, on the run's clock."""
 
-    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, duration_s: float,
-                 clock: Callable[[], float]):
+    def __init__(self, name: str, child: py_trees.behaviour.Behaviour, duration_s: float, clock: Callable[[], float]):
         super().__init__(name=name, child=child)
         self.duration_s, self._clock = duration_s, clock
         self._started = 0.0

@@ -6,6 +6,7 @@ problem (file:line:col) when not. `nodes` lists every leaf a mission may use wit
 (type, unit, range, default). `schema` writes the JSON Schema for editor completion. They read
 and print; nothing moves.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,22 +31,35 @@ def default_registry() -> Registry:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("validate", help="check a mission file without running it",
-                       description="Check a mission file: schema, node types, parameters, units, ranges, blackboard.")
+    p = sub.add_parser(
+        "validate",
+        help="check a mission file without running it",
+        description="Check a mission file: schema, node types, parameters, units, ranges, blackboard.",
+    )
     p.add_argument("mission", type=existing_file, help="mission file (YAML)")
     p.set_defaults(handler=validate_command)
-    n = sub.add_parser("nodes", help="list the leaves a mission may use, with their parameters",
-                       description="List the registry's skills, conditions and actions with their parameters.")
+    n = sub.add_parser(
+        "nodes",
+        help="list the leaves a mission may use, with their parameters",
+        description="List the registry's skills, conditions and actions with their parameters.",
+    )
     n.set_defaults(handler=nodes_command)
-    s = sub.add_parser("schema", help="write the JSON Schema of mission files (editor completion)",
-                       description="Write the JSON Schema of mission files, generated from the registry.")
-    s.add_argument("--out", type=Path, default=Path(SCHEMA_PATH), help=f"output file (default {SCHEMA_PATH}; - for stdout)")
+    s = sub.add_parser(
+        "schema",
+        help="write the JSON Schema of mission files (editor completion)",
+        description="Write the JSON Schema of mission files, generated from the registry.",
+    )
+    s.add_argument(
+        "--out", type=Path, default=Path(SCHEMA_PATH), help=f"output file (default {SCHEMA_PATH}; - for stdout)"
+    )
     s.set_defaults(handler=schema_command)
 
 
 def _outline(node: Node, depth: int = 0) -> list[str]:
     label = node.leaf or node.kind
-    extra = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in {**node.options, **node.params}.items())
+    extra = ", ".join(
+        f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in {**node.options, **node.params}.items()
+    )
     lines = [f"{'  ' * depth}{label} '{node.name}'" + (f" ({extra})" if extra else "")]
     for child in node.children:
         lines.extend(_outline(child, depth + 1))

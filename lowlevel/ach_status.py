@@ -4,6 +4,7 @@ Plain values only: this module must not touch shared memory or import the channe
 The numbers are those of Ach's `enum ach_status` (ach/generic.h), so a logged code means the
 same thing here as in the C library.
 """
+
 from __future__ import annotations
 
 import enum

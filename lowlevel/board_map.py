@@ -6,6 +6,7 @@ boards 0x30-0x36 with sensor numbers 1-7); the joint-to-board assignment follows
 joint.table. The drive-train numbers are MADE UP: plausible values in the spirit of Hubo-Ach's
 table, not measured on a robot. This module is plain data and arithmetic: no I/O, no simulator.
 """
+
 from __future__ import annotations
 
 import math
@@ -91,51 +92,82 @@ class SensorBoard:
 
 # Board number -> (name, bus). Hubo-Ach's split: legs and waist on the lower bus, the rest upper.
 _MOTOR_BOARDS: Final[dict[int, tuple[str, int]]] = {
-    0x00: ("JMC0", LOWER_BUS), 0x01: ("JMC1", LOWER_BUS), 0x02: ("JMC2", LOWER_BUS),
-    0x03: ("JMC3", LOWER_BUS), 0x04: ("JMC4", LOWER_BUS), 0x05: ("JMC5", LOWER_BUS),
-    0x06: ("JMC6", LOWER_BUS), 0x07: ("JMC7", LOWER_BUS), 0x23: ("EJMC3", LOWER_BUS),
-    0x08: ("JMC8", UPPER_BUS), 0x09: ("JMC9", UPPER_BUS), 0x0A: ("JMC10", UPPER_BUS),
-    0x0B: ("JMC11", UPPER_BUS), 0x20: ("EJMC0", UPPER_BUS), 0x21: ("EJMC1", UPPER_BUS),
-    0x22: ("EJMC2", UPPER_BUS), 0x24: ("EJMC4", UPPER_BUS), 0x25: ("EJMC5", UPPER_BUS),
+    0x00: ("JMC0", LOWER_BUS),
+    0x01: ("JMC1", LOWER_BUS),
+    0x02: ("JMC2", LOWER_BUS),
+    0x03: ("JMC3", LOWER_BUS),
+    0x04: ("JMC4", LOWER_BUS),
+    0x05: ("JMC5", LOWER_BUS),
+    0x06: ("JMC6", LOWER_BUS),
+    0x07: ("JMC7", LOWER_BUS),
+    0x23: ("EJMC3", LOWER_BUS),
+    0x08: ("JMC8", UPPER_BUS),
+    0x09: ("JMC9", UPPER_BUS),
+    0x0A: ("JMC10", UPPER_BUS),
+    0x0B: ("JMC11", UPPER_BUS),
+    0x20: ("EJMC0", UPPER_BUS),
+    0x21: ("EJMC1", UPPER_BUS),
+    0x22: ("EJMC2", UPPER_BUS),
+    0x24: ("EJMC4", UPPER_BUS),
+    0x25: ("EJMC5", UPPER_BUS),
 }
 
 # The one drive-train table (MADE-UP values). Columns: joint, board, channel, drive, driven,
 # harmonic, encoder counts/rev. Limits the frames impose, checked below: 24-bit references and
 # 32-bit encoders (JMC), 16-bit references and encoders (neck, fingers) must cover a full turn.
 _DRIVE_TABLE: Final[tuple[tuple[str, int, int, int, int, int, int], ...]] = (
-    ("RHY", 0x00, 0, 10, 25, 100, 4000), ("RHR", 0x00, 1, 20, 32, 160, 4000),
+    ("RHY", 0x00, 0, 10, 25, 100, 4000),
+    ("RHR", 0x00, 1, 20, 32, 160, 4000),
     ("RHP", 0x01, 0, 16, 20, 160, 4000),
     ("RKN", 0x02, 0, 16, 16, 160, 4000),
-    ("RAP", 0x03, 0, 10, 25, 100, 4000), ("RAR", 0x03, 1, 20, 32, 100, 4000),
-    ("LHY", 0x04, 0, 10, 25, 100, 4000), ("LHR", 0x04, 1, 20, 32, 160, 4000),
+    ("RAP", 0x03, 0, 10, 25, 100, 4000),
+    ("RAR", 0x03, 1, 20, 32, 100, 4000),
+    ("LHY", 0x04, 0, 10, 25, 100, 4000),
+    ("LHR", 0x04, 1, 20, 32, 160, 4000),
     ("LHP", 0x05, 0, 16, 20, 160, 4000),
     ("LKN", 0x06, 0, 16, 16, 160, 4000),
-    ("LAP", 0x07, 0, 10, 25, 100, 4000), ("LAR", 0x07, 1, 20, 32, 100, 4000),
+    ("LAP", 0x07, 0, 10, 25, 100, 4000),
+    ("LAR", 0x07, 1, 20, 32, 100, 4000),
     ("WST", 0x23, 0, 10, 25, 100, 4000),
-    ("RSP", 0x08, 0, 11, 16, 100, 4000), ("RSR", 0x08, 1, 1, 1, 100, 4000),
-    ("RSY", 0x09, 0, 1, 1, 100, 4000), ("REB", 0x09, 1, 20, 20, 100, 4000),
-    ("LSP", 0x0A, 0, 11, 16, 100, 4000), ("LSR", 0x0A, 1, 1, 1, 100, 4000),
-    ("LSY", 0x0B, 0, 1, 1, 100, 4000), ("LEB", 0x0B, 1, 20, 20, 100, 4000),
-    ("RWY", 0x20, 0, 1, 1, 100, 4000), ("RWP", 0x20, 1, 1, 1, 100, 4000),
-    ("LWY", 0x21, 0, 1, 1, 100, 4000), ("LWP", 0x21, 1, 1, 1, 100, 4000),
-    ("NKY", 0x22, 0, 1, 1, 100, 128), ("NK1", 0x22, 1, 1, 1, 100, 128),
+    ("RSP", 0x08, 0, 11, 16, 100, 4000),
+    ("RSR", 0x08, 1, 1, 1, 100, 4000),
+    ("RSY", 0x09, 0, 1, 1, 100, 4000),
+    ("REB", 0x09, 1, 20, 20, 100, 4000),
+    ("LSP", 0x0A, 0, 11, 16, 100, 4000),
+    ("LSR", 0x0A, 1, 1, 1, 100, 4000),
+    ("LSY", 0x0B, 0, 1, 1, 100, 4000),
+    ("LEB", 0x0B, 1, 20, 20, 100, 4000),
+    ("RWY", 0x20, 0, 1, 1, 100, 4000),
+    ("RWP", 0x20, 1, 1, 1, 100, 4000),
+    ("LWY", 0x21, 0, 1, 1, 100, 4000),
+    ("LWP", 0x21, 1, 1, 1, 100, 4000),
+    ("NKY", 0x22, 0, 1, 1, 100, 128),
+    ("NK1", 0x22, 1, 1, 1, 100, 128),
     ("NK2", 0x22, 2, 1, 1, 100, 128),
-    ("RF1", 0x24, 0, 1, 1, 200, 128), ("RF2", 0x24, 1, 1, 1, 200, 128),
-    ("RF3", 0x24, 2, 1, 1, 200, 128), ("RF4", 0x24, 3, 1, 1, 200, 128),
+    ("RF1", 0x24, 0, 1, 1, 200, 128),
+    ("RF2", 0x24, 1, 1, 1, 200, 128),
+    ("RF3", 0x24, 2, 1, 1, 200, 128),
+    ("RF4", 0x24, 3, 1, 1, 200, 128),
     ("RF5", 0x24, 4, 1, 1, 200, 128),
-    ("LF1", 0x25, 0, 1, 1, 200, 128), ("LF2", 0x25, 1, 1, 1, 200, 128),
-    ("LF3", 0x25, 2, 1, 1, 200, 128), ("LF4", 0x25, 3, 1, 1, 200, 128),
+    ("LF1", 0x25, 0, 1, 1, 200, 128),
+    ("LF2", 0x25, 1, 1, 1, 200, 128),
+    ("LF3", 0x25, 2, 1, 1, 200, 128),
+    ("LF4", 0x25, 3, 1, 1, 200, 128),
     ("LF5", 0x25, 4, 1, 1, 200, 128),
 )
 
 #: Largest |count| each layout's reference and encoder fields can carry.
 MAX_REFERENCE_COUNTS: Final[dict[BoardLayout, int]] = {
-    BoardLayout.SINGLE: (1 << 23) - 1, BoardLayout.DUAL: (1 << 23) - 1,
-    BoardLayout.TRIPLE: (1 << 15) - 1, BoardLayout.HAND: (1 << 15) - 1,
+    BoardLayout.SINGLE: (1 << 23) - 1,
+    BoardLayout.DUAL: (1 << 23) - 1,
+    BoardLayout.TRIPLE: (1 << 15) - 1,
+    BoardLayout.HAND: (1 << 15) - 1,
 }
 MAX_ENCODER_COUNTS: Final[dict[BoardLayout, int]] = {
-    BoardLayout.SINGLE: (1 << 31) - 1, BoardLayout.DUAL: (1 << 31) - 1,
-    BoardLayout.TRIPLE: (1 << 15) - 1, BoardLayout.HAND: (1 << 15) - 1,
+    BoardLayout.SINGLE: (1 << 31) - 1,
+    BoardLayout.DUAL: (1 << 31) - 1,
+    BoardLayout.TRIPLE: (1 << 15) - 1,
+    BoardLayout.HAND: (1 << 15) - 1,
 }
 
 SENSOR_BOARDS: Final[tuple[SensorBoard, ...]] = (
@@ -169,15 +201,21 @@ def _build_motor_boards() -> tuple[MotorBoard, ...]:
         for d in joints:
             turn = 2.0 * math.pi * d.counts_per_rad
             if layout is not BoardLayout.HAND and turn > MAX_REFERENCE_COUNTS[layout]:
-                raise ValueError(f"board_map: {d.joint}: one turn is {turn:.0f} counts, more than its reference field holds")
+                raise ValueError(
+                    f"board_map: {d.joint}: one turn is {turn:.0f} counts, more than its reference field holds"
+                )
             if turn > MAX_ENCODER_COUNTS[layout]:
-                raise ValueError(f"board_map: {d.joint}: one turn is {turn:.0f} counts, more than its encoder field holds")
+                raise ValueError(
+                    f"board_map: {d.joint}: one turn is {turn:.0f} counts, more than its encoder field holds"
+                )
         boards.append(board)
     listed = [d.joint for d in drives]
     if sorted(listed) != sorted(HUBO2PLUS_JOINTS):
         missing = sorted(set(HUBO2PLUS_JOINTS) - set(listed))
         extra = sorted(set(listed) - set(HUBO2PLUS_JOINTS))
-        raise ValueError(f"board_map: drive table must list each Hubo2+ joint once; missing {missing}, extra or repeated {extra}")
+        raise ValueError(
+            f"board_map: drive table must list each Hubo2+ joint once; missing {missing}, extra or repeated {extra}"
+        )
     return tuple(sorted(boards, key=lambda b: b.number))
 
 
@@ -214,7 +252,9 @@ def drive_of(joint: str) -> JointDrive:
     try:
         return _DRIVE_BY_JOINT[joint]
     except KeyError:
-        raise KeyError(f"joint {joint!r} is not driven by any board; driven joints: {', '.join(_DRIVE_BY_JOINT)}") from None
+        raise KeyError(
+            f"joint {joint!r} is not driven by any board; driven joints: {', '.join(_DRIVE_BY_JOINT)}"
+        ) from None
 
 
 def boards_on_bus(bus: int) -> tuple[MotorBoard, ...]:

@@ -16,6 +16,7 @@ RGB bytes (height x width x 3, row-major), then the depth as little-endian float
 Perception asks for a frame with one `FRAME_REQUEST_DTYPE` message (its seq, its clock) on
 `CAMERA_REQUESTS`; the camera answers on `CAMERA_FRAMES`.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -31,12 +32,22 @@ CAMERA_REQUESTS: Final = "camera-head-request"
 FRAME_MAGIC: Final = int.from_bytes(b"HCAM", "little")
 FRAME_VERSION: Final = 2  # 2: no camera pose in the header
 
-FRAME_HEADER_DTYPE: Final = np.dtype([
-    ("magic", "<u4"), ("version", "<u2"), ("header_size", "<u2"),
-    ("seq", "<u8"), ("time", "<f8"),
-    ("width", "<u4"), ("height", "<u4"),
-    ("fx", "<f8"), ("fy", "<f8"), ("cx", "<f8"), ("cy", "<f8"),
-], align=True)
+FRAME_HEADER_DTYPE: Final = np.dtype(
+    [
+        ("magic", "<u4"),
+        ("version", "<u2"),
+        ("header_size", "<u2"),
+        ("seq", "<u8"),
+        ("time", "<f8"),
+        ("width", "<u4"),
+        ("height", "<u4"),
+        ("fx", "<f8"),
+        ("fy", "<f8"),
+        ("cx", "<f8"),
+        ("cy", "<f8"),
+    ],
+    align=True,
+)
 
 FRAME_REQUEST_DTYPE: Final = np.dtype([("seq", "<u8"), ("time", "<f8")], align=True)
 
@@ -97,8 +108,9 @@ class CameraFrame:
         if self.rgb.shape != (k.height, k.width, 3) or self.rgb.dtype != np.uint8:
             raise CameraFrameError(f"rgb must be {k.height}x{k.width}x3 uint8, got {self.rgb.shape} {self.rgb.dtype}")
         if self.depth_m.shape != (k.height, k.width) or self.depth_m.dtype != np.float32:
-            raise CameraFrameError(f"depth must be {k.height}x{k.width} float32, "
-                                   f"got {self.depth_m.shape} {self.depth_m.dtype}")
+            raise CameraFrameError(
+                f"depth must be {k.height}x{k.width} float32, got {self.depth_m.shape} {self.depth_m.dtype}"
+            )
 
     def to_bytes(self) -> bytes:
         header = np.zeros((), dtype=FRAME_HEADER_DTYPE)
@@ -120,8 +132,10 @@ class CameraFrame:
             raise CameraFrameError(f"camera frame: {view.nbytes} bytes is shorter than the {hsize}-byte header")
         h = np.frombuffer(view, dtype=FRAME_HEADER_DTYPE, count=1)[0]
         if int(h["magic"]) != FRAME_MAGIC or int(h["version"]) != FRAME_VERSION or int(h["header_size"]) != hsize:
-            raise CameraFrameError(f"camera frame: bad magic/version/header size "
-                                   f"({int(h['magic']):#x}, {int(h['version'])}, {int(h['header_size'])})")
+            raise CameraFrameError(
+                f"camera frame: bad magic/version/header size "
+                f"({int(h['magic']):#x}, {int(h['version'])}, {int(h['header_size'])})"
+            )
         width, height = int(h["width"]), int(h["height"])
         expected = frame_nbytes(width, height)
         if view.nbytes != expected:

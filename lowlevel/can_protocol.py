@@ -3,6 +3,7 @@
 Also the set of frames one 200 Hz hubo-daemon cycle puts on each bus. This module knows frame
 layouts only: it must not touch a bus, a clock or a simulator, and must not import MuJoCo.
 """
+
 from __future__ import annotations
 
 import functools
@@ -12,7 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from enum import IntEnum
 from pathlib import Path
-from typing import Final, Union
+from typing import Final
 
 import can
 import cantools
@@ -81,7 +82,11 @@ _SENSOR_REQUESTS: Final[dict[SensorKind, frozenset[SensorRequestKind]]] = {
     SensorKind.IMU: frozenset({SensorRequestKind.IMU, SensorRequestKind.NULL}),
     SensorKind.ACCEL: frozenset({SensorRequestKind.ACC, SensorRequestKind.NULL}),
 }
-_NULL_PARAM: Final[dict[SensorKind, int]] = {SensorKind.FT: NULL_FT, SensorKind.IMU: NULL_ACC, SensorKind.ACCEL: NULL_ACC}
+_NULL_PARAM: Final[dict[SensorKind, int]] = {
+    SensorKind.FT: NULL_FT,
+    SensorKind.IMU: NULL_ACC,
+    SensorKind.ACCEL: NULL_ACC,
+}
 
 #: Hand boards report their five fingers in two encoder replies: group -> channels.
 HAND_ENCODER_GROUPS: Final[dict[int, tuple[int, ...]]] = {0: (0, 1, 2), 1: (3, 4)}
@@ -189,22 +194,53 @@ class AccelReply:
     az: float
 
 
-Frame = Union[
-    ReferenceFrame, CommandFrame, SensorRequest, EncoderReply, StatusReply, CurrentReply, FTReply, IMUReply, AccelReply
-]
+Frame = (
+    ReferenceFrame
+    | CommandFrame
+    | SensorRequest
+    | EncoderReply
+    | StatusReply
+    | CurrentReply
+    | FTReply
+    | IMUReply
+    | AccelReply
+)
 
 # ChannelStatus field -> DBC signal name (without the channel digit).
 _STATUS_SIGNALS: Final[dict[str, str]] = {
-    "driver_on": "DRIVER_ON", "ctrl_on": "CTRL_ON", "mode": "MODE", "limit_switch": "LIMIT", "home_flag": "HOME",
-    "jam": "JAM", "pwm_saturated": "PWM_SAT", "big_error": "BIG_ERR", "enc_error": "ENC_ERR",
-    "driver_fault": "DRV_FAULT", "motor_fail_a": "MOTOR_FAIL_A", "motor_fail_b": "MOTOR_FAIL_B",
-    "pos_min_error": "POS_MIN_ERR", "pos_max_error": "POS_MAX_ERR", "vel_error": "VEL_ERR", "acc_error": "ACC_ERR",
-    "temp_error": "TEMP_ERR", "estop": "ESTOP",
+    "driver_on": "DRIVER_ON",
+    "ctrl_on": "CTRL_ON",
+    "mode": "MODE",
+    "limit_switch": "LIMIT",
+    "home_flag": "HOME",
+    "jam": "JAM",
+    "pwm_saturated": "PWM_SAT",
+    "big_error": "BIG_ERR",
+    "enc_error": "ENC_ERR",
+    "driver_fault": "DRV_FAULT",
+    "motor_fail_a": "MOTOR_FAIL_A",
+    "motor_fail_b": "MOTOR_FAIL_B",
+    "pos_min_error": "POS_MIN_ERR",
+    "pos_max_error": "POS_MAX_ERR",
+    "vel_error": "VEL_ERR",
+    "acc_error": "ACC_ERR",
+    "temp_error": "TEMP_ERR",
+    "estop": "ESTOP",
 }
 _INT_STATUS_FIELDS: Final = frozenset({"mode", "home_flag"})
 _ERROR_FLAGS: Final = (
-    "jam", "pwm_saturated", "big_error", "enc_error", "driver_fault", "motor_fail_a", "motor_fail_b",
-    "pos_min_error", "pos_max_error", "vel_error", "acc_error", "temp_error",
+    "jam",
+    "pwm_saturated",
+    "big_error",
+    "enc_error",
+    "driver_fault",
+    "motor_fail_a",
+    "motor_fail_b",
+    "pos_min_error",
+    "pos_max_error",
+    "vel_error",
+    "acc_error",
+    "temp_error",
 )
 
 
@@ -229,7 +265,11 @@ def _expected_routes() -> dict[int, tuple[str, int, str]]:
         routes[STATUS_BASE + b.number] = ("status", b.number, f"STATUS_{b.name}")
         routes[CURRENT_BASE + b.number] = ("current", b.number, f"CURRENT_{b.name}")
     for s in bm.SENSOR_BOARDS:
-        base, prefix = {SensorKind.FT: (FT_BASE, "FT"), SensorKind.IMU: (IMU_BASE, "IMU"), SensorKind.ACCEL: (IMU_BASE, "ACC")}[s.kind]
+        base, prefix = {
+            SensorKind.FT: (FT_BASE, "FT"),
+            SensorKind.IMU: (IMU_BASE, "IMU"),
+            SensorKind.ACCEL: (IMU_BASE, "ACC"),
+        }[s.kind]
         routes[base + s.sensor_no] = (s.kind.value, s.number, f"{prefix}_{s.name}")
     return routes
 
@@ -263,6 +303,7 @@ def _dbc_message(frame_id: int) -> DbcMessage:
 
 
 # --- encoding -------------------------------------------------------------------------------------
+
 
 def _encode(frame_id: int, values: Mapping[str, float], length: int | None = None) -> can.Message:
     """Check every value against its DBC range, then encode; errors name the message, signal and range."""
@@ -307,7 +348,9 @@ def _encode_payload(frame_id: int, items: tuple[tuple[str, float], ...], length:
         value = values[signal.name]
         if not math.isfinite(value):
             raise CanProtocolError(f"{message.name}: {signal.name} must be finite, got {value!r}")
-        if (signal.minimum is not None and value < signal.minimum) or (signal.maximum is not None and value > signal.maximum):
+        if (signal.minimum is not None and value < signal.minimum) or (
+            signal.maximum is not None and value > signal.maximum
+        ):
             raise CanProtocolError(
                 f"{message.name}: {signal.name} = {value!r} outside [{signal.minimum}, {signal.maximum}] {signal.unit or ''}".rstrip()
             )
@@ -320,8 +363,11 @@ def _encode_payload(frame_id: int, items: tuple[tuple[str, float], ...], length:
 def signal_limits(frame_id: int) -> dict[str, tuple[float, float]]:
     """The DBC range of every signal of a frame: what a sensor saturates at."""
     message = _dbc_message(frame_id)
-    return {sig.name: (sig.minimum, sig.maximum) for sig in message.signals
-            if sig.minimum is not None and sig.maximum is not None}
+    return {
+        sig.name: (sig.minimum, sig.maximum)
+        for sig in message.signals
+        if sig.minimum is not None and sig.maximum is not None
+    }
 
 
 def _counts(b: MotorBoard, angles: Sequence[float], limit: int, where: str) -> list[int]:
@@ -333,7 +379,9 @@ def _counts(b: MotorBoard, angles: Sequence[float], limit: int, where: str) -> l
         except ValueError as e:
             raise CanProtocolError(f"{where}: {b.name} {e}") from None
         if abs(c) > limit:
-            raise CanProtocolError(f"{where}: {b.name} {drive.joint}: {rad!r} rad is {c} counts, beyond the field's +-{limit}")
+            raise CanProtocolError(
+                f"{where}: {b.name} {drive.joint}: {rad!r} rad is {c} counts, beyond the field's +-{limit}"
+            )
         counts.append(c)
     return counts
 
@@ -358,7 +406,9 @@ def reference_frame(board: int, targets: Sequence[float]) -> can.Message:
 def _reference_payload(board: int, targets: tuple[float, ...]) -> bytes:
     b = _motor_board(board, "reference_frame")
     if len(targets) != len(b.joints):
-        raise CanProtocolError(f"reference_frame: {b.name} drives {len(b.joints)} joints {b.joint_names}, got {len(targets)} targets")
+        raise CanProtocolError(
+            f"reference_frame: {b.name} drives {len(b.joints)} joints {b.joint_names}, got {len(targets)} targets"
+        )
     values: dict[str, int] = {}
     if b.layout is BoardLayout.HAND:
         for k, (joint, duty) in enumerate(zip(b.joint_names, targets)):
@@ -379,10 +429,14 @@ def command_frame(board: int, command: Command, param: int = 0) -> can.Message:
     try:
         command = Command(command)
     except ValueError:
-        raise CanProtocolError(f"command_frame: unknown command code {command!r}; known: {[c.name for c in Command]}") from None
+        raise CanProtocolError(
+            f"command_frame: unknown command code {command!r}; known: {[c.name for c in Command]}"
+        ) from None
     if board == bm.BROADCAST_BOARD:
         if command not in BROADCAST_COMMANDS:
-            raise CanProtocolError(f"command_frame: {command.name} cannot be broadcast; only {sorted(c.name for c in BROADCAST_COMMANDS)}")
+            raise CanProtocolError(
+                f"command_frame: {command.name} cannot be broadcast; only {sorted(c.name for c in BROADCAST_COMMANDS)}"
+            )
     else:
         _motor_board(board, "command_frame")
     has_param = command in COMMANDS_WITH_PARAM
@@ -404,7 +458,9 @@ def _check_command_param(board: int, command: Command, param: int) -> None:
     if command is Command.GET_ENCODER:
         groups = tuple(HAND_ENCODER_GROUPS) if b.layout is BoardLayout.HAND else (0,)
         if param not in groups:
-            raise CanProtocolError(f"command_frame: GET_ENCODER group for {b.name} must be one of {groups}, got {param}")
+            raise CanProtocolError(
+                f"command_frame: GET_ENCODER group for {b.name} must be one of {groups}, got {param}"
+            )
     elif command in (Command.SET_ENC_ZERO, Command.HOME):
         if param == 0 or param >> len(b.joints):
             raise CanProtocolError(
@@ -422,14 +478,20 @@ def sensor_request(board: int, request: SensorRequestKind, param: int | None = N
     try:
         request = SensorRequestKind(request)
     except ValueError:
-        raise CanProtocolError(f"sensor_request: unknown request {request!r}; known: {[r.name for r in SensorRequestKind]}") from None
+        raise CanProtocolError(
+            f"sensor_request: unknown request {request!r}; known: {[r.name for r in SensorRequestKind]}"
+        ) from None
     if request not in _SENSOR_REQUESTS[s.kind]:
         allowed = sorted(r.name for r in _SENSOR_REQUESTS[s.kind])
-        raise CanProtocolError(f"sensor_request: {s.name} is a {s.kind.value} board; it answers {allowed}, not {request.name}")
+        raise CanProtocolError(
+            f"sensor_request: {s.name} is a {s.kind.value} board; it answers {allowed}, not {request.name}"
+        )
     if request is SensorRequestKind.NULL:
         param = _NULL_PARAM[s.kind] if param is None else param
         if param != _NULL_PARAM[s.kind]:
-            raise CanProtocolError(f"sensor_request: NULL parameter for {s.name} must be {_NULL_PARAM[s.kind]}, got {param!r}")
+            raise CanProtocolError(
+                f"sensor_request: NULL parameter for {s.name} must be {_NULL_PARAM[s.kind]}, got {param!r}"
+            )
         return _encode(SENSOR_REQUEST_ID, {"SENSOR": s.sensor_no, "REQUEST": int(request), "PARAM": param}, length=3)
     if param not in (None, 0):
         raise CanProtocolError(f"sensor_request: {request.name} takes no parameter, got {param!r}")
@@ -450,7 +512,9 @@ def _encoder_payload(board: int, positions: tuple[float, ...], group: int) -> by
     counts = _counts(b, positions, bm.MAX_ENCODER_COUNTS[b.layout], "encoder_reply")
     if b.layout is BoardLayout.HAND:
         if group not in HAND_ENCODER_GROUPS:
-            raise CanProtocolError(f"encoder_reply: {b.name} group must be one of {tuple(HAND_ENCODER_GROUPS)}, got {group!r}")
+            raise CanProtocolError(
+                f"encoder_reply: {b.name} group must be one of {tuple(HAND_ENCODER_GROUPS)}, got {group!r}"
+            )
         values = {"GROUP": group} | {f"ENC{k}": counts[k] for k in HAND_ENCODER_GROUPS[group]}
     elif group != 0:
         raise CanProtocolError(f"encoder_reply: {b.name} has no encoder group {group!r}")
@@ -511,12 +575,15 @@ def accel_reply(board: int, ax: float, ay: float, az: float) -> can.Message:
 
 # --- decoding -------------------------------------------------------------------------------------
 
+
 def decode(msg: can.Message) -> Frame:
     """Decode any Hubo frame; CanProtocolError names the identifier and what is wrong with it."""
     if msg.is_error_frame:
         raise CanProtocolError("decode: error frame, not a Hubo frame")
     if msg.is_extended_id:
-        raise CanProtocolError(f"decode: 0x{msg.arbitration_id:08X} is a 29-bit identifier; the Hubo protocol is CAN 2.0A")
+        raise CanProtocolError(
+            f"decode: 0x{msg.arbitration_id:08X} is a 29-bit identifier; the Hubo protocol is CAN 2.0A"
+        )
     if msg.is_remote_frame:
         raise CanProtocolError(f"decode: 0x{msg.arbitration_id:03X} is a remote frame; the Hubo protocol uses none")
     return _decode_payload(msg.arbitration_id, bytes(msg.data[: msg.dlc]))
@@ -534,7 +601,9 @@ def _decode_payload(arbitration_id: int, data: bytes) -> Frame:
         if len(data) not in (2, 3):
             raise CanProtocolError(f"decode: {name} (0x{arbitration_id:03X}) needs DLC 2 or 3, got {len(data)}")
     elif len(data) != route.message.length:
-        raise CanProtocolError(f"decode: {name} (0x{arbitration_id:03X}) needs DLC {route.message.length}, got {len(data)}")
+        raise CanProtocolError(
+            f"decode: {name} (0x{arbitration_id:03X}) needs DLC {route.message.length}, got {len(data)}"
+        )
     try:
         v = route.message.decode(data, decode_choices=False, scaling=True, allow_truncated=True)
     except cantools.database.DecodeError as e:
@@ -625,9 +694,15 @@ def _decode_accel(board: int, v: Mapping[str, float], _dlc: int) -> AccelReply:
 
 
 _DECODERS: Final = {
-    "reference": _decode_reference, "command": _decode_command, "sensor_request": _decode_sensor_request,
-    "encoder": _decode_encoder, "status": _decode_status, "current": _decode_current,
-    SensorKind.FT.value: _decode_ft, SensorKind.IMU.value: _decode_imu, SensorKind.ACCEL.value: _decode_accel,
+    "reference": _decode_reference,
+    "command": _decode_command,
+    "sensor_request": _decode_sensor_request,
+    "encoder": _decode_encoder,
+    "status": _decode_status,
+    "current": _decode_current,
+    SensorKind.FT.value: _decode_ft,
+    SensorKind.IMU.value: _decode_imu,
+    SensorKind.ACCEL.value: _decode_accel,
 }
 
 
@@ -643,6 +718,7 @@ def board_of_frame(arbitration_id: int, data: bytes) -> int | None:
 
 
 # --- the daemon's cycle ---------------------------------------------------------------------------
+
 
 def frame_set_per_cycle(cycle: int = 0, seed: int = 0) -> dict[int, tuple[can.Message, ...]]:
     """Every frame one 200 Hz hubo-daemon cycle puts on each bus, in the order the daemon runs them.
@@ -689,7 +765,9 @@ def _sensor_exchange(s: SensorBoard, rng: random.Random) -> tuple[can.Message, c
         reply = ft_reply(s.number, rng.gauss(0.0, 3.0), rng.gauss(0.0, 3.0), fz)
         return _tx(sensor_request(s.number, SensorRequestKind.FT)), _rx(reply)
     if s.kind is SensorKind.IMU:
-        reply = imu_reply(s.number, rng.gauss(0.0, 0.01), rng.gauss(0.0, 0.01), rng.gauss(0.0, 0.05), rng.gauss(0.0, 0.05))
+        reply = imu_reply(
+            s.number, rng.gauss(0.0, 0.01), rng.gauss(0.0, 0.01), rng.gauss(0.0, 0.05), rng.gauss(0.0, 0.05)
+        )
         return _tx(sensor_request(s.number, SensorRequestKind.IMU)), _rx(reply)
     reply = accel_reply(s.number, rng.gauss(0.0, 0.1), rng.gauss(0.0, 0.1), rng.gauss(9.81, 0.1))
     return _tx(sensor_request(s.number, SensorRequestKind.ACC)), _rx(reply)

@@ -3,6 +3,7 @@
 Pure arithmetic on frames: it keeps no bus, no clock and no threads (the simulated bus in
 `lowlevel.simcan` drives a BusTimeline with its own clock). Must not import MuJoCo.
 """
+
 from __future__ import annotations
 
 import functools
@@ -30,6 +31,7 @@ INTERFRAME_BITS: Final = 3
 # Error flag (6 dominant) and error delimiter (8 recessive). A CRC error is seen by every receiver
 # at the same bit, so their error flags overlap instead of following one another.
 ERROR_FRAME_BITS: Final = 6 + 8
+
 
 def crc15(bits: str, crc: int = 0) -> int:
     """CRC-15/CAN of a '0'/'1' string, one bit at a time as the standard defines it (init 0)."""
@@ -259,6 +261,7 @@ def arbitrate(frames: Iterable[can.Message], t0: float = 0.0, bitrate: int = BIT
 
 
 # --- Hubo bus load --------------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class BusLoad:

@@ -33,6 +33,7 @@ in shared memory is exactly what Ach cannot recover when its owner dies.
 The seqlock relies on the CPU keeping stores in order and loads in order (x86-64 TSO); the
 module refuses to load on a big-endian host rather than misread the layout.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -115,12 +116,14 @@ def validate_name(name: str) -> None:
     if not name:
         raise ChannelError(AchStatus.INVALID_NAME, name, "the name is empty")
     if len(name) > NAME_MAX:
-        raise ChannelError(AchStatus.INVALID_NAME, name,
-                           f"the name is {len(name)} characters long; at most {NAME_MAX} are allowed")
+        raise ChannelError(
+            AchStatus.INVALID_NAME, name, f"the name is {len(name)} characters long; at most {NAME_MAX} are allowed"
+        )
     if not _NAME_RE.fullmatch(name):
         bad = sorted({c for c in name if not _NAME_RE.fullmatch(c)})
-        raise ChannelError(AchStatus.INVALID_NAME, name,
-                           f"characters {''.join(bad)!r} are not allowed (use A-Z a-z 0-9 - _ .)")
+        raise ChannelError(
+            AchStatus.INVALID_NAME, name, f"characters {''.join(bad)!r} are not allowed (use A-Z a-z 0-9 - _ .)"
+        )
     if name.startswith("."):
         raise ChannelError(AchStatus.INVALID_NAME, name, "a name must not start with '.'")
 
@@ -160,22 +163,31 @@ class _Geometry:
         index_offset = (_HEADER_WORDS + 1) * _WORD
         data_offset = index_offset + index_count * _ENTRY_WORDS * _WORD + _WORD
         file_size = data_offset + capacity + _WORD
-        return cls(frame_count, frame_size, data_size, capacity, index_count, index_offset,
-                   data_offset, file_size)
+        return cls(frame_count, frame_size, data_size, capacity, index_count, index_offset, data_offset, file_size)
 
     @classmethod
     def from_header(cls, name: str, words: memoryview, file_size: int) -> _Geometry:
         if words[_W_MAGIC] != _MAGIC:
             raise ChannelError(AchStatus.CORRUPT, name, "not a channel file (bad magic number)")
         if words[_W_VERSION] != _VERSION:
-            raise ChannelError(AchStatus.CORRUPT, name,
-                               f"layout version {words[_W_VERSION]}, this code reads version {_VERSION}")
+            raise ChannelError(
+                AchStatus.CORRUPT, name, f"layout version {words[_W_VERSION]}, this code reads version {_VERSION}"
+            )
         expected = cls.for_channel(name, int(words[_W_FRAME_COUNT]) or 1, int(words[_W_FRAME_SIZE]) or 1)
-        stored = (words[_W_FRAME_COUNT], words[_W_FRAME_SIZE], words[_W_DATA_SIZE], words[_W_CAPACITY],
-                  words[_W_INDEX_COUNT], words[_W_INDEX_OFFSET], words[_W_DATA_OFFSET], words[_W_FILE_SIZE])
+        stored = (
+            words[_W_FRAME_COUNT],
+            words[_W_FRAME_SIZE],
+            words[_W_DATA_SIZE],
+            words[_W_CAPACITY],
+            words[_W_INDEX_COUNT],
+            words[_W_INDEX_OFFSET],
+            words[_W_DATA_OFFSET],
+            words[_W_FILE_SIZE],
+        )
         if stored != tuple(vars(expected).values()) or file_size != expected.file_size:
-            raise ChannelError(AchStatus.CORRUPT, name,
-                               f"inconsistent header (file is {file_size} bytes, header says {stored})")
+            raise ChannelError(
+                AchStatus.CORRUPT, name, f"inconsistent header (file is {file_size} bytes, header says {stored})"
+            )
         return expected
 
     @property
@@ -189,11 +201,18 @@ class _Geometry:
     def initial_words(self) -> dict[int, int]:
         """Word position -> value for a freshly created, empty channel."""
         words = {
-            _W_MAGIC: _MAGIC, _W_VERSION: _VERSION, _W_FRAME_COUNT: self.frame_count,
-            _W_FRAME_SIZE: self.frame_size, _W_DATA_SIZE: self.data_size, _W_CAPACITY: self.capacity,
-            _W_INDEX_COUNT: self.index_count, _W_INDEX_OFFSET: self.index_offset,
-            _W_DATA_OFFSET: self.data_offset, _W_FILE_SIZE: self.file_size,
-            _W_LAST: 0, _W_FIRST: 1,
+            _W_MAGIC: _MAGIC,
+            _W_VERSION: _VERSION,
+            _W_FRAME_COUNT: self.frame_count,
+            _W_FRAME_SIZE: self.frame_size,
+            _W_DATA_SIZE: self.data_size,
+            _W_CAPACITY: self.capacity,
+            _W_INDEX_COUNT: self.index_count,
+            _W_INDEX_OFFSET: self.index_offset,
+            _W_DATA_OFFSET: self.data_offset,
+            _W_FILE_SIZE: self.file_size,
+            _W_LAST: 0,
+            _W_FIRST: 1,
         }
         words.update(self.guard_words)
         return words
@@ -237,8 +256,10 @@ class _Backing(Protocol):
 
     def writer_lock(self) -> contextlib.AbstractContextManager[None]:
         """Held around a put: excludes other writers; on a clean exit wakes waiting readers."""
-    def wait(self, words: memoryview, cursor: int, deadline: float | None,
-             canceled: Callable[[], bool]) -> AchStatus: ...
+
+    def wait(
+        self, words: memoryview, cursor: int, deadline: float | None, canceled: Callable[[], bool]
+    ) -> AchStatus: ...
     def mode(self) -> int: ...
     def check_process(self, name: str) -> None: ...
     def close(self) -> None: ...
@@ -259,7 +280,7 @@ class Channel:
         self._geometry = geometry
         self._view = memoryview(backing.buffer)
         self._words = self._view.cast("Q")
-        self._data = self._view[geometry.data_offset:geometry.data_offset + geometry.capacity]
+        self._data = self._view[geometry.data_offset : geometry.data_offset + geometry.capacity]
         self._index_word = geometry.index_offset // _WORD
         (self._guard_h, _), (self._guard_i, _), (self._guard_d, _) = geometry.guard_words
         self._seq = 0
@@ -295,8 +316,13 @@ class Channel:
 
     def _intact(self) -> bool:
         w = self._words
-        return (w[_W_MAGIC] == _MAGIC and w[_W_VERSION] == _VERSION and w[self._guard_h] == _GUARD_HEADER
-                and w[self._guard_i] == _GUARD_INDEX and w[self._guard_d] == _GUARD_DATA)
+        return (
+            w[_W_MAGIC] == _MAGIC
+            and w[_W_VERSION] == _VERSION
+            and w[self._guard_h] == _GUARD_HEADER
+            and w[self._guard_i] == _GUARD_INDEX
+            and w[self._guard_d] == _GUARD_DATA
+        )
 
     def _entry(self, seq: int) -> int:
         """Word position of the index entry that holds frame `seq`."""
@@ -315,8 +341,9 @@ class Channel:
         try:
             view = memoryview(data).cast("B")
         except TypeError as err:
-            raise TypeError(f"channel {self.name!r}: put needs a C-contiguous bytes-like object, "
-                            f"got {type(data).__name__} ({err})") from None
+            raise TypeError(
+                f"channel {self.name!r}: put needs a C-contiguous bytes-like object, got {type(data).__name__} ({err})"
+            ) from None
         size = view.nbytes
         if size == 0:
             raise ValueError(f"channel {self.name!r}: a zero-length put is invalid")
@@ -384,7 +411,7 @@ class Channel:
         entry = self._entry(seq)
         lock = (w[entry + _E_LOCK] + 1) | 1  # stays odd if a dead writer left it odd
         w[entry + _E_LOCK] = lock
-        self._data[offset:offset + size] = view
+        self._data[offset : offset + size] = view
         w[entry + _E_SEQ] = seq
         w[entry + _E_OFFSET] = offset
         w[entry + _E_SIZE] = size
@@ -394,8 +421,16 @@ class Channel:
 
     # ------------------------------------------------------------------ reading
 
-    def get(self, *, last: bool = False, wait: bool = False, timeout: float | None = None,
-            deadline: float | None = None, copy: bool = False, max_size: int | None = None) -> GetResult:
+    def get(
+        self,
+        *,
+        last: bool = False,
+        wait: bool = False,
+        timeout: float | None = None,
+        deadline: float | None = None,
+        copy: bool = False,
+        max_size: int | None = None,
+    ) -> GetResult:
         """Read a frame for this handle's cursor.
 
         Default: the next frame in order (MISSED_FRAME if it was evicted; the oldest held
@@ -408,10 +443,8 @@ class Channel:
         """
         self._check_open()
         limit = self._wait_limit(wait, timeout, deadline)
-        if max_size is not None and (isinstance(max_size, bool) or not isinstance(max_size, int)
-                                     or max_size < 0):
-            raise ValueError(f"channel {self.name!r}: max_size must be a non-negative integer, "
-                             f"got {max_size!r}")
+        if max_size is not None and (isinstance(max_size, bool) or not isinstance(max_size, int) or max_size < 0):
+            raise ValueError(f"channel {self.name!r}: max_size must be a non-negative integer, got {max_size!r}")
         with self._lock:
             while True:
                 result = self._try_get(last, copy and not wait, max_size)
@@ -483,11 +516,12 @@ class Channel:
         entry = self._entry(target)
         lock = w[entry + _E_LOCK]
         offset, size = w[entry + _E_OFFSET], w[entry + _E_SIZE]
-        consistent = (not lock & 1 and w[entry + _E_SEQ] == target
-                      and 0 < size <= g.data_size and offset + size <= g.capacity)
+        consistent = (
+            not lock & 1 and w[entry + _E_SEQ] == target and 0 < size <= g.data_size and offset + size <= g.capacity
+        )
         payload: bytes | int | None = None
         if consistent:
-            payload = size if max_size is not None and size > max_size else bytes(self._data[offset:offset + size])
+            payload = size if max_size is not None and size > max_size else bytes(self._data[offset : offset + size])
         # A writer evicts (first_seq) before it touches an entry or its bytes, so if the frame
         # is still held after the copy, the copy is whole; if the entry changed while the frame
         # is still held, something other than a writer wrote into the channel.
@@ -516,8 +550,13 @@ class Channel:
         g = self._geometry
         newest, first = self._words[_W_LAST], self._words[_W_FIRST]
         return ChannelInfo(
-            name=self.name, frame_count=g.frame_count, frame_size=g.frame_size, data_size=g.data_size,
-            last_seq=newest, mode=self._backing.mode(), path=self._backing.path,
+            name=self.name,
+            frame_count=g.frame_count,
+            frame_size=g.frame_size,
+            data_size=g.data_size,
+            last_seq=newest,
+            mode=self._backing.mode(),
+            path=self._backing.path,
             oldest_seq=first if newest else 0,
         )
 
@@ -534,8 +573,13 @@ def _fine_timer_slack() -> Iterator[None]:
     if old <= _FINE_TIMER_SLACK_NS:
         yield
         return
-    _PRCTL(_PR_SET_TIMERSLACK, ctypes.c_ulong(_FINE_TIMER_SLACK_NS), ctypes.c_ulong(0),
-           ctypes.c_ulong(0), ctypes.c_ulong(0))
+    _PRCTL(
+        _PR_SET_TIMERSLACK,
+        ctypes.c_ulong(_FINE_TIMER_SLACK_NS),
+        ctypes.c_ulong(0),
+        ctypes.c_ulong(0),
+        ctypes.c_ulong(0),
+    )
     try:
         yield
     finally:
@@ -571,11 +615,11 @@ class _ShmBacking:
         # After fork() parent and child share one open file, so flock would not keep their
         # writes apart.
         if os.getpid() != self._pid:
-            raise RuntimeError(f"channel {name!r}: this handle was opened in process {self._pid}; "
-                               "open the channel again after fork()")
+            raise RuntimeError(
+                f"channel {name!r}: this handle was opened in process {self._pid}; open the channel again after fork()"
+            )
 
-    def wait(self, words: memoryview, cursor: int, deadline: float | None,
-             canceled: Callable[[], bool]) -> AchStatus:
+    def wait(self, words: memoryview, cursor: int, deadline: float | None, canceled: Callable[[], bool]) -> AchStatus:
         spin_end = time.monotonic() + _SPIN_S
         while True:
             if words[_W_LAST] != cursor:
@@ -631,8 +675,15 @@ class ShmNamespace:
         validate_name(name)
         return os.path.join(self.directory, self.prefix + name)
 
-    def create(self, name: str, frame_count: int = DEFAULT_FRAME_COUNT, frame_size: int = DEFAULT_FRAME_SIZE,
-               *, mode: int = DEFAULT_MODE, exist_ok: bool = False) -> Channel:
+    def create(
+        self,
+        name: str,
+        frame_count: int = DEFAULT_FRAME_COUNT,
+        frame_size: int = DEFAULT_FRAME_SIZE,
+        *,
+        mode: int = DEFAULT_MODE,
+        exist_ok: bool = False,
+    ) -> Channel:
         """Create a channel of `frame_count` frames of nominally `frame_size` bytes.
 
         The file gets exactly `mode` whatever the umask. If the channel exists: EEXIST, or with
@@ -680,17 +731,22 @@ class ShmNamespace:
             raise self._os_error(self.directory, err, "cannot check the channel directory") from None
         free = fs.f_bavail * fs.f_frsize
         if geometry.file_size > free:
-            raise ValueError(f"channel {name!r}: {geometry.frame_count} frames x {geometry.frame_size} B needs "
-                             f"a {_bytes(geometry.file_size)} file; {self.directory} has {_bytes(free)} free")
+            raise ValueError(
+                f"channel {name!r}: {geometry.frame_count} frames x {geometry.frame_size} B needs "
+                f"a {_bytes(geometry.file_size)} file; {self.directory} has {_bytes(free)} free"
+            )
 
     def _open_matching(self, name: str, geometry: _Geometry) -> Channel:
         channel = self.open(name)
         info = channel.info()
         if (info.frame_count, info.frame_size) != (geometry.frame_count, geometry.frame_size):
             channel.close()
-            raise ChannelError(AchStatus.EEXIST, name,
-                               f"already exists with {info.frame_count} frames x {info.frame_size} B, "
-                               f"not {geometry.frame_count} x {geometry.frame_size} B")
+            raise ChannelError(
+                AchStatus.EEXIST,
+                name,
+                f"already exists with {info.frame_count} frames x {info.frame_size} B, "
+                f"not {geometry.frame_count} x {geometry.frame_size} B",
+            )
         return channel
 
     def open(self, name: str) -> Channel:
@@ -750,7 +806,7 @@ class ShmNamespace:
         for entry in entries:
             if not entry.startswith(self.prefix):
                 continue
-            name = entry[len(self.prefix):]
+            name = entry[len(self.prefix) :]
             try:
                 validate_name(name)
             except ChannelError:
@@ -761,13 +817,18 @@ class ShmNamespace:
 
     @staticmethod
     def _os_error(name: str, err: OSError, what: str) -> ChannelError | OSError:
-        status = {errno.ENOENT: AchStatus.ENOENT, errno.EACCES: AchStatus.EACCES,
-                  errno.EPERM: AchStatus.EACCES, errno.EEXIST: AchStatus.EEXIST,
-                  errno.EISDIR: AchStatus.CORRUPT}.get(err.errno or 0)
+        status = {
+            errno.ENOENT: AchStatus.ENOENT,
+            errno.EACCES: AchStatus.EACCES,
+            errno.EPERM: AchStatus.EACCES,
+            errno.EEXIST: AchStatus.EEXIST,
+            errno.EISDIR: AchStatus.CORRUPT,
+        }.get(err.errno or 0)
         if status is None:
             return err
-        detail = {AchStatus.ENOENT: "no such channel",
-                  AchStatus.CORRUPT: "a directory, not a channel file"}.get(status, err.strerror)
+        detail = {AchStatus.ENOENT: "no such channel", AchStatus.CORRUPT: "a directory, not a channel file"}.get(
+            status, err.strerror
+        )
         return ChannelError(status, name, f"{what}: {detail}")
 
 
@@ -807,8 +868,7 @@ class _MemoryBacking:
     def writer_lock(self) -> _MemoryStore:
         return self._store
 
-    def wait(self, words: memoryview, cursor: int, deadline: float | None,
-             canceled: Callable[[], bool]) -> AchStatus:
+    def wait(self, words: memoryview, cursor: int, deadline: float | None, canceled: Callable[[], bool]) -> AchStatus:
         condition = self._store.condition
         with condition:
             while words[_W_LAST] == cursor:
@@ -846,8 +906,15 @@ class MemoryNamespace:
     def __repr__(self) -> str:
         return f"<MemoryNamespace {sorted(self._stores)}>"
 
-    def create(self, name: str, frame_count: int = DEFAULT_FRAME_COUNT, frame_size: int = DEFAULT_FRAME_SIZE,
-               *, mode: int = DEFAULT_MODE, exist_ok: bool = False) -> Channel:
+    def create(
+        self,
+        name: str,
+        frame_count: int = DEFAULT_FRAME_COUNT,
+        frame_size: int = DEFAULT_FRAME_SIZE,
+        *,
+        mode: int = DEFAULT_MODE,
+        exist_ok: bool = False,
+    ) -> Channel:
         validate_name(name)
         geometry = _Geometry.for_channel(name, frame_count, frame_size)
         _check_mode(name, mode)
@@ -858,9 +925,12 @@ class MemoryNamespace:
                     raise ChannelError(AchStatus.EEXIST, name, "already exists in this memory namespace")
                 old = store.geometry
                 if (old.frame_count, old.frame_size) != (frame_count, frame_size):
-                    raise ChannelError(AchStatus.EEXIST, name,
-                                       f"already exists with {old.frame_count} frames x {old.frame_size} B, "
-                                       f"not {frame_count} x {frame_size} B")
+                    raise ChannelError(
+                        AchStatus.EEXIST,
+                        name,
+                        f"already exists with {old.frame_count} frames x {old.frame_size} B, "
+                        f"not {frame_count} x {frame_size} B",
+                    )
             else:
                 store = self._stores[name] = _MemoryStore(geometry, mode)
         return Channel(name, _MemoryBacking(store), store.geometry)

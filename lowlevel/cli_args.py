@@ -5,6 +5,7 @@ saying what was expected, so a mistake ends as one line and exit code 2 before a
 `channel_errors` does the same for a channel that cannot be created or opened at start-up. It
 checks arguments only: it opens no channel and starts nothing.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,8 +38,9 @@ def channel_prefix(text: str) -> str:
     if len(text) > PREFIX_MAX:
         raise argparse.ArgumentTypeError(f"prefix is {len(text)} characters long; at most {PREFIX_MAX} are allowed")
     if not _PREFIX_RE.fullmatch(text) or text.startswith("."):
-        raise argparse.ArgumentTypeError(f"prefix {text!r}: use only A-Z a-z 0-9 - _ . (no path characters), "
-                                         "not starting with '.'")
+        raise argparse.ArgumentTypeError(
+            f"prefix {text!r}: use only A-Z a-z 0-9 - _ . (no path characters), not starting with '.'"
+        )
     return text
 
 
@@ -70,6 +72,7 @@ def non_negative_seconds(text: str) -> float:
 
 def integer(minimum: int, maximum: int) -> Callable[[str], int]:
     """An argument type for a whole number in [minimum, maximum]."""
+
     def parse(text: str) -> int:
         try:
             value = int(text)
@@ -78,6 +81,7 @@ def integer(minimum: int, maximum: int) -> Callable[[str], int]:
         if not minimum <= value <= maximum:
             raise argparse.ArgumentTypeError(f"expected a whole number in [{minimum}, {maximum}], got {text}")
         return value
+
     parse.__name__ = "integer"
     return parse
 
@@ -145,8 +149,9 @@ def output_directory(text: str) -> Path:
 
 
 def add_prefix_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--prefix", type=channel_prefix, default=DEFAULT_PREFIX,
-                   help=f"channel file prefix (default {DEFAULT_PREFIX})")
+    p.add_argument(
+        "--prefix", type=channel_prefix, default=DEFAULT_PREFIX, help=f"channel file prefix (default {DEFAULT_PREFIX})"
+    )
 
 
 def add_duration_argument(p: argparse.ArgumentParser) -> None:
@@ -154,8 +159,12 @@ def add_duration_argument(p: argparse.ArgumentParser) -> None:
 
 
 def add_model_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", type=existing_file, default=DEFAULT_MODEL,
-                   help="robot MJCF (default: the Hubo2+ model shipped in sim_worlds/robots)")
+    p.add_argument(
+        "--model",
+        type=existing_file,
+        default=DEFAULT_MODEL,
+        help="robot MJCF (default: the Hubo2+ model shipped in sim_worlds/robots)",
+    )
 
 
 def add_stats_argument(p: argparse.ArgumentParser) -> None:

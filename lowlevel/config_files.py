@@ -9,6 +9,7 @@ keys are errors, YAML 1.2 floats (`1e6`, `1.0e6`) are numbers, and all validatio
 back in one pass, with huge values cut. It must not know the meaning of any file it loads: the
 schemas live with their owners.
 """
+
 from __future__ import annotations
 
 import codecs
@@ -119,11 +120,15 @@ def _construct_mapping(loader: _MarkedLoader, node: yaml.MappingNode, deep: bool
             first = seen.get(key)
         except TypeError:
             raise yaml.constructor.ConstructorError(
-                None, None, "a key must be a plain value, not a list or mapping", key_node.start_mark) from None
+                None, None, "a key must be a plain value, not a list or mapping", key_node.start_mark
+            ) from None
         if first is not None:
             raise yaml.constructor.ConstructorError(
-                None, None, f"duplicate key {short_repr(key)} (first at line {first.start_mark.line + 1})",
-                key_node.start_mark)
+                None,
+                None,
+                f"duplicate key {short_repr(key)} (first at line {first.start_mark.line + 1})",
+                key_node.start_mark,
+            )
         seen[key] = key_node
     return yaml.constructor.SafeConstructor.construct_mapping(loader, node, deep=deep)
 
@@ -151,24 +156,35 @@ def _check_limits(text: str) -> None:
     total = 0
     for event in yaml.parse(text, Loader=_MarkedLoader):
         if isinstance(event, yaml.DocumentStartEvent) and total:
-            raise yaml.composer.ComposerError(None, None, "more than one document (---) in the file; expected one",
-                                              event.start_mark)
+            raise yaml.composer.ComposerError(
+                None, None, "more than one document (---) in the file; expected one", event.start_mark
+            )
         if isinstance(event, (yaml.ScalarEvent, yaml.AliasEvent, yaml.CollectionStartEvent)):
             if isinstance(event, yaml.AliasEvent):
                 if event.anchor in open_anchors:
-                    raise _TooBig(None, None, f"alias *{event.anchor} refers to a value that contains it",
-                                  event.start_mark)
+                    raise _TooBig(
+                        None, None, f"alias *{event.anchor} refers to a value that contains it", event.start_mark
+                    )
                 count = sizes.get(event.anchor, 1)
             else:
                 count = 1
             total += count
             if total > MAX_VALUES:
-                raise _TooBig(None, None, f"the document holds more than {MAX_VALUES} values (counting each "
-                                          f"value an alias repeats); the limit is {MAX_VALUES}", event.start_mark)
+                raise _TooBig(
+                    None,
+                    None,
+                    f"the document holds more than {MAX_VALUES} values (counting each "
+                    f"value an alias repeats); the limit is {MAX_VALUES}",
+                    event.start_mark,
+                )
             if isinstance(event, yaml.CollectionStartEvent):
                 if len(open_sizes) >= MAX_DEPTH:
-                    raise _TooBig(None, None, f"nested more than {MAX_DEPTH} levels deep; the limit is {MAX_DEPTH}",
-                                  event.start_mark)
+                    raise _TooBig(
+                        None,
+                        None,
+                        f"nested more than {MAX_DEPTH} levels deep; the limit is {MAX_DEPTH}",
+                        event.start_mark,
+                    )
                 open_sizes.append(0)
                 open_anchors.append(event.anchor)
                 continue
@@ -212,7 +228,7 @@ class LoadedYaml:
     key_marks: dict[KeyPath, Mark]
     root: KeyPath = ()
 
-    def sub(self, path: KeyPath, data: Any) -> "LoadedYaml":
+    def sub(self, path: KeyPath, data: Any) -> LoadedYaml:
         """The part of this document at `path` (holding `data`) as a document of its own."""
         return LoadedYaml(self.source, data, self.marks, self.key_marks, self.root + path)
 
@@ -250,8 +266,10 @@ def _cut(text: str, limit: int = 40) -> str:
 def parse_yaml(text: str, source: str) -> LoadedYaml:
     """Parse YAML text safely and within the limits; every refusal is a ConfigError with its position."""
     if len(text) > MAX_FILE_BYTES:
-        raise ConfigError(source, [f"{source}: {len(text)} characters, over the {_size(MAX_FILE_BYTES)} limit "
-                                   f"for mission and world files"])
+        raise ConfigError(
+            source,
+            [f"{source}: {len(text)} characters, over the {_size(MAX_FILE_BYTES)} limit for mission and world files"],
+        )
     try:
         _check_limits(text)
         loader = _MarkedLoader(text)
@@ -280,10 +298,20 @@ def _size(n: int) -> str:
     return f"{n / (1 << 20):.1f} MiB" if n >= 1 << 20 else f"{n / 1024:.1f} KiB" if n >= 1024 else f"{n} bytes"
 
 
-_FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-               (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"))
-_BOMS = ((codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"), (codecs.BOM_UTF8, "utf-8-sig"),
-         (codecs.BOM_UTF16_LE, "utf-16"), (codecs.BOM_UTF16_BE, "utf-16"))
+_FILE_KINDS = (
+    (stat.S_ISDIR, "a directory"),
+    (stat.S_ISCHR, "a character device"),
+    (stat.S_ISBLK, "a block device"),
+    (stat.S_ISFIFO, "a FIFO (named pipe)"),
+    (stat.S_ISSOCK, "a socket"),
+)
+_BOMS = (
+    (codecs.BOM_UTF32_LE, "utf-32"),
+    (codecs.BOM_UTF32_BE, "utf-32"),
+    (codecs.BOM_UTF8, "utf-8-sig"),
+    (codecs.BOM_UTF16_LE, "utf-16"),
+    (codecs.BOM_UTF16_BE, "utf-16"),
+)
 
 
 def _decode(raw: bytes, source: str) -> str:
@@ -294,13 +322,22 @@ def _decode(raw: bytes, source: str) -> str:
     except UnicodeDecodeError as err:
         line = raw.count(b"\n", 0, err.start) + 1
         column = err.start - (raw.rfind(b"\n", 0, err.start) + 1) + 1
-        raise ConfigError(source, [f"{source}:{line}:{column}: not {encoding.upper().replace('-SIG', '')} text "
-                                   f"(byte 0x{raw[err.start]:02x}); a mission or world file is YAML saved as UTF-8"]) \
-            from None
+        raise ConfigError(
+            source,
+            [
+                f"{source}:{line}:{column}: not {encoding.upper().replace('-SIG', '')} text "
+                f"(byte 0x{raw[err.start]:02x}); a mission or world file is YAML saved as UTF-8"
+            ],
+        ) from None
     if "\x00" in text:
         line = text.count("\n", 0, text.index("\x00")) + 1
-        raise ConfigError(source, [f"{source}:{line}: contains NUL characters: a binary file, or UTF-16/32 text "
-                                   f"without a byte order mark; a mission or world file is YAML saved as UTF-8"])
+        raise ConfigError(
+            source,
+            [
+                f"{source}:{line}: contains NUL characters: a binary file, or UTF-16/32 text "
+                f"without a byte order mark; a mission or world file is YAML saved as UTF-8"
+            ],
+        )
     return text
 
 
@@ -321,8 +358,10 @@ def read_text(path: str | Path) -> str:
         if kind is not None:
             raise ConfigError(str(p), [f"{p}: is {kind}, not a mission or world file"])
         if info.st_size > MAX_FILE_BYTES:
-            raise ConfigError(str(p), [f"{p}: {_size(info.st_size)}, over the {_size(MAX_FILE_BYTES)} limit for "
-                                       f"mission and world files"])
+            raise ConfigError(
+                str(p),
+                [f"{p}: {_size(info.st_size)}, over the {_size(MAX_FILE_BYTES)} limit for mission and world files"],
+            )
         with open(p, "rb") as f:
             raw = f.read(MAX_FILE_BYTES + 1)
     except FileNotFoundError:
@@ -358,7 +397,7 @@ def _expected(err: dict) -> str:
         tag = err["input"].get(ctx["discriminator"].strip("'")) if isinstance(err["input"], dict) else ctx["tag"]
         return f"expected one of {ctx['expected_tags']} (got {short_repr(tag)})"
     text = shorten_values(err["msg"][0].lower() + err["msg"][1:], err.get("input"))
-    return text if len(text) <= 4 * _SHORT_REPR else f"{text[:4 * _SHORT_REPR]}... ({len(text)} characters, cut)"
+    return text if len(text) <= 4 * _SHORT_REPR else f"{text[: 4 * _SHORT_REPR]}... ({len(text)} characters, cut)"
 
 
 def _file_path(doc: LoadedYaml, loc: KeyPath) -> KeyPath:
@@ -371,8 +410,9 @@ def _file_path(doc: LoadedYaml, loc: KeyPath) -> KeyPath:
     return path
 
 
-def format_validation_error(doc: LoadedYaml, error: pydantic.ValidationError,
-                            known: dict[KeyPath, list[str]] | None = None) -> list[str]:
+def format_validation_error(
+    doc: LoadedYaml, error: pydantic.ValidationError, known: dict[KeyPath, list[str]] | None = None
+) -> list[str]:
     """One `file:line:col: key: problem (got ...)` line per pydantic error."""
     problems = []
     for err in error.errors(include_url=False):
@@ -402,8 +442,9 @@ def validate(doc: LoadedYaml, model: type[M], known: dict[KeyPath, list[str]] | 
         what = "the file is empty" if not doc.root else "expected a mapping of keys, got nothing"
         raise ConfigError(doc.source, [f"{doc.where(())}: {what}" if doc.root else f"{doc.source}:1:1: {what}"])
     if not isinstance(doc.data, dict):
-        raise ConfigError(doc.source, [f"{doc.where(())}: {doc.label(())}: expected a mapping of keys, "
-                                       f"got {short_repr(doc.data)}"])
+        raise ConfigError(
+            doc.source, [f"{doc.where(())}: {doc.label(())}: expected a mapping of keys, got {short_repr(doc.data)}"]
+        )
     try:
         return model.model_validate(doc.data)
     except pydantic.ValidationError as err:

@@ -6,6 +6,7 @@ Board commands go to `hubo-board-cmd` (the daemon runs each once); `goto` writes
 newest reference; `status` reads `hubo-state`. Unknown commands and joints get a clear error
 (exit 2 one-shot; a message and the prompt again interactive). It only sends and reads messages.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -24,8 +25,20 @@ from lowlevel.cli_args import DEFAULT_MODEL, add_model_argument, add_prefix_argu
 from lowlevel.errors import UserError
 from lowlevel.joint_limits import JointLimit, read_joint_limits
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
-from lowlevel.messages import (ALL_JOINTS, HUBO_BOARD_CMD, HUBO_BOARD_CMD_DTYPE, HUBO_REF, HUBO_REF_DTYPE, HUBO_STATE,
-                               HUBO_STATE_DTYPE, REF_FILTER, BoardCommand, JointStatus, from_bytes, to_bytes)
+from lowlevel.messages import (
+    ALL_JOINTS,
+    HUBO_BOARD_CMD,
+    HUBO_BOARD_CMD_DTYPE,
+    HUBO_REF,
+    HUBO_REF_DTYPE,
+    HUBO_STATE,
+    HUBO_STATE_DTYPE,
+    REF_FILTER,
+    BoardCommand,
+    JointStatus,
+    from_bytes,
+    to_bytes,
+)
 
 HELP = __doc__.split("\n\n")[1]
 # A board counts its beep in tenths of a second, in one byte.
@@ -45,7 +58,7 @@ class Console:
     _seq: int = 0
 
     @classmethod
-    def connect(cls, prefix: str = DEFAULT_PREFIX, model: str | Path = DEFAULT_MODEL) -> "Console":
+    def connect(cls, prefix: str = DEFAULT_PREFIX, model: str | Path = DEFAULT_MODEL) -> Console:
         """Open the daemon's channels; `model` is the MJCF whose joint ranges `goto` keeps to."""
         limits = read_joint_limits(model)
         ns = ShmNamespace(prefix=prefix)
@@ -146,8 +159,10 @@ class Console:
         value = _number(args[1], "goto angle")
         limit = self.limits[joint]
         if not limit.lower <= value <= limit.upper:
-            raise ConsoleError(f"goto {joint} {args[1]}: outside {joint}'s range "
-                               f"[{limit.lower:+.4f}, {limit.upper:+.4f}] rad; nothing sent")
+            raise ConsoleError(
+                f"goto {joint} {args[1]}: outside {joint}'s range "
+                f"[{limit.lower:+.4f}, {limit.upper:+.4f}] rad; nothing sent"
+            )
         ref = self._newest_ref()
         ref["ref"][JOINT_SLOTS[joint]] = value
         ref["seq"] += 1
@@ -176,10 +191,12 @@ class Console:
     def _status(self, args: list[str]) -> str:
         joints = [self._joint(args, "status [JOINT]")] if args else list(HUBO2PLUS_JOINTS)
         s = self._newest_state()
-        lines = [f"hubo-state seq {int(s['seq'])} t {float(s['time']):.3f} s  cycles {int(s['loop']['cycles'])} "
-                 f"late {int(s['loop']['late_cycles'])} ref-wait {int(s['loop']['ref_wait_cycles'])}  "
-                 f"bus use {100 * float(s['bus']['utilisation'][0]):.1f} % / {100 * float(s['bus']['utilisation'][1]):.1f} %",
-                 f"{'joint':5s} {'pos rad':>9s} {'ref rad':>9s}  flags"]
+        lines = [
+            f"hubo-state seq {int(s['seq'])} t {float(s['time']):.3f} s  cycles {int(s['loop']['cycles'])} "
+            f"late {int(s['loop']['late_cycles'])} ref-wait {int(s['loop']['ref_wait_cycles'])}  "
+            f"bus use {100 * float(s['bus']['utilisation'][0]):.1f} % / {100 * float(s['bus']['utilisation'][1]):.1f} %",
+            f"{'joint':5s} {'pos rad':>9s} {'ref rad':>9s}  flags",
+        ]
         for name in joints:
             j = s["joint"][JOINT_SLOTS[name]]
             flags = JointStatus(int(j["status"]))
@@ -199,8 +216,11 @@ def _number(text: str, what: str) -> float:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("console", help="hubo-console commands against the running real-time stack",
-                       description="hubo-console: " + HELP.replace("\n", " "))
+    p = sub.add_parser(
+        "console",
+        help="hubo-console commands against the running real-time stack",
+        description="hubo-console: " + HELP.replace("\n", " "),
+    )
     add_prefix_argument(p)
     add_model_argument(p)
     p.add_argument("words", nargs=argparse.REMAINDER, help="one command to run (interactive without)")

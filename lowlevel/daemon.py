@@ -10,6 +10,7 @@ silent flagged. The same code runs in lock-step (`send_phase` / `receive_phase`,
 runner around the boards) and in real time (`run`, absolute-deadline sleeps). Must not import
 MuJoCo or `sim_worlds`.
 """
+
 from __future__ import annotations
 
 import threading
@@ -29,10 +30,30 @@ from lowlevel.channel import Channel
 from lowlevel.joint_limits import JointLimit
 from lowlevel.joints import HUBO_JOINT_COUNT, JOINT_SLOTS, SLOT_NAMES
 from lowlevel.periodic import LoopStats, run_periodic
-from lowlevel.messages import (ALL_JOINTS, BUS_COUNT, FT_LEFT_FOOT, FT_LEFT_HAND, FT_RIGHT_FOOT, FT_RIGHT_HAND,
-                               HUBO_BOARD_CMD, HUBO_BOARD_CMD_DTYPE, HUBO_REF, HUBO_REF_DTYPE, HUBO_STATE,
-                               HUBO_STATE_DTYPE, IMU_BODY, IMU_LEFT_FOOT, IMU_RIGHT_FOOT, MESSAGE_DTYPES,
-                               BoardCommand, JointStatus, MessageError, from_bytes, to_bytes, validate_board_cmd)
+from lowlevel.messages import (
+    ALL_JOINTS,
+    BUS_COUNT,
+    FT_LEFT_FOOT,
+    FT_LEFT_HAND,
+    FT_RIGHT_FOOT,
+    FT_RIGHT_HAND,
+    HUBO_BOARD_CMD,
+    HUBO_BOARD_CMD_DTYPE,
+    HUBO_REF,
+    HUBO_REF_DTYPE,
+    HUBO_STATE,
+    HUBO_STATE_DTYPE,
+    IMU_BODY,
+    IMU_LEFT_FOOT,
+    IMU_RIGHT_FOOT,
+    MESSAGE_DTYPES,
+    BoardCommand,
+    JointStatus,
+    MessageError,
+    from_bytes,
+    to_bytes,
+    validate_board_cmd,
+)
 from lowlevel.ref_filter import RefFilter, RefFilterConfig
 
 SILENT_AFTER_CYCLES = 20  # 0.1 s without a single reply: the board is flagged silent
@@ -47,8 +68,10 @@ CHANNEL_FRAMES = {HUBO_REF: 16, HUBO_STATE: 16, HUBO_BOARD_CMD: 64}
 def create_channels(namespace) -> tuple[Channel, Channel, Channel]:
     """hubo-ref, hubo-state and hubo-board-cmd in `namespace` (shared memory or in-process), sized
     for their layouts; existing channels are reused."""
-    return tuple(namespace.create(name, count, MESSAGE_DTYPES[name].itemsize, exist_ok=True)
-                 for name, count in CHANNEL_FRAMES.items())
+    return tuple(
+        namespace.create(name, count, MESSAGE_DTYPES[name].itemsize, exist_ok=True)
+        for name, count in CHANNEL_FRAMES.items()
+    )
 
 
 @dataclass(frozen=True)
@@ -78,16 +101,25 @@ class CommandRecord:
 class HuboDaemon:
     """One instance per robot. `buses` maps bus index (0 lower, 1 upper) to a python-can bus."""
 
-    def __init__(self, buses: dict[int, can.BusABC], ref_channel: Channel, state_channel: Channel,
-                 cmd_channel: Channel, limits: dict[str, JointLimit], config: DaemonConfig = DaemonConfig()):
+    def __init__(
+        self,
+        buses: dict[int, can.BusABC],
+        ref_channel: Channel,
+        state_channel: Channel,
+        cmd_channel: Channel,
+        limits: dict[str, JointLimit],
+        config: DaemonConfig = DaemonConfig(),
+    ):
         self.buses, self.config = buses, config
         self._ref_ch, self._state_ch, self._cmd_ch = ref_channel, state_channel, cmd_channel
         self.boards = {b.number: b for bus in buses for b in bm.boards_on_bus(bus)}
         # A hand board's references are PWM duties, not positions: the filter's clamp for its
         # joints is the duty range (a finger's position range would let it open at 1.7 % duty).
         duty = {j for b in self.boards.values() if b.layout is BoardLayout.HAND for j in b.joint_names}
-        self.filter = RefFilter({n: replace(lim, lower=-1.0, upper=1.0) if n in duty else lim
-                                 for n, lim in limits.items()}, config.ref_filter)
+        self.filter = RefFilter(
+            {n: replace(lim, lower=-1.0, upper=1.0) if n in duty else lim for n, lim in limits.items()},
+            config.ref_filter,
+        )
         self.state = np.zeros((), dtype=HUBO_STATE_DTYPE)
         self.sensors = {s.number: s for bus in buses for s in bm.sensors_on_bus(bus)}
         self.health = {n: BoardHealth() for n in [*self.boards, *self.sensors]}
@@ -112,14 +144,24 @@ class HuboDaemon:
         for b in self.boards.values():
             for g in tuple(cp.HAND_ENCODER_GROUPS) if b.layout is BoardLayout.HAND else (0,):
                 self._polls.append((b.bus, b.number, cp.command_frame(b.number, Command.GET_ENCODER, g)))
-        request = {SensorKind.FT: SensorRequestKind.FT, SensorKind.IMU: SensorRequestKind.IMU,
-                   SensorKind.ACCEL: SensorRequestKind.ACC}
+        request = {
+            SensorKind.FT: SensorRequestKind.FT,
+            SensorKind.IMU: SensorRequestKind.IMU,
+            SensorKind.ACCEL: SensorRequestKind.ACC,
+        }
         for sb in self.sensors.values():
             self._polls.append((sb.bus, sb.number, cp.sensor_request(sb.number, request[sb.kind])))
         self._status_polls = {n: cp.command_frame(n, Command.GET_STATUS) for n in self.boards}
         # Each board's reference slots, looked up once: the layout is fixed and this runs every cycle.
-        self._ref_layout = [(b.bus, b.number, np.array([JOINT_SLOTS[j] for j in b.joint_names], dtype=np.intp),
-                             b.layout is BoardLayout.HAND) for b in self.boards.values()]
+        self._ref_layout = [
+            (
+                b.bus,
+                b.number,
+                np.array([JOINT_SLOTS[j] for j in b.joint_names], dtype=np.intp),
+                b.layout is BoardLayout.HAND,
+            )
+            for b in self.boards.values()
+        ]
 
     # --- one cycle ---------------------------------------------------------------------------------
 
@@ -234,10 +276,16 @@ class HuboDaemon:
         blocks = frame.channels if len(frame.channels) == len(b.joints) else frame.channels * len(b.joints)
         for joint, ch in zip(b.joint_names, blocks):
             bits = JointStatus(0)
-            for flag, on in ((JointStatus.DRIVER_ON, ch.driver_on), (JointStatus.CTRL_ON, ch.ctrl_on),
-                             (JointStatus.LIMIT_SWITCH, ch.limit_switch), (JointStatus.HOME_FLAG, ch.homed),
-                             (JointStatus.BIG_ERROR, ch.big_error), (JointStatus.POS_ERR, ch.pos_min_error or ch.pos_max_error),
-                             (JointStatus.JAM, ch.jam), (JointStatus.ENC_ERROR, ch.enc_error)):
+            for flag, on in (
+                (JointStatus.DRIVER_ON, ch.driver_on),
+                (JointStatus.CTRL_ON, ch.ctrl_on),
+                (JointStatus.LIMIT_SWITCH, ch.limit_switch),
+                (JointStatus.HOME_FLAG, ch.homed),
+                (JointStatus.BIG_ERROR, ch.big_error),
+                (JointStatus.POS_ERR, ch.pos_min_error or ch.pos_max_error),
+                (JointStatus.JAM, ch.jam),
+                (JointStatus.ENC_ERROR, ch.enc_error),
+            ):
                 if on:
                     bits |= flag
             self._status[JOINT_SLOTS[joint]] = int(bits)
@@ -318,8 +366,13 @@ class HuboDaemon:
     def _execute(self, command: BoardCommand, joint: str, params: list[float]) -> str:
         C = BoardCommand
         if command in (C.HOME_ALL, C.CTRL_ALL, C.CTRL_OFF_ALL, C.INIT_ALL, C.ESTOP):
-            code = {C.HOME_ALL: Command.HOME, C.CTRL_ALL: Command.CTRL_ON, C.CTRL_OFF_ALL: Command.CTRL_OFF,
-                    C.INIT_ALL: Command.INIT_BOARD, C.ESTOP: Command.ESTOP}[command]
+            code = {
+                C.HOME_ALL: Command.HOME,
+                C.CTRL_ALL: Command.CTRL_ON,
+                C.CTRL_OFF_ALL: Command.CTRL_OFF,
+                C.INIT_ALL: Command.INIT_BOARD,
+                C.ESTOP: Command.ESTOP,
+            }[command]
             if command is C.ESTOP:
                 self.estopped = True
             elif command is C.INIT_ALL:
@@ -366,12 +419,15 @@ class HuboDaemon:
         return "sent"
 
     def _board_ready(self, board: bm.MotorBoard) -> bool:
-        return all(self._status[JOINT_SLOTS[j]] & JointStatus.HOME_FLAG and self.state["joint"]["active"][JOINT_SLOTS[j]]
-                   for j in board.joint_names)
+        return all(
+            self._status[JOINT_SLOTS[j]] & JointStatus.HOME_FLAG and self.state["joint"]["active"][JOINT_SLOTS[j]]
+            for j in board.joint_names
+        )
 
     # --- real time ---------------------------------------------------------------------------------
 
-    def run(self, stop: threading.Event, clock: Callable[[], float] = time.monotonic,
-            duration_s: float | None = None) -> None:
+    def run(
+        self, stop: threading.Event, clock: Callable[[], float] = time.monotonic, duration_s: float | None = None
+    ) -> None:
         """The real-time loop: absolute deadlines; a late cycle is counted and the missed ones skipped."""
         run_periodic(self.cycle, self.config.period_s, stop, duration_s, clock, self.loop)

@@ -5,19 +5,28 @@ two CAN buses (`hubosim` over shared memory, or any python-can interface by conf
 the 200 Hz loop with absolute-deadline sleeps until SIGINT/SIGTERM or `--duration`, then prints
 its figures as JSON. It only parses arguments and wires; the loop is `lowlevel.daemon`.
 """
+
 from __future__ import annotations
 
 import argparse
 
 from lowlevel.channel import ShmNamespace
-from lowlevel.cli_args import (add_duration_argument, add_model_argument, add_prefix_argument, add_stats_argument,
-                               channel_errors)
+from lowlevel.cli_args import (
+    add_duration_argument,
+    add_model_argument,
+    add_prefix_argument,
+    add_stats_argument,
+    channel_errors,
+)
 from lowlevel.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("daemon", help="run hubo-daemon (real time, its own process)",
-                       description="Run hubo-daemon on the shared-memory channels until stopped.")
+    p = sub.add_parser(
+        "daemon",
+        help="run hubo-daemon (real time, its own process)",
+        description="Run hubo-daemon on the shared-memory channels until stopped.",
+    )
     add_prefix_argument(p)
     p.add_argument("--interface", default="hubosim", help="python-can interface of the buses (default hubosim)")
     add_duration_argument(p)
@@ -38,8 +47,10 @@ def daemon_command(args: argparse.Namespace) -> int:
     from lowlevel.periodic import report_figures, stop_on_signals
 
     if args.interface not in can.interfaces.VALID_INTERFACES:
-        raise UserError(f"daemon: --interface {args.interface!r} is not a python-can interface; known: "
-                        f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}")
+        raise UserError(
+            f"daemon: --interface {args.interface!r} is not a python-can interface; known: "
+            f"{', '.join(sorted(can.interfaces.VALID_INTERFACES))}"
+        )
     with channel_errors("daemon"):
         ref, state, cmd = create_channels(ShmNamespace(prefix=args.prefix))
     kwargs = {"shm_prefix": args.prefix} if args.interface == "hubosim" else {}
@@ -55,7 +66,8 @@ def daemon_command(args: argparse.Namespace) -> int:
         for bus in buses.values():
             bus.shutdown()
     figures = {
-        **daemon.loop.figures(), "cycles": daemon.cycles,
+        **daemon.loop.figures(),
+        "cycles": daemon.cycles,
         "lost_replies": {f"0x{n:02X}": h.lost_replies for n, h in daemon.health.items() if h.lost_replies},
         "silent_boards": [f"0x{n:02X}" for n, h in daemon.health.items() if h.silent],
         "stale_ref_cycles": daemon.filter.stats.stale_cycles,

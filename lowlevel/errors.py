@@ -2,6 +2,7 @@
 
 It lives in the bottom layer so every layer can raise it; library code raises it, never prints.
 """
+
 from __future__ import annotations
 
 

@@ -3,6 +3,7 @@
 The MJCF is the one source of these numbers (each joint's `range` and `user="vmax tau_max"`);
 this reader uses the XML alone, so the low level never needs MuJoCo to know its limits.
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET

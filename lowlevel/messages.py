@@ -9,6 +9,7 @@ Every message starts with `seq` (the sender's message counter, from 1) and `time
 sender's clock in seconds: simulated time in lock-step, `time.monotonic()` in real time).
 Per-joint arrays are indexed by Hubo-Ach slot (`lowlevel.joints.JOINT_SLOTS`).
 """
+
 from __future__ import annotations
 
 import enum
@@ -119,10 +120,18 @@ class BoardCommand(enum.IntEnum):
 ALL_JOINTS: Final = -1
 
 #: Commands that need a joint slot; all others need `joint == ALL_JOINTS`.
-PER_JOINT_COMMANDS: Final = frozenset({
-    BoardCommand.HOME, BoardCommand.CTRL_ON, BoardCommand.CTRL_OFF, BoardCommand.INIT,
-    BoardCommand.RESET, BoardCommand.ZERO, BoardCommand.BEEP, BoardCommand.SET_GAINS,
-})
+PER_JOINT_COMMANDS: Final = frozenset(
+    {
+        BoardCommand.HOME,
+        BoardCommand.CTRL_ON,
+        BoardCommand.CTRL_OFF,
+        BoardCommand.INIT,
+        BoardCommand.RESET,
+        BoardCommand.ZERO,
+        BoardCommand.BEEP,
+        BoardCommand.SET_GAINS,
+    }
+)
 
 # Slots of `hubo-state` imu[] (hubo.h order TILT_L, TILT_R, IMU), ft[] and bus[].
 IMU_LEFT_FOOT: Final = 0
@@ -142,73 +151,107 @@ BOARD_PARAM_COUNT: Final = 4
 _J = HUBO_JOINT_COUNT
 _HEADER: Final = [("seq", "<u8"), ("time", "<f8")]
 
-HUBO_REF_DTYPE: Final = np.dtype(_HEADER + [
-    ("ref", "<f8", (_J,)),     # rad
-    ("mode", "<i2", (_J,)),    # RefMode
-    ("comply", "i1", (_J,)),   # 1: compliant (PWM) control, 0: rigid
-], align=True)
+HUBO_REF_DTYPE: Final = np.dtype(
+    _HEADER
+    + [
+        ("ref", "<f8", (_J,)),  # rad
+        ("mode", "<i2", (_J,)),  # RefMode
+        ("comply", "i1", (_J,)),  # 1: compliant (PWM) control, 0: rigid
+    ],
+    align=True,
+)
 
-IMU_DTYPE: Final = np.dtype([
-    ("ax", "<f8"), ("ay", "<f8"), ("az", "<f8"),  # m/s^2
-    ("wx", "<f8"), ("wy", "<f8"), ("wz", "<f8"),  # rad/s
-], align=True)
+IMU_DTYPE: Final = np.dtype(
+    [
+        ("ax", "<f8"),
+        ("ay", "<f8"),
+        ("az", "<f8"),  # m/s^2
+        ("wx", "<f8"),
+        ("wy", "<f8"),
+        ("wz", "<f8"),  # rad/s
+    ],
+    align=True,
+)
 
-FT_DTYPE: Final = np.dtype([
-    ("mx", "<f8"), ("my", "<f8"),  # N m
-    ("fz", "<f8"),                 # N
-], align=True)
+FT_DTYPE: Final = np.dtype(
+    [
+        ("mx", "<f8"),
+        ("my", "<f8"),  # N m
+        ("fz", "<f8"),  # N
+    ],
+    align=True,
+)
 
-JOINT_STATE_DTYPE: Final = np.dtype([
-    ("ref", "<f8"),     # rad, reference the board is following
-    ("pos", "<f8"),     # rad, encoder
-    ("vel", "<f8"),     # rad/s
-    ("cur", "<f8"),     # A
-    ("duty", "<f8"),    # PWM duty, -1..1
-    ("heat", "<f8"),    # J, estimated heat in the motor winding
-    ("tmp", "<f8"),     # deg C
-    ("status", "<u4"),  # JointStatus bits
-    ("active", "u1"),   # 1 if a board drives this slot
-    ("zeroed", "u1"),   # 1 once the encoder zero is set
-    ("comply", "u1"),   # 1 in compliant (PWM) control
-], align=True)
+JOINT_STATE_DTYPE: Final = np.dtype(
+    [
+        ("ref", "<f8"),  # rad, reference the board is following
+        ("pos", "<f8"),  # rad, encoder
+        ("vel", "<f8"),  # rad/s
+        ("cur", "<f8"),  # A
+        ("duty", "<f8"),  # PWM duty, -1..1
+        ("heat", "<f8"),  # J, estimated heat in the motor winding
+        ("tmp", "<f8"),  # deg C
+        ("status", "<u4"),  # JointStatus bits
+        ("active", "u1"),  # 1 if a board drives this slot
+        ("zeroed", "u1"),  # 1 once the encoder zero is set
+        ("comply", "u1"),  # 1 in compliant (PWM) control
+    ],
+    align=True,
+)
 
 POWER_DTYPE: Final = np.dtype([("voltage", "<f8"), ("current", "<f8"), ("power", "<f8")], align=True)  # V A W
 
-LOOP_DTYPE: Final = np.dtype([
-    ("cycles", "<u8"),           # daemon cycles since start
-    ("late_cycles", "<u8"),      # cycles that missed their deadline
-    ("ref_wait_cycles", "<u8"),  # cycles that ran without a fresh hubo-ref
-    ("max_jitter", "<f8"),       # s, largest |wake-up - deadline| so far
-], align=True)
+LOOP_DTYPE: Final = np.dtype(
+    [
+        ("cycles", "<u8"),  # daemon cycles since start
+        ("late_cycles", "<u8"),  # cycles that missed their deadline
+        ("ref_wait_cycles", "<u8"),  # cycles that ran without a fresh hubo-ref
+        ("max_jitter", "<f8"),  # s, largest |wake-up - deadline| so far
+    ],
+    align=True,
+)
 
-BUS_DTYPE: Final = np.dtype([
-    ("frames_sent", "<u8"),
-    ("frames_dropped", "<u8"),
-    ("frames_corrupt", "<u8"),
-    ("utilisation", "<f8"),  # fraction of bus time used over the last cycle, 0..1
-], align=True)
+BUS_DTYPE: Final = np.dtype(
+    [
+        ("frames_sent", "<u8"),
+        ("frames_dropped", "<u8"),
+        ("frames_corrupt", "<u8"),
+        ("utilisation", "<f8"),  # fraction of bus time used over the last cycle, 0..1
+    ],
+    align=True,
+)
 
-HUBO_STATE_DTYPE: Final = np.dtype(_HEADER + [
-    ("imu", IMU_DTYPE, (IMU_COUNT,)),
-    ("ft", FT_DTYPE, (FT_COUNT,)),
-    ("joint", JOINT_STATE_DTYPE, (_J,)),
-    ("power", POWER_DTYPE),
-    ("loop", LOOP_DTYPE),
-    ("bus", BUS_DTYPE, (BUS_COUNT,)),
-], align=True)
+HUBO_STATE_DTYPE: Final = np.dtype(
+    _HEADER
+    + [
+        ("imu", IMU_DTYPE, (IMU_COUNT,)),
+        ("ft", FT_DTYPE, (FT_COUNT,)),
+        ("joint", JOINT_STATE_DTYPE, (_J,)),
+        ("power", POWER_DTYPE),
+        ("loop", LOOP_DTYPE),
+        ("bus", BUS_DTYPE, (BUS_COUNT,)),
+    ],
+    align=True,
+)
 
-HUBO_BOARD_CMD_DTYPE: Final = np.dtype(_HEADER + [
-    ("command", "<u2"),                      # BoardCommand
-    ("joint", "<i2"),                        # slot, or ALL_JOINTS
-    ("param", "<f8", (BOARD_PARAM_COUNT,)),  # command arguments, see BoardCommand
-], align=True)
+HUBO_BOARD_CMD_DTYPE: Final = np.dtype(
+    _HEADER
+    + [
+        ("command", "<u2"),  # BoardCommand
+        ("joint", "<i2"),  # slot, or ALL_JOINTS
+        ("param", "<f8", (BOARD_PARAM_COUNT,)),  # command arguments, see BoardCommand
+    ],
+    align=True,
+)
 
 #: Channel name -> layout of its messages.
-MESSAGE_DTYPES: Final = MappingProxyType({
-    HUBO_REF: HUBO_REF_DTYPE,
-    HUBO_STATE: HUBO_STATE_DTYPE,
-    HUBO_BOARD_CMD: HUBO_BOARD_CMD_DTYPE,
-})
+MESSAGE_DTYPES: Final = MappingProxyType(
+    {
+        HUBO_REF: HUBO_REF_DTYPE,
+        HUBO_STATE: HUBO_STATE_DTYPE,
+        HUBO_BOARD_CMD: HUBO_BOARD_CMD_DTYPE,
+    }
+)
 
 
 def _message_name(dtype: np.dtype) -> str:
@@ -224,8 +267,9 @@ def to_bytes(message: np.ndarray | np.void) -> bytes:
     if arr.dtype.names is None:
         raise MessageError(f"to_bytes: expected a structured message array, got dtype {arr.dtype}")
     if arr.size != 1:
-        raise MessageError(f"to_bytes: a {_message_name(arr.dtype)} array must hold exactly one message, "
-                           f"this one holds {arr.size}")
+        raise MessageError(
+            f"to_bytes: a {_message_name(arr.dtype)} array must hold exactly one message, this one holds {arr.size}"
+        )
     return arr.tobytes()
 
 
@@ -255,8 +299,10 @@ def validate_board_cmd(message: np.ndarray | np.void) -> BoardCommand:
         raise MessageError(f"{where}: unknown command {value} (known: {known})") from None
     if command in PER_JOINT_COMMANDS:
         if joint not in SLOT_NAMES:
-            raise MessageError(f"{where}: {command.name} needs a joint slot with a joint "
-                               f"(0-{HUBO_JOINT_COUNT - 1}, not 18 or 25), got {joint}")
+            raise MessageError(
+                f"{where}: {command.name} needs a joint slot with a joint "
+                f"(0-{HUBO_JOINT_COUNT - 1}, not 18 or 25), got {joint}"
+            )
     elif joint != ALL_JOINTS:
         raise MessageError(f"{where}: {command.name} acts on every joint; joint must be {ALL_JOINTS}, got {joint}")
     params = [float(p) for p in msg["param"]]

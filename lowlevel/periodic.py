@@ -4,6 +4,7 @@ Deadlines are start + k x period, so the rate never drifts; a cycle that overrun
 late and the deadlines it missed are skipped, never run back to back to catch up. It only times
 and calls `step(now)`; what a cycle does is the caller's.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,8 +28,12 @@ class LoopStats:
         """The figures a process prints when it stops: cycles, late cycles, jitter p99 and max (ms)."""
         jitter = sorted(abs(j) for j in self.jitter_s) or [0.0]
         p99 = jitter[min(len(jitter) - 1, int(0.99 * len(jitter)))]
-        return {"cycles": self.cycles, "late_cycles": self.late_cycles,
-                "jitter_p99_ms": round(p99 * 1e3, 3), "jitter_max_ms": round(jitter[-1] * 1e3, 3)}
+        return {
+            "cycles": self.cycles,
+            "late_cycles": self.late_cycles,
+            "jitter_p99_ms": round(p99 * 1e3, 3),
+            "jitter_max_ms": round(jitter[-1] * 1e3, 3),
+        }
 
 
 def stop_on_signals() -> threading.Event:
@@ -47,9 +52,14 @@ def report_figures(figures: dict, path=None) -> None:
         path.write_text(text + "\n")
 
 
-def run_periodic(step: Callable[[float], None], period_s: float, stop: threading.Event,
-                 duration_s: float | None = None, clock: Callable[[], float] = time.monotonic,
-                 stats: LoopStats | None = None) -> LoopStats:
+def run_periodic(
+    step: Callable[[float], None],
+    period_s: float,
+    stop: threading.Event,
+    duration_s: float | None = None,
+    clock: Callable[[], float] = time.monotonic,
+    stats: LoopStats | None = None,
+) -> LoopStats:
     """Call `step(now)` every `period_s` until `stop` is set or `duration_s` has passed."""
     stats = stats if stats is not None else LoopStats()
     start = clock()

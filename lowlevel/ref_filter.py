@@ -13,6 +13,7 @@ clamp, a max-step check (|f - f_prev| <= vmax x period, the excess counted), NaN
 rejected, and a stale-reference watchdog (no new hubo-ref for `stale_ref_s`: hold the last safe
 reference and say so). Pure arithmetic on arrays indexed by Hubo-Ach slot: no I/O, no clock of its own.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field

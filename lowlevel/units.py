@@ -3,6 +3,7 @@
 Each parameter declares its unit; a value given in another unit of the same dimension is converted,
 one of another dimension is an error naming both. Conversion only: no parameter knows its meaning here.
 """
+
 from __future__ import annotations
 
 import math
@@ -11,13 +12,22 @@ from typing import Final
 
 #: unit -> (dimension, factor to the dimension's base unit)
 UNITS: Final[dict[str, tuple[str, float]]] = {
-    "s": ("time", 1.0), "ms": ("time", 1e-3), "min": ("time", 60.0),
-    "m": ("length", 1.0), "cm": ("length", 1e-2), "mm": ("length", 1e-3),
-    "rad": ("angle", 1.0), "deg": ("angle", math.pi / 180.0),
-    "N": ("force", 1.0), "Nm": ("torque", 1.0),
+    "s": ("time", 1.0),
+    "ms": ("time", 1e-3),
+    "min": ("time", 60.0),
+    "m": ("length", 1.0),
+    "cm": ("length", 1e-2),
+    "mm": ("length", 1e-3),
+    "rad": ("angle", 1.0),
+    "deg": ("angle", math.pi / 180.0),
+    "N": ("force", 1.0),
+    "Nm": ("torque", 1.0),
     "Hz": ("frequency", 1.0),
-    "m/s": ("speed", 1.0), "rad/s": ("angular speed", 1.0), "deg/s": ("angular speed", math.pi / 180.0),
-    "1": ("ratio", 1.0), "%": ("ratio", 0.01),
+    "m/s": ("speed", 1.0),
+    "rad/s": ("angular speed", 1.0),
+    "deg/s": ("angular speed", math.pi / 180.0),
+    "1": ("ratio", 1.0),
+    "%": ("ratio", 0.01),
 }
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z/%]+)\s*$")
 

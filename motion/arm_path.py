@@ -20,6 +20,7 @@ comes no nearer on the way than that less LEAVE_SLACK_M.
 It plans only: it sends nothing and reads no simulator state. The search is seeded, so the same
 scene gives the same path.
 """
+
 from __future__ import annotations
 
 import math
@@ -108,8 +109,9 @@ class PathSearch:
         if missing:
             raise ValueError(f"arm path: the start or the goal does not give {missing}")
         if not req.step_rad > 0.0 or req.max_edges < 1:
-            raise ValueError(f"arm path: step_rad must be positive and max_edges at least 1, got "
-                             f"{req.step_rad}, {req.max_edges}")
+            raise ValueError(
+                f"arm path: step_rad must be positive and max_edges at least 1, got {req.step_rad}, {req.max_edges}"
+            )
         self._planner, self._req, self._checked = planner, req, 0
         self._lo = np.array([robot.joints[j].lower for j in req.joints])
         self._hi = np.array([robot.joints[j].upper for j in req.joints])
@@ -158,8 +160,9 @@ class PathSearch:
         if self._shortcuts_left > 0:
             return None
         path = self._found
-        self.result = PathResult([self._posture(q, last=k == len(path) - 2) for k, q in enumerate(path[1:])],
-                                 self._checked)
+        self.result = PathResult(
+            [self._posture(q, last=k == len(path) - 2) for k, q in enumerate(path[1:])], self._checked
+        )
         return self.result
 
     def _ends(self) -> PathResult | None:
@@ -227,7 +230,7 @@ class PathSearch:
             return
         i, j = sorted(self._rng.choice(len(path), 2, replace=False))
         if j - i > 1 and self._edge_ok(path[i], path[j]):
-            self._found = path[:i + 1] + path[j:]
+            self._found = path[: i + 1] + path[j:]
 
     # --- judging -------------------------------------------------------------------------------
 
@@ -268,8 +271,11 @@ class PathSearch:
             nearest = sweep(pl.robot, pl.ik_model, pa, pb, req.solid, pl.hand, data=pl.data).clearance_m
             if nearest < req.clearance_m:
                 here = self._clearance(p)
-                if not (self._floor - LEAVE_SLACK_M <= here < req.clearance_m and nearest >= here - LEAVE_SLACK_M
-                        and self._clearance(q) >= here):
+                if not (
+                    self._floor - LEAVE_SLACK_M <= here < req.clearance_m
+                    and nearest >= here - LEAVE_SLACK_M
+                    and self._clearance(q) >= here
+                ):
                     return False
             if pl.body.motion_problem(self._stand, pa, pb) is not None:
                 return False
@@ -281,8 +287,9 @@ class PathSearch:
 _QUINTIC_PEAKS = (15.0 / 8.0, 10.0 / math.sqrt(3.0), 60.0)
 
 
-def timed(start: Mapping[str, float], postures: Sequence[Mapping[str, float]], limits: JointLimits,
-          speed_scale: float) -> tuple[list[float], list[dict[str, float]]]:
+def timed(
+    start: Mapping[str, float], postures: Sequence[Mapping[str, float]], limits: JointLimits, speed_scale: float
+) -> tuple[list[float], list[dict[str, float]]]:
     """Times (s from now) and postures (the `limits`' joints, by name) for the path start ->
     postures, every line a rest-to-rest quintic at `speed_scale` of the joints' speed,
     acceleration and jerk limits, sampled every 20 ms at most (more coarsely only when one request
@@ -295,8 +302,12 @@ def timed(start: Mapping[str, float], postures: Sequence[Mapping[str, float]], l
     for d in np.abs(np.diff(values, axis=0)):
         v, a, j = (speed_scale * np.asarray(x) for x in (limits.v_max, limits.a_max, limits.j_max))
         kv, ka, kj = _QUINTIC_PEAKS
-        t = max(float(np.max(kv * d / v)), float(np.max(np.sqrt(ka * d / a))), float(np.max(np.cbrt(kj * d / j))),
-                DEFAULT_PERIOD_S)
+        t = max(
+            float(np.max(kv * d / v)),
+            float(np.max(np.sqrt(ka * d / a))),
+            float(np.max(np.cbrt(kj * d / j))),
+            DEFAULT_PERIOD_S,
+        )
         knots.append(knots[-1] + t)
     spline = QuinticSpline(np.array(knots), values, np.zeros_like(values))
     n = min(MAX_POINTS, max(1, math.ceil(spline.duration_s / DEFAULT_PERIOD_S)))

@@ -10,6 +10,7 @@ on the feet that carry the robot. The guards are the supervisor's classes with t
 default configuration, used read-only: this module keeps no copy of a rule, it only asks them.
 It judges only: it sends nothing and reads no simulator state.
 """
+
 from __future__ import annotations
 
 import math
@@ -99,5 +100,8 @@ def stand_of(state: np.ndarray, posture: Mapping[str, float], balance: BalanceGu
     sensors carry it, the IMU's roll and pitch, and `posture` (the measured joints)."""
     fz = state["ft"]["fz"]
     imu = state["imu"][IMU_BODY]
-    return Stand(dict(posture), balance.feet_in_contact(float(fz[FT_RIGHT_FOOT]), float(fz[FT_LEFT_FOOT])),
-                 (float(imu["ax"]), float(imu["ay"])))
+    return Stand(
+        dict(posture),
+        balance.feet_in_contact(float(fz[FT_RIGHT_FOOT]), float(fz[FT_LEFT_FOOT])),
+        (float(imu["ax"]), float(imu["ay"])),
+    )

@@ -10,6 +10,7 @@ the move is the straight line in joint space between two postures, which the sup
 when it is sent as a trajectory.
 It computes distances only: it sends nothing and reads no simulator state.
 """
+
 from __future__ import annotations
 
 import math
@@ -22,8 +23,16 @@ import pinocchio as pin
 
 #: The arm's points judged, per hand: the elbow, and the hand where it is widest and reaches furthest.
 ARM_FRAMES = {
-    side: (f"Body_{s}EP", f"Body_{s}WP", f"{side}Palm", f"{side}Grasp", f"{side}ThumbTip", f"{side}IndexTip",
-           f"{side}MiddleTip", f"{side}PinkyTip")
+    side: (
+        f"Body_{s}EP",
+        f"Body_{s}WP",
+        f"{side}Palm",
+        f"{side}Grasp",
+        f"{side}ThumbTip",
+        f"{side}IndexTip",
+        f"{side}MiddleTip",
+        f"{side}PinkyTip",
+    )
     for side, s in (("right", "R"), ("left", "L"))
 }
 #: Points this many along the forearm (elbow to wrist, both ends excluded): a box's corner can
@@ -49,19 +58,23 @@ class ValveShape:
     thickness_m: float  # half thickness or capsule radius
 
     @classmethod
-    def of_estimate(cls, est) -> "ValveShape":
+    def of_estimate(cls, est) -> ValveShape:
         """From a tracker estimate (`perception.tracker.ValveEstimate`), in its (odometry) frame."""
         if est.kind == "wheel":
             n = np.asarray(est.normal, float)
-            return cls("wheel", np.asarray(est.centre, float), n / np.linalg.norm(n),
-                       float(est.size_m) + WHEEL_HALF_THICKNESS_M, WHEEL_HALF_THICKNESS_M)
+            return cls(
+                "wheel",
+                np.asarray(est.centre, float),
+                n / np.linalg.norm(n),
+                float(est.size_m) + WHEEL_HALF_THICKNESS_M,
+                WHEEL_HALF_THICKNESS_M,
+            )
         if est.kind == "lever" and est.direction is not None:
             d = np.asarray(est.direction, float)
-            return cls("lever", np.asarray(est.centre, float), d / np.linalg.norm(d), float(est.size_m),
-                       LEVER_RADIUS_M)
+            return cls("lever", np.asarray(est.centre, float), d / np.linalg.norm(d), float(est.size_m), LEVER_RADIUS_M)
         raise ValueError(f"no shape for a {est.kind!r} estimate without a direction")
 
-    def moved(self, T: pin.SE3) -> "ValveShape":
+    def moved(self, T: pin.SE3) -> ValveShape:
         """The same solid in the frame T maps this one's into."""
         return ValveShape(self.kind, T.act(self.centre), T.rotation @ self.axis, self.size_m, self.thickness_m)
 
@@ -117,8 +130,16 @@ class Sweep:
     frame: str
 
 
-def sweep(robot, ik_model, start: Mapping[str, float], end: Mapping[str, float], solid: Solid,
-          hand: str = "right", samples: int = SWEEP_SAMPLES, data: pin.Data | None = None) -> Sweep:
+def sweep(
+    robot,
+    ik_model,
+    start: Mapping[str, float],
+    end: Mapping[str, float],
+    solid: Solid,
+    hand: str = "right",
+    samples: int = SWEEP_SAMPLES,
+    data: pin.Data | None = None,
+) -> Sweep:
     """The arm's nearest approach to `solid` (in the IK's robot frame) on the joint-space line from
     `start` to `end` (joints by name; the IK model's other joints stay locked).
 

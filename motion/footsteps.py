@@ -15,6 +15,7 @@ stance foot, so they hold whatever the feet's starting placement:
 Planning from given feet and a forced first swing side is how a walk is re-planned from its next
 step on. It plans placements only (no timing, no motion) and commands nothing.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,12 +54,12 @@ class Stance:
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"stance {name} must be finite, got {getattr(self, name)}")
 
-    def compose(self, dx: float, dy: float, dyaw: float = 0.0) -> "Stance":
+    def compose(self, dx: float, dy: float, dyaw: float = 0.0) -> Stance:
         """The pose (dx, dy, dyaw) expressed in this one's frame, in the world."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         return Stance(self.x + c * dx - s * dy, self.y + s * dx + c * dy, wrap_angle(self.yaw + dyaw))
 
-    def relative(self, other_pose: "Stance") -> tuple[float, float, float]:
+    def relative(self, other_pose: Stance) -> tuple[float, float, float]:
         """`other_pose` in this one's frame: (dx, dy, dyaw)."""
         c, s = math.cos(self.yaw), math.sin(self.yaw)
         ex, ey = other_pose.x - self.x, other_pose.y - self.y
@@ -86,7 +87,7 @@ class Footstep:
         return Stance(self.x, self.y, self.yaw)
 
     @classmethod
-    def at(cls, side: Side, pose: Stance) -> "Footstep":
+    def at(cls, side: Side, pose: Stance) -> Footstep:
         return cls(side, pose.x, pose.y, pose.yaw)
 
 
@@ -122,8 +123,16 @@ class FootstepLimits:
     clearance_m: float = 0.01
 
     def __post_init__(self) -> None:
-        for name in ("width_m", "max_forward_m", "max_backward_m", "max_sideways_m", "max_turn_rad",
-                     "sole_length_m", "sole_width_m", "clearance_m"):
+        for name in (
+            "width_m",
+            "max_forward_m",
+            "max_backward_m",
+            "max_sideways_m",
+            "max_turn_rad",
+            "sole_length_m",
+            "sole_width_m",
+            "clearance_m",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"footstep limit {name} must be positive and finite, got {value}")
@@ -131,8 +140,10 @@ class FootstepLimits:
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"footstep limit {name} must be finite, got {getattr(self, name)}")
         if self.width_m < self.sole_width_m + self.clearance_m:
-            raise ValueError(f"footstep width_m {self.width_m} m is below the sole width plus clearance "
-                             f"({self.sole_width_m + self.clearance_m} m): the soles would collide")
+            raise ValueError(
+                f"footstep width_m {self.width_m} m is below the sole width plus clearance "
+                f"({self.sole_width_m + self.clearance_m} m): the soles would collide"
+            )
         if self.max_turn_rad > math.radians(45.0):
             raise ValueError(f"footstep max_turn_rad {self.max_turn_rad:.3f} rad is above 45 deg")
         if self.max_steps < 1:
@@ -149,20 +160,24 @@ class FootstepLimits:
 
 def stance_of(right: Footstep, left: Footstep, limits: FootstepLimits = FootstepLimits()) -> Stance:
     """The stance two placed feet make: the midpoint of their soles' middles, their mean heading."""
-    r, l = limits.sole_middle(right), limits.sole_middle(left)
-    mean_yaw = r.yaw + 0.5 * wrap_angle(l.yaw - r.yaw)
-    return Stance(0.5 * (r.x + l.x), 0.5 * (r.y + l.y), wrap_angle(mean_yaw))
+    r, lt = limits.sole_middle(right), limits.sole_middle(left)
+    mean_yaw = r.yaw + 0.5 * wrap_angle(lt.yaw - r.yaw)
+    return Stance(0.5 * (r.x + lt.x), 0.5 * (r.y + lt.y), wrap_angle(mean_yaw))
 
 
 def feet_of(stance: Stance, limits: FootstepLimits = FootstepLimits()) -> tuple[Footstep, Footstep]:
     """(right, left) placements of a squared-up stance at the nominal width."""
-    return (limits.foot_at("right", stance.compose(0.0, -0.5 * limits.width_m)),
-            limits.foot_at("left", stance.compose(0.0, 0.5 * limits.width_m)))
+    return (
+        limits.foot_at("right", stance.compose(0.0, -0.5 * limits.width_m)),
+        limits.foot_at("left", stance.compose(0.0, 0.5 * limits.width_m)),
+    )
 
 
 def _reached(foot: Footstep, goal: Footstep) -> bool:
-    return (math.hypot(foot.x - goal.x, foot.y - goal.y) < _REACHED_M
-            and abs(wrap_angle(foot.yaw - goal.yaw)) < _REACHED_RAD)
+    return (
+        math.hypot(foot.x - goal.x, foot.y - goal.y) < _REACHED_M
+        and abs(wrap_angle(foot.yaw - goal.yaw)) < _REACHED_RAD
+    )
 
 
 def _first_swing(right: Footstep, left: Footstep, target: Stance, limits: FootstepLimits) -> Side:
@@ -184,8 +199,13 @@ def _heel_widening(limits: FootstepLimits, dyaw: float) -> float:
     return max(0.0, (needed - half) / math.cos(dyaw) - half)
 
 
-def plan_footsteps(right: Footstep, left: Footstep, target: Stance,
-                   limits: FootstepLimits = FootstepLimits(), first_swing: Side | None = None) -> list[Footstep]:
+def plan_footsteps(
+    right: Footstep,
+    left: Footstep,
+    target: Stance,
+    limits: FootstepLimits = FootstepLimits(),
+    first_swing: Side | None = None,
+) -> list[Footstep]:
     """The footsteps from the feet's placements (`right`, `left`) to the squared-up `target` stance.
 
     `first_swing` forces the first foot to move (re-planning mid-walk: the foot after the one
@@ -225,5 +245,7 @@ def plan_footsteps(right: Footstep, left: Footstep, target: Stance,
         if _reached(feet["right"], goal["right"]) and _reached(feet["left"], goal["left"]):
             return steps
         swing = other(swing)
-    raise ValueError(f"target stance ({target.x:.3f} m, {target.y:.3f} m, {math.degrees(target.yaw):.1f} deg) "
-                     f"is not reached within {limits.max_steps} steps of the footstep limits")
+    raise ValueError(
+        f"target stance ({target.x:.3f} m, {target.y:.3f} m, {math.degrees(target.yaw):.1f} deg) "
+        f"is not reached within {limits.max_steps} steps of the footstep limits"
+    )

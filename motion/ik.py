@@ -24,6 +24,7 @@ are left out. Its world is the robot frame: x forward, z up, the origin on the f
 pelvis, the pelvis upright at the height that puts the feet (their mean) on the floor z = 0; the
 sparse reachable map uses the same frame.
 """
+
 from __future__ import annotations
 
 import math
@@ -127,8 +128,9 @@ class IKResult:
 
     def group_targets(self) -> dict[str, dict[str, float]]:
         """Targets for every supervisor group whose joints the IK moved, ready for `client.target`."""
-        return {g: {j: self.joints[j] for j in names} for g, names in GROUPS.items()
-                if all(j in self.joints for j in names)}
+        return {
+            g: {j: self.joints[j] for j in names} for g, names in GROUPS.items() if all(j in self.joints for j in names)
+        }
 
 
 class IKModel:
@@ -138,8 +140,13 @@ class IKModel:
     without, it is fixed in the robot frame at the standing height of the locked posture.
     """
 
-    def __init__(self, robot: RobotModel, joints: Sequence[str], locked: Mapping[str, float] = HOME_POSTURE,
-                 floating_base: bool = True):
+    def __init__(
+        self,
+        robot: RobotModel,
+        joints: Sequence[str],
+        locked: Mapping[str, float] = HOME_POSTURE,
+        floating_base: bool = True,
+    ):
         unknown = [j for j in joints if j not in robot.joints]
         if unknown:
             raise ValueError(f"unknown joints {unknown}; known: {', '.join(robot.joints)}")
@@ -156,8 +163,11 @@ class IKModel:
         self.reference_q = robot_frame_configuration(robot, self.locked)
         full = robot.model
         keep = set(self.joint_names)
-        lock_ids = [i for i in range(1, full.njoints)
-                    if full.names[i] not in keep and not (floating_base and full.joints[i].nq == 7)]
+        lock_ids = [
+            i
+            for i in range(1, full.njoints)
+            if full.names[i] not in keep and not (floating_base and full.joints[i].nq == 7)
+        ]
         self.model: pin.Model = pin.buildReducedModel(full, lock_ids, self.reference_q)
         self.data: pin.Data = self.model.createData()
         self._q_index = {n: self.model.joints[self.model.getJointId(n)].idx_q for n in self.joint_names}
@@ -208,6 +218,7 @@ class IKModel:
 
 
 # --- tasks and limits pink lacks ------------------------------------------------------------------
+
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
@@ -353,8 +364,16 @@ class SupportPolygonLimit(Limit):
 _BOX_LIMITS = (ConfigurationLimit, VelocityLimit)
 
 
-def solve(configuration: pink.Configuration, tasks: Sequence[Task], dt: float, limits: Sequence[Limit] = (),
-          constraints: Sequence[Task] = (), *, damping: float = 1e-6, solver: str = DEFAULT_SOLVER) -> np.ndarray:
+def solve(
+    configuration: pink.Configuration,
+    tasks: Sequence[Task],
+    dt: float,
+    limits: Sequence[Limit] = (),
+    constraints: Sequence[Task] = (),
+    *,
+    damping: float = 1e-6,
+    solver: str = DEFAULT_SOLVER,
+) -> np.ndarray:
     """One differential IK step: the velocity (tangent, per second) that best serves `tasks` for `dt`
     under `limits` (inequalities) and `constraints` (tasks held exactly). Raises IKError if none exists.
 
@@ -388,8 +407,9 @@ def solve(configuration: pink.Configuration, tasks: Sequence[Task], dt: float, l
     if constraints:
         A = np.vstack([t.compute_jacobian(configuration) for t in constraints])
         b = np.concatenate([-t.gain * t.compute_error(configuration) for t in constraints])
-    problem = qpsolvers.Problem(H, c, np.vstack(G_rows) if G_rows else None, np.concatenate(h_rows) if h_rows else None,
-                                A, b, lb, ub)
+    problem = qpsolvers.Problem(
+        H, c, np.vstack(G_rows) if G_rows else None, np.concatenate(h_rows) if h_rows else None, A, b, lb, ub
+    )
     result = qpsolvers.solve_problem(problem, solver=solver)
     if not result.found or result.x is None:
         raise IKError("the IK step has no solution: the limits and the held frames contradict each other")
@@ -424,9 +444,18 @@ class WholeBodyIK:
     fixed in the robot frame (an arm alone: no feet and no COM limit, since nothing else moves).
     """
 
-    def __init__(self, robot: RobotModel, groups: Sequence[str] = WHOLE_BODY_GROUPS, *, floating_base: bool = True,
-                 dt: float = DEFAULT_DT_S, com_margin_m: float = DEFAULT_COM_MARGIN_M,
-                 posture_cost: float = DEFAULT_POSTURE_COST, damping: float = 1e-6, solver: str = DEFAULT_SOLVER):
+    def __init__(
+        self,
+        robot: RobotModel,
+        groups: Sequence[str] = WHOLE_BODY_GROUPS,
+        *,
+        floating_base: bool = True,
+        dt: float = DEFAULT_DT_S,
+        com_margin_m: float = DEFAULT_COM_MARGIN_M,
+        posture_cost: float = DEFAULT_POSTURE_COST,
+        damping: float = 1e-6,
+        solver: str = DEFAULT_SOLVER,
+    ):
         self.robot = robot
         self.groups = tuple(groups)
         self.joint_names = joints_of_groups(self.groups)
@@ -485,8 +514,17 @@ class WholeBodyIK:
     def _support(self, q: np.ndarray, feet: tuple[str, ...]) -> tuple[np.ndarray, SupportPolygonLimit]:
         """The feet's polygon and its COM limit, kept while the feet stay put (two hulls cost more
         than the rest of a reset, and a skill resets from much the same stance every time)."""
-        key = (feet, tuple(np.round(np.concatenate([self.configuration.get_transform_frame_to_world(f).homogeneous
-                                                    .ravel() for f in feet]), 9)))
+        key = (
+            feet,
+            tuple(
+                np.round(
+                    np.concatenate(
+                        [self.configuration.get_transform_frame_to_world(f).homogeneous.ravel() for f in feet]
+                    ),
+                    9,
+                )
+            ),
+        )
         if self._support_cache is None or self._support_cache[0] != key:
             polygon = self.robot.support_polygon(self._ik_model.full_configuration(q), feet)
             self._support_cache = (key, polygon, SupportPolygonLimit(shrink_polygon(polygon, self.com_margin_m)))
@@ -516,8 +554,14 @@ class WholeBodyIK:
 
     # --- targets ---------------------------------------------------------------------------------
 
-    def _set_frame_goal(self, frame: str, position: np.ndarray, rotation: np.ndarray | None,
-                        position_cost: float, orientation_cost: float) -> None:
+    def _set_frame_goal(
+        self,
+        frame: str,
+        position: np.ndarray,
+        rotation: np.ndarray | None,
+        position_cost: float,
+        orientation_cost: float,
+    ) -> None:
         self._ik_model.frame_id(frame)
         if rotation is None:
             task: Task = PositionTask(frame, cost=position_cost)
@@ -527,8 +571,15 @@ class WholeBodyIK:
             task.set_target(pin.SE3(rotation, position))
         self._goals.frames[frame] = _FrameGoal(task, position, rotation, position_cost, orientation_cost)
 
-    def set_frame_target(self, frame: str, position: np.ndarray, rotation: np.ndarray | None = None, *,
-                         position_cost: float = 1.0, orientation_cost: float = 0.5) -> None:
+    def set_frame_target(
+        self,
+        frame: str,
+        position: np.ndarray,
+        rotation: np.ndarray | None = None,
+        *,
+        position_cost: float = 1.0,
+        orientation_cost: float = 0.5,
+    ) -> None:
         """A frame's origin to `position` (robot frame, m), and its axes to `rotation` when given."""
         if frame in (t.frame for t in self._contacts):
             raise ValueError(f"{frame} is held in contact; reset with it out of contact to move it")
@@ -539,13 +590,26 @@ class WholeBodyIK:
                 raise ValueError(f"{name} must be a finite, non-negative weight, got {c!r}")
         self._set_frame_goal(frame, p, r, float(position_cost), float(orientation_cost))
 
-    def set_hand_target(self, hand: str, position: np.ndarray, rotation: np.ndarray | None = None, *,
-                        frame: str | None = None, position_cost: float = 1.0, orientation_cost: float = 0.5) -> None:
+    def set_hand_target(
+        self,
+        hand: str,
+        position: np.ndarray,
+        rotation: np.ndarray | None = None,
+        *,
+        frame: str | None = None,
+        position_cost: float = 1.0,
+        orientation_cost: float = 0.5,
+    ) -> None:
         """The right or left hand's frame (the palm by default; e.g. "rightGrasp") to a target."""
         if hand not in HAND_FRAMES:
             raise ValueError(f"unknown hand {hand!r}; hands: {', '.join(HAND_FRAMES)}")
-        self.set_frame_target(frame or HAND_FRAMES[hand], position, rotation,
-                              position_cost=position_cost, orientation_cost=orientation_cost)
+        self.set_frame_target(
+            frame or HAND_FRAMES[hand],
+            position,
+            rotation,
+            position_cost=position_cost,
+            orientation_cost=orientation_cost,
+        )
 
     def clear_frame_target(self, frame: str) -> None:
         self._goals.frames.pop(frame, None)
@@ -585,8 +649,15 @@ class WholeBodyIK:
 
     def step(self) -> np.ndarray:
         """One QP and its integration over dt; returns the velocity (the IK model's tangent)."""
-        v = solve(self.configuration, self.tasks(), self.dt, self._limits, self._contacts,
-                  damping=self.damping, solver=self.solver)
+        v = solve(
+            self.configuration,
+            self.tasks(),
+            self.dt,
+            self._limits,
+            self._contacts,
+            damping=self.damping,
+            solver=self.solver,
+        )
         self.configuration.integrate_inplace(v, self.dt)
         self.iterations += 1
         return v
@@ -610,8 +681,17 @@ class WholeBodyIK:
             com_margin = polygon_margin(self.support_polygon, self.robot.com(q_full))
         feet = self._feet_error() if self._contacts else math.nan
         gaze = math.nan if self._goals.gaze is None else self._goals.gaze.angle(self.configuration)
-        return IKResult(self.joints, q_full, self._converged(tolerance_m, tolerance_rad), self.iterations,
-                        pos, rot, gaze, com_margin, feet)
+        return IKResult(
+            self.joints,
+            q_full,
+            self._converged(tolerance_m, tolerance_rad),
+            self.iterations,
+            pos,
+            rot,
+            gaze,
+            com_margin,
+            feet,
+        )
 
     def _converged(self, tolerance_m: float, tolerance_rad: float) -> bool:
         """Every frame target and the COM target within tolerance, and the held feet within it of
@@ -625,8 +705,9 @@ class WholeBodyIK:
         return pos <= tolerance_m and rot <= tolerance_rad and self._feet_error() <= tolerance_m
 
     def _feet_error(self) -> float:
-        return max((float(np.linalg.norm(t.compute_error(self.configuration)[:3])) for t in self._contacts),
-                   default=0.0)
+        return max(
+            (float(np.linalg.norm(t.compute_error(self.configuration)[:3])) for t in self._contacts), default=0.0
+        )
 
     def reach(self, tolerance_m: float = 1e-3, tolerance_rad: float = 1e-2, max_iterations: int = 200) -> IKResult:
         """Step until the targets are within tolerance (position m, orientation rad) or max_iterations."""

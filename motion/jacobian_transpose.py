@@ -9,6 +9,7 @@ the method usable far from the goal. Self-collisions are ignored, as in the thes
 What it is for: stepping the velocity line's points (0.5.3) and as the baseline the whole-body
 QP IK is benchmarked against. What it must not do: command the robot; it returns postures.
 """
+
 from __future__ import annotations
 
 import math
@@ -28,8 +29,14 @@ DEFAULT_MAX_STEP_RAD = 0.3
 class JacobianTransposeIK:
     """Position IK of one frame by the Jacobian transpose, moving only `joints` (a group or names)."""
 
-    def __init__(self, robot: RobotModel, joints: str | Sequence[str], frame: str, gain: float | None = None,
-                 max_step_rad: float = DEFAULT_MAX_STEP_RAD):
+    def __init__(
+        self,
+        robot: RobotModel,
+        joints: str | Sequence[str],
+        frame: str,
+        gain: float | None = None,
+        max_step_rad: float = DEFAULT_MAX_STEP_RAD,
+    ):
         names = joints_of_groups([joints]) if isinstance(joints, str) else tuple(joints)
         unknown = [j for j in names if j not in robot.joints]
         if unknown:
@@ -80,8 +87,9 @@ class JacobianTransposeIK:
         """Equation 17: q1 = q0 + k J^T (x_g - x), one step from q (full model q) towards `target`."""
         return self._apply(q, *self._jacobian_and_error(q, np.asarray(target, dtype=float)))
 
-    def reach(self, q0: np.ndarray, target: np.ndarray, tolerance_m: float = 1e-3,
-              max_iterations: int = 200) -> IKResult:
+    def reach(
+        self, q0: np.ndarray, target: np.ndarray, tolerance_m: float = 1e-3, max_iterations: int = 200
+    ) -> IKResult:
         """Step from q0 (full model q) until the frame is within tolerance_m of target, or give up."""
         x_g = np.asarray(target, dtype=float)
         if x_g.shape != (3,) or not np.all(np.isfinite(x_g)):

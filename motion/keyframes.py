@@ -31,6 +31,7 @@ harmonic mean of the two neighbouring slopes, which keeps every monotone stretch
 (the quintic with zero end accelerations is monotone while both end velocities are at most twice
 the piece's mean slope, and the harmonic mean of two slopes is at most twice the smaller one).
 """
+
 from __future__ import annotations
 
 import math
@@ -78,8 +79,10 @@ class KeyframeFile(_Strict):
     keyframes: Annotated[list[KeyPoseSpec], Field(min_length=1, max_length=MAX_POINTS)]
 
 
-KNOWN_KEYS: dict[KeyPath, list[str]] = {(): list(KeyframeFile.model_fields),
-                                        ("keyframes",): list(KeyPoseSpec.model_fields)}
+KNOWN_KEYS: dict[KeyPath, list[str]] = {
+    (): list(KeyframeFile.model_fields),
+    ("keyframes",): list(KeyPoseSpec.model_fields),
+}
 
 
 @dataclass(frozen=True)
@@ -120,8 +123,16 @@ class QuinticSpline:
         dp = np.diff(self.values, axis=0)
         v0, v1 = self.velocities[:-1] * h, self.velocities[1:] * h
         # The Hermite quintic on tau in [0, 1] with zero end accelerations: p = c0 + c1 tau + c3 tau^3 + ...
-        self._c = np.stack([self.values[:-1], v0, np.zeros_like(v0), 10 * dp - 6 * v0 - 4 * v1,
-                            -15 * dp + 8 * v0 + 7 * v1, 6 * dp - 3 * v0 - 3 * v1])  # (6, pieces, k)
+        self._c = np.stack(
+            [
+                self.values[:-1],
+                v0,
+                np.zeros_like(v0),
+                10 * dp - 6 * v0 - 4 * v1,
+                -15 * dp + 8 * v0 + 7 * v1,
+                6 * dp - 3 * v0 - 3 * v1,
+            ]
+        )  # (6, pieces, k)
 
     @property
     def duration_s(self) -> float:
@@ -198,8 +209,9 @@ class KeyframeMotion:
         stops = np.array([True, *self.stops[:-1], True])  # at rest at the start and at the end
         return QuinticSpline(knots, values, _knot_velocities(knots, values, stops))
 
-    def trajectory(self, start: Mapping[str, float], period_s: float = DEFAULT_PERIOD_S,
-                   robot: RobotModel | None = None) -> JointTrajectory:
+    def trajectory(
+        self, start: Mapping[str, float], period_s: float = DEFAULT_PERIOD_S, robot: RobotModel | None = None
+    ) -> JointTrajectory:
         """The motion sampled every period_s from t = period_s to the end (the supervisor starts
         from the current posture at t = 0 itself). With a robot model, a motion over a joint's
         speed, acceleration or jerk limit (the supervisor's) is a ValueError naming the joint."""
@@ -208,14 +220,17 @@ class KeyframeMotion:
         spline = self.spline(start)
         n = int(math.ceil(self.duration_s / period_s - 1e-9))
         if n > MAX_POINTS:
-            raise ValueError(f"{self.name}: {n} points at {period_s} s exceed one request's {MAX_POINTS}; "
-                             f"use a period of at least {self.duration_s / MAX_POINTS:.3f} s")
+            raise ValueError(
+                f"{self.name}: {n} points at {period_s} s exceed one request's {MAX_POINTS}; "
+                f"use a period of at least {self.duration_s / MAX_POINTS:.3f} s"
+            )
         times = period_s * np.arange(1, n + 1)
         times[-1] = self.duration_s
         if robot is not None:
             _check_dynamics(self.name, spline, self.joint_names, robot)
-        return JointTrajectory(times, self.joint_names, spline.evaluate(times), spline.evaluate(times, 1),
-                               spline.evaluate(times, 2))
+        return JointTrajectory(
+            times, self.joint_names, spline.evaluate(times), spline.evaluate(times, 1), spline.evaluate(times, 2)
+        )
 
 
 def _check_dynamics(name: str, spline: QuinticSpline, joint_names: Sequence[str], robot: RobotModel) -> None:
@@ -223,14 +238,19 @@ def _check_dynamics(name: str, spline: QuinticSpline, joint_names: Sequence[str]
     no longer be the motion written), so a keyframe file that asks for one is refused here."""
     limits = limits_from_mjcf(robot.mjcf_path, joint_names)
     t = np.arange(0.0, spline.duration_s + _CHECK_STEP_S, _CHECK_STEP_S)
-    checks = ((1, "speed", "rad/s", limits.v_max), (2, "acceleration", "rad/s^2", limits.a_max),
-              (3, "jerk", "rad/s^3", limits.j_max))
+    checks = (
+        (1, "speed", "rad/s", limits.v_max),
+        (2, "acceleration", "rad/s^2", limits.a_max),
+        (3, "jerk", "rad/s^3", limits.j_max),
+    )
     for derivative, what, unit, bound in checks:
         ratio = np.abs(spline.evaluate(t, derivative)) / np.asarray(bound)
         k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
         if ratio[k, j] > 1.0:
-            raise ValueError(f"{name}: {joint_names[j]} would need a {what} of {ratio[k, j] * bound[j]:.2f} {unit} "
-                             f"at t = {t[k]:.2f} s, over its {bound[j]:.2f} {unit}; give the keyframes more time")
+            raise ValueError(
+                f"{name}: {joint_names[j]} would need a {what} of {ratio[k, j] * bound[j]:.2f} {unit} "
+                f"at t = {t[k]:.2f} s, over its {bound[j]:.2f} {unit}; give the keyframes more time"
+            )
 
 
 def _checked(doc: LoadedYaml, spec: KeyframeFile, robot: RobotModel | None) -> KeyframeMotion:
@@ -243,26 +263,37 @@ def _checked(doc: LoadedYaml, spec: KeyframeFile, robot: RobotModel | None) -> K
     for i, key in enumerate(spec.keyframes):
         here = ("keyframes", i)
         if key.time_s <= prev:
-            problems.append(f"{doc.where(here + ('time_s',))}: keyframes.{i}.time_s: must be later than "
-                            f"{prev:g} s (the previous keyframe, or the start) (got {key.time_s!r})")
+            problems.append(
+                f"{doc.where(here + ('time_s',))}: keyframes.{i}.time_s: must be later than "
+                f"{prev:g} s (the previous keyframe, or the start) (got {key.time_s!r})"
+            )
         prev = max(prev, key.time_s)
         for joint, value in key.joints.items():
             path = here + ("joints", joint)
             if joint not in JOINT_SLOTS:
                 problems.append(f"{doc.where(path, key=True)}: keyframes.{i}.joints: unknown joint {joint!r}")
             elif joint not in allowed:
-                problems.append(f"{doc.where(path, key=True)}: keyframes.{i}.joints: {joint} is not in the "
-                                f"groups {spec.groups}")
+                problems.append(
+                    f"{doc.where(path, key=True)}: keyframes.{i}.joints: {joint} is not in the groups {spec.groups}"
+                )
             elif robot is not None:
                 info = robot.joints[joint]
                 if not info.lower <= value <= info.upper:
-                    problems.append(f"{doc.where(path)}: keyframes.{i}.joints.{joint}: outside its limits "
-                                    f"[{info.lower:.4f}, {info.upper:.4f}] rad (got {value!r})")
+                    problems.append(
+                        f"{doc.where(path)}: keyframes.{i}.joints.{joint}: outside its limits "
+                        f"[{info.lower:.4f}, {info.upper:.4f}] rad (got {value!r})"
+                    )
     if problems:
         raise ConfigError(doc.source, problems)
-    return KeyframeMotion(spec.name, spec.description, tuple(spec.groups),
-                          np.array([k.time_s for k in spec.keyframes]), tuple(dict(k.joints) for k in spec.keyframes),
-                          tuple(k.stop for k in spec.keyframes), doc.source)
+    return KeyframeMotion(
+        spec.name,
+        spec.description,
+        tuple(spec.groups),
+        np.array([k.time_s for k in spec.keyframes]),
+        tuple(dict(k.joints) for k in spec.keyframes),
+        tuple(k.stop for k in spec.keyframes),
+        doc.source,
+    )
 
 
 def keyframes_from_doc(doc: LoadedYaml, robot: RobotModel | None = None) -> KeyframeMotion:
@@ -275,14 +306,18 @@ def load_keyframes(path: str | Path, robot: RobotModel | None = None) -> Keyfram
     return keyframes_from_doc(read_yaml(path), robot)
 
 
-def keyframes_from_text(text: str, source: str = "<keyframes>",
-                        robot: RobotModel | None = None) -> KeyframeMotion:
+def keyframes_from_text(text: str, source: str = "<keyframes>", robot: RobotModel | None = None) -> KeyframeMotion:
     return keyframes_from_doc(parse_yaml(text, source), robot)
 
 
-def play(client: SupervisorClient, motion: KeyframeMotion, start: Mapping[str, float],
-         period_s: float = DEFAULT_PERIOD_S, robot: RobotModel | None = None,
-         lease_s: float | None = None) -> dict[str, int]:
+def play(
+    client: SupervisorClient,
+    motion: KeyframeMotion,
+    start: Mapping[str, float],
+    period_s: float = DEFAULT_PERIOD_S,
+    robot: RobotModel | None = None,
+    lease_s: float | None = None,
+) -> dict[str, int]:
     """Send the motion through a SupervisorClient: one TRAJECTORY per group, all in the same cycle.
 
     The lease covers the whole motion (plus a second) so the groups are not released half way;

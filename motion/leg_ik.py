@@ -9,6 +9,7 @@ whose legs do not have this structure is refused rather than solved wrongly.
 It computes joint values only: it sends nothing to the supervisor or hubo-ref, and it never
 clips a joint to its limit (a foot pose the leg cannot reach is a ValueError naming the joint).
 """
+
 from __future__ import annotations
 
 import math
@@ -60,8 +61,9 @@ class LegIK:
     def __init__(self, robot: RobotModel):
         self.robot = robot
         self.geometry = {side: self._leg_geometry(side) for side in LEG_JOINTS}
-        self._limits = {n: (robot.joints[n].lower, robot.joints[n].upper)
-                        for names in LEG_JOINTS.values() for n in names}
+        self._limits = {
+            n: (robot.joints[n].lower, robot.joints[n].upper) for names in LEG_JOINTS.values() for n in names
+        }
 
     def _leg_geometry(self, side: str) -> LegGeometry:
         model = self.robot.model
@@ -80,17 +82,24 @@ class LegIK:
             raise ValueError(f"leg IK: {FOOT_FRAMES[side]} must hang, unrotated, from {LEG_JOINTS[side][-1]}")
         # The hip axes meet only if the roll and pitch frames' offsets cancel along x and lie on
         # their own axes; the ankle axes meet only if the roll frame sits level with the pitch axis.
-        bad = {"hip roll/pitch x offsets": t_hr[0] + t_hp[0], "hip roll y offset": t_hr[1],
-               "hip pitch z offset": t_hp[2], "thigh x offset": t_kn[0], "shank x offset": t_ap[0],
-               "ankle roll z offset": t_ar[2]}
+        bad = {
+            "hip roll/pitch x offsets": t_hr[0] + t_hp[0],
+            "hip roll y offset": t_hr[1],
+            "hip pitch z offset": t_hp[2],
+            "thigh x offset": t_kn[0],
+            "shank x offset": t_ap[0],
+            "ankle roll z offset": t_ar[2],
+        }
         for what, value in bad.items():
             if abs(value) > _GEOMETRY_TOL_M:
                 raise ValueError(f"leg IK ({side}): {what} is {value:.3g} m; the closed form needs 0")
         return LegGeometry(
             hip_centre=np.array(t_hy) + np.array([0.0, 0.0, t_hr[2]]),
-            thigh=float(-t_kn[2]), shank=float(-t_ap[2]),
+            thigh=float(-t_kn[2]),
+            shank=float(-t_ap[2]),
             pitch_axis_offset=float(t_hp[1] + t_kn[1] + t_ap[1] + t_ar[1]),
-            ankle_to_sole=np.array([t_ar[0], 0.0, 0.0]) + np.array(foot.placement.translation))
+            ankle_to_sole=np.array([t_ar[0], 0.0, 0.0]) + np.array(foot.placement.translation),
+        )
 
     def solve_leg(self, side: str, pelvis: pin.SE3, foot: pin.SE3) -> dict[str, float]:
         """The six joints of one leg ("right"/"left") that put its foot frame at `foot`.
@@ -116,10 +125,12 @@ class LegIK:
         ar = min((_wrap(base - phi), _wrap(-base - phi)), key=abs)
         w = _rx(ar) @ rho
         reach = math.hypot(w[0], w[2])
-        cos_knee = (reach ** 2 - g.thigh ** 2 - g.shank ** 2) / (2.0 * g.thigh * g.shank)
+        cos_knee = (reach**2 - g.thigh**2 - g.shank**2) / (2.0 * g.thigh * g.shank)
         if cos_knee > 1.0:
-            raise LegIKError(f"leg IK ({side}): the ankle is {reach - g.thigh - g.shank:.4f} m beyond "
-                             f"the leg's reach ({g.thigh + g.shank:.4f} m)")
+            raise LegIKError(
+                f"leg IK ({side}): the ankle is {reach - g.thigh - g.shank:.4f} m beyond "
+                f"the leg's reach ({g.thigh + g.shank:.4f} m)"
+            )
         if cos_knee < -1.0:
             raise LegIKError(f"leg IK ({side}): the ankle is too close to the hip ({reach:.4f} m)")
         kn = math.acos(cos_knee)  # positive: the Hubo's knee bends one way only
@@ -135,8 +146,10 @@ class LegIK:
         for name, value in values.items():
             lo, hi = self._limits[name]
             if value < lo - _LIMIT_TOL_RAD or value > hi + _LIMIT_TOL_RAD:
-                raise LegIKError(f"leg IK ({side}): {name} = {value:.4f} rad is outside its limits "
-                                 f"[{lo:.4f}, {hi:.4f}] by {max(lo - value, value - hi):.4f} rad")
+                raise LegIKError(
+                    f"leg IK ({side}): {name} = {value:.4f} rad is outside its limits "
+                    f"[{lo:.4f}, {hi:.4f}] by {max(lo - value, value - hi):.4f} rad"
+                )
         return values
 
     def solve(self, pelvis: pin.SE3, right_foot: pin.SE3, left_foot: pin.SE3) -> dict[str, float]:

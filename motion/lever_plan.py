@@ -10,6 +10,7 @@ from which the whole push is reachable.
 
 It only computes: it sends nothing, reads no channel and never the simulator.
 """
+
 from __future__ import annotations
 
 import math
@@ -48,6 +49,8 @@ STOP_OVERTRAVEL_RAD = math.radians(3.0)
 def arc_end(angle_goal: float) -> float:
     """Where the push's arc ends for a lever asked to `angle_goal` (rad): past the stop for the stop."""
     return STOP_RAD + STOP_OVERTRAVEL_RAD if angle_goal >= STOP_REACHED_RAD else angle_goal
+
+
 #: The handle's bar is this far in front of the hinge's face (the scene's lever: grip axis 3 cm out)
 #: and this thick (radius of the grip): the hand lands on its top, not on its axis.
 HANDLE_OFFSET_M = 0.03
@@ -85,7 +88,8 @@ class HandPosture:
 #: levers (0.81-1.22 m high, 0.25-0.40 m handles) from the lever stance of `approach`.
 HAND_POSTURES: tuple[HandPosture, ...] = (HandPosture(HAND_TILT_RAD, HAND_ROLL_RAD),) + tuple(
     HandPosture(math.radians(t), math.radians(r))
-    for t, r in ((20, 45), (20, 60), (20, 75), (0, 45), (0, 60), (0, 75), (0, 30)))
+    for t, r in ((20, 45), (20, 60), (20, 75), (0, 45), (0, 60), (0, 75), (0, 30))
+)
 #: The pelvis drop tried after `pelvis_drop` (with every hand posture again): a low lever's arc ends
 #: below the hand's reach from the shallower crouch.
 DEEP_DROP_M = 0.15
@@ -121,7 +125,7 @@ class LeverGeometry:
     length_m: float
 
     @classmethod
-    def from_estimate(cls, est: ValveEstimate, T_robot_odom: pin.SE3) -> "LeverGeometry":
+    def from_estimate(cls, est: ValveEstimate, T_robot_odom: pin.SE3) -> LeverGeometry:
         R, t = T_robot_odom.rotation, T_robot_odom.translation
         n = R @ np.asarray(est.normal, float)
         n[2] = 0.0  # a lever's face is vertical; a tilted normal is the estimate's noise
@@ -135,7 +139,7 @@ class LeverGeometry:
         zero = math.cos(a) * d - math.sin(a) * side  # undo the estimated turn
         return cls(R @ np.asarray(est.centre, float) + t, n, zero, np.cross(axis, zero), float(est.size_m))
 
-    def shifted(self, delta: np.ndarray) -> "LeverGeometry":
+    def shifted(self, delta: np.ndarray) -> LeverGeometry:
         """The same lever moved by `delta` (m, robot frame)."""
         return replace(self, pivot=self.pivot + np.asarray(delta, float))
 
@@ -149,8 +153,9 @@ class LeverGeometry:
     def contact_point(self, angle: float, radius_m: float, depth_m: float) -> np.ndarray:
         """The top of the handle's bar at `radius_m` from the pivot, `depth_m` into it (negative: above)."""
         p = self.push_direction(angle)
-        return (self.pivot + HANDLE_OFFSET_M * self.normal + radius_m * self.handle(angle)
-                + (depth_m - HANDLE_RADIUS_M) * p)
+        return (
+            self.pivot + HANDLE_OFFSET_M * self.normal + radius_m * self.handle(angle) + (depth_m - HANDLE_RADIUS_M) * p
+        )
 
     def angle_of(self, point: np.ndarray, radius_m: float, depth_m: float) -> float:
         """The lever angle at which `point` would be the hand's contact point (its arc, inverted)."""
@@ -158,8 +163,7 @@ class LeverGeometry:
         raw = math.atan2(float(v @ self.down), float(v @ self.zero))
         return raw + math.atan2(HANDLE_RADIUS_M - depth_m, radius_m)
 
-    def hand_pose(self, angle: float, radius_m: float, depth_m: float,
-                  hand: HandPosture = HAND_POSTURES[0]) -> pin.SE3:
+    def hand_pose(self, angle: float, radius_m: float, depth_m: float, hand: HandPosture = HAND_POSTURES[0]) -> pin.SE3:
         """The palm frame whose contact point sits on the handle, pushing along the arc."""
         p = self.push_direction(angle)
         e1 = -self.normal
@@ -189,9 +193,18 @@ class PushPlanner:
     crouch after every posture at `pelvis_drop`; `misses` says why each failed one failed.
     """
 
-    def __init__(self, robot: RobotModel, posture: Mapping[str, float], lever: LeverGeometry, *,
-                 angle_start: float, angle_goal: float, grip_fraction: float, clearance: float,
-                 pelvis_drop: float) -> None:
+    def __init__(
+        self,
+        robot: RobotModel,
+        posture: Mapping[str, float],
+        lever: LeverGeometry,
+        *,
+        angle_start: float,
+        angle_goal: float,
+        grip_fraction: float,
+        clearance: float,
+        pelvis_drop: float,
+    ) -> None:
         self.lever = lever
         self.radius = grip_fraction * lever.length_m
         self.angle_start, self.clearance = angle_start, clearance
@@ -261,15 +274,27 @@ class PushPlanner:
         above = self.lever.hand_pose(self.angle_start, self.radius, -self.clearance, hand)
         return pin.SE3(above.rotation, above.translation + RETREAT_M * self.lever.normal)
 
-    def reach(self, hand: pin.SE3, drop: float, iterations: int, orient: bool = True,
-              angle: float = 0.0, on_handle: float = 0.0) -> IKResult:
+    def reach(
+        self,
+        hand: pin.SE3,
+        drop: float,
+        iterations: int,
+        orient: bool = True,
+        angle: float = 0.0,
+        on_handle: float = 0.0,
+    ) -> IKResult:
         """Whole-body IK for the hand pose (its position only, unless `orient`) with the pelvis `drop`
         lower (feet held), warm-started from where the IK last was, the head looking at
         `gaze_point(angle, on_handle)`."""
         ik = self.ik
         ik.set_hand_target("right", hand.translation, hand.rotation if orient else None)
-        ik.set_frame_target(PELVIS_FRAME, self._pelvis0.translation - np.array([0.0, 0.0, drop]),
-                            self._pelvis0.rotation, position_cost=0.3, orientation_cost=0.3)
+        ik.set_frame_target(
+            PELVIS_FRAME,
+            self._pelvis0.translation - np.array([0.0, 0.0, drop]),
+            self._pelvis0.rotation,
+            position_cost=0.3,
+            orientation_cost=0.3,
+        )
         ik.set_gaze_target(*self.gaze_point(angle, on_handle))
         return ik.reach(max_iterations=iterations)
 
@@ -294,16 +319,39 @@ class PushPlanner:
         would see it. Nothing is sent."""
         self.reset()
         g, r, a0 = self.lever, self.radius, self.angle_start
-        way_in = [("raised", self.raised_pose(hand)), ("pulled back", self.back_pose(hand)),
-                  ("above the handle", g.hand_pose(a0, r, -self.clearance, hand))]
+        way_in = [
+            ("raised", self.raised_pose(hand)),
+            ("pulled back", self.back_pose(hand)),
+            ("above the handle", g.hand_pose(a0, r, -self.clearance, hand)),
+        ]
         poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M, a0, 0.0) for name, p in way_in if p is not None]
         # the descent, the head sliding onto the handle as the skill streams it
-        poses += [("the descent", g.hand_pose(a0, r, -self.clearance * (1.0 - w), hand), 0.0, PLAN_ITERATIONS,
-                   WAYPOINT_TOLERANCE_M, a0, w) for w in DESCENT_GAZE_STEPS]
+        poses += [
+            (
+                "the descent",
+                g.hand_pose(a0, r, -self.clearance * (1.0 - w), hand),
+                0.0,
+                PLAN_ITERATIONS,
+                WAYPOINT_TOLERANCE_M,
+                a0,
+                w,
+            )
+            for w in DESCENT_GAZE_STEPS
+        ]
         span = self.angle_goal - a0
         steps = max(1, math.ceil(span / PLAN_STEP_RAD))
-        poses += [("the arc", g.hand_pose(a0 + span * k / steps, r, 0.0, hand), pelvis_drop * k / steps,
-                   PLAN_ITERATIONS, PLAN_TOLERANCE_M, a0 + span * k / steps, 1.0) for k in range(steps + 1)]
+        poses += [
+            (
+                "the arc",
+                g.hand_pose(a0 + span * k / steps, r, 0.0, hand),
+                pelvis_drop * k / steps,
+                PLAN_ITERATIONS,
+                PLAN_TOLERANCE_M,
+                a0 + span * k / steps,
+                1.0,
+            )
+            for k in range(steps + 1)
+        ]
         worst = 0.0
         q_prev = self.ik.model.full_configuration(self.ik.q)
         for name, pose, drop, iterations, tolerance, angle, on_handle in poses:

@@ -7,6 +7,7 @@ tilt: the measured feet are put at the stance, so the head camera, the hands and
 through the camera are all in one frame that drifts with the feet, not with the simulator's truth.
 It reckons poses; it does not walk, detect or command anything.
 """
+
 from __future__ import annotations
 
 import math
@@ -25,17 +26,22 @@ from supervisor.robot_model import RobotModel
 #: x = -y_head, y = z_head, looking along -z = +x_head), as an OpenCV camera (x right, y down, z forward).
 _HEAD_CAMERA_FRAME = "Body_NK2"
 _CAMERA_OFFSET = np.array([0.09, 0.0, 0.03])
-_CAMERA_ROTATION = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])  # columns: OpenCV x, y, z in the head
+_CAMERA_ROTATION = np.array(
+    [[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]
+)  # columns: OpenCV x, y, z in the head
 
 
 #: The body as capsules between frames (m radii), for telling the robot's own depth returns from
 #: the world's: wide enough for the links' widest part (the torso box, the palm with open fingers).
 BODY_SKELETON: tuple[tuple[str, str, float], ...] = (
-    ("Body_Hip", "Body_Torso", 0.17), ("Body_Torso", "Body_NK2", 0.11),
-    *((f"Body_{s}SP", f"Body_{s}EP", 0.07) for s in "RL"), *((f"Body_{s}EP", f"Body_{s}WP", 0.06) for s in "RL"),
+    ("Body_Hip", "Body_Torso", 0.17),
+    ("Body_Torso", "Body_NK2", 0.11),
+    *((f"Body_{s}SP", f"Body_{s}EP", 0.07) for s in "RL"),
+    *((f"Body_{s}EP", f"Body_{s}WP", 0.06) for s in "RL"),
     *((f"Body_{s}WP", f"{side}Palm", 0.06) for s, side in (("R", "right"), ("L", "left"))),
     *((f"{side}Palm", f"{side}{tip}Tip", 0.04) for side in ("right", "left") for tip in ("Thumb", "Middle", "Pinky")),
-    *((f"Body_{s}HP", f"Body_{s}KP", 0.08) for s in "RL"), *((f"Body_{s}KP", f"Body_{s}AP", 0.07) for s in "RL"),
+    *((f"Body_{s}HP", f"Body_{s}KP", 0.08) for s in "RL"),
+    *((f"Body_{s}KP", f"Body_{s}AP", 0.07) for s in "RL"),
     *((f"Body_{s}AP", foot, 0.12) for s, foot in (("R", "rightFoot"), ("L", "leftFoot"))),
     ("Body_RHP", "Body_LHP", 0.1),
 )
@@ -93,11 +99,14 @@ class Odometry:
     def body_capsules(self, state: np.ndarray) -> BodyCapsules:
         """The robot's body (BODY_SKELETON) in the odometry frame, as measured."""
         T = self._measured(state)
-        ends = {f: T.act(self._data.oMf[self.robot.frame_id(f)].translation)
-                for a, b, _ in BODY_SKELETON for f in (a, b)}
-        return BodyCapsules(np.array([ends[a] for a, _, _ in BODY_SKELETON]),
-                            np.array([ends[b] for _, b, _ in BODY_SKELETON]),
-                            np.array([r for _, _, r in BODY_SKELETON]))
+        ends = {
+            f: T.act(self._data.oMf[self.robot.frame_id(f)].translation) for a, b, _ in BODY_SKELETON for f in (a, b)
+        }
+        return BodyCapsules(
+            np.array([ends[a] for a, _, _ in BODY_SKELETON]),
+            np.array([ends[b] for _, b, _ in BODY_SKELETON]),
+            np.array([r for _, _, r in BODY_SKELETON]),
+        )
 
     def camera_pose(self, state: np.ndarray) -> np.ndarray:
         """T_odom_camera (4x4, OpenCV camera axes) of the head camera, as measured."""

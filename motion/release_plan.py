@@ -17,6 +17,7 @@ between each two: the supervisor is never asked for a move it would refuse.
 
 It plans only: it sends nothing and reads no simulator state. Positions are in the IK's robot frame.
 """
+
 from __future__ import annotations
 
 import math
@@ -81,8 +82,7 @@ class ReleasePlanner:
     """The back-off and the way home for one arm, judged against the surroundings and by the
     supervisor's checks."""
 
-    def __init__(self, robot, ik_model: IKModel, solve: Solver, hand: str = "right",
-                 body: BodyChecks | None = None):
+    def __init__(self, robot, ik_model: IKModel, solve: Solver, hand: str = "right", body: BodyChecks | None = None):
         self.robot, self.ik_model, self.solve, self.hand = robot, ik_model, solve, hand
         self.body = body if body is not None else BodyChecks(robot)
         self.paths = ArmPathPlanner(robot, ik_model, hand, self.body)
@@ -92,8 +92,10 @@ class ReleasePlanner:
 
     def clearance(self, solid: Solid, postures: list[Mapping[str, float]]) -> float:
         """The nearest the arm comes to `solid` on the joint-space moves through `postures` (m)."""
-        return min(sweep(self.robot, self.ik_model, a, b, solid, self.hand, data=self._data).clearance_m
-                   for a, b in zip(postures, postures[1:], strict=False))
+        return min(
+            sweep(self.robot, self.ik_model, a, b, solid, self.hand, data=self._data).clearance_m
+            for a, b in zip(postures, postures[1:], strict=False)
+        )
 
     def refused(self, stand: Stand, postures: list[Mapping[str, float]]) -> str | None:
         """What the supervisor would refuse on the joint-space moves through `postures`, or None."""
@@ -137,10 +139,12 @@ class ReleasePlanner:
             radial = rel - (rel @ v.axis) * v.axis
             radial = radial / max(float(np.linalg.norm(radial)), 1e-9)
             tangent = np.cross(v.axis, radial)
-            ways += [("along the wheel's normal", out),
-                     ("out and along the rim's tangent", (out + tangent) / math.sqrt(2.0)),
-                     ("out and along the rim's tangent the other way", (out - tangent) / math.sqrt(2.0)),
-                     ("out and off the rim", (out + radial) / math.sqrt(2.0))]
+            ways += [
+                ("along the wheel's normal", out),
+                ("out and along the rim's tangent", (out + tangent) / math.sqrt(2.0)),
+                ("out and along the rim's tangent the other way", (out - tangent) / math.sqrt(2.0)),
+                ("out and off the rim", (out + radial) / math.sqrt(2.0)),
+            ]
         return ways
 
     def back_off(self, scene: ReleaseScene, distance_m: float) -> Move | None:
@@ -187,5 +191,13 @@ class ReleasePlanner:
 
     def search_home(self, scene: ReleaseScene, home: Mapping[str, float]) -> PathSearch:
         """A path search from the measured posture home (advance it with `step`)."""
-        return self.paths.search(PathRequest(dict(scene.posture), dict(home), self.ik_model.joint_names,
-                                             scene.solids, WAY_HOME_CLEARANCE_M, stand=scene.stand))
+        return self.paths.search(
+            PathRequest(
+                dict(scene.posture),
+                dict(home),
+                self.ik_model.joint_names,
+                scene.solids,
+                WAY_HOME_CLEARANCE_M,
+                stand=scene.stand,
+            )
+        )

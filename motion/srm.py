@@ -14,6 +14,7 @@ Uses: seeding IK with a known posture near the target, the thesis's velocity lin
 choosing where to stand in front of a valve so that the whole rim path (or the lever's arc) is
 inside the map with margin. What it must not do: move the robot or send requests; it computes.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -67,9 +68,20 @@ class SrmHit:
 class SparseReachableMap:
     """The collision-free samples of one chain: positions (n, 3), orientations (n, 4 xyzw), joints (n, k)."""
 
-    def __init__(self, chain: str, joint_names: Sequence[str], frame: str, static_q: np.ndarray,
-                 positions: np.ndarray, quaternions: np.ndarray, joint_values: np.ndarray,
-                 samples_drawn: int, seed: int, key: str, q_indices: Sequence[int]):
+    def __init__(
+        self,
+        chain: str,
+        joint_names: Sequence[str],
+        frame: str,
+        static_q: np.ndarray,
+        positions: np.ndarray,
+        quaternions: np.ndarray,
+        joint_values: np.ndarray,
+        samples_drawn: int,
+        seed: int,
+        key: str,
+        q_indices: Sequence[int],
+    ):
         self.chain = chain
         self.joint_names = tuple(joint_names)
         self.frame = frame
@@ -101,8 +113,9 @@ class SparseReachableMap:
         return q
 
     def _hit(self, index: int, distance: float) -> SrmHit:
-        return SrmHit(int(index), float(distance), self.positions[index].copy(), self.rotation(index),
-                      self.posture(index))
+        return SrmHit(
+            int(index), float(distance), self.positions[index].copy(), self.rotation(index), self.posture(index)
+        )
 
     def nearest(self, point: np.ndarray, d: float = math.inf, rotation: np.ndarray | None = None) -> SrmHit | None:
         """The nearest sample within d of `point` (None if there is none); given a rotation, the
@@ -141,21 +154,45 @@ class SparseReachableMap:
         return self.distances(points, d) < d
 
 
-def _cache_key(robot: RobotModel, joint_names: Sequence[str], frame: str, static: Mapping[str, float],
-               inflation_scale: float, seed: int, samples: int) -> str:
+def _cache_key(
+    robot: RobotModel,
+    joint_names: Sequence[str],
+    frame: str,
+    static: Mapping[str, float],
+    inflation_scale: float,
+    seed: int,
+    samples: int,
+) -> str:
     h = hashlib.sha256()
     h.update(f"srm-format-{_FORMAT}\n".encode())
     h.update(Path(robot.mjcf_path).read_bytes())
-    h.update(json.dumps({"joints": list(joint_names), "frame": frame, "seed": seed, "samples": samples,
-                         "static": sorted((k, round(float(v), 12)) for k, v in static.items()),
-                         "inflation": round(inflation_scale, 12)}).encode())
+    h.update(
+        json.dumps(
+            {
+                "joints": list(joint_names),
+                "frame": frame,
+                "seed": seed,
+                "samples": samples,
+                "static": sorted((k, round(float(v), 12)) for k, v in static.items()),
+                "inflation": round(inflation_scale, 12),
+            }
+        ).encode()
+    )
     return h.hexdigest()
 
 
-def build_srm(robot: RobotModel, chain: str | Sequence[str] = "right_arm", samples: int = 20000, seed: int = 0, *,
-              frame: str | None = None, static_posture: Mapping[str, float] = HOME_POSTURE,
-              guard: SelfCollisionGuard | None = None, cache: str | Path | None = None,
-              use_cache: bool = True) -> SparseReachableMap:
+def build_srm(
+    robot: RobotModel,
+    chain: str | Sequence[str] = "right_arm",
+    samples: int = 20000,
+    seed: int = 0,
+    *,
+    frame: str | None = None,
+    static_posture: Mapping[str, float] = HOME_POSTURE,
+    guard: SelfCollisionGuard | None = None,
+    cache: str | Path | None = None,
+    use_cache: bool = True,
+) -> SparseReachableMap:
     """The SRM of `chain` (a joint group or joint names), from the cache when it holds this one.
 
     `samples` is the number of draws; the map keeps those the guard finds collision-free.
@@ -182,8 +219,9 @@ def build_srm(robot: RobotModel, chain: str | Sequence[str] = "right_arm", sampl
     q_idx = [robot.joints[j].q_indices[0] for j in joint_names]
 
     def made(positions: np.ndarray, quats: np.ndarray, values: np.ndarray) -> SparseReachableMap:
-        return SparseReachableMap(name, joint_names, frame, static_q, positions, quats, values, samples, seed, key,
-                                  q_idx)
+        return SparseReachableMap(
+            name, joint_names, frame, static_q, positions, quats, values, samples, seed, key, q_idx
+        )
 
     if use_cache and path.exists():
         try:
@@ -221,8 +259,13 @@ def _write_atomically(path: Path, srm: SparseReachableMap) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
     try:
         with os.fdopen(fd, "wb") as f:
-            np.savez(f, key=np.array(srm.key), positions=srm.positions, quaternions=srm.quaternions,
-                     joint_values=srm.joint_values)
+            np.savez(
+                f,
+                key=np.array(srm.key),
+                positions=srm.positions,
+                quaternions=srm.quaternions,
+                joint_values=srm.joint_values,
+            )
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -230,6 +273,7 @@ def _write_atomically(path: Path, srm: SparseReachableMap) -> None:
 
 
 # --- where to stand ------------------------------------------------------------------------------
+
 
 def _unit(v: np.ndarray, what: str) -> np.ndarray:
     v = np.asarray(v, dtype=float)
@@ -255,8 +299,14 @@ def _face_axes(normal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return right, np.cross(normal, right)
 
 
-def wheel_rim_path(centre: np.ndarray, normal: np.ndarray, radius_m: float, start_rad: float = 0.0,
-                   arc_rad: float = 2 * math.pi, points: int = 36) -> np.ndarray:
+def wheel_rim_path(
+    centre: np.ndarray,
+    normal: np.ndarray,
+    radius_m: float,
+    start_rad: float = 0.0,
+    arc_rad: float = 2 * math.pi,
+    points: int = 36,
+) -> np.ndarray:
     """Points (world) on a handwheel's rim over a turn: angle 0 at the right of someone facing the
     valve, positive counter-clockwise as seen from the front; `arc_rad` negative turns clockwise."""
     c, n = _point(centre, "valve centre"), _unit(normal, "valve face normal")
@@ -270,8 +320,15 @@ def wheel_rim_path(centre: np.ndarray, normal: np.ndarray, radius_m: float, star
     return c + radius_m * (np.cos(a)[:, None] * right + np.sin(a)[:, None] * up)
 
 
-def lever_arc_path(pivot: np.ndarray, normal: np.ndarray, handle_direction: np.ndarray, length_m: float,
-                   arc_rad: float = math.pi / 2, grip_fraction: float = 0.8, points: int = 19) -> np.ndarray:
+def lever_arc_path(
+    pivot: np.ndarray,
+    normal: np.ndarray,
+    handle_direction: np.ndarray,
+    length_m: float,
+    arc_rad: float = math.pi / 2,
+    grip_fraction: float = 0.8,
+    points: int = 19,
+) -> np.ndarray:
     """Points (world) where a hand gripping a lever at `grip_fraction` of its length goes as the
     lever turns by `arc_rad` about the face normal, starting along `handle_direction`; positive
     turns the handle's tip from the right towards the floor (the DRC lever pushed down)."""
@@ -308,13 +365,20 @@ def to_robot_frame(points_world: np.ndarray, x: float, y: float, yaw: float) -> 
     return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1], d[..., 2]], axis=-1)
 
 
-def _scores(path: np.ndarray, maps: Sequence[SparseReachableMap], stances: np.ndarray, d: float, margin: float,
-            require: str) -> np.ndarray:
+def _scores(
+    path: np.ndarray, maps: Sequence[SparseReachableMap], stances: np.ndarray, d: float, margin: float, require: str
+) -> np.ndarray:
     """Score of each stance row (x, y, yaw): the fraction of path points whose probes all pass."""
     c, s = np.cos(stances[:, 2]), np.sin(stances[:, 2])
     rel = path[None, :, :] - np.concatenate([stances[:, :2], np.zeros((len(stances), 1))], axis=1)[:, None, :]
-    local = np.stack([c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1],
-                      -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1], rel[..., 2]], axis=-1)
+    local = np.stack(
+        [
+            c[:, None] * rel[..., 0] + s[:, None] * rel[..., 1],
+            -s[:, None] * rel[..., 0] + c[:, None] * rel[..., 1],
+            rel[..., 2],
+        ],
+        axis=-1,
+    )
     probes = local[:, :, None, :] + margin * _PROBES[None, None, :, :]  # (stances, points, 7, 3)
     flat = probes.reshape(-1, 3)
     ok = np.stack([m.tree.query(flat, distance_upper_bound=d, workers=-1)[0] < d for m in maps])
@@ -322,8 +386,16 @@ def _scores(path: np.ndarray, maps: Sequence[SparseReachableMap], stances: np.nd
     return ok.reshape(probes.shape[:3]).all(axis=2).mean(axis=1)
 
 
-def stance_score(path_world: np.ndarray, maps: Sequence[SparseReachableMap], x: float, y: float, yaw: float,
-                 d: float = 0.03, margin: float = 0.03, require: str = "any") -> float:
+def stance_score(
+    path_world: np.ndarray,
+    maps: Sequence[SparseReachableMap],
+    x: float,
+    y: float,
+    yaw: float,
+    d: float = 0.03,
+    margin: float = 0.03,
+    require: str = "any",
+) -> float:
     """Fraction of the path's points reachable from the stance (x, y, yaw): within d of a map
     (`require="all"`: of every map) at the point and at the six probes `margin` away from it."""
     path = _check_path(path_world)
@@ -347,11 +419,21 @@ def _check_maps(maps: Sequence[SparseReachableMap], d: float, margin: float, req
         raise ValueError(f"require must be 'any' (either hand) or 'all' (every hand), got {require!r}")
 
 
-def choose_stance(path_world: np.ndarray, face_normal: np.ndarray, maps: Sequence[SparseReachableMap], *,
-                  d: float = 0.03, margin: float = 0.03, require: str = "any",
-                  standoff_m: tuple[float, float] = (0.3, 0.9), lateral_m: tuple[float, float] = (-0.5, 0.5),
-                  yaw_offset_rad: tuple[float, float] = (-math.pi / 6, math.pi / 6),
-                  step_m: float = 0.1, yaw_step_rad: float = math.radians(15.0), refinements: int = 2) -> Stance:
+def choose_stance(
+    path_world: np.ndarray,
+    face_normal: np.ndarray,
+    maps: Sequence[SparseReachableMap],
+    *,
+    d: float = 0.03,
+    margin: float = 0.03,
+    require: str = "any",
+    standoff_m: tuple[float, float] = (0.3, 0.9),
+    lateral_m: tuple[float, float] = (-0.5, 0.5),
+    yaw_offset_rad: tuple[float, float] = (-math.pi / 6, math.pi / 6),
+    step_m: float = 0.1,
+    yaw_step_rad: float = math.radians(15.0),
+    refinements: int = 2,
+) -> Stance:
     """The stance in front of the valve from which most of the path is reachable with margin.
 
     Candidates face the valve (robot x along -normal) give or take `yaw_offset_rad`, with the
@@ -399,16 +481,23 @@ def choose_stance(path_world: np.ndarray, face_normal: np.ndarray, maps: Sequenc
     def grid(s: np.ndarray, lat: np.ndarray, dyaw: np.ndarray) -> np.ndarray:
         return np.stack(np.meshgrid(s, lat, dyaw, indexing="ij"), axis=-1).reshape(-1, 3)
 
-    offsets, scores = ranked(grid(axis(*standoff_m, step_m), axis(*lateral_m, step_m),
-                                  axis(*yaw_offset_rad, yaw_step_rad)))
+    offsets, scores = ranked(
+        grid(axis(*standoff_m, step_m), axis(*lateral_m, step_m), axis(*yaw_offset_rad, yaw_step_rad))
+    )
     step, ystep = step_m, yaw_step_rad
     for _ in range(refinements):
         step, ystep = step / 2, ystep / 2
         best = offsets[0]
-        local = grid(axis(*standoff_m, step, best[0]), axis(*lateral_m, step, best[1]),
-                     axis(*yaw_offset_rad, ystep, best[2]))
+        local = grid(
+            axis(*standoff_m, step, best[0]), axis(*lateral_m, step, best[1]), axis(*yaw_offset_rad, ystep, best[2])
+        )
         offsets, scores = ranked(np.vstack([offsets[:1], local]))
     s0, l0, y0 = offsets[0]
     x, y = centre + s0 * n_h + l0 * left
-    return Stance(float(x), float(y), float(math.remainder(facing + y0, 2 * math.pi)), float(scores[0, 0]),
-                  (float(scores[0, 1]), float(scores[0, 2])))
+    return Stance(
+        float(x),
+        float(y),
+        float(math.remainder(facing + y0, 2 * math.pi)),
+        float(scores[0, 0]),
+        (float(scores[0, 1]), float(scores[0, 2])),
+    )

@@ -6,6 +6,7 @@ moves across the floor (x, y, yaw) on a minimum-jerk profile that starts only on
 lifted a little and ends before it comes down, so the sole never scuffs. The foot stays level
 (the floor is flat). It only evaluates poses: it decides no timing and commands nothing.
 """
+
 from __future__ import annotations
 
 import math
@@ -27,7 +28,7 @@ def min_jerk_acc(s: np.ndarray) -> np.ndarray:
     """d2 min_jerk / ds2 (zero outside [0, 1])."""
     s = np.asarray(s, dtype=float)
     inside = (s > 0.0) & (s < 1.0)
-    return np.where(inside, 60.0 * s - 180.0 * s ** 2 + 120.0 * s ** 3, 0.0)
+    return np.where(inside, 60.0 * s - 180.0 * s**2 + 120.0 * s**3, 0.0)
 
 
 def lift(s: float) -> float:
@@ -41,7 +42,7 @@ def lift_acc(s: np.ndarray) -> np.ndarray:
     s = np.asarray(s, dtype=float)
     inside = (s > 0.0) & (s < 1.0)
     u = s * (1.0 - s)
-    return np.where(inside, 64.0 * (6.0 * u * (1.0 - 2.0 * s) ** 2 - 6.0 * u ** 2), 0.0)
+    return np.where(inside, 64.0 * (6.0 * u * (1.0 - 2.0 * s) ** 2 - 6.0 * u**2), 0.0)
 
 
 @dataclass(frozen=True)
@@ -63,8 +64,9 @@ class SwingProfile:
         if not (math.isfinite(self.height_m) and 0.0 < self.height_m <= 0.15):
             raise ValueError(f"swing height_m must be in (0, 0.15] m, got {self.height_m}")
         if not (0.0 <= self.travel_start < self.travel_end <= 1.0):
-            raise ValueError(f"swing travel window must satisfy 0 <= start < end <= 1, got "
-                             f"[{self.travel_start}, {self.travel_end}]")
+            raise ValueError(
+                f"swing travel window must satisfy 0 <= start < end <= 1, got [{self.travel_start}, {self.travel_end}]"
+            )
 
 
 def swing_pose(start: Footstep, end: Footstep, s: float, profile: SwingProfile = SwingProfile()) -> pin.SE3:
@@ -81,8 +83,9 @@ def swing_pose(start: Footstep, end: Footstep, s: float, profile: SwingProfile =
     return pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, yaw), np.array([x, y, z]))
 
 
-def swing_acceleration(start: Footstep, end: Footstep, s: np.ndarray, duration_s: float,
-                       profile: SwingProfile = SwingProfile()) -> np.ndarray:
+def swing_acceleration(
+    start: Footstep, end: Footstep, s: np.ndarray, duration_s: float, profile: SwingProfile = SwingProfile()
+) -> np.ndarray:
     """The swing foot's linear acceleration (world, m/s^2), (n, 3), at phases s of a swing lasting `duration_s`."""
     if not (math.isfinite(duration_s) and duration_s > 0.0):
         raise ValueError(f"swing duration must be positive, got {duration_s}")
@@ -92,7 +95,7 @@ def swing_acceleration(start: Footstep, end: Footstep, s: np.ndarray, duration_s
     acc = np.empty((len(s), 3))
     acc[:, 0] = travel * (end.x - start.x)
     acc[:, 1] = travel * (end.y - start.y)
-    acc[:, 2] = profile.height_m * lift_acc(s) / duration_s ** 2
+    acc[:, 2] = profile.height_m * lift_acc(s) / duration_s**2
     return acc
 
 

@@ -13,6 +13,7 @@ trajectory is checked against the collision model").
 What it must not do: play the line. It returns timed postures; the caller sends them as a
 TRAJECTORY through the supervisor (after a setup motion to the first posture, thesis 0.5.5).
 """
+
 from __future__ import annotations
 
 import math
@@ -58,10 +59,20 @@ class VelocityLine:
         return times, [dict(zip(self.joint_names, map(float, row))) for row in self.postures]
 
 
-def plan_velocity_line(robot: RobotModel, srm: SparseReachableMap, velocity_m_s: np.ndarray, duration_s: float, *,
-                       period_s: float = DEFAULT_PERIOD_S, d: float = 0.02, seed: int = 0, max_draws: int = 200,
-                       tolerance_m: float = DEFAULT_POINT_TOLERANCE_M, max_iterations: int = 100,
-                       guard: SelfCollisionGuard | None = None) -> VelocityLine:
+def plan_velocity_line(
+    robot: RobotModel,
+    srm: SparseReachableMap,
+    velocity_m_s: np.ndarray,
+    duration_s: float,
+    *,
+    period_s: float = DEFAULT_PERIOD_S,
+    d: float = 0.02,
+    seed: int = 0,
+    max_draws: int = 200,
+    tolerance_m: float = DEFAULT_POINT_TOLERANCE_M,
+    max_iterations: int = 100,
+    guard: SelfCollisionGuard | None = None,
+) -> VelocityLine:
     """A line at `velocity_m_s` (robot frame) for `duration_s` (a whole number of periods) in the map."""
     v_d = np.asarray(velocity_m_s, dtype=float)
     if v_d.shape != (3,) or not np.all(np.isfinite(v_d)) or np.linalg.norm(v_d) == 0:
@@ -108,8 +119,9 @@ def plan_velocity_line(robot: RobotModel, srm: SparseReachableMap, velocity_m_s:
             postures.append(q[q_idx].copy())
             reached.append(ik.position(q))
         else:
-            return VelocityLine(times, points, np.array(postures), srm.joint_names, np.array(reached), v_d,
-                                start, draw)
+            return VelocityLine(times, points, np.array(postures), srm.joint_names, np.array(reached), v_d, start, draw)
     why = ", ".join(f"{n} {reason}" for reason, n in rejected.items() if n)
-    raise NoVelocityLine(f"no line at {v_d.tolist()} m/s for {duration_s} s within d = {d} m of the "
-                         f"{srm.chain} map in {max_draws} draws ({why})")
+    raise NoVelocityLine(
+        f"no line at {v_d.tolist()} m/s for {duration_s} s within d = {d} m of the "
+        f"{srm.chain} map in {max_draws} draws ({why})"
+    )

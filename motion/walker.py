@@ -14,6 +14,7 @@ refuses the stream, the walk stops where it is and `error` says why.
 It never writes hubo-ref and never reads the simulator: the supervisor decides whether each posture
 is sent, and where the robot stands is the feet's dead reckoning.
 """
+
 from __future__ import annotations
 
 import math
@@ -40,8 +41,14 @@ class Walker:
 
     name = "walker"
 
-    def __init__(self, robot: RobotModel, client: SupervisorClient, odometry: Odometry,
-                 state: Callable[[], np.ndarray | None], config: WalkingConfig = WalkingConfig()):
+    def __init__(
+        self,
+        robot: RobotModel,
+        client: SupervisorClient,
+        odometry: Odometry,
+        state: Callable[[], np.ndarray | None],
+        config: WalkingConfig = WalkingConfig(),
+    ):
         self.robot, self.client, self.odometry, self._state = robot, client, odometry, state
         self.config = config
         self._controller: WalkingController | None = None
@@ -127,8 +134,12 @@ class Walker:
             self._end("")
             return
         roll, pitch, _ = pin.rpy.matrixToRpy(out.pelvis.rotation)
-        plan = StreamPlan(out.planned_zmp, out.support_polygon, (float(roll), float(pitch)),
-                          tuple(FOOT_FRAMES[side] for side in SIDES if side in out.support))
+        plan = StreamPlan(
+            out.planned_zmp,
+            out.support_polygon,
+            (float(roll), float(pitch)),
+            tuple(FOOT_FRAMES[side] for side in SIDES if side in out.support),
+        )
         fade = 1.0 - min_jerk((now_s - self._started_s) / max(self.config.start_hold_s, self.config.dt_s))
         joints = {j: v + fade * self._start_gap.get(j, 0.0) for j, v in out.joints.items()}
         self.client.stream(GROUP, joints, plan)

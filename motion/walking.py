@@ -19,6 +19,7 @@ slip on flat ground). A new target (`retarget`) re-plans from the next step on; 
 the step under way, closes the feet side by side and stands. The controller computes targets
 only: it never writes hubo-ref or talks to the supervisor (its caller sends the targets).
 """
+
 from __future__ import annotations
 
 import enum
@@ -30,8 +31,18 @@ import pinocchio as pin
 
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import FT_LEFT_FOOT, FT_RIGHT_FOOT, HUBO_STATE_DTYPE
-from motion.footsteps import (SIDES, Footstep, FootstepLimits, Side, Stance, feet_of, other, plan_footsteps,
-                              stance_of, wrap_angle)
+from motion.footsteps import (
+    SIDES,
+    Footstep,
+    FootstepLimits,
+    Side,
+    Stance,
+    feet_of,
+    other,
+    plan_footsteps,
+    stance_of,
+    wrap_angle,
+)
 from motion.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK
 from motion.swing import SwingProfile, min_jerk, placed_pose, swing_acceleration, swing_pose
 from motion.zmp_preview import GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, preview_gains
@@ -95,8 +106,16 @@ class WalkingConfig:
     swing: SwingProfile = field(default_factory=SwingProfile)
 
     def __post_init__(self) -> None:
-        for name in ("single_support_s", "double_support_s", "final_transition_s", "pelvis_height_m",
-                     "dt_s", "preview_s", "q_error", "r_jerk"):
+        for name in (
+            "single_support_s",
+            "double_support_s",
+            "final_transition_s",
+            "pelvis_height_m",
+            "dt_s",
+            "preview_s",
+            "q_error",
+            "r_jerk",
+        ):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"walking config {name} must be positive and finite, got {value}")
@@ -163,8 +182,9 @@ class WalkingController:
     timed from the last `step`; targets are validated before anything changes.
     """
 
-    def __init__(self, robot: RobotModel, config: WalkingConfig = WalkingConfig(),
-                 initial_stance: Stance = Stance(0.0, 0.0, 0.0)):
+    def __init__(
+        self, robot: RobotModel, config: WalkingConfig = WalkingConfig(), initial_stance: Stance = Stance(0.0, 0.0, 0.0)
+    ):
         if not isinstance(initial_stance, Stance):
             raise ValueError(f"walking: initial_stance must be a Stance, got {initial_stance!r}")
         self.robot, self.config = robot, config
@@ -343,12 +363,16 @@ class WalkingController:
         new_steps: list[ScheduledStep] = []
         for k, fs in enumerate(footsteps):
             end = swing_at + cfg.single_support_s
-            new_steps.append(ScheduledStep(len(kept) + k, fs, feet[fs.side], feet[other(fs.side)], start, swing_at, end))
+            new_steps.append(
+                ScheduledStep(len(kept) + k, fs, feet[fs.side], feet[other(fs.side)], start, swing_at, end)
+            )
             feet[fs.side] = fs
             start, swing_at = end, end + cfg.double_support_s
         # Each step's double support slides the ZMP onto its stance foot; the end, between the feet.
-        phases = [SupportPhase(st.swing_s - cfg.double_support_s, cfg.double_support_s,
-                               tuple(self._foot_point(st.stance))) for st in new_steps]
+        phases = [
+            SupportPhase(st.swing_s - cfg.double_support_s, cfg.double_support_s, tuple(self._foot_point(st.stance)))
+            for st in new_steps
+        ]
         end = new_steps[-1].end_s if new_steps else (start if i >= 0 else cut)
         centre = 0.5 * (self._foot_point(feet["right"]) + self._foot_point(feet["left"]))
         phases.append(SupportPhase(end, cfg.final_transition_s, (float(centre[0]), float(centre[1]))))
@@ -380,14 +404,22 @@ class WalkingController:
     # --- the robot model --------------------------------------------------------------------------
 
     def _configuration(self, legs: dict[str, float], pelvis: pin.SE3) -> np.ndarray:
-        return self.robot.configuration({**self._upper_body, **legs}, pelvis.translation,
-                                        pin.Quaternion(pelvis.rotation).coeffs())
+        return self.robot.configuration(
+            {**self._upper_body, **legs}, pelvis.translation, pin.Quaternion(pelvis.rotation).coeffs()
+        )
 
     def _com(self, q: np.ndarray) -> np.ndarray:
         return pin.centerOfMass(self.robot.model, self._data, q).copy()
 
-    def _com_ik(self, com_xy: np.ndarray, pelvis_rot: np.ndarray, height: float, feet: dict[Side, pin.SE3],
-                offset: np.ndarray, iterations: int) -> tuple[dict[str, float], pin.SE3, np.ndarray, np.ndarray]:
+    def _com_ik(
+        self,
+        com_xy: np.ndarray,
+        pelvis_rot: np.ndarray,
+        height: float,
+        feet: dict[Side, pin.SE3],
+        offset: np.ndarray,
+        iterations: int,
+    ) -> tuple[dict[str, float], pin.SE3, np.ndarray, np.ndarray]:
         """Leg joints with the pelvis placed so the whole-body COM lands on `com_xy`.
 
         `offset` is the pelvis's guess relative to the COM; returns (legs, pelvis, com, new offset).
@@ -430,8 +462,15 @@ class WalkingController:
             gain[:, axis] = np.array([-momentum[4], momentum[3]]) / (self._mass * GRAVITY_M_S2)
         return gain
 
-    def _sag(self, legs: dict[str, float], pelvis: pin.SE3, support: tuple[Side, ...],
-             feet: dict[Side, pin.SE3], zmp: np.ndarray, com_acc: np.ndarray) -> dict[str, float]:
+    def _sag(
+        self,
+        legs: dict[str, float],
+        pelvis: pin.SE3,
+        support: tuple[Side, ...],
+        feet: dict[Side, pin.SE3],
+        zmp: np.ndarray,
+        com_acc: np.ndarray,
+    ) -> dict[str, float]:
         """How far each leg servo will give under the planned load (rad): its torque over the stiffness.
 
         Static torques of the planned posture, the ground carrying the robot's weight and the
@@ -455,8 +494,9 @@ class WalkingController:
             tau -= pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED).T @ wrench
         return {n: float(tau[self.robot.joints[n].v_indices[0]]) / k for n in legs}
 
-    def _load_shares(self, support: tuple[Side, ...], feet: dict[Side, pin.SE3],
-                     zmp: np.ndarray) -> dict[Side, tuple[float, np.ndarray]]:
+    def _load_shares(
+        self, support: tuple[Side, ...], feet: dict[Side, pin.SE3], zmp: np.ndarray
+    ) -> dict[Side, tuple[float, np.ndarray]]:
         """Each support foot's share of the load and its centre of pressure, so that together they make `zmp`."""
         if len(support) == 1:
             return {support[0]: (1.0, zmp)}
@@ -483,8 +523,9 @@ class WalkingController:
         local = stance_of(local_feet["right"], local_feet["left"], self.config.limits)
         for side in SIDES:
             self._feet[side] = Footstep.at(side, self._initial_stance.compose(*local.relative(local_feet[side].pose)))
-        self._measured_pelvis_height = -float(np.mean([self._data.oMf[self.robot.frame_id(FOOT_FRAMES[s])].translation[2]
-                                                       for s in SIDES]))
+        self._measured_pelvis_height = -float(
+            np.mean([self._data.oMf[self.robot.frame_id(FOOT_FRAMES[s])].translation[2] for s in SIDES])
+        )
         com_local = self._com(q)
         dx, dy, _ = local.relative(Stance(float(com_local[0]), float(com_local[1]), 0.0))
         com_world = self._initial_stance.compose(dx, dy)
@@ -530,7 +571,9 @@ class WalkingController:
 
     def _pelvis_height(self, t: float) -> float:
         """The walking height, reached from the measured one over the first start hold."""
-        return self._measured_pelvis_height + self._blend_in(t) * (self.config.pelvis_height_m - self._measured_pelvis_height)
+        return self._measured_pelvis_height + self._blend_in(t) * (
+            self.config.pelvis_height_m - self._measured_pelvis_height
+        )
 
     def _measured_zmp(self, state: np.ndarray, feet: dict[Side, pin.SE3]) -> np.ndarray | None:
         total, weighted = 0.0, np.zeros(2)
@@ -567,12 +610,23 @@ class WalkingController:
         yaw_r, yaw_l = _yaw_of(feet["right"].rotation), _yaw_of(feet["left"].rotation)
         pelvis_rot = pin.utils.rpyToMatrix(0.0, 0.0, yaw_r + 0.5 * wrap_angle(yaw_l - yaw_r))
         legs, pelvis, com, self._pelvis_com_offset = self._com_ik(
-            pendulum.position, pelvis_rot, self._pelvis_height(t), feet, self._pelvis_com_offset, _COM_ITERATIONS)
+            pendulum.position, pelvis_rot, self._pelvis_height(t), feet, self._pelvis_com_offset, _COM_ITERATIONS
+        )
         planned_zmp = pendulum.zmp + self._swing_shift.sample(t)
         sag = self._sag(legs, pelvis, support, feet, planned_zmp, pendulum.acceleration)
         placed = self._placed_feet(t)
         return WalkingOutput(
-            time_s=t, status=self._status, step_index=index, steps_total=len(self._steps), support=support,
-            joints={n: v + self._blend_in(t) * sag[n] for n, v in legs.items()}, planned_zmp=planned_zmp,
-            zmp_reference=self._ref.sample(t), support_polygon=self._polygon([placed[s] for s in support]),
-            com=com, measured_zmp=self._measured_zmp(state, feet), pelvis=pelvis, feet=feet)
+            time_s=t,
+            status=self._status,
+            step_index=index,
+            steps_total=len(self._steps),
+            support=support,
+            joints={n: v + self._blend_in(t) * sag[n] for n, v in legs.items()},
+            planned_zmp=planned_zmp,
+            zmp_reference=self._ref.sample(t),
+            support_polygon=self._polygon([placed[s] for s in support]),
+            com=com,
+            measured_zmp=self._measured_zmp(state, feet),
+            pelvis=pelvis,
+            feet=feet,
+        )

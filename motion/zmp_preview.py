@@ -10,6 +10,7 @@ double support, the ZMP sliding from one foot to the next) then a hold (single s
 
 It computes a COM trajectory only; it knows nothing of legs, joints or channels, and commands nothing.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,8 +25,8 @@ GRAVITY_M_S2 = 9.81
 
 def cart_table(dt_s: float, com_height_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(A, B, C) of the discrete cart-table: x = [c, c', c''], u = c''', p = C x."""
-    a = np.array([[1.0, dt_s, dt_s ** 2 / 2.0], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
-    b = np.array([[dt_s ** 3 / 6.0], [dt_s ** 2 / 2.0], [dt_s]])
+    a = np.array([[1.0, dt_s, dt_s**2 / 2.0], [0.0, 1.0, dt_s], [0.0, 0.0, 1.0]])
+    b = np.array([[dt_s**3 / 6.0], [dt_s**2 / 2.0], [dt_s]])
     c = np.array([[1.0, 0.0, -com_height_m / GRAVITY_M_S2]])
     return a, b, c
 
@@ -41,16 +42,22 @@ class PreviewGains:
     gd: np.ndarray  # (N,): weight of the reference 1..N samples ahead
 
 
-def preview_gains(com_height_m: float, dt_s: float = 0.005, preview_s: float = 1.6,
-                  q_error: float = 1.0, r_jerk: float = 1e-6) -> PreviewGains:
+def preview_gains(
+    com_height_m: float, dt_s: float = 0.005, preview_s: float = 1.6, q_error: float = 1.0, r_jerk: float = 1e-6
+) -> PreviewGains:
     """Katayama's preview gains for the cart-table at COM height `com_height_m`.
 
     The defaults are Kajita's (Q_e = 1, R = 1e-6, 1.6 s of preview at 5 ms): with them the
     ZMP follows a footstep reference within millimetres, and the gain 1.6 s ahead is below 0.5 %
     of the first, so a longer preview would change next to nothing.
     """
-    for name, value in (("com_height_m", com_height_m), ("dt_s", dt_s), ("preview_s", preview_s),
-                        ("q_error", q_error), ("r_jerk", r_jerk)):
+    for name, value in (
+        ("com_height_m", com_height_m),
+        ("dt_s", dt_s),
+        ("preview_s", preview_s),
+        ("q_error", q_error),
+        ("r_jerk", r_jerk),
+    ):
         if not (math.isfinite(value) and value > 0.0):
             raise ValueError(f"preview_gains: {name} must be positive and finite, got {value}")
     a, b, c = cart_table(dt_s, com_height_m)
@@ -98,7 +105,7 @@ class PreviewController:
         self._a, self._b, self._c = a, b, c
 
     @classmethod
-    def at_rest(cls, gains: PreviewGains, com_xy: Sequence[float]) -> "PreviewController":
+    def at_rest(cls, gains: PreviewGains, com_xy: Sequence[float]) -> PreviewController:
         com = np.asarray(com_xy, dtype=float)
         if com.shape != (2,) or not np.all(np.isfinite(com)):
             raise ValueError(f"preview controller: COM must be two finite numbers, got {com_xy!r}")
@@ -120,8 +127,10 @@ class PreviewController:
         now = np.asarray(zmp_now, dtype=float)
         future = np.asarray(zmp_future, dtype=float)
         if now.shape != (2,) or future.shape != (self.horizon, 2):
-            raise ValueError(f"preview controller: reference must be (2,) now and ({self.horizon}, 2) ahead, "
-                             f"got {now.shape} and {future.shape}")
+            raise ValueError(
+                f"preview controller: reference must be (2,) now and ({self.horizon}, 2) ahead, "
+                f"got {now.shape} and {future.shape}"
+            )
         if not (np.all(np.isfinite(now)) and np.all(np.isfinite(future))):
             raise ValueError("preview controller: the ZMP reference is not finite")
         g = self.gains
@@ -141,8 +150,10 @@ class SupportPhase:
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.start_s) and math.isfinite(self.transition_s) and self.transition_s >= 0.0):
-            raise ValueError(f"support phase: start {self.start_s} s and transition {self.transition_s} s "
-                             "must be finite, the transition not negative")
+            raise ValueError(
+                f"support phase: start {self.start_s} s and transition {self.transition_s} s "
+                "must be finite, the transition not negative"
+            )
         if len(self.point) != 2 or not all(math.isfinite(v) for v in self.point):
             raise ValueError(f"support phase: point must be two finite numbers, got {self.point!r}")
 
@@ -162,24 +173,26 @@ class ZmpReference:
         self.times, self.points = t, p
 
     @classmethod
-    def from_phases(cls, start_s: float, start_xy: Sequence[float],
-                    phases: Sequence[SupportPhase]) -> "ZmpReference":
+    def from_phases(cls, start_s: float, start_xy: Sequence[float], phases: Sequence[SupportPhase]) -> ZmpReference:
         """From the ZMP at `start_s` through consecutive support phases (each starting after the last)."""
         times, points = [start_s], [tuple(start_xy)]
         for ph in phases:
             if ph.start_s < times[-1] - 1e-9:
-                raise ValueError(f"ZMP reference: support phase at {ph.start_s:.3f} s starts before "
-                                 f"the previous one ends ({times[-1]:.3f} s)")
+                raise ValueError(
+                    f"ZMP reference: support phase at {ph.start_s:.3f} s starts before "
+                    f"the previous one ends ({times[-1]:.3f} s)"
+                )
             times += [ph.start_s, ph.start_s + ph.transition_s]
             points += [points[-1], ph.point]
         return cls(times, np.array(points))
 
-    def continued(self, t_s: float, phases: Sequence[SupportPhase]) -> "ZmpReference":
+    def continued(self, t_s: float, phases: Sequence[SupportPhase]) -> ZmpReference:
         """This reference up to `t_s`, then new support phases from there: a re-plan that leaves the past alone."""
         keep = self.times < t_s
         tail = ZmpReference.from_phases(t_s, self.sample(t_s), phases)
-        return ZmpReference(np.concatenate([self.times[keep], tail.times]),
-                            np.concatenate([self.points[keep], tail.points]))
+        return ZmpReference(
+            np.concatenate([self.times[keep], tail.times]), np.concatenate([self.points[keep], tail.points])
+        )
 
     def sample(self, t_s: float | np.ndarray) -> np.ndarray:
         """The reference at time(s) t: (2,) for a scalar, (n, 2) for an array."""

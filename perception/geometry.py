@@ -9,6 +9,7 @@ No fit raises on what a sensor can give it: too few points, NaN or inf coordinat
 collinear points, zero weights, coordinates so large their squares overflow; each answers
 `NoFit` with the reason instead.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -55,8 +56,7 @@ class PlaneFit:
     inliers: np.ndarray  # (N,) bool over the input points
 
 
-def plane_lstsq(points: np.ndarray, weights: np.ndarray | None = None
-                ) -> tuple[np.ndarray, np.ndarray] | NoFit:
+def plane_lstsq(points: np.ndarray, weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | NoFit:
     """(unit normal, centroid) of the total-least-squares plane through (N >= 3, 3) points, or
     NoFit when no plane is determined (repeated or collinear points, no weight)."""
     points = np.asarray(points, dtype=float).reshape(-1, 3)
@@ -108,9 +108,15 @@ def _scoring_subset(n: int, rng: np.random.Generator, size: int) -> np.ndarray:
     return np.arange(n) if n <= size else rng.choice(n, size=size, replace=False)
 
 
-def fit_plane_ransac(points: np.ndarray, threshold_m: float, rng: np.random.Generator,
-                     hypotheses: int = 96, scoring_points: int = 500, containing: np.ndarray | None = None,
-                     max_tilt_deg: float = 10.0) -> PlaneFit | NoFit:
+def fit_plane_ransac(
+    points: np.ndarray,
+    threshold_m: float,
+    rng: np.random.Generator,
+    hypotheses: int = 96,
+    scoring_points: int = 500,
+    containing: np.ndarray | None = None,
+    max_tilt_deg: float = 10.0,
+) -> PlaneFit | NoFit:
     """The plane most points lie within `threshold_m` of, refined by least squares; NoFit if
     degenerate. Non-finite points are left out (never inliers).
 
@@ -131,8 +137,7 @@ def fit_plane_ransac(points: np.ndarray, threshold_m: float, rng: np.random.Gene
     if containing is not None:
         ok &= np.abs(normals @ containing) <= np.sin(np.radians(max_tilt_deg)) * np.maximum(norms, 1e-12)
     if not ok.any():
-        return NoFit("no three points span a plane" + ("" if containing is None else
-                                                          " containing the direction given"))
+        return NoFit("no three points span a plane" + ("" if containing is None else " containing the direction given"))
     normals, a = normals[ok] / norms[ok, None], a[ok]
     sub = points[_scoring_subset(n, rng, scoring_points)]
     dist = np.abs(sub @ normals.T - np.einsum("ij,ij->i", a, normals)[None, :])
@@ -176,8 +181,9 @@ def plane_basis(normal: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndar
     return np.cross(u, normal), u
 
 
-def circle_geometric(xy: np.ndarray, centre: np.ndarray, radius: float, weights: np.ndarray | None = None,
-                     iterations: int = 5) -> tuple[np.ndarray, float] | NoFit:
+def circle_geometric(
+    xy: np.ndarray, centre: np.ndarray, radius: float, weights: np.ndarray | None = None, iterations: int = 5
+) -> tuple[np.ndarray, float] | NoFit:
     """Gauss-Newton on the (weighted) geometric residuals |p - c| - r, from an initial circle;
     NoFit when the points do not determine a circle (fewer than 3 with weight, repeated or
     collinear points) or the iteration leaves the finite numbers."""
@@ -222,14 +228,16 @@ def sector_weights(angles: np.ndarray, expected_per_sector: float) -> np.ndarray
     return np.minimum(1.0, expected_per_sector / np.maximum(counts[sector], 1))
 
 
-def _spread_triples(points: np.ndarray, rng: np.random.Generator, count: int,
-                    min_spread: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _spread_triples(
+    points: np.ndarray, rng: np.random.Generator, count: int, min_spread: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Up to `count` random point triples whose points are pairwise at least `min_spread` apart
     (close triples give wild circles)."""
     idx = rng.integers(0, len(points), size=(3 * count, 3))
     a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
-    spread = np.minimum(np.minimum(np.linalg.norm(a - b, axis=1), np.linalg.norm(b - c, axis=1)),
-                        np.linalg.norm(c - a, axis=1))
+    spread = np.minimum(
+        np.minimum(np.linalg.norm(a - b, axis=1), np.linalg.norm(b - c, axis=1)), np.linalg.norm(c - a, axis=1)
+    )
     keep = np.flatnonzero(spread >= min_spread)[:count]
     return a[keep], b[keep], c[keep]
 
@@ -242,10 +250,18 @@ class RingFit:
     inliers: np.ndarray  # (N,) bool over the input points
 
 
-def fit_ring_ransac(points: np.ndarray, plane_threshold: float, radial_threshold: float,
-                    radius_range: tuple[float, float], rng: np.random.Generator,
-                    view: np.ndarray, facing_points_per_m: float, hypotheses: int = 128,
-                    scoring_points: int = 250, max_rounds: int = 5) -> RingFit | NoFit:
+def fit_ring_ransac(
+    points: np.ndarray,
+    plane_threshold: float,
+    radial_threshold: float,
+    radius_range: tuple[float, float],
+    rng: np.random.Generator,
+    view: np.ndarray,
+    facing_points_per_m: float,
+    hypotheses: int = 128,
+    scoring_points: int = 250,
+    max_rounds: int = 5,
+) -> RingFit | NoFit:
     """The 3D circle (a ring: plane and circle at once) that most of (N, 3) points lie on.
 
     Three points fix a hypothesis; a point is an inlier within `plane_threshold` of its plane
@@ -269,8 +285,17 @@ def fit_ring_ransac(points: np.ndarray, plane_threshold: float, radial_threshold
     best: tuple[float, np.ndarray, np.ndarray, float] | None = None
     best_ratio, drawn = 0.0, 0
     for _ in range(max_rounds):
-        found = _ring_round(sub, points, plane_threshold, radial_threshold, radius_range, rng, view,
-                            facing_points_per_m * len(sub) / n, hypotheses)
+        found = _ring_round(
+            sub,
+            points,
+            plane_threshold,
+            radial_threshold,
+            radius_range,
+            rng,
+            view,
+            facing_points_per_m * len(sub) / n,
+            hypotheses,
+        )
         drawn += hypotheses
         if found is not None and (best is None or found[0] > best[0]):
             best, best_ratio = found[:4], found[4]
@@ -292,10 +317,17 @@ def fit_ring_ransac(points: np.ndarray, plane_threshold: float, radial_threshold
     return RingFit(centre, normal, radius, mask)
 
 
-def _ring_round(sub: np.ndarray, points: np.ndarray, plane_threshold: float, radial_threshold: float,
-                radius_range: tuple[float, float], rng: np.random.Generator, view: np.ndarray,
-                sub_points_per_m: float, hypotheses: int
-                ) -> tuple[float, np.ndarray, np.ndarray, float, float] | None:
+def _ring_round(
+    sub: np.ndarray,
+    points: np.ndarray,
+    plane_threshold: float,
+    radial_threshold: float,
+    radius_range: tuple[float, float],
+    rng: np.random.Generator,
+    view: np.ndarray,
+    sub_points_per_m: float,
+    hypotheses: int,
+) -> tuple[float, np.ndarray, np.ndarray, float, float] | None:
     """One round of ring hypotheses scored on `sub`: (score, centre, normal, radius, inlier ratio)."""
     a, b, c = _spread_triples(points, rng, hypotheses, 0.5 * radius_range[0])
     if len(a) == 0:
@@ -306,8 +338,9 @@ def _ring_round(sub: np.ndarray, points: np.ndarray, plane_threshold: float, rad
     ok = w2 > 1e-12
     a, u, v, w, w2 = a[ok], u[ok], v[ok], w[ok], w2[ok]
     # Circumcentre of the triangle (a, a + u, a + v).
-    centres = a + ((u * u).sum(1)[:, None] * np.cross(v, w) + (v * v).sum(1)[:, None] * np.cross(w, u)) \
-        / (2.0 * w2[:, None])
+    centres = a + ((u * u).sum(1)[:, None] * np.cross(v, w) + (v * v).sum(1)[:, None] * np.cross(w, u)) / (
+        2.0 * w2[:, None]
+    )
     radii = np.linalg.norm(a - centres, axis=1)
     plausible = (radii >= radius_range[0]) & (radii <= radius_range[1])
     if not plausible.any():

@@ -16,6 +16,7 @@ in it; the worlds' valves and fixtures do not move.
 
 It must not know about the simulator, valves or skills; it stores marks and answers distances.
 """
+
 from __future__ import annotations
 
 import math
@@ -44,8 +45,9 @@ class ObstacleMapConfig:
             if not (math.isfinite(v) and v >= 0.0) or (name in ("voxel_m", "max_range_m") and v == 0.0):
                 raise ValueError(f"obstacle map: {name} must be a finite, positive distance, got {v!r}")
         if self.pixel_stride < 1 or self.min_hits < 1:
-            raise ValueError(f"obstacle map: pixel_stride and min_hits must be at least 1, got "
-                             f"{self.pixel_stride}, {self.min_hits}")
+            raise ValueError(
+                f"obstacle map: pixel_stride and min_hits must be at least 1, got {self.pixel_stride}, {self.min_hits}"
+            )
 
 
 @dataclass(frozen=True)
@@ -60,8 +62,9 @@ class BodyCapsules:
         """Distance (m) from each point (N, 3) to the nearest capsule's surface; negative inside."""
         p = np.atleast_2d(np.asarray(points, float))[:, None, :]
         ab = self.b - self.a
-        t = np.clip(np.einsum("nkj,kj->nk", p - self.a, ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12),
-                    0.0, 1.0)
+        t = np.clip(
+            np.einsum("nkj,kj->nk", p - self.a, ab) / np.maximum(np.einsum("kj,kj->k", ab, ab), 1e-12), 0.0, 1.0
+        )
         nearest = self.a + t[..., None] * ab
         return np.min(np.linalg.norm(p - nearest, axis=2) - self.radius, axis=1)
 
@@ -123,7 +126,7 @@ class ObstacleMap:
             return 0
         c = self.config
         k = frame.intrinsics
-        vv, uu = np.mgrid[0:k.height:c.pixel_stride, 0:k.width:c.pixel_stride]
+        vv, uu = np.mgrid[0 : k.height : c.pixel_stride, 0 : k.width : c.pixel_stride]
         z = frame.depth_m[vv, uu].astype(float)
         ok = np.isfinite(z) & (z > 0.0) & (z < c.max_range_m)
         pts = k.backproject(uu[ok], vv[ok], z[ok])
@@ -165,8 +168,9 @@ class ObstacleMap:
             return np.zeros((0, 3))
         return (np.array(keys, dtype=float) + 0.5) * self.config.voxel_m
 
-    def snapshot(self, centre: np.ndarray, radius_m: float,
-                 exclude: Callable[[np.ndarray], np.ndarray] | None = None) -> ObstacleCloud:
+    def snapshot(
+        self, centre: np.ndarray, radius_m: float, exclude: Callable[[np.ndarray], np.ndarray] | None = None
+    ) -> ObstacleCloud:
         """The occupied voxels within `radius_m` of `centre`, less those `exclude` (points -> bool
         mask) leaves out, as a cloud in the map's frame."""
         pts = self.occupied()

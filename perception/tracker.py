@@ -11,6 +11,7 @@ each other instead, the estimate was the mistake and restarts from them.
 
 This module only combines detections: it must not read images or the simulator.
 """
+
 from __future__ import annotations
 
 import math
@@ -115,9 +116,14 @@ class _World:
 
 def _unusable(det: WheelDetection | LeverDetection) -> str | None:
     """Why a detection cannot be fused (a non-finite value, a centre at the camera), or None."""
-    values = [det.centre, det.normal, det.T_world_camera, det.confidence,
-              det.radius_m if isinstance(det, WheelDetection) else det.length_m,
-              det.spoke_angle_rad if isinstance(det, WheelDetection) else det.angle_rad]
+    values = [
+        det.centre,
+        det.normal,
+        det.T_world_camera,
+        det.confidence,
+        det.radius_m if isinstance(det, WheelDetection) else det.length_m,
+        det.spoke_angle_rad if isinstance(det, WheelDetection) else det.angle_rad,
+    ]
     if isinstance(det, LeverDetection):
         values.append(det.direction)
     if not all(np.all(np.isfinite(v)) for v in values):
@@ -157,7 +163,7 @@ class ValveTracker:
         if m.time_s < t.last_s:
             return TrackUpdate(False, f"older ({m.time_s:.3f} s) than the estimate ({t.last_s:.3f} s)")
         dt = m.time_s - t.last_s
-        cov = t.cov + (self.config.position_drift_m_per_sqrt_s ** 2) * dt * np.eye(3)
+        cov = t.cov + (self.config.position_drift_m_per_sqrt_s**2) * dt * np.eye(3)
         innovation = m.centre - t.centre
         S = cov + m.cov
         d2 = float(innovation @ np.linalg.solve(S, innovation))
@@ -181,13 +187,25 @@ class ValveTracker:
         if t is None:
             return None
         age = max(now_s - t.last_s, 0.0)
-        angle_var = t.angle_var + (self.config.turn_rate_rad_s ** 2) * age * age
+        angle_var = t.angle_var + (self.config.turn_rate_rad_s**2) * age * age
         evidence = 1.0 - 1.0 / (1.0 + t.detections)
         confidence = evidence * 0.5 ** (age / self.config.confidence_half_life_s)
         direction = None if t.direction_sum is None else t.direction_sum / np.linalg.norm(t.direction_sum)
-        return ValveEstimate(t.kind, t.centre.copy(), t.cov.copy(), t.normal_sum / np.linalg.norm(t.normal_sum),
-                             t.size_sum / t.weight, float(wrap_angle(t.angle, t.period)), math.sqrt(angle_var),
-                             t.spoke_count, direction, t.detections, t.last_s, age, confidence)
+        return ValveEstimate(
+            t.kind,
+            t.centre.copy(),
+            t.cov.copy(),
+            t.normal_sum / np.linalg.norm(t.normal_sum),
+            t.size_sum / t.weight,
+            float(wrap_angle(t.angle, t.period)),
+            math.sqrt(angle_var),
+            t.spoke_count,
+            direction,
+            t.detections,
+            t.last_s,
+            age,
+            confidence,
+        )
 
     # ------------------------------------------------------------------ internals
 
@@ -195,24 +213,56 @@ class ValveTracker:
         R = det.T_world_camera[:3, :3]
         cov = R @ self.config.measurement_cov(det.centre, det.confidence) @ R.T
         if isinstance(det, WheelDetection):
-            return _World("wheel", det.time_s, det.centre_world(), cov, det.normal_world(), det.radius_m,
-                          det.spoke_angle_rad, 2.0 * math.pi / det.spoke_count, det.spoke_count, None,
-                          det.confidence)
-        return _World("lever", det.time_s, det.centre_world(), cov, det.normal_world(), det.length_m,
-                      det.angle_rad, 2.0 * math.pi, None, det.direction_world(), det.confidence)
+            return _World(
+                "wheel",
+                det.time_s,
+                det.centre_world(),
+                cov,
+                det.normal_world(),
+                det.radius_m,
+                det.spoke_angle_rad,
+                2.0 * math.pi / det.spoke_count,
+                det.spoke_count,
+                None,
+                det.confidence,
+            )
+        return _World(
+            "lever",
+            det.time_s,
+            det.centre_world(),
+            cov,
+            det.normal_world(),
+            det.length_m,
+            det.angle_rad,
+            2.0 * math.pi,
+            None,
+            det.direction_world(),
+            det.confidence,
+        )
 
     def _start(self, m: _World) -> _Track:
-        self._track = _Track(m.kind, m.centre.copy(), m.cov.copy(), m.normal * m.confidence, m.size * m.confidence,
-                             m.confidence, m.angle, (self.config.angle_sigma_rad / max(m.confidence, 0.25)) ** 2,
-                             m.period, m.spoke_count,
-                             None if m.direction is None else m.direction * m.confidence, 1, m.time_s)
+        self._track = _Track(
+            m.kind,
+            m.centre.copy(),
+            m.cov.copy(),
+            m.normal * m.confidence,
+            m.size * m.confidence,
+            m.confidence,
+            m.angle,
+            (self.config.angle_sigma_rad / max(m.confidence, 0.25)) ** 2,
+            m.period,
+            m.spoke_count,
+            None if m.direction is None else m.direction * m.confidence,
+            1,
+            m.time_s,
+        )
         self._outliers = []
         return self._track
 
     def _fuse(self, t: _Track, m: _World) -> None:
         """Kalman update of the centre (the valve is static, up to the drift allowance), then the rest."""
         dt = max(m.time_s - t.last_s, 0.0)
-        cov = t.cov + (self.config.position_drift_m_per_sqrt_s ** 2) * dt * np.eye(3)
+        cov = t.cov + (self.config.position_drift_m_per_sqrt_s**2) * dt * np.eye(3)
         K = cov @ np.linalg.inv(cov + m.cov)
         t.centre = t.centre + K @ (m.centre - t.centre)
         t.cov = (np.eye(3) - K) @ cov
@@ -241,7 +291,7 @@ class ValveTracker:
     def _outlier(self, m: _World, problem: str, d2: float) -> TrackUpdate:
         """Reject `m`; restart from the rejected ones if the last few all agree with each other."""
         self._outliers.append(m)
-        recent = self._outliers[-self.config.restart_after:]
+        recent = self._outliers[-self.config.restart_after :]
         if len(recent) == self.config.restart_after and all(self._agree(recent[0], o) for o in recent[1:]):
             track = self._start(recent[0])
             for o in recent[1:]:

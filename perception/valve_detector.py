@@ -17,6 +17,7 @@ camera's pose comes with the frame as a separate argument, the pose the robot co
 tracker can move it to the world. This module reads camera frames only: it must not import the
 simulator or read any ground truth.
 """
+
 from __future__ import annotations
 
 import colorsys
@@ -28,8 +29,18 @@ import cv2
 import numpy as np
 
 from lowlevel.camera_frame import CameraFrame
-from perception.geometry import (ARC_SECTORS, NoFit, circle_geometric, fit_plane_ransac, fit_ring_ransac,
-                                 plane_basis, plane_inverse_depth, plane_lstsq, sector_weights, wrap_angle)
+from perception.geometry import (
+    ARC_SECTORS,
+    NoFit,
+    circle_geometric,
+    fit_plane_ransac,
+    fit_ring_ransac,
+    plane_basis,
+    plane_inverse_depth,
+    plane_lstsq,
+    sector_weights,
+    wrap_angle,
+)
 
 
 @dataclass(frozen=True)
@@ -208,7 +219,7 @@ def _depth_noise_at_1m(depth: np.ndarray, uu: np.ndarray, vv: np.ndarray) -> flo
     """Per-pixel depth noise (m, one sigma, scaled to 1 m range as noise ~ range^2) around the
     pixels given, from second differences along rows: on a smooth surface z[i-1] - 2 z[i] +
     z[i+1] is noise of variance 6 sigma^2; the median ignores the depth edges."""
-    patch = depth[vv.min():vv.max() + 1, uu.min():uu.max() + 1].astype(float)
+    patch = depth[vv.min() : vv.max() + 1, uu.min() : uu.max() + 1].astype(float)
     d2 = (patch[:, :-2] - 2.0 * patch[:, 1:-1] + patch[:, 2:]) / patch[:, 1:-1] ** 2
     d2 = d2[np.isfinite(d2)]
     if len(d2) < 20:
@@ -272,8 +283,11 @@ class ValveDetector:
         """The target valve in `frame`, the camera at `T_world_camera` (4x4, camera to world), or
         NotFound with the reason."""
         T = np.asarray(T_world_camera, dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)) or \
-                not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6):
+        if (
+            T.shape != (4, 4)
+            or not np.all(np.isfinite(T))
+            or not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-6)
+        ):
             return NotFound(frame.seq, frame.time_s, "no valid camera pose given with the frame")
         cfg = self.config
         rng = np.random.default_rng(cfg.seed)
@@ -291,7 +305,7 @@ class ValveDetector:
         # their pixels are then taken at full resolution for the fits.
         small = cv2.resize(mask, (mask.shape[1] // 2, mask.shape[0] // 2), interpolation=cv2.INTER_AREA)
         _, labels, stats, _ = cv2.connectedComponentsWithStats(cv2.dilate(small, self._group), connectivity=8)
-        order = [i for i in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1][:cfg.max_candidates]
+        order = [i for i in np.argsort(-stats[1:, cv2.CC_STAT_AREA]) + 1][: cfg.max_candidates]
         up = T[:3, :3].T @ np.array([0.0, 0.0, 1.0])
         ctx = _FrameContext(frame, T.copy(), mask, up, rng)
         k = frame.intrinsics
@@ -299,9 +313,9 @@ class ValveDetector:
         rejected: list[_Rejected] = []
         for label in order:
             x0, y0, w, h = (int(v) for v in stats[label, :4])
-            group = np.repeat(np.repeat(labels[y0:y0 + h, x0:x0 + w] == label, 2, axis=0), 2, axis=1)
+            group = np.repeat(np.repeat(labels[y0 : y0 + h, x0 : x0 + w] == label, 2, axis=0), 2, axis=1)
             X0, Y0 = 2 * x0, 2 * y0
-            sub = group & (mask[Y0:Y0 + 2 * h, X0:X0 + 2 * w] > 0)
+            sub = group & (mask[Y0 : Y0 + 2 * h, X0 : X0 + 2 * w] > 0)
             vv, uu = np.nonzero(sub)
             if len(uu) < cfg.min_candidate_px:
                 continue
@@ -321,9 +335,13 @@ class ValveDetector:
         if not rejected:
             return NotFound(frame.seq, frame.time_s, "target-coloured regions too small to be a valve")
         closest = max(rejected, key=lambda r: r.score)
-        return NotFound(frame.seq, frame.time_s,
-                        f"{len(rejected)} candidate fit(s) rejected; closest: {closest.kind} ({closest.reason})",
-                        candidates=len(order), confidence=closest.score)
+        return NotFound(
+            frame.seq,
+            frame.time_s,
+            f"{len(rejected)} candidate fit(s) rejected; closest: {closest.kind} ({closest.reason})",
+            candidates=len(order),
+            confidence=closest.score,
+        )
 
     def _try_candidate(self, cand: _Candidate, ctx: _FrameContext) -> list[Detection | _Rejected]:
         kinds = [self.target.kind] if self.target.kind else ["wheel", "lever"]
@@ -361,8 +379,9 @@ class ValveDetector:
         view = pts.mean(0) / np.linalg.norm(pts.mean(0))
         facing_points_per_m2 = (frame.intrinsics.fx / z) ** 2 / cand.stride
         # A rim seen face on holds about two tube radii x points_per_m2 per metre of its length.
-        ring = fit_ring_ransac(pts, plane_thr, circle_thr, (r_lo - 0.03, r_hi + 0.03), rng, view,
-                               1.2 * 2.0 * tube * facing_points_per_m2)
+        ring = fit_ring_ransac(
+            pts, plane_thr, circle_thr, (r_lo - 0.03, r_hi + 0.03), rng, view, 1.2 * 2.0 * tube * facing_points_per_m2
+        )
         if isinstance(ring, NoFit):
             return _Rejected("wheel", 0.0, f"no ring: {ring.reason}")
         rim = ring.inliers
@@ -404,8 +423,9 @@ class ValveDetector:
         radial = np.linalg.norm(xy, axis=1)
         ang = np.arctan2(xy[:, 1], xy[:, 0])
 
-        rim_bins = np.bincount(((ang[rim] + np.pi) / (2 * np.pi) * ARC_SECTORS).astype(int) % ARC_SECTORS,
-                               minlength=ARC_SECTORS)
+        rim_bins = np.bincount(
+            ((ang[rim] + np.pi) / (2 * np.pi) * ARC_SECTORS).astype(int) % ARC_SECTORS, minlength=ARC_SECTORS
+        )
         # A sector counts as seen when it holds a third of what a rim puts there: a circle that
         # only grazes or crosses straight things of the colour fills a few sectors, not half.
         per_sector = 2.0 * tube * facing_points_per_m2 * abs(n @ view) * 2.0 * math.pi * radius / ARC_SECTORS
@@ -435,9 +455,11 @@ class ValveDetector:
             * float(whole_spokes >= (max(1, spoke_count - 1) if coverage >= 0.8 else 1)),
             "nothing beside the spokes": _ramp(0.45 - flanks, 0.0, 0.15),
         }
-        details = (f"radius {radius:.3f} m, rim coverage {coverage:.2f}, rim spread {rim_rms / expected_rms:.2f} x a "
-                   f"tube's, spoke support {support:.2f}, beside the spokes {flanks:.2f}, "
-                   f"{whole_spokes} whole spoke(s)")
+        details = (
+            f"radius {radius:.3f} m, rim coverage {coverage:.2f}, rim spread {rim_rms / expected_rms:.2f} x a "
+            f"tube's, spoke support {support:.2f}, beside the spokes {flanks:.2f}, "
+            f"{whole_spokes} whole spoke(s)"
+        )
         conf, weakest = _weakest(scores)
         if conf >= self.config.min_confidence:
             # The look between the spokes samples the image again: only for what is a wheel so far.
@@ -449,11 +471,30 @@ class ValveDetector:
         if conf < self.config.min_confidence:
             return _Rejected("wheel", conf, f"weakest evidence: {weakest} ({details})")
         centre3 = centre3 + (math.pi / 4.0) * tube * centre3 / distance
-        return WheelDetection(frame.seq, frame.time_s, ctx.T_world_camera.copy(), centre3, n, float(radius),
-                              spoke_angle, spoke_count, conf, coverage, cand.area_px)
+        return WheelDetection(
+            frame.seq,
+            frame.time_s,
+            ctx.T_world_camera.copy(),
+            centre3,
+            n,
+            float(radius),
+            spoke_angle,
+            spoke_count,
+            conf,
+            coverage,
+            cand.area_px,
+        )
 
-    def _inside_census(self, ctx: _FrameContext, centre: np.ndarray, n: np.ndarray, e_r: np.ndarray,
-                       e_u: np.ndarray, radius: float, plane_thr: float) -> tuple[float, float]:
+    def _inside_census(
+        self,
+        ctx: _FrameContext,
+        centre: np.ndarray,
+        n: np.ndarray,
+        e_r: np.ndarray,
+        e_u: np.ndarray,
+        radius: float,
+        plane_thr: float,
+    ) -> tuple[float, float]:
         """What the pixels between hub and rim see: (fill, blocked).
 
         Each sampled pixel's ray is cut with the wheel's plane to know where in the wheel it looks;
@@ -495,8 +536,7 @@ class ValveDetector:
             return 0.0, 1.0
         return float(solid.sum() / counted), float(blocked.sum() / counted)
 
-    def _spokes(self, xy: np.ndarray, inner: float,
-                points_per_m2: float) -> tuple[int, float, float, int, float]:
+    def _spokes(self, xy: np.ndarray, inner: float, points_per_m2: float) -> tuple[int, float, float, int, float]:
         """(count, angle, support, whole, flanks) of the spokes, from the plane points between hub and rim.
 
         The angle is that of the spoke nearest to 'up', from up, wrapped to +-pi/n. Support is the
@@ -569,8 +609,10 @@ class ValveDetector:
             return _Rejected("lever", 0.0, f"{t_hi - t_lo:.2f} m long")
         # The hub sits at the pivot end, a little behind the handle; the grip end stands clear of
         # the wall. Which end has it decides the direction (a pipe has it at neither end).
-        hubs = [self._hub_evidence(ctx, c + t_lo * axis, -axis, w, view),
-                self._hub_evidence(ctx, c + t_hi * axis, axis, w, view)]
+        hubs = [
+            self._hub_evidence(ctx, c + t_lo * axis, -axis, w, view),
+            self._hub_evidence(ctx, c + t_hi * axis, axis, w, view),
+        ]
         if abs(hubs[0] - hubs[1]) < 0.3:
             # Something else touches the grip end: the thinner end (the bar, not the grip) decides.
             lo_end = across[along < t_lo + 0.3 * (t_hi - t_lo)].std()
@@ -593,8 +635,12 @@ class ValveDetector:
         # principal axis: depth noise blurs neither (a 3D axis a degree off would widen the bar).
         uv = np.stack([cand.u[bar], cand.v[bar]], axis=1).astype(float)
         _, _, vt = np.linalg.svd(uv - uv.mean(0), full_matrices=False)
-        thin = math.sqrt(12.0) * float(((uv - uv.mean(0)) @ vt[1]).std()) * float(np.median(pts[bar, 2])) \
+        thin = (
+            math.sqrt(12.0)
+            * float(((uv - uv.mean(0)) @ vt[1]).std())
+            * float(np.median(pts[bar, 2]))
             / frame.intrinsics.fx
+        )
         l_lo, l_hi = t.lever_length_range_m
         if not l_lo - 0.02 <= length <= l_hi + 0.02 or hub < 0.08:
             # Cheap evidence first: a pipe or a box fails here, before the mount is fitted.
@@ -630,14 +676,29 @@ class ValveDetector:
         }
         conf, weakest = _weakest(scores)
         if conf < self.config.min_confidence:
-            return _Rejected("lever", conf, f"weakest evidence: {weakest} (length {length:.3f} m, "
-                             f"width {thin:.3f} m for {expected:.3f}, hub {hub:.2f})")
-        return LeverDetection(frame.seq, frame.time_s, ctx.T_world_camera.copy(), pivot, d, normal,
-                              float(angle), float(length), conf, cand.area_px)
+            return _Rejected(
+                "lever",
+                conf,
+                f"weakest evidence: {weakest} (length {length:.3f} m, "
+                f"width {thin:.3f} m for {expected:.3f}, hub {hub:.2f})",
+            )
+        return LeverDetection(
+            frame.seq,
+            frame.time_s,
+            ctx.T_world_camera.copy(),
+            pivot,
+            d,
+            normal,
+            float(angle),
+            float(length),
+            conf,
+            cand.area_px,
+        )
 
     @staticmethod
-    def _ends_along(cand: _Candidate, c: np.ndarray, axis: np.ndarray,
-                    frame: CameraFrame) -> tuple[tuple[float, float], tuple[float, float]]:
+    def _ends_along(
+        cand: _Candidate, c: np.ndarray, axis: np.ndarray, frame: CameraFrame
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
         """Where the handle's ends are along its 3D axis (c + t axis), robust to depth noise:
         ((low, high) if the ends are flat, (low, high) if they are round).
 
@@ -661,8 +722,9 @@ class ValveDetector:
         return (float(lo), float(hi)), (float(along.min()) + sigma, float(along.max()) - sigma)
 
     @staticmethod
-    def _window(ctx: _FrameContext, centre: np.ndarray, radius_m: float,
-                max_samples: int = 40) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    def _window(
+        ctx: _FrameContext, centre: np.ndarray, radius_m: float, max_samples: int = 40
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """(u, v, camera points) of valid-depth pixels of a square image window around a 3D point."""
         k = ctx.frame.intrinsics
         u0, v0 = k.project(centre[None])[0]
@@ -680,8 +742,9 @@ class ValveDetector:
         uu, vv = uu[ok], vv[ok]
         return uu, vv, k.backproject(uu, vv, zz[ok])
 
-    def _hub_evidence(self, ctx: _FrameContext, end: np.ndarray, outward: np.ndarray, across: np.ndarray,
-                      view: np.ndarray) -> float:
+    def _hub_evidence(
+        self, ctx: _FrameContext, end: np.ndarray, outward: np.ndarray, across: np.ndarray, view: np.ndarray
+    ) -> float:
         """How much of the patch just beyond a handle end is filled by something at the handle's
         depth, as the hub's face is at the pivot end; the grip end has only the mount far behind."""
         win = self._window(ctx, end, 0.04)
@@ -696,8 +759,9 @@ class ValveDetector:
             return 0.0
         return float(((behind[patch] > -0.01) & (behind[patch] < 0.045)).mean())
 
-    def _mount_normal(self, ctx: _FrameContext, face_point: np.ndarray, d: np.ndarray,
-                      view: np.ndarray) -> tuple[np.ndarray, float]:
+    def _mount_normal(
+        self, ctx: _FrameContext, face_point: np.ndarray, d: np.ndarray, view: np.ndarray
+    ) -> tuple[np.ndarray, float]:
         """Face normal from the plane the lever is mounted on (the wall, or the stand's plate).
 
         Fitted twice: the stem, from the hub back to the mount, stands in front of the mount
@@ -721,8 +785,9 @@ class ValveDetector:
         # The mount is a stem's length (12 cm) behind the face; the stand plate is 0.24 m square:
         # stay inside it, clear of its side faces, off the handle and the hub, and off the
         # sector below the pivot where the stand's post (a face 2 cm behind the plate) shows.
-        base = (lateral > 0.045) & (lateral < 0.11) & (behind > 0.03) & (behind < 0.4) & ~below \
-            & (ctx.mask[vv, uu] == 0)
+        base = (
+            (lateral > 0.045) & (lateral < 0.11) & (behind > 0.03) & (behind < 0.4) & ~below & (ctx.mask[vv, uu] == 0)
+        )
         if base.sum() < 30:
             return fallback, 0.0
         z = float(np.median(p[base, 2]))

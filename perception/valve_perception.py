@@ -14,6 +14,7 @@ remembered too.
 This module reads camera frames and the pose source only: it must not import the simulator, read
 ground truth, or command any motion.
 """
+
 from __future__ import annotations
 
 import math
@@ -84,8 +85,14 @@ class ValvePerception:
 
     name = "perception"
 
-    def __init__(self, namespace: Any, target: ValveTarget, camera_pose: Callable[[], np.ndarray | None],
-                 period_s: float = 0.2, body: Callable[[], BodyCapsules | None] | None = None):
+    def __init__(
+        self,
+        namespace: Any,
+        target: ValveTarget,
+        camera_pose: Callable[[], np.ndarray | None],
+        period_s: float = 0.2,
+        body: Callable[[], BodyCapsules | None] | None = None,
+    ):
         if not isinstance(target, ValveTarget):
             raise ValueError(f"perception: target must be a ValveTarget, got {target!r}")
         if not callable(camera_pose):
@@ -132,8 +139,9 @@ class ValvePerception:
             return
         if not self._open_channels():
             return
-        self._poses.append(_PoseSample(now_s, _valid_pose(self._camera_pose()),
-                                       None if self._body is None else self._body()))
+        self._poses.append(
+            _PoseSample(now_s, _valid_pose(self._camera_pose()), None if self._body is None else self._body())
+        )
         got = self._frames.get(last=True)
         if got.status in (AchStatus.OK, AchStatus.MISSED_FRAME) and got.data is not None:
             self._process(got.data)
@@ -177,8 +185,11 @@ class ValvePerception:
         for a, b in zip(samples, samples[1:]):
             if a.time_s < time_s < b.time_s:
                 T = None if a.T is None or b.T is None else _interpolate(a, b, time_s)
-                body = None if a.body is None or b.body is None else \
-                    a.body.interpolated(b.body, (time_s - a.time_s) / (b.time_s - a.time_s))
+                body = (
+                    None
+                    if a.body is None or b.body is None
+                    else a.body.interpolated(b.body, (time_s - a.time_s) / (b.time_s - a.time_s))
+                )
                 return T, body
         return None, None
 

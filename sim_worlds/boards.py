@@ -14,6 +14,7 @@ Sensor boards answer FT, IMU and foot-accelerometer requests with noisy readings
 It touches the simulation only through actuator controls, and reads it only through sensors and
 joint positions, like the hardware it stands for.
 """
+
 from __future__ import annotations
 
 import math
@@ -34,8 +35,14 @@ BIG_ERROR_RAD = 0.15  # |reference - position| that raises BIG_ERROR
 LIMIT_SWITCH_RAD = math.radians(0.5)  # within this of a range end, the limit switch reads pressed
 MOTOR_KT_NM_PER_A = 0.05  # motor torque constant, made up like the drive-train table
 PERIOD_LIMITS_S = (0.002, 0.02)  # phase lock holds periods in this band; outside it, the last one
-SENSOR_SITES = {0x30: "rightFootFT", 0x31: "leftFootFT", 0x35: "rightPalmFT", 0x36: "leftPalmFT",
-                0x33: "rightFootAcc", 0x34: "leftFootAcc"}
+SENSOR_SITES = {
+    0x30: "rightFootFT",
+    0x31: "leftFootFT",
+    0x35: "rightPalmFT",
+    0x36: "leftPalmFT",
+    0x33: "rightFootAcc",
+    0x34: "leftFootAcc",
+}
 
 
 @dataclass
@@ -79,9 +86,19 @@ class MotorBoardSim:
             # a hand board's full PWM duty is its finger motor's stall torque (the actuator's user
             # value), below the gear train's force range; a position board's limit is its force range
             tau = float(m.actuator_user[a.id, 0]) if self.is_hand else float(m.actuator_forcerange[a.id, 1])
-            ch = _Channel(drive.joint, a.id, int(m.jnt_qposadr[joint_id]), float(lo), float(hi),
-                          drive.counts_per_rad, tau,
-                          float(m.actuator_gainprm[a.id, 0]), homed=ready, driver_on=ready, ctrl_on=ready)
+            ch = _Channel(
+                drive.joint,
+                a.id,
+                int(m.jnt_qposadr[joint_id]),
+                float(lo),
+                float(hi),
+                drive.counts_per_rad,
+                tau,
+                float(m.actuator_gainprm[a.id, 0]),
+                homed=ready,
+                driver_on=ready,
+                ctrl_on=ready,
+            )
             q = float(self._data.ctrl[a.id]) if ready else self.position(ch)
             ch.seg_from = ch.seg_to = ch.target = q
             self.channels.append(ch)
@@ -129,7 +146,9 @@ class MotorBoardSim:
             currents = [self._current(ch) for ch in chans]
             temp = 35.0 if self.board.layout in (BoardLayout.SINGLE, BoardLayout.DUAL) else None
             return [cp.current_reply(self.board.number, currents, temp)]
-        masked = [ch for k, ch in enumerate(chans) if p >> k & 1] if c in (Command.HOME, Command.SET_ENC_ZERO) else chans
+        masked = (
+            [ch for k, ch in enumerate(chans) if p >> k & 1] if c in (Command.HOME, Command.SET_ENC_ZERO) else chans
+        )
         for ch in masked:
             if c is Command.HOME:
                 ch.homed, ch.driver_on, ch.ctrl_on = False, True, True
@@ -199,11 +218,13 @@ class MotorBoardSim:
         q = self.position(ch)
         ref = self._interpolated(ch, now_s) if not self.is_hand else q
         return ChannelStatus(
-            driver_on=ch.driver_on, ctrl_on=ch.ctrl_on and not self.estop,
+            driver_on=ch.driver_on,
+            ctrl_on=ch.ctrl_on and not self.estop,
             limit_switch=q <= ch.lower + LIMIT_SWITCH_RAD or q >= ch.upper - LIMIT_SWITCH_RAD,
             home_flag=cp.HOME_OK if ch.homed else 0,
             big_error=self.moving(ch) and abs(ref - q) > BIG_ERROR_RAD,
-            pos_min_error=ch.pos_error, estop=self.estop,
+            pos_min_error=ch.pos_error,
+            estop=self.estop,
         )
 
 
@@ -211,10 +232,12 @@ def _merge(statuses: list[ChannelStatus]) -> ChannelStatus:
     """A 3- or 5-channel board reports one status block: any channel's fault is the board's."""
     first = statuses[0]
     return ChannelStatus(
-        driver_on=all(s.driver_on for s in statuses), ctrl_on=all(s.ctrl_on for s in statuses),
+        driver_on=all(s.driver_on for s in statuses),
+        ctrl_on=all(s.ctrl_on for s in statuses),
         limit_switch=any(s.limit_switch for s in statuses),
         home_flag=cp.HOME_OK if all(s.homed for s in statuses) else 0,
-        big_error=any(s.big_error for s in statuses), pos_min_error=any(s.pos_min_error for s in statuses),
+        big_error=any(s.big_error for s in statuses),
+        pos_min_error=any(s.pos_min_error for s in statuses),
         estop=first.estop,
     )
 

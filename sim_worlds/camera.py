@@ -7,6 +7,7 @@ nothing renders until a frame is asked for: `HeadCamera.capture` renders once, a
 `lowlevel.camera_frame.CameraFrame`s, in the OpenCV camera convention. This module is the sensor:
 it must not detect anything or hand out ground truth.
 """
+
 from __future__ import annotations
 
 from typing import Protocol
@@ -15,8 +16,16 @@ import mujoco
 import numpy as np
 
 from lowlevel.ach_status import AchStatus
-from lowlevel.camera_frame import (CAMERA_FRAMES, CAMERA_REQUESTS, FRAME_REQUEST_DTYPE, CameraFrame,
-                                   CameraFrameError, Intrinsics, frame_nbytes, parse_request)
+from lowlevel.camera_frame import (
+    CAMERA_FRAMES,
+    CAMERA_REQUESTS,
+    FRAME_REQUEST_DTYPE,
+    CameraFrame,
+    CameraFrameError,
+    Intrinsics,
+    frame_nbytes,
+    parse_request,
+)
 from lowlevel.channel import Channel
 from sim_worlds.world_file import Sensors
 
@@ -33,8 +42,14 @@ _MUJOCO_TO_OPENCV = np.diag([1.0, -1.0, -1.0])
 class HeadCamera:
     """Renders the named MJCF camera of `model` as seen in `data`; one renderer, reused."""
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, sensors: Sensors,
-                 rng: np.random.Generator, camera: str = HEAD_CAMERA):
+    def __init__(
+        self,
+        model: mujoco.MjModel,
+        data: mujoco.MjData,
+        sensors: Sensors,
+        rng: np.random.Generator,
+        camera: str = HEAD_CAMERA,
+    ):
         self._data, self._rng = data, rng
         self._cam = model.camera(camera).id
         width, height = (int(x) for x in model.cam_resolution[self._cam])
@@ -73,7 +88,7 @@ class HeadCamera:
     def _noise_window(self, bank: np.ndarray, n: int) -> np.ndarray:
         """n consecutive draws from `bank`, starting at a random offset (seeded with the camera)."""
         start = int(self._rng.integers(0, bank.size - n + 1))
-        return bank[start:start + n]
+        return bank[start : start + n]
 
     def _noisy_rgb(self) -> np.ndarray:
         if self._color_sigma <= 0.0:
@@ -108,14 +123,16 @@ class HeadCamera:
 
 
 class _Namespace(Protocol):
-    def create(self, name: str, frame_count: int = ..., frame_size: int = ..., *, mode: int = ...,
-               exist_ok: bool = ...) -> Channel: ...
+    def create(
+        self, name: str, frame_count: int = ..., frame_size: int = ..., *, mode: int = ..., exist_ok: bool = ...
+    ) -> Channel: ...
 
 
 def create_camera_channels(namespace: _Namespace, intrinsics: Intrinsics) -> tuple[Channel, Channel]:
     """(frames, requests) channels of a camera of this resolution, created or reopened."""
-    frames = namespace.create(CAMERA_FRAMES, FRAMES_IN_CHANNEL, frame_nbytes(intrinsics.width, intrinsics.height),
-                              exist_ok=True)
+    frames = namespace.create(
+        CAMERA_FRAMES, FRAMES_IN_CHANNEL, frame_nbytes(intrinsics.width, intrinsics.height), exist_ok=True
+    )
     requests = namespace.create(CAMERA_REQUESTS, REQUESTS_IN_CHANNEL, FRAME_REQUEST_DTYPE.itemsize, exist_ok=True)
     return frames, requests
 

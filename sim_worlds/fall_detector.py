@@ -7,6 +7,7 @@ A fall is declared, once, at the first of:
 - any robot geometry other than the soles touching the floor (a knee, hand or hip on the ground).
 It only observes: it never changes the simulation.
 """
+
 from __future__ import annotations
 
 import math
@@ -49,10 +50,12 @@ class FallDetector:
         self._floor = self._model.geom(FLOOR_GEOM).id
         robot_bodies = {b for b in range(self._model.nbody) if self._model.body_rootid[b] == root}
         soles = {self._model.body("rightFoot").id, self._model.body("leftFoot").id}
-        self._non_sole = np.array([
-            self._model.geom_bodyid[g] in robot_bodies and self._model.geom_bodyid[g] not in soles
-            for g in range(self._model.ngeom)
-        ])
+        self._non_sole = np.array(
+            [
+                self._model.geom_bodyid[g] in robot_bodies and self._model.geom_bodyid[g] not in soles
+                for g in range(self._model.ngeom)
+            ]
+        )
         self.max_tilt_seen_deg = 0.0
         self.min_pelvis_height_seen_m = math.inf
 

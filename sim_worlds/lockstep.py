@@ -10,6 +10,7 @@ the error and its traceback) is kept in `failures`, the rest of the tick runs, a
 after that tick so its caller can stop safely. Without it (tests of one part), the exception
 propagates as raised.
 """
+
 from __future__ import annotations
 
 import traceback
@@ -47,8 +48,12 @@ class ComponentFailure:
 
     @classmethod
     def of(cls, component: str, time_s: float, err: BaseException) -> ComponentFailure:
-        return cls(component, time_s, f"{type(err).__name__}: {err}",
-                   "".join(traceback.format_exception(type(err), err, err.__traceback__)))
+        return cls(
+            component,
+            time_s,
+            f"{type(err).__name__}: {err}",
+            "".join(traceback.format_exception(type(err), err, err.__traceback__)),
+        )
 
     @property
     def reason(self) -> str:
@@ -88,8 +93,8 @@ class LockstepRunner:
         ticks = round(period_s / self.base_period_s)
         if ticks < 1 or abs(ticks * self.base_period_s - period_s) > 1e-9:
             raise ValueError(
-                f"{component.name}: period {period_s} s is not a whole multiple of the "
-                f"{self.base_period_s} s base tick")
+                f"{component.name}: period {period_s} s is not a whole multiple of the {self.base_period_s} s base tick"
+            )
         self._entries.append(_Scheduled(component, ticks, order, len(self._entries)))
         self._entries.sort(key=lambda e: (e.order, e.seq))
 
@@ -119,8 +124,12 @@ class LockstepRunner:
             self._entries = [e for e in self._entries if id(e) not in gone]
         self._tick += 1
 
-    def run(self, duration_s: float, should_stop: Callable[[], bool] | None = None,
-            on_tick: Callable[[float], None] | None = None) -> float:
+    def run(
+        self,
+        duration_s: float,
+        should_stop: Callable[[], bool] | None = None,
+        on_tick: Callable[[float], None] | None = None,
+    ) -> float:
         """Run for `duration_s` of simulated time, until `should_stop()` or until a component fails
         (with `contain_failures`); returns the time reached."""
         end_tick = self._tick + round(duration_s / self.base_period_s)

@@ -4,6 +4,7 @@ Everything that touches the robot's body goes through actuator controls written 
 components (the posture hold now, the simulated motor boards later); this module never decides
 what the robot does. Pushes (`apply_push`) are for disturbance tests: a force on a body for a time.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

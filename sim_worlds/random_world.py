@@ -3,6 +3,7 @@
 The ranges (also in the README) are those of the DRC valve task around a robot starting at the
 origin facing +x. It returns a validated `World`; building it is `sim_worlds.scene`'s job.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,14 @@ DISTRACTOR_COUNT = (0, 4)
 DISTRACTOR_CLEARANCE_M = 0.45  # no distractor centre this close to the valve centre
 
 VALVE_COLORS = ([0.80, 0.08, 0.06], [0.95, 0.55, 0.05], [0.90, 0.80, 0.10], [0.10, 0.65, 0.20])
-DISTRACTOR_COLORS = ([0.10, 0.30, 0.80], [0.55, 0.55, 0.58], [0.45, 0.20, 0.60], [0.15, 0.15, 0.15],
-                     [0.80, 0.08, 0.06], [0.95, 0.95, 0.95])
+DISTRACTOR_COLORS = (
+    [0.10, 0.30, 0.80],
+    [0.55, 0.55, 0.58],
+    [0.45, 0.20, 0.60],
+    [0.15, 0.15, 0.15],
+    [0.80, 0.08, 0.06],
+    [0.95, 0.95, 0.95],
+)
 
 
 def _u(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
@@ -40,9 +47,13 @@ def random_world(seed: int) -> World:
     yaw = (yaw + 180.0) % 360.0 - 180.0
     color = VALVE_COLORS[int(rng.integers(len(VALVE_COLORS)))]
     valve = {
-        "type": kind, "position": [x, y, z], "yaw_deg": yaw,
-        "radius_m": _u(rng, WHEEL_RADIUS_M), "handle_length_m": _u(rng, LEVER_LENGTH_M),
-        "resistance_n": _u(rng, RESISTANCE_N), "color": list(color),
+        "type": kind,
+        "position": [x, y, z],
+        "yaw_deg": yaw,
+        "radius_m": _u(rng, WHEEL_RADIUS_M),
+        "handle_length_m": _u(rng, LEVER_LENGTH_M),
+        "resistance_n": _u(rng, RESISTANCE_N),
+        "color": list(color),
         "mount": "wall" if rng.random() < 0.6 else "stand",
     }
     distractors = []
@@ -56,8 +67,12 @@ def random_world(seed: int) -> World:
         if np.linalg.norm(p - centre) < DISTRACTOR_CLEARANCE_M or not 0.15 < p[2] < 1.9:
             continue
         kind_d = ("disk", "ring", "pipe", "ball", "box")[int(rng.integers(5))]
-        d: dict = {"kind": kind_d, "position": [float(c) for c in p], "yaw_deg": yaw,
-                   "color": list(DISTRACTOR_COLORS[int(rng.integers(len(DISTRACTOR_COLORS)))])}
+        d: dict = {
+            "kind": kind_d,
+            "position": [float(c) for c in p],
+            "yaw_deg": yaw,
+            "color": list(DISTRACTOR_COLORS[int(rng.integers(len(DISTRACTOR_COLORS)))]),
+        }
         if kind_d in ("disk", "ring"):
             d["radius_m"] = _u(rng, (0.08, 0.22))
         elif kind_d == "pipe":
@@ -69,7 +84,13 @@ def random_world(seed: int) -> World:
         else:
             d["size_m"] = [_u(rng, (0.1, 0.3)) for _ in range(3)]
         distractors.append(d)
-    return World.model_validate({
-        "name": f"random_{seed}", "seed": seed, "valve": valve,
-        "lighting": {"scale": _u(rng, LIGHTING_SCALE)}, "distractors": distractors,
-    }, strict=False)
+    return World.model_validate(
+        {
+            "name": f"random_{seed}",
+            "seed": seed,
+            "valve": valve,
+            "lighting": {"scale": _u(rng, LIGHTING_SCALE)},
+            "distractors": distractors,
+        },
+        strict=False,
+    )

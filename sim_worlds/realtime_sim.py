@@ -8,6 +8,7 @@ deadlines; when a tick is late the physics catches up (the world does not wait),
 steps at a time, and the late ticks are counted. At the end it writes a result (fall or not).
 It parses arguments and runs the loop; the parts are `sim_worlds.scene/physics/boards`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -21,9 +22,12 @@ MAX_CATCH_UP_STEPS = 5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("sim", help="run the simulated robot (real time, its own process)",
-                       description="Run the simulated world and robot on the wall clock, its boards on "
-                                   "the shared-memory CAN buses, until stopped.")
+    p = sub.add_parser(
+        "sim",
+        help="run the simulated robot (real time, its own process)",
+        description="Run the simulated world and robot on the wall clock, its boards on "
+        "the shared-memory CAN buses, until stopped.",
+    )
     p.add_argument("--world", type=existing_file, default=DEFAULT_WORLD_PATH, help="world file")
     add_prefix_argument(p)
     add_duration_argument(p)
@@ -53,13 +57,16 @@ def sim_command(args: argparse.Namespace) -> int:
     # Across processes each node applies faults to what it sends: the world's bus faults act on
     # the boards' replies, so drops, corruption and silent boards look the same to the daemon.
     with channel_errors("sim"):
-        racks = [BoardRack(SimCanBus(channel=name, shm_prefix=args.prefix, faults=bus_faults(world, i)), i,
-                           physics, sensors) for i, name in enumerate(bm.BUS_NAMES)]
+        racks = [
+            BoardRack(SimCanBus(channel=name, shm_prefix=args.prefix, faults=bus_faults(world, i)), i, physics, sensors)
+            for i, name in enumerate(bm.BUS_NAMES)
+        ]
     falls = FallDetector(physics)
     camera = HeadCamera(physics.model, physics.data, world.sensors, np.random.default_rng(world.seed + 1000))
     with channel_errors("sim"):
-        camera_component = CameraComponent(camera, *create_camera_channels(ShmNamespace(prefix=args.prefix),
-                                                                           camera.intrinsics))
+        camera_component = CameraComponent(
+            camera, *create_camera_channels(ShmNamespace(prefix=args.prefix), camera.intrinsics)
+        )
     stop = stop_on_signals()
     dt = physics.timestep_s
     camera_every = round(CAMERA_FRAME_PERIOD_S / dt)
@@ -94,9 +101,15 @@ def sim_command(args: argparse.Namespace) -> int:
         camera.close()
     wall = time.monotonic() - start
     fall = falls.fall
-    result = {"outcome": "failure" if fall else "success", "fell": fall is not None,
-              "fall": {"time_s": fall.time_s, "reason": fall.reason} if fall else None,
-              "sim_time_s": round(steps * dt, 3), "wall_time_s": round(wall, 3), "late_ticks": late,
-              "max_tilt_deg": round(falls.max_tilt_seen_deg, 3), "camera_frames": camera_component.captures}
+    result = {
+        "outcome": "failure" if fall else "success",
+        "fell": fall is not None,
+        "fall": {"time_s": fall.time_s, "reason": fall.reason} if fall else None,
+        "sim_time_s": round(steps * dt, 3),
+        "wall_time_s": round(wall, 3),
+        "late_ticks": late,
+        "max_tilt_deg": round(falls.max_tilt_seen_deg, 3),
+        "camera_frames": camera_component.captures,
+    }
     report_figures(result, args.out)
     return 1 if fall else 0

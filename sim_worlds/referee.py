@@ -9,6 +9,7 @@ the other hand: a hand never collides with itself in the model), and actuators a
 (torque-limit events). It is how a test or a result file judges a run; skills never see it. It
 only observes.
 """
+
 from __future__ import annotations
 
 import math

@@ -4,6 +4,7 @@ Entities live under `world/bodies/<body>`; poses go out in batches (`send_column
 timeline, and only when a body has moved by more than a deadband, so logging a whole run costs
 little. It only observes the simulation, never changes it.
 """
+
 from __future__ import annotations
 
 import math
@@ -44,37 +45,83 @@ def log_static_geometry(rec: rr.RecordingStream, model: mujoco.MjModel, root: st
         s = shapes[b]
         if t == _G.mjGEOM_BOX or t == _G.mjGEOM_PLANE:
             half = [8.0, 8.0, 0.001] if t == _G.mjGEOM_PLANE else size
-            s["box_half"].append(half); s["box_pos"].append(pos); s["box_q"].append(quat); s["box_c"].append(color)
+            s["box_half"].append(half)
+            s["box_pos"].append(pos)
+            s["box_q"].append(quat)
+            s["box_c"].append(color)
         elif t == _G.mjGEOM_CAPSULE:
             rot = model.geom_quat[g]
             axis = np.zeros(3)
             mujoco.mju_rotVecQuat(axis, np.array([0.0, 0.0, 1.0]), rot)
-            s["cap_pos"].append(pos - axis * size[1]); s["cap_len"].append(2 * size[1])
-            s["cap_r"].append(size[0]); s["cap_q"].append(quat); s["cap_c"].append(color)
+            s["cap_pos"].append(pos - axis * size[1])
+            s["cap_len"].append(2 * size[1])
+            s["cap_r"].append(size[0])
+            s["cap_q"].append(quat)
+            s["cap_c"].append(color)
         elif t == _G.mjGEOM_CYLINDER:
-            s["cyl_pos"].append(pos); s["cyl_len"].append(2 * size[1]); s["cyl_r"].append(size[0])
-            s["cyl_q"].append(quat); s["cyl_c"].append(color)
+            s["cyl_pos"].append(pos)
+            s["cyl_len"].append(2 * size[1])
+            s["cyl_r"].append(size[0])
+            s["cyl_q"].append(quat)
+            s["cyl_c"].append(color)
         elif t in (_G.mjGEOM_SPHERE, _G.mjGEOM_ELLIPSOID):
             half = [size[0]] * 3 if t == _G.mjGEOM_SPHERE else size
-            s["ell_half"].append(half); s["ell_pos"].append(pos); s["ell_q"].append(quat); s["ell_c"].append(color)
+            s["ell_half"].append(half)
+            s["ell_pos"].append(pos)
+            s["ell_q"].append(quat)
+            s["ell_c"].append(color)
     for b, s in shapes.items():
         path = f"{root}/{model.body(b).name or f'body_{b}'}"
         if s["box_half"]:
-            rec.log(f"{path}/boxes", rr.Boxes3D(half_sizes=s["box_half"], centers=s["box_pos"],
-                                                quaternions=s["box_q"], colors=s["box_c"],
-                                                fill_mode="solid"), static=True)
+            rec.log(
+                f"{path}/boxes",
+                rr.Boxes3D(
+                    half_sizes=s["box_half"],
+                    centers=s["box_pos"],
+                    quaternions=s["box_q"],
+                    colors=s["box_c"],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
         if s["cap_len"]:
-            rec.log(f"{path}/capsules", rr.Capsules3D(lengths=s["cap_len"], radii=s["cap_r"],
-                                                      translations=s["cap_pos"], quaternions=s["cap_q"],
-                                                      colors=s["cap_c"], fill_mode="solid"), static=True)
+            rec.log(
+                f"{path}/capsules",
+                rr.Capsules3D(
+                    lengths=s["cap_len"],
+                    radii=s["cap_r"],
+                    translations=s["cap_pos"],
+                    quaternions=s["cap_q"],
+                    colors=s["cap_c"],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
         if s["cyl_len"]:
-            rec.log(f"{path}/cylinders", rr.Cylinders3D(lengths=s["cyl_len"], radii=s["cyl_r"],
-                                                        centers=s["cyl_pos"], quaternions=s["cyl_q"],
-                                                        colors=s["cyl_c"], fill_mode="solid"), static=True)
+            rec.log(
+                f"{path}/cylinders",
+                rr.Cylinders3D(
+                    lengths=s["cyl_len"],
+                    radii=s["cyl_r"],
+                    centers=s["cyl_pos"],
+                    quaternions=s["cyl_q"],
+                    colors=s["cyl_c"],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
         if s["ell_half"]:
-            rec.log(f"{path}/spheres", rr.Ellipsoids3D(half_sizes=s["ell_half"], centers=s["ell_pos"],
-                                                       quaternions=s["ell_q"], colors=s["ell_c"],
-                                                       fill_mode="solid"), static=True)
+            rec.log(
+                f"{path}/spheres",
+                rr.Ellipsoids3D(
+                    half_sizes=s["ell_half"],
+                    centers=s["ell_pos"],
+                    quaternions=s["ell_q"],
+                    colors=s["ell_c"],
+                    fill_mode="solid",
+                ),
+                static=True,
+            )
 
 
 def body_reach(model: mujoco.MjModel, body: int) -> float:
@@ -95,8 +142,14 @@ class BodyPoseLogger:
 
     name = "rerun_bodies"
 
-    def __init__(self, physics: Physics, rec: rr.RecordingStream, root: str = "world/bodies",
-                 batch: int = 300, deadband_m: float = 0.005):
+    def __init__(
+        self,
+        physics: Physics,
+        rec: rr.RecordingStream,
+        root: str = "world/bodies",
+        batch: int = 300,
+        deadband_m: float = 0.005,
+    ):
         if not (math.isfinite(deadband_m) and deadband_m >= 0.0):
             raise ValueError(f"BodyPoseLogger: deadband_m must be a length >= 0 in m, got {deadband_m!r}")
         self._model, self._data, self._rec = physics.model, physics.data, rec
@@ -118,9 +171,11 @@ class BodyPoseLogger:
         log_static_geometry(rec, m, root)
         for b in range(1, m.nbody):
             if m.body_weldid[b] == 0:  # static bodies: one pose, forever
-                rec.log(f"{root}/{m.body(b).name or f'body_{b}'}",
-                        rr.Transform3D(translation=physics.data.xpos[b],
-                                       quaternion=_wxyz_to_xyzw(physics.data.xquat[b])), static=True)
+                rec.log(
+                    f"{root}/{m.body(b).name or f'body_{b}'}",
+                    rr.Transform3D(translation=physics.data.xpos[b], quaternion=_wxyz_to_xyzw(physics.data.xquat[b])),
+                    static=True,
+                )
 
     def step(self, now_s: float) -> None:
         pos = self._data.xpos[self._moving]
@@ -149,7 +204,10 @@ class BodyPoseLogger:
         pos, quat = np.concatenate(self._pos)[order], np.concatenate(self._quat)[order]
         starts = np.flatnonzero(np.r_[True, bodies[1:] != bodies[:-1]])
         for lo, hi in zip(starts, np.r_[starts[1:], len(bodies)], strict=True):
-            rr.send_columns(self._paths[bodies[lo]], indexes=[rr.TimeColumn(TIMELINE, duration=times[lo:hi])],
-                            columns=rr.Transform3D.columns(translation=pos[lo:hi], quaternion=quat[lo:hi]),
-                            recording=self._rec)
+            rr.send_columns(
+                self._paths[bodies[lo]],
+                indexes=[rr.TimeColumn(TIMELINE, duration=times[lo:hi])],
+                columns=rr.Transform3D.columns(translation=pos[lo:hi], quaternion=quat[lo:hi]),
+                recording=self._rec,
+            )
         self._times, self._bodies, self._pos, self._quat = [], [], [], []

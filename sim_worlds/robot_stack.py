@@ -7,6 +7,7 @@ Channels live in a `MemoryNamespace` (one process); the buses are `hubosim` buse
 clock is the simulated clock, with the world file's faults. Everything above the daemon talks to
 the robot only through `hubo-ref`, `hubo-state` and `hubo-board-cmd`, exactly as in real time.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,9 +33,13 @@ CONTROL_PERIOD_S = 0.005
 
 def bus_faults(world: World, bus_index: int) -> BusFaults:
     b = world.bus
-    return BusFaults(drop_rate=b.drop_rate, corrupt_rate=b.corrupt_rate,
-                     silent_boards=frozenset(n for n in b.silent_boards if n in _boards_on(bus_index)),
-                     bus_off=b.bus_off == ("lower", "upper")[bus_index], seed=world.seed * 2 + bus_index)
+    return BusFaults(
+        drop_rate=b.drop_rate,
+        corrupt_rate=b.corrupt_rate,
+        silent_boards=frozenset(n for n in b.silent_boards if n in _boards_on(bus_index)),
+        bus_off=b.bus_off == ("lower", "upper")[bus_index],
+        seed=world.seed * 2 + bus_index,
+    )
 
 
 def _boards_on(bus_index: int) -> set[int]:
@@ -56,8 +61,14 @@ class LowLevelChannels:
 class SimulatedLowLevel:
     """hubo-daemon, the boards and the buses of one simulated robot, stepped by `runner`."""
 
-    def __init__(self, world: World, physics: Physics, runner: LockstepRunner, boards_ready: bool = True,
-                 daemon_config: DaemonConfig = DaemonConfig()):
+    def __init__(
+        self,
+        world: World,
+        physics: Physics,
+        runner: LockstepRunner,
+        boards_ready: bool = True,
+        daemon_config: DaemonConfig = DaemonConfig(),
+    ):
         self.namespace = MemoryNamespace()
         self.channels = LowLevelChannels(*create_channels(self.namespace))
         self.hub = SimCanHub(clock=lambda: runner.now_s, cycle_period_s=CONTROL_PERIOD_S)
@@ -69,8 +80,14 @@ class SimulatedLowLevel:
             rack_bus = SimCanBus(channel=name, hub=self.hub)
             self.racks.append(BoardRack(rack_bus, index, physics, sensors, ready=boards_ready))
         self.buses = daemon_buses
-        self.daemon = HuboDaemon(daemon_buses, self.channels.ref, self.namespace.open(HUBO_STATE),
-                                 self.namespace.open(HUBO_BOARD_CMD), read_joint_limits(ROBOT_MJCF), daemon_config)
+        self.daemon = HuboDaemon(
+            daemon_buses,
+            self.channels.ref,
+            self.namespace.open(HUBO_STATE),
+            self.namespace.open(HUBO_BOARD_CMD),
+            read_joint_limits(ROBOT_MJCF),
+            daemon_config,
+        )
         runner.add(_Phase("daemon-send", self.daemon.send_phase), CONTROL_PERIOD_S, ORDER_LOWLEVEL)
         for rack in self.racks:
             runner.add(_Phase(f"{rack.name}-service", rack.service), physics.timestep_s, ORDER_LOWLEVEL + 1)

@@ -9,6 +9,7 @@ pointing out of the face towards whoever turns it. The wheel angle is positive c
 seen from the front (the DRC Finals' direction). The lever's handle points to local +y (the right of
 a robot facing it) and its angle is positive pushing the handle down, from 0 (horizontal) to 90 deg.
 """
+
 from __future__ import annotations
 
 import math
@@ -74,33 +75,67 @@ def _capsule_ring(body: mujoco.MjsBody, radius: float, tube: float, rgba: list[f
         a0, a1 = 2 * math.pi * k / RIM_SEGMENTS, 2 * math.pi * (k + 1) / RIM_SEGMENTS
         p0 = [0.0, radius * math.cos(a0), radius * math.sin(a0)]
         p1 = [0.0, radius * math.cos(a1), radius * math.sin(a1)]
-        _world_geom(body, name=f"{name}_{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                    fromto=[*p0, *p1], size=[tube, 0, 0], rgba=rgba, friction=[1.0, 0.02, 0.001])
+        _world_geom(
+            body,
+            name=f"{name}_{k}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[*p0, *p1],
+            size=[tube, 0, 0],
+            rgba=rgba,
+            friction=[1.0, 0.02, 0.001],
+        )
 
 
 def _add_valve(spec: mujoco.MjSpec, valve: Valve) -> None:
     yaw = math.radians(valve.yaw_deg)
-    normal = np.array([math.cos(yaw), math.sin(yaw), 0.0])
     centre = np.array(valve.position, dtype=float)
     rgba = _rgba(valve.color)
     metal = [0.45, 0.45, 0.48, 1.0]
 
     # The mount: the stem from the valve back into a wall or onto a stand (static world geometry).
     mount = spec.worldbody.add_body(name="valve_mount", pos=list(centre), quat=yaw_quat(yaw))
-    _world_geom(mount, name="valve_stem", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                fromto=[-STEM_LENGTH_M, 0, 0, -0.02, 0, 0], size=[0.02, 0, 0], rgba=metal)
+    _world_geom(
+        mount,
+        name="valve_stem",
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        fromto=[-STEM_LENGTH_M, 0, 0, -0.02, 0, 0],
+        size=[0.02, 0, 0],
+        rgba=metal,
+    )
     if valve.mount == "wall":
-        _world_geom(mount, name="wall", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[-STEM_LENGTH_M - 0.05, 0, 1.1 - centre[2]], size=[0.05, 1.5, 1.1],
-                    rgba=[0.82, 0.80, 0.76, 1.0])
+        _world_geom(
+            mount,
+            name="wall",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[-STEM_LENGTH_M - 0.05, 0, 1.1 - centre[2]],
+            size=[0.05, 1.5, 1.1],
+            rgba=[0.82, 0.80, 0.76, 1.0],
+        )
     else:
-        _world_geom(mount, name="stand_plate", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[-STEM_LENGTH_M - 0.02, 0, 0], size=[0.02, 0.12, 0.12], rgba=metal)
-        _world_geom(mount, name="stand_post", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[-STEM_LENGTH_M - 0.06, 0, -centre[2] / 2], size=[0.04, 0.04, centre[2] / 2],
-                    rgba=metal)
-        _world_geom(mount, name="stand_foot", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[-STEM_LENGTH_M - 0.06, 0, -centre[2] + 0.01], size=[0.25, 0.25, 0.01], rgba=metal)
+        _world_geom(
+            mount,
+            name="stand_plate",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[-STEM_LENGTH_M - 0.02, 0, 0],
+            size=[0.02, 0.12, 0.12],
+            rgba=metal,
+        )
+        _world_geom(
+            mount,
+            name="stand_post",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[-STEM_LENGTH_M - 0.06, 0, -centre[2] / 2],
+            size=[0.04, 0.04, centre[2] / 2],
+            rgba=metal,
+        )
+        _world_geom(
+            mount,
+            name="stand_foot",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[-STEM_LENGTH_M - 0.06, 0, -centre[2] + 0.01],
+            size=[0.25, 0.25, 0.01],
+            rgba=metal,
+        )
 
     body = mount.add_body(name=VALVE_BODY, pos=[0, 0, 0])
     if valve.type == "wheel":
@@ -108,11 +143,22 @@ def _add_valve(spec: mujoco.MjSpec, valve: Valve) -> None:
         _capsule_ring(body, r, tube, rgba, "valve_rim")
         for k in range(valve.spokes):
             a = 2 * math.pi * k / valve.spokes + math.pi / 2
-            _world_geom(body, name=f"valve_spoke_{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                        fromto=[0, 0, 0, 0, r * math.cos(a), r * math.sin(a)], size=[tube * 0.7, 0, 0],
-                        rgba=rgba)
-        _world_geom(body, name="valve_hub", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    fromto=[-0.02, 0, 0, 0.02, 0, 0], size=[0.035, 0, 0], rgba=rgba)
+            _world_geom(
+                body,
+                name=f"valve_spoke_{k}",
+                type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                fromto=[0, 0, 0, 0, r * math.cos(a), r * math.sin(a)],
+                size=[tube * 0.7, 0, 0],
+                rgba=rgba,
+            )
+        _world_geom(
+            body,
+            name="valve_hub",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[-0.02, 0, 0, 0.02, 0, 0],
+            size=[0.035, 0, 0],
+            rgba=rgba,
+        )
         mass = 2.0 * math.pi * r * math.pi * tube**2 * 7800 * 0.5 + 0.3  # hollow steel rim + hub
         inertia_axis = mass * r * r
         body.mass, body.ipos = mass, [0, 0, 0]
@@ -120,20 +166,43 @@ def _add_valve(spec: mujoco.MjSpec, valve: Valve) -> None:
         lever_arm, axis, limits = r, [1, 0, 0], None
     else:
         length = valve.handle_length_m
-        _world_geom(body, name="valve_hub", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    fromto=[-0.02, 0, 0, 0.03, 0, 0], size=[0.03, 0, 0], rgba=metal)
-        _world_geom(body, name="valve_handle", type=mujoco.mjtGeom.mjGEOM_BOX,
-                    pos=[0.03, length / 2, 0], size=[0.012, length / 2, 0.015], rgba=rgba,
-                    friction=[1.0, 0.02, 0.001])
-        _world_geom(body, name="valve_grip", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-                    fromto=[0.03, length * 0.6, 0, 0.03, length, 0], size=[0.02, 0, 0], rgba=rgba)
+        _world_geom(
+            body,
+            name="valve_hub",
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[-0.02, 0, 0, 0.03, 0, 0],
+            size=[0.03, 0, 0],
+            rgba=metal,
+        )
+        _world_geom(
+            body,
+            name="valve_handle",
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            pos=[0.03, length / 2, 0],
+            size=[0.012, length / 2, 0.015],
+            rgba=rgba,
+            friction=[1.0, 0.02, 0.001],
+        )
+        _world_geom(
+            body,
+            name="valve_grip",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0.03, length * 0.6, 0, 0.03, length, 0],
+            size=[0.02, 0, 0],
+            rgba=rgba,
+        )
         mass = 0.9
         body.mass, body.ipos = mass, [0.03, length / 2, 0]
         body.inertia = [mass * length**2 / 12, 1e-3, mass * length**2 / 12]
         lever_arm, axis, limits = length, [-1, 0, 0], [0.0, math.pi / 2]
-    joint = body.add_joint(name=VALVE_JOINT, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis,
-                           frictionloss=valve.resistance_n * lever_arm, damping=VALVE_DAMPING,
-                           armature=0.02)
+    joint = body.add_joint(
+        name=VALVE_JOINT,
+        type=mujoco.mjtJoint.mjJNT_HINGE,
+        axis=axis,
+        frictionloss=valve.resistance_n * lever_arm,
+        damping=VALVE_DAMPING,
+        armature=0.02,
+    )
     if limits is None:
         joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE  # the robot file's default limits joints
     else:
@@ -143,8 +212,12 @@ def _add_valve(spec: mujoco.MjSpec, valve: Valve) -> None:
     # Stiffer friction constraint than the default, so a torque below the resistance does not creep.
     joint.solref_friction = [0.002, 1.0]
     joint.solimp_friction = [0.998, 0.999, 0.001, 0.5, 2.0]
-    spec.add_sensor(name="valve_angle", type=mujoco.mjtSensor.mjSENS_JOINTPOS,
-                    objtype=mujoco.mjtObj.mjOBJ_JOINT, objname=VALVE_JOINT)
+    spec.add_sensor(
+        name="valve_angle",
+        type=mujoco.mjtSensor.mjSENS_JOINTPOS,
+        objtype=mujoco.mjtObj.mjOBJ_JOINT,
+        objname=VALVE_JOINT,
+    )
 
 
 def _add_distractor(spec: mujoco.MjSpec, index: int, d) -> None:
@@ -153,14 +226,26 @@ def _add_distractor(spec: mujoco.MjSpec, index: int, d) -> None:
     rgba = _rgba(d.color)
     name = f"distractor_{index}_geom"
     if isinstance(d, Disk):
-        _world_geom(body, name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    fromto=[-d.thickness_m / 2, 0, 0, d.thickness_m / 2, 0, 0], size=[d.radius_m, 0, 0], rgba=rgba)
+        _world_geom(
+            body,
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[-d.thickness_m / 2, 0, 0, d.thickness_m / 2, 0, 0],
+            size=[d.radius_m, 0, 0],
+            rgba=rgba,
+        )
     elif isinstance(d, Ring):
         _capsule_ring(body, d.radius_m, d.tube_radius_m, rgba, name)
     elif isinstance(d, Pipe):
         end = [0, 0, d.length_m / 2] if d.vertical else [0, d.length_m / 2, 0]
-        _world_geom(body, name=name, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                    fromto=[-e for e in end] + end, size=[d.radius_m, 0, 0], rgba=rgba)
+        _world_geom(
+            body,
+            name=name,
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            fromto=[-e for e in end] + end,
+            size=[d.radius_m, 0, 0],
+            rgba=rgba,
+        )
     elif isinstance(d, Ball):
         _world_geom(body, name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[d.radius_m, 0, 0], rgba=rgba)
     elif isinstance(d, Box):
@@ -170,21 +255,39 @@ def _add_distractor(spec: mujoco.MjSpec, index: int, d) -> None:
 
 
 def _add_environment(spec: mujoco.MjSpec, world: World) -> None:
-    tex = spec.add_texture(name="floor_checker", type=mujoco.mjtTexture.mjTEXTURE_2D,
-                           builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=256, height=256,
-                           rgb1=[0.32, 0.34, 0.36], rgb2=[0.40, 0.42, 0.44])
+    tex = spec.add_texture(
+        name="floor_checker",
+        type=mujoco.mjtTexture.mjTEXTURE_2D,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+        width=256,
+        height=256,
+        rgb1=[0.32, 0.34, 0.36],
+        rgb2=[0.40, 0.42, 0.44],
+    )
     mat = spec.add_material(name="floor_mat", texrepeat=[8, 8], reflectance=0.0)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
-    floor = _world_geom(spec.worldbody, name=FLOOR_GEOM, type=mujoco.mjtGeom.mjGEOM_PLANE,
-                        size=[8, 8, 0.1], material="floor_mat", friction=[1.0, 0.02, 0.001])
+    floor = _world_geom(
+        spec.worldbody,
+        name=FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[8, 8, 0.1],
+        material="floor_mat",
+        friction=[1.0, 0.02, 0.001],
+    )
     floor.pos = [0, 0, 0]
     s = world.lighting.scale
     spec.visual.headlight.ambient = [0.25 * s] * 3
     spec.visual.headlight.diffuse = [0.35 * s] * 3
     spec.visual.headlight.specular = [0.05] * 3
-    spec.worldbody.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 4],
-                             dir=[0.3, 0.2, -1.0], diffuse=[0.6 * s] * 3, specular=[0.1] * 3,
-                             castshadow=False)
+    spec.worldbody.add_light(
+        name="sun",
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        pos=[0, 0, 4],
+        dir=[0.3, 0.2, -1.0],
+        diffuse=[0.6 * s] * 3,
+        specular=[0.1] * 3,
+        castshadow=False,
+    )
     # Off-screen buffer for the 640x480 head camera; no shadows or multisampling on a CPU renderer.
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 640, 480
     spec.visual.quality.shadowsize = 0

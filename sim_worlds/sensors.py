@@ -4,6 +4,7 @@ The sensor boards (`sim_worlds.boards`) report these over the bus. Noise is Gaus
 world's seeded generator, so a run is repeatable. Readings are in the sensor's own frame, as the
 hardware gives them. It reads the simulation and never changes it.
 """
+
 from __future__ import annotations
 
 import math
@@ -44,7 +45,7 @@ class SensorSuite:
 
     def _read(self, name: str) -> np.ndarray:
         adr, dim = self._adr[name]
-        return self._d.sensordata[adr: adr + dim]
+        return self._d.sensordata[adr : adr + dim]
 
     def _n(self, sigma: float, size: int | None = None):
         if sigma <= 0.0:
@@ -58,8 +59,11 @@ class SensorSuite:
         f = self._read(f"{site}_force")
         t = self._read(f"{site}_torque")
         n = self._noise
-        return FTReading(float(t[0] + self._n(n.ft_torque_noise_nm)), float(t[1] + self._n(n.ft_torque_noise_nm)),
-                         float(-f[2] + self._n(n.ft_force_noise_n)))
+        return FTReading(
+            float(t[0] + self._n(n.ft_torque_noise_nm)),
+            float(t[1] + self._n(n.ft_torque_noise_nm)),
+            float(-f[2] + self._n(n.ft_force_noise_n)),
+        )
 
     def imu(self) -> ImuReading:
         q = self._read("imu_quat")
@@ -71,9 +75,13 @@ class SensorSuite:
         g = self._noise.imu_gyro_noise_rad_s
         # A tilt estimate filtered on the board drifts far less than the raw rate: its noise is a
         # tenth of the rate noise (documented in the README with the other sensor figures).
-        return ImuReading(roll + self._n(g / 10), pitch + self._n(g / 10),
-                          float(gyro[0] + self._n(g)), float(gyro[1] + self._n(g)),
-                          (float(acc[0]), float(acc[1]), float(acc[2])))
+        return ImuReading(
+            roll + self._n(g / 10),
+            pitch + self._n(g / 10),
+            float(gyro[0] + self._n(g)),
+            float(gyro[1] + self._n(g)),
+            (float(acc[0]), float(acc[1]), float(acc[2])),
+        )
 
     def foot_accelerometer(self, site: str) -> tuple[float, float, float]:
         a = self._read(site) + self._n(self._noise.imu_acc_noise_m_s2, 3)

@@ -10,6 +10,7 @@ the box spans. The mount's sizes follow
 `sim_worlds.scene` (the same test builds scenes just clear of the robot and finds no contact).
 It measures and reports; it builds nothing and imports no physics.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,8 +33,10 @@ class Band:
     y: tuple[float, float]
 
     def __str__(self) -> str:
-        return (f"{self.name} x {self.x[0]:g} to {self.x[1]:g} m, y {self.y[0]:g} to {self.y[1]:g} m, "
-                f"{self.z[0]:g} to {self.z[1]:g} m high")
+        return (
+            f"{self.name} x {self.x[0]:g} to {self.x[1]:g} m, y {self.y[0]:g} to {self.y[1]:g} m, "
+            f"{self.z[0]:g} to {self.z[1]:g} m high"
+        )
 
 
 # The model in the home posture, plus 2 cm: legs and feet -0.08..0.15 x, +-0.17 y below 0.55 m;
@@ -77,13 +80,14 @@ def _segment(what: str, c: Point, n: Point, lat: Point, half_lat: float, radius:
     return Part(what, (_at(c, n, lat, 0.0, -half_lat), _at(c, n, lat, 0.0, half_lat)), radius, *z)
 
 
-def _rectangle(what: str, c: Point, n: Point, lat: Point, half_n: float, half_lat: float,
-               z: tuple[float, float]) -> Part:
+def _rectangle(
+    what: str, c: Point, n: Point, lat: Point, half_n: float, half_lat: float, z: tuple[float, float]
+) -> Part:
     corners = tuple(_at(c, n, lat, sn * half_n, sl * half_lat) for sn, sl in ((-1, -1), (1, -1), (1, 1), (-1, 1)))
     return Part(what, corners, 0.0, *z)
 
 
-def valve_parts(valve: "Valve") -> list[Part]:
+def valve_parts(valve: Valve) -> list[Part]:
     """The valve (wheel or lever), its stem and its mount."""
     c, n, lat = _frame(valve.position[0], valve.position[1], valve.yaw_deg)
     z = valve.position[2]
@@ -95,17 +99,35 @@ def valve_parts(valve: "Valve") -> list[Part]:
     else:
         length = valve.handle_length_m  # it swings down from lateral, in the valve's face plane
         parts.append(_rectangle("the valve's hub", _at(c, n, lat, 0.005), n, lat, 0.025, 0.03, (z - 0.03, z + 0.03)))
-        parts.append(Part("the valve's handle", (_at(c, n, lat, 0.03), _at(c, n, lat, 0.03, length)), 0.02,
-                          z - length - 0.02, z + 0.02))
+        parts.append(
+            Part(
+                "the valve's handle",
+                (_at(c, n, lat, 0.03), _at(c, n, lat, 0.03, length)),
+                0.02,
+                z - length - 0.02,
+                z + 0.02,
+            )
+        )
     if valve.mount == "wall":
         half_x, half_y, half_z = _WALL_HALF_M
-        parts.append(_rectangle("the valve's wall", _at(c, n, lat, -_STEM_M - half_x), n, lat, half_x, half_y,
-                                (0.0, 2 * half_z)))
+        parts.append(
+            _rectangle("the valve's wall", _at(c, n, lat, -_STEM_M - half_x), n, lat, half_x, half_y, (0.0, 2 * half_z))
+        )
     else:
-        parts.append(_rectangle("the valve's stand", _at(c, n, lat, -_STEM_M - 0.05), n, lat, 0.05, 0.12,
-                                (0.0, z + 0.12)))
-        parts.append(_rectangle("the valve stand's foot", _at(c, n, lat, -_STEM_M - 0.06), n, lat,
-                                _STAND_FOOT_HALF_M, _STAND_FOOT_HALF_M, (0.0, 0.02)))
+        parts.append(
+            _rectangle("the valve's stand", _at(c, n, lat, -_STEM_M - 0.05), n, lat, 0.05, 0.12, (0.0, z + 0.12))
+        )
+        parts.append(
+            _rectangle(
+                "the valve stand's foot",
+                _at(c, n, lat, -_STEM_M - 0.06),
+                n,
+                lat,
+                _STAND_FOOT_HALF_M,
+                _STAND_FOOT_HALF_M,
+                (0.0, 0.02),
+            )
+        )
     return parts
 
 
@@ -155,8 +177,7 @@ def _inside(p: Point, outline: tuple[Point, ...]) -> bool:
 
 
 def _crossing(a: Point, b: Point, c: Point, d: Point) -> bool:
-    return _cross(a, b, c) * _cross(a, b, d) <= 0.0 and _cross(c, d, a) * _cross(c, d, b) <= 0.0 \
-        and (a != b and c != d)
+    return _cross(a, b, c) * _cross(a, b, d) <= 0.0 and _cross(c, d, a) * _cross(c, d, b) <= 0.0 and (a != b and c != d)
 
 
 def outline_distance(p: tuple[Point, ...], q: tuple[Point, ...]) -> float:
@@ -165,8 +186,10 @@ def outline_distance(p: tuple[Point, ...], q: tuple[Point, ...]) -> float:
         return 0.0
     if any(_crossing(a, b, c, d) for a, b in _edges(p) for c, d in _edges(q)):
         return 0.0
-    return min(min(plan_distance(v, a, b) for v in p for a, b in _edges(q)),
-               min(plan_distance(v, a, b) for v in q for a, b in _edges(p)))
+    return min(
+        min(plan_distance(v, a, b) for v in p for a, b in _edges(q)),
+        min(plan_distance(v, a, b) for v in q for a, b in _edges(p)),
+    )
 
 
 def overlaps(part: Part, start: tuple[float, float, float]) -> bool:
@@ -183,20 +206,27 @@ def overlaps(part: Part, start: tuple[float, float, float]) -> bool:
     return False
 
 
-def start_problems(world: "World") -> list[tuple[KeyPath, str]]:
+def start_problems(world: World) -> list[tuple[KeyPath, str]]:
     """(key path, message) for each object inside the robot at its start, and a valve out of reach."""
     s = world.robot.start
     start = (s.x, s.y, s.yaw_deg)
-    rule = (f"the robot stands at ({s.x:g}, {s.y:g}), yaw {s.yaw_deg:g} deg: nothing may come inside its {BODY}, "
-            f"or its {LEGS} (x forward, y left of it)")
+    rule = (
+        f"the robot stands at ({s.x:g}, {s.y:g}), yaw {s.yaw_deg:g} deg: nothing may come inside its {BODY}, "
+        f"or its {LEGS} (x forward, y left of it)"
+    )
     problems: list[tuple[KeyPath, str]] = []
     objects: list[tuple[KeyPath, list[Part]]] = []
     if world.valve is not None:
         v = world.valve
         distance = math.hypot(v.position[0] - s.x, v.position[1] - s.y)
         if distance > VALVE_MAX_DISTANCE_M:
-            problems.append((("valve", "position"), f"the valve is {distance:.2f} m from the robot's start; it must "
-                                                    f"be within {VALVE_MAX_DISTANCE_M} m (horizontally)"))
+            problems.append(
+                (
+                    ("valve", "position"),
+                    f"the valve is {distance:.2f} m from the robot's start; it must "
+                    f"be within {VALVE_MAX_DISTANCE_M} m (horizontally)",
+                )
+            )
         objects.append((("valve", "position"), valve_parts(v)))
     for i, d in enumerate(world.distractors):
         objects.append((("distractors", i, "position"), distractor_parts(d)))

@@ -2,6 +2,7 @@
 
 Bad files get the loader's one clear message per problem and exit code 2. It reports only.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,21 +32,32 @@ def describe(world: World) -> str:
         lines.append("  valve: none")
     else:
         size = f"radius {v.radius_m:.3f} m" if v.type == "wheel" else f"handle {v.handle_length_m:.3f} m"
-        lines.append(f"  valve: {v.type} at ({v.position[0]:.3f}, {v.position[1]:.3f}, {v.position[2]:.3f}) m, "
-                     f"face yaw {v.yaw_deg:.1f} deg, {size}, resistance {v.resistance_n:.1f} N, "
-                     f"on a {v.mount}")
+        lines.append(
+            f"  valve: {v.type} at ({v.position[0]:.3f}, {v.position[1]:.3f}, {v.position[2]:.3f}) m, "
+            f"face yaw {v.yaw_deg:.1f} deg, {size}, resistance {v.resistance_n:.1f} N, "
+            f"on a {v.mount}"
+        )
     s = world.robot.start
-    lines.append(f"  robot: Hubo2+ at ({s.x:.3f}, {s.y:.3f}) m, yaw {s.yaw_deg:.1f} deg, "
-                 f"pelvis {scene.home_qpos[2]:.3f} m high")
+    lines.append(
+        f"  robot: Hubo2+ at ({s.x:.3f}, {s.y:.3f}) m, yaw {s.yaw_deg:.1f} deg, pelvis {scene.home_qpos[2]:.3f} m high"
+    )
     lines.append(f"  lighting: x{world.lighting.scale:.2f}")
-    lines.append(f"  distractors: {len(world.distractors)}"
-                 + "".join(f"\n    - {d.kind} at ({d.position[0]:.2f}, {d.position[1]:.2f}, {d.position[2]:.2f})"
-                           for d in world.distractors))
+    lines.append(
+        f"  distractors: {len(world.distractors)}"
+        + "".join(
+            f"\n    - {d.kind} at ({d.position[0]:.2f}, {d.position[1]:.2f}, {d.position[2]:.2f})"
+            for d in world.distractors
+        )
+    )
     b = world.bus
-    lines.append(f"  bus faults: drop {b.drop_rate:g}, corrupt {b.corrupt_rate:g}, "
-                 f"silent boards {b.silent_boards or 'none'}, bus-off {b.bus_off}")
-    lines.append(f"  model: {m.nbody} bodies, {m.ngeom} geoms, {m.njnt} joints, {m.nu} actuators, "
-                 f"{m.nsensor} sensors, timestep {m.opt.timestep * 1000:g} ms")
+    lines.append(
+        f"  bus faults: drop {b.drop_rate:g}, corrupt {b.corrupt_rate:g}, "
+        f"silent boards {b.silent_boards or 'none'}, bus-off {b.bus_off}"
+    )
+    lines.append(
+        f"  model: {m.nbody} bodies, {m.ngeom} geoms, {m.njnt} joints, {m.nu} actuators, "
+        f"{m.nsensor} sensors, timestep {m.opt.timestep * 1000:g} ms"
+    )
     return "\n".join(lines)
 
 

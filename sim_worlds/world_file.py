@@ -7,10 +7,11 @@ number is finite; nothing may overlap the robot at its start, and the valve must
 reach (`sim_worlds.start_clearance` measures both). This module only describes and validates;
 building the scene is `sim_worlds.scene`'s job.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, model_validator
 
@@ -27,8 +28,9 @@ VALVE_HEIGHT_M = (0.5, 1.6)
 def _in_arena(position: list[float]) -> list[float]:
     for axis, value in zip("xy", position[:2], strict=True):
         if not -ARENA_HALF_M <= value <= ARENA_HALF_M:
-            raise ValueError(f"{axis} {value:g} m is off the floor; x and y are within "
-                             f"{-ARENA_HALF_M:g} to {ARENA_HALF_M:g} m")
+            raise ValueError(
+                f"{axis} {value:g} m is off the floor; x and y are within {-ARENA_HALF_M:g} to {ARENA_HALF_M:g} m"
+            )
     return position
 
 
@@ -52,7 +54,9 @@ class _Strict(BaseModel):
 def _valve_height(position: list[float]) -> list[float]:
     lo, hi = VALVE_HEIGHT_M
     if not lo <= position[2] <= hi:
-        raise ValueError(f"the valve's height z {position[2]:g} m is outside {lo:g} to {hi:g} m (within the robot's reach)")
+        raise ValueError(
+            f"the valve's height z {position[2]:g} m is outside {lo:g} to {hi:g} m (within the robot's reach)"
+        )
     return position
 
 
@@ -118,7 +122,7 @@ class Box(_Distractor):
     size_m: Annotated[list[Length], Field(min_length=3, max_length=3)] = Field(default_factory=lambda: [0.2, 0.2, 0.2])
 
 
-Distractor = Annotated[Union[Disk, Ring, Pipe, Ball, Box], Field(discriminator="kind")]
+Distractor = Annotated[Disk | Ring | Pipe | Ball | Box, Field(discriminator="kind")]
 
 
 class Sensors(_Strict):
@@ -151,7 +155,7 @@ class Bus(_Strict):
     bus_off: Literal["none", "lower", "upper"] = "none"
 
     @model_validator(mode="after")
-    def _boards_exist(self) -> "Bus":
+    def _boards_exist(self) -> Bus:
         problems: list[tuple[KeyPath, str]] = []
         for i, number in enumerate(self.silent_boards):
             if not is_board(number):
@@ -176,7 +180,7 @@ class World(_Strict):
     bus: Bus = Field(default_factory=Bus)
 
     @model_validator(mode="after")
-    def _clear_of_the_robot(self) -> "World":
+    def _clear_of_the_robot(self) -> World:
         problems = start_problems(self)
         if problems:
             raise KeyProblems(problems)
@@ -219,6 +223,23 @@ def world_from_text(text: str, source: str = "<world>") -> World:
     return world_from_doc(parse_yaml(text, source))
 
 
-__all__ = ["World", "Valve", "Start", "Robot", "Lighting", "Sensors", "Bus", "Disk", "Ring", "Pipe",
-           "Ball", "Box", "Distractor", "load_world", "world_from_text", "DEFAULT_WORLD_PATH",
-           "ConfigError", "KNOWN_KEYS"]
+__all__ = [
+    "World",
+    "Valve",
+    "Start",
+    "Robot",
+    "Lighting",
+    "Sensors",
+    "Bus",
+    "Disk",
+    "Ring",
+    "Pipe",
+    "Ball",
+    "Box",
+    "Distractor",
+    "load_world",
+    "world_from_text",
+    "DEFAULT_WORLD_PATH",
+    "ConfigError",
+    "KNOWN_KEYS",
+]

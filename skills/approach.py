@@ -18,6 +18,7 @@ fails, or the budget runs out.
 It never reads the simulator and never writes hubo-ref: the valve is what perception says, the legs
 move through the walker, the head by `head` group requests.
 """
+
 from __future__ import annotations
 
 import math
@@ -46,8 +47,13 @@ _NECK_FRAME = "Body_NKY"
 #: the planner over the random worlds' levers: a low one (0.82-0.90 m, its arc ending near the
 #: knee) is reached from further beside the grip point, the arm hanging at the side instead of
 #: folding across the torso; a high one (1.2 m) from nearer, the hand reaching up over the handle.
-LEVER_STANCES_AFTER: tuple[tuple[float, float], ...] = ((0.45, 0.36), (0.35, 0.28), (0.50, 0.36), (0.40, 0.36),
-                                                        (0.35, 0.36))
+LEVER_STANCES_AFTER: tuple[tuple[float, float], ...] = (
+    (0.45, 0.36),
+    (0.35, 0.28),
+    (0.50, 0.36),
+    (0.40, 0.36),
+    (0.35, 0.36),
+)
 #: Within this of a lever stance chosen from further away, the stance is planned again from the
 #: closer look.
 LEVER_REPLAN_M = 0.8
@@ -61,46 +67,66 @@ _PUSH = PushLeverParams()
 @dataclass(frozen=True)
 class ApproachParams:
     placement: Literal["srm", "facing", "lever"] = param(
-        "srm", "srm: the stance from which the sparse reachable map reaches the whole rim or arc; facing: "
-               "squarely in front at facing_standoff (the envelope the wheel's grasp and turn are tuned for); "
-               "lever: facing the lever's face, the pelvis at lever_standoff out and lever_lateral to the pivot's "
-               "side of the grip point (where push_lever's hand reaches the whole arc)")
-    facing_standoff: float = param(0.50, "pelvis to the valve centre (as perceived) for placement facing",
-                                   unit="m", min=0.3, max=0.8)
+        "srm",
+        "srm: the stance from which the sparse reachable map reaches the whole rim or arc; facing: "
+        "squarely in front at facing_standoff (the envelope the wheel's grasp and turn are tuned for); "
+        "lever: facing the lever's face, the pelvis at lever_standoff out and lever_lateral to the pivot's "
+        "side of the grip point (where push_lever's hand reaches the whole arc)",
+    )
+    facing_standoff: float = param(
+        0.50, "pelvis to the valve centre (as perceived) for placement facing", unit="m", min=0.3, max=0.8
+    )
     lever_standoff: float = param(0.45, "pelvis to the lever's face for placement lever", unit="m", min=0.3, max=0.8)
-    lever_lateral: float = param(0.28, "pelvis beside the grip point, towards the pivot, for placement lever",
-                                 unit="m", min=0.0, max=0.6)
-    lever_grip_fraction: float = param(0.7, "where along the handle the hand will push (push_lever's grip_fraction), "
-                                            "for placement lever", unit="1", min=0.6, max=1.0)
+    lever_lateral: float = param(
+        0.28, "pelvis beside the grip point, towards the pivot, for placement lever", unit="m", min=0.0, max=0.6
+    )
+    lever_grip_fraction: float = param(
+        0.7,
+        "where along the handle the hand will push (push_lever's grip_fraction), for placement lever",
+        unit="1",
+        min=0.6,
+        max=1.0,
+    )
     standoff_min: float = param(0.3, "nearest the pelvis may stand to the valve's face", unit="m", min=0.2, max=1.0)
     standoff_max: float = param(0.7, "farthest the pelvis may stand from the valve's face", unit="m", min=0.3, max=1.5)
-    position_tolerance: float = param(0.03, "done when the stance is this close to the chosen one", unit="m",
-                                        min=0.005, max=0.2)
-    yaw_tolerance: float = param(3.0, "done when the heading is this close to the chosen one", unit="deg",
-                                     min=0.5, max=20.0)
-    retarget_distance: float = param(0.02, "retarget the footsteps when the chosen stance moves this far", unit="m",
-                              min=0.005, max=0.5)
-    retarget_angle: float = param(2.0, "retarget the footsteps when the chosen heading turns this far", unit="deg",
-                                min=0.5, max=30.0)
-    lost_timeout: float = param(3.0, "fail when no fresh valve estimate has come for this long", unit="s",
-                                  min=0.2, max=60.0)
-    blind_range: float = param(0.5, "within this of the stance, finish on the last sighting if the valve leaves "
-                                       "the view", unit="m", min=0.0, max=1.5)
+    position_tolerance: float = param(
+        0.03, "done when the stance is this close to the chosen one", unit="m", min=0.005, max=0.2
+    )
+    yaw_tolerance: float = param(
+        3.0, "done when the heading is this close to the chosen one", unit="deg", min=0.5, max=20.0
+    )
+    retarget_distance: float = param(
+        0.02, "retarget the footsteps when the chosen stance moves this far", unit="m", min=0.005, max=0.5
+    )
+    retarget_angle: float = param(
+        2.0, "retarget the footsteps when the chosen heading turns this far", unit="deg", min=0.5, max=30.0
+    )
+    lost_timeout: float = param(
+        3.0, "fail when no fresh valve estimate has come for this long", unit="s", min=0.2, max=60.0
+    )
+    blind_range: float = param(
+        0.5,
+        "within this of the stance, finish on the last sighting if the valve leaves the view",
+        unit="m",
+        min=0.0,
+        max=1.5,
+    )
     corrections: int = param(3, "small correction walks allowed after the walk stops", min=0, max=10)
     budget: float = param(90.0, "fail when not done within this time", unit="s", min=1.0, max=600.0)
 
 
 class Approach(Skill):
     name = "approach"
-    doc = "Walk to the stance in front of the valve from which the right hand reaches its path, servoing on the estimate."
+    doc = (
+        "Walk to the stance in front of the valve from which the right hand reaches its path, servoing on the estimate."
+    )
     Params = ApproachParams
     writes = ("stance",)
 
     def on_start(self, goal: dict[str, Any]) -> None:
         p = self.params
         if p.standoff_min >= p.standoff_max:
-            raise ValueError(f"approach: standoff_min ({p.standoff_min}) must be below standoff_max "
-                             f"({p.standoff_max})")
+            raise ValueError(f"approach: standoff_min ({p.standoff_min}) must be below standoff_max ({p.standoff_max})")
         unknown = sorted(set(goal) - {"valve"})  # the blackboard's estimate: perception's own is fresher
         if unknown:
             raise ValueError(f"approach takes only a 'valve' goal key, got {unknown}")
@@ -131,11 +157,18 @@ class Approach(Skill):
         state = self.ctx.state()
         model_stance = self.ctx.odometry.frame_pose(state, "Body_Hip")
         feet = {side: self.ctx.odometry.frame_pose(state, frame) for side, frame in FOOT_FRAMES.items()}
-        steps = {s: Footstep(s, float(m.translation[0]), float(m.translation[1]),
-                             math.atan2(m.rotation[1, 0], m.rotation[0, 0])) for s, m in feet.items()}
+        steps = {
+            s: Footstep(
+                s, float(m.translation[0]), float(m.translation[1]), math.atan2(m.rotation[1, 0], m.rotation[0, 0])
+            )
+            for s, m in feet.items()
+        }
         here = stance_of(steps["right"], steps["left"])
-        pelvis = Stance(float(model_stance.translation[0]), float(model_stance.translation[1]),
-                        math.atan2(model_stance.rotation[1, 0], model_stance.rotation[0, 0]))
+        pelvis = Stance(
+            float(model_stance.translation[0]),
+            float(model_stance.translation[1]),
+            math.atan2(model_stance.rotation[1, 0], model_stance.rotation[0, 0]),
+        )
         return Stance(*pelvis.relative(here))
 
     def _choose(self, est: ValveEstimate) -> tuple[float, float, float] | None:
@@ -147,18 +180,23 @@ class Approach(Skill):
             if est.kind != "lever":
                 raise _NoStance(f"placement lever needs a lever, the valve seen is a {est.kind}")
             if self._lever_search is None:
-                offsets = ((p.lever_standoff, p.lever_lateral),
-                           *(o for o in LEVER_STANCES_AFTER if o != (p.lever_standoff, p.lever_lateral)))
-                self._lever_search = _LeverStanceSearch(self.ctx, est, self._valve_frame(est), offsets,
-                                                        p.lever_grip_fraction)
+                offsets = (
+                    (p.lever_standoff, p.lever_lateral),
+                    *(o for o in LEVER_STANCES_AFTER if o != (p.lever_standoff, p.lever_lateral)),
+                )
+                self._lever_search = _LeverStanceSearch(
+                    self.ctx, est, self._valve_frame(est), offsets, p.lever_grip_fraction
+                )
             found = self._lever_search.step()
             if found is None:
                 return None
             pelvis = found
-            self.figures.update(lever_standoff_m=self._lever_search.offset[0],
-                                lever_lateral_m=self._lever_search.offset[1],
-                                lever_plans_tried=self._lever_search.tried,
-                                lever_plan_robust=self._lever_search.robust)
+            self.figures.update(
+                lever_standoff_m=self._lever_search.offset[0],
+                lever_lateral_m=self._lever_search.offset[1],
+                lever_plans_tried=self._lever_search.tried,
+                lever_plan_robust=self._lever_search.robust,
+            )
         else:
             if est.kind == "lever":
                 n = np.asarray(est.normal, float)
@@ -226,8 +264,9 @@ class Approach(Skill):
                 self._head_sent_s = now_s
         else:
             if now_s - self._last_seen > p.lost_timeout:
-                return self._give_up(f"valve lost: no fresh estimate for {now_s - self._last_seen:.1f} s "
-                                     f"(timeout {p.lost_timeout:g} s)")
+                return self._give_up(
+                    f"valve lost: no fresh estimate for {now_s - self._last_seen:.1f} s (timeout {p.lost_timeout:g} s)"
+                )
             return SkillStatus.RUNNING
         step = walker.step_index
         if walker.status is WalkStatus.STOPPED:
@@ -242,8 +281,9 @@ class Approach(Skill):
                 return self.succeed(f"at the valve: {1000 * dist:.0f} mm, {dyaw:.1f} deg from the chosen stance")
             if self._target is not None:
                 if self._corrections >= p.corrections:
-                    return self._give_up(f"still {1000 * dist:.0f} mm, {dyaw:.1f} deg off after "
-                                         f"{self._corrections} correction walks")
+                    return self._give_up(
+                        f"still {1000 * dist:.0f} mm, {dyaw:.1f} deg off after {self._corrections} correction walks"
+                    )
                 self._corrections += 1
             return self._walk(wanted)
         if step != self._last_step and self._target is not None:  # a walk of ours (not find_valve's turn)
@@ -303,8 +343,14 @@ class _LeverStanceSearch:
     push_lever's planner reaches the whole push, also with the lever LEVER_PLAN_SHIFT_M off; one
     hand posture per `step`, so a tick stays short."""
 
-    def __init__(self, ctx: SkillContext, est: ValveEstimate, valve_frame: Stance,
-                 offsets: tuple[tuple[float, float], ...], grip_fraction: float) -> None:
+    def __init__(
+        self,
+        ctx: SkillContext,
+        est: ValveEstimate,
+        valve_frame: Stance,
+        offsets: tuple[tuple[float, float], ...],
+        grip_fraction: float,
+    ) -> None:
         state = ctx.state()
         self._posture = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in ctx.robot.joints}
         self._from = ctx.odometry.stance
@@ -347,13 +393,18 @@ class _LeverStanceSearch:
     def _next_stance(self) -> bool:
         """On to the next offset; True when the offsets are spent and the fallback is taken."""
         if self._planner is not None:
-            self._misses.append(f"{self.offset[0]:.2f} m out, {self.offset[1]:.2f} m beside: no hand posture "
-                                f"reaches it with the lever {100 * LEVER_PLAN_SHIFT_M:.0f} cm off")
+            self._misses.append(
+                f"{self.offset[0]:.2f} m out, {self.offset[1]:.2f} m beside: no hand posture "
+                f"reaches it with the lever {100 * LEVER_PLAN_SHIFT_M:.0f} cm off"
+            )
         self._index += 1
         if self._index >= len(self._offsets):
             if self._fallback is None:
-                raise _NoStance("push_lever's planner reaches the lever's whole push from no lever stance ("
-                                + "; ".join(self._misses) + ")")
+                raise _NoStance(
+                    "push_lever's planner reaches the lever's whole push from no lever stance ("
+                    + "; ".join(self._misses)
+                    + ")"
+                )
             (self._index, self._pelvis), self.robust = self._fallback, False
             return True
         standoff, lateral = self.offset
@@ -362,8 +413,14 @@ class _LeverStanceSearch:
         grip = self._grip_fraction * self._est.size_m
         self._pelvis = self._frame.compose(standoff, grip - lateral, math.pi)
         lever = LeverGeometry.from_estimate(self._est, stance_pose(self._pelvis).inverse())
-        self._planner = PushPlanner(self._robot, self._posture, lever,
-                                    angle_start=float(np.clip(self._est.angle_rad, 0.0, math.pi / 2)),
-                                    angle_goal=math.radians(_PUSH.angle), grip_fraction=self._grip_fraction,
-                                    clearance=_PUSH.clearance, pelvis_drop=_PUSH.pelvis_drop)
+        self._planner = PushPlanner(
+            self._robot,
+            self._posture,
+            lever,
+            angle_start=float(np.clip(self._est.angle_rad, 0.0, math.pi / 2)),
+            angle_goal=math.radians(_PUSH.angle),
+            grip_fraction=self._grip_fraction,
+            clearance=_PUSH.clearance,
+            pelvis_drop=_PUSH.pelvis_drop,
+        )
         return False

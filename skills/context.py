@@ -5,6 +5,7 @@ skill learns (the valve estimate, where the robot stands) is there for the next.
 hubo-state and perception from it and get their own supervisor client from it; nothing in it lets
 a skill write hubo-ref or read the simulator. It wires services; it decides nothing.
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -38,8 +39,8 @@ class SkillContext:
     namespace: Any  # the run's channels (MemoryNamespace in lock-step, ShmNamespace in real time)
     target: ValveTarget  # what the mission says to look for (colour, kind): never where it is
     odometry: Odometry
-    perception: "ValvePerception"
-    walker: "Walker"
+    perception: ValvePerception
+    walker: Walker
     log: LogFn = _quiet
     _state_channel: Any = field(default=None, init=False, repr=False)
     _clients: dict[str, SupervisorClient] = field(default_factory=dict, init=False, repr=False)
@@ -57,8 +58,9 @@ class SkillContext:
         return read_state(self._state_channel)
 
 
-def build_context(robot: RobotModel, namespace: Any, target: ValveTarget, clock: Callable[[], float],
-                  log: LogFn = _quiet) -> SkillContext:
+def build_context(
+    robot: RobotModel, namespace: Any, target: ValveTarget, clock: Callable[[], float], log: LogFn = _quiet
+) -> SkillContext:
     """The context with its services (odometry, perception, walker); the caller steps the last two.
 
     The walker is stepped every control cycle (200 Hz) and perception every `perception.period_s`,
@@ -68,10 +70,17 @@ def build_context(robot: RobotModel, namespace: Any, target: ValveTarget, clock:
     from motion.walker import Walker
 
     odometry = Odometry(robot)
-    ctx = SkillContext(robot=robot, clock=clock, namespace=namespace, target=target, odometry=odometry,
-                       perception=None, walker=None, log=log)
-    ctx.perception = ValvePerception(namespace, target, camera_pose=lambda: _camera_pose(ctx),
-                                     body=lambda: _body(ctx))
+    ctx = SkillContext(
+        robot=robot,
+        clock=clock,
+        namespace=namespace,
+        target=target,
+        odometry=odometry,
+        perception=None,
+        walker=None,
+        log=log,
+    )
+    ctx.perception = ValvePerception(namespace, target, camera_pose=lambda: _camera_pose(ctx), body=lambda: _body(ctx))
     ctx.walker = Walker(robot, ctx.client("walker"), odometry, ctx.state)
     return ctx
 

@@ -10,6 +10,7 @@ It succeeds as soon as perception holds a confident estimate and hands it on as 
 It moves the head only through the supervisor and the body only through the walker, and knows
 where the valve is only from perception: it must not read the simulator.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,8 +39,9 @@ def head_joints(yaw_rad: float, pitch_rad: float) -> dict[str, float]:
     return {"NKY": yaw_rad, "NK1": pitch_rad / _SQRT2, "NK2": pitch_rad / _SQRT2}
 
 
-def scan_points(yaw_limit: float, yaw_step: float, pitch_min: float, pitch_max: float,
-                pitch_step: float) -> list[tuple[float, float]]:
+def scan_points(
+    yaw_limit: float, yaw_step: float, pitch_min: float, pitch_max: float, pitch_step: float
+) -> list[tuple[float, float]]:
     """(yaw, pitch) in deg, in visiting order: the row nearest level first, from straight ahead to the left,
     then the other rows back and forth, then the rest of the first row (no point visited twice)."""
     n_yaw = max(1, math.ceil(2.0 * yaw_limit / yaw_step)) + 1
@@ -61,30 +63,38 @@ def scan_points(yaw_limit: float, yaw_step: float, pitch_min: float, pitch_max: 
 @dataclass(frozen=True)
 class FindValveParams:
     budget: float = param(60.0, "give up after this long", unit="s", min=1.0, max=600.0)
-    yaw_limit: float = param(70.0, "head scan's neck yaw either side of straight ahead", unit="deg",
-                                 min=0.0, max=100.0)
-    yaw_step: float = param(35.0, "neck yaw between scan points (the camera sees 73 deg across)", unit="deg",
-                                min=5.0, max=70.0)
-    pitch_min: float = param(0.0, "highest scan row (pitch down-positive; negative looks up)", unit="deg",
-                                 min=-40.0, max=40.0)
+    yaw_limit: float = param(70.0, "head scan's neck yaw either side of straight ahead", unit="deg", min=0.0, max=100.0)
+    yaw_step: float = param(
+        35.0, "neck yaw between scan points (the camera sees 73 deg across)", unit="deg", min=5.0, max=70.0
+    )
+    pitch_min: float = param(
+        0.0, "highest scan row (pitch down-positive; negative looks up)", unit="deg", min=-40.0, max=40.0
+    )
     pitch_max: float = param(25.0, "lowest scan row (pitch down-positive)", unit="deg", min=-40.0, max=40.0)
-    pitch_step: float = param(25.0, "pitch between scan rows (the camera sees 58 deg high)", unit="deg",
-                                  min=5.0, max=60.0)
-    dwell: float = param(1.0, "look this long at each scan point (3 detections at 5 Hz need 0.6 s)", unit="s",
-                           min=0.4, max=10.0)
+    pitch_step: float = param(
+        25.0, "pitch between scan rows (the camera sees 58 deg high)", unit="deg", min=5.0, max=60.0
+    )
+    dwell: float = param(
+        1.0, "look this long at each scan point (3 detections at 5 Hz need 0.6 s)", unit="s", min=0.4, max=10.0
+    )
     speed_scale: float = param(0.5, "neck speed, fraction of the joint limits", min=0.05, max=1.0)
-    settle_tolerance: float = param(2.0, "the head has reached a scan point when every neck joint is this close",
-                                        unit="deg", min=0.2, max=10.0)
-    turn_step: float = param(120.0, "body turn in place after an empty head scan (positive: left)", unit="deg",
-                                 min=-180.0, max=180.0)
-    max_turn: float = param(240.0, "most the body may turn in all; 0 scans with the head only", unit="deg",
-                                min=0.0, max=720.0)
+    settle_tolerance: float = param(
+        2.0, "the head has reached a scan point when every neck joint is this close", unit="deg", min=0.2, max=10.0
+    )
+    turn_step: float = param(
+        120.0, "body turn in place after an empty head scan (positive: left)", unit="deg", min=-180.0, max=180.0
+    )
+    max_turn: float = param(
+        240.0, "most the body may turn in all; 0 scans with the head only", unit="deg", min=0.0, max=720.0
+    )
 
 
 class FindValve(Skill):
     name = "find_valve"
-    doc = ("Scan with the head (neck yaw/pitch grid, stop-and-look), turning the body in place after an empty "
-           "scan, until perception holds a confident valve estimate.")
+    doc = (
+        "Scan with the head (neck yaw/pitch grid, stop-and-look), turning the body in place after an empty "
+        "scan, until perception holds a confident valve estimate."
+    )
     Params = FindValveParams
     writes = ("valve",)
 
@@ -95,20 +105,23 @@ class FindValve(Skill):
         self._turn_goal: Stance | None = None
         p = self.params
         if p.pitch_min > p.pitch_max:
-            raise ValueError(f"{self.name}: pitch_min {p.pitch_min:g} is greater than "
-                             f"pitch_max {p.pitch_max:g} (pitch is down-positive: min is the highest row)")
+            raise ValueError(
+                f"{self.name}: pitch_min {p.pitch_min:g} is greater than "
+                f"pitch_max {p.pitch_max:g} (pitch is down-positive: min is the highest row)"
+            )
         if p.max_turn > 0.0 and p.turn_step == 0.0:
             raise ValueError(f"{self.name}: turn_step must not be 0 when max_turn is {p.max_turn:g}")
-        self._points = scan_points(p.yaw_limit, p.yaw_step, p.pitch_min, p.pitch_max,
-                                   p.pitch_step)
+        self._points = scan_points(p.yaw_limit, p.yaw_step, p.pitch_min, p.pitch_max, p.pitch_step)
         limits = read_joint_limits(ctx.robot.mjcf_path)
         for yaw, pitch in self._points:
             for joint, value in head_joints(math.radians(yaw), math.radians(pitch)).items():
                 lim = limits[joint]
                 if not lim.lower <= value <= lim.upper:
-                    raise ValueError(f"{self.name}: scan point yaw {yaw:g} deg, pitch {pitch:g} deg needs {joint} = "
-                                     f"{math.degrees(value):.1f} deg, outside its range "
-                                     f"{math.degrees(lim.lower):.0f}..{math.degrees(lim.upper):.0f} deg")
+                    raise ValueError(
+                        f"{self.name}: scan point yaw {yaw:g} deg, pitch {pitch:g} deg needs {joint} = "
+                        f"{math.degrees(value):.1f} deg, outside its range "
+                        f"{math.degrees(lim.lower):.0f}..{math.degrees(lim.upper):.0f} deg"
+                    )
 
     # ------------------------------------------------------------------ life cycle
 
@@ -159,8 +172,10 @@ class FindValve(Skill):
         elif now_s - self._phase_s > MOVE_TIMEOUT_S:
             self._release_head()
             yaw, pitch = self._points[self._index]
-            return self.fail(f"head did not reach scan point yaw {yaw:g} deg, pitch {pitch:g} deg in "
-                             f"{MOVE_TIMEOUT_S:g} s (off by {error if error is not None else math.nan:.1f} deg)")
+            return self.fail(
+                f"head did not reach scan point yaw {yaw:g} deg, pitch {pitch:g} deg in "
+                f"{MOVE_TIMEOUT_S:g} s (off by {error if error is not None else math.nan:.1f} deg)"
+            )
         return SkillStatus.RUNNING
 
     def _tick_dwell(self, now_s: float) -> SkillStatus:
@@ -215,28 +230,34 @@ class FindValve(Skill):
         self.outputs["valve"] = estimate
         self._release_head()  # held where it looks, free for the next skill to take
         head = self._measured_head()
-        self.figures.update({
-            "found_after_s": round(self.elapsed(now_s), 3),
-            "scan_points_visited": self._visited,
-            "body_turn_deg": self._turned_deg,
-            "centre_sigma_mm": round(estimate.centre_sigma_m * 1e3, 1),
-            "detections": estimate.detections,
-        })
+        self.figures.update(
+            {
+                "found_after_s": round(self.elapsed(now_s), 3),
+                "scan_points_visited": self._visited,
+                "body_turn_deg": self._turned_deg,
+                "centre_sigma_mm": round(estimate.centre_sigma_m * 1e3, 1),
+                "detections": estimate.detections,
+            }
+        )
         if head is not None:
             self.figures["head_yaw_deg"] = round(math.degrees(head["NKY"]), 1)
             self.figures["head_pitch_deg"] = round(math.degrees((head["NK1"] + head["NK2"]) / _SQRT2), 1)
         x, y, z = (float(v) for v in estimate.centre)
-        return self.succeed(f"{estimate.kind} at ({x:.2f}, {y:.2f}, {z:.2f}) m odometry frame after "
-                            f"{self.elapsed(now_s):.1f} s ({estimate.detections} detections, "
-                            f"sigma {estimate.centre_sigma_m * 1e3:.0f} mm)"
-                            + (f", the body turned {self._turned_deg:g} deg" if self._turned_deg else ""))
+        return self.succeed(
+            f"{estimate.kind} at ({x:.2f}, {y:.2f}, {z:.2f}) m odometry frame after "
+            f"{self.elapsed(now_s):.1f} s ({estimate.detections} detections, "
+            f"sigma {estimate.centre_sigma_m * 1e3:.0f} mm)"
+            + (f", the body turned {self._turned_deg:g} deg" if self._turned_deg else "")
+        )
 
     def _not_found_reason(self, now_s: float) -> str:
         p = self.params
-        return (f"valve not found after {self.elapsed(now_s):.1f} s: "
-                f"scanned yaw {-p.yaw_limit:g}..{p.yaw_limit:g} deg, "
-                f"pitch {p.pitch_min:g}..{p.pitch_max:g} deg ({self._visited} scan points), "
-                f"turned {self._turned_deg:g} deg; last look: {self._last_look()}")
+        return (
+            f"valve not found after {self.elapsed(now_s):.1f} s: "
+            f"scanned yaw {-p.yaw_limit:g}..{p.yaw_limit:g} deg, "
+            f"pitch {p.pitch_min:g}..{p.pitch_max:g} deg ({self._visited} scan points), "
+            f"turned {self._turned_deg:g} deg; last look: {self._last_look()}"
+        )
 
     def _last_look(self) -> str:
         det = self.ctx.perception.last_detection

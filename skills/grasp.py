@@ -27,6 +27,7 @@ What it must not do: read the simulator (only perception says where the wheel is
 anything (the rim is held by contact friction only), or write hubo-ref (targets go to the
 supervisor, which may refuse them: a refusal fails the attempt and is reported).
 """
+
 from __future__ import annotations
 
 import math
@@ -37,8 +38,16 @@ import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
-from skills.hand import (FINGERS_CLOSED, FINGERS_OPEN, Manipulator, Rim, finger_positions, hand_ft, pose_error,
-                         rim_angle_clear_of_spokes)
+from skills.hand import (
+    FINGERS_CLOSED,
+    FINGERS_OPEN,
+    Manipulator,
+    Rim,
+    finger_positions,
+    hand_ft,
+    pose_error,
+    rim_angle_clear_of_spokes,
+)
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 
@@ -53,31 +62,55 @@ def rim_of(estimate: ValveEstimate) -> Rim:
 
 @dataclass(frozen=True)
 class GraspParams:
-    rim_angle: float = param(-45.0, "where on the rim to grasp: counter-clockwise from the face's right as the "
-                             "robot sees it (-45 deg leaves the arm room for a counter-clockwise turn); moved by up to "
-                             "35 deg to clear the spokes perception sees",
-                             unit="deg", min=-120.0, max=120.0)
+    rim_angle: float = param(
+        -45.0,
+        "where on the rim to grasp: counter-clockwise from the face's right as the "
+        "robot sees it (-45 deg leaves the arm room for a counter-clockwise turn); moved by up to "
+        "35 deg to clear the spokes perception sees",
+        unit="deg",
+        min=-120.0,
+        max=120.0,
+    )
     attempts: int = param(3, "grasp attempts before giving up", min=1, max=10)
-    pregrasp: float = param(0.1, "pre-grasp stand-off from the rim, out of the face (with the palm facing the "
-                            "wheel, the arm reaches 0.1-0.15 m off a rim it can also grasp)", unit="m", min=0.03, max=0.4)
-    first_offset: float = param(0.0, "the first attempt's grasp point this far short of the rim, out of the face "
-                                "(a depth error: a deliberate miss, for testing the retry; 0 in missions)",
-                                unit="m", min=0.0, max=0.15)
+    pregrasp: float = param(
+        0.1,
+        "pre-grasp stand-off from the rim, out of the face (with the palm facing the "
+        "wheel, the arm reaches 0.1-0.15 m off a rim it can also grasp)",
+        unit="m",
+        min=0.03,
+        max=0.4,
+    )
+    first_offset: float = param(
+        0.0,
+        "the first attempt's grasp point this far short of the rim, out of the face "
+        "(a depth error: a deliberate miss, for testing the retry; 0 in missions)",
+        unit="m",
+        min=0.0,
+        max=0.15,
+    )
     servo_gain: float = param(2.0, "PBVS gain lambda (v = -lambda e), in 1/s", unit="Hz", min=0.1, max=10.0)
     max_speed: float = param(0.12, "the servoed hand's top speed", unit="m/s", min=0.01, max=0.5)
     position_tolerance: float = param(0.006, "servo converged within this distance", unit="m", min=0.001, max=0.05)
     angle_tolerance: float = param(4.0, "servo converged within this angle", unit="deg", min=0.5, max=20.0)
     close_time: float = param(1.2, "time the fingers get to close on the rim", unit="s", min=0.3, max=5.0)
     pull: float = param(0.02, "the gentle pull along the rim that checks the grip", unit="m", min=0.005, max=0.05)
-    min_pull_force: float = param(6.0, "FT force the pull must show for a held rim (a held rim shows 15-30 N, "
-                                  "an empty hand 1-2.5 N from its own acceleration)", unit="N", min=0.5, max=50.0)
+    min_pull_force: float = param(
+        6.0,
+        "FT force the pull must show for a held rim (a held rim shows 15-30 N, "
+        "an empty hand 1-2.5 N from its own acceleration)",
+        unit="N",
+        min=0.5,
+        max=50.0,
+    )
     phase_timeout: float = param(10.0, "longest any one phase may take", unit="s", min=1.0, max=60.0)
 
 
 class Grasp(Skill):
     name = "grasp"
-    doc = ("Grasp the handwheel's rim with the right hand: pre-grasp, PBVS onto the rim, close the fingers, "
-           "verify by finger positions and a gentle pull (wrist FT); retry a miss from pre-grasp.")
+    doc = (
+        "Grasp the handwheel's rim with the right hand: pre-grasp, PBVS onto the rim, close the fingers, "
+        "verify by finger positions and a gentle pull (wrist FT); retry a miss from pre-grasp."
+    )
     Params = GraspParams
     writes = ("grasp",)
 
@@ -157,8 +190,13 @@ class Grasp(Skill):
         # the IK is local: where a miss or a turn left the arm it may be stuck against a limit, and
         # the pre-grasp is near the edge of the reach; start over from the grasp's first posture or
         # the caller's hint, and at last half as far off the rim
-        for seed, share, iterations in ((seeds[0], 1.0, 150), (seeds[1], 1.0, 300), (seeds[2], 1.0, 300),
-                                        (seeds[1], 0.5, 300), (seeds[2], 0.5, 300)):
+        for seed, share, iterations in (
+            (seeds[0], 1.0, 150),
+            (seeds[1], 1.0, 300),
+            (seeds[2], 1.0, 300),
+            (seeds[1], 0.5, 300),
+            (seeds[2], 0.5, 300),
+        ):
             if seed is None:
                 continue
             self.standoff = max(self.offset, self.params.pregrasp * share)
@@ -167,8 +205,10 @@ class Grasp(Skill):
             if res is not None:
                 break
         if res is None:
-            return self._give_up(f"the pre-grasp pose at rim angle {math.degrees(self.phi):.0f} deg, "
-                                 f"{self.params.pregrasp:g} m off the rim, is out of the arm's reach")
+            return self._give_up(
+                f"the pre-grasp pose at rim angle {math.degrees(self.phi):.0f} deg, "
+                f"{self.params.pregrasp:g} m off the rim, is out of the arm's reach"
+            )
         self.pregrasp_joints = dict(res.joints)
         self.m.send_posture(res, speed_scale=0.6)
         self._enter("pregrasp", now_s)
@@ -217,8 +257,9 @@ class Grasp(Skill):
         self._send_cmd(state)
 
     def _send_cmd(self, state: np.ndarray) -> bool:
-        res = self.m.ik.solve(self.m.start_seed(state), self.cmd, self.m.ik.robot_from_odom(state), self.rim.centre,
-                              max_iterations=60)
+        res = self.m.ik.solve(
+            self.m.start_seed(state), self.cmd, self.m.ik.robot_from_odom(state), self.rim.centre, max_iterations=60
+        )
         if res is not None:
             self.m.send_posture(res)
         return res is not None
@@ -242,8 +283,11 @@ class Grasp(Skill):
             return SkillStatus.RUNNING
         self.figures["pull_force_n"] = round(self.fz_peak, 2)
         if self.fz_peak < self.params.min_pull_force:
-            return self._miss(f"the fingers closed on nothing: the pull did not load the wrist "
-                              f"({self.fz_peak:.1f} N < {self.params.min_pull_force:g} N)", now_s)
+            return self._miss(
+                f"the fingers closed on nothing: the pull did not load the wrist "
+                f"({self.fz_peak:.1f} N < {self.params.min_pull_force:g} N)",
+                now_s,
+            )
         fingers = finger_positions(state)
         self.figures["attempts"] = self.attempt
         self.figures["grasp_s"] = round(self.elapsed(now_s), 2)
@@ -254,14 +298,20 @@ class Grasp(Skill):
         travel = math.remainder(held_at - self.closed_at, 2.0 * math.pi)
         self.figures["pull_travel_deg"] = round(math.degrees(travel), 1)
         self.outputs["grasp"] = {
-            "hand": self.m.hand, "rim_angle_deg": math.degrees(self.phi),
-            "measured_rim_angle_deg": math.degrees(held_at), "pull_travel_deg": math.degrees(travel),
-            **self.rim.as_dict(), "finger_positions_rad": fingers.tolist(), "pull_force_n": self.fz_peak,
+            "hand": self.m.hand,
+            "rim_angle_deg": math.degrees(self.phi),
+            "measured_rim_angle_deg": math.degrees(held_at),
+            "pull_travel_deg": math.degrees(travel),
+            **self.rim.as_dict(),
+            "finger_positions_rad": fingers.tolist(),
+            "pull_force_n": self.fz_peak,
             "attempts": self.attempt,
-            "command_offset_m": self.offset_m.tolist(), "command_rotation": pin.log3(self.offset_rotation).tolist(),
+            "command_offset_m": self.offset_m.tolist(),
+            "command_rotation": pin.log3(self.offset_rotation).tolist(),
         }
-        return self.succeed(f"rim held at {math.degrees(self.phi):.0f} deg after {self.attempt} attempt(s), "
-                            f"pull {self.fz_peak:.1f} N")
+        return self.succeed(
+            f"rim held at {math.degrees(self.phi):.0f} deg after {self.attempt} attempt(s), pull {self.fz_peak:.1f} N"
+        )
 
     # --- endings -------------------------------------------------------------------------------------
 

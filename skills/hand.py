@@ -10,6 +10,7 @@ phi to phi + d. The IK is the arm and the waist (and the head, for the gaze) on 
 targets come in the odometry frame and are moved into the IK's robot frame through the measured
 pelvis. Nothing here sends a request or reads the simulator; the skills do the sending.
 """
+
 from __future__ import annotations
 
 import math
@@ -83,7 +84,7 @@ class Rim:
     radius_m: float
 
     @classmethod
-    def of(cls, centre: Sequence[float], normal: Sequence[float], radius_m: float) -> "Rim":
+    def of(cls, centre: Sequence[float], normal: Sequence[float], radius_m: float) -> Rim:
         c, n = np.asarray(centre, float), np.asarray(normal, float)
         if c.shape != (3,) or n.shape != (3,) or not (np.all(np.isfinite(c)) and np.all(np.isfinite(n))):
             raise ValueError(f"rim: centre and normal must be finite 3-vectors, got {c!r}, {n!r}")
@@ -152,8 +153,9 @@ def rim_angle_clear_of_spokes(wanted: float, spoke_angle: float, spokes: int) ->
         d = (phi - math.pi / 2.0 - spoke_angle) % pitch
         return min(d, pitch - d)
 
-    candidates = sorted(np.linspace(wanted - SPOKE_WINDOW_RAD, wanted + SPOKE_WINDOW_RAD, 71),
-                        key=lambda phi: abs(phi - wanted))
+    candidates = sorted(
+        np.linspace(wanted - SPOKE_WINDOW_RAD, wanted + SPOKE_WINDOW_RAD, 71), key=lambda phi: abs(phi - wanted)
+    )
     clear = [phi for phi in candidates if clearance(phi) >= SPOKE_CLEARANCE_RAD]
     return float(clear[0]) if clear else float(max(candidates, key=clearance))
 
@@ -161,8 +163,9 @@ def rim_angle_clear_of_spokes(wanted: float, spoke_angle: float, spokes: int) ->
 def pose_error(measured: pin.SE3, desired: pin.SE3) -> np.ndarray:
     """PBVS error s - s*: (t, theta u) of the measured pose against the desired one, both in the
     same (odometry) frame: translation difference and the rotation vector of R R*^T."""
-    return np.concatenate([measured.translation - desired.translation,
-                           pin.log3(measured.rotation @ desired.rotation.T)])
+    return np.concatenate(
+        [measured.translation - desired.translation, pin.log3(measured.rotation @ desired.rotation.T)]
+    )
 
 
 class ArmIK:
@@ -191,17 +194,24 @@ class ArmIK:
         T_robot_pelvis = self._data.oMf[self.robot.frame_id(PELVIS_FRAME)]
         return T_robot_pelvis * self.odometry.frame_pose(state, PELVIS_FRAME).inverse()
 
-    def solve(self, seed: Mapping[str, float], target_odom: pin.SE3, T_robot_odom: pin.SE3,
-              gaze_odom: np.ndarray | None = None, max_iterations: int = 150,
-              orientation: bool = True) -> IKResult | None:
+    def solve(
+        self,
+        seed: Mapping[str, float],
+        target_odom: pin.SE3,
+        T_robot_odom: pin.SE3,
+        gaze_odom: np.ndarray | None = None,
+        max_iterations: int = 150,
+        orientation: bool = True,
+    ) -> IKResult | None:
         """The posture putting the grasp site at `target_odom` from `seed` (the joints by name),
         or None if the IK cannot reach it within 5 mm and 3 deg (with `orientation` False, only the
         site's position is a target and the hand turns as it likes)."""
         T = T_robot_odom * target_odom
         try:
             self._ik.reset(seed)
-            self._ik.set_hand_target(self.hand, T.translation, T.rotation if orientation else None,
-                                     frame=GRASP_SITES[self.hand])
+            self._ik.set_hand_target(
+                self.hand, T.translation, T.rotation if orientation else None, frame=GRASP_SITES[self.hand]
+            )
             self._ik.set_gaze_target(None if gaze_odom is None else T_robot_odom.act(np.asarray(gaze_odom, float)))
             res = self._ik.reach(tolerance_m=1e-3, tolerance_rad=math.radians(1.0), max_iterations=max_iterations)
         except IKError:
@@ -280,9 +290,12 @@ class Manipulator:
         """The arm groups through `postures` (joints by name, every arm group's) at `times` (s from
         now): the supervisor moves along the straight joint-space lines between them."""
         for g in self.arm_groups:
-            self.client.trajectory(g, times, [{j: self.ik.within_limits(j, p[j]) for j in GROUPS[g]}
-                                              for p in postures],
-                                   lease_s=self.lease_s)
+            self.client.trajectory(
+                g,
+                times,
+                [{j: self.ik.within_limits(j, p[j]) for j in GROUPS[g]} for p in postures],
+                lease_s=self.lease_s,
+            )
             self.held.add(g)
         self.seed = {**(self.seed or {}), **{j: postures[-1][j] for g in self.arm_groups for j in GROUPS[g]}}
 

@@ -10,6 +10,7 @@ On success or failure the groups are released so the supervisor holds them where
 It moves the robot only through supervisor requests and reads only hubo-state: it must not write
 hubo-ref or read the simulator.
 """
+
 from __future__ import annotations
 
 import math
@@ -29,8 +30,9 @@ HANDS = ("left_hand", "right_hand")
 class HomeParams:
     groups: str = param("all", "comma-separated joint groups to bring home, or all: " + ", ".join(GROUPS))
     speed_scale: float = param(0.3, "fraction of the joint speed limits", min=0.05, max=1.0)
-    tolerance: float = param(1.0, "done when every body joint is this close to home (servo sag is ~0.2 deg)",
-                                 unit="deg", min=0.2, max=20.0)
+    tolerance: float = param(
+        1.0, "done when every body joint is this close to home (servo sag is ~0.2 deg)", unit="deg", min=0.2, max=20.0
+    )
     timeout: float = param(15.0, "fail if home is not reached by then", unit="s", min=0.5, max=120.0)
 
 
@@ -38,8 +40,10 @@ def _groups_of(spec: str) -> tuple[str, ...]:
     names = tuple(GROUPS) if spec.strip() == "all" else tuple(g.strip() for g in spec.split(",") if g.strip())
     unknown = [g for g in names if g not in GROUPS]
     if unknown or not names:
-        raise ValueError(f"home: groups {spec!r}: unknown group(s) {unknown or '(none given)'}; "
-                         f"expected all or some of {', '.join(GROUPS)}")
+        raise ValueError(
+            f"home: groups {spec!r}: unknown group(s) {unknown or '(none given)'}; "
+            f"expected all or some of {', '.join(GROUPS)}"
+        )
     return tuple(dict.fromkeys(names))
 
 
@@ -78,8 +82,10 @@ class Home(Skill):
             self.figures["max_error_deg"] = round(worst[2], 2)
             self.figures["time_s"] = round(self.elapsed(now_s), 3)
             self._release()
-            return self.succeed(f"{', '.join(self.groups)} home in {self.elapsed(now_s):.1f} s "
-                                f"(largest error {worst[2]:.1f} deg, {worst[0]})")
+            return self.succeed(
+                f"{', '.join(self.groups)} home in {self.elapsed(now_s):.1f} s "
+                f"(largest error {worst[2]:.1f} deg, {worst[0]})"
+            )
         if self.elapsed(now_s) > self.params.timeout:
             self._release()
             where = "no hubo-state" if worst is None else f"{worst[0]} is {worst[2]:.1f} deg from home"

@@ -6,6 +6,7 @@ documents, and `make_params` builds the dataclass from checked values. Values ar
 unit (`360 deg` stays 360.0 for a parameter declared in deg; `0.5 s` for one in ms is 500.0).
 It checks and converts values; it knows nothing of what a parameter means.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -84,8 +85,9 @@ def _plain_number(value: Any) -> float:
     return float(value)
 
 
-def param(default: Any = REQUIRED, doc: str = "", unit: str | None = None, min: float | None = None,
-          max: float | None = None) -> Any:
+def param(
+    default: Any = REQUIRED, doc: str = "", unit: str | None = None, min: float | None = None, max: float | None = None
+) -> Any:
     """A dataclass field that is a skill parameter (its type comes from the annotation)."""
     meta = {"doc": doc, "unit": unit, "min": min, "max": max}
     if default is REQUIRED:
@@ -107,8 +109,18 @@ def params_of(cls: type) -> tuple[Param, ...]:
             if kind is None:
                 raise TypeError(f"{cls.__name__}.{f.name}: parameters are float, int, bool, str or Literal, not {hint}")
         default = f.default if f.default is not dataclasses.MISSING else REQUIRED
-        out.append(Param(f.name, kind, meta.get("doc", ""), unit=meta.get("unit"), default=default,
-                         min=meta.get("min"), max=meta.get("max"), choices=choices))
+        out.append(
+            Param(
+                f.name,
+                kind,
+                meta.get("doc", ""),
+                unit=meta.get("unit"),
+                default=default,
+                min=meta.get("min"),
+                max=meta.get("max"),
+                choices=choices,
+            )
+        )
     return tuple(out)
 
 

@@ -15,6 +15,7 @@ which the arm follows where a far target's profiles would curve. Then the arm, t
 head are at the home posture and the groups are given back to the supervisor. It moves only
 through supervisor requests and reads no simulator state.
 """
+
 from __future__ import annotations
 
 import math
@@ -46,12 +47,15 @@ CLEAR_RAD = 0.45
 @dataclass(frozen=True)
 class ReleaseParams:
     backoff: float = param(0.12, "how far the hand backs off out of the face", unit="m", min=0.02, max=0.3)
-    open_time: float = param(3.0, "longest wait for the fingers to open (the drive opens them in about 2 s)",
-                             unit="s", min=0.2, max=5.0)
-    speed_scale: float = param(0.3, "fraction of the joints' speed, acceleration and jerk limits for the way home",
-                               min=0.05, max=1.0)
-    phase_timeout: float = param(6.0, "longest the back-off may take, and the way home beyond its planned time", unit="s",
-                                 min=1.0, max=30.0)
+    open_time: float = param(
+        3.0, "longest wait for the fingers to open (the drive opens them in about 2 s)", unit="s", min=0.2, max=5.0
+    )
+    speed_scale: float = param(
+        0.3, "fraction of the joints' speed, acceleration and jerk limits for the way home", min=0.05, max=1.0
+    )
+    phase_timeout: float = param(
+        6.0, "longest the back-off may take, and the way home beyond its planned time", unit="s", min=1.0, max=30.0
+    )
 
 
 #: The back-off and the way to a via point go at these hand speeds (m/s).
@@ -108,8 +112,10 @@ class Release(Skill):
             widest = float(np.max(finger_positions(state)))
             if widest >= CLEAR_RAD and waited > self.params.open_time:
                 self.m.release_all()
-                return self.fail(f"the fingers did not open ({widest:.2f} rad after {waited:.1f} s): "
-                                 "the hand stays where it is rather than drag the valve")
+                return self.fail(
+                    f"the fingers did not open ({widest:.2f} rad after {waited:.1f} s): "
+                    "the hand stays where it is rather than drag the valve"
+                )
             if widest < OPEN_RAD or waited > self.params.open_time:
                 self.figures["fingers_open_rad"] = round(widest, 3)
                 self.figures["open_s"] = round(waited, 2)
@@ -135,15 +141,17 @@ class Release(Skill):
             self.m.release_all()
             if worst >= math.radians(3.0):
                 return self.fail(f"the arm did not reach the safe posture ({math.degrees(worst):.1f} deg off)")
-            return self.succeed(f"hand open, backed off {self.figures.get('backoff_m', 0.0):.2f} m, "
-                                f"home {self.figures['way_home']}")
+            return self.succeed(
+                f"hand open, backed off {self.figures.get('backoff_m', 0.0):.2f} m, home {self.figures['way_home']}"
+            )
         return SkillStatus.RUNNING
 
     def _plan(self) -> ReleasePlanner:
         """The planner, with the supervisor's checks, built the first time a move is judged."""
         if self._planner is None:
-            self._planner = ReleasePlanner(self.ctx.robot, self.m.ik.model, self._solve, self.m.hand,
-                                           BodyChecks(self.ctx.robot))
+            self._planner = ReleasePlanner(
+                self.ctx.robot, self.m.ik.model, self._solve, self.m.hand, BodyChecks(self.ctx.robot)
+            )
         return self._planner
 
     def _solve(self, seed: dict[str, float], target: pin.SE3, orientation: bool) -> dict[str, float] | None:
@@ -226,15 +234,18 @@ class Release(Skill):
             self.m.release_all()
             direct = self.figures.get("direct_clearance_m")
             straight = "" if direct is None else f"straight home it comes within {direct:.3f} m; "
-            return self.fail(f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
-                             f"the camera saw beside it and passes the supervisor's checks ({straight}"
-                             f"back-off: {self.figures['backoff_way']}; planner: {planned.why}): the hand is open, "
-                             "the arm holds where it is")
+            return self.fail(
+                f"no way home keeps the arm {WAY_HOME_CLEARANCE_M:g} m clear of the valve and of what "
+                f"the camera saw beside it and passes the supervisor's checks ({straight}"
+                f"back-off: {self.figures['backoff_way']}; planner: {planned.why}): the hand is open, "
+                "the arm holds where it is"
+            )
         n = len(planned.postures)
         name = "direct" if n == 1 else f"a planned path ({n} joint-space lines)"
         start = dict(self._search_from.posture)
-        self._taken(Move(name, planned.postures, self._plan().clearance(self._search_from.solids,
-                                                                        [start, *planned.postures])))
+        self._taken(
+            Move(name, planned.postures, self._plan().clearance(self._search_from.solids, [start, *planned.postures]))
+        )
         self._route = planned.postures
         self._go_home(now_s)
         return SkillStatus.RUNNING
@@ -256,8 +267,15 @@ class Release(Skill):
         shape = self._valve_shape(now_s)
         T = self.m.ik.robot_from_odom(state)
         pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
-        exclude = None if shape is None else (
-            lambda pts: (shape.distance(pts) < VALVE_VOXELS_M) | shape.around(pts, MOUNT_BEYOND_RIM_M, WORKED_IN_FRONT_M))
+        exclude = (
+            None
+            if shape is None
+            else (
+                lambda pts: (
+                    (shape.distance(pts) < VALVE_VOXELS_M) | shape.around(pts, MOUNT_BEYOND_RIM_M, WORKED_IN_FRONT_M)
+                )
+            )
+        )
         seen = self.ctx.perception.obstacles.snapshot(pelvis, REACH_M, exclude)
         self.figures["obstacle_voxels"] = len(seen)
         cloud = seen.moved(T)

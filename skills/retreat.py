@@ -4,6 +4,7 @@ It asks the walker for a stance `distance` behind the present one (odometry fram
 and succeeds when the walk has stopped there; a refused or failed walk fails it with the reason.
 It moves only through the walker and reads nothing of the simulator.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

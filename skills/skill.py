@@ -8,6 +8,7 @@ stopped, groups released, nothing left half-commanded. A finished skill says why
 what it measured (`figures`); what it hands to the next skill goes in `outputs` (the executive
 copies them to the blackboard). This module holds the contract only: no skill lives here.
 """
+
 from __future__ import annotations
 
 import enum
@@ -64,8 +65,10 @@ class Skill(ABC):
         if self.status is SkillStatus.RUNNING:
             self.status = self.on_tick(now_s)
             if self.status is not SkillStatus.RUNNING:
-                self.ctx.log("INFO" if self.status is SkillStatus.SUCCESS else "WARN",
-                             f"{self.name}: {self.status.value}: {self.reason}")
+                self.ctx.log(
+                    "INFO" if self.status is SkillStatus.SUCCESS else "WARN",
+                    f"{self.name}: {self.status.value}: {self.reason}",
+                )
         return self.status
 
     def halt(self) -> None:

@@ -33,6 +33,7 @@ It moves the robot only through the supervisor (groups legs, waist, right_arm an
 keeps the lever in view; the right hand's fingers stay as they are) and knows the valve only from
 `ctx.perception`: it must not read the simulator, write hubo-ref, or walk.
 """
+
 from __future__ import annotations
 
 import math
@@ -46,8 +47,20 @@ from lowlevel.joints import JOINT_SLOTS
 from lowlevel.messages import FT_RIGHT_HAND
 from motion.footsteps import Stance
 from motion.ik import IKError
-from motion.lever_plan import (CONTACT_IN_PALM, HAND_POSTURES, PALM_FRAME, PELVIS_FRAME, PUSH_AXIS_SIGN, PUSH_GROUPS,
-                               RETREAT_M, STOP_RAD, STOP_REACHED_RAD, WAYPOINT_TOLERANCE_M, LeverGeometry, PushPlanner)
+from motion.lever_plan import (
+    CONTACT_IN_PALM,
+    HAND_POSTURES,
+    PALM_FRAME,
+    PELVIS_FRAME,
+    PUSH_AXIS_SIGN,
+    PUSH_GROUPS,
+    RETREAT_M,
+    STOP_RAD,
+    STOP_REACHED_RAD,
+    WAYPOINT_TOLERANCE_M,
+    LeverGeometry,
+    PushPlanner,
+)
 from motion.odometry import stance_pose
 from skills.params import param
 from skills.skill import Skill, SkillStatus
@@ -57,7 +70,8 @@ from supervisor.requests import GROUPS, Verdict
 #: reach is (a level gaze sees over it, and its handle runs out of a straight-ahead image).
 #: A high lever is above that view: the head then looks less far down, in turn (yaw, pitch).
 LOOK_GAZES: tuple[tuple[float, float], ...] = tuple(
-    (math.radians(y), math.radians(p)) for y, p in ((-26.0, 26.0), (-26.0, 10.0), (-20.0, 0.0)))
+    (math.radians(y), math.radians(p)) for y, p in ((-26.0, 26.0), (-26.0, 10.0), (-20.0, 0.0))
+)
 LOOK_DWELL_S = 1.5  # how long each gaze is held for perception to confirm a lever
 #: hubo-state's fz for a press on the hand along +palm z, as the wrist FT reports it (the sign of
 #: the simulated sensor, sim_worlds/sensors.py, the same as the real Hubo's).
@@ -91,25 +105,41 @@ CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
 class PushLeverParams:
     angle: float = param(90.0, "Angle to push the lever down to, from horizontal", unit="deg", min=5.0, max=90.0)
     push_force: float = param(30.0, "Push force the admittance keeps on the handle", unit="N", min=5.0, max=100.0)
-    force_limit: float = param(70.0, "Most force a stalled lever gets before the skill gives up", unit="N",
-                               min=10.0, max=150.0)
-    push_speed: float = param(0.06, "Hand speed along the arc with no resistance (the admittance's top speed)",
-                              unit="m/s", min=0.005, max=0.15)
-    pelvis_drop: float = param(0.08, "How far the pelvis lowers over the whole push (if no hand posture reaches "
-                                     "the arc with it, a deeper crouch is planned)", unit="m", min=0.0, max=0.15)
-    grip_fraction: float = param(0.7, "Where along the handle the hand pushes (fraction of its length)",
-                                 unit="1", min=0.6, max=1.0)
-    contact_force: float = param(6.0, "Wrist force that means the hand touched the handle", unit="N",
-                                 min=2.0, max=30.0)
-    clearance: float = param(0.06, "Height of the hand above the handle before it descends", unit="m",
-                             min=0.02, max=0.15)
+    force_limit: float = param(
+        70.0, "Most force a stalled lever gets before the skill gives up", unit="N", min=10.0, max=150.0
+    )
+    push_speed: float = param(
+        0.06,
+        "Hand speed along the arc with no resistance (the admittance's top speed)",
+        unit="m/s",
+        min=0.005,
+        max=0.15,
+    )
+    pelvis_drop: float = param(
+        0.08,
+        "How far the pelvis lowers over the whole push (if no hand posture reaches "
+        "the arc with it, a deeper crouch is planned)",
+        unit="m",
+        min=0.0,
+        max=0.15,
+    )
+    grip_fraction: float = param(
+        0.7, "Where along the handle the hand pushes (fraction of its length)", unit="1", min=0.6, max=1.0
+    )
+    contact_force: float = param(6.0, "Wrist force that means the hand touched the handle", unit="N", min=2.0, max=30.0)
+    clearance: float = param(
+        0.06, "Height of the hand above the handle before it descends", unit="m", min=0.02, max=0.15
+    )
     descend_speed: float = param(0.03, "Hand speed down onto the handle", unit="m/s", min=0.005, max=0.1)
-    angle_tolerance: float = param(4.0, "Done when the lever is this close to the requested angle", unit="deg",
-                                   min=0.5, max=15.0)
-    stall_time: float = param(2.0, "Time without progress at full force that counts as a stall", unit="s",
-                              min=0.5, max=10.0)
-    speed_scale: float = param(0.3, "Fraction of the joints' speed limits for the approach and stand-up moves",
-                               unit="1", min=0.05, max=1.0)
+    angle_tolerance: float = param(
+        4.0, "Done when the lever is this close to the requested angle", unit="deg", min=0.5, max=15.0
+    )
+    stall_time: float = param(
+        2.0, "Time without progress at full force that counts as a stall", unit="s", min=0.5, max=10.0
+    )
+    speed_scale: float = param(
+        0.3, "Fraction of the joints' speed limits for the approach and stand-up moves", unit="1", min=0.05, max=1.0
+    )
     timeout: float = param(60.0, "Longest the whole skill may take", unit="s", min=5.0, max=300.0)
 
 
@@ -119,8 +149,10 @@ def _measured_joints(state: np.ndarray, names: tuple[str, ...]) -> dict[str, flo
 
 class PushLever(Skill):
     name = "push_lever"
-    doc = ("Push a lever valve down to `angle` with the right hand's edge, lowering the pelvis, the push "
-           "force held near `push_force` by an admittance on the wrist FT; lifts off and stands back up.")
+    doc = (
+        "Push a lever valve down to `angle` with the right hand's edge, lowering the pelvis, the push "
+        "force held near `push_force` by an admittance on the wrist FT; lifts off and stands back up."
+    )
     Params = PushLeverParams
     writes = ("lever_angle_deg",)
 
@@ -160,8 +192,9 @@ class PushLever(Skill):
         if unknown:
             self._failure = f"push_lever takes only a 'valve' goal key, got {unknown}"
         if self.params.force_limit < self.params.push_force:
-            self._failure = (f"force_limit {self.params.force_limit:g} N is below push_force "
-                             f"{self.params.push_force:g} N")
+            self._failure = (
+                f"force_limit {self.params.force_limit:g} N is below push_force {self.params.push_force:g} N"
+            )
 
     def on_halt(self) -> None:
         if getattr(self, "_moved", False):
@@ -180,8 +213,9 @@ class PushLever(Skill):
         if refusal is not None:
             if self._phase == "stand":
                 self.on_halt()
-                return self._finish_failed(f"{self._failure + '; ' if self._failure else ''}while standing up: "
-                                           f"{refusal}")
+                return self._finish_failed(
+                    f"{self._failure + '; ' if self._failure else ''}while standing up: {refusal}"
+                )
             if self._phase in STANDING_BACK:
                 # A refused step of the way back is skipped: standing upright is what matters.
                 self.ctx.log("WARN", f"push_lever: {self._phase} step skipped, {refusal}")
@@ -230,17 +264,27 @@ class PushLever(Skill):
         self._angle_seen = est.angle_rad
         goal = math.radians(self.params.angle)
         # a goal at the stop is done once the lever is seen at it; any other within the tolerance
-        self._done_rad = (STOP_REACHED_RAD if goal >= STOP_REACHED_RAD
-                          else goal - math.radians(self.params.angle_tolerance))
+        self._done_rad = (
+            STOP_REACHED_RAD if goal >= STOP_REACHED_RAD else goal - math.radians(self.params.angle_tolerance)
+        )
         if self._angle_start >= self._done_rad:
             self.figures["angle_turned_deg"] = 0.0
-            return self.succeed(f"the lever is already at {math.degrees(est.angle_rad):.1f} deg "
-                                f"(asked {self.params.angle:g} deg): nothing to push")
+            return self.succeed(
+                f"the lever is already at {math.degrees(est.angle_rad):.1f} deg "
+                f"(asked {self.params.angle:g} deg): nothing to push"
+            )
         self._start_posture = _measured_joints(state, tuple(j for g in PUSH_GROUPS for j in GROUPS[g]))
         self._posture0 = {**_measured_joints(state, tuple(self.ctx.robot.joints)), **self._start_posture}
-        self._planner = PushPlanner(self.ctx.robot, self._posture0, self._lever, angle_start=self._angle_start,
-                                    angle_goal=goal, grip_fraction=self.params.grip_fraction,
-                                    clearance=self.params.clearance, pelvis_drop=self.params.pelvis_drop)
+        self._planner = PushPlanner(
+            self.ctx.robot,
+            self._posture0,
+            self._lever,
+            angle_start=self._angle_start,
+            angle_goal=goal,
+            grip_fraction=self.params.grip_fraction,
+            clearance=self.params.clearance,
+            pelvis_drop=self.params.pelvis_drop,
+        )
         self._pelvis_z0 = float(pelvis.translation[2])
         self._figure("lever_seen_deg", math.degrees(est.angle_rad))
         self._figure("lever_length_m", self._lever.length_m)
@@ -253,8 +297,10 @@ class PushLever(Skill):
             if not self._planner.exhausted:
                 return SkillStatus.RUNNING
             self._client.cancel("head")
-            return self.fail("no hand posture reaches the whole push from this stance (dry-run IK: "
-                             f"{'; '.join(self._planner.misses)}): nothing moved")
+            return self.fail(
+                "no hand posture reaches the whole push from this stance (dry-run IK: "
+                f"{'; '.join(self._planner.misses)}): nothing moved"
+            )
         self._hand, self._pelvis_drop = plan.hand, plan.pelvis_drop_m
         self._figure("planned_pelvis_drop_mm", 1000.0 * plan.pelvis_drop_m)
         self._figure("hand_tilt_deg", math.degrees(plan.hand.tilt_rad))
@@ -311,10 +357,16 @@ class PushLever(Skill):
         # predate a light lever's yielding
         looked = self._seen_fresh and self._seen_at_s >= self._phase_s
         if looked or now_s - self._phase_s > CONFIRM_S:
-            seen = (f"the lever seen still at {math.degrees(self._angle_seen):.1f} deg" if looked
-                    else f"the lever not seen since the hand stopped ({CONFIRM_S:g} s)")
-            self._abort(now_s, f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
-                               f"down (wrist force {self._force:.1f} N; {seen})")
+            seen = (
+                f"the lever seen still at {math.degrees(self._angle_seen):.1f} deg"
+                if looked
+                else f"the lever not seen since the hand stopped ({CONFIRM_S:g} s)"
+            )
+            self._abort(
+                now_s,
+                f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
+                f"down (wrist force {self._force:.1f} N; {seen})",
+            )
             return SkillStatus.RUNNING
         for g in PUSH_GROUPS:
             self._client.keepalive(g)
@@ -336,8 +388,11 @@ class PushLever(Skill):
             self._progress = (now_s, angle)
         elif now_s - self._progress[0] > p.stall_time and self._force > 0.8 * self._desired_force:
             if self._desired_force >= p.force_limit:
-                self._abort(now_s, f"the lever did not move at the force limit {p.force_limit:g} N "
-                                   f"(measured {self._force:.0f} N, stuck at {math.degrees(angle):.1f} deg)")
+                self._abort(
+                    now_s,
+                    f"the lever did not move at the force limit {p.force_limit:g} N "
+                    f"(measured {self._force:.0f} N, stuck at {math.degrees(angle):.1f} deg)",
+                )
                 return SkillStatus.RUNNING
             self._desired_force = min(p.force_limit, self._desired_force + FORCE_STEP_FRACTION * p.push_force)
             self._progress = (now_s, angle)
@@ -357,8 +412,9 @@ class PushLever(Skill):
         # Away from the handle (back along the push line) and towards the robot, still crouched.
         at = self._handle_angle()
         pose = self._lever.hand_pose(at, self._radius, -self.params.clearance, self._hand)
-        away = pin.SE3(pose.rotation, pose.translation + RETREAT_M * (
-            self._lever.normal - 0.5 * self._lever.push_direction(at)))
+        away = pin.SE3(
+            pose.rotation, pose.translation + RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(at))
+        )
         # Out of reach, the hand's place matters more than its orientation; and with neither, the
         # hand goes out to the side from here: straight to the start posture it would sweep down
         # through the handle (world 9: 46 deg more on a light lever, and the robot onto one foot).
@@ -394,9 +450,11 @@ class PushLever(Skill):
         self._report(now_s)
         if self._failure is not None:
             return self.fail(self._failure)
-        return self.succeed(f"lever pushed to {self.figures['lever_angle_deg']:.1f} deg (asked {self.params.angle:g}), "
-                            f"mean push {self.figures.get('push_force_mean_n', 0.0):.0f} N, "
-                            f"pelvis down {self.figures.get('pelvis_drop_mm', 0.0):.0f} mm, standing again")
+        return self.succeed(
+            f"lever pushed to {self.figures['lever_angle_deg']:.1f} deg (asked {self.params.angle:g}), "
+            f"mean push {self.figures.get('push_force_mean_n', 0.0):.0f} N, "
+            f"pelvis down {self.figures.get('pelvis_drop_mm', 0.0):.0f} mm, standing again"
+        )
 
     # --- helpers ---------------------------------------------------------------------------------
 
@@ -473,8 +531,11 @@ class PushLever(Skill):
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
         joints = self.ctx.robot.joints
         # The IK may land exactly on a limit, which the supervisor's limit check refuses by rounding.
-        self._targets = {j: float(np.clip(v, joints[j].lower + LIMIT_MARGIN_RAD, joints[j].upper - LIMIT_MARGIN_RAD))
-                         for g in PUSH_GROUPS for j, v in res.group_targets()[g].items()}
+        self._targets = {
+            j: float(np.clip(v, joints[j].lower + LIMIT_MARGIN_RAD, joints[j].upper - LIMIT_MARGIN_RAD))
+            for g in PUSH_GROUPS
+            for j, v in res.group_targets()[g].items()
+        }
         self._send()
 
     def _stream(self, angle: float, dt: float) -> None:
@@ -502,8 +563,11 @@ class PushLever(Skill):
             if self._phase in STANDING_BACK:
                 # Standing back must end: what the supervisor holds now is where the robot stays.
                 return False
-            self._abort(now_s, f"the {self._phase} posture was not reached in {MOVE_TIMEOUT_S:g} s "
-                               f"(worst joint {worst} {err:.3f} rad off)")
+            self._abort(
+                now_s,
+                f"the {self._phase} posture was not reached in {MOVE_TIMEOUT_S:g} s "
+                f"(worst joint {worst} {err:.3f} rad off)",
+            )
             return True
         for g in PUSH_GROUPS:
             self._client.keepalive(g)
@@ -561,4 +625,3 @@ class PushLever(Skill):
             self._figure("pelvis_drop_mm", 1000.0 * (self._pelvis_z0 - self._pelvis_min))
         self._figure("sim_time_s", now_s - self.started_s)
         self.outputs["lever_angle_deg"] = self.figures["lever_angle_deg"]
-

@@ -37,6 +37,7 @@ about the torques.
 What it must not do: read the simulator (the valve angle is perception's), hold the rim by
 anything but the fingers' friction, or write hubo-ref.
 """
+
 from __future__ import annotations
 
 import math
@@ -49,8 +50,15 @@ import pinocchio as pin
 
 from perception.tracker import ValveEstimate
 from skills.grasp import Grasp, rim_of
-from skills.hand import (FINGERS_CLOSED, FINGERS_OPEN, Manipulator, Rim, finger_positions, hand_ft,
-                         rim_angle_clear_of_spokes)
+from skills.hand import (
+    FINGERS_CLOSED,
+    FINGERS_OPEN,
+    Manipulator,
+    Rim,
+    finger_positions,
+    hand_ft,
+    rim_angle_clear_of_spokes,
+)
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 from skills.turn_lever import PushLever
@@ -92,33 +100,58 @@ def _wrap(angle: float, period: float) -> float:
 
 @dataclass(frozen=True)
 class TurnValveParams:
-    angle: float = param(360.0, "how far to turn, counter-clockwise as seen from the front", unit="deg",
-                         min=1.0, max=1080.0)
-    step: float = param(80.0, "the most one grasp turns the wheel (the arm may stop it sooner)", unit="deg",
-                        min=10.0, max=150.0)
-    grasp_angle: float = param(-45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0)
+    angle: float = param(
+        360.0, "how far to turn, counter-clockwise as seen from the front", unit="deg", min=1.0, max=1080.0
+    )
+    step: float = param(
+        80.0, "the most one grasp turns the wheel (the arm may stop it sooner)", unit="deg", min=10.0, max=150.0
+    )
+    grasp_angle: float = param(
+        -45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0
+    )
     turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
-    tolerance: float = param(2.0, "turned when the angle read at rest is within this of the requested angle "
-                                  "(the reading at rest is good to a degree or two; short by more, another cycle "
-                                  "turns the rest)", unit="deg", min=0.5, max=30.0)
-    slip_ratio: float = param(0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1",
-                              min=0.05, max=0.95)
+    tolerance: float = param(
+        2.0,
+        "turned when the angle read at rest is within this of the requested angle "
+        "(the reading at rest is good to a degree or two; short by more, another cycle "
+        "turns the rest)",
+        unit="deg",
+        min=0.5,
+        max=30.0,
+    )
+    slip_ratio: float = param(
+        0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1", min=0.05, max=0.95
+    )
     max_cycles: int = param(10, "grasp-turn-release cycles before giving up", min=1, max=30)
     regrasp_standoff: float = param(0.07, "pre-grasp stand-off for the regrasps", unit="m", min=0.03, max=0.3)
-    rest_detections: int = param(3, "fresh, agreeing detections perception must fuse with the hand at rest "
-                                 "(the fingers open on the rim) before the angle is read at rest", min=1, max=20)
-    rest_timeout: float = param(3.0, "longest wait for that reading; without it the hand's travel counts",
-                                unit="s", min=0.5, max=30.0)
-    finger_force_scale: float = param(1.0, "the fingers' target while turning, as a share of closed: below 1 the "
-                                      "finger drive holds them part-open on the rim, a loose grip (for testing "
-                                      "slip); each slip's regrasp closes them 0.3 further", unit="1", min=0.3, max=1.0)
+    rest_detections: int = param(
+        3,
+        "fresh, agreeing detections perception must fuse with the hand at rest "
+        "(the fingers open on the rim) before the angle is read at rest",
+        min=1,
+        max=20,
+    )
+    rest_timeout: float = param(
+        3.0, "longest wait for that reading; without it the hand's travel counts", unit="s", min=0.5, max=30.0
+    )
+    finger_force_scale: float = param(
+        1.0,
+        "the fingers' target while turning, as a share of closed: below 1 the "
+        "finger drive holds them part-open on the rim, a loose grip (for testing "
+        "slip); each slip's regrasp closes them 0.3 further",
+        unit="1",
+        min=0.3,
+        max=1.0,
+    )
 
 
 class TurnValve(Skill):
     name = "turn_valve"
-    doc = ("Turn the handwheel counter-clockwise by `angle` in grasp-turn-release-regrasp cycles, the angle "
-           "read by perception (spokes) at rest after each release and unwrapped against the hand's travel; "
-           "slip -> regrasp; a lever is pushed by push_lever.")
+    doc = (
+        "Turn the handwheel counter-clockwise by `angle` in grasp-turn-release-regrasp cycles, the angle "
+        "read by perception (spokes) at rest after each release and unwrapped against the hand's travel; "
+        "slip -> regrasp; a lever is pushed by push_lever."
+    )
     Params = TurnValveParams
     reads = ("grasp",)
 
@@ -128,13 +161,17 @@ class TurnValve(Skill):
             raise ValueError(f"turn_valve: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)} (optional)")
         self.valve = goal.get("valve")
         if self.valve is not None and not isinstance(self.valve, ValveEstimate):
-            raise ValueError(f"turn_valve: goal valve must be a perception ValveEstimate, got {type(self.valve).__name__}")
+            raise ValueError(
+                f"turn_valve: goal valve must be a perception ValveEstimate, got {type(self.valve).__name__}"
+            )
         self.held = goal.get("grasp")
         self.rim: Rim | None = None
         self.m = Manipulator(self.ctx)
         self.grip = self.params.finger_force_scale  # the fingers' target while turning, a share of closed
         if self.held is not None:
-            missing = [k for k in HELD_KEYS if k not in self.held] if isinstance(self.held, Mapping) else list(HELD_KEYS)
+            missing = (
+                [k for k in HELD_KEYS if k not in self.held] if isinstance(self.held, Mapping) else list(HELD_KEYS)
+            )
             if missing:
                 raise ValueError(f"turn_valve: goal grasp must be grasp's output, missing {', '.join(missing)}")
             self.rim = Rim.of(self.held["centre"], self.held["normal"], self.held["radius_m"])
@@ -212,7 +249,11 @@ class TurnValve(Skill):
             if status is not SkillStatus.RUNNING:
                 self.figures.update(self.delegate.figures)
                 self.outputs.update(self.delegate.outputs)
-                return self.succeed(self.delegate.reason) if status is SkillStatus.SUCCESS else self.fail(self.delegate.reason)
+                return (
+                    self.succeed(self.delegate.reason)
+                    if status is SkillStatus.SUCCESS
+                    else self.fail(self.delegate.reason)
+                )
             return SkillStatus.RUNNING
         self._track_angle(now_s)
         if self.phase == "grasp":
@@ -230,8 +271,9 @@ class TurnValve(Skill):
 
     def _tick_look(self, now_s: float) -> SkillStatus:
         est = self.ctx.perception.estimate(now_s)
-        told_lever = (getattr(self.ctx.target, "kind", None) == "lever"
-                      or (self.valve is not None and self.valve.kind == "lever"))
+        told_lever = getattr(self.ctx.target, "kind", None) == "lever" or (
+            self.valve is not None and self.valve.kind == "lever"
+        )
         if told_lever and (est is None or est.kind == "lever"):
             return self._delegate_lever()  # push_lever looks for the handle itself, low and to the right
         if est is None:
@@ -300,8 +342,13 @@ class TurnValve(Skill):
         n = max(2, int(math.ceil(want / ARC_STEP_RAD)))
         for k in range(1, n + 1):
             phi = phi0 + want * k / n
-            res = self.m.ik.solve(seed, self._commanded(self.rim.grasp_pose(phi)), T, self.rim.centre,
-                                  max_iterations=150 if k == 1 else 80)
+            res = self.m.ik.solve(
+                seed,
+                self._commanded(self.rim.grasp_pose(phi)),
+                T,
+                self.rim.centre,
+                max_iterations=150 if k == 1 else 80,
+            )
             if res is None:
                 break
             seed = {**seed, **res.joints}
@@ -310,11 +357,18 @@ class TurnValve(Skill):
             times.append(t)
         arc = want * len(results) / n
         if arc < 0.5 * min(want, math.radians(8.0)):
-            return self._stop(f"the arm cannot turn the rim from {math.degrees(phi0):.0f} deg "
-                              f"(IK stops after {math.degrees(arc):.0f} deg)")
+            return self._stop(
+                f"the arm cannot turn the rim from {math.degrees(phi0):.0f} deg "
+                f"(IK stops after {math.degrees(arc):.0f} deg)"
+            )
         self.m.send_trajectory(times, [r.joints for r in results])
-        self.plan = {"phi0": phi0, "arc": arc, "duration": times[-1],
-                     "site_angle0": self.rim.angle_of(site.translation), "unwrapped0": self.unwrapped}
+        self.plan = {
+            "phi0": phi0,
+            "arc": arc,
+            "duration": times[-1],
+            "site_angle0": self.rim.angle_of(site.translation),
+            "unwrapped0": self.unwrapped,
+        }
         self.fz0 = hand_ft(state)[2]
         if not self.min_arc:  # a push again is part of the same cycle
             self.cycles += 1
@@ -343,8 +397,11 @@ class TurnValve(Skill):
             # the arm's compliance took up the whole arc: push again from the same grip, further
             self.min_arc = self.plan["arc"] + PUSH_MORE_RAD
             self.figures["pushes_again"] = self.figures.get("pushes_again", 0) + 1
-            self.ctx.log("INFO", f"turn_valve: the wheel held the hand on a {math.degrees(self.plan['arc']):.0f} deg "
-                                 f"arc; pushing {math.degrees(self.min_arc):.0f} deg")
+            self.ctx.log(
+                "INFO",
+                f"turn_valve: the wheel held the hand on a {math.degrees(self.plan['arc']):.0f} deg "
+                f"arc; pushing {math.degrees(self.min_arc):.0f} deg",
+            )
             self.phase, self.phase_s = "plan", now_s
             return SkillStatus.RUNNING
         self.min_arc = 0.0
@@ -353,17 +410,29 @@ class TurnValve(Skill):
         self.hand_turned += hand
         self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
         self.confirmed = False
-        self.figures.update(hand_turned_deg=round(math.degrees(self.hand_turned), 1),
-                            peak_turn_force_n=round(self.fz_peak, 1))
-        self.ctx.log("INFO", f"turn_valve: cycle {self.cycles}: planned {math.degrees(self.plan['arc']):.0f} deg, "
-                             f"hand {math.degrees(hand):.0f} deg, seen moving {math.degrees(motion):.0f} deg")
+        self.figures.update(
+            hand_turned_deg=round(math.degrees(self.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
+        )
+        self.ctx.log(
+            "INFO",
+            f"turn_valve: cycle {self.cycles}: planned {math.degrees(self.plan['arc']):.0f} deg, "
+            f"hand {math.degrees(hand):.0f} deg, seen moving {math.degrees(motion):.0f} deg",
+        )
         if hand < 0.3 * self.plan["arc"]:
             status = self.m.client.status()
-            torque = "" if status is None else (f"; peak torque {float(status['max_torque_ratio']):.2f}x of "
-                                                 f"{bytes(status['torque_joint']).decode(errors='replace') or 'a joint'}'s limit")
-            return self._stop(f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
-                              f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
-                              f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg")
+            torque = (
+                ""
+                if status is None
+                else (
+                    f"; peak torque {float(status['max_torque_ratio']):.2f}x of "
+                    f"{bytes(status['torque_joint']).decode(errors='replace') or 'a joint'}'s limit"
+                )
+            )
+            return self._stop(
+                f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
+                f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
+                f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg"
+            )
         return self._let_go(now_s)
 
     def _let_go(self, now_s: float) -> SkillStatus:
@@ -430,12 +499,15 @@ class TurnValve(Skill):
             past = f", {over:.0f} deg past the request" if over > self.params.tolerance else ""
             # the hand backs off before the skill ends: a finger caught on the rim opens only
             # once it is off it (the back-offs between cycles drag the wheel by under 0.1 deg)
-            self.done = (f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.hand_turned):.0f} deg) "
-                         f"in {self.cycles} cycle(s), {self.slips} slip(s){past}; the hand is open, off the rim")
+            self.done = (
+                f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.hand_turned):.0f} deg) "
+                f"in {self.cycles} cycle(s), {self.slips} slip(s){past}; the hand is open, off the rim"
+            )
             return self._back_off(now_s, state)
         if self.cycles >= self.params.max_cycles:
-            return self._stop(f"turned only {turned_deg:.0f} of {self.params.angle:g} deg ({how}) "
-                              f"in {self.cycles} cycles")
+            return self._stop(
+                f"turned only {turned_deg:.0f} of {self.params.angle:g} deg ({how}) in {self.cycles} cycles"
+            )
         return self._back_off(now_s, state)
 
     def _at_origin(self, now_s: float, reading: float | None) -> SkillStatus:
@@ -443,8 +515,11 @@ class TurnValve(Skill):
         if reading is None:
             if self.last_angle is None:
                 return self._stop("no valve in view: perception has no spoke angle to measure the turn by")
-            self.ctx.log("WARN", "turn_valve: perception's spoke angle did not settle before the turn; "
-                                 "counting from its newest estimate")
+            self.ctx.log(
+                "WARN",
+                "turn_valve: perception's spoke angle did not settle before the turn; "
+                "counting from its newest estimate",
+            )
             reading = self.last_angle
         self.origin = reading
         self.figures["rest_readings"] += 1
@@ -481,9 +556,12 @@ class TurnValve(Skill):
             self.slips += 1
             self.grip = min(self.grip + GRIP_STEP, 1.0)
             self.figures.update(slips=self.slips, grip=round(self.grip, 2))
-            self.ctx.log("WARN", f"turn_valve: slip: the hand moved {math.degrees(self.hand_since_rest):.0f} deg, "
-                                 f"the wheel {math.degrees(wheel):.0f} deg; regrasping, the fingers "
-                                 f"{self.grip:.0%} closed")
+            self.ctx.log(
+                "WARN",
+                f"turn_valve: slip: the hand moved {math.degrees(self.hand_since_rest):.0f} deg, "
+                f"the wheel {math.degrees(wheel):.0f} deg; regrasping, the fingers "
+                f"{self.grip:.0%} closed",
+            )
         if total is not None:
             if not held and not slipped and self.arc_since_rest > math.radians(5.0):
                 self.lag = min(max(self.arc_since_rest - wheel, 0.0), LAG_MAX_RAD)
@@ -493,8 +571,11 @@ class TurnValve(Skill):
             self.at_rest = self.turned = self.at_rest + wheel
             self.confirmed = False
         self.hand_since_rest = self.arc_since_rest = 0.0
-        self.ctx.log("INFO", f"turn_valve: at rest after cycle {self.cycles}: "
-                             f"{math.degrees(self.turned):.1f} deg turned ({'read' if total is not None else 'predicted'})")
+        self.ctx.log(
+            "INFO",
+            f"turn_valve: at rest after cycle {self.cycles}: "
+            f"{math.degrees(self.turned):.1f} deg turned ({'read' if total is not None else 'predicted'})",
+        )
 
     def _stop(self, why: str) -> SkillStatus:
         """Fail safely: stop the arm where it is, open the hand, give the groups back (the hand's

@@ -50,6 +50,7 @@ The gains (`AnkleGains()` defaults) and how they were chosen:
   above), below the ankle roll motor's 5.7 rad/s, so a step of the desired tilt becomes a ramp the
   daemon's step check accepts.
 """
+
 from __future__ import annotations
 
 import math
@@ -130,8 +131,9 @@ class AnkleBalanceController:
         target = min(max(raw, -g.max_offset_rad), g.max_offset_rad)
         return min(max(target, previous - self._max_step), previous + self._max_step)
 
-    def offsets(self, tilt_x: float, tilt_y: float, rate_x: float, rate_y: float,
-                desired_tilt: tuple[float, float] = (0.0, 0.0)) -> AnkleOffsets:
+    def offsets(
+        self, tilt_x: float, tilt_y: float, rate_x: float, rate_y: float, desired_tilt: tuple[float, float] = (0.0, 0.0)
+    ) -> AnkleOffsets:
         """This cycle's offsets from the IMU (rad, rad/s; x roll, y pitch) and the desired (roll, pitch)."""
         tilt_x, tilt_y = _finite("tilt_x", tilt_x), _finite("tilt_y", tilt_y)
         rate_x, rate_y = _finite("rate_x", rate_x), _finite("rate_y", rate_y)

@@ -3,6 +3,7 @@
 An `AnswerLog` keeps its own cursor on `supervisor-answers` (from when it was opened) and returns
 the answers published since the last call, oldest first, whoever they were for. It reads only.
 """
+
 from __future__ import annotations
 
 from lowlevel.ach_status import AchStatus

@@ -13,6 +13,7 @@ the model's. `refusal` turns a failed report into the reason a request is refuse
 It judges, never commands: it writes no channel and changes no reference, keeps no state between
 calls, and must not import MuJoCo or sim_worlds (the model is Pinocchio's, read from the MJCF).
 """
+
 from __future__ import annotations
 
 import math
@@ -186,22 +187,27 @@ class BalanceGuard:
         zmp: np.ndarray | None = None
         zmp_margin = -math.inf
         if force[2] > _MIN_NORMAL_FORCE_N:
-            zmp = np.array([com[0] - (height * force[0] + ldot[1]) / force[2],
-                            com[1] - (height * force[1] - ldot[0]) / force[2]])
+            zmp = np.array(
+                [com[0] - (height * force[0] + ldot[1]) / force[2], com[1] - (height * force[1] - ldot[0]) / force[2]]
+            )
             zmp_margin = signed_distance(shrink_polygon(polygon, cfg.zmp_margin_m), zmp)
 
         omega = math.sqrt(GRAVITY_M_S2 / height)
         capture = com[:2] + vcom[:2] / omega
         return BalanceReport(
-            feet_in_contact=support, support_polygon=polygon, com_xy=com[:2].copy(),
+            feet_in_contact=support,
+            support_polygon=polygon,
+            com_xy=com[:2].copy(),
             com_margin_m=signed_distance(shrink_polygon(polygon, cfg.static_margin_m), com[:2]),
-            zmp_xy=zmp, zmp_margin_m=zmp_margin,
+            zmp_xy=zmp,
+            zmp_margin_m=zmp_margin,
             capture_point_xy=capture,
             capture_margin_m=signed_distance(shrink_polygon(polygon, cfg.capture_margin_m), capture),
         )
 
-    def supported_motion(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-                         feet: Iterable[str]) -> tuple[np.ndarray, np.ndarray]:
+    def supported_motion(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, feet: Iterable[str]
+    ) -> tuple[np.ndarray, np.ndarray]:
         """(v, a) with the base's part replaced by the motion that keeps the stance feet still.
 
         The joints' velocities and accelerations are kept; the base's six are the least-squares
@@ -223,15 +229,15 @@ class BalanceGuard:
         v[:6] = -np.linalg.lstsq(base, joints @ v[6:], rcond=None)[0]
         # The feet's spatial acceleration at zero joint-space acceleration: the J_dot v drift term.
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
-        drift = np.concatenate([pin.getFrameAcceleration(model, data, self.robot.frame_id(f), pin.LOCAL).vector
-                                for f in support])
+        drift = np.concatenate(
+            [pin.getFrameAcceleration(model, data, self.robot.frame_id(f), pin.LOCAL).vector for f in support]
+        )
         a[:6] = -np.linalg.lstsq(base, joints @ a[6:] + drift, rcond=None)[0]
         return v, a
 
     # --- the sensors' criterion ------------------------------------------------------------------
 
-    def measured_zmp(self, q: np.ndarray, ft_right: Sequence[float],
-                     ft_left: Sequence[float]) -> np.ndarray | None:
+    def measured_zmp(self, q: np.ndarray, ft_right: Sequence[float], ft_left: Sequence[float]) -> np.ndarray | None:
         """World x-y centre of pressure from the foot FT sensors (mx, my, fz), or None if unloaded.
 
         The sensors sit at the foot frames, on the sole's underside, so no shear term enters. Their
@@ -241,8 +247,10 @@ class BalanceGuard:
         below the contact threshold are left out; the two feet's points are averaged by load.
         """
         q = _finite_vector("q", q, self.robot.model.nq)
-        readings = {"rightFoot": _finite_vector("ft_right", ft_right, 3),
-                    "leftFoot": _finite_vector("ft_left", ft_left, 3)}
+        readings = {
+            "rightFoot": _finite_vector("ft_right", ft_right, 3),
+            "leftFoot": _finite_vector("ft_left", ft_left, 3),
+        }
         self.robot.forward(q)
         total, weighted = 0.0, np.zeros(2)
         for foot, (mx, my, fz) in readings.items():
@@ -258,22 +266,31 @@ class BalanceGuard:
     def refusal(self, report: BalanceReport) -> str | None:
         """Why the sample breaks a balance guarantee (every one it breaks), or None if it keeps them."""
         if not report.feet_in_contact:
-            return (f"no foot in contact (each foot's FT below {self.config.contact_force_n:g} N): "
-                    f"there is no support polygon to balance on")
+            return (
+                f"no foot in contact (each foot's FT below {self.config.contact_force_n:g} N): "
+                f"there is no support polygon to balance on"
+            )
         # The support first: a refusal's detail is cut to the answer's 200 bytes, and which feet
         # carried the robot is what tells a user why a motion that looked safe was not.
         reasons = []
         if report.com_margin_m < 0.0:
-            reasons.append(f"COM {-report.com_margin_m:.3f} m outside the support polygon shrunk by "
-                           f"{self.config.static_margin_m:g} m")
+            reasons.append(
+                f"COM {-report.com_margin_m:.3f} m outside the support polygon shrunk by "
+                f"{self.config.static_margin_m:g} m"
+            )
         if report.zmp_xy is None:
-            reasons.append("ZMP undefined: the motion needs the floor to pull the robot down "
-                           "(vertical COM acceleration below -g)")
+            reasons.append(
+                "ZMP undefined: the motion needs the floor to pull the robot down (vertical COM acceleration below -g)"
+            )
         elif report.zmp_margin_m < 0.0:
-            reasons.append(f"ZMP {-report.zmp_margin_m:.3f} m outside the polygon shrunk by {self.config.zmp_margin_m:g} m")
+            reasons.append(
+                f"ZMP {-report.zmp_margin_m:.3f} m outside the polygon shrunk by {self.config.zmp_margin_m:g} m"
+            )
         if report.capture_margin_m < 0.0:
-            reasons.append(f"capture point {-report.capture_margin_m:.3f} m outside the polygon shrunk by "
-                           f"{self.config.capture_margin_m:g} m")
+            reasons.append(
+                f"capture point {-report.capture_margin_m:.3f} m outside the polygon shrunk by "
+                f"{self.config.capture_margin_m:g} m"
+            )
         if not reasons:
             return None
         where = "both feet" if len(report.feet_in_contact) == len(FEET) else " and ".join(report.feet_in_contact)

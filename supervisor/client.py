@@ -4,6 +4,7 @@ A `SupervisorClient` belongs to one requester (a skill, the executive, a test); 
 onto `supervisor-requests` and keeps its own cursor on `supervisor-answers`, returning only the
 answers addressed to it. It never writes hubo-ref and decides nothing.
 """
+
 from __future__ import annotations
 
 import time
@@ -13,16 +14,24 @@ import numpy as np
 
 from lowlevel.ach_status import AchStatus
 from lowlevel.channel import Channel
-from supervisor.requests import (ANSWERS, REQUESTS, STATUS, STATUS_DTYPE, Answer, MotionRequest, RequestKind,
-                                 StreamPlan, posture_vector)
+from supervisor.requests import (
+    ANSWERS,
+    REQUESTS,
+    STATUS,
+    STATUS_DTYPE,
+    Answer,
+    MotionRequest,
+    RequestKind,
+    StreamPlan,
+    posture_vector,
+)
 
 #: A stream's default lease: four 5 ms cycles, so a streamer that misses a few cycles is held at once.
 STREAM_LEASE_S = 0.02
 
 
 class SupervisorClient:
-    def __init__(self, requester: str, requests: Channel, answers: Channel, status: Channel,
-                 clock=time.monotonic):
+    def __init__(self, requester: str, requests: Channel, answers: Channel, status: Channel, clock=time.monotonic):
         if not requester or len(requester.encode()) > 32:
             raise ValueError(f"requester name must be 1-32 bytes, got {requester!r}")
         self.requester = requester
@@ -32,14 +41,23 @@ class SupervisorClient:
         self._answers.flush()  # only answers to requests made from now on
 
     @classmethod
-    def open(cls, requester: str, namespace, clock=time.monotonic) -> "SupervisorClient":
+    def open(cls, requester: str, namespace, clock=time.monotonic) -> SupervisorClient:
         return cls(requester, namespace.open(REQUESTS), namespace.open(ANSWERS), namespace.open(STATUS), clock)
 
-    def _send(self, kind: RequestKind, group: str | None = None, times=None, postures=None,
-              speed_scale: float = 1.0, lease_s: float = 0.5, plan: StreamPlan | None = None) -> int:
+    def _send(
+        self,
+        kind: RequestKind,
+        group: str | None = None,
+        times=None,
+        postures=None,
+        speed_scale: float = 1.0,
+        lease_s: float = 0.5,
+        plan: StreamPlan | None = None,
+    ) -> int:
         self._seq += 1
-        req = MotionRequest(self.requester, kind, group, times, postures, speed_scale, lease_s, self._seq, self._clock(),
-                            plan)
+        req = MotionRequest(
+            self.requester, kind, group, times, postures, speed_scale, lease_s, self._seq, self._clock(), plan
+        )
         status = self._requests.put(req.to_bytes())
         if status is not AchStatus.OK:
             raise RuntimeError(f"{REQUESTS}: put failed ({status.name})")
@@ -47,23 +65,33 @@ class SupervisorClient:
 
     def target(self, group: str, joints: Mapping[str, float], speed_scale: float = 1.0, lease_s: float = 0.5) -> int:
         """Move a group's joints to a posture; returns the request's sequence number."""
-        return self._send(RequestKind.TARGET, group, np.zeros(1), posture_vector(dict(joints))[None, :],
-                          speed_scale, lease_s)
+        return self._send(
+            RequestKind.TARGET, group, np.zeros(1), posture_vector(dict(joints))[None, :], speed_scale, lease_s
+        )
 
-    def trajectory(self, group: str, times: Sequence[float], postures: Sequence[Mapping[str, float]],
-                   lease_s: float = 0.5) -> int:
+    def trajectory(
+        self, group: str, times: Sequence[float], postures: Sequence[Mapping[str, float]], lease_s: float = 0.5
+    ) -> int:
         """A timed sequence of postures (times in s from the start, increasing)."""
-        return self._send(RequestKind.TRAJECTORY, group, np.asarray(times, float),
-                          np.array([posture_vector(dict(p)) for p in postures]), 1.0, lease_s)
+        return self._send(
+            RequestKind.TRAJECTORY,
+            group,
+            np.asarray(times, float),
+            np.array([posture_vector(dict(p)) for p in postures]),
+            1.0,
+            lease_s,
+        )
 
-    def stream(self, group: str, joints: Mapping[str, float], plan: StreamPlan | None = None,
-               lease_s: float = STREAM_LEASE_S) -> int:
+    def stream(
+        self, group: str, joints: Mapping[str, float], plan: StreamPlan | None = None, lease_s: float = STREAM_LEASE_S
+    ) -> int:
         """This cycle's posture for a group, the reference for the supervisor's next cycle.
 
         `plan` (the planned ZMP and support polygon) makes the supervisor judge balance as a walk.
         """
-        return self._send(RequestKind.STREAM, group, np.zeros(1), posture_vector(dict(joints))[None, :],
-                          1.0, lease_s, plan)
+        return self._send(
+            RequestKind.STREAM, group, np.zeros(1), posture_vector(dict(joints))[None, :], 1.0, lease_s, plan
+        )
 
     def cancel(self, group: str) -> int:
         return self._send(RequestKind.CANCEL, group)

@@ -7,6 +7,7 @@ clipped to the duty range. A finger stopped by the rim short of its target keeps
 full duty (the grip), an opening finger is driven open, and one at its target is held there. It
 converts; the supervisor decides the targets.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -5,6 +5,7 @@ builds one: `RuckigLimiter` (jerk-limited, ruckig) or `TmpLimiter` (the thesis's
 profile behind the same interface). This module only adapts and selects: it must not add limits
 of its own, and it must not import MuJoCo.
 """
+
 from __future__ import annotations
 
 from typing import Literal, Protocol, runtime_checkable
@@ -41,8 +42,9 @@ class JointLimiter(Protocol):
         """Take (q, v, a) as the current state, v and a defaulting to 0; q must lie in the range."""
         ...
 
-    def step(self, goal_q: ArrayLike, goal_v: ArrayLike | None = None,
-             time_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, goal_q: ArrayLike, goal_v: ArrayLike | None = None, time_scale: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Advance one cycle toward goal_q (clamped into the range) and return the reference
         (q, v, a). time_scale s in (0, 1] makes the motion 1/s times slower. Bad input (wrong
         shape, NaN or inf, goal_v beyond what the limiter supports) raises ValueError naming the
@@ -98,8 +100,9 @@ class TmpLimiter:
         self._v = v
         self._ready = True
 
-    def step(self, goal_q: ArrayLike, goal_v: ArrayLike | None = None,
-             time_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, goal_q: ArrayLike, goal_v: ArrayLike | None = None, time_scale: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if not self._ready:
             raise RuntimeError("TmpLimiter.step before reset(): the current state is unknown")
         # The same contract as RuckigLimiter.step; a non-zero goal_v is refused.
@@ -110,9 +113,11 @@ class TmpLimiter:
             moving = np.flatnonzero(gv)
             if moving.size:
                 i = int(moving[0])
-                raise ValueError(f"goal_v of {joint_label(i, lim.names)} is {float(gv[i])!r}: the TMP "
-                                 "stops at its goal and cannot track a goal velocity; use the "
-                                 "'ruckig' limiter for timed trajectories")
+                raise ValueError(
+                    f"goal_v of {joint_label(i, lim.names)} is {float(gv[i])!r}: the TMP "
+                    "stops at its goal and cannot track a goal velocity; use the "
+                    "'ruckig' limiter for timed trajectories"
+                )
         goal = np.minimum(np.maximum(goal, lim.q_min), lim.q_max)
         q, v = self._tmp.step(goal, self._cycle, time_scale)
         a = (v - self._v) / self._cycle

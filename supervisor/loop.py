@@ -21,6 +21,7 @@ holds the last reference sent, stops every motion and refuses it to its owner, n
 guarantee (or the input) and the error; the next cycle starts again from the held reference.
 The same object runs in lock-step (`step`) and in its own process (`supervisor.process`).
 """
+
 from __future__ import annotations
 
 import math
@@ -33,15 +34,34 @@ import pinocchio as pin
 from lowlevel.ach_status import AchStatus
 from lowlevel.channel import Channel
 from lowlevel.joints import HUBO2PLUS_JOINTS, HUBO_JOINT_COUNT, JOINT_SLOTS
-from lowlevel.messages import (FT_LEFT_FOOT, FT_RIGHT_FOOT, HUBO_REF_DTYPE, HUBO_STATE_DTYPE, IMU_BODY, REF,
-                               MessageError, from_bytes, to_bytes)
+from lowlevel.messages import (
+    FT_LEFT_FOOT,
+    FT_RIGHT_FOOT,
+    HUBO_REF_DTYPE,
+    HUBO_STATE_DTYPE,
+    IMU_BODY,
+    REF,
+    MessageError,
+    from_bytes,
+    to_bytes,
+)
 from supervisor.ankle_balance import AnkleBalanceController, AnkleGains, reference_tilt
 from supervisor.balance import BalanceConfig, BalanceGuard, signed_distance
 from supervisor.finger_drive import FINGER_INDEX, finger_duties
 from supervisor.limiters import make_limiter
 from supervisor.otg import LimiterError, limits_from_mjcf
-from supervisor.requests import (GROUP_NAMES, GROUPS, MAX_POINTS, STATUS_DTYPE, Answer, Guarantee, MotionRequest,
-                                 RequestKind, StreamPlan, Verdict)
+from supervisor.requests import (
+    GROUP_NAMES,
+    GROUPS,
+    MAX_POINTS,
+    STATUS_DTYPE,
+    Answer,
+    Guarantee,
+    MotionRequest,
+    RequestKind,
+    StreamPlan,
+    Verdict,
+)
 from supervisor.robot_model import RobotModel, shrink_polygon
 from supervisor.self_collision import SelfCollisionGuard
 from supervisor.torque_guard import TorqueGuard, TorqueRefusal
@@ -132,8 +152,7 @@ class SupervisorStats:
 class Supervisor:
     name = "supervisor"
 
-    def __init__(self, robot: RobotModel, channels: SupervisorChannels,
-                 config: SupervisorConfig = SupervisorConfig()):
+    def __init__(self, robot: RobotModel, channels: SupervisorChannels, config: SupervisorConfig = SupervisorConfig()):
         self.robot, self.ch, self.config = robot, channels, config
         self.collision = SelfCollisionGuard(robot)
         self.balance = BalanceGuard(robot, BalanceConfig())
@@ -164,11 +183,13 @@ class Supervisor:
         # Each Hubo-Ach joint's value goes to one or more model coordinates (a finger's knuckles):
         # the scatter as index arrays, built once, since it runs several times every cycle.
         self._q_dst = np.array([i for j in HUBO2PLUS_JOINTS for i in robot.joints[j].q_indices], dtype=np.intp)
-        self._q_src = np.array([k for k, j in enumerate(HUBO2PLUS_JOINTS) for _ in robot.joints[j].q_indices],
-                               dtype=np.intp)
+        self._q_src = np.array(
+            [k for k, j in enumerate(HUBO2PLUS_JOINTS) for _ in robot.joints[j].q_indices], dtype=np.intp
+        )
         self._v_dst = np.array([i for j in HUBO2PLUS_JOINTS for i in robot.joints[j].v_indices], dtype=np.intp)
-        self._v_src = np.array([k for k, j in enumerate(HUBO2PLUS_JOINTS) for _ in robot.joints[j].v_indices],
-                               dtype=np.intp)
+        self._v_src = np.array(
+            [k for k, j in enumerate(HUBO2PLUS_JOINTS) for _ in robot.joints[j].v_indices], dtype=np.intp
+        )
         self._checking = Guarantee.NONE  # the guarantee being computed, named if it cannot be
 
     @property
@@ -211,8 +232,9 @@ class Supervisor:
         measured = np.asarray(state["joint"]["pos"])[_SLOTS]
         imu = state["imu"][IMU_BODY]
         self._tilt = (float(imu["ax"]), float(imu["ay"]))
-        self.feet = self.balance.feet_in_contact(float(state["ft"]["fz"][FT_RIGHT_FOOT]),
-                                                 float(state["ft"]["fz"][FT_LEFT_FOOT]))
+        self.feet = self.balance.feet_in_contact(
+            float(state["ft"]["fz"][FT_RIGHT_FOOT]), float(state["ft"]["fz"][FT_LEFT_FOOT])
+        )
         if self._cmd is None:
             # An encoder a hair past a bound is still where the robot is: start from the range.
             self._cmd = np.clip(measured, self.lower, self.upper)
@@ -220,13 +242,16 @@ class Supervisor:
             self.limiter.reset(self._cmd)
         ft = state["ft"]
         self._measured_q = self.configuration(measured)
-        zmp = self.balance.measured_zmp(self._measured_q,
-                                        [float(ft[FT_RIGHT_FOOT][k]) for k in ("mx", "my", "fz")],
-                                        [float(ft[FT_LEFT_FOOT][k]) for k in ("mx", "my", "fz")])
+        zmp = self.balance.measured_zmp(
+            self._measured_q,
+            [float(ft[FT_RIGHT_FOOT][k]) for k in ("mx", "my", "fz")],
+            [float(ft[FT_LEFT_FOOT][k]) for k in ("mx", "my", "fz")],
+        )
         self._measured_zmp = zmp
         self._status["zmp_measured_xy"] = zmp if zmp is not None else (math.nan, math.nan)
-        self._status["zmp_disagreement_m"] = float(np.linalg.norm(zmp - self._status["zmp_model_xy"])) \
-            if zmp is not None else math.nan
+        self._status["zmp_disagreement_m"] = (
+            float(np.linalg.norm(zmp - self._status["zmp_model_xy"])) if zmp is not None else math.nan
+        )
         self._take_requests(now_s)
         self._expire_leases(now_s)
         self._play_trajectories(now_s)
@@ -253,8 +278,9 @@ class Supervisor:
             # A walk's references carry its servo-sag correction, so it says the tilt it plans.
             walk = self._walk_plan()
             desired = walk.tilt if walk is not None else reference_tilt({j: out[_INDEX[j]] for j in GROUPS["legs"]})
-            offsets = self.ankle.offsets(float(imu["ax"]), float(imu["ay"]), float(imu["wx"]), float(imu["wy"]),
-                                         desired_tilt=desired)
+            offsets = self.ankle.offsets(
+                float(imu["ax"]), float(imu["ay"]), float(imu["wx"]), float(imu["wy"]), desired_tilt=desired
+            )
             adjusted = self.ankle.apply({j: out[_INDEX[j]] for j in ("RAP", "LAP", "RAR", "LAR")}, offsets)
             self._status["ankle_offset_rad"] = (offsets.pitch_rad, offsets.roll_rad)
             for j, value in adjusted.items():
@@ -308,8 +334,13 @@ class Supervisor:
 
     def _uncomputable(self, seq: int, requester: str, err: Exception) -> Answer:
         name = self._checking.name.lower().replace("_", "-") if self._checking is not Guarantee.NONE else "a"
-        return Answer(seq, requester, Verdict.REFUSED, self._checking, detail=f"the {name} check could not be "
-                      f"computed ({type(err).__name__}: {err})")
+        return Answer(
+            seq,
+            requester,
+            Verdict.REFUSED,
+            self._checking,
+            detail=f"the {name} check could not be computed ({type(err).__name__}: {err})",
+        )
 
     def _check_reference_guarantees(self, q_next: np.ndarray, v: np.ndarray, a: np.ndarray) -> Answer | None:
         self._checking = Guarantee.SELF_COLLISION
@@ -319,8 +350,14 @@ class Supervisor:
             hit = self.collision.check_motion(self.configuration(self._cmd), q1, self.config.motion_check_step_rad)
             pair = None if hit is None else hit[1]
         if pair is not None:
-            return Answer(0, "", Verdict.REFUSED, Guarantee.SELF_COLLISION, f"{pair[0]}-{pair[1]}",
-                          detail=f"reference would bring {pair[0]} and {pair[1]} into contact")
+            return Answer(
+                0,
+                "",
+                Verdict.REFUSED,
+                Guarantee.SELF_COLLISION,
+                f"{pair[0]}-{pair[1]}",
+                detail=f"reference would bring {pair[0]} and {pair[1]} into contact",
+            )
         self._checking = Guarantee.BALANCE
         walk = self._walk_plan()
         # A walk knows which foot it swings: the FT threshold still counts a lifting foot as support.
@@ -336,8 +373,15 @@ class Supervisor:
             self._status["capture_margin_m"] = report.capture_margin_m
             refusal = self.balance.refusal(report)
             if refusal is not None and self._makes_balance_worse(report):
-                return Answer(0, "", Verdict.REFUSED, Guarantee.BALANCE, "support polygon",
-                              min(report.com_margin_m, report.zmp_margin_m), refusal)
+                return Answer(
+                    0,
+                    "",
+                    Verdict.REFUSED,
+                    Guarantee.BALANCE,
+                    "support polygon",
+                    min(report.com_margin_m, report.zmp_margin_m),
+                    refusal,
+                )
         else:
             # A walk's balance was judged on its plan and the measured ZMP as the posture was streamed;
             # the stance margins mean nothing in single support.
@@ -349,9 +393,15 @@ class Supervisor:
         self._status["max_torque_ratio"] = torque.max_ratio
         self._status["torque_joint"] = torque.joint.encode()
         if not torque.within_limits:
-            return Answer(0, "", Verdict.REFUSED, Guarantee.TORQUE, torque.joint, torque.max_ratio,
-                          f"{torque.joint} would need {torque.max_ratio:.2f} of its maximum torque "
-                          f"(allowed {torque.margin:.2f})")
+            return Answer(
+                0,
+                "",
+                Verdict.REFUSED,
+                Guarantee.TORQUE,
+                torque.joint,
+                torque.max_ratio,
+                f"{torque.joint} would need {torque.max_ratio:.2f} of its maximum torque (allowed {torque.margin:.2f})",
+            )
         return None
 
     def _makes_balance_worse(self, report) -> bool:
@@ -374,11 +424,21 @@ class Supervisor:
         self.stats.last_veto = answer.detail
         self._goal = self._cmd.copy()
         for name, g in self.groups.items():
-            if g.owner and (g.times is not None or g.stream is not None
-                            or np.any(np.abs(self._v[_GROUP_IDX[name]]) > 1e-6)):
-                self._answer(now_s, Answer(g.stream_seq if g.stream is not None else 0, g.owner, answer.verdict,
-                                           answer.guarantee, answer.subject, answer.amount,
-                                           f"motion of {name} stopped: {answer.detail}"))
+            if g.owner and (
+                g.times is not None or g.stream is not None or np.any(np.abs(self._v[_GROUP_IDX[name]]) > 1e-6)
+            ):
+                self._answer(
+                    now_s,
+                    Answer(
+                        g.stream_seq if g.stream is not None else 0,
+                        g.owner,
+                        answer.verdict,
+                        answer.guarantee,
+                        answer.subject,
+                        answer.amount,
+                        f"motion of {name} stopped: {answer.detail}",
+                    ),
+                )
                 g.times = g.postures = None
                 g.stream = g.plan = None
                 g.stream_note = ()
@@ -423,8 +483,11 @@ class Supervisor:
             return refuse(Guarantee.INPUT, f"unknown joint group {req.group!r}; groups: {', '.join(GROUP_NAMES)}")
         g = self.groups[req.group]
         if g.owner and g.owner != req.requester and now_s < g.lease_until:
-            return refuse(Guarantee.OWNERSHIP, f"{req.group} is owned by {g.owner!r} for {g.lease_until - now_s:.2f} s more",
-                          g.owner)
+            return refuse(
+                Guarantee.OWNERSHIP,
+                f"{req.group} is owned by {g.owner!r} for {g.lease_until - now_s:.2f} s more",
+                g.owner,
+            )
         if req.kind is RequestKind.CANCEL:
             self._stop_group(req.group)
             g.owner, g.lease_until = "", -math.inf
@@ -467,16 +530,23 @@ class Supervisor:
                 return verdict
             scale = self._trajectory_time_scale(req.times, np.array(path))
             if isinstance(scale, Answer):
-                return Answer(req.seq, req.requester, scale.verdict, scale.guarantee, scale.subject, scale.amount,
-                              scale.detail)
+                return Answer(
+                    req.seq, req.requester, scale.verdict, scale.guarantee, scale.subject, scale.amount, scale.detail
+                )
             g.times, g.postures, g.started, g.scale = req.times.copy(), np.array(path), now_s, scale
             g.stream = g.plan = None
             detail = f"{req.group}: {len(path)} points over {req.times[-1]:.2f} s"
             shaped = scale if scale < 1.0 else None
         g.owner, g.lease_until = req.requester, now_s + max(0.05, req.lease_s)
         if shaped is not None:
-            return Answer(req.seq, req.requester, Verdict.SHAPED, Guarantee.TORQUE, amount=shaped,
-                          detail=f"{detail}, slowed to {shaped:.2f}x to keep the torques within the motors' limits")
+            return Answer(
+                req.seq,
+                req.requester,
+                Verdict.SHAPED,
+                Guarantee.TORQUE,
+                amount=shaped,
+                detail=f"{detail}, slowed to {shaped:.2f}x to keep the torques within the motors' limits",
+            )
         return Answer(req.seq, req.requester, Verdict.ACCEPTED, detail=detail)
 
     def _validate_points(self, req: MotionRequest) -> Answer | None:
@@ -494,16 +564,20 @@ class Supervisor:
         bad = ~np.isfinite(values)
         if bad.any():
             k, j = np.argwhere(bad)[0]
-            return refuse(Guarantee.INPUT, f"{GROUPS[req.group][j]} is {values[k, j]} at point {k}",
-                          GROUPS[req.group][j])
+            return refuse(
+                Guarantee.INPUT, f"{GROUPS[req.group][j]} is {values[k, j]} at point {k}", GROUPS[req.group][j]
+            )
         lo, hi = self.lower[idx], self.upper[idx]
         over = np.maximum(values - hi, lo - values)
         if (over > 0).any():
             k, j = np.unravel_index(int(np.argmax(over)), over.shape)
             name = GROUPS[req.group][j]
-            return refuse(Guarantee.JOINT_LIMITS,
-                          f"{name} = {values[k, j]:.4f} rad at point {k} is outside [{lo[j]:.4f}, {hi[j]:.4f}] by {over[k, j]:.4f} rad",
-                          name, float(over[k, j]))
+            return refuse(
+                Guarantee.JOINT_LIMITS,
+                f"{name} = {values[k, j]:.4f} rad at point {k} is outside [{lo[j]:.4f}, {hi[j]:.4f}] by {over[k, j]:.4f} rad",
+                name,
+                float(over[k, j]),
+            )
         if req.kind is RequestKind.TRAJECTORY:
             t = req.times
             if not np.all(np.isfinite(t)) or t[0] < 0 or np.any(np.diff(t) <= 0):
@@ -525,6 +599,7 @@ class Supervisor:
 
     def _take_stream(self, now_s: float, req: MotionRequest, g: _Group) -> Answer | None:
         """Check this cycle's streamed posture; it becomes the group's reference from the next cycle."""
+
         def refuse(guarantee: Guarantee, detail: str, subject: str = "", amount: float = 0.0) -> Answer:
             self._end_stream(req.group)
             g.stream_note = ()
@@ -542,25 +617,41 @@ class Supervisor:
         self._checking = Guarantee.SELF_COLLISION
         pair = self.collision.first_collision(self.configuration(full))
         if pair is not None:
-            return refuse(Guarantee.SELF_COLLISION, f"streamed {req.group} posture brings {pair[0]} and {pair[1]} "
-                          f"into contact", f"{pair[0]}-{pair[1]}")
+            return refuse(
+                Guarantee.SELF_COLLISION,
+                f"streamed {req.group} posture brings {pair[0]} and {pair[1]} into contact",
+                f"{pair[0]}-{pair[1]}",
+            )
         if plan is not None:
             self._checking = Guarantee.BALANCE
             margin = self.balance.config.zmp_margin_m
             planned = signed_distance(shrink_polygon(np.asarray(plan.polygon, float), margin), plan.zmp_xy)
             self._walk_zmp_margin = planned
             if planned < 0.0:
-                return refuse(Guarantee.BALANCE, f"planned ZMP {-planned:.3f} m outside the planned support polygon "
-                              f"shrunk by {margin:g} m", "planned support polygon", -planned)
+                return refuse(
+                    Guarantee.BALANCE,
+                    f"planned ZMP {-planned:.3f} m outside the planned support polygon shrunk by {margin:g} m",
+                    "planned support polygon",
+                    -planned,
+                )
             if not self.feet or self._measured_zmp is None:
-                return refuse(Guarantee.BALANCE, "no foot in contact (foot FT below "
-                              f"{self.balance.config.contact_force_n:g} N): the walk has no support", "support")
+                return refuse(
+                    Guarantee.BALANCE,
+                    "no foot in contact (foot FT below "
+                    f"{self.balance.config.contact_force_n:g} N): the walk has no support",
+                    "support",
+                )
             real = self.robot.support_polygon(self._measured_q, self.feet)
             measured = signed_distance(real, self._measured_zmp)
             tol = self.config.measured_zmp_tolerance_m
             if measured < -tol:
-                return refuse(Guarantee.BALANCE, f"measured ZMP (foot FT) {-measured:.3f} m outside the soles in "
-                              f"contact ({' and '.join(self.feet)}; tolerance {tol:g} m)", "measured ZMP", -measured)
+                return refuse(
+                    Guarantee.BALANCE,
+                    f"measured ZMP (foot FT) {-measured:.3f} m outside the soles in "
+                    f"contact ({' and '.join(self.feet)}; tolerance {tol:g} m)",
+                    "measured ZMP",
+                    -measured,
+                )
         first = g.stream is None
         g.times = g.postures = None
         g.stream, g.plan, g.stream_seq, g.scale = posture.copy(), plan, req.seq, 1.0
@@ -572,8 +663,9 @@ class Supervisor:
             return Answer(req.seq, req.requester, Verdict.ACCEPTED, detail=f"{req.group} streaming {kind}")
         return None
 
-    def _apply_streams(self, now_s: float, q: np.ndarray, v: np.ndarray,
-                       a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _apply_streams(
+        self, now_s: float, q: np.ndarray, v: np.ndarray, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Put each streamed posture in the reference, its velocity and acceleration clamped.
 
         The limiter's own state for those joints is set at rest, so when the stream ends it holds
@@ -602,10 +694,19 @@ class Supervisor:
                 note = ("shaped", joint, by)
                 if g.stream_note != note:
                     g.stream_note = note
-                    self._answer(now_s, Answer(g.stream_seq, g.owner, Verdict.SHAPED, Guarantee.JOINT_LIMITS, joint,
-                                               float(off[j] * dt),
-                                               f"{name} stream: {joint} {by} clamped "
-                                               f"({want_v[j]:.2f} rad/s asked, {new_v[j]:.2f} rad/s sent)"))
+                    self._answer(
+                        now_s,
+                        Answer(
+                            g.stream_seq,
+                            g.owner,
+                            Verdict.SHAPED,
+                            Guarantee.JOINT_LIMITS,
+                            joint,
+                            float(off[j] * dt),
+                            f"{name} stream: {joint} {by} clamped "
+                            f"({want_v[j]:.2f} rad/s asked, {new_v[j]:.2f} rad/s sent)",
+                        ),
+                    )
             else:
                 g.stream_note = ("accepted",)
         self.limiter.reset(q, rest_v, rest_a)
@@ -627,21 +728,41 @@ class Supervisor:
                 pair, where = (None, "") if hit is None else (hit[1], f"on the way to point {k - 1}")
             if pair is not None:
                 depth = self.collision.check(q).min_distance_m if where.startswith("at") else 0.0
-                return Answer(req.seq, req.requester, Verdict.REFUSED, Guarantee.SELF_COLLISION,
-                              f"{pair[0]}-{pair[1]}", abs(depth),
-                              f"{pair[0]} and {pair[1]} would collide {where}")
+                return Answer(
+                    req.seq,
+                    req.requester,
+                    Verdict.REFUSED,
+                    Guarantee.SELF_COLLISION,
+                    f"{pair[0]}-{pair[1]}",
+                    abs(depth),
+                    f"{pair[0]} and {pair[1]} would collide {where}",
+                )
             zero = np.zeros(self.robot.model.nv)
             self._checking = Guarantee.BALANCE
             report = self.balance.check(q, zero, zero, self.feet)
             refusal = self.balance.refusal(report) if static_balance else None
             if refusal is not None:
-                return Answer(req.seq, req.requester, Verdict.REFUSED, Guarantee.BALANCE, "support polygon",
-                              report.com_margin_m, f"{refusal} at point {k - 1}")
+                return Answer(
+                    req.seq,
+                    req.requester,
+                    Verdict.REFUSED,
+                    Guarantee.BALANCE,
+                    "support polygon",
+                    report.com_margin_m,
+                    f"{refusal} at point {k - 1}",
+                )
             self._checking = Guarantee.TORQUE
             torque = self.torque.torques(q, zero, zero, self.feet)
             if not torque.within_limits:
-                return Answer(req.seq, req.requester, Verdict.REFUSED, Guarantee.TORQUE, torque.joint,
-                              torque.max_ratio, f"holding point {k - 1} needs {torque.max_ratio:.2f}x {torque.joint}'s allowed torque")
+                return Answer(
+                    req.seq,
+                    req.requester,
+                    Verdict.REFUSED,
+                    Guarantee.TORQUE,
+                    torque.joint,
+                    torque.max_ratio,
+                    f"holding point {k - 1} needs {torque.max_ratio:.2f}x {torque.joint}'s allowed torque",
+                )
         return None
 
     def _trajectory_time_scale(self, times: np.ndarray, path: np.ndarray) -> float | Answer:
@@ -651,8 +772,10 @@ class Supervisor:
         v = np.diff(start, axis=0) / dt[:, None]
         a = np.diff(np.vstack([np.zeros(len(self._cmd)), v]), axis=0) / dt[:, None]
         qs = np.array([self.configuration(p) for p in path])
-        supported = [self.balance.supported_motion(q, self._velocity_vector(x), self._velocity_vector(y), self.feet)
-                     for q, x, y in zip(qs, v, a)]
+        supported = [
+            self.balance.supported_motion(q, self._velocity_vector(x), self._velocity_vector(y), self.feet)
+            for q, x, y in zip(qs, v, a)
+        ]
         vs = np.array([s[0] for s in supported])
         as_ = np.array([s[1] for s in supported])
         try:
@@ -672,8 +795,17 @@ class Supervisor:
             if g.owner and now_s >= g.lease_until:
                 self.stats.held_stale += 1
                 self._stop_group(name)
-                self._answer(now_s, Answer(0, g.owner, Verdict.REFUSED, Guarantee.OWNERSHIP, name,
-                                           detail=f"{g.owner!r} went quiet: {name} holds where it is"))
+                self._answer(
+                    now_s,
+                    Answer(
+                        0,
+                        g.owner,
+                        Verdict.REFUSED,
+                        Guarantee.OWNERSHIP,
+                        name,
+                        detail=f"{g.owner!r} went quiet: {name} holds where it is",
+                    ),
+                )
                 g.owner, g.lease_until = "", -math.inf
 
     def _play_trajectories(self, now_s: float) -> None:

@@ -10,6 +10,7 @@ ignores `min_position`/`max_position`. The range is kept here instead: goals are
 it, and every new trajectory's position extrema are checked against it (see `RuckigLimiter`).
 It must not import MuJoCo: the MJCF is read as plain XML.
 """
+
 from __future__ import annotations
 
 import re
@@ -22,8 +23,7 @@ import numpy as np
 import ruckig
 from numpy.typing import ArrayLike
 
-from supervisor.tmp import (joint_label, joint_vector, positive_scalar, positive_vector,
-                            time_scale_factor)
+from supervisor.tmp import joint_label, joint_vector, positive_scalar, positive_vector, time_scale_factor
 
 #: How far (rad) a planned trajectory may stray past the range before it counts as leaving it:
 #: ruckig's extrema carry float rounding of this order.
@@ -93,8 +93,10 @@ class JointLimits:
         out = np.flatnonzero((q < self.q_min) | (q > self.q_max))
         if out.size:
             i = int(out[0])
-            raise ValueError(f"{label} of {joint_label(i, self.names)} is {float(q[i])!r}, outside its "
-                             f"range [{float(self.q_min[i])!r}, {float(self.q_max[i])!r}]")
+            raise ValueError(
+                f"{label} of {joint_label(i, self.names)} is {float(q[i])!r}, outside its "
+                f"range [{float(self.q_min[i])!r}, {float(self.q_max[i])!r}]"
+            )
 
 
 @dataclass(frozen=True)
@@ -127,8 +129,9 @@ CLASS_DYNAMICS: Mapping[str, ClassDynamics] = {
 }
 
 
-def limits_from_mjcf(path: str | Path, joint_names: Sequence[str],
-                     class_dynamics: Mapping[str, ClassDynamics] = CLASS_DYNAMICS) -> JointLimits:
+def limits_from_mjcf(
+    path: str | Path, joint_names: Sequence[str], class_dynamics: Mapping[str, ClassDynamics] = CLASS_DYNAMICS
+) -> JointLimits:
     """Limits of `joint_names` read from an MJCF file with xml.etree (no MuJoCo).
 
     A name is a joint, or an actuator whose joint is used (the model's fingers: `RF1` drives
@@ -149,8 +152,7 @@ def limits_from_mjcf(path: str | Path, joint_names: Sequence[str],
         raise ValueError(f"{path}: no <worldbody>")
     parent_of = {child: parent for parent in worldbody.iter() for child in parent}
     joints = {j.get("name"): j for j in worldbody.iter("joint") if j.get("name")}
-    actuated = {a.get("name"): a.get("joint") for a in root.findall("actuator/*")
-                if a.get("name") and a.get("joint")}
+    actuated = {a.get("name"): a.get("joint") for a in root.findall("actuator/*") if a.get("name") and a.get("joint")}
 
     def class_of(elem: ET.Element) -> str | None:
         if elem.get("class"):
@@ -172,12 +174,12 @@ def limits_from_mjcf(path: str | Path, joint_names: Sequence[str],
         try:
             lo, hi = (float(x) for x in elem.get("range", "").split())
         except ValueError:
-            raise ValueError(f"{where} needs range=\"lo hi\", got {elem.get('range')!r}") from None
+            raise ValueError(f'{where} needs range="lo hi", got {elem.get("range")!r}') from None
         user = elem.get("user", "").split()
         try:
             vmax, tau = float(user[0]), float(user[1])
         except (IndexError, ValueError):
-            raise ValueError(f"{where} needs user=\"vmax tau\", got {elem.get('user')!r}") from None
+            raise ValueError(f'{where} needs user="vmax tau", got {elem.get("user")!r}') from None
         cls = class_of(elem)
         if cls not in class_dynamics:
             raise ValueError(f"{where} has class {cls!r}; defaults exist for {sorted(class_dynamics)}")
@@ -186,8 +188,15 @@ def limits_from_mjcf(path: str | Path, joint_names: Sequence[str],
             lo, hi = np.deg2rad(lo), np.deg2rad(hi)
         rows.append((lo, hi, vmax, dyn.a_max, dyn.j_max, tau))
     table = np.array(rows, dtype=float).reshape(len(rows), 6)
-    return JointLimits(q_min=table[:, 0], q_max=table[:, 1], v_max=table[:, 2], a_max=table[:, 3],
-                       j_max=table[:, 4], names=tuple(joint_names), tau_max=table[:, 5])
+    return JointLimits(
+        q_min=table[:, 0],
+        q_max=table[:, 1],
+        v_max=table[:, 2],
+        a_max=table[:, 3],
+        j_max=table[:, 4],
+        names=tuple(joint_names),
+        tau_max=table[:, 5],
+    )
 
 
 def stop_speed(distance: np.ndarray, a_max: np.ndarray, j_max: np.ndarray, cycle_s: float) -> np.ndarray:
@@ -308,8 +317,9 @@ class RuckigLimiter:
         self._replanned = False
         self._excursion = np.zeros(n)
 
-    def step(self, goal_q: ArrayLike, goal_v: ArrayLike | None = None,
-             time_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def step(
+        self, goal_q: ArrayLike, goal_v: ArrayLike | None = None, time_scale: float = 1.0
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One cycle toward the goal: returns the new reference (q, v, a).
 
         `time_scale` s in (0, 1] runs with limits s v_max, s^2 a_max, s^3 j_max, and scales goal_v
@@ -323,8 +333,7 @@ class RuckigLimiter:
             raise RuntimeError("RuckigLimiter.step before reset(): the current state is unknown")
         lim, n = self._limits, self._dofs
         s = time_scale_factor(time_scale)
-        target = np.minimum(np.maximum(joint_vector("goal_q", goal_q, n, lim.names), lim.q_min),
-                            lim.q_max)
+        target = np.minimum(np.maximum(joint_vector("goal_q", goal_q, n, lim.names), lim.q_min), lim.q_max)
         if goal_v is None:
             target_v = np.zeros(n)
         else:
@@ -332,12 +341,16 @@ class RuckigLimiter:
             fast = np.abs(target_v) > lim.v_max
             if np.count_nonzero(fast):
                 i = int(np.argmax(fast))
-                raise ValueError(f"goal_v of {joint_label(i, lim.names)} is {float(target_v[i])!r}, "
-                                 f"beyond its v_max {float(lim.v_max[i])!r}")
+                raise ValueError(
+                    f"goal_v of {joint_label(i, lim.names)} is {float(target_v[i])!r}, "
+                    f"beyond its v_max {float(lim.v_max[i])!r}"
+                )
             a_s, j_s = lim.a_max * (s * s), lim.j_max * (s * s * s)
-            target_v = np.clip(target_v * s,
-                               -stop_speed(target - lim.q_min, a_s, j_s, self._cycle),
-                               stop_speed(lim.q_max - target, a_s, j_s, self._cycle))
+            target_v = np.clip(
+                target_v * s,
+                -stop_speed(target - lim.q_min, a_s, j_s, self._cycle),
+                stop_speed(lim.q_max - target, a_s, j_s, self._cycle),
+            )
 
         # Compared as bytes (exact, and cheaper than np.array_equal every cycle); adding 0.0
         # turns -0.0 into 0.0 so the two zeros are one request.
@@ -364,8 +377,7 @@ class RuckigLimiter:
             result = self._update()
         if result is None:
             self._request = None  # the next step plans afresh
-            raise LimiterError(self._failed_joint, f"ruckig could not plan from the current state "
-                               f"({self._failure})")
+            raise LimiterError(self._failed_joint, f"ruckig could not plan from the current state ({self._failure})")
         self._replanned = bool(self._out.new_calculation)
         if self._replanned:
             excursion = self._plan_excursion()
@@ -374,8 +386,9 @@ class RuckigLimiter:
                 result = self._update()
                 if result is None:
                     self._request = None
-                    raise LimiterError(self._failed_joint, f"ruckig could not replan within the range "
-                                       f"({self._failure})")
+                    raise LimiterError(
+                        self._failed_joint, f"ruckig could not replan within the range ({self._failure})"
+                    )
                 excursion = self._plan_excursion()
             self._excursion = excursion
 
@@ -409,8 +422,8 @@ class RuckigLimiter:
         written = (time_scale, braking.tobytes())
         if written != self._written_limits:  # a streamed goal keeps its scale: skip the copies
             lim = self._limits
-            s_a = np.where(braking, 1.0, time_scale ** 2)
-            s_j = np.where(braking, 1.0, time_scale ** 3)
+            s_a = np.where(braking, 1.0, time_scale**2)
+            s_j = np.where(braking, 1.0, time_scale**3)
             self._inp.max_velocity = (lim.v_max * time_scale).tolist()
             self._inp.max_acceleration = (lim.a_max * s_a).tolist()
             self._inp.max_jerk = (lim.j_max * s_j).tolist()

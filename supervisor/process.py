@@ -5,22 +5,35 @@ channels in shared memory, builds the robot model from the MJCF, and runs the 20
 absolute deadlines until SIGINT/SIGTERM or `--duration`, then prints its figures. A requester
 process that dies only stops renewing its leases: its groups hold, and the robot stands.
 """
+
 from __future__ import annotations
 
 import argparse
 
 from lowlevel.channel import ShmNamespace
-from lowlevel.cli_args import (add_duration_argument, add_model_argument, add_prefix_argument, add_stats_argument,
-                               channel_errors)
+from lowlevel.cli_args import (
+    add_duration_argument,
+    add_model_argument,
+    add_prefix_argument,
+    add_stats_argument,
+    channel_errors,
+)
 from lowlevel.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("supervisor", help="run the supervisor (real time, its own process)",
-                       description="Run the safety supervisor between motion requests and hubo-ref.")
+    p = sub.add_parser(
+        "supervisor",
+        help="run the supervisor (real time, its own process)",
+        description="Run the safety supervisor between motion requests and hubo-ref.",
+    )
     add_prefix_argument(p)
-    p.add_argument("--limiter", choices=("ruckig", "tmp"), default="ruckig",
-                   help="joint limiter: ruckig (jerk-limited) or the thesis's trapezoidal profile")
+    p.add_argument(
+        "--limiter",
+        choices=("ruckig", "tmp"),
+        default="ruckig",
+        help="joint limiter: ruckig (jerk-limited) or the thesis's trapezoidal profile",
+    )
     p.add_argument("--no-ankle-balance", action="store_true", help="switch the ankle balance controller off")
     add_duration_argument(p)
     add_model_argument(p)
@@ -52,9 +65,17 @@ def supervisor_command(args: argparse.Namespace) -> int:
     supervisor = Supervisor(model, channels, config)
     stop = stop_on_signals()
     loop = run_periodic(supervisor.step, config.period_s, stop, args.duration, stats=LoopStats())
-    report_figures({**loop.figures(), "refusals": supervisor.stats.refusals,
-                    "vetoed_references": supervisor.stats.vetoed_references,
-                    "held_stale": supervisor.stats.held_stale, "faults": supervisor.stats.faults,
-                    "last_fault": supervisor.stats.last_fault, "last_refusal": supervisor.stats.last_refusal,
-                    "last_veto": supervisor.stats.last_veto}, args.stats)
+    report_figures(
+        {
+            **loop.figures(),
+            "refusals": supervisor.stats.refusals,
+            "vetoed_references": supervisor.stats.vetoed_references,
+            "held_stale": supervisor.stats.held_stale,
+            "faults": supervisor.stats.faults,
+            "last_fault": supervisor.stats.last_fault,
+            "last_refusal": supervisor.stats.last_refusal,
+            "last_veto": supervisor.stats.last_veto,
+        },
+        args.stats,
+    )
     return 0

@@ -15,6 +15,7 @@ Joint values are indexed by Hubo-Ach slot; only the group's joints are read. Eve
 its requester and is answered on `supervisor-answers` (ACCEPTED, SHAPED with how, or REFUSED with
 the guarantee, the joint or body pair, and by how much). Layouts only: no decisions here.
 """
+
 from __future__ import annotations
 
 import enum
@@ -75,13 +76,20 @@ class Guarantee(enum.IntEnum):
     ESTOP = 7
 
 
-REQUEST_HEADER_DTYPE: Final = np.dtype([
-    ("seq", "<u8"), ("time", "<f8"),
-    ("requester", f"S{NAME_BYTES}"),
-    ("kind", "<u2"), ("group", "<i2"), ("n_points", "<u2"), ("_pad", "<u2"),
-    ("speed_scale", "<f8"),
-    ("lease_s", "<f8"),  # how long the group stays owned without a new request
-], align=True)
+REQUEST_HEADER_DTYPE: Final = np.dtype(
+    [
+        ("seq", "<u8"),
+        ("time", "<f8"),
+        ("requester", f"S{NAME_BYTES}"),
+        ("kind", "<u2"),
+        ("group", "<i2"),
+        ("n_points", "<u2"),
+        ("_pad", "<u2"),
+        ("speed_scale", "<f8"),
+        ("lease_s", "<f8"),  # how long the group stays owned without a new request
+    ],
+    align=True,
+)
 
 POINT_DTYPE: Final = np.dtype([("t", "<f8"), ("q", "<f8", (HUBO_JOINT_COUNT,))], align=True)
 
@@ -89,35 +97,59 @@ POINT_DTYPE: Final = np.dtype([("t", "<f8"), ("q", "<f8", (HUBO_JOINT_COUNT,))],
 MAX_POLYGON: Final = 16
 
 #: A STREAM request's balance plan, after its one point. n_vertices 0: no plan (static checks apply).
-STREAM_PLAN_DTYPE: Final = np.dtype([
-    ("zmp_xy", "<f8", (2,)),  # planned ZMP, in the plan's own floor frame
-    ("tilt", "<f8", (2,)),  # (roll, pitch) of the pelvis the posture means to hold (rad)
-    ("n_vertices", "<u2"), ("support", "<u2"), ("_pad", "<u2", (2,)),  # support: bit 0 right foot, bit 1 left
-    ("polygon", "<f8", (MAX_POLYGON, 2)),  # planned support polygon (CCW), same frame as zmp_xy
-], align=True)
+STREAM_PLAN_DTYPE: Final = np.dtype(
+    [
+        ("zmp_xy", "<f8", (2,)),  # planned ZMP, in the plan's own floor frame
+        ("tilt", "<f8", (2,)),  # (roll, pitch) of the pelvis the posture means to hold (rad)
+        ("n_vertices", "<u2"),
+        ("support", "<u2"),
+        ("_pad", "<u2", (2,)),  # support: bit 0 right foot, bit 1 left
+        ("polygon", "<f8", (MAX_POLYGON, 2)),  # planned support polygon (CCW), same frame as zmp_xy
+    ],
+    align=True,
+)
 
-ANSWER_DTYPE: Final = np.dtype([
-    ("seq", "<u8"), ("time", "<f8"),
-    ("request_seq", "<u8"), ("requester", f"S{NAME_BYTES}"),
-    ("verdict", "<u2"), ("guarantee", "<u2"), ("_pad", "<u4"),
-    ("amount", "<f8"),  # by how much (m, N m ratio, rad), or the time scale when shaped
-    ("subject", f"S{NAME_BYTES * 2}"),  # the joint or the body pair
-    ("detail", f"S{TEXT_BYTES}"),
-], align=True)
+ANSWER_DTYPE: Final = np.dtype(
+    [
+        ("seq", "<u8"),
+        ("time", "<f8"),
+        ("request_seq", "<u8"),
+        ("requester", f"S{NAME_BYTES}"),
+        ("verdict", "<u2"),
+        ("guarantee", "<u2"),
+        ("_pad", "<u4"),
+        ("amount", "<f8"),  # by how much (m, N m ratio, rad), or the time scale when shaped
+        ("subject", f"S{NAME_BYTES * 2}"),  # the joint or the body pair
+        ("detail", f"S{TEXT_BYTES}"),
+    ],
+    align=True,
+)
 
-STATUS_DTYPE: Final = np.dtype([
-    ("seq", "<u8"), ("time", "<f8"),
-    ("com_margin_m", "<f8"), ("zmp_margin_m", "<f8"), ("capture_margin_m", "<f8"),
-    ("min_self_distance_m", "<f8"), ("max_torque_ratio", "<f8"),
-    ("zmp_model_xy", "<f8", (2,)), ("zmp_measured_xy", "<f8", (2,)),  # the FT sensors' centre of pressure
-    ("zmp_disagreement_m", "<f8"),  # |measured - model|, NaN while either is undefined
-    ("ankle_offset_rad", "<f8", (2,)),  # (pitch, roll) the ankle balance controller adds to both ankles
-    ("reference", "<f8", (HUBO_JOINT_COUNT,)),  # the last reference by slot, before the ankle offsets
-    ("torque_joint", f"S{NAME_BYTES}"),
-    ("owners", f"S{NAME_BYTES}", (len(GROUPS),)),
-    ("estop", "u1"), ("ankle_balance", "u1"), ("feet", "u1"), ("_pad", "u1", (5,)),
-    ("refusals", "<u8"), ("last_refusal", f"S{TEXT_BYTES}"),
-], align=True)
+STATUS_DTYPE: Final = np.dtype(
+    [
+        ("seq", "<u8"),
+        ("time", "<f8"),
+        ("com_margin_m", "<f8"),
+        ("zmp_margin_m", "<f8"),
+        ("capture_margin_m", "<f8"),
+        ("min_self_distance_m", "<f8"),
+        ("max_torque_ratio", "<f8"),
+        ("zmp_model_xy", "<f8", (2,)),
+        ("zmp_measured_xy", "<f8", (2,)),  # the FT sensors' centre of pressure
+        ("zmp_disagreement_m", "<f8"),  # |measured - model|, NaN while either is undefined
+        ("ankle_offset_rad", "<f8", (2,)),  # (pitch, roll) the ankle balance controller adds to both ankles
+        ("reference", "<f8", (HUBO_JOINT_COUNT,)),  # the last reference by slot, before the ankle offsets
+        ("torque_joint", f"S{NAME_BYTES}"),
+        ("owners", f"S{NAME_BYTES}", (len(GROUPS),)),
+        ("estop", "u1"),
+        ("ankle_balance", "u1"),
+        ("feet", "u1"),
+        ("_pad", "u1", (5,)),
+        ("refusals", "<u8"),
+        ("last_refusal", f"S{TEXT_BYTES}"),
+    ],
+    align=True,
+)
 
 
 @dataclass(frozen=True)
@@ -136,8 +168,9 @@ class StreamPlan:
     def to_record(self) -> np.ndarray:
         poly = np.asarray(self.polygon, float)
         if poly.ndim != 2 or poly.shape[1] != 2 or not 3 <= len(poly) <= MAX_POLYGON:
-            raise MessageError(f"{REQUESTS}: a stream plan's polygon needs 3-{MAX_POLYGON} (x, y) vertices, "
-                               f"got shape {poly.shape}")
+            raise MessageError(
+                f"{REQUESTS}: a stream plan's polygon needs 3-{MAX_POLYGON} (x, y) vertices, got shape {poly.shape}"
+            )
         rec = np.zeros((), STREAM_PLAN_DTYPE)
         rec["zmp_xy"], rec["tilt"] = self.zmp_xy, self.tilt
         unknown = [f for f in self.support if f not in FEET]
@@ -149,7 +182,7 @@ class StreamPlan:
         return rec
 
     @classmethod
-    def from_record(cls, rec: np.ndarray) -> "StreamPlan | None":
+    def from_record(cls, rec: np.ndarray) -> StreamPlan | None:
         n = int(rec["n_vertices"])
         if n == 0:
             return None
@@ -159,8 +192,9 @@ class StreamPlan:
         support = tuple(f for i, f in enumerate(FEET) if bits & (1 << i))
         if not support or bits >> len(FEET):
             raise MessageError(f"{REQUESTS}: a stream plan's support bits {bits:#x} name no foot or an unknown one")
-        return cls(rec["zmp_xy"].copy(), rec["polygon"][:n].copy(), (float(rec["tilt"][0]), float(rec["tilt"][1])),
-                   support)
+        return cls(
+            rec["zmp_xy"].copy(), rec["polygon"][:n].copy(), (float(rec["tilt"][0]), float(rec["tilt"][1])), support
+        )
 
 
 @dataclass(frozen=True)
@@ -196,7 +230,7 @@ class MotionRequest:
         return head.tobytes() + points.tobytes() + tail
 
     @classmethod
-    def from_bytes(cls, buf: bytes) -> "MotionRequest":
+    def from_bytes(cls, buf: bytes) -> MotionRequest:
         """Decode; a message of the wrong size or an unknown kind is a MessageError naming it."""
         hsize = REQUEST_HEADER_DTYPE.itemsize
         if len(buf) < hsize:
@@ -210,18 +244,25 @@ class MotionRequest:
         tail = STREAM_PLAN_DTYPE.itemsize if kind is RequestKind.STREAM else 0
         end = hsize + n * POINT_DTYPE.itemsize
         if len(buf) != end + tail:
-            raise MessageError(f"{REQUESTS} seq {int(head['seq'])}: {len(buf)} bytes for {n} points"
-                               f"{' and a stream plan' if tail else ''}, expected {end + tail}")
+            raise MessageError(
+                f"{REQUESTS} seq {int(head['seq'])}: {len(buf)} bytes for {n} points"
+                f"{' and a stream plan' if tail else ''}, expected {end + tail}"
+            )
         g = int(head["group"])
         points = np.frombuffer(buf[hsize:end], POINT_DTYPE) if n else None
         plan = StreamPlan.from_record(np.frombuffer(buf[end:], STREAM_PLAN_DTYPE)[0]) if tail else None
         return cls(
-            requester=bytes(head["requester"]).decode(errors="replace"), kind=kind,
+            requester=bytes(head["requester"]).decode(errors="replace"),
+            kind=kind,
             group=GROUP_NAMES[g] if 0 <= g < len(GROUP_NAMES) else (None if g == -1 else f"#{g}"),
             times=None if points is None else points["t"].copy(),
             postures=None if points is None else points["q"].copy(),
-            speed_scale=float(head["speed_scale"]), lease_s=float(head["lease_s"]),
-            seq=int(head["seq"]), time=float(head["time"]), plan=plan)
+            speed_scale=float(head["speed_scale"]),
+            lease_s=float(head["lease_s"]),
+            seq=int(head["seq"]),
+            time=float(head["time"]),
+            plan=plan,
+        )
 
 
 def posture_vector(joints: dict[str, float]) -> np.ndarray:
@@ -255,17 +296,25 @@ class Answer:
         return a.tobytes()
 
     @classmethod
-    def from_bytes(cls, buf: bytes) -> "Answer":
+    def from_bytes(cls, buf: bytes) -> Answer:
         if len(buf) != ANSWER_DTYPE.itemsize:
             raise MessageError(f"{ANSWERS}: {len(buf)} bytes, expected {ANSWER_DTYPE.itemsize}")
         a = np.frombuffer(buf, ANSWER_DTYPE)[0]
-        return cls(int(a["request_seq"]), bytes(a["requester"]).decode(errors="replace"), Verdict(int(a["verdict"])),
-                   Guarantee(int(a["guarantee"])), bytes(a["subject"]).decode(errors="replace"),
-                   float(a["amount"]), bytes(a["detail"]).decode(errors="replace"))
+        return cls(
+            int(a["request_seq"]),
+            bytes(a["requester"]).decode(errors="replace"),
+            Verdict(int(a["verdict"])),
+            Guarantee(int(a["guarantee"])),
+            bytes(a["subject"]).decode(errors="replace"),
+            float(a["amount"]),
+            bytes(a["detail"]).decode(errors="replace"),
+        )
 
     def __str__(self) -> str:
         if self.verdict is Verdict.REFUSED:
-            return f"refused ({self.guarantee.name.lower()}{': ' + self.subject if self.subject else ''}): {self.detail}"
+            return (
+                f"refused ({self.guarantee.name.lower()}{': ' + self.subject if self.subject else ''}): {self.detail}"
+            )
         return f"{self.verdict.name.lower()}" + (f": {self.detail}" if self.detail else "")
 
 
@@ -273,12 +322,15 @@ class Answer:
 CHANNEL_FRAMES: Final = {REQUESTS: 64, ANSWERS: 256, STATUS: 16}
 
 
-def create_channels(namespace) -> dict[str, "object"]:
+def create_channels(namespace) -> dict[str, object]:
     """The supervisor's request, answer and status channels in `namespace`, reused if they exist.
 
     A request may carry MAX_POINTS points: the nominal frame size is one small request, and
     Ach-style channels take a larger message while it fits the data area (64 nominal frames).
     """
-    sizes = {REQUESTS: REQUEST_HEADER_DTYPE.itemsize + 16 * POINT_DTYPE.itemsize,
-             ANSWERS: ANSWER_DTYPE.itemsize, STATUS: STATUS_DTYPE.itemsize}
+    sizes = {
+        REQUESTS: REQUEST_HEADER_DTYPE.itemsize + 16 * POINT_DTYPE.itemsize,
+        ANSWERS: ANSWER_DTYPE.itemsize,
+        STATUS: STATUS_DTYPE.itemsize,
+    }
     return {name: namespace.create(name, count, sizes[name], exist_ok=True) for name, count in CHANNEL_FRAMES.items()}

@@ -8,6 +8,7 @@ Configuration vectors are Pinocchio's: [x y z qx qy qz qw, joints in tree order]
 cross the boundary by Hubo-Ach name (`HUBO2PLUS_JOINTS`); a finger name sets its three coupled
 knuckles, as its one motor does.
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -54,6 +55,7 @@ def _joint_user_data(mjcf_path: Path) -> dict[str, tuple[float, float]]:
 # (and scipy's qhull) by an order of magnitude at this size, and these run several times a cycle.
 # Points leave numpy once, by `tolist()`: iterating an array row by row costs more than the math.
 
+
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull of 2D points (Andrew's monotone chain), as an (n, 2) array."""
     pts = sorted(set(map(tuple, np.asarray(points, dtype=float)[:, :2].tolist())))
@@ -63,8 +65,14 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
         chain: list[tuple[float, float]] = []
         for p in seq:
-            while len(chain) >= 2 and ((chain[-1][0] - chain[-2][0]) * (p[1] - chain[-2][1])
-                                       - (chain[-1][1] - chain[-2][1]) * (p[0] - chain[-2][0])) <= 0:
+            while (
+                len(chain) >= 2
+                and (
+                    (chain[-1][0] - chain[-2][0]) * (p[1] - chain[-2][1])
+                    - (chain[-1][1] - chain[-2][1]) * (p[0] - chain[-2][0])
+                )
+                <= 0
+            ):
                 chain.pop()
             chain.append(p)
         return chain
@@ -129,8 +137,15 @@ class RobotModel:
             q_idx = tuple(self.model.joints[i].idx_q for i in ids)
             v_idx = tuple(self.model.joints[i].idx_v for i in ids)
             vmax, tau = user[parts[0]]
-            joints[name] = JointInfo(name, q_idx, v_idx, float(self.model.lowerPositionLimit[q_idx[0]]),
-                                     float(self.model.upperPositionLimit[q_idx[0]]), vmax, tau)
+            joints[name] = JointInfo(
+                name,
+                q_idx,
+                v_idx,
+                float(self.model.lowerPositionLimit[q_idx[0]]),
+                float(self.model.upperPositionLimit[q_idx[0]]),
+                vmax,
+                tau,
+            )
         self.joints: dict[str, JointInfo] = joints
         self._frame_ids: dict[str, int] = {}  # the model is fixed: frame lookups by name are cached
         self._sole_outline = {foot: self._sole_points(foot) for foot in FEET}
@@ -140,8 +155,9 @@ class RobotModel:
     def neutral(self) -> np.ndarray:
         return pin.neutral(self.model)
 
-    def configuration(self, joints: Mapping[str, float], base_position=(0.0, 0.0, 0.0),
-                      base_quat_xyzw=(0.0, 0.0, 0.0, 1.0)) -> np.ndarray:
+    def configuration(
+        self, joints: Mapping[str, float], base_position=(0.0, 0.0, 0.0), base_quat_xyzw=(0.0, 0.0, 0.0, 1.0)
+    ) -> np.ndarray:
         """q from Hubo-Ach joint values (unnamed joints 0) and a base pose."""
         q = self.neutral()
         q[:3] = base_position
@@ -171,8 +187,9 @@ class RobotModel:
     def frame_placement(self, frame: str) -> pin.SE3:
         return self.data.oMf[self.frame_id(frame)]
 
-    def frame_jacobian(self, q: np.ndarray, frame: str,
-                       reference: pin.ReferenceFrame = pin.LOCAL_WORLD_ALIGNED) -> np.ndarray:
+    def frame_jacobian(
+        self, q: np.ndarray, frame: str, reference: pin.ReferenceFrame = pin.LOCAL_WORLD_ALIGNED
+    ) -> np.ndarray:
         return pin.computeFrameJacobian(self.model, self.data, q, self.frame_id(frame), reference)
 
     def com(self, q: np.ndarray) -> np.ndarray:

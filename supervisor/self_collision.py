@@ -18,6 +18,7 @@ closed hand stay few), against the body (torso, hips, thighs, neck, the other ar
 hand), the fingers at the posture's finger values.
 It answers questions about postures; it never changes a reference.
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -87,7 +88,7 @@ def _phalanx_capsule(objs: list[pin.GeometryObject], frame: pin.SE3) -> tuple[co
     pts = (np.vstack([_corners(o) for o in objs]) - frame.translation) @ frame.rotation  # in the phalanx frame
     rho = np.hypot(pts[:, 1], pts[:, 2])
     radius = float(rho.max())
-    reach = np.sqrt(np.maximum(radius ** 2 - rho ** 2, 0.0))
+    reach = np.sqrt(np.maximum(radius**2 - rho**2, 0.0))
     a, b = float(np.min(pts[:, 0] + reach)), float(np.max(pts[:, 0] - reach))
     a, b = min(a, b), max(a, b)
     along_x = pin.SE3(pin.utils.rotate("y", np.pi / 2.0), np.array([0.5 * (a + b), 0.0, 0.0]))
@@ -115,15 +116,17 @@ class SelfCollisionGuard:
             if hand_of(body) is not None and "Palm" not in body:
                 phalanges.setdefault(obj.parentFrame, []).append(obj)
                 continue
-            inflated = pin.GeometryObject(obj.name, obj.parentJoint, obj.parentFrame, obj.placement,
-                                          _inflated(obj.geometry, self.scale))
+            inflated = pin.GeometryObject(
+                obj.name, obj.parentJoint, obj.parentFrame, obj.placement, _inflated(obj.geometry, self.scale)
+            )
             gm.addGeometryObject(inflated)
             body_of.append(body)
         for frame_id, objs in phalanges.items():
             frame = model.frames[frame_id]
             shape, placement = _phalanx_capsule(objs, frame.placement)
-            gm.addGeometryObject(pin.GeometryObject(frame.name, objs[0].parentJoint, frame_id, placement,
-                                                    _inflated(shape, self.scale)))
+            gm.addGeometryObject(
+                pin.GeometryObject(frame.name, objs[0].parentJoint, frame_id, placement, _inflated(shape, self.scale))
+            )
             body_of.append(frame.name)
         self._body_of = body_of
         excluded = _excluded_in_mjcf(robot)
@@ -148,8 +151,11 @@ class SelfCollisionGuard:
         self._data = model.createData()
         home = robot.configuration(HOME_POSTURE)
         touching_at_home = set(self._colliding_pair_indices(home))
-        self.filtered_at_home = tuple(sorted({(body_of[gm.collisionPairs[k].first], body_of[gm.collisionPairs[k].second])
-                                              for k in touching_at_home}))
+        self.filtered_at_home = tuple(
+            sorted(
+                {(body_of[gm.collisionPairs[k].first], body_of[gm.collisionPairs[k].second]) for k in touching_at_home}
+            )
+        )
         if touching_at_home:
             keep = [p for k, p in enumerate(candidates) if k not in touching_at_home]
             gm.removeAllCollisionPairs()
@@ -190,7 +196,9 @@ class SelfCollisionGuard:
         k = int(np.argmin(d))
         return CollisionReport(colliding, float(d[k]), self.pair_names[k])
 
-    def check_motion(self, q0: np.ndarray, q1: np.ndarray, max_step_rad: float = 0.02) -> tuple[float, tuple[str, str]] | None:
+    def check_motion(
+        self, q0: np.ndarray, q1: np.ndarray, max_step_rad: float = 0.02
+    ) -> tuple[float, tuple[str, str]] | None:
         """First colliding point on the joint-space segment q0 -> q1: (fraction, pair), or None."""
         steps = max(1, int(np.ceil(np.max(np.abs(q1[7:] - q0[7:])) / max_step_rad)))
         for s in range(1, steps + 1):

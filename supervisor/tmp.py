@@ -9,6 +9,7 @@ goals into range (see `supervisor.limiters.TmpLimiter`).
 Also home of the input checks every joint-space limiter shares (`joint_vector`, `joint_label`),
 kept here because this module depends on numpy alone.
 """
+
 from __future__ import annotations
 
 import math
@@ -53,8 +54,9 @@ def joint_vector(label: str, value: ArrayLike, n: int, names: Sequence[str] | No
     return arr
 
 
-def positive_vector(label: str, value: ArrayLike, n: int | None = None,
-                    names: Sequence[str] | None = None) -> np.ndarray:
+def positive_vector(
+    label: str, value: ArrayLike, n: int | None = None, names: Sequence[str] | None = None
+) -> np.ndarray:
     """A finite, strictly positive limit vector (read-only copy); ValueError naming the joint."""
     arr = joint_vector(label, value, int(np.size(value)) if n is None else n, names).copy()
     bad = np.flatnonzero(arr <= 0.0)
@@ -196,8 +198,12 @@ class TrapezoidalProfile:
         # lands within (a_m tau - |v0|) tau / 2 of it: that much position correction keeps the
         # sent positions' finite-difference acceleration within a_m, whatever the last cycle did.
         speed = np.abs(v0)
-        snap = ((uv0 >= 0.0) & (speed <= c.dv_snap) & (dist <= c.reach_snap)
-                & (np.abs(dist - speed * (0.5 * tau)) <= (c.dv - speed) * c.half_tau_snap + _SNAP_ABS))
+        snap = (
+            (uv0 >= 0.0)
+            & (speed <= c.dv_snap)
+            & (dist <= c.reach_snap)
+            & (np.abs(dist - speed * (0.5 * tau)) <= (c.dv - speed) * c.half_tau_snap + _SNAP_ABS)
+        )
         np.copyto(q, g, where=snap)
         np.copyto(vc, 0.0, where=snap)
 
@@ -227,6 +233,16 @@ class _Terms:
     def of(key: tuple[float, float], am: np.ndarray, vm: np.ndarray, tau: float) -> _Terms:
         slack = 1.0 + _SNAP_SLACK
         dv = am * tau
-        return _Terms(key=key, am=am, vm=vm, dv=dv, half_dv=0.5 * dv, tau_over_am=tau / am,
-                      two_over_am=2.0 / am, quarter_tau2=0.25 * tau * tau, dv_snap=dv * slack,
-                      reach_snap=vm * tau * slack, half_tau_snap=0.5 * tau * slack)
+        return _Terms(
+            key=key,
+            am=am,
+            vm=vm,
+            dv=dv,
+            half_dv=0.5 * dv,
+            tau_over_am=tau / am,
+            two_over_am=2.0 / am,
+            quarter_tau2=0.25 * tau * tau,
+            dv_snap=dv * slack,
+            reach_snap=vm * tau * slack,
+            half_tau_snap=0.5 * tau * slack,
+        )

@@ -12,6 +12,7 @@ than scratch buffers, and must not import MuJoCo or sim_worlds (the model is Pin
 the same MJCF). It does not check that the contact wrenches are physically available (unilateral
 contact, friction cone, centre of pressure inside the sole): that is the balance guard's job.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -77,7 +78,8 @@ class TorqueRefusal(Exception):
         self.sample = sample
         super().__init__(
             f"torque limit: {report.joint} needs {report.max_ratio:.0%} of its {tau_max:g} N m rating "
-            f"to hold sample {sample} static (limit {report.margin:.0%}); slowing the motion cannot help")
+            f"to hold sample {sample} static (limit {report.margin:.0%}); slowing the motion cannot help"
+        )
 
 
 class TorqueGuard:
@@ -90,8 +92,7 @@ class TorqueGuard:
     a motion with the feet planted and the legs still).
     """
 
-    def __init__(self, robot: RobotModel, margin: float = DEFAULT_MARGIN,
-                 moment_scale_m: float = MOMENT_SCALE_M):
+    def __init__(self, robot: RobotModel, margin: float = DEFAULT_MARGIN, moment_scale_m: float = MOMENT_SCALE_M):
         if not (isinstance(margin, (int, float)) and 0.0 < margin <= 1.0):
             raise ValueError(f"margin must lie in (0, 1], got {margin!r}")
         if not (isinstance(moment_scale_m, (int, float)) and np.isfinite(moment_scale_m) and moment_scale_m > 0):
@@ -113,13 +114,12 @@ class TorqueGuard:
             self._selection[row, list(info.v_indices)] = 1.0
         self._damping = np.asarray(model.damping, dtype=float).copy()
         self._foot_ids = {foot: robot.frame_id(foot) for foot in FEET}
-        w_inv = np.diag([1.0, 1.0, 1.0] + [moment_scale_m ** 2] * 3)
+        w_inv = np.diag([1.0, 1.0, 1.0] + [moment_scale_m**2] * 3)
         self._w_inv = {n: np.kron(np.eye(n), w_inv) for n in range(1, len(FEET) + 1)}
 
     # --- one reference ----------------------------------------------------------------------------
 
-    def torques(self, q: np.ndarray, v: np.ndarray, a: np.ndarray,
-                feet_in_contact: tuple[str, ...]) -> TorqueReport:
+    def torques(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, feet_in_contact: tuple[str, ...]) -> TorqueReport:
         """Motor torques for the reference (q, v, a) with `feet_in_contact` carrying the robot.
 
         Bad input (wrong shape, NaN or inf, a non-unit base quaternion, an unknown or repeated
@@ -138,8 +138,13 @@ class TorqueGuard:
 
     # --- a sampled motion -------------------------------------------------------------------------
 
-    def time_scale_for(self, segment_q: np.ndarray, segment_v: np.ndarray, segment_a: np.ndarray,
-                       feet: tuple[str, ...] | Sequence[tuple[str, ...]]) -> float:
+    def time_scale_for(
+        self,
+        segment_q: np.ndarray,
+        segment_v: np.ndarray,
+        segment_a: np.ndarray,
+        feet: tuple[str, ...] | Sequence[tuple[str, ...]],
+    ) -> float:
         """Largest s in (0, 1] such that the motion played 1/s times slower stays under the limit.
 
         The samples (N x nq, N x nv, N x nv) keep their postures; slowed by s, v -> s v and
@@ -193,21 +198,23 @@ class TorqueGuard:
         """
         model, data = self._model, self._data
         pin.computeJointJacobians(model, data, q)
-        jac = np.vstack([pin.getFrameJacobian(model, data, self._foot_ids[f], pin.LOCAL_WORLD_ALIGNED)
-                         for f in feet])
+        jac = np.vstack([pin.getFrameJacobian(model, data, self._foot_ids[f], pin.LOCAL_WORLD_ALIGNED) for f in feet])
         base_t = jac[:, :6].T  # 6 x 6k
         w_at = self._w_inv[len(feet)] @ base_t.T
         gain = w_at @ np.linalg.inv(base_t @ w_at)
         return jac, gain
 
-    def _report(self, motor_tau: np.ndarray, balanced: bool,
-                wrenches: dict[str, tuple[float, ...]]) -> TorqueReport:
+    def _report(self, motor_tau: np.ndarray, balanced: bool, wrenches: dict[str, tuple[float, ...]]) -> TorqueReport:
         ratios = np.abs(motor_tau) / self._tau_max
         worst = int(np.argmax(ratios))
         return TorqueReport(
-            max_ratio=float(ratios[worst]), joint=self._names[worst],
-            torques=dict(zip(self._names, motor_tau.tolist())), base_balanced=balanced,
-            contact_wrenches=wrenches, margin=self.margin)
+            max_ratio=float(ratios[worst]),
+            joint=self._names[worst],
+            torques=dict(zip(self._names, motor_tau.tolist())),
+            base_balanced=balanced,
+            contact_wrenches=wrenches,
+            margin=self.margin,
+        )
 
     def _state(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self._model
@@ -215,8 +222,7 @@ class TorqueGuard:
         _check_quaternion("q", q)
         return q, _finite_array("v", v, (m.nv,)), _finite_array("a", a, (m.nv,))
 
-    def _segment(self, qs: np.ndarray, vs: np.ndarray,
-                 accs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _segment(self, qs: np.ndarray, vs: np.ndarray, accs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         m = self._model
         qs = np.asarray(qs, dtype=float)
         if qs.ndim != 2 or qs.shape[0] == 0:

@@ -1,4 +1,5 @@
 """Test session set-up: render off-screen on the CPU (EGL), as on a machine with no display or GPU."""
+
 from __future__ import annotations
 
 import os

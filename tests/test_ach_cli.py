@@ -1,4 +1,5 @@
 """`hubo-drc ach ...` through the real command line entry point."""
+
 from __future__ import annotations
 
 import os
@@ -38,8 +39,10 @@ def test_mk_ls_info_rm(ns: ShmNamespace, capsys: pytest.CaptureFixture[str]) -> 
     assert ach(ns, "ls") == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].split() == ["NAME", "FRAMES", "FRAME_SIZE", "LAST_SEQ", "MODE", "PROBLEM"]
-    assert [line.split() for line in lines[1:]] == [["cam", "4", "1000", "0", "0644"],
-                                                    ["hubo-state", "16", "3064", "0", "0600"]]
+    assert [line.split() for line in lines[1:]] == [
+        ["cam", "4", "1000", "0", "0644"],
+        ["hubo-state", "16", "3064", "0", "0600"],
+    ]
 
     ns.open("cam").put(b"one")
     assert ach(ns, "info", "cam") == 0
@@ -94,8 +97,9 @@ def test_cat_decodes_hubo_state_and_board_cmd(ns: ShmNamespace, capsys: pytest.C
     assert "seq 3  time 0.000000 s  BEEP LEB  param [0.5 0 0 0]" in capsys.readouterr().out
 
 
-def test_cat_shows_unknown_channels_and_wrong_sizes_in_hex(ns: ShmNamespace,
-                                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_cat_shows_unknown_channels_and_wrong_sizes_in_hex(
+    ns: ShmNamespace, capsys: pytest.CaptureFixture[str]
+) -> None:
     with ns.create("raw") as raw, ns.create(m.HUBO_REF) as ref:
         raw.put(b"hello, channel!!tail")
         ref.put(b"short")
@@ -103,7 +107,8 @@ def test_cat_shows_unknown_channels_and_wrong_sizes_in_hex(ns: ShmNamespace,
     assert capsys.readouterr().out == (
         "--- seq 1, 20 bytes\n"
         "00000000  68 65 6c 6c 6f 2c 20 63 68 61 6e 6e 65 6c 21 21  hello, channel!!\n"
-        "00000010  74 61 69 6c                                      tail\n")
+        "00000010  74 61 69 6c                                      tail\n"
+    )
     assert ach(ns, "cat", m.HUBO_REF, "--count", "1") == 0
     out = capsys.readouterr().out
     assert "(not a hubo-ref message: 5 bytes, the layout has 480)" in out and "73 68 6f 72 74" in out
@@ -121,7 +126,10 @@ def test_cat_prints_frames_in_order_as_they_arrive(ns: ShmNamespace, capsys: pyt
         timer.join()
     out = capsys.readouterr().out
     assert [line for line in out.splitlines() if line.startswith("---")] == [
-        "--- seq 1, 13 bytes", "--- seq 2, 9 bytes", "--- seq 3, 10 bytes"]
+        "--- seq 1, 13 bytes",
+        "--- seq 2, 9 bytes",
+        "--- seq 3, 10 bytes",
+    ]
     channel.close()
 
 
@@ -139,10 +147,20 @@ def test_cat_gives_up_after_the_timeout(ns: ShmNamespace, capsys: pytest.Capture
     assert "no new frame on 'quiet' within 0.05 s" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("argv", [["cat", "bad/name"], ["info", ".hidden"], ["rm", "sp ace"],
-                                  ["mk", "x" * 64], ["mk", "nul\0byte"], ["mk", "../escape"]])
-def test_bad_names_exit_2_with_a_clear_message(ns: ShmNamespace, capsys: pytest.CaptureFixture[str],
-                                               argv: list[str]) -> None:
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["cat", "bad/name"],
+        ["info", ".hidden"],
+        ["rm", "sp ace"],
+        ["mk", "x" * 64],
+        ["mk", "nul\0byte"],
+        ["mk", "../escape"],
+    ],
+)
+def test_bad_names_exit_2_with_a_clear_message(
+    ns: ShmNamespace, capsys: pytest.CaptureFixture[str], argv: list[str]
+) -> None:
     assert ach(ns, *argv) == 2
     err = capsys.readouterr().err
     assert err.startswith("hubo-drc: error: channel ") and repr(argv[1]) in err and "INVALID_NAME" in err
@@ -156,19 +174,23 @@ def test_a_missing_channel_exits_2(ns: ShmNamespace, capsys: pytest.CaptureFixtu
     assert "channel 'nothing'" in err and "no such channel" in err and "hubo-drc ach ls" in err
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["mk", "dup"], "already exists"),
-    (["mk", "new", "--mode", "0999"], "--mode '0999': expected octal permission bits"),
-    (["mk", "new", "--mode", "01777"], "--mode '01777'"),
-    (["mk", "new", "--frames", "0"], "argument --frames: expected a whole number in [1, 1073741824], got 0"),
-    (["mk", "new", "--size", "-4"], "argument --size: expected a whole number in [1, 1073741824], got -4"),
-    (["mk", "new", "--frames", "100000000", "--size", "100000000"], "needs a 30 PB file; /dev/shm has"),
-    (["cat", "dup", "--count", "0"], "argument --count: expected a whole number in [1,"),
-    (["cat", "dup", "--timeout", "-1"], "argument --timeout: expected a duration in seconds >= 0, got '-1'"),
-    (["cat", "dup", "--timeout", "nan"], "argument --timeout: expected a finite number, got 'nan'"),
-])
-def test_bad_arguments_exit_2_and_change_nothing(ns: ShmNamespace, capsys: pytest.CaptureFixture[str],
-                                                 argv: list[str], message: str) -> None:
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["mk", "dup"], "already exists"),
+        (["mk", "new", "--mode", "0999"], "--mode '0999': expected octal permission bits"),
+        (["mk", "new", "--mode", "01777"], "--mode '01777'"),
+        (["mk", "new", "--frames", "0"], "argument --frames: expected a whole number in [1, 1073741824], got 0"),
+        (["mk", "new", "--size", "-4"], "argument --size: expected a whole number in [1, 1073741824], got -4"),
+        (["mk", "new", "--frames", "100000000", "--size", "100000000"], "needs a 30 PB file; /dev/shm has"),
+        (["cat", "dup", "--count", "0"], "argument --count: expected a whole number in [1,"),
+        (["cat", "dup", "--timeout", "-1"], "argument --timeout: expected a duration in seconds >= 0, got '-1'"),
+        (["cat", "dup", "--timeout", "nan"], "argument --timeout: expected a finite number, got 'nan'"),
+    ],
+)
+def test_bad_arguments_exit_2_and_change_nothing(
+    ns: ShmNamespace, capsys: pytest.CaptureFixture[str], argv: list[str], message: str
+) -> None:
     ns.create("dup").close()
     assert ach(ns, *argv) == 2
     assert message in capsys.readouterr().err
@@ -187,8 +209,7 @@ def test_a_corrupt_channel_is_reported_not_decoded(ns: ShmNamespace, capsys: pyt
     assert row.split()[:5] == ["broken", "-", "-", "-", "-"] and "bad magic number" in row and "CORRUPT" in row
 
 
-def test_ls_and_info_report_foreign_files_and_directories(ns: ShmNamespace,
-                                                          capsys: pytest.CaptureFixture[str]) -> None:
+def test_ls_and_info_report_foreign_files_and_directories(ns: ShmNamespace, capsys: pytest.CaptureFixture[str]) -> None:
     ns.create("good").close()
     with open(ns.path("short"), "wb") as f:
         f.write(os.urandom(300))

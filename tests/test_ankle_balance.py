@@ -13,6 +13,7 @@ pushes of 153 N forward or 125 N backward; 40 N backward held 0.565 s, 45 N forw
 40 N forward held 1.5 s is survived. The pushes below use the issue's 40 N and sit in those
 windows, 0.04 s or more from either edge (seeds 1 and 2 agree).
 """
+
 from __future__ import annotations
 
 import math
@@ -42,6 +43,7 @@ def controller(**gains) -> AnkleBalanceController:
 
 
 # --- the control law -------------------------------------------------------------------------------
+
 
 def test_offsets_are_pd_on_the_tilt_error_with_the_measured_rate():
     c = controller(kp_pitch=0.5, kd_pitch=0.02, kp_roll=2.0, kd_roll=0.05, max_rate_rad_s=100.0)
@@ -122,13 +124,18 @@ def test_reference_tilt_is_the_pelvis_tilt_the_leg_references_put_over_flat_feet
 
 # --- the standing robot in the lock-step stack ----------------------------------------------------
 
+
 class AnkleBalanceWriter:
     """The supervisor's place at 200 Hz: HOME_POSTURE, plus the ankle offsets when a controller is given."""
 
     name = "ankle_balance_writer"
 
-    def __init__(self, low_level: SimulatedLowLevel, control: AnkleBalanceController | None,
-                 desired_tilt: tuple[float, float] = (0.0, 0.0)):
+    def __init__(
+        self,
+        low_level: SimulatedLowLevel,
+        control: AnkleBalanceController | None,
+        desired_tilt: tuple[float, float] = (0.0, 0.0),
+    ):
         self._ref = low_level.channels.ref
         self._state = low_level.open_channels().state
         self._control, self._desired = control, desired_tilt
@@ -154,8 +161,12 @@ class AnkleBalanceWriter:
         self._ref.put(to_bytes(self._msg))
 
 
-def run_standing(control: AnkleBalanceController | None, duration_s: float, push: Push | None = None,
-                 desired_tilt: tuple[float, float] = (0.0, 0.0)) -> tuple[SimSession, AnkleBalanceWriter]:
+def run_standing(
+    control: AnkleBalanceController | None,
+    duration_s: float,
+    push: Push | None = None,
+    desired_tilt: tuple[float, float] = (0.0, 0.0),
+) -> tuple[SimSession, AnkleBalanceWriter]:
     session = SimSession(world_from_text("seed: 0\n"))
     writer = AnkleBalanceWriter(session.attach_low_level(), control, desired_tilt)
     session.runner.add(writer, CONTROL_PERIOD_S, ORDER_SUPERVISOR)

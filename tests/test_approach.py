@@ -3,6 +3,7 @@
 The skills see only perception and odometry; the referee (sim.truth) judges where the robot really
 ended against where the skill chose to stand and against the real valve.
 """
+
 from __future__ import annotations
 
 import math
@@ -47,8 +48,11 @@ def judged(sim, run) -> dict[str, float]:
     odom = sim.ctx.odometry.stance
     real = truth.relative(Stance(float(valve[0]), float(valve[1]), 0.0))
     seen = odom.relative(Stance(float(est.centre[0]), float(est.centre[1]), 0.0))
-    return {"stance_error_m": dist, "stance_error_deg": yaw,
-            "valve_relative_error_m": math.hypot(real[0] - seen[0], real[1] - seen[1])}
+    return {
+        "stance_error_m": dist,
+        "stance_error_deg": yaw,
+        "valve_relative_error_m": math.hypot(real[0] - seen[0], real[1] - seen[1]),
+    }
 
 
 def test_approach_a_valve_off_to_the_side_and_turned(skill_sim):
@@ -60,8 +64,10 @@ def test_approach_a_valve_off_to_the_side_and_turned(skill_sim):
     chosen = run.outputs["stance"]
     # Facing the turned valve (20 deg), give or take the SRM's 30 deg of yaw for the right hand's reach.
     assert chosen.y > 0.2 and abs(math.degrees(chosen.yaw) - 20.0) <= 31.0
-    print(f"side valve: {run.reason}; truth {1000 * f['stance_error_m']:.1f} mm {f['stance_error_deg']:.2f} deg; "
-          f"{run.sim_time_s:.1f} s sim, {run.wall_time_s:.0f} s wall; figures {run.figures}")
+    print(
+        f"side valve: {run.reason}; truth {1000 * f['stance_error_m']:.1f} mm {f['stance_error_deg']:.2f} deg; "
+        f"{run.sim_time_s:.1f} s sim, {run.wall_time_s:.0f} s wall; figures {run.figures}"
+    )
 
 
 def test_no_valve_in_view_fails_as_lost(skill_sim):
@@ -96,8 +102,10 @@ def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):
     """placement lever: from the default offset push_lever's planner reaches no low lever's arc
     (0.82 m high, 0.36 m handle, as random world 0's), so approach takes the first alternative that
     reaches it, and the pelvis ends that far out from the face and beside the grip point (referee)."""
-    sim = skill_sim(text="valve: {type: lever, position: [1.5, 0.1, 0.82], yaw_deg: 180, handle_length_m: 0.36, "
-                         "resistance_n: 14, color: [0.95, 0.55, 0.05], mount: stand}")
+    sim = skill_sim(
+        text="valve: {type: lever, position: [1.5, 0.1, 0.82], yaw_deg: 180, handle_length_m: 0.36, "
+        "resistance_n: 14, color: [0.95, 0.55, 0.05], mount: stand}"
+    )
     run = sim.run(Approach(sim.ctx, {"placement": "lever"}), timeout_s=90)
     assert run.succeeded, run.reason
     chosen = (run.figures["lever_standoff_m"], run.figures["lever_lateral_m"])
@@ -106,8 +114,10 @@ def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):
     pelvis = sim.session.physics.data.body("Body_Hip").xpos
     grip_y = 0.1 - 0.7 * 0.36  # the handle runs to the robot's right
     err = math.hypot(pelvis[0] - (1.5 - chosen[0]), pelvis[1] - (grip_y + chosen[1]))
-    print(f"lever placement {chosen}: pelvis {1000 * err:.0f} mm from it; {run.sim_time_s:.1f} s sim, "
-          f"{run.wall_time_s:.0f} s wall; figures {run.figures}")
+    print(
+        f"lever placement {chosen}: pelvis {1000 * err:.0f} mm from it; {run.sim_time_s:.1f} s sim, "
+        f"{run.wall_time_s:.0f} s wall; figures {run.figures}"
+    )
     assert err < 0.05, pelvis
     assert abs(math.degrees(sim.truth.stance().yaw)) < 4.0
     assert run.refusals == []

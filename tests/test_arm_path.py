@@ -7,6 +7,7 @@ frame), the wheel where perception does. The straight way home sweeps the hand t
 the planned path must not, nor through the wheel, nor into the body, nor be one the supervisor's
 checks refuse.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,18 @@ from supervisor.otg import limits_from_mjcf
 from supervisor.requests import MAX_POINTS
 from supervisor.self_collision import SelfCollisionGuard
 
-WOUND_UP = {"WST": 0.55, "RSP": -1.9, "RSR": 0.59, "RSY": -2.96, "REB": -1.87, "RWY": 1.57, "RWP": -1.44,
-            "NKY": -0.78, "NK1": 0.35, "NK2": 0.44}
+WOUND_UP = {
+    "WST": 0.55,
+    "RSP": -1.9,
+    "RSR": 0.59,
+    "RSY": -2.96,
+    "REB": -1.87,
+    "RWY": 1.57,
+    "RWP": -1.44,
+    "NKY": -0.78,
+    "NK1": 0.35,
+    "NK2": 0.44,
+}
 WHEEL = ValveShape("wheel", np.array([0.483, 0.011, 0.848]), np.array([-1.0, 0.0, 0.0]), 0.14, 0.02)
 VOXEL_M = 0.03
 
@@ -46,7 +57,10 @@ def scene(robot):
 
 
 def judged(robot, model, solids, postures, samples=100) -> float:
-    return min(sweep(robot, model, a, b, solids, samples=samples).clearance_m for a, b in zip(postures, postures[1:], strict=False))
+    return min(
+        sweep(robot, model, a, b, solids, samples=samples).clearance_m
+        for a, b in zip(postures, postures[1:], strict=False)
+    )
 
 
 def test_a_wound_up_arm_goes_home_around_the_box_and_the_wheel(robot, scene):
@@ -56,8 +70,10 @@ def test_a_wound_up_arm_goes_home_around_the_box_and_the_wheel(robot, scene):
     result = planner.plan(PathRequest(start, home, model.joint_names, solids, clearance_m=0.03))
     assert result.postures is not None, result.why
     path = [start, *result.postures]
-    print(f"{len(result.postures)} lines, {result.edges_checked} edges judged, "
-          f"clearance {judged(robot, model, solids, path):.3f} m")
+    print(
+        f"{len(result.postures)} lines, {result.edges_checked} edges judged, "
+        f"clearance {judged(robot, model, solids, path):.3f} m"
+    )
     assert all(abs(path[-1][j] - home[j]) < 1e-9 for j in model.joint_names)
     assert judged(robot, model, solids, path) >= 0.025  # 3 cm as planned, less the coarser samples' miss
     guard = SelfCollisionGuard(robot)  # the supervisor's own: it would refuse what this one finds
@@ -106,8 +122,9 @@ class OnlyWhereTheArmIs:
 
 def test_no_path_is_reported_with_its_reason(robot, scene):
     model, start, home, _ = scene
-    result = ArmPathPlanner(robot, model).plan(PathRequest(
-        start, home, model.joint_names, OnlyWhereTheArmIs(robot, model, (start, home)), 0.03, max_edges=40))
+    result = ArmPathPlanner(robot, model).plan(
+        PathRequest(start, home, model.joint_names, OnlyWhereTheArmIs(robot, model, (start, home)), 0.03, max_edges=40)
+    )
     assert result.postures is None and "40" in result.why
     assert result.edges_checked >= 40
     boxed_in = ArmPathPlanner(robot, model).plan(PathRequest(start, home, model.joint_names, Everywhere(), 0.03))
@@ -142,4 +159,3 @@ def test_a_timed_path_keeps_to_its_lines_and_within_the_limits(robot, scene):
     assert np.all(np.diff(slow_times) > 0) and slow[-1] == samples[-1]
     with pytest.raises(ValueError, match="speed_scale"):
         timed(start, path, limits, speed_scale=0.0)
-

@@ -5,6 +5,7 @@ were accepted though wrong (a missing world file, nan, objects inside the robot 
 an empty world path, `schema_version: true`) and unclear messages (min above max, YAML 1.2
 floats, huge values echoed whole), through the loaders and through `hubo-drc validate`.
 """
+
 from __future__ import annotations
 
 import os
@@ -60,6 +61,7 @@ def validate(path: Path, capsys) -> tuple[int, str]:
 
 # --- limits before parsing ----------------------------------------------------------------------
 
+
 def test_an_alias_bomb_is_refused_at_once(registry):
     lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x, x]"]
     lines += [f"a{i}: &a{i} [" + ", ".join([f"*a{i - 1}"] * 10) + "]" for i in range(1, 10)]
@@ -73,10 +75,12 @@ def test_an_alias_bomb_is_refused_at_once(registry):
 
 
 def test_modest_aliases_and_merge_keys_still_work():
-    w = world_from_text("valve: {type: wheel, position: [1.6, 0.0, 1.0], color: &red [0.9, 0.1, 0.1]}\n"
-                        "distractors:\n"
-                        "  - &ball {kind: ball, position: [1.6, 1.0, 1.0], radius_m: 0.12, color: *red}\n"
-                        "  - {<<: *ball, position: [1.6, -1.0, 1.0]}\n")
+    w = world_from_text(
+        "valve: {type: wheel, position: [1.6, 0.0, 1.0], color: &red [0.9, 0.1, 0.1]}\n"
+        "distractors:\n"
+        "  - &ball {kind: ball, position: [1.6, 1.0, 1.0], radius_m: 0.12, color: *red}\n"
+        "  - {<<: *ball, position: [1.6, -1.0, 1.0]}\n"
+    )
     assert w.distractors[0].color == w.valve.color == [0.9, 0.1, 0.1]
     assert w.distractors[1].radius_m == 0.12 and w.distractors[1].position == [1.6, -1.0, 1.0]
 
@@ -144,8 +148,11 @@ def test_the_limits_are_where_they_say(registry):
 
 def test_text_encodings(tmp_path):
     text = WHEEL_WORLD.read_text()
-    for name, raw in (("bom8", b"\xef\xbb\xbf" + text.encode()), ("utf16", text.encode("utf-16")),
-                      ("utf32", text.encode("utf-32"))):
+    for name, raw in (
+        ("bom8", b"\xef\xbb\xbf" + text.encode()),
+        ("utf16", text.encode("utf-16")),
+        ("utf32", text.encode("utf-32")),
+    ):
         (tmp_path / name).write_bytes(raw)
         assert load_world(tmp_path / name).valve.type == "wheel", name
     (tmp_path / "latin1").write_bytes("name: caf\xe9\n".encode("latin-1"))
@@ -172,13 +179,16 @@ def test_a_very_long_line_is_answered():
 
 # --- accepted though wrong --------------------------------------------------------------------
 
+
 def test_validate_names_the_missions_world_line_for_a_missing_world(tmp_path, capsys):
     m = tmp_path / "m.yaml"
     m.write_text(mission(world="worlds/nowhere.yaml"))
     code, out = validate(m, capsys)
     assert code == 2
-    assert f"{m}:3:8: world: the world file 'worlds/nowhere.yaml' does not exist (looked for " \
-           f"{tmp_path / 'worlds/nowhere.yaml'})" in out
+    assert (
+        f"{m}:3:8: world: the world file 'worlds/nowhere.yaml' does not exist (looked for "
+        f"{tmp_path / 'worlds/nowhere.yaml'})" in out
+    )
     out_dir = tmp_path / "never"
     assert main(["run", str(m), "--out", str(out_dir)]) == 2
     assert f"{m}:3:8: world:" in capsys.readouterr().err and not out_dir.exists()
@@ -204,12 +214,14 @@ def test_validate_accepts_a_good_world_and_says_which(tmp_path, capsys):
 
 
 def test_nan_and_inf_anywhere_in_a_world_are_refused():
-    for text, key in (("valve: {position: [.nan, 0, 1]}", "valve.position.0"),
-                      ("robot: {start: {x: .inf}}", "robot.start.x"),
-                      ("robot: {start: {yaw_deg: -.inf}}", "robot.start.yaw_deg"),
-                      ("distractors: [{kind: ball, position: [1.5, 1, .NaN]}]", "distractors.0.position.2"),
-                      ("sensors: {color_noise: .nan}", "sensors.color_noise"),
-                      ("valve: {radius_m: 1e999}", "valve.radius_m")):
+    for text, key in (
+        ("valve: {position: [.nan, 0, 1]}", "valve.position.0"),
+        ("robot: {start: {x: .inf}}", "robot.start.x"),
+        ("robot: {start: {yaw_deg: -.inf}}", "robot.start.yaw_deg"),
+        ("distractors: [{kind: ball, position: [1.5, 1, .NaN]}]", "distractors.0.position.2"),
+        ("sensors: {color_noise: .nan}", "sensors.color_noise"),
+        ("valve: {radius_m: 1e999}", "valve.radius_m"),
+    ):
         (p,) = world_problems_of(text)
         assert f": {key}: expected a finite number (not nan or inf)" in p, p
 
@@ -221,17 +233,31 @@ def test_nan_in_a_mission_is_refused(registry):
     assert "parameters.d.max: expected a finite number" in p
 
 
-@pytest.mark.parametrize("text, what", [
-    ("valve: {position: [0.15, 0.0, 1.0]}", "valve.position: the valve's stem overlaps"),
-    ("valve: {position: [0.4, 0.0, 1.0], yaw_deg: 0}", "valve.position: the valve's wall overlaps"),
-    ("valve: {position: [1.0, 0.6, 1.0], yaw_deg: 90}", "valve.position: the valve's wall overlaps"),
-    ("valve: {position: [0.45, 0.0, 1.0], yaw_deg: 0, mount: stand}", "valve.position: the valve stand's foot overlaps"),
-    ("distractors: [{kind: box, position: [0.25, 0.0, 0.5], size_m: [0.2, 0.2, 0.2]}]",
-     "distractors.0.position: the box overlaps"),
-    ("distractors: [{kind: pipe, position: [0.2, 1.0, 0.9], length_m: 2.5}]", "distractors.0.position: the pipe overlaps"),
-    ("robot: {start: {x: 1.45, y: 0.1}}", "valve.position: the valve's stem overlaps"),
-    ("robot: {start: {yaw_deg: 90}}\ndistractors: [{kind: ball, position: [0.0, 0.3, 1.0]}]", "distractors.0.position: the ball overlaps the robot at its start"),
-])
+@pytest.mark.parametrize(
+    "text, what",
+    [
+        ("valve: {position: [0.15, 0.0, 1.0]}", "valve.position: the valve's stem overlaps"),
+        ("valve: {position: [0.4, 0.0, 1.0], yaw_deg: 0}", "valve.position: the valve's wall overlaps"),
+        ("valve: {position: [1.0, 0.6, 1.0], yaw_deg: 90}", "valve.position: the valve's wall overlaps"),
+        (
+            "valve: {position: [0.45, 0.0, 1.0], yaw_deg: 0, mount: stand}",
+            "valve.position: the valve stand's foot overlaps",
+        ),
+        (
+            "distractors: [{kind: box, position: [0.25, 0.0, 0.5], size_m: [0.2, 0.2, 0.2]}]",
+            "distractors.0.position: the box overlaps",
+        ),
+        (
+            "distractors: [{kind: pipe, position: [0.2, 1.0, 0.9], length_m: 2.5}]",
+            "distractors.0.position: the pipe overlaps",
+        ),
+        ("robot: {start: {x: 1.45, y: 0.1}}", "valve.position: the valve's stem overlaps"),
+        (
+            "robot: {start: {yaw_deg: 90}}\ndistractors: [{kind: ball, position: [0.0, 0.3, 1.0]}]",
+            "distractors.0.position: the ball overlaps the robot at its start",
+        ),
+    ],
+)
 def test_nothing_inside_the_robot_at_its_start(text, what):
     (p,) = world_problems_of(text)
     assert what in p and "nothing may come inside its body x -0.16 to 0.22 m, y -0.43 to 0.43 m" in p, p
@@ -262,8 +288,12 @@ def test_the_start_volume_holds_the_standing_robot_and_what_passes_does_not_touc
         model, data = scene.model, mujoco.MjData(scene.model)
         scene.reset(data)
         mujoco.mj_forward(model, data)
-        robot = {b for b in range(model.nbody) if model.body_rootid[b] != 0
-                 and not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b).startswith(("valve", "distractor"))}
+        robot = {
+            b
+            for b in range(model.nbody)
+            if model.body_rootid[b] != 0
+            and not mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b).startswith(("valve", "distractor"))
+        }
         start = world.robot.start
         yaw = np.radians(start.yaw_deg)
         to_robot = np.array([[np.cos(yaw), np.sin(yaw)], [-np.sin(yaw), np.cos(yaw)]])
@@ -342,8 +372,14 @@ def test_wrong_types_in_every_part_of_a_mission(registry):
         ({"parameters": "{x: {type: choice, value: a, choices: 3}}"}, "parameters.x.choices: a choice parameter needs"),
         ({"parameters": "{x: {type: bool, value: true, min: 0}}"}, "parameters.x.min: only float and int parameters"),
         ({"parameters": "{1x: {type: int, value: 1}}"}, "a parameter's name is letters, digits and _"),
-        ({"blackboard": "{k: {type: number, initial: yes}}"}, "blackboard.k.initial: expected a finite number, got True"),
-        ({"blackboard": "{k: {type: valve_estimate, initial: 3}}"}, "blackboard.k.initial: a valve_estimate key starts"),
+        (
+            {"blackboard": "{k: {type: number, initial: yes}}"},
+            "blackboard.k.initial: expected a finite number, got True",
+        ),
+        (
+            {"blackboard": "{k: {type: valve_estimate, initial: 3}}"},
+            "blackboard.k.initial: a valve_estimate key starts",
+        ),
         ({"blackboard": "[1]"}, "blackboard: expected a mapping"),
         ({"tree": "{sequence: {children: [{action: succeed}], memory: maybe}}"}, "memory: expected true or false"),
         ({"tree": "{retry: {attempts: -1, child: {action: succeed}}}"}, "attempts: -1 is below the minimum 1"),
@@ -356,9 +392,12 @@ def test_wrong_types_in_every_part_of_a_mission(registry):
 
 # --- unclear messages ---------------------------------------------------------------------------
 
+
 def test_min_above_max_is_one_clear_problem(registry):
-    text = mission(parameters="{turn: {type: float, unit: deg, value: 360, min: 720, max: 10}}",
-                   tree="{action: {wait: , params: {duration: $turn}}}")
+    text = mission(
+        parameters="{turn: {type: float, unit: deg, value: 360, min: 720, max: 10}}",
+        tree="{action: {wait: , params: {duration: $turn}}}",
+    )
     assert mission_problems(text, registry) == ["m.yaml:3:62: parameters.turn.min: min 720 is above max 10"]
 
 

@@ -1,4 +1,5 @@
 """The balance guard: COM, ZMP and capture point against the support polygon, and the FT-sensor ZMP."""
+
 from __future__ import annotations
 
 import math
@@ -50,6 +51,7 @@ def area(poly: np.ndarray) -> float:
 
 # --- static: the COM -------------------------------------------------------------------------------
 
+
 def test_home_posture_in_double_support_keeps_every_guarantee(robot, guard):
     q = standing(robot, HOME_POSTURE)
     report = guard.check(q, still(robot), still(robot), BOTH)
@@ -68,8 +70,9 @@ def test_leaning_far_forward_puts_the_com_past_the_toes_and_is_refused_by_how_mu
     assert report.com_margin_m < -0.03
     assert report.com_margin_m == pytest.approx(expected, abs=1e-3)
     reason = guard.refusal(report)
-    assert reason.startswith(f"on both feet: COM {-report.com_margin_m:.3f} m outside the support polygon "
-                             "shrunk by 0.02 m")
+    assert reason.startswith(
+        f"on both feet: COM {-report.com_margin_m:.3f} m outside the support polygon shrunk by 0.02 m"
+    )
 
 
 def test_single_support_is_the_stance_sole_alone(robot, guard):
@@ -92,6 +95,7 @@ def test_shifting_the_pelvis_over_the_stance_foot_makes_single_support_safe(robo
 
 
 # --- dynamic: the ZMP ------------------------------------------------------------------------------
+
 
 def test_zmp_of_a_static_posture_is_the_com_projection(robot, guard):
     q = standing(robot, dict(HOME_POSTURE, RSP=-1.0, LSR=0.4, WST=0.3))
@@ -132,8 +136,9 @@ def test_model_zmp_agrees_with_the_contact_wrench_inverse_dynamics_needs(robot, 
     base = pin.XYZQUATToSE3(q[:7])
     f, m_o = base.rotation @ tau[:3], base.rotation @ tau[3:6]  # the contact wrench, world axes, at the base
     d_z = base.translation[2]  # floor at z = 0
-    zmp = np.array([base.translation[0] - (m_o[1] + d_z * f[0]) / f[2],
-                    base.translation[1] - (d_z * f[1] - m_o[0]) / f[2]])
+    zmp = np.array(
+        [base.translation[0] - (m_o[1] + d_z * f[0]) / f[2], base.translation[1] - (d_z * f[1] - m_o[0]) / f[2]]
+    )
     assert np.allclose(report.zmp_xy, zmp, atol=1e-9)
 
 
@@ -159,6 +164,7 @@ def test_falling_faster_than_gravity_has_no_zmp_and_is_refused(robot, guard):
 
 # --- the capture point -----------------------------------------------------------------------------
 
+
 def test_capture_point_is_the_com_projection_at_rest(robot, guard):
     report = guard.check(standing(robot, HOME_POSTURE), still(robot), still(robot), BOTH)
     assert np.allclose(report.capture_point_xy, report.com_xy, atol=1e-12)
@@ -177,6 +183,7 @@ def test_a_com_too_fast_to_stop_fails_the_capture_point_alone(robot, guard):
 
 
 # --- contact, errors -------------------------------------------------------------------------------
+
 
 def test_feet_in_contact_from_the_foot_load_cells(guard):
     assert guard.feet_in_contact(190.0, 185.0) == BOTH
@@ -217,12 +224,13 @@ def test_signed_distance_outside_is_the_distance_to_the_nearest_edge():
 
 # --- the sensors' ZMP against MuJoCo's contacts --------------------------------------------------
 
+
 def _robot_q(robot: RobotModel, model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     """The robot's Pinocchio q from the scene's qpos (which also holds the valve), joint by joint."""
     q = robot.neutral()
     root = model.jnt_qposadr[model.joint("root").id]
-    w, x, y, z = data.qpos[root + 3: root + 7]
-    q[:7] = [*data.qpos[root: root + 3], x, y, z, w]
+    w, x, y, z = data.qpos[root + 3 : root + 7]
+    q[:7] = [*data.qpos[root : root + 3], x, y, z, w]
     for jid in range(2, robot.model.njoints):
         q[robot.model.joints[jid].idx_q] = data.qpos[model.jnt_qposadr[model.joint(robot.model.names[jid]).id]]
     return q

@@ -1,4 +1,5 @@
 """benchmarks/results.py: the writer of benchmarks/RESULTS.md that every benchmark reports through."""
+
 from __future__ import annotations
 
 import subprocess
@@ -14,8 +15,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _report(name: str, path: Path, value: str) -> Report:
     report = Report(name, f"{name}: what it measures.", path=path)
-    report.add(Table("speed", ("configuration", "x real time"), [("bare (baseline)", "1.00"), ("stack", value)],
-                     "Wall time against bare physics in the same run."))
+    report.add(
+        Table(
+            "speed",
+            ("configuration", "x real time"),
+            [("bare (baseline)", "1.00"), ("stack", value)],
+            "Wall time against bare physics in the same run.",
+        )
+    )
     return report
 
 
@@ -26,8 +33,9 @@ def test_a_section_carries_its_stamp_and_tables(tmp_path: Path) -> None:
     text = path.read_text()
     assert text.startswith("# Benchmark results")
     section = read_sections(path)["bench_a"]
-    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
-                          text=True, check=True).stdout.strip()
+    head = subprocess.run(
+        ["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+    ).stdout.strip()
     stamp = report.stamp
     assert stamp.commit.startswith(head)
     assert f"commit `{stamp.commit}`, {stamp.date}; {stamp.cpu}, {stamp.cores} cores, Python {stamp.python}" in section
@@ -62,8 +70,9 @@ def test_the_commit_is_dirty_when_code_differs_but_not_for_results_md(tmp_path: 
     subprocess.run([*git, "init", "-q"], check=True)
     subprocess.run([*git, "add", "."], check=True)
     subprocess.run([*git, "commit", "-qm", "one"], check=True)
-    head = subprocess.run([*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                          check=True).stdout.strip()
+    head = subprocess.run(
+        [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+    ).stdout.strip()
     (repo / "benchmarks" / "RESULTS.md").write_text("# Benchmark results\n\nnew figures\n")
     assert commit_id(repo) == head
     (repo / "code.py").write_text("x = 2\n")
@@ -71,8 +80,9 @@ def test_the_commit_is_dirty_when_code_differs_but_not_for_results_md(tmp_path: 
 
 
 def test_an_unknown_benchmark_name_is_a_one_line_error() -> None:
-    run = subprocess.run([sys.executable, "-m", "benchmarks", "no_such_bench"], capture_output=True, text=True,
-                         cwd=REPO)
+    run = subprocess.run(
+        [sys.executable, "-m", "benchmarks", "no_such_bench"], capture_output=True, text=True, cwd=REPO
+    )
     assert run.returncode == 2
     assert "no benchmark matches no_such_bench" in run.stderr and "bench_can" in run.stderr
     assert "Traceback" not in run.stderr

@@ -1,5 +1,6 @@
 """The head camera: intrinsics and pose from the MJCF, projection and depth against known geometry,
 sensor noise as the world file says, rendering only on request, frames over a channel."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from lowlevel.camera_frame import (CAMERA_FRAMES, CAMERA_REQUESTS, FRAME_HEADER_DTYPE, CameraFrame,
-                                   CameraFrameError, Intrinsics, frame_nbytes, parse_request, request_bytes)
+from lowlevel.camera_frame import (
+    CAMERA_FRAMES,
+    CAMERA_REQUESTS,
+    FRAME_HEADER_DTYPE,
+    CameraFrame,
+    CameraFrameError,
+    Intrinsics,
+    frame_nbytes,
+    parse_request,
+    request_bytes,
+)
 from lowlevel.channel import MemoryNamespace, ShmNamespace
 from sim_worlds.camera import CameraComponent, HeadCamera, create_camera_channels
 from sim_worlds.scene import build_scene
@@ -33,9 +43,18 @@ def _camera(doc: dict, seed: int = 0) -> tuple[HeadCamera, mujoco.MjModel, mujoc
 
 def _wall_world(sensors: dict, distance_m: float = 2.0) -> dict:
     """No valve; a big box whose front face is `distance_m` ahead of the head camera."""
-    return {"valve": None, "sensors": sensors, "distractors": [
-        {"kind": "box", "position": [CAMERA_X_M + distance_m + 0.05, 0.0, 1.2], "size_m": [0.1, 3.0, 2.0],
-         "color": [0.6, 0.6, 0.6]}]}
+    return {
+        "valve": None,
+        "sensors": sensors,
+        "distractors": [
+            {
+                "kind": "box",
+                "position": [CAMERA_X_M + distance_m + 0.05, 0.0, 1.2],
+                "size_m": [0.1, 3.0, 2.0],
+                "color": [0.6, 0.6, 0.6],
+            }
+        ],
+    }
 
 
 @pytest.fixture(scope="module")
@@ -73,8 +92,11 @@ def test_pose_is_in_the_opencv_convention():
 def test_known_points_project_within_half_a_pixel():
     """Small green balls all over the view: their image centroids against Intrinsics.project."""
     points = [[2.0, 0.0, 1.2], [2.0, 0.9, 1.7], [1.8, -1.0, 0.8], [2.5, 1.2, 0.7], [1.5, -0.6, 1.55]]
-    doc = {"valve": None, "sensors": QUIET, "distractors": [
-        {"kind": "ball", "position": p, "radius_m": 0.02, "color": [0.1, 0.9, 0.1]} for p in points]}
+    doc = {
+        "valve": None,
+        "sensors": QUIET,
+        "distractors": [{"kind": "ball", "position": p, "radius_m": 0.02, "color": [0.1, 0.9, 0.1]} for p in points],
+    }
     cam, _, _ = _camera(doc)
     frame, T_world_camera = cam.capture(0.0), cam.pose()
     cam.close()
@@ -85,7 +107,7 @@ def test_known_points_project_within_half_a_pixel():
         expected = frame.intrinsics.project((T[:3, :3] @ p + T[:3, 3])[None])[0]
         near = np.zeros_like(green)
         u, v = int(round(expected[0])), int(round(expected[1]))
-        near[max(v - 15, 0):v + 16, max(u - 15, 0):u + 16] = True
+        near[max(v - 15, 0) : v + 16, max(u - 15, 0) : u + 16] = True
         vv, uu = np.nonzero(green & near)
         assert len(uu) > 20, f"ball at {p} not seen near pixel {expected}"
         assert np.hypot(uu.mean() - expected[0], vv.mean() - expected[1]) < 0.5, (p, uu.mean(), vv.mean(), expected)
@@ -94,7 +116,7 @@ def test_known_points_project_within_half_a_pixel():
 def test_depth_is_metric_along_the_optical_axis_within_1_mm_at_2_m(wall_frame):
     frame, distance, pose = wall_frame
     k = frame.intrinsics
-    vv, uu = np.mgrid[0:k.height, 0:k.width]
+    vv, uu = np.mgrid[0 : k.height, 0 : k.width]
     rays = k.backproject(uu, vv, np.ones(uu.shape))
     # The wall's front face is the plane x_world = camera x + distance; cut each ray with it.
     R, t = pose[:3, :3], pose[:3, 3]
@@ -205,8 +227,19 @@ def test_frame_bytes_round_trip_and_header_layout_is_pinned():
     assert FRAME_HEADER_DTYPE.itemsize == 64
     offsets = {name: FRAME_HEADER_DTYPE.fields[name][1] for name in FRAME_HEADER_DTYPE.names}
     # No camera pose on the wire: where the camera was is the robot's estimate, not the simulator's.
-    assert offsets == {"magic": 0, "version": 4, "header_size": 6, "seq": 8, "time": 16, "width": 24,
-                       "height": 28, "fx": 32, "fy": 40, "cx": 48, "cy": 56}
+    assert offsets == {
+        "magic": 0,
+        "version": 4,
+        "header_size": 6,
+        "seq": 8,
+        "time": 16,
+        "width": 24,
+        "height": 28,
+        "fx": 32,
+        "fy": 40,
+        "cx": 48,
+        "cy": 56,
+    }
     back = CameraFrame.from_bytes(data)
     assert (back.time_s, back.seq, back.intrinsics) == (frame.time_s, frame.seq, frame.intrinsics)
     np.testing.assert_array_equal(back.rgb, frame.rgb)
@@ -214,11 +247,14 @@ def test_frame_bytes_round_trip_and_header_layout_is_pinned():
     assert not hasattr(back, "T_world_camera")
 
 
-@pytest.mark.parametrize("mangle, message", [
-    (lambda b: b[:40], "shorter than"),
-    (lambda b: b[:-1], "must be"),
-    (lambda b: b"XXXX" + b[4:], "bad magic"),
-])
+@pytest.mark.parametrize(
+    "mangle, message",
+    [
+        (lambda b: b[:40], "shorter than"),
+        (lambda b: b[:-1], "must be"),
+        (lambda b: b"XXXX" + b[4:], "bad magic"),
+    ],
+)
 def test_bad_frame_bytes_are_refused_with_a_reason(mangle, message):
     with pytest.raises(CameraFrameError, match=message):
         CameraFrame.from_bytes(mangle(_frame().to_bytes()))
@@ -246,6 +282,7 @@ def test_in_lock_step_a_request_is_answered_on_the_next_camera_tick():
     from executive.sim_session import SimSession
     from sim_worlds.camera import CAMERA_FRAME_PERIOD_S
     from sim_worlds.lockstep import ORDER_OBSERVER
+
     world = World.model_validate({"sensors": QUIET}, strict=False)
     session = SimSession(world)
     session.hold_home_posture()

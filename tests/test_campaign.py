@@ -3,6 +3,7 @@ process and judged, campaign.json / report.md / plots written, resume, Ctrl-C, a
 compare, and the Ray pool giving the local pool's report. The end-to-end ones run two worlds of a
 0.2 s mission (tests/data/campaign_blink.yaml) in the real stack and are slow (about a minute here).
 """
+
 from __future__ import annotations
 
 import json
@@ -41,19 +42,22 @@ def _judged_part(out: Path) -> tuple[list[dict], str]:
     """What two campaigns of the same worlds must agree on, wherever they ran."""
     worlds = [{k: v for k, v in w.items() if k not in _PLACE_FIELDS} for w in _worlds(out)]
     report = (out / "report.md").read_text()
-    return worlds, report[report.index(RESULTS_HEADING):]
+    return worlds, report[report.index(RESULTS_HEADING) :]
 
 
 # --- fast: arguments, worlds, faults, figures ---------------------------------------------------------
 
 
-@pytest.mark.parametrize("flags, says", [
-    (["--seeds", "9-2"], "--seeds 9-2: the last seed 2 is below the first 9"),
-    (["--seeds", "ten"], "--seeds: expected A-B or A"),
-    ([], "--seeds A-B (random worlds) or --worlds DIR"),
-    (["--seeds", "0-1", "--jobs", "0"], "--jobs must be at least 1"),
-    (["--worlds", "no/such/dir"], "--worlds no/such/dir: no such directory"),
-])
+@pytest.mark.parametrize(
+    "flags, says",
+    [
+        (["--seeds", "9-2"], "--seeds 9-2: the last seed 2 is below the first 9"),
+        (["--seeds", "ten"], "--seeds: expected A-B or A"),
+        ([], "--seeds A-B (random worlds) or --worlds DIR"),
+        (["--seeds", "0-1", "--jobs", "0"], "--jobs must be at least 1"),
+        (["--worlds", "no/such/dir"], "--worlds no/such/dir: no such directory"),
+    ],
+)
 def test_bad_arguments_are_one_line_errors_and_nothing_runs(tmp_path, capsys, flags, says):
     out = tmp_path / "out"
     assert main(["campaign", BLINK, *flags, "--out", str(out)]) == 2
@@ -196,8 +200,9 @@ def test_compare_names_the_worlds_that_changed_verdict(local_campaign, tmp_path,
     other = tmp_path / "other"
     (other).mkdir()
     campaign = json.loads((local_campaign / "campaign.json").read_text())
-    campaign["worlds"][1].update(ok=False, reasons=["outcome aborted: x"], skill="approach", node="walk_up",
-                                 cause="timeout")
+    campaign["worlds"][1].update(
+        ok=False, reasons=["outcome aborted: x"], skill="approach", node="walk_up", cause="timeout"
+    )
     campaign["totals"].update(ok=1, failed=1)
     (other / "campaign.json").write_text(json.dumps(campaign))
     assert main(["campaign", "compare", str(local_campaign), str(other)]) == 0
@@ -223,9 +228,14 @@ def test_the_ray_pool_gives_the_local_pool_s_report(local_campaign, tmp_path):
 def test_ctrl_c_keeps_the_finished_worlds_and_says_how_to_resume(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    proc = subprocess.Popen([sys.executable, "-m", "executive.cli", "campaign", BLINK, "--seeds", "0-1",
-                             "--jobs", "1", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=env, cwd=REPO)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "executive.cli", "campaign", BLINK, "--seeds", "0-1", "--jobs", "1", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd=REPO,
+    )
     first = out / "worlds" / "seed0" / "entry.json"
     deadline = time.monotonic() + 300
     while not first.exists() and proc.poll() is None and time.monotonic() < deadline:

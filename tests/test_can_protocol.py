@@ -1,4 +1,5 @@
 """The Hubo CAN protocol: hubo.dbc against the board table, round trips of every frame kind, errors."""
+
 from __future__ import annotations
 
 import math
@@ -23,6 +24,7 @@ def _msg(frame_id: int, data: bytes, **kw: object) -> can.Message:
 
 # --- the board table ------------------------------------------------------------------------------
 
+
 def test_every_hubo2plus_joint_is_driven_by_exactly_one_board_channel() -> None:
     driven = [j for b in bm.MOTOR_BOARDS for j in b.joint_names]
     assert sorted(driven) == sorted(HUBO2PLUS_JOINTS)
@@ -43,7 +45,9 @@ def test_boards_drive_two_joints_except_knees_hip_pitches_waist_neck_and_hands()
     sizes = {b.name: len(b.joints) for b in bm.MOTOR_BOARDS}
     assert sizes["EJMC4"] == sizes["EJMC5"] == 5  # a hand board per hand, one channel per finger
     assert {b.joint_names for b in bm.MOTOR_BOARDS if b.layout is BoardLayout.HAND} == {
-        ("RF1", "RF2", "RF3", "RF4", "RF5"), ("LF1", "LF2", "LF3", "LF4", "LF5")}
+        ("RF1", "RF2", "RF3", "RF4", "RF5"),
+        ("LF1", "LF2", "LF3", "LF4", "LF5"),
+    }
     assert bm.motor_board(0x22).joint_names == ("NKY", "NK1", "NK2")
     assert {n for n, k in sizes.items() if k == 1} == {"JMC1", "JMC2", "JMC5", "JMC6", "EJMC3"}
     assert sum(1 for k in sizes.values() if k == 2) == 10
@@ -71,6 +75,7 @@ def test_rad_counts_conversion_follows_the_drive_train() -> None:
 
 # --- hubo.dbc -------------------------------------------------------------------------------------
 
+
 def test_dbc_loads_with_cantools_and_defines_exactly_the_board_tables_messages() -> None:
     db = cantools.database.load_file(str(cp.DBC_PATH), strict=True)
     hubo_bus = {m.frame_id: m.dbc.attributes["HuboBus"].value for m in db.messages}
@@ -85,7 +90,11 @@ def test_dbc_loads_with_cantools_and_defines_exactly_the_board_tables_messages()
         expected[0x150 + b.number] = (f"STATUS_{b.name}", status, b.bus)
         expected[0x1C0 + b.number] = (f"CURRENT_{b.name}", cur, b.bus)
     for s in bm.SENSOR_BOARDS:
-        prefix, base, dlc = {SensorKind.FT: ("FT", 0x40, 6), SensorKind.IMU: ("IMU", 0x50, 8), SensorKind.ACCEL: ("ACC", 0x50, 6)}[s.kind]
+        prefix, base, dlc = {
+            SensorKind.FT: ("FT", 0x40, 6),
+            SensorKind.IMU: ("IMU", 0x50, 8),
+            SensorKind.ACCEL: ("ACC", 0x50, 6),
+        }[s.kind]
         expected[base + s.sensor_no] = (f"{prefix}_{s.name}", dlc, s.bus)
     assert {m.frame_id: (m.name, m.length, hubo_bus[m.frame_id]) for m in db.messages} == expected
     assert all(m.comment for m in db.messages), "every message is documented in the DBC"
@@ -93,6 +102,7 @@ def test_dbc_loads_with_cantools_and_defines_exactly_the_board_tables_messages()
 
 
 # --- round trips ----------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("board", bm.MOTOR_BOARDS, ids=lambda b: b.name)
 def test_reference_round_trip_for_every_motor_board(board: bm.MotorBoard) -> None:
@@ -162,12 +172,16 @@ def test_status_and_current_round_trip_for_every_board(board: bm.MotorBoard) -> 
     blocks = len(board.joints) if len(board.joints) <= 2 else 1
     names = [f for f in ChannelStatus.__dataclass_fields__ if f not in ("mode", "home_flag")]
     statuses = [
-        ChannelStatus(mode=rng.randint(0, 1), home_flag=rng.choice([0, 6, 15]), **{n: rng.random() < 0.5 for n in names})
+        ChannelStatus(
+            mode=rng.randint(0, 1), home_flag=rng.choice([0, 6, 15]), **{n: rng.random() < 0.5 for n in names}
+        )
         for _ in range(blocks)
     ]
     status = cp.decode(cp.status_reply(board.number, statuses))
     assert status == cp.StatusReply(board.number, tuple(statuses))
-    currents = [rng.uniform(0.0, 0.2) if board.layout is BoardLayout.HAND else rng.uniform(-20, 20) for _ in board.joints]
+    currents = [
+        rng.uniform(0.0, 0.2) if board.layout is BoardLayout.HAND else rng.uniform(-20, 20) for _ in board.joints
+    ]
     temperature = 41.0 if len(board.joints) <= 2 else None
     current = cp.decode(cp.current_reply(board.number, currents, temperature))
     assert isinstance(current, cp.CurrentReply) and current.temperature == temperature
@@ -199,8 +213,14 @@ def test_sensor_replies_round_trip_in_si_units() -> None:
 
 @pytest.mark.parametrize("command", list(Command), ids=lambda c: c.name)
 def test_command_round_trip_and_length(command: Command) -> None:
-    param = {Command.GET_ENCODER: 1, Command.SET_ENC_ZERO: 0b10, Command.SWITCH_DRIVER: 1, Command.HOME: 0b11,
-             Command.ALARM: 3, Command.BEEP: 5}.get(command, 0)
+    param = {
+        Command.GET_ENCODER: 1,
+        Command.SET_ENC_ZERO: 0b10,
+        Command.SWITCH_DRIVER: 1,
+        Command.HOME: 0b11,
+        Command.ALARM: 3,
+        Command.BEEP: 5,
+    }.get(command, 0)
     board = 0x24 if command is Command.GET_ENCODER else 0x00  # group 1 exists on hand boards only
     msg = cp.command_frame(board, command, param)
     assert msg.arbitration_id == 0x01 and msg.dlc == (3 if command in cp.COMMANDS_WITH_PARAM else 2)
@@ -225,7 +245,11 @@ def test_commands_refuse_what_a_board_cannot_do() -> None:
 
 def test_sensor_requests_round_trip_and_match_the_board_kind() -> None:
     for s in bm.SENSOR_BOARDS:
-        read = {SensorKind.FT: SensorRequestKind.FT, SensorKind.IMU: SensorRequestKind.IMU, SensorKind.ACCEL: SensorRequestKind.ACC}[s.kind]
+        read = {
+            SensorKind.FT: SensorRequestKind.FT,
+            SensorKind.IMU: SensorRequestKind.IMU,
+            SensorKind.ACCEL: SensorRequestKind.ACC,
+        }[s.kind]
         msg = cp.sensor_request(s.number, read)
         assert (msg.arbitration_id, msg.dlc, msg.data[0]) == (0x02, 2, s.sensor_no)
         assert cp.decode(msg) == cp.SensorRequest(s.number, read, 0)
@@ -236,6 +260,7 @@ def test_sensor_requests_round_trip_and_match_the_board_kind() -> None:
 
 
 # --- bad frames -----------------------------------------------------------------------------------
+
 
 def test_decode_names_unknown_identifiers_and_bad_lengths() -> None:
     with pytest.raises(CanProtocolError, match="unknown Hubo CAN identifier 0x0FF"):
@@ -270,6 +295,7 @@ def test_encoders_refuse_nan_wrong_counts_and_unknown_boards() -> None:
 
 
 # --- the daemon cycle -----------------------------------------------------------------------------
+
 
 def test_frame_set_per_cycle_is_hubo_ach_shaped() -> None:
     cycle = cp.frame_set_per_cycle()

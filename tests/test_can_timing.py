@@ -1,4 +1,5 @@
 """CAN 2.0A bit timing: CRC-15, bit stuffing against hand-worked frames, arbitration, Hubo bus load."""
+
 from __future__ import annotations
 
 import re
@@ -116,7 +117,13 @@ def test_corrupted_frame_occupies_the_bus_up_to_the_ack_delimiter_plus_an_error_
 def test_frames_queued_together_leave_in_identifier_order_then_fifo() -> None:
     frames = [_msg(i, bytes([n])) for n, i in enumerate([0x160, 0x010, 0x060, 0x010, 0x001])]
     slots = ct.arbitrate(frames)
-    assert [(s.arbitration_id, s.item.data[0]) for s in slots] == [(0x001, 4), (0x010, 1), (0x010, 3), (0x060, 2), (0x160, 0)]
+    assert [(s.arbitration_id, s.item.data[0]) for s in slots] == [
+        (0x001, 4),
+        (0x010, 1),
+        (0x010, 3),
+        (0x060, 2),
+        (0x160, 0),
+    ]
     for a, b in zip(slots, slots[1:]):
         assert b.start == pytest.approx(a.end)
     assert slots[0].start == 0.0 and slots[0].end == pytest.approx(ct.message_bits(frames[4]) / 1e6)

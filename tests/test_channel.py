@@ -1,4 +1,5 @@
 """Ach semantics of lowlevel.channel, case by case and against a reference model, on both backings."""
+
 from __future__ import annotations
 
 import multiprocessing
@@ -387,13 +388,16 @@ def test_cancel_before_a_wait_cancels_that_wait(ns: Namespace) -> None:
         assert channel.get(wait=True, timeout=5).status is AchStatus.CANCELED
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"wait": True, "timeout": 1, "deadline": 1}, "not both"),
-    ({"timeout": 1}, "only apply with wait"),
-    ({"deadline": 1}, "only apply with wait"),
-    ({"wait": True, "timeout": -1}, ">= 0"),
-    ({"wait": True, "timeout": float("nan")}, ">= 0"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"wait": True, "timeout": 1, "deadline": 1}, "not both"),
+        ({"timeout": 1}, "only apply with wait"),
+        ({"deadline": 1}, "only apply with wait"),
+        ({"wait": True, "timeout": -1}, ">= 0"),
+        ({"wait": True, "timeout": float("nan")}, ">= 0"),
+    ],
+)
 def test_bad_wait_arguments_are_value_errors(ns: Namespace, kwargs: dict, match: str) -> None:
     with ns.create("wa") as channel, pytest.raises(ValueError, match=match):
         channel.get(**kwargs)
@@ -472,8 +476,19 @@ def test_file_layout_is_pinned(shm_ns: ShmNamespace) -> None:
     with open(shm_ns.path("layout"), "rb") as f:
         raw = f.read(INDEX)
     assert raw[:8] == b"hubo-ach"
-    assert [int.from_bytes(raw[i:i + 8], "little") for i in range(8, 96, 8)] == [
-        1, 16, 512, 8192, 3 * 8192, 17, INDEX, INDEX + 17 * 32 + 8, 25272, 0, 1]
+    assert [int.from_bytes(raw[i : i + 8], "little") for i in range(8, 96, 8)] == [
+        1,
+        16,
+        512,
+        8192,
+        3 * 8192,
+        17,
+        INDEX,
+        INDEX + 17 * 32 + 8,
+        25272,
+        0,
+        1,
+    ]
 
 
 def test_a_file_that_is_not_a_channel_is_corrupt(shm_ns: ShmNamespace) -> None:
@@ -537,8 +552,7 @@ def _write_tagged(ns: ShmNamespace, name: str, writer: int, count: int) -> None:
 def test_several_writer_processes_interleave_whole_frames(shm_ns: ShmNamespace) -> None:
     writers, per_writer = 4, 300
     with shm_ns.create("many", writers * per_writer, 64) as reader:
-        processes = [FORK.Process(target=_write_tagged, args=(shm_ns, "many", w, per_writer))
-                     for w in range(writers)]
+        processes = [FORK.Process(target=_write_tagged, args=(shm_ns, "many", w, per_writer)) for w in range(writers)]
         for p in processes:
             p.start()
         seen: dict[int, list[int]] = {w: [] for w in range(writers)}
@@ -640,18 +654,28 @@ def _assert_holds(ns: Namespace, model: _Model) -> None:
     assert [(r.seq, r.data) for r in got] == [(s, model.frames[s]) for s in range(model.oldest, model.last + 1)]
 
 
-_OPS = st.lists(st.one_of(
-    st.tuples(st.just("put"), st.integers(1, 50), st.integers(0, 255)),
-    st.tuples(st.just("get"), st.integers(0, 2), st.booleans(), st.booleans(),
-              st.one_of(st.none(), st.integers(0, 100)), st.booleans()),
-    st.tuples(st.just("flush"), st.integers(0, 2)),
-), max_size=60)
+_OPS = st.lists(
+    st.one_of(
+        st.tuples(st.just("put"), st.integers(1, 50), st.integers(0, 255)),
+        st.tuples(
+            st.just("get"),
+            st.integers(0, 2),
+            st.booleans(),
+            st.booleans(),
+            st.one_of(st.none(), st.integers(0, 100)),
+            st.booleans(),
+        ),
+        st.tuples(st.just("flush"), st.integers(0, 2)),
+    ),
+    max_size=60,
+)
 
 
 @settings(max_examples=400, deadline=None)
 @given(frame_count=st.integers(1, 8), frame_size=st.integers(1, 8), data=st.data())
-def test_every_frame_held_reads_back_intact_whatever_the_sizes(frame_count: int, frame_size: int,
-                                                                data: st.DataObject) -> None:
+def test_every_frame_held_reads_back_intact_whatever_the_sizes(
+    frame_count: int, frame_size: int, data: st.DataObject
+) -> None:
     """Long runs of puts of any size up to the data area: the eviction rule is what is tested."""
     sizes = data.draw(st.lists(st.integers(1, frame_count * frame_size + 1), min_size=10, max_size=80))
     ns = MemoryNamespace()

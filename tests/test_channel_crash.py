@@ -2,6 +2,7 @@
 
 Frames carry a CRC of their own content, so a reader would notice any torn frame.
 """
+
 from __future__ import annotations
 
 import multiprocessing
@@ -34,7 +35,7 @@ def shm_ns() -> Iterator[ShmNamespace]:
 
 def _checked_frame(tag: int, size: int) -> bytes:
     body = tag.to_bytes(8, "little") + bytes((tag + i) & 0xFF for i in range(256)) * ((size - 12) // 256 + 1)
-    body = body[:size - 4]
+    body = body[: size - 4]
     return body + zlib.crc32(body).to_bytes(4, "little")
 
 
@@ -51,8 +52,9 @@ def _put_forever(ns: ShmNamespace, name: str, writer: int) -> None:
                 channel.put(frame)
 
 
-def _verify_forever(ns: ShmNamespace, name: str, stop: multiprocessing.synchronize.Event,
-                    conn: multiprocessing.connection.Connection) -> None:
+def _verify_forever(
+    ns: ShmNamespace, name: str, stop: multiprocessing.synchronize.Event, conn: multiprocessing.connection.Connection
+) -> None:
     good = torn = 0
     with ns.open(name) as channel:
         while not stop.is_set():
@@ -68,6 +70,7 @@ def _verify_forever(ns: ShmNamespace, name: str, stop: multiprocessing.synchroni
 def _put_in_progress(channel: Channel) -> bool:
     """White-box: is the index entry of the next frame marked as being written (odd seqlock)?"""
     from lowlevel.channel import _E_LOCK, _W_LAST
+
     words = channel._words
     return bool(words[channel._entry(words[_W_LAST] + 1) + _E_LOCK] & 1)
 
@@ -88,7 +91,8 @@ def test_writers_killed_mid_put_never_poison_the_channel(shm_ns: ShmNamespace) -
             deadline = time.monotonic() + 5
             # Kill while a put is under way (seqlock odd), after it has completed a few puts.
             while time.monotonic() < deadline and not (
-                    channel.info().last_seq > before + kill % 3 and _put_in_progress(channel)):
+                channel.info().last_seq > before + kill % 3 and _put_in_progress(channel)
+            ):
                 pass
             os.kill(writer.pid, signal.SIGKILL)
             writer.join(5)

@@ -1,4 +1,5 @@
 """The valve's solid as release judges the arm against it: distances, and what counts as its mount."""
+
 from __future__ import annotations
 
 import numpy as np

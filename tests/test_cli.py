@@ -1,4 +1,5 @@
 """The `hubo-drc` commands as a user runs them: exit codes, messages, and what a run leaves behind."""
+
 from __future__ import annotations
 
 import json
@@ -50,23 +51,36 @@ def test_run_with_a_bad_world_moves_nothing_and_writes_nothing(tmp_path, capsys)
 def _short_stand(tmp_path: Path, seconds: float = 2.0, tree: str | None = None) -> Path:
     mission = tmp_path / "short.yaml"
     tree = tree or f"  action: {{wait: , params: {{duration: {seconds} s}}}}\n"
-    mission.write_text(f"schema_version: 1\nname: short\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
-                       f"budget: 1 min\ntree:\n{tree}")
+    mission.write_text(
+        f"schema_version: 1\nname: short\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
+        f"budget: 1 min\ntree:\n{tree}"
+    )
     return mission
 
 
 def test_run_leaves_a_recording_and_a_result(tmp_path):
     out = tmp_path / "run"
-    code = subprocess.run([sys.executable, "-m", "executive.cli", "run", str(_short_stand(tmp_path)), "--out", str(out)],
-                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    code = subprocess.run(
+        [sys.executable, "-m", "executive.cli", "run", str(_short_stand(tmp_path)), "--out", str(out)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert code.returncode == 0, code.stderr
     result = json.loads((out / "result.json").read_text())
     assert result["outcome"] == "success" and result["fell"] is False
     assert abs(result["sim_time_s"] - 3.0) < 0.1 and result["wall_time_s"] > 0
     entities = {chunk.entity_path for chunk in rc.RrdReader(out / "recording.rrd").stream()}
-    for needed in ("/world/bodies/Body_Hip", "/world/bodies/Body_Hip/boxes", "/world/bodies/rightFoot/boxes",
-                   "/world/bodies/valve/capsules", "/world/bodies/Body_RHP/capsules",
-                   "/metrics/tilt_deg/torso", "/log"):
+    for needed in (
+        "/world/bodies/Body_Hip",
+        "/world/bodies/Body_Hip/boxes",
+        "/world/bodies/rightFoot/boxes",
+        "/world/bodies/valve/capsules",
+        "/world/bodies/Body_RHP/capsules",
+        "/metrics/tilt_deg/torso",
+        "/log",
+    ):
         assert needed in entities, needed
     assert "recording.rrd" in code.stdout
 
@@ -79,8 +93,10 @@ def test_a_random_world_run_by_seed(tmp_path):
 
 
 def test_a_failed_mission_exits_1_and_says_which_node(tmp_path, capsys):
-    mission = _short_stand(tmp_path, tree="  sequence:\n    children:\n      - action: {succeed: }\n"
-                                          "      - action: {fail: , name: gives_up}\n")
+    mission = _short_stand(
+        tmp_path,
+        tree="  sequence:\n    children:\n      - action: {succeed: }\n      - action: {fail: , name: gives_up}\n",
+    )
     out = tmp_path / "failed"
     assert main(["run", str(mission), "--out", str(out)]) == 1
     result = json.loads((out / "result.json").read_text())

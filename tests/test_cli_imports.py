@@ -3,6 +3,7 @@
 Each runs `executive.cli.main` in a fresh interpreter and lists the modules it loaded. Wall time is
 not asserted (the machine is shared); the imports are what makes these commands slow or fast.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,17 +28,22 @@ HEAVY = {"mujoco", "pinocchio", "coal", "rerun", "cv2", "scipy"}
 WORLD = str(REPO / "sim_worlds/worlds/valve_wheel.yaml")
 
 
-@pytest.mark.parametrize("argv, allowed", [
-    (["validate", str(REPO / "missions/valve_wheel.yaml")], set()),
-    (["nodes"], set()),
-    (["schema", "--out", "-"], set()),
-    (["world", "show", WORLD], {"mujoco"}),  # it compiles the world to count bodies and joints
-    (["ach", "ls", "--prefix", f"imports-{uuid.uuid4().hex[:8]}-"], set()),
-], ids=["validate", "nodes", "schema", "world show", "ach ls"])
+@pytest.mark.parametrize(
+    "argv, allowed",
+    [
+        (["validate", str(REPO / "missions/valve_wheel.yaml")], set()),
+        (["nodes"], set()),
+        (["schema", "--out", "-"], set()),
+        (["world", "show", WORLD], {"mujoco"}),  # it compiles the world to count bodies and joints
+        (["ach", "ls", "--prefix", f"imports-{uuid.uuid4().hex[:8]}-"], set()),
+    ],
+    ids=["validate", "nodes", "schema", "world show", "ach ls"],
+)
 def test_a_reading_command_loads_no_heavy_library(argv: list[str], allowed: set[str]) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
-    done = subprocess.run([sys.executable, "-c", PROBE, *argv], env=env, capture_output=True, text=True,
-                          timeout=120, cwd=REPO)
+    done = subprocess.run(
+        [sys.executable, "-c", PROBE, *argv], env=env, capture_output=True, text=True, timeout=120, cwd=REPO
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout.splitlines()[-1])
     assert report["code"] == 0, done.stderr

@@ -4,6 +4,7 @@ Each case runs the installed `hubo-drc` script in a subprocess (this tree first 
 checks the one line on stderr names the problem, and that nothing was created or written where
 the mistake would have led.
 """
+
 from __future__ import annotations
 
 import os
@@ -46,7 +47,8 @@ def place(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Place]:
     (tmp / "garbage.yaml").write_bytes(bytes(range(256)) * 4)
     (tmp / "notxml.xml").write_text("this is not XML\n")
     (tmp / "bad_mission.yaml").write_text(
-        "schema_version: 1\nname: bad\ntree:\n  action: {wait: , params: {duration: 3 weeks}}\n")
+        "schema_version: 1\nname: bad\ntree:\n  action: {wait: , params: {duration: 3 weeks}}\n"
+    )
     tag = uuid.uuid4().hex[:10]
     p = Place(tmp, f"mistake-{tag}-empty-", f"mistake-{tag}-foreign-", f"mistake-{tag}-daemon-")
     shm = ShmNamespace(prefix=p.foreign)
@@ -65,8 +67,9 @@ def place(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Place]:
 
 def hubo_drc(*argv: str) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
-    return subprocess.run([str(SCRIPT), *argv], env=env, capture_output=True, text=True, timeout=120,
-                          stdin=subprocess.DEVNULL, cwd=REPO)
+    return subprocess.run(
+        [str(SCRIPT), *argv], env=env, capture_output=True, text=True, timeout=120, stdin=subprocess.DEVNULL, cwd=REPO
+    )
 
 
 # (command line, what the one line must say). {tmp}, {empty}, {foreign}, {daemon} as in Place.
@@ -97,7 +100,10 @@ MISTAKES: list[tuple[list[str], str]] = [
     (["run", "{tmp}/dir"], "argument mission: {tmp}/dir: is a directory, not a regular file"),
     (["run", "{tmp}/bad_mission.yaml", "--out", "{tmp}/run-bad"], "weeks"),
     (["run", STAND, "--world", "{tmp}/missing.yaml"], "argument --world: {tmp}/missing.yaml: no such file"),
-    (["run", STAND, "--world", "{tmp}/garbage.yaml", "--out", "{tmp}/run-garbage"], "garbage.yaml:2:118: not UTF-8 text"),
+    (
+        ["run", STAND, "--world", "{tmp}/garbage.yaml", "--out", "{tmp}/run-garbage"],
+        "garbage.yaml:2:118: not UTF-8 text",
+    ),
     (["run", STAND, "--seed", "-1"], "argument --seed: expected a whole number in [0, 4294967295], got -1"),
     (["run", STAND, "--seed", "1e30"], "argument --seed: expected a whole number, got '1e30'"),
     (["run", STAND, "--out", "{tmp}/file.txt"], "argument --out: {tmp}/file.txt: exists and is not a directory"),
@@ -124,8 +130,10 @@ MISTAKES: list[tuple[list[str], str]] = [
     (["ach", "ls", "--prefix", "a/b"], "argument --prefix: prefix 'a/b'"),
     (["ach", "mk", "bad/name", "--prefix", "{empty}"], "characters '/' are not allowed"),
     (["ach", "mk", "x" * 64, "--prefix", "{empty}"], "at most 63 are allowed"),
-    (["ach", "mk", "huge", "--frames", "100000000", "--size", "100000000", "--prefix", "{empty}"],
-     "100000000 frames x 100000000 B needs a 30 PB file; /dev/shm has"),
+    (
+        ["ach", "mk", "huge", "--frames", "100000000", "--size", "100000000", "--prefix", "{empty}"],
+        "100000000 frames x 100000000 B needs a 30 PB file; /dev/shm has",
+    ),
     (["ach", "mk", "x", "--frames", "abc", "--prefix", "{empty}"], "argument --frames: expected a whole number"),
     (["ach", "mk", "x", "--size", "99999999999", "--prefix", "{empty}"], "argument --size: expected a whole number in"),
     (["ach", "mk", "x", "--mode", "999", "--prefix", "{empty}"], "--mode '999': expected octal permission bits"),
@@ -150,9 +158,12 @@ MISTAKES: list[tuple[list[str], str]] = [
     (["console", "--prefix", "{daemon}", "ctrl", "RSP", "maybe"], "on or off, got 'maybe'"),
     (["console", "--prefix", "{daemon}", "home", "RSP", "LSP"], "home takes one joint"),
     (["console", "--prefix", "{daemon}", "frobnicate"], "unknown command 'frobnicate'"),
-    (["console", "--prefix", "{daemon}", "goto", "'RSP", "0"], "unknown joint \"'RSP\""),
+    (["console", "--prefix", "{daemon}", "goto", "'RSP", "0"], 'unknown joint "\'RSP"'),
     (["console", "--prefix", "{daemon}", "--model", "{tmp}/notxml.xml", "status"], "cannot read the robot model"),
-    (["console", "--prefix", "{daemon}", "--model", "{tmp}/dir", "status"], "argument --model: {tmp}/dir: is a directory, not a regular file"),
+    (
+        ["console", "--prefix", "{daemon}", "--model", "{tmp}/dir", "status"],
+        "argument --model: {tmp}/dir: is a directory, not a regular file",
+    ),
     # the real-time processes
     (["daemon", "--prefix", "a/b"], "argument --prefix: prefix 'a/b'"),
     (["daemon", "--duration", "0"], "argument --duration: expected a duration in seconds > 0, got '0'"),
@@ -207,8 +218,7 @@ def test_goto_out_of_range_writes_nothing_to_hubo_ref(place: Place) -> None:
 
 def test_output_to_a_closed_pipe_ends_quietly() -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": "egl"}
-    proc = subprocess.Popen([str(SCRIPT), "nodes"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            cwd=REPO)
+    proc = subprocess.Popen([str(SCRIPT), "nodes"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=REPO)
     proc.stdout.close()  # the reader is gone before the command writes a byte
     _, err = proc.communicate(timeout=120)
     assert err == b""

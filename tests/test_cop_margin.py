@@ -1,5 +1,6 @@
 """result.json's least centre-of-pressure margin per skill: the referee's series of margins cut by
 the executive's history of which skill ran when."""
+
 from __future__ import annotations
 
 import json

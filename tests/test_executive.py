@@ -1,4 +1,5 @@
 """The executive: ticking a mission's tree on the run's clock, its history, safe stops, result and recording."""
+
 from __future__ import annotations
 
 import json
@@ -47,8 +48,10 @@ def registry() -> Registry:
 
 
 def _mission(registry: Registry, tree: str, budget: str = "1 min") -> object:
-    text = (f"schema_version: 1\nname: t\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\ntick_hz: 20\n"
-            f"budget: {budget}\ntree:\n{tree}")
+    text = (
+        f"schema_version: 1\nname: t\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\ntick_hz: 20\n"
+        f"budget: {budget}\ntree:\n{tree}"
+    )
     return mission_from_text(text, registry)
 
 
@@ -136,9 +139,19 @@ def test_a_run_writes_result_json_and_a_recording_with_every_view(registry, tmp_
     assert result["nodes"]["stand_still"]["running_s"] == pytest.approx(2.0, abs=0.06)
     assert result["history"][0] == {"t": 0.0, "node": "stand_still", "from": "invalid", "to": "running"}
     entities = {chunk.entity_path for chunk in rc.RrdReader(tmp_path / "recording.rrd").stream()}
-    for needed in ("/tree", "/log/tree", "/camera/image", "/camera/verdict", "/world/balance/com",
-                   "/world/balance/zmp", "/world/balance/support", "/metrics/tracking_error_deg/legs",
-                   "/metrics/bus_utilisation_pct/lower", "/metrics/margin_m/com", "/world/bodies/valve/capsules"):
+    for needed in (
+        "/tree",
+        "/log/tree",
+        "/camera/image",
+        "/camera/verdict",
+        "/world/balance/com",
+        "/world/balance/zmp",
+        "/world/balance/support",
+        "/metrics/tracking_error_deg/legs",
+        "/metrics/bus_utilisation_pct/lower",
+        "/metrics/margin_m/com",
+        "/world/bodies/valve/capsules",
+    ):
         assert needed in entities, needed
 
 
@@ -170,9 +183,19 @@ def test_the_camera_view_draws_a_detection_and_names_a_miss():
     frame = CameraFrame(1.0, 7, np.zeros((480, 640, 3), np.uint8), np.ones((480, 640), np.float32), k)
     strips, label, _ = CameraView.outline(frame, np.eye(4), NotFound(7, 1.0, "no pixels of the target colour"))
     assert strips == [] and label == "not found: no pixels of the target colour"
-    wheel = WheelDetection(7, 1.0, np.eye(4), centre=np.array([0.0, 0.0, 1.5]), normal=np.array([0.0, 0.0, -1.0]),
-                           radius_m=0.19, spoke_angle_rad=0.0, spoke_count=3, confidence=0.9, rim_coverage=1.0,
-                           pixels=5000)
+    wheel = WheelDetection(
+        7,
+        1.0,
+        np.eye(4),
+        centre=np.array([0.0, 0.0, 1.5]),
+        normal=np.array([0.0, 0.0, -1.0]),
+        radius_m=0.19,
+        spoke_angle_rad=0.0,
+        spoke_count=3,
+        confidence=0.9,
+        rim_coverage=1.0,
+        pixels=5000,
+    )
     strips, label, _ = CameraView.outline(frame, np.eye(4), wheel)
     uv = strips[0]
     radius_px = np.hypot(uv[:, 0] - k.cx, uv[:, 1] - k.cy)
@@ -185,7 +208,9 @@ def test_the_mission_target_names_the_wheel_s_spokes_never_its_pose():
     the spoke pitch, and from above the head often sees one spoke whole); never where the valve is."""
     from executive.sim_session import valve_target
 
-    wheel = valve_target(world_from_text("valve: {type: wheel, position: [1.5, 0, 1], spokes: 4, color: [0.1, 0.2, 0.9]}"))
+    wheel = valve_target(
+        world_from_text("valve: {type: wheel, position: [1.5, 0, 1], spokes: 4, color: [0.1, 0.2, 0.9]}")
+    )
     assert (wheel.kind, wheel.spokes, wheel.color_rgb) == ("wheel", 4, (0.1, 0.2, 0.9))
     lever = valve_target(world_from_text("valve: {type: lever, position: [1.5, 0, 1]}"))
     assert lever.kind == "lever" and lever.spokes is None

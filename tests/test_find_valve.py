@@ -1,4 +1,5 @@
 """find_valve: head scan and body turn until perception is confident, on the real lock-step stack."""
+
 from __future__ import annotations
 
 import math
@@ -33,8 +34,10 @@ def centre_error_mm(sim, estimate) -> float:
 
 def report(label: str, sim, run) -> None:
     err = centre_error_mm(sim, run.outputs["valve"]) if "valve" in run.outputs else math.nan
-    print(f"{label}: {run.status.value} in {run.sim_time_s:.1f} s sim / {run.wall_time_s:.1f} s wall, "
-          f"centre error {err:.1f} mm, figures {run.figures}, reason: {run.reason}")
+    print(
+        f"{label}: {run.status.value} in {run.sim_time_s:.1f} s sim / {run.wall_time_s:.1f} s wall, "
+        f"centre error {err:.1f} mm, figures {run.figures}, reason: {run.reason}"
+    )
 
 
 def test_valve_ahead_is_found_in_a_few_seconds(skill_sim):

@@ -1,4 +1,5 @@
 """Fingers through the supervisor: position targets in, PWM duties to the hand boards, the hand opens and closes."""
+
 from __future__ import annotations
 
 import mujoco

@@ -1,4 +1,5 @@
 """Footstep planning: every step within Hubo2+'s limits, the soles never touching, the target reached."""
+
 from __future__ import annotations
 
 import math
@@ -8,8 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from motion.footsteps import (Footstep, FootstepLimits, Stance, feet_of, other, plan_footsteps, stance_of,
-                              wrap_angle)
+from motion.footsteps import Footstep, FootstepLimits, Stance, feet_of, other, plan_footsteps, stance_of, wrap_angle
 
 LIMITS = FootstepLimits()
 HOME = feet_of(Stance(0.0, 0.0, 0.0), LIMITS)
@@ -41,8 +41,9 @@ def walk_through(right: Footstep, left: Footstep, steps: list[Footstep]):
         feet[s.side] = s
 
 
-def check_plan(right: Footstep, left: Footstep, target: Stance, steps: list[Footstep],
-               limits: FootstepLimits = LIMITS) -> None:
+def check_plan(
+    right: Footstep, left: Footstep, target: Stance, steps: list[Footstep], limits: FootstepLimits = LIMITS
+) -> None:
     """What the walking controller and the legs rely on, for every step of a plan."""
     previous = None
     for step, stance in walk_through(right, left, steps):

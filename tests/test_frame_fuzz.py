@@ -8,6 +8,7 @@ channel status, a rejected reference, a refused command record, a rejected frame
 result (references finite and within the joints' ranges, the physics finite), never an
 exception, within 1 s (hypothesis's deadline).
 """
+
 from __future__ import annotations
 
 from collections.abc import Iterator
@@ -31,8 +32,12 @@ from sim_worlds.robot_stack import CONTROL_PERIOD_S, SimulatedLowLevel
 from sim_worlds.world_file import world_from_text
 
 HOLD_SLACK_RAD = 0.05
-FUZZ = settings(max_examples=100, deadline=1000, derandomize=True,
-                suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+FUZZ = settings(
+    max_examples=100,
+    deadline=1000,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 
 
 class Robot:
@@ -83,9 +88,11 @@ def robot() -> Iterator[Robot]:
 def _ref_messages() -> st.SearchStrategy[bytes]:
     joints = HUBO_REF_DTYPE["ref"].shape[0]
     plausible = st.builds(
-        _ref, st.lists(st.floats(-4.0, 4.0) | st.floats(), min_size=joints, max_size=joints),
+        _ref,
+        st.lists(st.floats(-4.0, 4.0) | st.floats(), min_size=joints, max_size=joints),
         st.lists(st.integers(-1, 4), min_size=joints, max_size=joints),
-        st.lists(st.integers(-128, 127), min_size=joints, max_size=joints))
+        st.lists(st.integers(-128, 127), min_size=joints, max_size=joints),
+    )
     return arrays(HUBO_REF_DTYPE, ()).map(to_bytes) | plausible
 
 
@@ -116,13 +123,18 @@ def _board_cmd(command: int, joint: int, params: list[float]) -> bytes:
 
 
 _BOARD_CMDS = st.builds(
-    _board_cmd, st.sampled_from([int(c) for c in BoardCommand]) | st.integers(0, 2**16 - 1),
-    st.sampled_from([*SLOT_NAMES, ALL_JOINTS]) | st.integers(-2**15, 2**15 - 1),
-    st.lists(st.floats(), min_size=4, max_size=4))
+    _board_cmd,
+    st.sampled_from([int(c) for c in BoardCommand]) | st.integers(0, 2**16 - 1),
+    st.sampled_from([*SLOT_NAMES, ALL_JOINTS]) | st.integers(-(2**15), 2**15 - 1),
+    st.lists(st.floats(), min_size=4, max_size=4),
+)
 
 
-@given(frame=_BOARD_CMDS | arrays(HUBO_BOARD_CMD_DTYPE, ()).map(to_bytes)
-       | st.binary(min_size=1, max_size=2 * HUBO_BOARD_CMD_DTYPE.itemsize))
+@given(
+    frame=_BOARD_CMDS
+    | arrays(HUBO_BOARD_CMD_DTYPE, ()).map(to_bytes)
+    | st.binary(min_size=1, max_size=2 * HUBO_BOARD_CMD_DTYPE.itemsize)
+)
 @example(frame=_board_cmd(int(BoardCommand.BEEP), 0, [1e308, 0.0, 0.0, 0.0]))
 @FUZZ
 def test_any_board_command_frame_is_run_once_or_refused_with_a_reason(robot: Robot, frame: bytes) -> None:
@@ -146,18 +158,27 @@ _HUBO_IDS = sorted(m.frame_id for m in cp.database().messages)
 _HAND = next(b for b in bm.MOTOR_BOARDS if b.layout is bm.BoardLayout.HAND)
 
 
-@given(bus=st.integers(0, len(BUS_NAMES) - 1),
-       arbitration_id=st.sampled_from(_HUBO_IDS) | st.integers(0, 0x7FF),
-       data=st.binary(max_size=8), remote=st.booleans())
-@example(bus=_HAND.bus, arbitration_id=cp.COMMAND_ID, data=bytes([_HAND.number, int(cp.Command.GET_ENCODER), 7]),
-         remote=False)
+@given(
+    bus=st.integers(0, len(BUS_NAMES) - 1),
+    arbitration_id=st.sampled_from(_HUBO_IDS) | st.integers(0, 0x7FF),
+    data=st.binary(max_size=8),
+    remote=st.booleans(),
+)
+@example(
+    bus=_HAND.bus,
+    arbitration_id=cp.COMMAND_ID,
+    data=bytes([_HAND.number, int(cp.Command.GET_ENCODER), 7]),
+    remote=False,
+)
 @FUZZ
-def test_any_can_frame_is_handled_or_counted_as_rejected_by_the_boards(robot: Robot, bus: int, arbitration_id: int,
-                                                                       data: bytes, remote: bool) -> None:
+def test_any_can_frame_is_handled_or_counted_as_rejected_by_the_boards(
+    robot: Robot, bus: int, arbitration_id: int, data: bytes, remote: bool
+) -> None:
     rack = robot.low.racks[bus]
     rejected = rack.frames_rejected
-    msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, is_remote_frame=remote,
-                      dlc=len(data))
+    msg = can.Message(
+        arbitration_id=arbitration_id, data=data, is_extended_id=False, is_remote_frame=remote, dlc=len(data)
+    )
     robot.fuzzers[bus].send(msg)
     robot.run(0.001)  # the boards service their bus every physics tick
     try:

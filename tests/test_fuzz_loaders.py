@@ -6,12 +6,14 @@ problem, each naming the file, none of them huge), never in another exception, a
 of CPU time per example. CPU time, not wall time: the machine is shared, and a loader that is
 fast on its own can wait seconds for a core.
 """
+
 from __future__ import annotations
 
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
+from collections.abc import Callable
 
 import pytest
 import yaml
@@ -28,12 +30,16 @@ from sim_worlds.world_file import World, load_world, world_from_text
 REPO = Path(__file__).resolve().parents[1]
 WORLD_TEXT = (REPO / "sim_worlds" / "worlds" / "valve_wheel.yaml").read_text()
 LEVER_TEXT = (REPO / "sim_worlds" / "worlds" / "valve_lever.yaml").read_text()
-MISSION_TEXT = (REPO / "missions" / "valve_wheel.yaml").read_text().replace(
-    "../sim_worlds/worlds/valve_wheel.yaml", str(REPO / "sim_worlds" / "worlds" / "valve_wheel.yaml"))
+MISSION_TEXT = (
+    (REPO / "missions" / "valve_wheel.yaml")
+    .read_text()
+    .replace("../sim_worlds/worlds/valve_wheel.yaml", str(REPO / "sim_worlds" / "worlds" / "valve_wheel.yaml"))
+)
 MAX_CPU_S = 1.0
 MAX_PROBLEM_CHARS = 600
-FUZZ = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow,
-                                                                         HealthCheck.data_too_large])
+FUZZ = settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+)
 
 
 @pytest.fixture(scope="module")
@@ -57,15 +63,46 @@ def answered(load: Callable[[], Any], source: str) -> Any:
     return result
 
 
-scalars = st.one_of(st.none(), st.booleans(), st.integers(), st.integers(min_value=-10**30, max_value=10**30),
-                    st.floats(), st.text(max_size=30), st.sampled_from(["1 s", "3 m", "$turn", "1e6", "0x10", "nan",
-                                                                       "wheel", "lever", "disk", ""]))
-keys = st.one_of(st.text(max_size=12), st.sampled_from(["valve", "position", "tree", "sequence", "children", "skill",
-                                                        "params", "type", "value", "min", "max", "world", "kind",
-                                                        "radius_m", "name", "schema_version"]),
-                 st.integers(), st.booleans(), st.none())
-values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=5),
-                                                       st.dictionaries(keys, inner, max_size=5)), max_leaves=40)
+scalars = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(),
+    st.integers(min_value=-(10**30), max_value=10**30),
+    st.floats(),
+    st.text(max_size=30),
+    st.sampled_from(["1 s", "3 m", "$turn", "1e6", "0x10", "nan", "wheel", "lever", "disk", ""]),
+)
+keys = st.one_of(
+    st.text(max_size=12),
+    st.sampled_from(
+        [
+            "valve",
+            "position",
+            "tree",
+            "sequence",
+            "children",
+            "skill",
+            "params",
+            "type",
+            "value",
+            "min",
+            "max",
+            "world",
+            "kind",
+            "radius_m",
+            "name",
+            "schema_version",
+        ]
+    ),
+    st.integers(),
+    st.booleans(),
+    st.none(),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(st.lists(inner, max_size=5), st.dictionaries(keys, inner, max_size=5)),
+    max_leaves=40,
+)
 
 
 def dump(data: Any) -> str:
@@ -106,16 +143,27 @@ def mutate(data: Any, path: tuple, how: str, key: Any, value: Any) -> Any:
 def mutated_doc(text: str):
     doc = yaml.safe_load(text)
     paths = paths_of(doc)
-    return st.builds(lambda i, how, key, value: mutate(doc, paths[i % len(paths)], how, key, value),
-                     st.integers(min_value=0), st.sampled_from(["replace", "add", "delete"]), keys, values)
+    return st.builds(
+        lambda i, how, key, value: mutate(doc, paths[i % len(paths)], how, key, value),
+        st.integers(min_value=0),
+        st.sampled_from(["replace", "add", "delete"]),
+        keys,
+        values,
+    )
 
 
 def text_edits(text: str):
     """A valid file with a slice replaced by random text, or removed, or repeated."""
     n = len(text)
-    return st.builds(lambda a, b, insert, repeat: text[:min(a, b)] + (text[min(a, b):max(a, b)] * repeat if repeat
-                                                                         else insert) + text[max(a, b):],
-                     st.integers(0, n), st.integers(0, n), st.text(max_size=20), st.integers(0, 3))
+    return st.builds(
+        lambda a, b, insert, repeat: (
+            text[: min(a, b)] + (text[min(a, b) : max(a, b)] * repeat if repeat else insert) + text[max(a, b) :]
+        ),
+        st.integers(0, n),
+        st.integers(0, n),
+        st.text(max_size=20),
+        st.integers(0, 3),
+    )
 
 
 def world_text(text: str) -> Any:

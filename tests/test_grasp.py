@@ -1,5 +1,6 @@
 """The grasp skill on the real lock-step stack: the rim held by friction after PBVS, a deliberate miss
 retried, bad input refused. The robot is placed in front of the wheel by the world file (no walking)."""
+
 from __future__ import annotations
 
 import math

@@ -1,4 +1,5 @@
 """home: the robot comes back to HOME_POSTURE through the supervisor, on the real lock-step stack."""
+
 from __future__ import annotations
 
 import math

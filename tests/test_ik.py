@@ -1,4 +1,5 @@
 """Whole-body IK (pink QP) and the thesis's Jacobian-transpose baseline: convergence, limits, balance, gaze."""
+
 from __future__ import annotations
 
 import math
@@ -170,17 +171,20 @@ def test_a_com_target_moves_the_com_over_the_feet_and_clearing_targets_empties_t
         ik.reach()
 
 
-@pytest.mark.parametrize("call, message", [
-    (lambda ik: ik.set_hand_target("right", [np.nan, 0.0, 1.0]), "not finite"),
-    (lambda ik: ik.set_hand_target("middle", [0.3, 0.0, 1.0]), "unknown hand 'middle'"),
-    (lambda ik: ik.set_frame_target("noSuchFrame", [0.3, 0.0, 1.0]), "noSuchFrame"),
-    (lambda ik: ik.set_frame_target("rightFoot", [0.3, 0.0, 0.0]), "held in contact"),
-    (lambda ik: ik.set_hand_target("right", [0.3, 0.0, 1.0], np.ones((3, 3))), "not a rotation"),
-    (lambda ik: ik.set_gaze_target([1.0, np.inf, 1.0]), "not finite"),
-    (lambda ik: ik.reset({"XYZ": 0.1}), "XYZ"),
-    (lambda ik: ik.reset({"RSP": math.nan}), "RSP"),
-    (lambda ik: ik.reach(), "no target"),
-])
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda ik: ik.set_hand_target("right", [np.nan, 0.0, 1.0]), "not finite"),
+        (lambda ik: ik.set_hand_target("middle", [0.3, 0.0, 1.0]), "unknown hand 'middle'"),
+        (lambda ik: ik.set_frame_target("noSuchFrame", [0.3, 0.0, 1.0]), "noSuchFrame"),
+        (lambda ik: ik.set_frame_target("rightFoot", [0.3, 0.0, 0.0]), "held in contact"),
+        (lambda ik: ik.set_hand_target("right", [0.3, 0.0, 1.0], np.ones((3, 3))), "not a rotation"),
+        (lambda ik: ik.set_gaze_target([1.0, np.inf, 1.0]), "not finite"),
+        (lambda ik: ik.reset({"XYZ": 0.1}), "XYZ"),
+        (lambda ik: ik.reset({"RSP": math.nan}), "RSP"),
+        (lambda ik: ik.reach(), "no target"),
+    ],
+)
 def test_bad_input_is_a_value_error_naming_it(robot, call, message):
     ik = WholeBodyIK(robot)
     with pytest.raises(ValueError, match=message):

@@ -9,6 +9,7 @@ stand_blink (tests/data/campaign_blink.yaml on random_world(0)), find_timeout an
 (missions/valve_wheel.yaml on its world with `budget: 20 s`) and valve_lever
 (missions/valve_lever.yaml on its world).
 """
+
 from __future__ import annotations
 
 import json
@@ -101,14 +102,20 @@ def test_refusals_are_counted_but_do_not_fail_a_run(stand):
     assert verdict.ok and verdict.refusals == 5
 
 
-@pytest.mark.parametrize("turned, cause", [
-    (355.0, None), (365.0, None), (354.9, Cause.TURNED_SHORT), (365.1, Cause.TURNED_OVER),
-    (-360.0, Cause.WRONG_WAY), (0.0, Cause.TURNED_SHORT),
-])
+@pytest.mark.parametrize(
+    "turned, cause",
+    [
+        (355.0, None),
+        (365.0, None),
+        (354.9, Cause.TURNED_SHORT),
+        (365.1, Cause.TURNED_OVER),
+        (-360.0, Cause.WRONG_WAY),
+        (0.0, Cause.TURNED_SHORT),
+    ],
+)
 def test_a_wheel_must_turn_the_requested_way_within_5_deg(wheel, turned, cause):
     wheel["valve"]["turned_deg"] = turned
-    turns = [f for f in judge(wheel).failures
-             if f.cause in (Cause.TURNED_SHORT, Cause.TURNED_OVER, Cause.WRONG_WAY)]
+    turns = [f for f in judge(wheel).failures if f.cause in (Cause.TURNED_SHORT, Cause.TURNED_OVER, Cause.WRONG_WAY)]
     if cause is None:
         assert turns == []
     else:
@@ -138,11 +145,16 @@ def test_a_lever_must_end_at_88_deg_or_more(turned, short):
         assert verdict.reasons == (f"lever at {turned:.1f} deg, short of 88 deg (requested 90)",)
 
 
-@pytest.mark.parametrize("guarantee, cause", [
-    (Guarantee.BALANCE, Cause.REFUSED_BALANCE), (Guarantee.SELF_COLLISION, Cause.REFUSED_SELF_COLLISION),
-    (Guarantee.TORQUE, Cause.REFUSED_TORQUE), (Guarantee.JOINT_LIMITS, Cause.REFUSED_JOINT_LIMITS),
-    (Guarantee.OWNERSHIP, Cause.REFUSED_OTHER),
-])
+@pytest.mark.parametrize(
+    "guarantee, cause",
+    [
+        (Guarantee.BALANCE, Cause.REFUSED_BALANCE),
+        (Guarantee.SELF_COLLISION, Cause.REFUSED_SELF_COLLISION),
+        (Guarantee.TORQUE, Cause.REFUSED_TORQUE),
+        (Guarantee.JOINT_LIMITS, Cause.REFUSED_JOINT_LIMITS),
+        (Guarantee.OWNERSHIP, Cause.REFUSED_OTHER),
+    ],
+)
 def test_a_refused_motion_is_classified_by_the_guarantee_that_refused_it(guarantee, cause):
     result = _result("find_timeout")
     answer = Answer(7, "find", Verdict.REFUSED, guarantee, "NKY", 0.02, "over by 0.02")
@@ -174,10 +186,23 @@ def test_the_report_groups_failures_by_skill_and_cause(tmp_path, stand):
     for world, result in zip(worlds, runs, strict=True):
         store.clear(world.id)
         entries.append(world_entry(world, WorldRun(0, "", result, "here", 10.0), store, None, False))
-    totals = Totals(worlds=4, ok=1, failed=3, success_rate=0.25, wilson_95=(0.0456, 0.6994), refusals=0,
-                    complete=True, commit="c", pool="p", mission="m", faults=None, held_out_seeds=False,
-                    machine={"processor": "p", "cpus": 2, "python": "3", "host": "h", "world_hosts": []},
-                    wall_time_s=1.0, finished="now")
+    totals = Totals(
+        worlds=4,
+        ok=1,
+        failed=3,
+        success_rate=0.25,
+        wilson_95=(0.0456, 0.6994),
+        refusals=0,
+        complete=True,
+        commit="c",
+        pool="p",
+        mission="m",
+        faults=None,
+        held_out_seeds=False,
+        machine={"processor": "p", "cpus": 2, "python": "3", "host": "h", "world_hosts": []},
+        wall_time_s=1.0,
+        finished="now",
+    )
     report = report_text(CampaignFile(worlds=entries, totals=totals), [])
     assert "| find_valve (find) | timeout | 2 | seed0, seed2 |" in report
     assert "| (whole run) | self-collision | 1 | seed3 |" in report

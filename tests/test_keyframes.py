@@ -1,4 +1,5 @@
 """Keyframe motion: the file format and its errors, the quintic interpolation, wave.yaml through the supervisor."""
+
 from __future__ import annotations
 
 import re
@@ -25,15 +26,19 @@ HOME_ARM = {j: HOME_POSTURE.get(j, 0.0) for j in ARM}
 def motion(times, values, stops=None) -> KeyframeMotion:
     """A one-joint (REB) motion in the right arm group."""
     stops = stops or [False] * len(times)
-    return KeyframeMotion("m", "", ("right_arm",), np.array(times, float),
-                          tuple({"REB": float(v)} for v in values), tuple(stops))
+    return KeyframeMotion(
+        "m", "", ("right_arm",), np.array(times, float), tuple({"REB": float(v)} for v in values), tuple(stops)
+    )
 
 
-keyframe_lists = st.integers(1, 6).flatmap(lambda n: st.tuples(
-    st.lists(st.floats(0.1, 2.0), min_size=n, max_size=n),
-    st.lists(st.floats(-2.3, 0.2), min_size=n, max_size=n),
-    st.lists(st.booleans(), min_size=n, max_size=n),
-    st.floats(-2.3, 0.2)))
+keyframe_lists = st.integers(1, 6).flatmap(
+    lambda n: st.tuples(
+        st.lists(st.floats(0.1, 2.0), min_size=n, max_size=n),
+        st.lists(st.floats(-2.3, 0.2), min_size=n, max_size=n),
+        st.lists(st.booleans(), min_size=n, max_size=n),
+        st.floats(-2.3, 0.2),
+    )
+)
 
 
 @settings(max_examples=60, deadline=None)
@@ -74,8 +79,10 @@ def test_jerk_is_bounded_and_acceleration_zero_at_the_key_poses():
 
 
 def test_a_joint_no_keyframe_names_holds_its_start_and_named_joints_carry_forward():
-    m = keyframes_from_text("name: m\ngroups: [right_arm]\nkeyframes:\n"
-                            "  - {time_s: 1.0, joints: {RSP: -0.5}}\n  - {time_s: 2.0, joints: {REB: -1.0}}\n")
+    m = keyframes_from_text(
+        "name: m\ngroups: [right_arm]\nkeyframes:\n"
+        "  - {time_s: 1.0, joints: {RSP: -0.5}}\n  - {time_s: 2.0, joints: {REB: -1.0}}\n"
+    )
     start = {**HOME_ARM, "RWY": 0.3}
     table = m.key_table(start)
     assert table[2, ARM.index("RSP")] == -0.5  # carried from key 0 to key 1
@@ -113,15 +120,17 @@ def problems(text: str, robot=None) -> list[str]:
 
 
 def test_every_mistake_is_reported_at_once_with_file_line_and_column(robot):
-    text = ("name: bad\n"
-            "groups: [right_arm]\n"
-            "keyframes:\n"
-            "  - time_s: 1.0\n"
-            "    joints: {RSP: -0.5, XYZ: 0.1}\n"
-            "  - time_s: 0.5\n"
-            "    joints: {LEB: -0.2}\n"
-            "  - time_s: 2.0\n"
-            "    joints: {REB: -3.0}\n")
+    text = (
+        "name: bad\n"
+        "groups: [right_arm]\n"
+        "keyframes:\n"
+        "  - time_s: 1.0\n"
+        "    joints: {RSP: -0.5, XYZ: 0.1}\n"
+        "  - time_s: 0.5\n"
+        "    joints: {LEB: -0.2}\n"
+        "  - time_s: 2.0\n"
+        "    joints: {REB: -3.0}\n"
+    )
     found = problems(text, robot)
     assert len(found) == 4
     assert all(re.match(r"k\.yaml:\d+:\d+: ", p) for p in found)
@@ -132,16 +141,18 @@ def test_every_mistake_is_reported_at_once_with_file_line_and_column(robot):
     assert "outside its limits" in by_line[9]
 
 
-@pytest.mark.parametrize("text, expected", [
-    ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: .nan}}\n", "finite"),
-    ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: '0.5'}}\n", "valid number"),
-    ("name: m\ngroups: [arms]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: 0.5}}\n", "expected one of"),
-    ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 0.0, joints: {RSP: 0.5}}\n", "greater than 0"),
-    ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: 0.5}, hold: 1}\n",
-     "unknown key"),
-    ("name: m\ngroups: [right_arm]\nkeyframes: []\n", "at least 1"),
-    ("groups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: 0.5}}\n", "name: required"),
-])
+@pytest.mark.parametrize(
+    "text, expected",
+    [
+        ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: .nan}}\n", "finite"),
+        ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: '0.5'}}\n", "valid number"),
+        ("name: m\ngroups: [arms]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: 0.5}}\n", "expected one of"),
+        ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 0.0, joints: {RSP: 0.5}}\n", "greater than 0"),
+        ("name: m\ngroups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: 0.5}, hold: 1}\n", "unknown key"),
+        ("name: m\ngroups: [right_arm]\nkeyframes: []\n", "at least 1"),
+        ("groups: [right_arm]\nkeyframes:\n  - {time_s: 1.0, joints: {RSP: 0.5}}\n", "name: required"),
+    ],
+)
 def test_bad_files_name_the_problem(text, expected):
     assert any(expected in p for p in problems(text)), problems(text)
 
@@ -172,9 +183,11 @@ class RecordingClient:
 
 
 def test_play_sends_one_trajectory_per_group_leased_for_the_whole_motion():
-    m = keyframes_from_text("name: look\ngroups: [right_arm, head]\nkeyframes:\n"
-                            "  - {time_s: 1.0, joints: {RSP: -0.4, NKY: 0.3}}\n"
-                            "  - {time_s: 2.0, joints: {NKY: -0.3}}\n")
+    m = keyframes_from_text(
+        "name: look\ngroups: [right_arm, head]\nkeyframes:\n"
+        "  - {time_s: 1.0, joints: {RSP: -0.4, NKY: 0.3}}\n"
+        "  - {time_s: 2.0, joints: {NKY: -0.3}}\n"
+    )
     start = {**HOME_ARM, "NKY": 0.0, "NK1": 0.0, "NK2": 0.0}
     client = RecordingClient()
     seqs = play(client, m, start, period_s=0.05)

@@ -1,4 +1,5 @@
 """Leg IK: the closed form against Pinocchio's forward kinematics of the same MJCF."""
+
 from __future__ import annotations
 
 import math
@@ -26,7 +27,9 @@ def feet_of(robot: RobotModel, joints: dict[str, float], pelvis: pin.SE3) -> tup
 
 
 def pose_error(a: pin.SE3, b: pin.SE3) -> tuple[float, float]:
-    return float(np.linalg.norm(a.translation - b.translation)), float(np.linalg.norm(pin.log3(a.rotation.T @ b.rotation)))
+    return float(np.linalg.norm(a.translation - b.translation)), float(
+        np.linalg.norm(pin.log3(a.rotation.T @ b.rotation))
+    )
 
 
 def test_geometry_is_read_from_the_model(ik):

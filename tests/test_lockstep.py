@@ -1,4 +1,5 @@
 """The lock-step runner: periods, fixed order within a tick, and refusal of periods it cannot keep."""
+
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,5 @@
 """The robot commanded only through hubo-ref -> hubo-daemon -> CAN -> boards -> actuators, in lock-step."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Pinned wire layouts of hubo-ref, hubo-state and hubo-board-cmd, and their helpers."""
+
 from __future__ import annotations
 
 import struct
@@ -19,13 +20,29 @@ PINNED = {
     "HUBO_REF_DTYPE": (480, {"seq": 0, "time": 8, "ref": 16, "mode": 352, "comply": 436}),
     "IMU_DTYPE": (48, {"ax": 0, "ay": 8, "az": 16, "wx": 24, "wy": 32, "wz": 40}),
     "FT_DTYPE": (24, {"mx": 0, "my": 8, "fz": 16}),
-    "JOINT_STATE_DTYPE": (64, {"ref": 0, "pos": 8, "vel": 16, "cur": 24, "duty": 32, "heat": 40, "tmp": 48,
-                               "status": 56, "active": 60, "zeroed": 61, "comply": 62}),
+    "JOINT_STATE_DTYPE": (
+        64,
+        {
+            "ref": 0,
+            "pos": 8,
+            "vel": 16,
+            "cur": 24,
+            "duty": 32,
+            "heat": 40,
+            "tmp": 48,
+            "status": 56,
+            "active": 60,
+            "zeroed": 61,
+            "comply": 62,
+        },
+    ),
     "POWER_DTYPE": (24, {"voltage": 0, "current": 8, "power": 16}),
     "LOOP_DTYPE": (32, {"cycles": 0, "late_cycles": 8, "ref_wait_cycles": 16, "max_jitter": 24}),
     "BUS_DTYPE": (32, {"frames_sent": 0, "frames_dropped": 8, "frames_corrupt": 16, "utilisation": 24}),
-    "HUBO_STATE_DTYPE": (3064, {"seq": 0, "time": 8, "imu": 16, "ft": 160, "joint": 256, "power": 2944,
-                                "loop": 2968, "bus": 3000}),
+    "HUBO_STATE_DTYPE": (
+        3064,
+        {"seq": 0, "time": 8, "imu": 16, "ft": 160, "joint": 256, "power": 2944, "loop": 2968, "bus": 3000},
+    ),
     "HUBO_BOARD_CMD_DTYPE": (56, {"seq": 0, "time": 8, "command": 16, "joint": 18, "param": 24}),
 }
 
@@ -85,7 +102,9 @@ def test_state_round_trips_through_bytes() -> None:
     assert back.shape == ()
     assert back.tobytes() == msg.tobytes()
     assert back["joint"]["pos"][slot_of("RHP")] == -0.3
-    assert m.JointStatus(int(back["joint"]["status"][slot_of("RHP")])) == m.JointStatus.CTRL_ON | m.JointStatus.HOME_FLAG
+    assert (
+        m.JointStatus(int(back["joint"]["status"][slot_of("RHP")])) == m.JointStatus.CTRL_ON | m.JointStatus.HOME_FLAG
+    )
 
 
 def test_from_bytes_of_bytes_is_read_only_and_of_bytearray_writable() -> None:
@@ -111,20 +130,51 @@ def test_to_bytes_takes_exactly_one_structured_message() -> None:
 
 def test_reference_modes_have_the_hubo_ach_values() -> None:
     assert [(mode.name, int(mode)) for mode in m.RefMode] == [
-        ("REF_FILTER", 0), ("REF", 1), ("COMPLIANT", 2), ("ENC_FILTER", 3)]
+        ("REF_FILTER", 0),
+        ("REF", 1),
+        ("COMPLIANT", 2),
+        ("ENC_FILTER", 3),
+    ]
     assert (m.REF_FILTER, m.REF, m.COMPLIANT, m.ENC_FILTER) == tuple(m.RefMode)
 
 
 def test_status_flags_are_distinct_single_bits_with_pinned_positions() -> None:
-    expected = ["DRIVER_ON", "CTRL_ON", "MODE", "LIMIT_SWITCH", "HOME_FLAG", "JAM", "PWM_SATURATED",
-                "BIG_ERROR", "ENC_ERROR", "DRIVER_FAULT", "MOTOR_FAIL", "POS_ERR", "VEL_ERR", "ACC_ERR", "TEMP_ERR"]
+    expected = [
+        "DRIVER_ON",
+        "CTRL_ON",
+        "MODE",
+        "LIMIT_SWITCH",
+        "HOME_FLAG",
+        "JAM",
+        "PWM_SATURATED",
+        "BIG_ERROR",
+        "ENC_ERROR",
+        "DRIVER_FAULT",
+        "MOTOR_FAIL",
+        "POS_ERR",
+        "VEL_ERR",
+        "ACC_ERR",
+        "TEMP_ERR",
+    ]
     assert [(flag.name, int(flag)) for flag in m.JointStatus] == [(n, 1 << i) for i, n in enumerate(expected)]
 
 
 def test_board_command_values_are_pinned_and_zero_is_not_a_command() -> None:
     assert {c.name: int(c) for c in m.BoardCommand} == {
-        "HOME": 1, "HOME_ALL": 2, "CTRL_ON": 3, "CTRL_OFF": 4, "CTRL_ALL": 5, "CTRL_OFF_ALL": 6, "INIT": 7,
-        "INIT_ALL": 8, "RESET": 9, "ZERO": 10, "ESTOP": 11, "BEEP": 12, "SET_GAINS": 13}
+        "HOME": 1,
+        "HOME_ALL": 2,
+        "CTRL_ON": 3,
+        "CTRL_OFF": 4,
+        "CTRL_ALL": 5,
+        "CTRL_OFF_ALL": 6,
+        "INIT": 7,
+        "INIT_ALL": 8,
+        "RESET": 9,
+        "ZERO": 10,
+        "ESTOP": 11,
+        "BEEP": 12,
+        "SET_GAINS": 13,
+    }
     with pytest.raises(m.MessageError, match="unknown command 0"):
         m.validate_board_cmd(np.zeros((), m.HUBO_BOARD_CMD_DTYPE))
 
@@ -142,13 +192,16 @@ def test_valid_board_commands_pass() -> None:
     assert m.validate_board_cmd(m.from_bytes(m.to_bytes(gains), m.HUBO_BOARD_CMD_DTYPE)) is m.BoardCommand.SET_GAINS
 
 
-@pytest.mark.parametrize("command, joint, param, match", [
-    (99, 0, (0, 0, 0, 0), "seq 5: unknown command 99"),
-    (m.BoardCommand.HOME, 18, (0, 0, 0, 0), "HOME needs a joint slot.*got 18"),
-    (m.BoardCommand.CTRL_ON, m.ALL_JOINTS, (0, 0, 0, 0), "CTRL_ON needs a joint slot.*got -1"),
-    (m.BoardCommand.HOME_ALL, 3, (0, 0, 0, 0), "HOME_ALL acts on every joint; joint must be -1, got 3"),
-    (m.BoardCommand.BEEP, 0, (float("nan"), 0, 0, 0), "BEEP parameters must be finite"),
-])
+@pytest.mark.parametrize(
+    "command, joint, param, match",
+    [
+        (99, 0, (0, 0, 0, 0), "seq 5: unknown command 99"),
+        (m.BoardCommand.HOME, 18, (0, 0, 0, 0), "HOME needs a joint slot.*got 18"),
+        (m.BoardCommand.CTRL_ON, m.ALL_JOINTS, (0, 0, 0, 0), "CTRL_ON needs a joint slot.*got -1"),
+        (m.BoardCommand.HOME_ALL, 3, (0, 0, 0, 0), "HOME_ALL acts on every joint; joint must be -1, got 3"),
+        (m.BoardCommand.BEEP, 0, (float("nan"), 0, 0, 0), "BEEP parameters must be finite"),
+    ],
+)
 def test_bad_board_commands_say_what_is_wrong(command: int, joint: int, param: tuple, match: str) -> None:
     with pytest.raises(m.MessageError, match=match):
         m.validate_board_cmd(_cmd(command, joint, param))
@@ -160,8 +213,11 @@ def test_validate_board_cmd_refuses_other_layouts() -> None:
 
 
 def test_channel_names_map_to_their_layouts_and_the_map_is_read_only() -> None:
-    assert m.MESSAGE_DTYPES == {"hubo-ref": m.HUBO_REF_DTYPE, "hubo-state": m.HUBO_STATE_DTYPE,
-                                "hubo-board-cmd": m.HUBO_BOARD_CMD_DTYPE}
+    assert m.MESSAGE_DTYPES == {
+        "hubo-ref": m.HUBO_REF_DTYPE,
+        "hubo-state": m.HUBO_STATE_DTYPE,
+        "hubo-board-cmd": m.HUBO_BOARD_CMD_DTYPE,
+    }
     assert (m.HUBO_REF, m.HUBO_STATE, m.HUBO_BOARD_CMD) == ("hubo-ref", "hubo-state", "hubo-board-cmd")
     with pytest.raises(TypeError):
         m.MESSAGE_DTYPES["x"] = m.HUBO_REF_DTYPE  # type: ignore[index]

@@ -1,9 +1,9 @@
 """Mission files: every kind of mistake named with file:line:col in one pass, and the trees they build."""
+
 from __future__ import annotations
 
 import re
 
-import py_trees
 import pytest
 from py_trees.common import Status
 
@@ -19,14 +19,26 @@ from lowlevel.config_files import ConfigError
 def registry() -> Registry:
     r = Registry()
     builtin_leaves.register(r)
-    r.register(LeafSpec("detect", "skill", "writes an estimate",
-                        lambda n, p, c: builtin_leaves.Fixed(n, Status.SUCCESS),
-                        params=(Param("timeout", "float", "budget", unit="s", min=1, max=600, default=30.0),),
-                        writes=(("valve_estimate", "valve_estimate"),)))
-    r.register(LeafSpec("use", "skill", "reads the estimate",
-                        lambda n, p, c: builtin_leaves.Fixed(n, Status.SUCCESS),
-                        params=(Param("angle", "float", "how far", unit="deg", min=0, max=720),),
-                        reads=(("valve_estimate", "valve_estimate"),)))
+    r.register(
+        LeafSpec(
+            "detect",
+            "skill",
+            "writes an estimate",
+            lambda n, p, c: builtin_leaves.Fixed(n, Status.SUCCESS),
+            params=(Param("timeout", "float", "budget", unit="s", min=1, max=600, default=30.0),),
+            writes=(("valve_estimate", "valve_estimate"),),
+        )
+    )
+    r.register(
+        LeafSpec(
+            "use",
+            "skill",
+            "reads the estimate",
+            lambda n, p, c: builtin_leaves.Fixed(n, Status.SUCCESS),
+            params=(Param("angle", "float", "how far", unit="deg", min=0, max=720),),
+            reads=(("valve_estimate", "valve_estimate"),),
+        )
+    )
     return r
 
 
@@ -86,9 +98,11 @@ def test_wrong_type_wrong_unit_and_out_of_range(registry):
 
 def test_reading_a_blackboard_key_before_anything_writes_it(registry):
     swapped = GOOD.replace("      - skill: {detect: , params: {timeout: 45 s}}\n", "")
-    swapped = swapped.replace("          child: {skill: {use: , params: {angle: $turn}}}\n",
-                              "          child: {skill: {use: , params: {angle: $turn}}}\n"
-                              "      - skill: {detect: , params: {timeout: 45 s}}\n")
+    swapped = swapped.replace(
+        "          child: {skill: {use: , params: {angle: $turn}}}\n",
+        "          child: {skill: {use: , params: {angle: $turn}}}\n"
+        "      - skill: {detect: , params: {timeout: 45 s}}\n",
+    )
     (p,) = problems(swapped, registry)
     assert "reads blackboard key 'valve_estimate' before anything writes it" in p
 
@@ -148,13 +162,20 @@ def test_composites_and_decorators_behave_as_py_trees_does(registry):
     one = "parallel: {policy: one, children: [{action: {wait: , params: {duration: 5 s}}}, {action: succeed}]}"
     status, t = run(wrap(one), registry)
     assert status is Status.SUCCESS and t < 0.05  # the first success ends it, the wait is halted
-    assert run(wrap("parallel: {policy: all, children: [{action: succeed}, {action: fail}]}"), registry)[0] is Status.FAILURE
+    assert (
+        run(wrap("parallel: {policy: all, children: [{action: succeed}, {action: fail}]}"), registry)[0]
+        is Status.FAILURE
+    )
     assert run(wrap("inverter: {child: {action: fail}}"), registry)[0] is Status.SUCCESS
     assert run(wrap("retry: {attempts: 3, child: {action: fail}}"), registry)[0] is Status.FAILURE
     status, t = run(wrap("repeat: {count: 3, child: {action: {wait: , params: {duration: 1 s}}}}"), registry)
     assert status is Status.SUCCESS and t == pytest.approx(3.0, abs=0.35)
-    assert run(wrap("guard: {condition: {condition: {is: , params: {value: false}}}, child: {action: succeed}}"),
-               registry)[0] is Status.FAILURE
+    assert (
+        run(
+            wrap("guard: {condition: {condition: {is: , params: {value: false}}}, child: {action: succeed}}"), registry
+        )[0]
+        is Status.FAILURE
+    )
 
 
 def test_timeouts_and_budgets_run_on_the_missions_clock(registry):

@@ -5,6 +5,7 @@ executive.judge (the mission succeeds, a wheel turned within 5 deg of the reques
 stop at 88 deg or more, no fall, no self-collision contact, no actuator at its force limit), and the
 result says so, with the true centre of pressure's least margin per skill. Slow (minutes).
 """
+
 from __future__ import annotations
 
 import json
@@ -49,7 +50,6 @@ def test_the_lever_mission_pushes_the_lever_down_90_deg(tmp_path):
     assert push["figures"]["lever_angle_deg"] >= 88.0  # the skill's own measure, in the result
 
 
-
 def test_the_wheel_mission_turns_the_wheel_a_full_turn(tmp_path):
     """`make run`'s mission on its world: find, approach, grasp, 360 deg counter-clockwise, release, retreat."""
     result = _run("missions/valve_wheel.yaml", tmp_path)
@@ -59,4 +59,3 @@ def test_the_wheel_mission_turns_the_wheel_a_full_turn(tmp_path):
     assert result["valve"]["turned_deg"] > 0  # counter-clockwise, as in the DRC Finals
     turn = [a for a in result["attempts"] if a["kind"] == "turn_valve"][-1]
     assert turn["figures"]["cycles"] >= 4 and turn["figures"]["turned_deg"] >= 356.0
-

@@ -1,4 +1,5 @@
 """The shipped missions and the mission format's JSON Schema: every file valid, the schema current."""
+
 from __future__ import annotations
 
 import json

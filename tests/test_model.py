@@ -1,4 +1,5 @@
 """The Hubo2+ MJCF model: read identically by MuJoCo and Pinocchio, and built from the reference data."""
+
 from __future__ import annotations
 
 import re
@@ -27,7 +28,8 @@ def pm() -> pin.Model:
 
 def test_committed_xml_is_the_generators_output():
     assert ROBOT_MJCF.read_text() == build_hubo2plus.build_xml(), (
-        "hubo2plus.xml is stale: run `python -m sim_worlds.robots.build_hubo2plus`")
+        "hubo2plus.xml is stale: run `python -m sim_worlds.robots.build_hubo2plus`"
+    )
 
 
 def test_file_uses_only_what_pinocchio_reads():
@@ -103,8 +105,18 @@ def test_hand_and_foot_frames_agree_at_random_configurations(mj, pm):
 
 def test_sensors_and_head_camera(mj):
     names = {mj.sensor(i).name for i in range(mj.nsensor)}
-    for needed in ("imu_acc", "imu_gyro", "rightFootFT_force", "leftFootFT_torque", "rightPalmFT_force",
-                   "leftPalmFT_torque", "rightFootAcc", "leftFootAcc", "q_RKN", "dq_LF3"):
+    for needed in (
+        "imu_acc",
+        "imu_gyro",
+        "rightFootFT_force",
+        "leftFootFT_torque",
+        "rightPalmFT_force",
+        "leftPalmFT_torque",
+        "rightFootAcc",
+        "leftFootAcc",
+        "q_RKN",
+        "dq_LF3",
+    ):
         assert needed in names
     cam = mj.camera("head_camera")
     assert mj.body(cam.bodyid[0]).name == "Body_NK2"  # moves with the neck

@@ -4,6 +4,7 @@ The map-level tests feed it frames built here (a wall of known depth); the in-th
 the real camera and stack on a world with a box beside the valve and checks the map against the
 world file's geometry.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -21,8 +22,9 @@ FAR_BODY = BodyCapsules(np.array([[-5.0, 0.0, 0.0]]), np.array([[-5.0, 0.0, 1.0]
 
 def wall_frame(depth_m: float, seq: int = 0) -> CameraFrame:
     """A flat wall `depth_m` ahead of the camera, filling the image (seen from T_LOOK_AHEAD)."""
-    return CameraFrame(0.1 * seq, seq, np.zeros((K.height, K.width, 3), np.uint8),
-                       np.full((K.height, K.width), depth_m, np.float32), K)
+    return CameraFrame(
+        0.1 * seq, seq, np.zeros((K.height, K.width, 3), np.uint8), np.full((K.height, K.width), depth_m, np.float32), K
+    )
 
 
 def test_a_wall_seen_twice_is_occupied_where_it_stands():
@@ -71,8 +73,9 @@ def test_body_capsules_and_clouds_measure_distances():
     assert np.all(np.isinf(ObstacleCloud(np.zeros((0, 3)), 0.02).distance(np.zeros((2, 3)))))
 
 
-@pytest.mark.parametrize("bad", [dict(voxel_m=0.0), dict(pixel_stride=0), dict(min_hits=0),
-                                 dict(max_range_m=float("nan"))])
+@pytest.mark.parametrize(
+    "bad", [dict(voxel_m=0.0), dict(pixel_stride=0), dict(min_hits=0), dict(max_range_m=float("nan"))]
+)
 def test_a_bad_configuration_is_refused_by_name(bad):
     with pytest.raises(ValueError, match=next(iter(bad))):
         ObstacleMapConfig(**bad)

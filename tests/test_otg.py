@@ -1,5 +1,6 @@
 """Joint-space online trajectory generation (supervisor.otg, supervisor.limiters): every reference
 within the joint limits, goals reached, the range kept although ruckig has no position limits."""
+
 from __future__ import annotations
 
 import textwrap
@@ -32,8 +33,14 @@ def simple_limits(n: int = 2, q_max0: float = 5.0) -> JointLimits:
     """Range +-5 rad (joint 0 up to q_max0), 3 rad/s, 5 rad/s^2, 50 rad/s^3."""
     q_max = np.full(n, 5.0)
     q_max[0] = q_max0
-    return JointLimits(q_min=np.full(n, -5.0), q_max=q_max, v_max=np.full(n, 3.0),
-                       a_max=np.full(n, 5.0), j_max=np.full(n, 50.0), names=tuple(f"J{i}" for i in range(n)))
+    return JointLimits(
+        q_min=np.full(n, -5.0),
+        q_max=q_max,
+        v_max=np.full(n, 3.0),
+        a_max=np.full(n, 5.0),
+        j_max=np.full(n, 50.0),
+        names=tuple(f"J{i}" for i in range(n)),
+    )
 
 
 def drive(limiter, goal_q, steps: int, goal_v=None, time_scale: float = 1.0, until_settled=True):
@@ -52,15 +59,16 @@ def assert_positions_within_limits(q_start, q, limits: JointLimits, scale: float
     the true derivative, so it must respect that derivative's limit."""
     qs = np.vstack([q_start, q_start, q_start, q])  # at rest before the first cycle
     v = np.diff(qs, axis=0) / CYCLE
-    a = np.diff(qs, 2, axis=0) / CYCLE ** 2
-    j = np.diff(qs, 3, axis=0) / CYCLE ** 3
+    a = np.diff(qs, 2, axis=0) / CYCLE**2
+    j = np.diff(qs, 3, axis=0) / CYCLE**3
     assert np.all(np.abs(v) <= limits.v_max * scale * (1 + REL) + 1e-9), "velocity limit"
-    assert np.all(np.abs(a) <= limits.a_max * scale ** 2 * (1 + REL) + 1e-6), "acceleration limit"
-    assert np.all(np.abs(j) <= limits.j_max * scale ** 3 * (1 + REL) + 1e-3), "jerk limit"
+    assert np.all(np.abs(a) <= limits.a_max * scale**2 * (1 + REL) + 1e-6), "acceleration limit"
+    assert np.all(np.abs(j) <= limits.j_max * scale**3 * (1 + REL) + 1e-3), "jerk limit"
     assert np.all(qs >= limits.q_min - 1e-12) and np.all(qs <= limits.q_max + 1e-12), "range"
 
 
 # --- limits_from_mjcf ------------------------------------------------------------------------
+
 
 def test_limits_come_from_the_model(all_limits):
     lim = all_limits
@@ -89,10 +97,12 @@ def test_default_accelerations_are_gentle_for_a_40_kg_humanoid(all_limits):
 
 def write_mjcf(tmp_path, body: str, compiler: str = '<compiler angle="radian"/>'):
     path = tmp_path / "m.xml"
-    path.write_text(textwrap.dedent(f"""\
+    path.write_text(
+        textwrap.dedent(f"""\
         <mujoco>{compiler}<worldbody><body childclass="arm">
         {body}
-        </body></worldbody></mujoco>"""))
+        </body></worldbody></mujoco>""")
+    )
     return path
 
 
@@ -103,20 +113,24 @@ def test_degrees_and_childclass_are_honoured(tmp_path):
     assert lim.a_max[0] == CLASS_DYNAMICS["arm"].a_max
 
 
-@pytest.mark.parametrize("body, name, match", [
-    ('<joint name="J" range="0 1" user="2 10"/>', "K", "no joint or actuator named 'K'"),
-    ('<joint name="J" user="2 10"/>', "J", "joint 'J' needs range"),
-    ('<joint name="J" range="0 1"/>', "J", "joint 'J' needs user=\"vmax tau\""),
-    ('<joint name="J" range="0 1" user="2 10" class="tail"/>', "J", "class 'tail'"),
-    ('<joint name="J" range="1 0" user="2 10"/>', "J", r"q_min 1\.0 > q_max 0\.0"),
-    ('<joint name="J" range="0 1" user="0 10"/>', "J", r"v_max of joint 0 \(J\) is 0\.0"),
-])
+@pytest.mark.parametrize(
+    "body, name, match",
+    [
+        ('<joint name="J" range="0 1" user="2 10"/>', "K", "no joint or actuator named 'K'"),
+        ('<joint name="J" user="2 10"/>', "J", "joint 'J' needs range"),
+        ('<joint name="J" range="0 1"/>', "J", "joint 'J' needs user=\"vmax tau\""),
+        ('<joint name="J" range="0 1" user="2 10" class="tail"/>', "J", "class 'tail'"),
+        ('<joint name="J" range="1 0" user="2 10"/>', "J", r"q_min 1\.0 > q_max 0\.0"),
+        ('<joint name="J" range="0 1" user="0 10"/>', "J", r"v_max of joint 0 \(J\) is 0\.0"),
+    ],
+)
 def test_bad_model_entries_raise_naming_the_joint(tmp_path, body, name, match):
     with pytest.raises(ValueError, match=match):
         limits_from_mjcf(write_mjcf(tmp_path, body), [name])
 
 
 # --- RuckigLimiter -----------------------------------------------------------------------------
+
 
 def test_28_body_joints_reach_random_goals_within_limits(body_limits):
     rng = np.random.default_rng(7)
@@ -144,7 +158,7 @@ def test_reported_velocity_and_acceleration_match_the_positions(body_limits):
     # Trapezoidal rule on the reported velocity recovers the positions (to second order).
     dq = np.diff(np.vstack([start, q]), axis=0)
     vv = np.vstack([np.zeros(body_limits.dofs), v])
-    np.testing.assert_allclose(dq, 0.5 * (vv[1:] + vv[:-1]) * CYCLE, atol=body_limits.j_max.max() * CYCLE ** 3)
+    np.testing.assert_allclose(dq, 0.5 * (vv[1:] + vv[:-1]) * CYCLE, atol=body_limits.j_max.max() * CYCLE**3)
     assert np.all(np.abs(a) <= body_limits.a_max * (1 + REL))
 
 
@@ -205,7 +219,7 @@ def test_streamed_goal_with_velocity_is_tracked_and_brakes_when_the_stream_stops
     # The same moving goal again and again (a stale stream): it must not run on at goal_v.
     q_stale, v_stale, _ = drive(limiter, [0.4 * k * CYCLE], 400, goal_v=[0.4])
     assert limiter.is_settled and v_stale[-1, 0] == 0.0
-    assert q_stale[-1, 0] - q[0] < 0.4 ** 2 / 5.0 + 0.4 * 5.0 / 50.0  # its braking distance
+    assert q_stale[-1, 0] - q[0] < 0.4**2 / 5.0 + 0.4 * 5.0 / 50.0  # its braking distance
     assert_positions_within_limits(np.zeros(1), np.vstack([qs, q_stale]), lim)
 
 
@@ -266,8 +280,8 @@ def _plain_ruckig_fails(inp_state, goal, lim: JointLimits, s: float) -> bool:
     inp.current_position, inp.current_velocity, inp.current_acceleration = list(q), list(v), list(a)
     inp.target_position = list(goal)
     inp.max_velocity = list(lim.v_max * s)
-    inp.max_acceleration = list(lim.a_max * s ** 2)
-    inp.max_jerk = list(lim.j_max * s ** 3)
+    inp.max_acceleration = list(lim.a_max * s**2)
+    inp.max_jerk = list(lim.j_max * s**3)
     try:
         return otg.update(inp, out) not in (ruckig.Result.Working, ruckig.Result.Finished)
     except (ruckig.RuckigError, ValueError):
@@ -324,16 +338,19 @@ def test_a_state_ruckig_cannot_plan_from_raises_limiter_error_naming_the_joint(a
     np.testing.assert_allclose(q[-1], q0)
 
 
-@pytest.mark.parametrize("call, match", [
-    (lambda L: L.step([0.0, np.nan]), r"goal_q of joint 1 \(J1\) is nan"),
-    (lambda L: L.step([0.0, 0.0, 0.0]), r"goal_q must have shape \(2,\)"),
-    (lambda L: L.step([0.0, 0.0], [np.inf, 0.0]), r"goal_v of joint 0 \(J0\) is inf"),
-    (lambda L: L.step([0.0, 0.0], [0.0, 4.0]), r"goal_v of joint 1 \(J1\) is 4\.0, beyond its v_max"),
-    (lambda L: L.step([0.0, 0.0], time_scale=0.0), "time_scale"),
-    (lambda L: L.step([0.0, 0.0], time_scale=1.2), "time_scale"),
-    (lambda L: L.reset([0.0, 6.0]), r"q of joint 1 \(J1\) is 6\.0, outside its range"),
-    (lambda L: L.reset([0.0, 0.0], [0.0, np.nan]), r"v of joint 1 \(J1\) is nan"),
-])
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda L: L.step([0.0, np.nan]), r"goal_q of joint 1 \(J1\) is nan"),
+        (lambda L: L.step([0.0, 0.0, 0.0]), r"goal_q must have shape \(2,\)"),
+        (lambda L: L.step([0.0, 0.0], [np.inf, 0.0]), r"goal_v of joint 0 \(J0\) is inf"),
+        (lambda L: L.step([0.0, 0.0], [0.0, 4.0]), r"goal_v of joint 1 \(J1\) is 4\.0, beyond its v_max"),
+        (lambda L: L.step([0.0, 0.0], time_scale=0.0), "time_scale"),
+        (lambda L: L.step([0.0, 0.0], time_scale=1.2), "time_scale"),
+        (lambda L: L.reset([0.0, 6.0]), r"q of joint 1 \(J1\) is 6\.0, outside its range"),
+        (lambda L: L.reset([0.0, 0.0], [0.0, np.nan]), r"v of joint 1 \(J1\) is nan"),
+    ],
+)
 def test_bad_input_raises_and_changes_nothing(call, match):
     limiter = RuckigLimiter(2, CYCLE, simple_limits(2))
     limiter.reset([0.0, 0.0])
@@ -350,15 +367,19 @@ def test_step_before_reset_is_an_error():
         RuckigLimiter(2, CYCLE, simple_limits(2)).step([0.0, 0.0])
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(j_max=[50.0, -1.0]), r"j_max of joint 1 \(J1\) is -1\.0: must be > 0"),
-    (dict(a_max=[5.0, np.nan]), r"a_max of joint 1 \(J1\) is nan"),
-    (dict(q_min=[-5.0, 6.0]), r"joint 1 \(J1\): q_min 6\.0 > q_max 5\.0"),
-    (dict(v_max=[3.0, 3.0, 3.0]), r"names has 2 entries for 3 joints"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(j_max=[50.0, -1.0]), r"j_max of joint 1 \(J1\) is -1\.0: must be > 0"),
+        (dict(a_max=[5.0, np.nan]), r"a_max of joint 1 \(J1\) is nan"),
+        (dict(q_min=[-5.0, 6.0]), r"joint 1 \(J1\): q_min 6\.0 > q_max 5\.0"),
+        (dict(v_max=[3.0, 3.0, 3.0]), r"names has 2 entries for 3 joints"),
+    ],
+)
 def test_bad_limits_raise(kwargs, match):
-    base = dict(q_min=[-5.0, -5.0], q_max=[5.0, 5.0], v_max=[3.0, 3.0], a_max=[5.0, 5.0],
-                j_max=[50.0, 50.0], names=("J0", "J1"))
+    base = dict(
+        q_min=[-5.0, -5.0], q_max=[5.0, 5.0], v_max=[3.0, 3.0], a_max=[5.0, 5.0], j_max=[50.0, 50.0], names=("J0", "J1")
+    )
     with pytest.raises(ValueError, match=match):
         JointLimits(**{**base, **kwargs})
 
@@ -371,6 +392,7 @@ def test_limiter_and_limits_must_agree():
 
 
 # --- the common interface ----------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("kind", ["ruckig", "tmp"])
 def test_both_limiters_drive_all_38_joints_to_a_clamped_goal(all_limits, kind):
@@ -386,7 +408,7 @@ def test_both_limiters_drive_all_38_joints_to_a_clamped_goal(all_limits, kind):
     np.testing.assert_allclose(q[-1], np.clip(goal, lim.q_min, lim.q_max), atol=1e-9)
     qs = np.vstack([start, q])
     assert np.all(np.abs(np.diff(qs, axis=0)) / CYCLE <= lim.v_max * (1 + REL))
-    assert np.all(np.abs(np.diff(qs, 2, axis=0)) / CYCLE ** 2 <= lim.a_max * (1 + REL) + 1e-6)
+    assert np.all(np.abs(np.diff(qs, 2, axis=0)) / CYCLE**2 <= lim.a_max * (1 + REL) + 1e-6)
     assert np.all(np.abs(a) <= lim.a_max * (1 + REL))
     assert np.all(q <= lim.q_max) and np.all(q >= lim.q_min)
 

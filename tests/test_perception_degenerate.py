@@ -5,6 +5,7 @@ tiny or huge coordinates, a rim seen edge-on) and for depth images full of holes
 Property tests (hypothesis) over such inputs for every fit, and for the detector and the
 obstacle map on frames of the head camera's shape (640 x 480, 58 deg).
 """
+
 from __future__ import annotations
 
 import math
@@ -16,18 +17,30 @@ from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
 
 from lowlevel.camera_frame import CameraFrame, Intrinsics
-from perception.geometry import (NoFit, PlaneFit, RingFit, circle_geometric, fit_plane_ransac, fit_ring_ransac,
-                                 plane_inverse_depth, plane_lstsq)
+from perception.geometry import (
+    NoFit,
+    PlaneFit,
+    RingFit,
+    circle_geometric,
+    fit_plane_ransac,
+    fit_ring_ransac,
+    plane_inverse_depth,
+    plane_lstsq,
+)
 from perception.obstacle_map import BodyCapsules, ObstacleMap
-from perception.valve_detector import (LeverDetection, NotFound, ValveDetector, ValveTarget, WheelDetection)
+from perception.valve_detector import LeverDetection, NotFound, ValveDetector, ValveTarget, WheelDetection
 
 HEAD = Intrinsics.from_fovy(58.0, 640, 480)
 VIEW = np.array([0.0, 0.0, 1.0])
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 # Coordinates a sensor or a bad transform can produce: ordinary, tiny, huge, NaN, inf.
-coordinate = st.one_of(st.floats(-5.0, 5.0), st.floats(-1e-300, 1e-300), st.floats(-1e200, 1e200),
-                       st.sampled_from([math.nan, math.inf, -math.inf, 0.0]))
+coordinate = st.one_of(
+    st.floats(-5.0, 5.0),
+    st.floats(-1e-300, 1e-300),
+    st.floats(-1e200, 1e200),
+    st.sampled_from([math.nan, math.inf, -math.inf, 0.0]),
+)
 
 
 @st.composite
@@ -44,8 +57,9 @@ def point_sets(draw, dims: int = 3) -> np.ndarray:
     t = draw(hnp.arrays(float, n, elements=st.floats(-2.0, 2.0)))
     points = base + t[:, None] * direction
     if kind == "scaled":  # a point set far off in scale: the same shape 1e-150 or 1e150 big
-        points = draw(hnp.arrays(float, (n, dims), elements=st.floats(-1.0, 1.0))) \
-            * draw(st.sampled_from([1e-150, 1e150]))
+        points = draw(hnp.arrays(float, (n, dims), elements=st.floats(-1.0, 1.0))) * draw(
+            st.sampled_from([1e-150, 1e150])
+        )
     return points
 
 
@@ -156,7 +170,7 @@ def frames(draw) -> CameraFrame:
     elif shape == "line":
         cv2.line(rgb, (0, cy), (HEAD.width - 1, cy), red, 3)
     base = draw(st.sampled_from(["plane", "constant", "noise"]))
-    vv, uu = np.mgrid[0:HEAD.height, 0:HEAD.width]
+    vv, uu = np.mgrid[0 : HEAD.height, 0 : HEAD.width]
     if base == "plane":
         depth = 1.5 + draw(st.floats(-0.004, 0.004)) * (uu - 320) + draw(st.floats(-0.004, 0.004)) * (vv - 240)
     elif base == "constant":
@@ -167,7 +181,7 @@ def frames(draw) -> CameraFrame:
     # Holes and bad values in rows, columns and blocks.
     for _ in range(draw(st.integers(0, 4))):
         y0, x0 = draw(st.integers(0, HEAD.height - 1)), draw(st.integers(0, HEAD.width - 1))
-        depth[y0:y0 + draw(st.integers(1, 240)), x0:x0 + draw(st.integers(1, 320))] = draw(depth_value)
+        depth[y0 : y0 + draw(st.integers(1, 240)), x0 : x0 + draw(st.integers(1, 320))] = draw(depth_value)
     return CameraFrame(0.0, 1, rgb, depth, HEAD)
 
 
@@ -193,15 +207,18 @@ def test_the_obstacle_map_takes_any_frame(frame):
 
 
 @FAST
-@given(st.sampled_from(["centre", "normal", "radius_m", "spoke_angle_rad", "confidence"]),
-       st.sampled_from([math.nan, math.inf, -math.inf]))
+@given(
+    st.sampled_from(["centre", "normal", "radius_m", "spoke_angle_rad", "confidence"]),
+    st.sampled_from([math.nan, math.inf, -math.inf]),
+)
 def test_the_tracker_rejects_a_non_finite_detection_and_keeps_its_estimate(field, bad):
     from dataclasses import replace
 
     from perception.tracker import ValveTracker
 
-    good = WheelDetection(1, 0.0, np.eye(4), np.array([0.0, 0.0, 1.5]), np.array([0.0, 0.0, -1.0]), 0.17,
-                          0.1, 3, 0.9, 1.0, 2000)
+    good = WheelDetection(
+        1, 0.0, np.eye(4), np.array([0.0, 0.0, 1.5]), np.array([0.0, 0.0, -1.0]), 0.17, 0.1, 3, 0.9, 1.0, 2000
+    )
     tracker = ValveTracker()
     assert tracker.update(good).accepted
     before = tracker.estimate(0.1)

@@ -1,4 +1,5 @@
 """Real time: sim and hubo-daemon as separate processes on shared memory, driven from the console."""
+
 from __future__ import annotations
 
 import json
@@ -25,8 +26,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 def _spawn(args: list[str], out: Path) -> subprocess.Popen:
     env = dict(os.environ, MUJOCO_GL="egl")
-    return subprocess.Popen([sys.executable, "-m", "executive.cli", *args], cwd=REPO, env=env,
-                            stdout=out.open("w"), stderr=subprocess.STDOUT, preexec_fn=restore_sigint)
+    return subprocess.Popen(
+        [sys.executable, "-m", "executive.cli", *args],
+        cwd=REPO,
+        env=env,
+        stdout=out.open("w"),
+        stderr=subprocess.STDOUT,
+        preexec_fn=restore_sigint,
+    )
 
 
 def _cleanup(prefix: str) -> None:
@@ -77,11 +84,14 @@ def run_stack(tmp_path: Path, seconds: float, during=None) -> tuple[dict, dict]:
     prefix = f"rt-{uuid.uuid4().hex[:8]}-"
     sim_out, daemon_out = tmp_path / "sim.json", tmp_path / "daemon.json"
     try:
-        sim = _spawn(["sim", "--prefix", prefix, "--duration", str(seconds + 2), "--out", str(sim_out)],
-                     tmp_path / "sim.log")
+        sim = _spawn(
+            ["sim", "--prefix", prefix, "--duration", str(seconds + 2), "--out", str(sim_out)], tmp_path / "sim.log"
+        )
         _wait_for_file(Path("/dev/shm") / f"{prefix}simcan-hubo-lower")  # the sim's boards are on the bus
-        daemon = _spawn(["daemon", "--prefix", prefix, "--duration", str(seconds), "--stats", str(daemon_out)],
-                        tmp_path / "daemon.log")
+        daemon = _spawn(
+            ["daemon", "--prefix", prefix, "--duration", str(seconds), "--stats", str(daemon_out)],
+            tmp_path / "daemon.log",
+        )
         if during is not None:
             _wait_for_state(prefix)
             during(prefix)
@@ -117,9 +127,24 @@ def test_can_logger_records_the_running_stack_to_a_standard_log(tmp_path):
     log = tmp_path / "lower.asc"
 
     def record(prefix: str) -> None:
-        logger = subprocess.Popen([sys.executable, "-m", "can.logger", "-i", "hubosim", "-c", "hubo-lower",
-                                   "-f", str(log), "--bus-kwargs", f"shm_prefix={prefix}"],
-                                  stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, preexec_fn=restore_sigint)
+        logger = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "can.logger",
+                "-i",
+                "hubosim",
+                "-c",
+                "hubo-lower",
+                "-f",
+                str(log),
+                "--bus-kwargs",
+                f"shm_prefix={prefix}",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            preexec_fn=restore_sigint,
+        )
         time.sleep(3.0)
         logger.send_signal(signal.SIGINT)
         logger.wait(timeout=20)
@@ -154,8 +179,10 @@ while True:  # a skill streaming its target at 20 Hz until it is killed
 @pytest.mark.slow
 def test_killing_the_requester_leaves_the_robot_standing(tmp_path):
     def kill_requester(prefix: str) -> None:
-        sup = _spawn(["supervisor", "--prefix", prefix, "--duration", "14", "--stats", str(tmp_path / "sup.json")],
-                     tmp_path / "sup.log")
+        sup = _spawn(
+            ["supervisor", "--prefix", prefix, "--duration", "14", "--stats", str(tmp_path / "sup.json")],
+            tmp_path / "sup.log",
+        )
         _wait_for_channel(prefix, "supervisor-status", timeout_s=90.0)
         req = subprocess.Popen([sys.executable, "-c", REQUESTER, prefix], cwd=REPO)
         time.sleep(2.0)
@@ -173,12 +200,29 @@ def test_killing_the_requester_leaves_the_robot_standing(tmp_path):
 def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_path):
     """`hubo-drc launch`: four processes; the executive SIGKILLed mid-mission is restarted and finishes."""
     mission = tmp_path / "stand.yaml"
-    mission.write_text(f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
-                       "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 6 s}}\n")
+    mission.write_text(
+        f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
+        "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 6 s}}\n"
+    )
     out = tmp_path / "launch"
-    proc = subprocess.run([sys.executable, "-m", "executive.cli", "launch", str(mission), "--out", str(out),
-                           "--kill-executive-after", "2"], cwd=REPO, capture_output=True, text=True, timeout=240,
-                          env=dict(os.environ, MUJOCO_GL="egl"))
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "executive.cli",
+            "launch",
+            str(mission),
+            "--out",
+            str(out),
+            "--kill-executive-after",
+            "2",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        env=dict(os.environ, MUJOCO_GL="egl"),
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr + (out / "executive.log").read_text()
     summary = json.loads((out / "launch.json").read_text())
     assert summary["outcome"] == "success" and summary["fell"] is False

@@ -3,6 +3,7 @@ looks at (JPEG camera frames, the tree, the bodies, the balance and the figures)
 further from the truth than their deadband; the obstacle map logged block by block, whole at any time;
 the tree laid out one readable row per node; the blueprint hiding the obstacle map in the 3D view.
 """
+
 from __future__ import annotations
 
 import json
@@ -62,8 +63,10 @@ def short_run(tmp_path_factory) -> tuple[Path, dict]:
     """A 2 s stand through `hubo-drc run` (then the 1 s hold): the whole stack, the real recording."""
     tmp = tmp_path_factory.mktemp("short_run")
     mission = tmp / "stand.yaml"
-    mission.write_text(f"schema_version: 1\nname: short\nworld: {WORLD}\nbudget: 1 min\n"
-                       "tree:\n  action: {wait: , params: {duration: 2 s}}\n")
+    mission.write_text(
+        f"schema_version: 1\nname: short\nworld: {WORLD}\nbudget: 1 min\n"
+        "tree:\n  action: {wait: , params: {duration: 2 s}}\n"
+    )
     assert main(["run", str(mission), "--out", str(tmp / "run")]) == 0
     return tmp / "run" / "recording.rrd", json.loads((tmp / "run" / "result.json").read_text())
 
@@ -73,8 +76,9 @@ def test_a_short_run_is_small_loads_in_rerun_and_holds_every_view(short_run):
     rrd, result = short_run
     size = rrd.stat().st_size
     assert size < FIXED_BYTES + MAX_BYTES_PER_SIM_S * result["sim_time_s"], f"{size} B, {result['sim_time_s']} s"
-    verify = subprocess.run([sys.executable, "-m", "rerun_cli", "rrd", "verify", str(rrd)],
-                            capture_output=True, text=True, timeout=120)
+    verify = subprocess.run(
+        [sys.executable, "-m", "rerun_cli", "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120
+    )
     assert verify.returncode == 0, verify.stderr[-2000:]
     chunks = _chunks(rrd)
     times, media = _column(chunks, "/camera/image", "EncodedImage:media_type")
@@ -83,10 +87,22 @@ def test_a_short_run_is_small_loads_in_rerun_and_holds_every_view(short_run):
     # perception takes a frame every 0.2 s once the camera is up; each is a real JPEG
     assert len(times) >= 2.0 / 0.2 and all(bytes(b[0][:2]) == b"\xff\xd8" for b in blobs)
     entities = {c.entity_path for c in chunks}
-    for needed in ("/tree", "/log/tree", "/camera/image/detection", "/camera/verdict", "/world/balance/com",
-                   "/world/balance/zmp", "/world/balance/support", "/world/bodies/Body_Hip",
-                   "/world/bodies/valve/capsules", "/metrics/tilt_deg/torso", "/metrics/margin_m/com",
-                   "/metrics/tracking_error_deg/legs", "/metrics/bus_utilisation_pct/lower", "/log"):
+    for needed in (
+        "/tree",
+        "/log/tree",
+        "/camera/image/detection",
+        "/camera/verdict",
+        "/world/balance/com",
+        "/world/balance/zmp",
+        "/world/balance/support",
+        "/world/bodies/Body_Hip",
+        "/world/bodies/valve/capsules",
+        "/metrics/tilt_deg/torso",
+        "/metrics/margin_m/com",
+        "/metrics/tracking_error_deg/legs",
+        "/metrics/bus_utilisation_pct/lower",
+        "/log",
+    ):
         assert needed in entities, needed
     assert any(e.startswith(f"/{OBSTACLES}/") for e in entities)  # the head saw the valve's wall
     # compacted: about a chunk per entity, not one per few samples as the SDK wrote them
@@ -114,8 +130,11 @@ def test_no_body_is_drawn_further_than_the_deadband_from_the_truth_and_a_body_at
     """The arms swing up and the waist turns (the robot rocks on its feet); the valve stays put."""
     rrd = tmp_path / "swing.rrd"
     session = SimSession(load_world(WORLD), Recording(rrd))
-    session.runner.add(PostureHold(session.physics, dict(HOME_POSTURE, RSP=-1.4, LSP=-1.0, REB=-1.2, WST=0.5)),
-                       CONTROL_PERIOD_S, ORDER_ACTUATION)
+    session.runner.add(
+        PostureHold(session.physics, dict(HOME_POSTURE, RSP=-1.4, LSP=-1.0, REB=-1.2, WST=0.5)),
+        CONTROL_PERIOD_S,
+        ORDER_ACTUATION,
+    )
     model, data = session.physics.model, session.physics.data
     moving = [b for b in range(1, model.nbody) if model.body_weldid[b] != 0]
     truth: list[tuple[float, np.ndarray, np.ndarray]] = []
@@ -154,8 +173,14 @@ FAR_BODY = BodyCapsules(np.array([[-5.0, 0.0, 0.0]]), np.array([[-5.0, 0.0, 1.0]
 
 
 def _wall(depth_m: float, seq: int) -> CameraFrame:
-    return CameraFrame(0.1 * seq, seq, np.zeros((K.height, K.width, 3), np.uint8),
-                       np.full((K.height, K.width), depth_m, np.float32), K, T_LOOK_AHEAD)
+    return CameraFrame(
+        0.1 * seq,
+        seq,
+        np.zeros((K.height, K.width, 3), np.uint8),
+        np.full((K.height, K.width), depth_m, np.float32),
+        K,
+        T_LOOK_AHEAD,
+    )
 
 
 def _shown_map(chunks: list[rc.Chunk], at_s: float) -> np.ndarray:
@@ -204,10 +229,16 @@ def test_the_obstacle_map_is_shown_whole_while_only_the_blocks_that_change_are_l
     for at_s, expected in ((1.0, first), (2.0, second), (3.0, third)):
         assert _same_points(_shown_map(chunks, at_s), expected), at_s
     # at 2 s only the far wall's blocks went out: the near wall's blocks were not logged again
-    logged_at_2 = [c for c in chunks if c.entity_path.startswith(f"/{OBSTACLES}/")
-                   and 2.0 in _column([c], c.entity_path, "Points3D:positions")[0]]
-    near_blocks = {c.entity_path for c in chunks if c.entity_path.startswith(f"/{OBSTACLES}/")
-                   and 1.0 in _column([c], c.entity_path, "Points3D:positions")[0]}
+    logged_at_2 = [
+        c
+        for c in chunks
+        if c.entity_path.startswith(f"/{OBSTACLES}/") and 2.0 in _column([c], c.entity_path, "Points3D:positions")[0]
+    ]
+    near_blocks = {
+        c.entity_path
+        for c in chunks
+        if c.entity_path.startswith(f"/{OBSTACLES}/") and 1.0 in _column([c], c.entity_path, "Points3D:positions")[0]
+    }
     assert logged_at_2 and not near_blocks & {c.entity_path for c in logged_at_2}
 
 

@@ -1,4 +1,5 @@
 """hubo-daemon's reference shaping: Hubo-Ach's mode formulas and the safety it lacked."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@ grasped either side of a spoke and turned as far as the arm goes over several gr
 wound up), a box beside half of them, the back-off and the way home are found, keep clear of the
 wheel and the box, and no posture or move of them is one the self-collision guard or the balance
 check would refuse."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -35,8 +36,9 @@ def planner(robot, guard) -> ReleasePlanner:
 
 
 def scene_at(planner: ReleasePlanner, end: TurnEnd, posture: dict[str, float]) -> ReleaseScene:
-    return ReleaseScene(posture, site_pose(planner.robot, planner.ik_model, posture), end.valve, end.solids,
-                        Stand(end.posture))
+    return ReleaseScene(
+        posture, site_pose(planner.robot, planner.ik_model, posture), end.valve, end.solids, Stand(end.posture)
+    )
 
 
 def home_of(posture: dict[str, float]) -> dict[str, float]:
@@ -77,8 +79,9 @@ def refusals(robot, guard, balance, postures: list[dict]) -> list[str]:
         if hit is not None:
             out.append(f"move {k}: {hit[1]} collide")
         for s in np.linspace(0.0, 1.0, 6)[1:]:
-            why = balance.refusal(balance.check(pin.interpolate(robot.model, a, b, s), zero, zero,
-                                                ("rightFoot", "leftFoot")))
+            why = balance.refusal(
+                balance.check(pin.interpolate(robot.model, a, b, s), zero, zero, ("rightFoot", "leftFoot"))
+            )
             if why is not None:
                 out.append(f"move {k} at {s:.1f}: {why}")
                 break
@@ -86,8 +89,10 @@ def refusals(robot, guard, balance, postures: list[dict]) -> list[str]:
 
 
 def nearest(planner: ReleasePlanner, end: TurnEnd, postures: list[dict]) -> float:
-    return min(sweep(planner.robot, planner.ik_model, a, b, end.solids, samples=60).clearance_m
-               for a, b in zip(postures, postures[1:], strict=False))
+    return min(
+        sweep(planner.robot, planner.ik_model, a, b, end.solids, samples=60).clearance_m
+        for a, b in zip(postures, postures[1:], strict=False)
+    )
 
 
 @pytest.mark.parametrize("count", [8, pytest.param(50, marks=pytest.mark.slow)])
@@ -103,13 +108,16 @@ def test_after_any_turn_the_hand_gets_home_with_nothing_refused(robot, guard, pl
         assert not refusals(robot, guard, balance, route), (str(end), name, refusals(robot, guard, balance, route))
         start_clear = nearest(planner, end, [end.posture, end.posture])
         if back:  # the back-off never brings the arm nearer the wheel than it starts...
-            assert nearest(planner, end, [end.posture, *back]) >= min(start_clear, WAY_HOME_CLEARANCE_M) \
-                - VIA_SLACK_M - 0.005, (str(end), name)
+            assert (
+                nearest(planner, end, [end.posture, *back])
+                >= min(start_clear, WAY_HOME_CLEARANCE_M) - VIA_SLACK_M - 0.005
+            ), (str(end), name)
             # ...and the way home from there keeps the clearance, or leaves it from a hand still
             # within it (less the finer samples' find)
             backed = nearest(planner, end, [back[-1], back[-1]])
-            assert nearest(planner, end, [back[-1], *home]) >= min(backed - LEAVE_SLACK_M, WAY_HOME_CLEARANCE_M) \
-                - 0.005, (str(end), name)
+            assert (
+                nearest(planner, end, [back[-1], *home]) >= min(backed - LEAVE_SLACK_M, WAY_HOME_CLEARANCE_M) - 0.005
+            ), (str(end), name)
         else:
             assert nearest(planner, end, route) >= start_clear - LEAVE_SLACK_M - 0.005, (str(end), name)
     print(f"{count} turn ends: " + "; ".join(sorted(set(ways))))

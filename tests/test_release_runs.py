@@ -2,6 +2,7 @@
 yaws, turned over two grasps (the arm wound up), then released. The hand gets home with no refusal
 from the supervisor, the referee sees no self-contact (hands included) and no actuator at its force
 limit while it does, and letting go does not drag the wheel."""
+
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,5 @@
 """The supervisor's Pinocchio model agrees with the simulated robot: COM, dynamics, support polygon."""
+
 from __future__ import annotations
 
 import mujoco

@@ -5,6 +5,7 @@ and result.json, error.txt and a recording `rerun rrd verify` accepts are writte
 Faults are injected into the real components of a real run (a method of one part made to raise
 after some calls), not mocked.
 """
+
 from __future__ import annotations
 
 import json
@@ -37,8 +38,10 @@ LOOK = "  skill: {find_valve: , name: look}\n"
 
 def _mission(tree: str):
     registry = default_registry()
-    text = (f"schema_version: 1\nname: t\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\ntick_hz: 20\n"
-            f"budget: 1 min\nblackboard:\n  valve: {{type: valve_estimate, doc: the valve found}}\ntree:\n{tree}")
+    text = (
+        f"schema_version: 1\nname: t\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\ntick_hz: 20\n"
+        f"budget: 1 min\nblackboard:\n  valve: {{type: valve_estimate, doc: the valve found}}\ntree:\n{tree}"
+    )
     return mission_from_text(text, registry), registry
 
 
@@ -97,9 +100,14 @@ def test_an_exception_in_any_layer_aborts_the_run_safely_and_keeps_everything(la
 def test_a_run_stopped_by_sigterm_leaves_its_result_and_recording(tmp_path):
     out = tmp_path / "run"
     env = {**os.environ, "PYTHONPATH": str(REPO), "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    proc = subprocess.Popen([sys.executable, "-m", "executive.cli", "run", str(REPO / "missions/stand.yaml"),
-                             "--out", str(out)], env=env, cwd=tmp_path,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "executive.cli", "run", str(REPO / "missions/stand.yaml"), "--out", str(out)],
+        env=env,
+        cwd=tmp_path,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 120
         while not (out / "recording.rrd").exists() and time.monotonic() < deadline and proc.poll() is None:
@@ -124,17 +132,27 @@ def test_sigterm_to_launch_stops_every_process_and_says_so(tmp_path):
     """`hubo-drc launch` sent SIGTERM (as a service manager stops it): every process stopped, the
     channels removed, launch.json and the executive's result written, the robot standing."""
     mission = tmp_path / "stand.yaml"
-    mission.write_text(f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
-                       "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 60 s}}\n")
+    mission.write_text(
+        f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
+        "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 60 s}}\n"
+    )
     out = tmp_path / "launch"
-    proc = subprocess.Popen([sys.executable, "-m", "executive.cli", "launch", str(mission), "--out", str(out)],
-                            cwd=REPO, env=dict(os.environ, MUJOCO_GL="egl"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "executive.cli", "launch", str(mission), "--out", str(out)],
+        cwd=REPO,
+        env=dict(os.environ, MUJOCO_GL="egl"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         deadline = time.monotonic() + 180
         log = out / "executive.log"
-        while time.monotonic() < deadline and proc.poll() is None and \
-                not (log.exists() and "mission 'stand'" in log.read_text()):
+        while (
+            time.monotonic() < deadline
+            and proc.poll() is None
+            and not (log.exists() and "mission 'stand'" in log.read_text())
+        ):
             time.sleep(0.5)
         time.sleep(2.0)
         proc.send_signal(signal.SIGTERM)

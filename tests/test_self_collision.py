@@ -1,5 +1,6 @@
 """The self-collision guard: free at home, names the pair it finds, sees collisions along a motion,
 and has the hands in its model as the simulator has them against the body."""
+
 from __future__ import annotations
 
 import mujoco
@@ -32,7 +33,7 @@ def test_home_posture_is_free_with_margin(guard):
 
 
 def test_shapes_are_inflated_by_5_percent_in_volume(guard):
-    assert guard.scale ** 3 == pytest.approx(1.05)
+    assert guard.scale**3 == pytest.approx(1.05)
 
 
 def test_arm_swung_into_the_hip_is_named(guard):
@@ -77,8 +78,12 @@ def test_pair_list_excludes_adjacent_and_mjcf_excluded_bodies(guard):
     assert frozenset(("Body_RKP", "Body_RHP")) not in names  # parent and child
     assert frozenset(("Body_Torso", "Body_RWY")) in names
     # the hands against the body and the other hand, never against themselves or their own wrist's links
-    assert {frozenset(("Body_Torso", "rightPalm")), frozenset(("Body_Hip", "rightIndexDistal")),
-            frozenset(("rightPalm", "leftPalm")), frozenset(("Body_LWY", "rightThumbDistal"))} <= names
+    assert {
+        frozenset(("Body_Torso", "rightPalm")),
+        frozenset(("Body_Hip", "rightIndexDistal")),
+        frozenset(("rightPalm", "leftPalm")),
+        frozenset(("Body_LWY", "rightThumbDistal")),
+    } <= names
     assert frozenset(("rightPalm", "rightIndexDistal")) not in names
     assert frozenset(("Body_RWP", "rightIndexDistal")) not in names
     assert frozenset(("Body_RWY", "rightThumbProximal")) not in names
@@ -122,12 +127,18 @@ def test_every_hand_contact_the_simulator_finds_the_guard_finds(guard):
         q = robot.configuration(p)
         d.qpos[:] = q[[0, 1, 2, 6, 3, 4, 5, *range(7, robot.model.nq)]]  # MuJoCo's quaternion is w first
         mujoco.mj_forward(m, d)
-        hands = [c for c in d.contact[:d.ncon] if m.geom_bodyid[c.geom1] and m.geom_bodyid[c.geom2]  # not the floor
-                 and any(hand_of(m.body(m.geom_bodyid[g]).name) for g in (c.geom1, c.geom2))]
+        hands = [
+            c
+            for c in d.contact[: d.ncon]
+            if m.geom_bodyid[c.geom1]
+            and m.geom_bodyid[c.geom2]  # not the floor
+            and any(hand_of(m.body(m.geom_bodyid[g]).name) for g in (c.geom1, c.geom2))
+        ]
         if hands:
             found += 1
-            assert guard.first_collision(q) is not None, [(m.body(m.geom_bodyid[c.geom1]).name,
-                                                          m.body(m.geom_bodyid[c.geom2]).name) for c in hands]
+            assert guard.first_collision(q) is not None, [
+                (m.body(m.geom_bodyid[c.geom1]).name, m.body(m.geom_bodyid[c.geom2]).name) for c in hands
+            ]
     assert found >= 10  # the sample does reach the body with the hands
 
 

@@ -1,4 +1,5 @@
 """The simulated world behaves physically: the robot stands, valves resist, falls are detected."""
+
 from __future__ import annotations
 
 import math
@@ -61,8 +62,7 @@ class _RimPush:
         tangent = np.cross(axis_w, arm_w) / self.arm
         point = d.xpos[self.body] + arm_w
         d.xfrc_applied[self.body] = 0.0
-        mujoco.mj_applyFT(self.s.physics.model, d, self.force * tangent, np.zeros(3), point, self.body,
-                          d.qfrc_applied)
+        mujoco.mj_applyFT(self.s.physics.model, d, self.force * tangent, np.zeros(3), point, self.body, d.qfrc_applied)
 
 
 def _turn_with(world: World, force_n: float, arm_m: float, seconds: float) -> float:

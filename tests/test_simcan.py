@@ -1,4 +1,5 @@
 """The simulated CAN bus as a python-can interface: delivery, timing, faults, both transports, python-can's tools."""
+
 from __future__ import annotations
 
 import math
@@ -76,6 +77,7 @@ def shm_prefix() -> Iterator[str]:
 
 # --- python-can integration -----------------------------------------------------------------------
 
+
 def test_registered_as_a_python_can_interface(hub: SimCanHub) -> None:
     assert "hubosim" in can.interfaces.VALID_INTERFACES
     with can.Bus(interface="hubosim", channel=LOWER, hub=hub) as bus:
@@ -107,6 +109,7 @@ def test_bad_options_are_refused_with_their_names(hub: SimCanHub) -> None:
 
 
 # --- delivery and timing (in-process, lock-step) --------------------------------------------------
+
 
 def test_every_node_sees_every_frame_except_its_own(nodes: tuple[SimCanBus, SimCanBus, SimCanBus]) -> None:
     a, b, c = nodes
@@ -144,7 +147,10 @@ def test_frames_sent_at_one_instant_go_out_by_identifier_timed_bit_by_bit(
 
 
 def test_filters_apply_like_any_python_can_bus(hub: SimCanHub) -> None:
-    with SimCanBus(LOWER, hub=hub, can_filters=[{"can_id": 0x060, "can_mask": 0x7F0}]) as rx, SimCanBus(LOWER, hub=hub) as tx:
+    with (
+        SimCanBus(LOWER, hub=hub, can_filters=[{"can_id": 0x060, "can_mask": 0x7F0}]) as rx,
+        SimCanBus(LOWER, hub=hub) as tx,
+    ):
         for frame_id in (0x010, 0x063, 0x150, 0x06F):
             tx.send(_msg(frame_id))
         assert [m.arbitration_id for m in _drain(rx)] == [0x063, 0x06F]
@@ -180,7 +186,9 @@ def test_per_cycle_utilisation_of_the_daemon_cycle_at_200_hz(hub: SimCanHub, clo
     sent = _run_daemon_cycles(hub, clock, 0.005, cycles=20)
     stats = hub.stats(LOWER)
     expected = [sum(message_bits(m) for m in frames) / 5000 for frames in sent]
-    print(f"\nhubo-lower, lock-step 200 Hz: mean {stats.mean_cycle_utilisation:.1%}, max {stats.max_cycle_utilisation:.1%}")
+    print(
+        f"\nhubo-lower, lock-step 200 Hz: mean {stats.mean_cycle_utilisation:.1%}, max {stats.max_cycle_utilisation:.1%}"
+    )
     assert stats.completed_cycles == 19
     assert stats.mean_cycle_utilisation == pytest.approx(sum(expected[:19]) / 19)
     assert stats.max_cycle_utilisation == pytest.approx(max(expected[:19]))
@@ -197,12 +205,15 @@ def test_the_same_frame_set_saturates_the_bus_at_400_hz(hub: SimCanHub, clock: S
 
 # --- faults ---------------------------------------------------------------------------------------
 
+
 def _send_many(tx: SimCanBus, n: int) -> None:
     for k in range(n):
         tx.send(_msg(0x060 + k % 16, k.to_bytes(4, "little")))
 
 
-def test_drop_and_corrupt_rates_hold_statistically(hub: SimCanHub, nodes: tuple[SimCanBus, SimCanBus, SimCanBus]) -> None:
+def test_drop_and_corrupt_rates_hold_statistically(
+    hub: SimCanHub, nodes: tuple[SimCanBus, SimCanBus, SimCanBus]
+) -> None:
     tx, rx, _ = nodes
     n = 4000
     hub.set_faults(LOWER, BusFaults(drop_rate=0.10, corrupt_rate=0.05, seed=7))
@@ -220,7 +231,10 @@ def test_drop_and_corrupt_rates_hold_statistically(hub: SimCanHub, nodes: tuple[
 def test_fault_sequence_repeats_for_a_seed(clock: SimClock) -> None:
     def survivors(seed: int) -> list[int]:
         hub = SimCanHub(clock=clock)
-        with SimCanBus(LOWER, hub=hub, faults=BusFaults(drop_rate=0.3, seed=seed)) as tx, SimCanBus(LOWER, hub=hub) as rx:
+        with (
+            SimCanBus(LOWER, hub=hub, faults=BusFaults(drop_rate=0.3, seed=seed)) as tx,
+            SimCanBus(LOWER, hub=hub) as rx,
+        ):
             _send_many(tx, 200)
             return [int.from_bytes(m.data, "little") for m in _drain(rx)]
 
@@ -263,16 +277,27 @@ def test_bad_faults_are_refused() -> None:
 
 # --- cross-process (real time, shared memory) -----------------------------------------------------
 
+
 def test_shared_memory_record_layout() -> None:
     assert RECORD.itemsize == 32
     assert {name: RECORD.fields[name][1] for name in RECORD.names} == {
-        "sender": 0, "queued": 8, "arbitration_id": 16, "flags": 20, "dlc": 21, "fate": 22, "reserved": 23, "data": 24,
+        "sender": 0,
+        "queued": 8,
+        "arbitration_id": 16,
+        "flags": 20,
+        "dlc": 21,
+        "fate": 22,
+        "reserved": 23,
+        "data": 24,
     }
     assert RECORD.fields["data"][0] == np.dtype(("u1", (8,)))
 
 
 def test_shared_memory_nodes_in_one_process_exchange_with_timing_and_sender_faults(shm_prefix: str) -> None:
-    with SimCanBus(LOWER, shm_prefix=shm_prefix) as a, SimCanBus(LOWER, shm_prefix=shm_prefix, receive_own_messages=True) as b:
+    with (
+        SimCanBus(LOWER, shm_prefix=shm_prefix) as a,
+        SimCanBus(LOWER, shm_prefix=shm_prefix, receive_own_messages=True) as b,
+    ):
         t0 = time.time()
         a.send(_msg(0x150, bytes(8)))
         b.send(_msg(0x010, bytes(6)))
@@ -313,8 +338,7 @@ def test_a_shared_memory_batch_larger_than_one_channel_message_is_sent(shm_prefi
     OVERFLOW): 5,000 frames in one batch, more than one channel message holds, are all sent; a
     reader that fell that far behind gets the newest ones, in order, like a receive buffer that
     overran."""
-    batch = [can.Message(arbitration_id=0x123, data=k.to_bytes(4, "little"), is_extended_id=False)
-             for k in range(5000)]
+    batch = [can.Message(arbitration_id=0x123, data=k.to_bytes(4, "little"), is_extended_id=False) for k in range(5000)]
     with SimCanBus(LOWER, shm_prefix=shm_prefix) as sender, SimCanBus(LOWER, shm_prefix=shm_prefix) as receiver:
         sender.send_batch(batch)
         got = []
@@ -362,9 +386,23 @@ def _wait_for_line(proc: subprocess.Popen[str], text: str, timeout: float) -> No
 def test_python_can_logger_records_the_bus_to_a_standard_asc_file(shm_prefix: str, tmp_path: Path) -> None:
     log = tmp_path / "hubo-lower.asc"
     logger = subprocess.Popen(
-        [sys.executable, "-m", "can.logger", "-i", "hubosim", "-c", LOWER, "-f", str(log),
-         "--bus-kwargs", f"shm_prefix={shm_prefix}"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        [
+            sys.executable,
+            "-m",
+            "can.logger",
+            "-i",
+            "hubosim",
+            "-c",
+            LOWER,
+            "-f",
+            str(log),
+            "--bus-kwargs",
+            f"shm_prefix={shm_prefix}",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
         preexec_fn=restore_sigint,
     )
     try:

@@ -1,4 +1,5 @@
 """The shipped skill catalogue: what missions are checked against without importing the skills."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -26,8 +27,9 @@ def test_the_shipped_catalogue_describes_the_skills_as_they_are():
 def test_a_skill_leaf_from_the_catalogue_builds_and_runs_the_real_skill(skill_sim):
     sim = skill_sim(world=REPO / "sim_worlds/worlds/valve_wheel.yaml")
     registry = default_registry()
-    mission = mission_from_text("schema_version: 1\nname: t\ntree:\n  skill: {home: , params: {groups: head}}\n",
-                                registry)
+    mission = mission_from_text(
+        "schema_version: 1\nname: t\ntree:\n  skill: {home: , params: {groups: head}}\n", registry
+    )
     tree = build_tree(mission, registry, BuildContext(clock=lambda: sim.now_s, services={"skills": sim.ctx}))
     for _ in range(200):
         tree.tick_once()

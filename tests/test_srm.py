@@ -1,4 +1,5 @@
 """The sparse reachable map: determinism, what it stores, coverage, queries, the cache, and stance selection."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,16 @@ import pytest
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.scene import ROBOT_MJCF
 from motion.ik import WholeBodyIK, robot_frame_configuration
-from motion.srm import (CACHE_ENV, SparseReachableMap, build_srm, choose_stance, lever_arc_path, stance_score,
-                        to_robot_frame, wheel_rim_path)
+from motion.srm import (
+    CACHE_ENV,
+    SparseReachableMap,
+    build_srm,
+    choose_stance,
+    lever_arc_path,
+    stance_score,
+    to_robot_frame,
+    wheel_rim_path,
+)
 from supervisor.robot_model import RobotModel
 
 SAMPLES = 3000
@@ -118,9 +127,12 @@ def test_the_cache_is_keyed_by_model_chain_seed_and_samples(robot, guard, tmp_pa
     assert len(files) == 1
     loaded = build_srm(robot, "right_arm", 400, seed=3, guard=guard, cache=tmp_path)
     assert loaded.key == a.key and np.array_equal(loaded.joint_values, a.joint_values)
-    keys = {a.key, build_srm(robot, "right_arm", 400, seed=4, guard=guard, cache=tmp_path).key,
-            build_srm(robot, "right_arm", 401, seed=3, guard=guard, cache=tmp_path).key,
-            build_srm(robot, "left_arm", 400, seed=3, guard=guard, cache=tmp_path).key}
+    keys = {
+        a.key,
+        build_srm(robot, "right_arm", 400, seed=4, guard=guard, cache=tmp_path).key,
+        build_srm(robot, "right_arm", 401, seed=3, guard=guard, cache=tmp_path).key,
+        build_srm(robot, "left_arm", 400, seed=3, guard=guard, cache=tmp_path).key,
+    }
     assert len(keys) == 4 and len(list(tmp_path.glob("*.npz"))) == 4
     # A changed model file (same joints, one more comment) is another key: no stale map is loaded.
     changed = tmp_path / "hubo_changed.xml"
@@ -138,13 +150,16 @@ def test_the_cache_is_keyed_by_model_chain_seed_and_samples(robot, guard, tmp_pa
     assert len(list((tmp_path / "env").glob("*.npz"))) == 1
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    ({"chain": "tail"}, "unknown joint group 'tail'"),
-    ({"chain": ("RSP", "XYZ"), "frame": "rightPalm"}, "XYZ"),
-    ({"chain": ("RSP", "REB")}, "no default end-effector frame"),
-    ({"frame": "noSuchFrame"}, "noSuchFrame"),
-    ({"samples": 0}, "positive integer"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"chain": "tail"}, "unknown joint group 'tail'"),
+        ({"chain": ("RSP", "XYZ"), "frame": "rightPalm"}, "XYZ"),
+        ({"chain": ("RSP", "REB")}, "no default end-effector frame"),
+        ({"frame": "noSuchFrame"}, "noSuchFrame"),
+        ({"samples": 0}, "positive integer"),
+    ],
+)
 def test_bad_build_arguments_are_value_errors(robot, guard, kwargs, message):
     with pytest.raises(ValueError, match=message):
         build_srm(robot, **{"samples": 10, "guard": guard, "use_cache": False, **kwargs})
@@ -159,14 +174,16 @@ def test_bad_queries_are_value_errors(srm):
 
 # --- stance selection --------------------------------------------------------------------------
 
+
 def box_map(lo, hi, step=0.01) -> SparseReachableMap:
     """A synthetic map: a dense grid of points filling a box, to test the scoring rules exactly."""
     axes = [np.arange(a, b + 1e-9, step) for a, b in zip(lo, hi)]
     pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     n = len(pts)
     quats = np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
-    return SparseReachableMap("box", ("RSP",), "rightPalm", np.zeros(65), pts, quats, np.zeros((n, 1)), n, 0,
-                              "synthetic", [8])
+    return SparseReachableMap(
+        "box", ("RSP",), "rightPalm", np.zeros(65), pts, quats, np.zeros((n, 1)), n, 0, "synthetic", [8]
+    )
 
 
 def test_a_path_point_counts_only_with_its_margin_inside_the_map():

@@ -1,4 +1,5 @@
 """The supervisor between requesters and hubo-ref, in lock-step with the whole low level under it."""
+
 from __future__ import annotations
 
 import math
@@ -66,8 +67,10 @@ def test_self_colliding_target_is_refused_naming_the_pair(robot):
 
 def test_a_posture_that_moves_the_com_out_of_the_support_polygon_is_refused(robot):
     s, sup, c = robot()
-    legs = {j: HOME_POSTURE.get(j, 0.0) for j in ("RHY", "RHR", "RHP", "RKN", "RAP", "RAR",
-                                                   "LHY", "LHR", "LHP", "LKN", "LAP", "LAR")}
+    legs = {
+        j: HOME_POSTURE.get(j, 0.0)
+        for j in ("RHY", "RHR", "RHP", "RKN", "RAP", "RAR", "LHY", "LHR", "LHP", "LKN", "LAP", "LAR")
+    }
     legs.update(RHP=-1.3, LHP=-1.3)
     a = answer_to(c, s, c.target("legs", legs))
     assert a.verdict is Verdict.REFUSED and a.guarantee is Guarantee.BALANCE
@@ -79,7 +82,11 @@ def test_nan_out_of_range_and_unknown_group_are_refused(robot):
     nan = answer_to(c, s, c.target("right_arm", arm(RSP=math.nan)))
     assert nan.verdict is Verdict.REFUSED and nan.guarantee is Guarantee.INPUT and nan.subject == "RSP"
     far = answer_to(c, s, c.target("right_arm", arm(REB=0.5)))  # REB stops at 14 deg
-    assert far.guarantee is Guarantee.JOINT_LIMITS and far.subject == "REB" and far.amount == pytest.approx(0.5 - math.radians(14), abs=1e-6)
+    assert (
+        far.guarantee is Guarantee.JOINT_LIMITS
+        and far.subject == "REB"
+        and far.amount == pytest.approx(0.5 - math.radians(14), abs=1e-6)
+    )
     bad = answer_to(c, s, c.target("tail", {"RSP": 0.0}))
     assert bad.guarantee is Guarantee.INPUT and "unknown joint group" in bad.detail
     with pytest.raises(KeyError, match="unknown joint 'RXX'"):

@@ -4,6 +4,7 @@ reference, stops the motion and refuses it to its owner, naming the guarantee or
 Faults are injected into the real parts (a limiter state ruckig cannot plan from, a corrupt
 hubo-state frame on the real channel, a model computation that raises) of a lock-step robot.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """The thesis's on-line trapezoidal motion profile (supervisor.tmp): limits, no overshoot, timing."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -61,7 +62,7 @@ def test_static_goal_is_reached_without_overshoot_within_limits(seed):
     # Start at rest, moving away from the goal, or moving toward it slowly enough to stop.
     speed = rng.uniform(0.0, 1.0, n) * v_max
     kind = rng.integers(0, 3, n)
-    can_stop = speed ** 2 / (2 * a_max) + 2 * speed * TAU <= np.abs(d)
+    can_stop = speed**2 / (2 * a_max) + 2 * speed * TAU <= np.abs(d)
     v0 = np.select([kind == 1, (kind == 2) & can_stop], [-u * speed, u * speed], 0.0)
 
     profile = TrapezoidalProfile(TmpLimits(v_max, a_max))
@@ -75,8 +76,7 @@ def test_static_goal_is_reached_without_overshoot_within_limits(seed):
 
 
 @settings(max_examples=100, deadline=None)
-@given(v_max=st.floats(0.2, 20.0), a_max=st.floats(1.0, 200.0), d=st.floats(-2.0, 2.0),
-       v_frac=st.floats(-1.0, 1.0))
+@given(v_max=st.floats(0.2, 20.0), a_max=st.floats(1.0, 200.0), d=st.floats(-2.0, 2.0), v_frac=st.floats(-1.0, 1.0))
 def test_single_joint_property(v_max, a_max, d, v_frac):
     """Any limits, any distance, any start velocity that can still stop before the goal."""
     v0 = v_frac * v_max
@@ -108,8 +108,10 @@ def test_long_move_cruises_at_v_max():
     assert cruise.sum() * TAU == pytest.approx(1.75, abs=2 * TAU)
 
 
-@pytest.mark.parametrize("d, v_max, a_max", [(0.002, 2.0, 4.0), (0.3, 2.0, 4.0), (1.0, 2.0, 4.0),
-                                             (2.5, 1.0, 8.0), (1.5, 0.2, 50.0), (3.0, 6.0, 2.0)])
+@pytest.mark.parametrize(
+    "d, v_max, a_max",
+    [(0.002, 2.0, 4.0), (0.3, 2.0, 4.0), (1.0, 2.0, 4.0), (2.5, 1.0, 8.0), (1.5, 0.2, 50.0), (3.0, 6.0, 2.0)],
+)
 def test_arrival_time_is_close_to_the_analytic_minimum(d, v_max, a_max):
     profile = TrapezoidalProfile(TmpLimits(np.array([v_max]), np.array([a_max])))
     qs, _ = run(profile, ([0.0], [0.0]), [d], max_steps=10000)
@@ -129,8 +131,7 @@ def test_start_moving_away_from_the_goal_brakes_reverses_and_arrives_in_minimum_
     assert (len(qs) - 1) * TAU == pytest.approx(t_min, abs=2 * TAU)
 
 
-@pytest.mark.parametrize("w, v_max, a_max", [(1.0, 2.0, 4.0), (1.9, 2.0, 4.0), (0.5, 1.0, 20.0),
-                                             (0.3, 5.0, 2.0)])
+@pytest.mark.parametrize("w, v_max, a_max", [(1.0, 2.0, 4.0), (1.9, 2.0, 4.0), (0.5, 1.0, 20.0), (0.3, 5.0, 2.0)])
 def test_ramp_goal_is_tracked_with_bounded_lag(w, v_max, a_max):
     profile = TrapezoidalProfile(TmpLimits(np.array([v_max]), np.array([a_max])))
     profile.reset([0.0])
@@ -157,7 +158,7 @@ def test_sinusoid_goal_is_tracked_within_limits(seed):
     a_max = 10 ** rng.uniform(0.0, 1.5, n)
     omega = 2 * np.pi * 10 ** rng.uniform(-1.0, 0.3, n)
     # Feasible sinusoids: peak goal velocity and acceleration below the limits.
-    amp = rng.uniform(0.05, 0.9, n) * np.minimum(v_max / omega, a_max / omega ** 2)
+    amp = rng.uniform(0.05, 0.9, n) * np.minimum(v_max / omega, a_max / omega**2)
     profile = TrapezoidalProfile(TmpLimits(v_max, a_max))
     profile.reset(np.zeros(n))
     steps = int(3 * (2 * np.pi / omega.min()) / TAU)
@@ -185,7 +186,7 @@ def test_goal_jumping_mid_motion_is_replanned_from_the_current_state():
     q2, v2 = run(profile, (q1[-1], v1[-1]), [-0.5], max_steps=5000)
     assert profile.is_settled and q2[-1, 0] == -0.5
     assert np.all(q2[:, 0] >= -0.5)  # it swings round and stops on the new goal, not past it
-    assert q2[:, 0].max() == pytest.approx(q1[-1, 0] + v_max ** 2 / (2 * a_max), abs=v_max * TAU)
+    assert q2[:, 0].max() == pytest.approx(q1[-1, 0] + v_max**2 / (2 * a_max), abs=v_max * TAU)
     assert_within_limits(np.vstack([q1, q2[1:]]), np.vstack([v1, v2[1:]]), v_max, a_max)
 
 
@@ -195,10 +196,10 @@ def test_joints_are_independent():
     together = TrapezoidalProfile(TmpLimits(v_max, a_max))
     q_all, _ = run(together, (np.zeros(3), np.zeros(3)), goal, max_steps=2000)
     for j in range(3):
-        alone = TrapezoidalProfile(TmpLimits(v_max[j:j + 1], a_max[j:j + 1]))
-        q_one, _ = run(alone, ([0.0], [0.0]), goal[j:j + 1], max_steps=2000)
+        alone = TrapezoidalProfile(TmpLimits(v_max[j : j + 1], a_max[j : j + 1]))
+        q_one, _ = run(alone, ([0.0], [0.0]), goal[j : j + 1], max_steps=2000)
         settled_at = len(q_one) - 1
-        np.testing.assert_array_equal(q_all[:len(q_one), j], q_one[:, 0])
+        np.testing.assert_array_equal(q_all[: len(q_one), j], q_one[:, 0])
         assert np.all(q_all[settled_at:, j] == goal[j])
 
 
@@ -235,13 +236,16 @@ def test_is_settled_only_on_the_goal_at_rest():
     assert not profile.is_settled
 
 
-@pytest.mark.parametrize("goal, match", [
-    ([0.0, np.nan, 0.0], r"goal of joint 1 \(RHY\) is nan"),
-    ([0.0, 0.0, np.inf], r"goal of joint 2 \(RHR\) is inf"),
-    ([0.0, 0.0], r"shape \(3,\)"),
-    ([[0.0, 0.0, 0.0]], r"shape \(3,\)"),
-    (["a", 0.0, 0.0], r"must be 3 numbers"),
-])
+@pytest.mark.parametrize(
+    "goal, match",
+    [
+        ([0.0, np.nan, 0.0], r"goal of joint 1 \(RHY\) is nan"),
+        ([0.0, 0.0, np.inf], r"goal of joint 2 \(RHR\) is inf"),
+        ([0.0, 0.0], r"shape \(3,\)"),
+        ([[0.0, 0.0, 0.0]], r"shape \(3,\)"),
+        (["a", 0.0, 0.0], r"must be 3 numbers"),
+    ],
+)
 def test_bad_goal_raises_and_changes_nothing(goal, match):
     profile = TrapezoidalProfile(TmpLimits(np.ones(3), np.ones(3), ("WST", "RHY", "RHR")))
     profile.reset([0.1, 0.2, 0.3], [0.0, 0.5, 0.0])
@@ -251,13 +255,16 @@ def test_bad_goal_raises_and_changes_nothing(goal, match):
     assert q[0] == 0.1 and v[1] < 0.5  # continued from the state before the bad call
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(v_max=[1.0, 0.0], a_max=[1.0, 1.0]), r"v_max of joint 1 is 0\.0: must be > 0"),
-    (dict(v_max=[1.0, 1.0], a_max=[-2.0, 1.0]), r"a_max of joint 0 is -2\.0"),
-    (dict(v_max=[1.0, np.nan], a_max=[1.0, 1.0]), r"v_max of joint 1 is nan"),
-    (dict(v_max=[1.0, 1.0], a_max=[1.0]), r"a_max must have shape \(2,\)"),
-    (dict(v_max=[1.0, 1.0], a_max=[1.0, 1.0], names=("A",)), r"names has 1 entries for 2"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(v_max=[1.0, 0.0], a_max=[1.0, 1.0]), r"v_max of joint 1 is 0\.0: must be > 0"),
+        (dict(v_max=[1.0, 1.0], a_max=[-2.0, 1.0]), r"a_max of joint 0 is -2\.0"),
+        (dict(v_max=[1.0, np.nan], a_max=[1.0, 1.0]), r"v_max of joint 1 is nan"),
+        (dict(v_max=[1.0, 1.0], a_max=[1.0]), r"a_max must have shape \(2,\)"),
+        (dict(v_max=[1.0, 1.0], a_max=[1.0, 1.0], names=("A",)), r"names has 1 entries for 2"),
+    ],
+)
 def test_bad_limits_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         TmpLimits(**kwargs)

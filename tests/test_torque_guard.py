@@ -4,6 +4,7 @@ The simulated robot (MuJoCo, standing on its own feet under its position actuato
 reference for the floating-base inverse dynamics; the arm swing and the loaded arm are the
 motions the thesis lost throws to.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -38,8 +39,8 @@ def standing() -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
     pm = RobotModel(ROBOT_MJCF).model
     q = np.zeros(pm.nq)
     root = m.jnt_qposadr[m.joint("root").id]
-    q[:3] = d.qpos[root:root + 3]
-    w, x, y, z = d.qpos[root + 3:root + 7]
+    q[:3] = d.qpos[root : root + 3]
+    w, x, y, z = d.qpos[root + 3 : root + 7]
     q[3:7] = [x, y, z, w]  # MuJoCo wxyz -> Pinocchio xyzw
     for jid in range(2, pm.njoints):
         q[pm.joints[jid].idx_q] = d.qpos[m.jnt_qposadr[m.joint(pm.names[jid]).id]]
@@ -57,8 +58,9 @@ def still(robot: RobotModel) -> np.ndarray:
     return np.zeros(robot.model.nv)
 
 
-def min_jerk_swing(robot: RobotModel, joint: str, q_from: float, q_to: float, duration_s: float,
-                   samples: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def min_jerk_swing(
+    robot: RobotModel, joint: str, q_from: float, q_to: float, duration_s: float, samples: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One joint on a minimum-jerk profile from rest to rest, the rest of the robot at home."""
     x = np.linspace(0.0, 1.0, samples)
     span = q_to - q_from
@@ -80,6 +82,7 @@ def worst_ratio(guard: TorqueGuard, qs, vs, accs, feet=BOTH) -> float:
 
 
 # --- standing: agreement with the simulated robot ----------------------------------------------------
+
 
 def test_standing_robot_is_at_rest_so_static_dynamics_apply(standing):
     _, qvel, _ = standing
@@ -134,12 +137,19 @@ def test_single_support_stance_knee_carries_more(guard, robot):
 
 # --- the floating base ----------------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("feet", [BOTH, ("rightFoot",), ("leftFoot",)])
 def test_contact_wrenches_zero_the_unactuated_base_rows(guard, robot, feet):
     rng = np.random.default_rng(7)
     for _ in range(5):
-        q = home(robot, RHP=rng.uniform(-0.5, 0), LHP=rng.uniform(-0.5, 0), WST=rng.uniform(-0.5, 0.5),
-                 RSP=rng.uniform(-1.5, 0.5), LEB=rng.uniform(-1.5, 0))
+        q = home(
+            robot,
+            RHP=rng.uniform(-0.5, 0),
+            LHP=rng.uniform(-0.5, 0),
+            WST=rng.uniform(-0.5, 0.5),
+            RSP=rng.uniform(-1.5, 0.5),
+            LEB=rng.uniform(-1.5, 0),
+        )
         v, a = rng.normal(size=robot.model.nv), rng.normal(size=robot.model.nv) * 5
         report = guard.torques(q, v, a, feet)
         tau = robot.rnea(q, v, a)
@@ -160,6 +170,7 @@ def test_without_contact_the_base_is_unbalanced_and_joints_get_rnea(guard, robot
 
 
 # --- time scaling ---------------------------------------------------------------------------------
+
 
 def test_fast_arm_swing_over_torques_the_shoulder_and_is_slowed_to_the_limit(guard, robot):
     duration = 0.15
@@ -210,6 +221,7 @@ def test_static_posture_with_a_heavy_load_is_refused_naming_the_joint():
 
 
 # --- bad input ------------------------------------------------------------------------------------
+
 
 def test_bad_input_raises_value_error_naming_it(guard, robot):
     q, z = home(robot), still(robot)

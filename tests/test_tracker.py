@@ -1,5 +1,6 @@
 """The valve tracker: world-frame fusion from a moving camera, outlier rejection and restart,
 the age and confidence of the estimate, and a valve that turns. Fixed seeds throughout."""
+
 from __future__ import annotations
 
 import math
@@ -30,12 +31,31 @@ def _pose(x: float, y: float, yaw: float = 0.0) -> np.ndarray:
     return T
 
 
-def _wheel(T: np.ndarray, t: float, rng: np.random.Generator, centre_world: np.ndarray = VALVE,
-           angle: float = 0.3, noise_m: float = 0.003, confidence: float = 1.0, seq: int = 1) -> WheelDetection:
+def _wheel(
+    T: np.ndarray,
+    t: float,
+    rng: np.random.Generator,
+    centre_world: np.ndarray = VALVE,
+    angle: float = 0.3,
+    noise_m: float = 0.003,
+    confidence: float = 1.0,
+    seq: int = 1,
+) -> WheelDetection:
     R, p = T[:3, :3], T[:3, 3]
     centre = R.T @ (centre_world + rng.normal(0.0, noise_m, 3) - p)
-    return WheelDetection(seq, t, T, centre, R.T @ NORMAL, 0.17 + rng.normal(0, 0.001),
-                          angle + rng.normal(0, 0.005), 3, confidence, 1.0, 2000)
+    return WheelDetection(
+        seq,
+        t,
+        T,
+        centre,
+        R.T @ NORMAL,
+        0.17 + rng.normal(0, 0.001),
+        angle + rng.normal(0, 0.005),
+        3,
+        confidence,
+        1.0,
+        2000,
+    )
 
 
 def test_fuses_detections_from_a_moving_camera_in_the_world_frame():
@@ -89,8 +109,19 @@ def test_a_face_turned_away_is_an_outlier():
     T = _pose(0.3, 0.0)
     tracker.update(_wheel(T, 0.0, rng))
     d = _wheel(T, 0.1, rng)
-    tilted = WheelDetection(d.seq, d.time_s, T, d.centre, T[:3, :3].T @ np.array([-0.7, 0.7, 0.0]) / math.sqrt(0.98),
-                            d.radius_m, d.spoke_angle_rad, 3, 1.0, 1.0, 2000)
+    tilted = WheelDetection(
+        d.seq,
+        d.time_s,
+        T,
+        d.centre,
+        T[:3, :3].T @ np.array([-0.7, 0.7, 0.0]) / math.sqrt(0.98),
+        d.radius_m,
+        d.spoke_angle_rad,
+        3,
+        1.0,
+        1.0,
+        2000,
+    )
     result = tracker.update(tilted)
     assert not result.accepted and "face turned" in result.reason
 
@@ -136,8 +167,18 @@ def test_fuses_a_lever_direction():
         R, p = T[:3, :3], T[:3, 3]
         noisy = direction + rng.normal(0, 0.01, 3)
         noisy /= np.linalg.norm(noisy)
-        det = LeverDetection(k, 0.1 * k, T, R.T @ (VALVE + rng.normal(0, 0.003, 3) - p), R.T @ noisy,
-                             R.T @ NORMAL, 0.5 + rng.normal(0, 0.01), 0.33, 0.9, 800)
+        det = LeverDetection(
+            k,
+            0.1 * k,
+            T,
+            R.T @ (VALVE + rng.normal(0, 0.003, 3) - p),
+            R.T @ noisy,
+            R.T @ NORMAL,
+            0.5 + rng.normal(0, 0.01),
+            0.33,
+            0.9,
+            800,
+        )
         assert tracker.update(det).accepted
     est = tracker.estimate(0.5)
     assert est.kind == "lever" and est.spoke_count is None
@@ -149,8 +190,13 @@ def test_fuses_a_lever_direction():
 
 def test_tracks_a_rendered_valve_while_the_robot_walks_past():
     """Lock-step: the robot's pelvis moves between frames; detections fuse to the valve's place."""
-    world = World.model_validate({"valve": {"position": list(VALVE), "yaw_deg": 180.0, "radius_m": 0.17},
-                                  "robot": {"start": {"x": 0.3, "y": -0.3}}}, strict=False)
+    world = World.model_validate(
+        {
+            "valve": {"position": list(VALVE), "yaw_deg": 180.0, "radius_m": 0.17},
+            "robot": {"start": {"x": 0.3, "y": -0.3}},
+        },
+        strict=False,
+    )
     scene = build_scene(world)
     data = mujoco.MjData(scene.model)
     scene.reset(data)

@@ -7,6 +7,7 @@ lowered pelvis (the tuned lever). Other levers (higher, lower, shorter, turned, 
 set up where approach's placement lever would leave the robot. The referee (sim.truth) judges
 the valve's angle; the skill only sees perception.
 """
+
 from __future__ import annotations
 
 import math
@@ -23,8 +24,10 @@ STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standi
 
 
 def lever_world(resistance_n: float = 12.0, valve: bool = True) -> str:
-    lever = ("{type: lever, position: [1.5, 0.1, 1.0], yaw_deg: 180, handle_length_m: 0.33, "
-             f"resistance_n: {resistance_n}, color: [0.95, 0.55, 0.05], mount: stand}}")
+    lever = (
+        "{type: lever, position: [1.5, 0.1, 1.0], yaw_deg: 180, handle_length_m: 0.33, "
+        f"resistance_n: {resistance_n}, color: [0.95, 0.55, 0.05], mount: stand}}"
+    )
     return f"""
 name: lever_in_reach
 seed: 1
@@ -52,6 +55,7 @@ def hand_to_handle_m(sim) -> float:
 
 # --- fast: parameters and the lever's geometry -----------------------------------------------------
 
+
 def test_bad_parameters_name_the_parameter():
     with pytest.raises(ValueError, match="angle"):
         PushLever(None, {"angle": "120 deg"})
@@ -63,8 +67,13 @@ def test_bad_parameters_name_the_parameter():
 
 def test_the_hand_arc_inverts_to_the_lever_angle():
     """The cross-check measure: a contact point on the arc gives back the angle it was made at."""
-    geom = LeverGeometry(np.array([0.45, -0.05, 1.0]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, -1.0, 0.0]),
-                         np.array([0.0, 0.0, -1.0]), 0.33)
+    geom = LeverGeometry(
+        np.array([0.45, -0.05, 1.0]),
+        np.array([-1.0, 0.0, 0.0]),
+        np.array([0.0, -1.0, 0.0]),
+        np.array([0.0, 0.0, -1.0]),
+        0.33,
+    )
     for deg in (0.0, 30.0, 60.0, 90.0):
         a = math.radians(deg)
         for depth in (-0.05, 0.0, 0.006):
@@ -98,10 +107,23 @@ def test_a_near_lever_stays_in_view_and_the_head_never_jumps(robot):
     0.03 rad a tick (the gaze target jumping onto the handle as the descent began stepped the neck
     0.2 rad)."""
     p, length, dt = PushLeverParams(), 0.39, 0.05
-    lever = LeverGeometry(np.array([0.38, p.grip_fraction * length - 0.28, 1.13]), np.array([-1.0, 0.0, 0.0]),
-                          np.array([0.0, -1.0, 0.0]), np.array([0.0, 0.0, -1.0]), length)
-    planner = PushPlanner(robot, HOME_POSTURE, lever, angle_start=0.0, angle_goal=math.pi / 2,
-                          grip_fraction=p.grip_fraction, clearance=p.clearance, pelvis_drop=p.pelvis_drop)
+    lever = LeverGeometry(
+        np.array([0.38, p.grip_fraction * length - 0.28, 1.13]),
+        np.array([-1.0, 0.0, 0.0]),
+        np.array([0.0, -1.0, 0.0]),
+        np.array([0.0, 0.0, -1.0]),
+        length,
+    )
+    planner = PushPlanner(
+        robot,
+        HOME_POSTURE,
+        lever,
+        angle_start=0.0,
+        angle_goal=math.pi / 2,
+        grip_fraction=p.grip_fraction,
+        clearance=p.clearance,
+        pelvis_drop=p.pelvis_drop,
+    )
     plan = planner.plan()
     assert plan is not None, planner.misses
     whole = [lever.pivot, lever.pivot + length * lever.handle(0.0)]
@@ -118,8 +140,13 @@ def test_a_near_lever_stays_in_view_and_the_head_never_jumps(robot):
         else:
             angle += p.push_speed * dt / planner.radius
         on_handle = min(1.0, on_handle + p.descend_speed * dt / p.clearance)
-        res = planner.reach(lever.hand_pose(angle, planner.radius, depth, plan.hand),
-                            plan.pelvis_drop_m * angle / (math.pi / 2), 30, angle=angle, on_handle=on_handle)
+        res = planner.reach(
+            lever.hand_pose(angle, planner.radius, depth, plan.hand),
+            plan.pelvis_drop_m * angle / (math.pi / 2),
+            30,
+            angle=angle,
+            on_handle=on_handle,
+        )
         step = max(abs(v - head[j]) for j, v in res.group_targets()["head"].items())
         assert step < 0.03, f"the head stepped {step:.3f} rad at {math.degrees(angle):.0f} deg, {depth:.3f} m deep"
         head = res.group_targets()["head"]
@@ -129,6 +156,7 @@ def test_a_near_lever_stays_in_view_and_the_head_never_jumps(robot):
 
 
 # --- lock-step runs ----------------------------------------------------------------------------------
+
 
 def test_no_lever_estimate_fails_and_nothing_moves(skill_sim):
     sim = skill_sim(text=lever_world(valve=False))
@@ -165,12 +193,27 @@ def test_a_goal_it_does_not_take_fails_before_anything_moves(skill_sim):
 def test_the_push_plans_past_the_stop_and_only_a_goal_at_the_stop(robot):
     """A goal at the stop (88 deg or more) gets an arc 3 deg past it, which the stop absorbs; a goal
     short of the stop is planned to the goal itself."""
-    lever = LeverGeometry(np.array([0.45, -0.05, 0.2]), np.array([-1.0, 0.0, 0.0]), np.array([0.0, -1.0, 0.0]),
-                          np.array([0.0, 0.0, -1.0]), 0.33)
+    lever = LeverGeometry(
+        np.array([0.45, -0.05, 0.2]),
+        np.array([-1.0, 0.0, 0.0]),
+        np.array([0.0, -1.0, 0.0]),
+        np.array([0.0, 0.0, -1.0]),
+        0.33,
+    )
 
     def planned(goal_deg: float) -> float:
-        return math.degrees(PushPlanner(robot, HOME_POSTURE, lever, angle_start=0.0, angle_goal=math.radians(goal_deg),
-                                        grip_fraction=0.7, clearance=0.06, pelvis_drop=0.08).angle_goal)
+        return math.degrees(
+            PushPlanner(
+                robot,
+                HOME_POSTURE,
+                lever,
+                angle_start=0.0,
+                angle_goal=math.radians(goal_deg),
+                grip_fraction=0.7,
+                clearance=0.06,
+                pelvis_drop=0.08,
+            ).angle_goal
+        )
 
     assert planned(90.0) == pytest.approx(93.0) and planned(88.0) == pytest.approx(93.0)
     assert planned(60.0) == pytest.approx(60.0)

@@ -1,5 +1,6 @@
 """turn_valve and release on the real lock-step stack: the robot placed in front of the wheel by
 the world file; the angle judged against the simulator's valve angle (referee only)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -94,13 +95,16 @@ robot: {{start: {{x: {x}, y: 0.0, yaw_deg: 0.0}}}}
 
 
 @pytest.mark.slow  # a few minutes of wall time each
-@pytest.mark.parametrize("radius, height, x", [
-    (0.19, 1.02, 1.1),
-    # measured: turned 150.4 deg, but 28 N still pull the robot towards this wheel early in the
-    # first arc (the command offset the grasp measured at the arc's start fits less well as a
-    # small, high rim's arc folds the arm): the CoP margin falls to 3.5 mm
-    pytest.param(0.144, 1.13, 1.1, marks=pytest.mark.xfail(strict=True, reason="CoP 3.5 mm from the toes")),
-])
+@pytest.mark.parametrize(
+    "radius, height, x",
+    [
+        (0.19, 1.02, 1.1),
+        # measured: turned 150.4 deg, but 28 N still pull the robot towards this wheel early in the
+        # first arc (the command offset the grasp measured at the arc's start fits less well as a
+        # small, high rim's arc folds the arm): the CoP margin falls to 3.5 mm
+        pytest.param(0.144, 1.13, 1.1, marks=pytest.mark.xfail(strict=True, reason="CoP 3.5 mm from the toes")),
+    ],
+)
 def test_the_fingers_turn_a_22_n_wheel_to_the_angle_with_the_cop_inside(skill_sim, radius, height, x):
     """The DRC's stiffest wheel (22 N on the rim) held by 10 N fingers: 150 deg in two cycles, no
     slip, ended within 5 deg of the request by ground truth, the skill's reading within 3 deg of

@@ -5,6 +5,7 @@ occluded, distractors, noisy depth, 0.8 m and 2.5 m, +-30 deg yaw; and the frame
 right answer is "not found" (no valve, only distractors, only a valve of another colour).
 Ground truth comes from the world file and the valve joint, here and never inside perception/.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,8 +18,7 @@ import pytest
 
 from lowlevel.camera_frame import CameraFrame
 from perception.geometry import wrap_angle
-from perception.valve_detector import (LeverDetection, NotFound, ValveDetector, ValveTarget, WheelDetection,
-                                       hue_band_deg)
+from perception.valve_detector import LeverDetection, NotFound, ValveDetector, ValveTarget, WheelDetection, hue_band_deg
 from sim_worlds.camera import HeadCamera
 from sim_worlds.scene import VALVE_BODY, VALVE_JOINT, build_scene
 from sim_worlds.world_file import World
@@ -49,8 +49,15 @@ class View:
 
 
 def _valve(kind: str = "wheel", color: list[float] = RED, yaw_deg: float = 180.0, **extra) -> dict:
-    return {"type": kind, "position": list(VALVE_AT), "yaw_deg": yaw_deg, "color": color, "radius_m": 0.17,
-            "handle_length_m": 0.33, **extra}
+    return {
+        "type": kind,
+        "position": list(VALVE_AT),
+        "yaw_deg": yaw_deg,
+        "color": color,
+        "radius_m": 0.17,
+        "handle_length_m": 0.33,
+        **extra,
+    }
 
 
 def _truth(world: World, angle: float) -> Truth:
@@ -66,9 +73,18 @@ def _handle_middle(world: World, angle: float) -> np.ndarray:
     return t.centre + 0.5 * t.size * (math.cos(angle) * lateral - math.sin(angle) * np.array([0, 0, 1.0]))
 
 
-def stage(valve: dict | None, *, range_m: float = 1.5, bearing_deg: float = 8.0, light: float = 1.0,
-          sensors: dict | None = None, distractors: list[dict] = (), angle: float = 0.4, seed: int = 0,
-          measure_hidden: bool = False) -> View:
+def stage(
+    valve: dict | None,
+    *,
+    range_m: float = 1.5,
+    bearing_deg: float = 8.0,
+    light: float = 1.0,
+    sensors: dict | None = None,
+    distractors: list[dict] = (),
+    angle: float = 0.4,
+    seed: int = 0,
+    measure_hidden: bool = False,
+) -> View:
     """One head-camera frame of a world: the robot stands so that its camera is `range_m` from
     the valve (or where it would be), the head turned to look at it."""
     doc: dict = {"seed": seed, "valve": valve, "lighting": {"scale": light}, "distractors": list(distractors)}
@@ -78,8 +94,13 @@ def stage(valve: dict | None, *, range_m: float = 1.5, bearing_deg: float = 8.0,
     look = VALVE_AT if probe.valve is None or probe.valve.type == "wheel" else _handle_middle(probe, angle)
     horizontal = math.sqrt(range_m**2 - (VALVE_AT[2] - CAMERA_Z_M) ** 2)
     b = math.radians(bearing_deg)
-    doc["robot"] = {"start": {"x": float(VALVE_AT[0] - horizontal * math.cos(b) - CAMERA_X_M),
-                              "y": float(VALVE_AT[1] - horizontal * math.sin(b)), "yaw_deg": 0.0}}
+    doc["robot"] = {
+        "start": {
+            "x": float(VALVE_AT[0] - horizontal * math.cos(b) - CAMERA_X_M),
+            "y": float(VALVE_AT[1] - horizontal * math.sin(b)),
+            "yaw_deg": 0.0,
+        }
+    }
     world = World.model_validate(doc, strict=False)
     scene = build_scene(world)
     data = mujoco.MjData(scene.model)
@@ -143,8 +164,13 @@ def errors(det: WheelDetection | LeverDetection, view: View) -> Errors:
         size, angle = det.radius_m - t.size, wrap_angle(det.spoke_angle_rad - t.angle, 2 * math.pi / t.spokes)
     else:
         size, angle = det.length_m - t.size, wrap_angle(det.angle_rad - t.angle)
-    return Errors(float(np.linalg.norm(err)) * 1e3, abs(float(err @ ray)) * 1e3, normal, abs(size) * 1e3,
-                  abs(math.degrees(float(angle))))
+    return Errors(
+        float(np.linalg.norm(err)) * 1e3,
+        abs(float(err @ ray)) * 1e3,
+        normal,
+        abs(size) * 1e3,
+        abs(math.degrees(float(angle))),
+    )
 
 
 def detect(view: View, color: list[float] = RED, **target) -> WheelDetection | LeverDetection | NotFound:
@@ -152,8 +178,9 @@ def detect(view: View, color: list[float] = RED, **target) -> WheelDetection | L
     return ValveDetector(ValveTarget(tuple(color), **target)).detect(view.frame, view.pose)
 
 
-def assert_found(view: View, det, kind: str, centre_mm: float, normal_deg: float, size_mm: float,
-                 angle_deg: float) -> Errors:
+def assert_found(
+    view: View, det, kind: str, centre_mm: float, normal_deg: float, size_mm: float, angle_deg: float
+) -> Errors:
     assert not isinstance(det, NotFound), det.reason
     assert det.kind == kind and det.confidence >= 0.5
     e = errors(det, view)
@@ -222,8 +249,10 @@ def test_distractors_of_the_same_colour_beside_the_wheel():
 
 
 def test_distractors_of_the_same_colour_beside_the_lever():
-    distractors = [_around("pipe", [0.02, 0.0, -0.25], RED, radius_m=0.025, length_m=0.45),
-                   _around("ring", [0.0, -0.6, 0.0], RED, radius_m=0.12)]
+    distractors = [
+        _around("pipe", [0.02, 0.0, -0.25], RED, radius_m=0.025, length_m=0.45),
+        _around("ring", [0.0, -0.6, 0.0], RED, radius_m=0.12),
+    ]
     view = stage(_valve("lever"), distractors=distractors, angle=0.3, seed=15)
     assert_found(view, detect(view), "lever", **LEVER)
 
@@ -231,8 +260,11 @@ def test_distractors_of_the_same_colour_beside_the_lever():
 @pytest.mark.parametrize("kind", ["wheel", "lever"])
 def test_noisy_depth_and_colour(kind):
     view = stage(_valve(kind), sensors={"depth_noise_m_at_1m": 0.004, "color_noise": 6.0}, angle=0.5, seed=16)
-    bounds = {"centre_mm": 4.0, "normal_deg": 1.0, "size_mm": 4.0, "angle_deg": 1.0} if kind == "wheel" else \
-        {"centre_mm": 10.0, "normal_deg": 4.0, "size_mm": 10.0, "angle_deg": 2.0}
+    bounds = (
+        {"centre_mm": 4.0, "normal_deg": 1.0, "size_mm": 4.0, "angle_deg": 1.0}
+        if kind == "wheel"
+        else {"centre_mm": 10.0, "normal_deg": 4.0, "size_mm": 10.0, "angle_deg": 2.0}
+    )
     assert_found(view, detect(view), kind, **bounds)
 
 
@@ -252,22 +284,27 @@ def test_yawed_30_deg(kind, yaw_off):
 
 
 def test_no_valve_in_view_is_not_found_with_a_reason():
-    distractors = [_around("disk", [0.0, 0.0, 0.0], BLUE, radius_m=0.15),
-                   _around("pipe", [0.0, 0.4, -0.3], [0.55, 0.55, 0.58], length_m=1.0)]
+    distractors = [
+        _around("disk", [0.0, 0.0, 0.0], BLUE, radius_m=0.15),
+        _around("pipe", [0.0, 0.4, -0.3], [0.55, 0.55, 0.58], length_m=1.0),
+    ]
     det = detect(stage(None, distractors=distractors, seed=19))
     assert isinstance(det, NotFound) and det.reason == "no pixels of the target colour"
 
 
-@pytest.mark.parametrize("name, distractor", [
-    ("red disk", _around("disk", [0.0, 0.0, 0.0], RED, radius_m=0.17)),
-    ("red ball", _around("ball", [0.0, 0.0, 0.0], RED, radius_m=0.12)),
-    ("red horizontal pipe", _around("pipe", [0.0, 0.0, 0.0], RED, radius_m=0.02, length_m=0.45)),
-    ("red vertical pipe", _around("pipe", [0.0, 0.0, 0.0], RED, radius_m=0.03, length_m=0.6, vertical=True)),
-    ("red ring, no spokes", _around("ring", [0.0, 0.0, 0.0], RED, radius_m=0.17)),
-    ("red box", _around("box", [0.0, 0.0, 0.0], RED, size_m=[0.1, 0.3, 0.1])),
-    ("green ring", _around("ring", [0.0, 0.0, 0.0], GREEN, radius_m=0.17)),
-    ("blue disk", _around("disk", [0.0, 0.0, 0.0], BLUE, radius_m=0.17)),
-])
+@pytest.mark.parametrize(
+    "name, distractor",
+    [
+        ("red disk", _around("disk", [0.0, 0.0, 0.0], RED, radius_m=0.17)),
+        ("red ball", _around("ball", [0.0, 0.0, 0.0], RED, radius_m=0.12)),
+        ("red horizontal pipe", _around("pipe", [0.0, 0.0, 0.0], RED, radius_m=0.02, length_m=0.45)),
+        ("red vertical pipe", _around("pipe", [0.0, 0.0, 0.0], RED, radius_m=0.03, length_m=0.6, vertical=True)),
+        ("red ring, no spokes", _around("ring", [0.0, 0.0, 0.0], RED, radius_m=0.17)),
+        ("red box", _around("box", [0.0, 0.0, 0.0], RED, size_m=[0.1, 0.3, 0.1])),
+        ("green ring", _around("ring", [0.0, 0.0, 0.0], GREEN, radius_m=0.17)),
+        ("blue disk", _around("disk", [0.0, 0.0, 0.0], BLUE, radius_m=0.17)),
+    ],
+)
 def test_distractors_alone_are_not_a_valve(name, distractor):
     det = detect(stage(None, distractors=[distractor], seed=20))
     assert isinstance(det, NotFound), f"{name}: {det}"
@@ -282,10 +319,12 @@ def test_a_valve_of_another_colour_is_not_the_valve_asked_for():
 
 def _decoy_wheel(offset: list[float], color: list[float]) -> list[dict]:
     """A second, four-spoke handwheel built from distractors: a ring, a cross of thin pipes, a hub."""
-    return [_around("ring", offset, color, radius_m=0.15),
-            _around("pipe", offset, color, radius_m=0.01, length_m=0.3),
-            _around("pipe", offset, color, radius_m=0.01, length_m=0.3, vertical=True),
-            _around("ball", offset, color, radius_m=0.03)]
+    return [
+        _around("ring", offset, color, radius_m=0.15),
+        _around("pipe", offset, color, radius_m=0.01, length_m=0.3),
+        _around("pipe", offset, color, radius_m=0.01, length_m=0.3, vertical=True),
+        _around("ball", offset, color, radius_m=0.03),
+    ]
 
 
 def test_of_two_valves_the_colour_asked_for_is_found():
@@ -330,6 +369,7 @@ def test_inverse_depth_plane_is_unbiased_where_3d_least_squares_tilts():
     """An oblique wall, depth noise ~ z^2 along the lines of sight: 1/z least squares stays on the
     plane's normal; total least squares in 3D (noise assumed isotropic) leans towards the view."""
     from perception.geometry import plane_inverse_depth, plane_lstsq
+
     rng = np.random.default_rng(30)
     n_true = np.array([math.sin(math.radians(25)), 0.0, -math.cos(math.radians(25))])
     uv = rng.uniform(-0.06, 0.06, (4000, 2))
@@ -346,16 +386,25 @@ def test_inverse_depth_plane_is_unbiased_where_3d_least_squares_tilts():
 
 def test_ring_ransac_finds_a_ring_outnumbered_by_a_bar_across_it():
     from perception.geometry import fit_ring_ransac
+
     rng = np.random.default_rng(31)
     theta = rng.uniform(0, 2 * math.pi, 400)
     ring = np.column_stack([0.17 * np.cos(theta), 0.17 * np.sin(theta), np.zeros(400)]) + [0.1, 0.0, 1.6]
     ring += rng.normal(0, 0.004, ring.shape)
-    bar = np.column_stack([rng.uniform(-0.4, 0.6, 1600), rng.uniform(-0.2, -0.14, 1600),
-                           rng.uniform(-0.01, 0.01, 1600)])
+    bar = np.column_stack(
+        [rng.uniform(-0.4, 0.6, 1600), rng.uniform(-0.2, -0.14, 1600), rng.uniform(-0.01, 0.01, 1600)]
+    )
     bar += [0.0, 0.0, 1.6]
     points = np.vstack([ring, bar])
-    fit = fit_ring_ransac(points, 0.02, 0.018, (0.07, 0.23), rng, np.array([0.0, 0.0, 1.0]),
-                          facing_points_per_m=400 / (2 * math.pi * 0.17))
+    fit = fit_ring_ransac(
+        points,
+        0.02,
+        0.018,
+        (0.07, 0.23),
+        rng,
+        np.array([0.0, 0.0, 1.0]),
+        facing_points_per_m=400 / (2 * math.pi * 0.17),
+    )
     assert fit is not None
     assert np.linalg.norm(fit.centre - [0.1, 0.0, 1.6]) < 0.01 and abs(fit.radius - 0.17) < 0.01
     assert abs(abs(fit.normal[2]) - 1.0) < 0.01

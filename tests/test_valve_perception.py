@@ -1,4 +1,5 @@
 """Perception in the loop: the valve estimate in the odometry frame, from the real camera and stack."""
+
 from __future__ import annotations
 
 import math
@@ -35,8 +36,9 @@ def run_until_estimate(sim, perception: ValvePerception, limit_s: float):
     return None, limit_s
 
 
-@pytest.mark.parametrize("world, kind", [("sim_worlds/worlds/valve_wheel.yaml", "wheel"),
-                                         ("sim_worlds/worlds/valve_lever.yaml", "lever")])
+@pytest.mark.parametrize(
+    "world, kind", [("sim_worlds/worlds/valve_wheel.yaml", "wheel"), ("sim_worlds/worlds/valve_lever.yaml", "lever")]
+)
 def test_estimate_appears_fast_and_matches_the_truth(skill_sim, world, kind):
     sim = skill_sim(world=world)
     perception = sim.ctx.perception
@@ -48,8 +50,10 @@ def test_estimate_appears_fast_and_matches_the_truth(skill_sim, world, kind):
     est = perception.estimate(sim.now_s)
     centre_world = odom_point_to_world(sim, est.centre)
     error_mm = float(np.linalg.norm(centre_world - sim.truth.valve_position())) * 1e3
-    print(f"{kind}: estimate after {after_s:.2f} s sim, centre error {error_mm:.1f} mm, "
-          f"sigma {est.centre_sigma_m * 1e3:.1f} mm, {est.detections} detections")
+    print(
+        f"{kind}: estimate after {after_s:.2f} s sim, centre error {error_mm:.1f} mm, "
+        f"sigma {est.centre_sigma_m * 1e3:.1f} mm, {est.detections} detections"
+    )
     assert after_s <= 1.5
     assert error_mm < 30.0
     assert est.normal[0] < -0.9  # the face looks back at the robot (-x)

@@ -1,4 +1,5 @@
 """The thesis's end-effector velocity line: it holds V_d, starts on the map, stays near it, within limits."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,8 +14,9 @@ def srm(robot, guard):
     return build_srm(robot, "right_arm", 4000, seed=0, guard=guard, use_cache=False)
 
 
-@pytest.mark.parametrize("velocity, duration", [((1.0, 0.0, 0.5), 0.1), ((2.0, 0.0, 1.0), 0.06),
-                                                ((0.0, 0.0, -1.2), 0.08)])
+@pytest.mark.parametrize(
+    "velocity, duration", [((1.0, 0.0, 0.5), 0.1), ((2.0, 0.0, 1.0), 0.06), ((0.0, 0.0, -1.2), 0.08)]
+)
 def test_the_line_holds_the_velocity_within_2_percent(robot, guard, srm, velocity, duration):
     v_d = np.array(velocity)
     line = plan_velocity_line(robot, srm, v_d, duration, guard=guard, seed=2)
@@ -66,12 +68,15 @@ def test_an_impossible_line_is_reported(robot, guard, srm):
         plan_velocity_line(robot, srm, np.array([50.0, 0.0, 0.0]), 0.05, guard=guard, max_draws=20)
 
 
-@pytest.mark.parametrize("velocity, duration, period, message", [
-    ((1.0, np.nan, 0.0), 0.1, 0.005, "V_d"),
-    ((0.0, 0.0, 0.0), 0.1, 0.005, "V_d"),
-    ((1.0, 0.0, 0.0), 0.0123, 0.005, "whole multiple"),
-    ((1.0, 0.0, 0.0), 0.1, -0.005, "T_r"),
-])
+@pytest.mark.parametrize(
+    "velocity, duration, period, message",
+    [
+        ((1.0, np.nan, 0.0), 0.1, 0.005, "V_d"),
+        ((0.0, 0.0, 0.0), 0.1, 0.005, "V_d"),
+        ((1.0, 0.0, 0.0), 0.0123, 0.005, "whole multiple"),
+        ((1.0, 0.0, 0.0), 0.1, -0.005, "T_r"),
+    ],
+)
 def test_bad_arguments_are_value_errors(robot, guard, srm, velocity, duration, period, message):
     with pytest.raises(ValueError, match=message):
         plan_velocity_line(robot, srm, np.array(velocity), duration, period_s=period, guard=guard)

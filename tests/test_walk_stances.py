@@ -3,6 +3,7 @@ footstep planner's double-support stances (each step's, so a walk stopped after 
 walks to targets all round, re-planned mid-walk to new targets from the next foot on (as a retarget
 does) or stopped (the other foot put beside the one that landed, as a stop does), the legs solved
 for the pelvis over the stance."""
+
 from __future__ import annotations
 
 import math

@@ -5,6 +5,7 @@ camera, perception, walker): the walker streams the legs as STREAM requests with
 and the supervisor checks each posture (joint limits, self-collision, planned and measured ZMP,
 torque). Ground truth (sim.truth) judges where the robot ended; the walker only knows odometry.
 """
+
 from __future__ import annotations
 
 import math
@@ -153,11 +154,14 @@ def streamed(session, client, joints, plan=None):
     return client.answers()
 
 
-@pytest.mark.parametrize("joints, guarantee, words", [
-    (home_legs(RKN=math.nan), Guarantee.INPUT, "RKN is nan"),
-    (home_legs(LKN=3.5), Guarantee.JOINT_LIMITS, "LKN = 3.5000 rad at point 0 is outside"),
-    (home_legs(RHR=0.4, LHR=-0.4), Guarantee.SELF_COLLISION, "Body_RHP and Body_LHP into contact"),
-])
+@pytest.mark.parametrize(
+    "joints, guarantee, words",
+    [
+        (home_legs(RKN=math.nan), Guarantee.INPUT, "RKN is nan"),
+        (home_legs(LKN=3.5), Guarantee.JOINT_LIMITS, "LKN = 3.5000 rad at point 0 is outside"),
+        (home_legs(RHR=0.4, LHR=-0.4), Guarantee.SELF_COLLISION, "Body_RHP and Body_LHP into contact"),
+    ],
+)
 def test_a_bad_streamed_posture_is_refused_with_the_reason(supervised, joints, guarantee, words):
     session, client = supervised
     before = session.supervisor._cmd.copy()

@@ -8,6 +8,7 @@ Walks through the supervisor (forward, turning in place, retargeted) are tests/t
 here the controller is planned alone; `benchmarks/bench_walking.py` walks the controller alone through every
 scenario (2 m forward, sideways, 90 deg in place, retarget, stop) and reports its figures.
 """
+
 from __future__ import annotations
 
 import math
@@ -120,8 +121,14 @@ class WalkResult:
         return math.degrees(abs(wrap_angle(self.reached.yaw - self.start.yaw))) / self.walk_time_s
 
 
-def walk(target_of, *, retarget: tuple[float, object] | None = None, stop_after_s: float | None = None,
-         max_s: float = 40.0, config: WalkingConfig = WalkingConfig()) -> WalkResult:
+def walk(
+    target_of,
+    *,
+    retarget: tuple[float, object] | None = None,
+    stop_after_s: float | None = None,
+    max_s: float = 40.0,
+    config: WalkingConfig = WalkingConfig(),
+) -> WalkResult:
     """Walk the simulated robot: `target_of(start)` gives the target from the true start stance.
 
     `retarget = (after_s, target_of)` changes the target that long after the start; `stop_after_s`
@@ -164,14 +171,22 @@ def walk(target_of, *, retarget: tuple[float, object] | None = None, stop_after_
             target = controller.target
         fall = session.falls.fall
         return WalkResult(
-            fell=fall is not None, fall="" if fall is None else f"{fall.time_s:.2f} s: {fall.reason}",
-            start=start, target=target, reached=true_stance(session.physics.data, config.limits),
-            dead_reckoned=controller.stance(), walk_time_s=session.runner.now_s - t_start,
-            steps=len(controller.steps), min_cop_margin_m=referee.min_cop_margin_m,
+            fell=fall is not None,
+            fall="" if fall is None else f"{fall.time_s:.2f} s: {fall.reason}",
+            start=start,
+            target=target,
+            reached=true_stance(session.physics.data, config.limits),
+            dead_reckoned=controller.stance(),
+            walk_time_s=session.runner.now_s - t_start,
+            steps=len(controller.steps),
+            min_cop_margin_m=referee.min_cop_margin_m,
             min_planned_zmp_margin_m=harness.min_planned_zmp_margin_m,
             min_sensed_zmp_margin_m=harness.min_sensed_zmp_margin_m,
-            wall_s=time.monotonic() - wall0, controller_wall_s=harness.controller_wall_s,
-            controller_cycles=harness.cycles, events=events)
+            wall_s=time.monotonic() - wall0,
+            controller_wall_s=harness.controller_wall_s,
+            controller_cycles=harness.cycles,
+            events=events,
+        )
     finally:
         session.close()
 
@@ -243,13 +258,15 @@ def multibody_zmp_error(robot: RobotModel, dry: DryWalk) -> np.ndarray:
     """|ZMP of the planned whole-body motion - ZMP reference| per sample (Pinocchio centroidal dynamics)."""
     model, data = robot.model, robot.model.createData()
     upper = {n: v for n, v in HOME_POSTURE.items() if n not in LEG_JOINT_NAMES}
-    qs = [robot.configuration({**upper, **o.joints}, o.pelvis.translation, pin.Quaternion(o.pelvis.rotation).coeffs())
-          for o in dry.outputs]
+    qs = [
+        robot.configuration({**upper, **o.joints}, o.pelvis.translation, pin.Quaternion(o.pelvis.rotation).coeffs())
+        for o in dry.outputs
+    ]
     dt, weight = CONTROL_PERIOD_S, robot.mass() * 9.81
     errors = []
     for k in range(1, len(qs) - 1):
         v = pin.difference(model, qs[k - 1], qs[k + 1]) / (2 * dt)
-        a = (pin.difference(model, qs[k], qs[k + 1]) - pin.difference(model, qs[k - 1], qs[k])) / dt ** 2
+        a = (pin.difference(model, qs[k], qs[k + 1]) - pin.difference(model, qs[k - 1], qs[k])) / dt**2
         pin.computeCentroidalMomentumTimeVariation(model, data, qs[k], v, a)
         com, f, n = data.com[0], data.dhg.linear + np.array([0.0, 0.0, weight]), data.dhg.angular
         zmp = np.array([com[0] - (n[1] + com[2] * f[0]) / f[2], com[1] + (n[0] - com[2] * f[1]) / f[2]])
@@ -362,8 +379,9 @@ def test_bad_requests_raise_and_change_nothing(robot):
 
 def assert_walked_well(r: WalkResult, position_tol_m: float, yaw_tol_deg: float = 1.0) -> None:
     assert not r.fell, r.fall
-    assert r.position_error_m < position_tol_m and r.yaw_error_deg < yaw_tol_deg, \
+    assert r.position_error_m < position_tol_m and r.yaw_error_deg < yaw_tol_deg, (
         f"reached {r.reached}, target {r.target}"
+    )
     assert r.min_cop_margin_m > 0.005  # the true centre of pressure stayed inside the soles' hull
     assert r.min_sensed_zmp_margin_m > 0.0 and r.min_planned_zmp_margin_m > 0.01
 

@@ -6,6 +6,7 @@ blueprint's views are drawn: the 3D world on its dark background with no sheet o
 in front of the valve, the behaviour tree's labels in their status colours, the head camera's
 frame, and the time series' lines. The screenshot is kept beside the test's files.
 """
+
 from __future__ import annotations
 
 import base64
@@ -32,8 +33,9 @@ LOAD_TIMEOUT_S = 300.0  # software WebGL on a loaded 2-core machine: the first f
 
 pytestmark = [
     pytest.mark.slow,
-    pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium "
-                                                     "(apt-get install chromium)"),
+    pytest.mark.skipif(
+        not CHROMIUM.exists(), reason="needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)"
+    ),
 ]
 sync_api = pytest.importorskip("playwright.sync_api", reason="needs playwright (pip install playwright)")
 
@@ -66,7 +68,7 @@ def _views(img: np.ndarray, frame_rgb: tuple[int, int, int]) -> dict[str, bool]:
         "camera": _near(camera, frame_rgb, 25).mean() > 0.3,
         # node labels in their status colours on the tree view's dark background
         "tree": _near(tree, dark, 12).mean() > 0.5
-                and sum(int(_near(tree, c, 40).sum()) for c in STATUS_COLOURS.values()) > 50,
+        and sum(int(_near(tree, c, 40).sum()) for c in STATUS_COLOURS.values()) > 50,
         # the time series' coloured lines on the white plots
         "plots": (np.ptp(plots.astype(int), axis=2) > 60).mean() > 0.003,
     }
@@ -87,13 +89,27 @@ def _frame_colour(rrd: Path) -> tuple[int, int, int]:
 def served_recording(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("web")
     mission = tmp / "stand.yaml"
-    mission.write_text(f"schema_version: 1\nname: short\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
-                       "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 2 s}}\n")
+    mission.write_text(
+        f"schema_version: 1\nname: short\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
+        "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 2 s}}\n"
+    )
     assert main(["run", str(mission), "--out", str(tmp / "run")]) == 0
     web, grpc = _free_port(), _free_port()
-    server = subprocess.Popen([sys.executable, "-m", "rerun_cli", "--serve-web", "--web-viewer-port", str(web),
-                               "--port", str(grpc), str(tmp / "run" / "recording.rrd")],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "rerun_cli",
+            "--serve-web",
+            "--web-viewer-port",
+            str(web),
+            "--port",
+            str(grpc),
+            str(tmp / "run" / "recording.rrd"),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.monotonic() + 60.0
         while True:
@@ -113,8 +129,10 @@ def served_recording(tmp_path_factory):
 def test_a_run_opens_in_the_web_viewer_with_every_view_drawn(served_recording):
     url, tmp, frame_rgb = served_recording
     with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=str(CHROMIUM),
-                                    args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"])
+        browser = p.chromium.launch(
+            executable_path=str(CHROMIUM),
+            args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
+        )
         try:
             page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
             page.goto(url, wait_until="commit")

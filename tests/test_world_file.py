@@ -1,4 +1,5 @@
 """World files: defaults, every kind of mistake with its clear message, and random worlds."""
+
 from __future__ import annotations
 
 import re
@@ -95,8 +96,11 @@ def test_every_world_key_is_documented_in_the_readme():
     for path, keys in KNOWN_KEYS.items():
         for key in keys:
             dotted = ".".join((*path, key))
-            documented = (f"`{dotted}`" in section or f"`{dotted}." in section
-                          or (path == ("distractors",) and f"`{key}`" in section))
+            documented = (
+                f"`{dotted}`" in section
+                or f"`{dotted}." in section
+                or (path == ("distractors",) and f"`{key}`" in section)
+            )
             assert documented, f"world key {dotted} is not in the README"
 
 

@@ -1,4 +1,5 @@
 """Kajita's ZMP preview control on the cart-table: gains, tracking of a footstep ZMP plan, re-planning."""
+
 from __future__ import annotations
 
 import math
@@ -6,8 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from motion.zmp_preview import (GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, cart_table,
-                                preview_gains)
+from motion.zmp_preview import GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, cart_table, preview_gains
 
 DT = 0.005
 HEIGHT = 0.60  # Hubo2+'s COM at the walking height
@@ -41,7 +41,7 @@ def test_the_cart_table_output_is_the_zmp_of_the_pendulum():
     a, b, c = cart_table(DT, HEIGHT)
     x = np.array([0.1, 0.2, 0.5])
     assert (c @ x)[0] == pytest.approx(0.1 - HEIGHT / GRAVITY_M_S2 * 0.5)
-    assert (a @ x)[0] == pytest.approx(0.1 + 0.2 * DT + 0.5 * DT ** 2 / 2)
+    assert (a @ x)[0] == pytest.approx(0.1 + 0.2 * DT + 0.5 * DT**2 / 2)
 
 
 def test_gains_are_stable_and_the_preview_horizon_is_long_enough(gains):
@@ -60,7 +60,7 @@ def test_the_zmp_follows_a_footstep_plan_and_the_com_comes_to_rest(gains):
     out = run(PreviewController.at_rest(gains, (0.0, 0.0)), ref, 8.0)
     errors = np.array([np.abs(s.zmp - ref.sample(t)).max() for t, s in out])
     assert errors.max() < 0.01  # the start transient, held under 1 cm by the 1.2 s hold
-    assert errors[int(2.0 / DT):].max() < 0.004  # once walking: millimetres
+    assert errors[int(2.0 / DT) :].max() < 0.004  # once walking: millimetres
     final = out[-1][1]
     assert final.position == pytest.approx([0.45, 0.0], abs=1e-3)
     assert np.abs(final.velocity).max() < 1e-3
@@ -92,7 +92,9 @@ def test_bad_input_is_a_value_error(gains):
     with pytest.raises(ValueError, match="must be finite"):
         ZmpReference([0.0, 1.0], np.array([[0.0, 0.0], [math.nan, 0.0]]))
     with pytest.raises(ValueError, match="starts before the previous one ends"):
-        ZmpReference.from_phases(0.0, (0.0, 0.0), [SupportPhase(1.0, 0.5, (0.1, 0.0)), SupportPhase(1.2, 0.2, (0.2, 0.0))])
+        ZmpReference.from_phases(
+            0.0, (0.0, 0.0), [SupportPhase(1.0, 0.5, (0.1, 0.0)), SupportPhase(1.2, 0.2, (0.2, 0.0))]
+        )
     controller = PreviewController.at_rest(gains, (0.0, 0.0))
     with pytest.raises(ValueError, match="reference is not finite"):
         controller.advance((math.nan, 0.0), np.zeros((controller.horizon, 2)))

@@ -7,6 +7,7 @@ from the axis on the side the arm swings out to, as random_world's distractors s
 The end postures come from the IK alone (no simulation), so that many placements are cheap; the
 slow tests run real turns instead.
 """
+
 from __future__ import annotations
 
 import math
@@ -20,7 +21,15 @@ from motion.clearance import WHEEL_HALF_THICKNESS_M, Solids, ValveShape, sweep
 from perception.obstacle_map import ObstacleCloud
 from sim_worlds.random_world import VALVE_HEIGHT_M, VALVE_YAW_OFF_FACING_DEG, WHEEL_RADIUS_M
 from motion.body_checks import BodyChecks, Stand
-from skills.hand import FINGERS_CLOSED, FINGERS_OPEN, GRASP_SITES, ArmIK, Rim, fingers_posture, rim_angle_clear_of_spokes
+from skills.hand import (
+    FINGERS_CLOSED,
+    FINGERS_OPEN,
+    GRASP_SITES,
+    ArmIK,
+    Rim,
+    fingers_posture,
+    rim_angle_clear_of_spokes,
+)
 
 #: approach's facing stance puts the pelvis this far from the valve's centre (m), give or take the
 #: walk's error; the turn's grasp aims at GRASP_ANGLE (turn_valve's default) and each grasp turns
@@ -59,9 +68,11 @@ class TurnEnd:
     def __str__(self) -> str:
         c = self.rim.centre
         yaw = math.degrees(math.atan2(-self.rim.normal[1], -self.rim.normal[0]))
-        return (f"wheel r {self.rim.radius_m:.3f} m at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) face yaw {yaw:.0f} deg, "
-                f"grasped at {math.degrees(self.phi0):.0f} deg, turned to {math.degrees(self.phi):.0f} deg"
-                + ("" if self.box is None else ", a box beside it"))
+        return (
+            f"wheel r {self.rim.radius_m:.3f} m at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) face yaw {yaw:.0f} deg, "
+            f"grasped at {math.degrees(self.phi0):.0f} deg, turned to {math.degrees(self.phi):.0f} deg"
+            + ("" if self.box is None else ", a box beside it")
+        )
 
 
 def box_beside(rim: Rim, rng: np.random.Generator) -> ObstacleCloud:

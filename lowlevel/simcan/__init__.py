@@ -5,6 +5,7 @@ utilisation per control cycle and injects faults. Two transports: in-process on 
 (lock-step, simulated clock) and cross-process over shared memory (real time, wall clock).
 Nothing here may import MuJoCo or `sim_worlds`.
 """
+
 from lowlevel.simcan.bus import INTERFACE_NAME, SimCanBus
 from lowlevel.simcan.hub import SimCanHub, default_hub
 from lowlevel.simcan.wire import BusFaults, BusStats, FrameFate

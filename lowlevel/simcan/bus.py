@@ -7,6 +7,7 @@ The channel is the bus name ("hubo-lower", "hubo-upper", or any Ach-style name).
   what python-can's own tools get: `python -m can.logger -i hubosim -c hubo-lower`.
 Must not import MuJoCo or `sim_worlds`.
 """
+
 from __future__ import annotations
 
 import logging
@@ -68,11 +69,17 @@ class SimCanBus(can.BusABC):
         if kwargs.get("fd") or kwargs.get("data_bitrate") or kwargs.get("timing") is not None:
             raise can.CanInitializationError("hubosim: CAN 2.0A at a fixed bitrate only (no CAN FD, no bit timing)")
         if not isinstance(channel, str) or not channel:
-            raise can.CanInitializationError(f"hubosim: channel must be a bus name such as {bm.BUS_NAMES[0]!r}, got {channel!r}")
+            raise can.CanInitializationError(
+                f"hubosim: channel must be a bus name such as {bm.BUS_NAMES[0]!r}, got {channel!r}"
+            )
         if bitrate is not None and (isinstance(bitrate, bool) or not isinstance(bitrate, int) or bitrate <= 0):
-            raise can.CanInitializationError(f"hubosim {channel}: bitrate must be a positive int (bit/s), got {bitrate!r}")
+            raise can.CanInitializationError(
+                f"hubosim {channel}: bitrate must be a positive int (bit/s), got {bitrate!r}"
+            )
         if isinstance(rx_queue_size, bool) or not isinstance(rx_queue_size, int) or rx_queue_size < 0:
-            raise can.CanInitializationError(f"hubosim {channel}: rx_queue_size must be an int >= 0, got {rx_queue_size!r}")
+            raise can.CanInitializationError(
+                f"hubosim {channel}: rx_queue_size must be an int >= 0, got {rx_queue_size!r}"
+            )
         hub = hub if hub is not None else default_hub()
         self._port: HubPort | ShmPort
         if hub is not None:
@@ -95,7 +102,7 @@ class SimCanBus(can.BusABC):
 
     @property
     def transport(self) -> str:
-        """"in-process" or "shared memory"."""
+        """ "in-process" or "shared memory"."""
         return self._port.transport
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:

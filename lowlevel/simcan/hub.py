@@ -10,6 +10,7 @@ what lets code that constructs the bus by name, like python-can's tools
 (`can.Bus(interface="hubosim", channel="hubo-lower")`), join a hub it was not handed.
 Must not import MuJoCo or `sim_worlds`.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -128,7 +129,9 @@ class HubBus:
                 for msg in msgs:
                     check_sendable(msg, channel)
                     if injector.faults.bus_off:
-                        raise can.CanOperationError(f"{channel}: bus-off (injected); frame 0x{msg.arbitration_id:03X} not sent")
+                        raise can.CanOperationError(
+                            f"{channel}: bus-off (injected); frame 0x{msg.arbitration_id:03X} not sent"
+                        )
                     snapshot = copy_for_receiver(msg, 0.0, channel, False)  # the sender may reuse its Message
                     wire.queue(t, snapshot, injector.fate(msg), port)
             finally:

@@ -7,6 +7,7 @@ that reach the channel in one batch compete by identifier; a frame read after th
 simply follows. Faults are decided by the sending node (its own BusFaults) and carried in the
 record, so every reader agrees on a frame's fate. Must not import MuJoCo.
 """
+
 from __future__ import annotations
 
 import secrets
@@ -126,7 +127,7 @@ class ShmPort:
             # can batch more frames than one channel message holds: put them in chunks, all
             # stamped with the same instant, so they still compete on the wire as one batch.
             for start in range(0, n, PUT_RECORDS_MAX):
-                status = self._chan.put(records[start:min(n, start + PUT_RECORDS_MAX)].tobytes())
+                status = self._chan.put(records[start : min(n, start + PUT_RECORDS_MAX)].tobytes())
                 if status is not AchStatus.OK:
                     raise can.CanOperationError(f"{self.channel}: shared-memory put failed ({status.name})")
 
@@ -160,7 +161,8 @@ class ShmPort:
         if result.data is None or not result.data or len(result.data) % RECORD.itemsize:
             size = 0 if result.data is None else len(result.data)
             raise can.CanOperationError(
-                f"{self.channel}: message {result.seq} is {size} bytes, not a whole number of {RECORD.itemsize}-byte frame records")
+                f"{self.channel}: message {result.seq} is {size} bytes, not a whole number of {RECORD.itemsize}-byte frame records"
+            )
         with self._lock:
             if self._seq is not None and result.seq > self._seq + 1:
                 self.wire.count_overrun(result.seq - self._seq - 1)
@@ -168,8 +170,14 @@ class ShmPort:
             for rec in np.frombuffer(result.data, RECORD).tolist():
                 sender, queued, arbitration_id, flags, dlc, fate, _, data = rec
                 remote = bool(flags & FLAG_REMOTE)
-                msg = can.Message(arbitration_id=arbitration_id, is_extended_id=False, is_remote_frame=remote,
-                                  dlc=dlc, data=None if remote else bytes(data[:dlc]), channel=self.channel)
+                msg = can.Message(
+                    arbitration_id=arbitration_id,
+                    is_extended_id=False,
+                    is_remote_frame=remote,
+                    dlc=dlc,
+                    data=None if remote else bytes(data[:dlc]),
+                    channel=self.channel,
+                )
                 self.wire.queue(queued, msg, FrameFate(fate), sender)
 
     def _resolve(self) -> None:

@@ -3,6 +3,7 @@
 Both transports (in-process hub, shared memory) feed a Wire the frames nodes queue and deliver
 what it puts on the wire. It owns no thread, no clock and no I/O: callers pass times in.
 """
+
 from __future__ import annotations
 
 import math
@@ -45,7 +46,9 @@ class BusFaults:
             if not (isinstance(rate, (int, float)) and math.isfinite(rate) and 0.0 <= rate <= 1.0):
                 raise ValueError(f"BusFaults.{name} must be a number in [0, 1], got {rate!r}")
         if self.drop_rate + self.corrupt_rate > 1.0:
-            raise ValueError(f"BusFaults: drop_rate + corrupt_rate must be <= 1, got {self.drop_rate} + {self.corrupt_rate}")
+            raise ValueError(
+                f"BusFaults: drop_rate + corrupt_rate must be <= 1, got {self.drop_rate} + {self.corrupt_rate}"
+            )
         boards = frozenset(self.silent_boards)
         unknown = sorted(b for b in boards if not (isinstance(b, int) and bm.is_board(b)))
         if unknown:
@@ -231,4 +234,3 @@ def check_sendable(msg: can.Message, channel: str) -> None:
         raise ValueError(f"{channel}: identifier 0x{msg.arbitration_id:X} does not fit 11 bits")
     if not 0 <= msg.dlc <= 8 or (not msg.is_remote_frame and len(msg.data) < msg.dlc):
         raise ValueError(f"{channel}: DLC {msg.dlc} with {len(msg.data)} data bytes is not a CAN 2.0 frame")
-
