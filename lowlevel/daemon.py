@@ -120,6 +120,9 @@ class HuboDaemon:
             {n: replace(lim, lower=-1.0, upper=1.0) if n in duty else lim for n, lim in limits.items()},
             config.ref_filter,
         )
+        # Where the filter starts from or holds "the measured posture", a hand's reference is no
+        # duty at all: a finger's position read as a duty would close the hand on a hold.
+        self._duty_slots = np.array(sorted(JOINT_SLOTS[j] for j in duty), dtype=np.intp)
         self.state = np.zeros((), dtype=HUBO_STATE_DTYPE)
         self.sensors = {s.number: s for bus in buses for s in bm.sensors_on_bus(bus)}
         self.health = {n: BoardHealth() for n in [*self.boards, *self.sensors]}
@@ -180,10 +183,10 @@ class HuboDaemon:
         self._run_board_commands()
         if self._have_encoders:
             if self.estopped:
-                self.filter.hold(self._pos)
+                self.filter.hold(self._held())
                 refs = self.filter.f.copy()
             else:
-                refs = self.filter.cycle(now_s, self._pos)
+                refs = self.filter.cycle(now_s, self._held())
             for bus, number, slots, is_hand in self._ref_layout:
                 targets = refs[slots]
                 if is_hand:
@@ -236,6 +239,12 @@ class HuboDaemon:
         """
         self.receive_phase(now_s, 0.0)
         self.send_phase(now_s)
+
+    def _held(self) -> np.ndarray:
+        """The measured posture as references: positions, and no duty for the hands' joints."""
+        held = self._pos.copy()
+        held[self._duty_slots] = 0.0
+        return held
 
     # --- replies ---------------------------------------------------------------------------------
 
@@ -381,7 +390,7 @@ class HuboDaemon:
                 skipped = [b.name for b in self.boards.values() if not self._board_ready(b)]
                 for b in self.boards.values():
                     if self._board_ready(b):
-                        self.filter.hold_joints(self._pos, b.joint_names)
+                        self.filter.hold_joints(self._held(), b.joint_names)
                         self._send(b.bus, cp.command_frame(b.number, Command.CTRL_ON))
                 return "sent" if not skipped else f"sent; skipped (not active and homed): {', '.join(skipped)}"
             if code in cp.BROADCAST_COMMANDS:
@@ -403,7 +412,7 @@ class HuboDaemon:
         elif command is C.CTRL_ON:
             if not self._board_ready(board):
                 return f"refused: {joint} is not active and homed"
-            self.filter.hold_joints(self._pos, board.joint_names)
+            self.filter.hold_joints(self._held(), board.joint_names)
             self._send(board.bus, cp.command_frame(board.number, Command.CTRL_ON))
         elif command is C.CTRL_OFF:
             self._send(board.bus, cp.command_frame(board.number, Command.CTRL_OFF))

@@ -179,7 +179,6 @@ def _wall(depth_m: float, seq: int) -> CameraFrame:
         np.zeros((K.height, K.width, 3), np.uint8),
         np.full((K.height, K.width), depth_m, np.float32),
         K,
-        T_LOOK_AHEAD,
     )
 
 
@@ -210,17 +209,17 @@ def test_the_obstacle_map_is_shown_whole_while_only_the_blocks_that_change_are_l
     T_world_odom[:3, 3] = [0.5, -0.2, 0.0]
     view = ObstacleView(recording, perception, T_world_odom)
     m = perception.obstacles
-    m.integrate(_wall(1.0, 0), FAR_BODY)
-    m.integrate(_wall(1.0, 1), FAR_BODY)
+    m.integrate(_wall(1.0, 0), T_LOOK_AHEAD, FAR_BODY)
+    m.integrate(_wall(1.0, 1), T_LOOK_AHEAD, FAR_BODY)
     view.step(1.0)
     first = m.occupied() + T_world_odom[:3, 3]
-    m.integrate(_wall(1.5, 2), FAR_BODY)  # a second wall behind: new blocks, the first wall's unchanged
-    m.integrate(_wall(1.5, 3), FAR_BODY)
+    m.integrate(_wall(1.5, 2), T_LOOK_AHEAD, FAR_BODY)  # a second wall behind: new blocks, the first wall's unchanged
+    m.integrate(_wall(1.5, 3), T_LOOK_AHEAD, FAR_BODY)
     view.step(2.0)
     second = m.occupied() + T_world_odom[:3, 3]
     # the robot's arm sweeps through the near wall: the map forgets the voxels inside it
     arm = BodyCapsules(np.array([[1.0, -1.0, 0.4]]), np.array([[1.0, 1.0, 1.6]]), np.array([0.12]))
-    m.integrate(_wall(2.9, 4), arm)
+    m.integrate(_wall(2.9, 4), T_LOOK_AHEAD, arm)
     view.step(3.0)
     third = m.occupied() + T_world_odom[:3, 3]
     recording.close()

@@ -11,7 +11,9 @@ from motion.velocity_line import NoVelocityLine, plan_velocity_line
 
 @pytest.fixture(scope="module")
 def srm(robot, guard):
-    return build_srm(robot, "right_arm", 4000, seed=0, guard=guard, use_cache=False)
+    # The map the skills use (the thesis's density): a line must stay within d of it, which a
+    # sparser map makes a matter of where its few samples fell.
+    return build_srm(robot, "right_arm", guard=guard)
 
 
 @pytest.mark.parametrize(
