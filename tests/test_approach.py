@@ -55,6 +55,7 @@ def judged(sim, run) -> dict[str, float]:
     }
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_approach_a_valve_off_to_the_side_and_turned(skill_sim):
     sim = skill_sim(text=valve_world(1.5, 0.5, -160.0))
     run = sim.run(Approach(sim.ctx), timeout_s=120)
@@ -87,6 +88,7 @@ def test_bad_parameters_are_refused_before_anything_moves(skill_sim):
         skill.start({})
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_retreat_steps_back(skill_sim):
     sim = skill_sim(text="valve: null\n")
     start = sim.truth.stance()
@@ -98,6 +100,7 @@ def test_retreat_steps_back(skill_sim):
     assert np.isclose(run.figures["stepped_back_m"], 0.3, atol=1e-3)
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):
     """placement lever: from the default offset push_lever's planner reaches no low lever's arc
     (0.82 m high, 0.36 m handle, as random world 0's), so approach takes the first alternative that

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import mujoco
 import numpy as np
+import pytest
 
 from lowlevel.joints import JOINT_SLOTS
 from sim_worlds.scene import ROBOT_MJCF
@@ -23,6 +24,7 @@ def _fingers(sim) -> np.ndarray:
     return np.array([state["joint"]["pos"][JOINT_SLOTS[j]] for j in RIGHT])
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_the_hand_closes_and_opens_again_on_request(skill_sim):
     sim = skill_sim("sim_worlds/worlds/valve_wheel.yaml")
     client = sim.ctx.client("test_hand")

@@ -28,6 +28,7 @@ def rim_distance_m(sim) -> float:
     return math.hypot(radial - sim.world.valve.radius_m, rel[0])
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_grasp_holds_the_default_wheel(skill_sim):
     sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
     before = sim.truth.valve_angle_deg()
@@ -50,6 +51,7 @@ def test_grasp_holds_the_default_wheel(skill_sim):
     assert rim_distance_m(sim) < 0.03
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_a_missed_first_attempt_is_retried(skill_sim):
     """The first attempt stops 8 cm short of the rim (param first_offset): the fingers close on air,
     the pull does not load the wrist, and the second attempt holds."""
@@ -61,6 +63,7 @@ def test_a_missed_first_attempt_is_retried(skill_sim):
     assert rim_distance_m(sim) < 0.03
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_every_attempt_missing_fails_with_the_reasons(skill_sim):
     sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
     run = sim.run(Grasp(sim.ctx, {"first_offset": "8 cm", "attempts": 1}), timeout_s=30)

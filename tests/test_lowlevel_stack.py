@@ -40,6 +40,7 @@ def board_cmd(ll: SimulatedLowLevel, seq: int, command: BoardCommand, joint: str
     ll.channels.board_cmd.put(to_bytes(msg))
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_stands_10_s_through_the_whole_low_level(stack):
     s, ll, _ = stack()
     s.run(10.0)

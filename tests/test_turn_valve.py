@@ -40,6 +40,7 @@ def arm_ghosts(sim) -> int:
     return int(sum(between))
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
     sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
     ref = referee(sim)
@@ -145,6 +146,7 @@ robot: {start: {x: 1.1, y: 0.0, yaw_deg: 0.0}}
 """
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_release_goes_home_around_a_small_high_wheel(skill_sim):
     # A small wheel high up: after a turn the waist is 60 deg round and the arm folded, and the straight
     # joint-space way home swings the open hand back through the rim (it dragged the wheel 40 deg).

@@ -73,6 +73,7 @@ def test_walks_half_a_metre_forward_through_the_supervisor(skill_sim):
     print(f"0.5 m forward: {1000 * dist:.1f} mm, {yaw:.2f} deg off by ground truth, {took:.1f} s")
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
 def test_turns_sixty_degrees_in_place(skill_sim):
     sim = skill_sim(text=EMPTY_WORLD)
     target = Stance(0.0, 0.0, math.radians(60.0))
