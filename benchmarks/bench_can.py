@@ -16,7 +16,7 @@ import can
 
 from benchmarks.results import Report, Table
 from lowlevel import board_map as bm
-from lowlevel.can_protocol import frame_set_per_cycle
+from lowlevel.can_cycle import frame_set_per_cycle
 from lowlevel.can_timing import CONTROL_RATE_HZ, THESIS_UTILISATION, hubo_bus_load
 from lowlevel.channel import ShmNamespace
 from lowlevel.simcan import SimCanBus, SimCanHub

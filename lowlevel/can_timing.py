@@ -17,7 +17,7 @@ from typing import Final, Generic, TypeVar
 import can
 
 from lowlevel import board_map as bm
-from lowlevel.can_protocol import frame_set_per_cycle
+from lowlevel.can_cycle import frame_set_per_cycle
 
 BITRATE: Final = 1_000_000
 CONTROL_RATE_HZ: Final = 200.0

@@ -11,6 +11,7 @@ import pytest
 
 from lowlevel import board_map as bm
 from lowlevel import can_protocol as cp
+from lowlevel.can_cycle import frame_set_per_cycle
 from lowlevel.board_map import BoardLayout, SensorKind
 from lowlevel.can_protocol import CanProtocolError, ChannelStatus, Command, SensorRequestKind
 from lowlevel.joints import HUBO2PLUS_JOINTS
@@ -298,7 +299,7 @@ def test_encoders_refuse_nan_wrong_counts_and_unknown_boards() -> None:
 
 
 def test_frame_set_per_cycle_is_hubo_ach_shaped() -> None:
-    cycle = cp.frame_set_per_cycle()
+    cycle = frame_set_per_cycle()
     total = sum(len(frames) for frames in cycle.values())
     print(f"\nframes per 200 Hz cycle: lower {len(cycle[0])}, upper {len(cycle[1])}, total {total}")
     assert 75 <= total <= 80
@@ -325,7 +326,7 @@ def test_status_poll_visits_every_board_of_a_bus_in_turn() -> None:
         n = len(bm.boards_on_bus(bus))
         polled = set()
         for cycle in range(n):
-            status = [cp.decode(m) for m in cp.frame_set_per_cycle(cycle)[bus] if m.arbitration_id >= 0x150]
+            status = [cp.decode(m) for m in frame_set_per_cycle(cycle)[bus] if m.arbitration_id >= 0x150]
             polled |= {s.board for s in status}
         assert polled == {b.number for b in bm.boards_on_bus(bus)}
 

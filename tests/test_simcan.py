@@ -21,6 +21,7 @@ import pytest
 from executive.launch_cli import restore_sigint
 from lowlevel import board_map as bm
 from lowlevel import can_protocol as cp
+from lowlevel.can_cycle import frame_set_per_cycle
 from lowlevel.can_timing import message_bits
 from lowlevel.channel import ShmNamespace
 from lowlevel.simcan import BusFaults, SimCanBus, SimCanHub
@@ -174,7 +175,7 @@ def _run_daemon_cycles(hub: SimCanHub, clock: SimClock, period: float, cycles: i
     with SimCanBus(LOWER, hub=hub) as daemon, SimCanBus(LOWER, hub=hub) as boards, SimCanBus(LOWER, hub=hub) as logger:
         for k in range(cycles):
             clock.now = k * period
-            frames = cp.frame_set_per_cycle(k)[bm.LOWER_BUS]
+            frames = frame_set_per_cycle(k)[bm.LOWER_BUS]
             for msg in frames:
                 (boards if msg.is_rx else daemon).send(msg)
             _drain(logger)
@@ -407,7 +408,7 @@ def test_python_can_logger_records_the_bus_to_a_standard_asc_file(shm_prefix: st
     )
     try:
         _wait_for_line(logger, "Connected to SimCanBus", timeout=15.0)
-        frames = cp.frame_set_per_cycle()[bm.LOWER_BUS]
+        frames = frame_set_per_cycle()[bm.LOWER_BUS]
         with SimCanBus(LOWER, shm_prefix=shm_prefix) as sender:
             for msg in frames:
                 sender.send(msg)

@@ -15,7 +15,7 @@ from typing import Generic, TypeVar
 import can
 
 from lowlevel import board_map as bm
-from lowlevel.can_protocol import board_of_frame
+from lowlevel.can_dbc import board_of_frame
 from lowlevel.can_timing import BITRATE, BusTimeline, WireSlot, corrupted_frame_bits, message_bits
 
 T = TypeVar("T")
