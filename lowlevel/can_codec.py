@@ -11,6 +11,8 @@ when the layout is built, never while a frame is coded. This module checks no si
 
 from __future__ import annotations
 
+import functools
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -59,7 +61,7 @@ class SignalLayout:
         return raw - (self.sign_bit << 1) if raw & self.sign_bit else raw
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True)
 class MessageLayout:
     """One DBC message compiled: `encode` and `decode` code it exactly as cantools does."""
 
@@ -78,17 +80,46 @@ class MessageLayout:
             raise CodecError(f"{self.name}: expected multiplexer id {' or '.join(map(str, known))}, but got {mux}")
         return tuple(s for s in self.signals if s.mux_ids is None or mux in s.mux_ids)
 
+    @functools.cached_property
+    def _struct(self) -> struct.Struct | None:
+        """The layout as a struct format when every signal is a whole, byte-aligned 8/16/32-bit
+        integer in ascending order (no multiplexer): then struct packs and unpacks it in C."""
+        if self.multiplexer is not None:
+            return None
+        fmt, at = "<", 0
+        for s in self.signals:
+            width = s.mask.bit_length()
+            if s.shift % 8 or width not in (8, 16, 32) or s.shift < 8 * at:
+                return None
+            fmt += "x" * (s.shift // 8 - at) + {8: "b", 16: "h", 32: "i"}[width].swapcase() * (not s.sign_bit)
+            fmt += {8: "b", 16: "h", 32: "i"}[width] * bool(s.sign_bit)
+            at = s.shift // 8 + width // 8
+        return struct.Struct(fmt + "x" * (self.length - at))
+
+    @functools.cached_property
+    def _fields(self) -> tuple[tuple[int, int, int], ...]:
+        return tuple((s.shift, s.mask, s.sign_bit) for s in self.signals)
+
     def pack(self, raws: Sequence[int]) -> bytes:
-        """Raw integers of every signal, in DBC order (no multiplexer), as the payload: the per-cycle path."""
+        """Raw integers of every signal, in DBC order (no multiplexer), each within its field, as
+        the payload: the per-cycle path, for values the caller has range-checked."""
+        if self._struct is not None:
+            return self._struct.pack(*raws)
         payload = 0
-        for s, raw in zip(self.signals, raws, strict=True):
-            payload |= (raw & s.mask) << s.shift
+        for (shift, mask, _), raw in zip(self._fields, raws, strict=True):
+            payload |= (raw & mask) << shift
         return payload.to_bytes(self.length, "little")
 
     def unpack(self, data: bytes) -> list[int]:
         """The raw integers of every signal, in DBC order, of a full-length payload (no multiplexer)."""
+        if self._struct is not None:
+            return list(self._struct.unpack(data))
         payload = int.from_bytes(data, "little")
-        return [s.field(payload) for s in self.signals]
+        out = []
+        for shift, mask, sign_bit in self._fields:
+            raw = (payload >> shift) & mask
+            out.append(raw - (sign_bit << 1) if raw & sign_bit else raw)
+        return out
 
     def encode(self, values: Mapping[str, float]) -> bytes:
         """Physical values of every signal the frame carries -> payload (cantools: scaling, no padding)."""

@@ -94,6 +94,7 @@ __all__ = [
     "database",
     "decode",
     "encoder_reply",
+    "frame_message",
     "ft_reply",
     "imu_reply",
     "reference_frame",
@@ -106,7 +107,7 @@ __all__ = [
 
 def _encode(frame_id: int, values: Mapping[str, float], length: int | None = None) -> can.Message:
     """Check every value against its DBC range, then encode; errors name the message, signal and range."""
-    return _message(frame_id, _encode_values(frame_id, values, length))
+    return frame_message(frame_id, _encode_values(frame_id, values, length))
 
 
 def _encode_values(frame_id: int, values: Mapping[str, float], length: int | None = None) -> bytes:
@@ -116,7 +117,7 @@ def _encode_values(frame_id: int, values: Mapping[str, float], length: int | Non
 _new_message = can.Message.__new__
 
 
-def _message(frame_id: int, data: bytes) -> can.Message:
+def frame_message(frame_id: int, data: bytes) -> can.Message:
     """can.Message(arbitration_id=frame_id, data=data, is_extended_id=False), field by field: a
     cycle builds dozens of frames and python-can's keyword constructor is most of their cost."""
     msg = _new_message(can.Message)
@@ -187,7 +188,7 @@ def reference_frame(board: int, targets: Sequence[float]) -> can.Message:
     (Hubo2+ fingers are open-loop PWM, as in Hubo-Ach).
     """
     payload = _reference_payload(board, tuple(targets))  # validates the board before its identifier is formed
-    return _message(REF_BASE + board, payload)
+    return frame_message(REF_BASE + board, payload)
 
 
 # A held posture sends the same targets cycle after cycle, and a standing robot's encoders read the
@@ -291,7 +292,7 @@ def sensor_request(board: int, request: SensorRequestKind, param: int | None = N
 def encoder_reply(board: int, positions: Sequence[float], group: int = 0) -> can.Message:
     """A board's answer to GET_ENCODER; positions of all its channels in rad (a hand board sends `group`)."""
     payload = _encoder_payload(board, tuple(positions), group)  # validates the board before its identifier is formed
-    return _message(ENC_BASE + board, payload)
+    return frame_message(ENC_BASE + board, payload)
 
 
 @functools.lru_cache(maxsize=4096)
@@ -316,7 +317,7 @@ def _encoder_payload(board: int, positions: tuple[float, ...], group: int) -> by
 def status_reply(board: int, channels: Sequence[ChannelStatus]) -> can.Message:
     """A board's answer to GET_STATUS: one ChannelStatus per channel (one for a 3- or 5-channel board)."""
     payload = _status_payload(board, tuple(channels))  # validates the board before its identifier is formed
-    return _message(STATUS_BASE + board, payload)
+    return frame_message(STATUS_BASE + board, payload)
 
 
 @functools.lru_cache(maxsize=1024)

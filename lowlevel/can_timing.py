@@ -12,7 +12,7 @@ import itertools
 from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Final, Generic, TypeVar
+from typing import Final, Generic, NamedTuple, TypeVar
 
 import can
 
@@ -157,13 +157,53 @@ def message_bits(msg: can.Message) -> int:
     """Bus time of a frame in bits, intermission included."""
     if msg.is_remote_frame or msg.is_extended_id or msg.is_fd or msg.is_error_frame:
         return message_frame_bits(msg).length_with_ifs
-    return _data_frame_bits_with_ifs(msg.arbitration_id, bytes(msg.data[: msg.dlc]))
+    return data_frame_bits_with_ifs(msg.arbitration_id, bytes(msg.data[: msg.dlc]))
+
+
+# Bit stuffing as a state machine over whole bytes: the state is (last bit, length of its run),
+# the run counting a stuff bit as its first bit, as `stuff` does. _STUFF_TABLE[width][state][chunk]
+# gives the stuff bits a `width`-bit chunk adds and the state after it; state 0 is "no bit yet".
+def _stuff_step(state: int, chunk: int, width: int) -> tuple[int, int]:
+    last, run = state >> 3, state & 7
+    added = 0
+    for k in range(width - 1, -1, -1):
+        bit = chunk >> k & 1
+        run, last = (run + 1, last) if run and bit == last else (1, bit)
+        if run == 5:
+            added, last, run = added + 1, 1 - last, 1
+    return added, last << 3 | run
+
+
+_STUFF_TABLE: Final = tuple(
+    tuple(tuple(_stuff_step(state, chunk, width) for chunk in range(1 << width)) for state in range(16))
+    for width in range(9)
+)
+
+
+def stuff_bit_count(value: int, nbits: int) -> int:
+    """Stuff bits `stuff` inserts into the `nbits`-bit sequence `value` (most significant bit first)."""
+    state, added = 0, 0
+    head = nbits % 8
+    if head:
+        added, state = _STUFF_TABLE[head][state][value >> (nbits - head)]
+    table = _STUFF_TABLE[8]
+    for shift in range(nbits - head - 8, -1, -8):
+        n, state = table[state][value >> shift & 0xFF]
+        added += n
+    return added
 
 
 @functools.lru_cache(maxsize=8192)
-def _data_frame_bits_with_ifs(arbitration_id: int, data: bytes) -> int:
-    # Every frame on a simulated bus is timed: one cache lookup instead of three calls a frame.
-    return frame_bits(arbitration_id, data).length_with_ifs
+def data_frame_bits_with_ifs(arbitration_id: int, data: bytes) -> int:
+    # Every frame on a simulated bus is timed, and frames whose payload changes every cycle
+    # (encoders, FT) miss the cache: the stuffed length is counted on integers, not bit strings.
+    if not 0 <= arbitration_id <= 0x7FF or len(data) > 8:
+        return frame_bits(arbitration_id, data).length_with_ifs  # raises, naming the field
+    header = arbitration_id << 7 | len(data)  # SOF, identifier, RTR, IDE, r0 (all 0 but the id), DLC
+    crc = _crc15_bytes(data, _header_crc(f"0{header:018b}"))
+    nbits = 19 + 8 * len(data) + 15
+    value = (header << 8 * len(data) | int.from_bytes(data, "big")) << 15 | crc
+    return nbits + stuff_bit_count(value, nbits) + TRAILER_BITS + INTERFRAME_BITS
 
 
 def corrupted_frame_bits(msg: can.Message) -> int:
@@ -190,9 +230,11 @@ def utilisation(frames: Iterable[can.Message], period_s: float, bitrate: int = B
 T = TypeVar("T")
 
 
-@dataclass(frozen=True)
-class WireSlot(Generic[T]):
-    """A frame's turn on the wire: [start, end) in seconds of the bus clock; queued when it was handed over."""
+class WireSlot(NamedTuple, Generic[T]):
+    """A frame's turn on the wire: [start, end) in seconds of the bus clock; queued when it was handed over.
+
+    A named tuple, not a dataclass: one is made for every frame on every simulated bus.
+    """
 
     start: float
     end: float
@@ -218,7 +260,7 @@ class BusTimeline(Generic[T]):
         self.bitrate = bitrate
         self.busy_until = float("-inf")
         self._arrivals: deque[tuple[float, int, int, int, T]] = deque()
-        self._ready: list[tuple[int, int, float, int, int, T]] = []
+        self._ready: list[tuple[int, int, float, int, T]] = []
         self._seq = itertools.count()
         self._last_queued = float("-inf")
 
@@ -228,27 +270,34 @@ class BusTimeline(Generic[T]):
 
     def enqueue(self, t: float, arbitration_id: int, bits: int, item: T, remote: bool = False) -> None:
         """Queue a frame that a node hands to its controller at time t."""
+        self.enqueue_many(t, ((arbitration_id, bits, item, remote),))
+
+    def enqueue_many(self, t: float, frames: Iterable[tuple[int, int, T, bool]]) -> None:
+        """Queue frames one node hands over at the same time t: (identifier, bits, item, remote) each."""
         # Nodes read the clock before taking the bus lock, so a frame may carry a time a hair older
         # than one already queued; it cannot have been queued earlier than that one.
         t = max(t, self._last_queued)
         self._last_queued = t
-        priority = (arbitration_id << 1) | int(remote)
-        self._arrivals.append((t, priority, next(self._seq), bits, item))
+        seq, append = self._seq, self._arrivals.append
+        for arbitration_id, bits, item, remote in frames:
+            append((t, (arbitration_id << 1) | remote, next(seq), bits, item))
 
     def resolve(self) -> list[WireSlot[T]]:
         """Put every queued frame on the wire, in arbitration order, and return their slots."""
         slots: list[WireSlot[T]] = []
-        while self._arrivals or self._ready:
-            if not self._ready and self._arrivals[0][0] > self.busy_until:
-                self.busy_until = self._arrivals[0][0]  # the bus was idle until this frame came
-            while self._arrivals and self._arrivals[0][0] <= self.busy_until:
-                t, priority, seq, bits, item = self._arrivals.popleft()
-                heapq.heappush(self._ready, (priority, seq, t, bits, priority >> 1, item))
-            _, _, t, bits, arbitration_id, item = heapq.heappop(self._ready)
-            start = self.busy_until
-            end = start + bits / self.bitrate
-            self.busy_until = end
-            slots.append(WireSlot(start, end, bits, arbitration_id, t, item))
+        arrivals, ready, bitrate = self._arrivals, self._ready, self.bitrate
+        busy = self.busy_until
+        while arrivals or ready:
+            if not ready and arrivals[0][0] > busy:
+                busy = arrivals[0][0]  # the bus was idle until this frame came
+            while arrivals and arrivals[0][0] <= busy:
+                t, priority, seq, bits, item = arrivals.popleft()
+                heapq.heappush(ready, (priority, seq, t, bits, item))
+            priority, _, t, bits, item = heapq.heappop(ready)
+            end = busy + bits / bitrate
+            slots.append(WireSlot(busy, end, bits, priority >> 1, t, item))
+            busy = end
+        self.busy_until = busy
         return slots
 
 

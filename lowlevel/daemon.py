@@ -27,6 +27,7 @@ from lowlevel.ach_status import AchStatus
 from lowlevel.board_map import BoardLayout, SensorKind
 from lowlevel.can_protocol import Command, SensorRequestKind
 from lowlevel.channel import Channel
+from lowlevel.cycle_frames import ReferencePacker, ReplyReader, EncoderRoute
 from lowlevel.joint_limits import JointLimit
 from lowlevel.joints import HUBO_JOINT_COUNT, JOINT_SLOTS, SLOT_NAMES
 from lowlevel.periodic import LoopStats, run_periodic
@@ -155,16 +156,18 @@ class HuboDaemon:
         for sb in self.sensors.values():
             self._polls.append((sb.bus, sb.number, cp.sensor_request(sb.number, request[sb.kind])))
         self._status_polls = {n: cp.command_frame(n, Command.GET_STATUS) for n in self.boards}
-        # Each board's reference slots, looked up once: the layout is fixed and this runs every cycle.
-        self._ref_layout = [
-            (
-                b.bus,
-                b.number,
-                np.array([JOINT_SLOTS[j] for j in b.joint_names], dtype=np.intp),
-                b.layout is BoardLayout.HAND,
-            )
-            for b in self.boards.values()
-        ]
+        self._poll_counts: dict[int, int] = {}
+        for _, board, _ in self._polls:
+            self._poll_counts[board] = self._poll_counts.get(board, 0) + 1
+        self._on_bus = {bus: bm.boards_on_bus(bus) for bus in buses}
+        self._references = ReferencePacker(list(self.boards.values()))
+        self._replies = ReplyReader(list(self.boards.values()), list(self.sensors.values()))
+        # Replies land in hubo-state through views of its arrays, taken once.
+        self._ft = {board: self.state["ft"][slot] for board, slot in _FT_SLOT.items()}
+        self._imu = {board: self.state["imu"][slot] for board, slot in _ACC_SLOT.items()}
+        for sb in self.sensors.values():
+            if sb.kind is SensorKind.IMU:
+                self._imu[sb.number] = self.state["imu"][IMU_BODY]
 
     # --- one cycle ---------------------------------------------------------------------------------
 
@@ -172,7 +175,6 @@ class HuboDaemon:
         """Read the newest reference and the commands; send references and polls to the boards."""
         self._cycle_time = now_s
         self._replied.clear()
-        self._expected = {}
         got = self._ref_ch.get(last=True)
         if got.status in (AchStatus.OK, AchStatus.MISSED_FRAME) and got.data is not None:
             try:
@@ -187,16 +189,13 @@ class HuboDaemon:
                 refs = self.filter.f.copy()
             else:
                 refs = self.filter.cycle(now_s, self._held())
-            for bus, number, slots, is_hand in self._ref_layout:
-                targets = refs[slots]
-                if is_hand:
-                    targets = np.clip(targets, -1.0, 1.0)
-                self._send(bus, cp.reference_frame(number, targets.tolist()))
-        for bus, board, msg in self._polls:
+            for bus, frame in self._references.frames(refs):
+                self._send(bus, frame)
+        for bus, _, msg in self._polls:
             self._send(bus, msg)
-            self._expected[board] = self._expected.get(board, 0) + 1
+        self._expected = dict(self._poll_counts)
         for bus in self.buses:
-            on_bus = bm.boards_on_bus(bus)
+            on_bus = self._on_bus[bus]
             polled = on_bus[self._status_rr[bus] % len(on_bus)]
             self._status_rr[bus] += 1
             self._send(bus, self._status_polls[polled.number])
@@ -210,11 +209,9 @@ class HuboDaemon:
         while pending:
             progressed = False
             for bus in self.buses.values():
-                msg = bus.recv(timeout=0.0)
-                while msg is not None:
+                for msg in _waiting(bus):
                     progressed = True
                     self._take_reply(msg, pending)
-                    msg = bus.recv(timeout=0.0)
             if not pending or (not progressed and time.monotonic() >= deadline):
                 break
             if not progressed:
@@ -249,13 +246,49 @@ class HuboDaemon:
     # --- replies ---------------------------------------------------------------------------------
 
     def _take_reply(self, msg: can.Message, pending: dict[int, int]) -> None:
+        read = self._replies.read(msg)
+        if read is not None:
+            route, values = read
+            board = route.board
+            if isinstance(route, EncoderRoute):
+                pos = self._pos
+                for slot, value in zip(route.slots, values, strict=True):
+                    pos[slot] = value
+                self._encoders_seen.add(board)
+            else:
+                self._take_sensor(route.kind, board, values)
+        else:
+            board = self._take_decoded(msg)
+            if board is None:
+                return
+        self._replied.add(board)
+        left = pending.get(board, 0)
+        if left > 1:
+            pending[board] = left - 1
+        elif left == 1:
+            del pending[board]
+
+    def _take_sensor(self, kind: SensorKind, board: int, values: list[float]) -> None:
+        if kind is SensorKind.FT:
+            ft = self._ft[board]
+            ft["mx"], ft["my"], ft["fz"] = values
+        elif kind is SensorKind.IMU:
+            imu = self._imu[board]
+            # Hubo-Ach's body IMU record holds tilt angles where the feet hold accelerations.
+            imu["ax"], imu["ay"], imu["wx"], imu["wy"] = values
+        else:
+            acc = self._imu[board]
+            acc["ax"], acc["ay"], acc["az"] = values
+
+    def _take_decoded(self, msg: can.Message) -> int | None:
+        """A reply off the common path, decoded and checked; the board it came from, None if refused."""
         try:
             frame = cp.decode(msg)
         except cp.CanProtocolError:
-            return
+            return None
         board = getattr(frame, "board", None)
         if board is None or board not in self.health:
-            return
+            return None
         if isinstance(frame, cp.EncoderReply):
             for joint, pos in zip(frame.joints, frame.positions):
                 self._pos[JOINT_SLOTS[joint]] = pos
@@ -263,22 +296,14 @@ class HuboDaemon:
         elif isinstance(frame, cp.StatusReply):
             self._take_status(frame)
         elif isinstance(frame, cp.FTReply):
-            ft = self.state["ft"][_FT_SLOT[board]]
-            ft["mx"], ft["my"], ft["fz"] = frame.mx, frame.my, frame.fz
+            self._take_sensor(SensorKind.FT, board, [frame.mx, frame.my, frame.fz])
         elif isinstance(frame, cp.IMUReply):
-            imu = self.state["imu"][IMU_BODY]
-            # Hubo-Ach's body IMU record holds tilt angles where the feet hold accelerations.
-            imu["ax"], imu["ay"], imu["wx"], imu["wy"] = frame.tilt_x, frame.tilt_y, frame.rate_x, frame.rate_y
+            self._take_sensor(SensorKind.IMU, board, [frame.tilt_x, frame.tilt_y, frame.rate_x, frame.rate_y])
         elif isinstance(frame, cp.AccelReply):
-            acc = self.state["imu"][_ACC_SLOT[board]]
-            acc["ax"], acc["ay"], acc["az"] = frame.ax, frame.ay, frame.az
+            self._take_sensor(SensorKind.ACCEL, board, [frame.ax, frame.ay, frame.az])
         else:
-            return
-        self._replied.add(board)
-        if pending.get(board, 0) > 0:
-            pending[board] -= 1
-            if pending[board] == 0:
-                del pending[board]
+            return None
+        return board
 
     def _take_status(self, frame: cp.StatusReply) -> None:
         b = self.boards[frame.board]
@@ -440,3 +465,14 @@ class HuboDaemon:
     ) -> None:
         """The real-time loop: absolute deadlines; a late cycle is counted and the missed ones skipped."""
         run_periodic(self.cycle, self.config.period_s, stop, duration_s, clock, self.loop)
+
+
+def _waiting(bus: can.BusABC) -> list[can.Message]:
+    """Every frame waiting on a bus: at once where the bus can (`recv_all`), else recv until empty."""
+    recv_all = getattr(bus, "recv_all", None)
+    if recv_all is not None:
+        return recv_all()
+    out = []
+    while (msg := bus.recv(timeout=0.0)) is not None:
+        out.append(msg)
+    return out

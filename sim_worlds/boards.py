@@ -18,6 +18,7 @@ joint positions, like the hardware it stands for.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import can
@@ -26,6 +27,7 @@ import numpy as np
 from lowlevel import board_map as bm
 from lowlevel import can_protocol as cp
 from lowlevel.board_map import BoardLayout, MotorBoard, SensorBoard, SensorKind
+from lowlevel.can_dbc import layout
 from lowlevel.can_protocol import ChannelStatus, Command, SensorRequestKind
 from sim_worlds.physics import Physics
 from sim_worlds.sensors import SensorSuite
@@ -78,6 +80,9 @@ class MotorBoardSim:
         self.estop = False
         self.period_s = 0.005
         self._last_ref_time: float | None = None
+        self._enc_id = cp.ENC_BASE + board.number
+        self._enc_layout = None if self.is_hand else layout(self._enc_id)
+        self._enc_limit = bm.MAX_ENCODER_COUNTS[board.layout]
         self.channels: list[_Channel] = []
         for drive in board.joints:
             a = m.actuator(drive.joint)
@@ -114,13 +119,14 @@ class MotorBoardSim:
 
     # --- frames in ---------------------------------------------------------------------------------
 
-    def on_reference(self, frame: cp.ReferenceFrame, now_s: float) -> None:
+    def on_reference(self, targets: Sequence[float], now_s: float) -> None:
+        """A reference frame's targets (rad, or PWM duty on a hand board), in channel order."""
         if self._last_ref_time is not None:
             measured = now_s - self._last_ref_time
             if PERIOD_LIMITS_S[0] <= measured <= PERIOD_LIMITS_S[1]:
                 self.period_s = measured
         self._last_ref_time = now_s
-        for ch, value in zip(self.channels, frame.targets):
+        for ch, value in zip(self.channels, targets):
             if self.is_hand:
                 ch.target = value if self.moving(ch) else 0.0
                 continue
@@ -136,7 +142,7 @@ class MotorBoardSim:
         c, p = frame.command, frame.param
         chans = self.channels
         if c is Command.GET_ENCODER:
-            return [cp.encoder_reply(self.board.number, [self._encoder(ch) for ch in chans], p)]
+            return [self._encoder_reply(p)]
         if c is Command.GET_STATUS:
             statuses = [self._status(ch, now_s) for ch in chans]
             if self.board.layout in (BoardLayout.TRIPLE, BoardLayout.HAND):
@@ -209,6 +215,18 @@ class MotorBoardSim:
     def _encoder(self, ch: _Channel) -> float:
         return self._quantise(ch, self.position(ch) - ch.zero_offset)
 
+    def _encoder_reply(self, group: int) -> can.Message:
+        """GET_ENCODER's answer. A position board's counts are packed straight into its compiled
+        layout (round(rad x counts/rad), the counts `cp.encoder_reply` makes of the quantised
+        angle); a hand board's multiplexed reply, or a count its field cannot carry, takes the checked path."""
+        if self._enc_layout is None or group != 0:
+            return cp.encoder_reply(self.board.number, [self._encoder(ch) for ch in self.channels], group)
+        qpos = self._data.qpos
+        counts = [round((float(qpos[ch.qpos_adr]) - ch.zero_offset) * ch.counts_per_rad) for ch in self.channels]
+        if max(counts) > self._enc_limit or -min(counts) > self._enc_limit:
+            return cp.encoder_reply(self.board.number, [self._encoder(ch) for ch in self.channels], group)
+        return cp.frame_message(self._enc_id, self._enc_layout.pack(counts))
+
     def _current(self, ch: _Channel) -> float:
         drive = bm.drive_of(ch.joint)
         gear = drive.driven / drive.drive * drive.harmonic
@@ -246,6 +264,11 @@ class SensorBoardSim:
     def __init__(self, board: SensorBoard, sensors: SensorSuite):
         self.board, self._sensors = board, sensors
         self._offset = np.zeros(3)
+        base = cp.FT_BASE if board.kind is SensorKind.FT else cp.IMU_BASE
+        self._reply_id = base + board.sensor_no
+        self._layout = layout(self._reply_id)
+        # Where each signal saturates, in DBC order (the order the reply packs them).
+        self._limits = [(s.minimum, s.maximum) for s in self._layout.signals]
 
     def on_request(self, req: cp.SensorRequest) -> list[can.Message]:
         n = self.board.number
@@ -254,19 +277,22 @@ class SensorBoardSim:
             if self.board.kind is SensorKind.FT:
                 self._offset[2] = 0.0  # nulling an FT keeps the load it carries: only moments re-zero
             return []
-        v = np.asarray(self._raw()) - self._offset
-        if self.board.kind is SensorKind.FT:
-            return [cp.ft_reply(n, *self._saturate(cp.FT_BASE, ("MX", "MY", "FZ"), v))]
-        if self.board.kind is SensorKind.ACCEL:
-            return [cp.accel_reply(n, *self._saturate(cp.IMU_BASE, ("AX", "AY", "AZ"), v))]
-        imu = self._sensors.imu()
-        values = (imu.tilt_x, imu.tilt_y, imu.rate_x, imu.rate_y)
-        return [cp.imu_reply(n, *self._saturate(cp.IMU_BASE, ("TILT_X", "TILT_Y", "RATE_X", "RATE_Y"), values))]
+        if self.board.kind is SensorKind.IMU:
+            imu = self._sensors.imu()
+            values = [imu.tilt_x, imu.tilt_y, imu.rate_x, imu.rate_y]
+        else:
+            raw, offset = self._raw(), self._offset
+            values = [raw[0] - float(offset[0]), raw[1] - float(offset[1]), raw[2] - float(offset[2])]
+        clipped = self._saturate(values)
+        if not all(math.isfinite(v) for v in clipped):
+            reply = {SensorKind.FT: cp.ft_reply, SensorKind.ACCEL: cp.accel_reply, SensorKind.IMU: cp.imu_reply}
+            return [reply[self.board.kind](n, *clipped)]  # raises, naming the signal that is not finite
+        raws = [s.to_raw(v) for s, v in zip(self._layout.signals, clipped, strict=True)]
+        return [cp.frame_message(self._reply_id, self._layout.pack(raws))]
 
-    def _saturate(self, base: int, signals: tuple[str, ...], values) -> list[float]:
+    def _saturate(self, values: list[float]) -> list[float]:
         """A real sensor clips at the end of its range; so does this one, at the frame's."""
-        limits = cp.signal_limits(base + self.board.sensor_no)
-        return [float(min(max(v, limits[s][0]), limits[s][1])) for s, v in zip(signals, values)]
+        return [min(max(v, lo), hi) for (lo, hi), v in zip(self._limits, values, strict=True)]
 
     def _raw(self) -> tuple[float, float, float]:
         if self.board.kind is SensorKind.FT:
@@ -286,15 +312,24 @@ class BoardRack:
         self.motor = {b.number: MotorBoardSim(b, physics, ready) for b in bm.boards_on_bus(bus_index)}
         self.sensor = {s.number: SensorBoardSim(s, sensors) for s in bm.sensors_on_bus(bus_index)}
         self.frames_rejected = 0
+        self._recv_all = hasattr(bus, "recv_all")
+        self._references = {cp.REF_BASE + n: _ReferenceReader(b) for n, b in self.motor.items()}
 
     def service(self, now_s: float) -> None:
         """Handle every frame waiting on the bus and send the replies."""
+        msgs = self.bus.recv_all() if self._recv_all else _drain(self.bus)
+        if not msgs:
+            return
         replies: list[can.Message] = []
-        while (msg := self.bus.recv(timeout=0.0)) is not None:
+        for msg in msgs:
             # A frame that decodes but asks for what the board cannot answer (an encoder group
             # it does not have) is rejected like a malformed one: the board stays silent.
             try:
-                replies.extend(self._handle(cp.decode(msg), now_s))
+                reference = self._references.get(msg.arbitration_id)
+                if reference is not None and _plain(msg, reference.layout.length):
+                    reference.board.on_reference(reference.targets(msg.data), now_s)
+                else:
+                    replies.extend(self._handle(cp.decode(msg), now_s))
             except cp.CanProtocolError:
                 self.frames_rejected += 1
         if replies:
@@ -302,7 +337,7 @@ class BoardRack:
 
     def _handle(self, frame: cp.Frame, now_s: float) -> list[can.Message]:
         if isinstance(frame, cp.ReferenceFrame) and frame.board in self.motor:
-            self.motor[frame.board].on_reference(frame, now_s)
+            self.motor[frame.board].on_reference(frame.targets, now_s)
         elif isinstance(frame, cp.CommandFrame):
             if frame.board == bm.BROADCAST_BOARD:
                 for b in self.motor.values():
@@ -321,3 +356,29 @@ class BoardRack:
         """Lock-step: one physics tick of servicing the bus and driving the joints."""
         self.service(now_s)
         self.actuate(now_s)
+
+
+class _ReferenceReader:
+    """A motor board's reference frame read straight from its compiled layout: the targets
+    `cp.decode` gives (counts / counts-per-rad, or duty percent / 100), without a frame object."""
+
+    def __init__(self, board: MotorBoardSim) -> None:
+        self.board = board
+        self.layout = layout(cp.REF_BASE + board.board.number)
+        self._scale = [100.0 if board.is_hand else ch.counts_per_rad for ch in board.channels]
+
+    def targets(self, data: bytearray) -> list[float]:
+        raws = self.layout.unpack(bytes(data))
+        return [(-raws[2 * k] if raws[2 * k + 1] else raws[2 * k]) / scale for k, scale in enumerate(self._scale)]
+
+
+def _plain(msg: can.Message, length: int) -> bool:
+    """A standard data frame of the layout's length: what the compiled layout reads as is."""
+    return not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame) and msg.dlc == length == len(msg.data)
+
+
+def _drain(bus: can.BusABC) -> list[can.Message]:
+    out = []
+    while (msg := bus.recv(timeout=0.0)) is not None:
+        out.append(msg)
+    return out

@@ -178,3 +178,12 @@ def test_hubo_frame_set_at_200_hz_loads_each_bus_like_the_thesis_reports() -> No
     at_400_hz = ct.hubo_bus_load(rate_hz=400)
     assert at_400_hz[0].utilisation == pytest.approx(2 * load[0].utilisation)
     assert at_400_hz[0].utilisation > 1.0  # Hubo-Ach's loop could not run at 400 Hz on these buses
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.integers(0, 0x7FF), st.binary(max_size=8))
+def test_the_timed_length_of_a_frame_counts_the_stuff_bits_of_its_bit_sequence(frame_id: int, data: bytes) -> None:
+    """The bus times frames by counting stuff bits on integers; the bit-string reference agrees."""
+    fb = ct.frame_bits(frame_id, data)
+    assert ct.message_bits(_msg(frame_id, data)) == fb.length_with_ifs
+    assert ct.stuff_bit_count(int(fb.unstuffed, 2), len(fb.unstuffed)) == fb.stuff_bits

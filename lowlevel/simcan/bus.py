@@ -133,6 +133,20 @@ class SimCanBus(can.BusABC):
             return msg
         return super().recv(timeout)
 
+    def recv_all(self) -> list[can.Message]:
+        """Every frame waiting for this node that passes its filters, oldest first, without waiting.
+
+        Not part of python-can's BusABC: what `recv(timeout=0)` called until it returns None gives,
+        in one call; hubo-daemon and the simulated boards use it when a bus has it.
+        """
+        msgs = self._port.recv_all()
+        if self._filters is not None:
+            msgs = [m for m in msgs if self._matches_filters(m)]
+        if msgs and _LOG.isEnabledFor(self.RECV_LOGGING_LEVEL):
+            for msg in msgs:
+                _LOG.log(self.RECV_LOGGING_LEVEL, "Received: %s", msg)
+        return msgs
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         # Filter here, like a controller's acceptance filter: BusABC.recv(0) would give up at the
         # first frame that does not match, even with matching frames queued behind it.

@@ -123,26 +123,36 @@ class HubBus:
     def send_batch(self, port: HubPort, msgs: Iterable[can.Message]) -> None:
         """Queue frames in order at one clock reading, under one lock (each checked as `send` would)."""
         channel, wire, injector = self.channel, self.wire, self._injector
+        faults = injector.faults
         with self.cond:
             t = self.hub.clock()
+            queued = []
             try:
                 for msg in msgs:
                     check_sendable(msg, channel)
-                    if injector.faults.bus_off:
+                    if faults.bus_off:
                         raise can.CanOperationError(
                             f"{channel}: bus-off (injected); frame 0x{msg.arbitration_id:03X} not sent"
                         )
                     snapshot = copy_for_receiver(msg, 0.0, channel, False)  # the sender may reuse its Message
-                    wire.queue(t, snapshot, injector.fate(msg), port)
+                    queued.append((snapshot, injector.fate(msg)))
             finally:
+                wire.queue_many(t, queued, port)  # the frames before a refused one are on their way
                 self.cond.notify_all()
 
     def resolve_locked(self) -> None:
         if not self.wire.pending:
             return  # most polls find nothing queued: boards are serviced at 1 kHz, the daemon sends at 200 Hz
         channel, ports = self.channel, self._ports
+        two_nodes = len(ports) == 2 and not (ports[0].receive_own_messages or ports[1].receive_own_messages)
         for slot in self.wire.resolve():
             queued = slot.item
+            if two_nodes and queued.origin in ports:
+                # The usual two-node bus: the snapshot taken at send is nobody else's, so it is the copy.
+                port, msg = ports[1] if ports[0] is queued.origin else ports[0], queued.msg
+                msg.timestamp, msg.is_rx = slot.end, True
+                port.deliver(msg)
+                continue
             receivers = [p for p in ports if p is not queued.origin or p.receive_own_messages]
             if len(receivers) == 1:
                 # The usual two-node bus: the snapshot taken at send is nobody else's, so it is the copy.
@@ -207,6 +217,18 @@ class HubPort:
                 if remaining is not None and remaining <= 0:
                     return None
                 bus.cond.wait(remaining)
+
+    def recv_all(self) -> list[can.Message]:
+        """Every frame waiting for this node, oldest first, without waiting (one lock for all)."""
+        self._check_open()
+        bus = self.bus
+        with bus.cond:
+            bus.resolve_locked()
+            if not self._rx:
+                return []
+            out = list(self._rx)
+            self._rx.clear()
+            return out
 
     @property
     def faults(self) -> BusFaults:

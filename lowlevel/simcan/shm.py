@@ -153,6 +153,18 @@ class ShmPort:
                 elif result.status is not AchStatus.TIMEOUT:
                     self._check_get(result)
 
+    def recv_all(self) -> list[can.Message]:
+        """Every frame waiting for this node, oldest first, without waiting."""
+        self._check_open()
+        with self._recv_lock:
+            while (result := self._chan.get()).status in (AchStatus.OK, AchStatus.MISSED_FRAME):
+                self._take(result)
+            self._check_get(result)
+            self._resolve()
+            out = list(self._rx)
+            self._rx.clear()
+            return out
+
     def _check_get(self, result: GetResult) -> None:
         if result.status not in (AchStatus.STALE_FRAMES, AchStatus.TIMEOUT):
             raise can.CanOperationError(f"{self.channel}: shared-memory get failed ({result.status.name})")

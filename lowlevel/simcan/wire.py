@@ -8,15 +8,23 @@ from __future__ import annotations
 
 import math
 import random
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Generic, TypeVar
+from typing import Generic, NamedTuple, TypeVar
 
 import can
 
 from lowlevel import board_map as bm
 from lowlevel.can_dbc import board_of_frame
-from lowlevel.can_timing import BITRATE, BusTimeline, WireSlot, corrupted_frame_bits, message_bits
+from lowlevel.can_timing import (
+    BITRATE,
+    BusTimeline,
+    WireSlot,
+    data_frame_bits_with_ifs,
+    corrupted_frame_bits,
+    message_bits,
+)
 
 T = TypeVar("T")
 
@@ -101,9 +109,8 @@ class BusStats:
     rx_overruns: int  #: frames this observer missed because its receive ring overflowed
 
 
-@dataclass(frozen=True)
-class Queued(Generic[T]):
-    """A frame waiting for the wire: the message, its fate and who sent it."""
+class Queued(NamedTuple, Generic[T]):
+    """A frame waiting for the wire: the message, its fate and who sent it (one per frame sent)."""
 
     msg: can.Message
     fate: FrameFate
@@ -133,11 +140,21 @@ class Wire(Generic[T]):
 
     def queue(self, t: float, msg: can.Message, fate: FrameFate, origin: T) -> None:
         """Hand a frame to the wire at time t (a silenced frame is only counted)."""
-        if fate is FrameFate.SILENCE:
-            self._silenced += 1
-            return
-        bits = corrupted_frame_bits(msg) if fate is FrameFate.CORRUPT else message_bits(msg)
-        self._timeline.enqueue(t, msg.arbitration_id, bits, Queued(msg, fate, origin), msg.is_remote_frame)
+        self.queue_many(t, ((msg, fate),), origin)
+
+    def queue_many(self, t: float, frames: Iterable[tuple[can.Message, FrameFate]], origin: T) -> None:
+        """Hand frames one node sends at the same time t to the wire, in order, each with its fate."""
+        entries = []
+        for msg, fate in frames:
+            if fate is FrameFate.DELIVER and not msg.is_remote_frame:
+                bits = data_frame_bits_with_ifs(msg.arbitration_id, bytes(msg.data[: msg.dlc]))
+            elif fate is FrameFate.SILENCE:
+                self._silenced += 1
+                continue
+            else:
+                bits = corrupted_frame_bits(msg) if fate is FrameFate.CORRUPT else message_bits(msg)
+            entries.append((msg.arbitration_id, bits, Queued(msg, fate, origin), msg.is_remote_frame))
+        self._timeline.enqueue_many(t, entries)
 
     @property
     def pending(self) -> int:
@@ -150,9 +167,19 @@ class Wire(Generic[T]):
     def resolve(self) -> list[WireSlot[Queued[T]]]:
         """Transmit everything queued, in arbitration order; returns the slots of the frames to deliver."""
         delivered = []
+        per_id, period = self._per_id, self.cycle_period_s
         for slot in self._timeline.resolve():
             fate = slot.item.fate
-            self._count(slot)
+            bits = slot.bits
+            self._bits += bits
+            per_id[slot.arbitration_id] = per_id.get(slot.arbitration_id, 0) + 1
+            delay = slot.start - slot.queued
+            if delay > self._max_queue_delay:
+                self._max_queue_delay = delay
+            cycle = math.floor(slot.start / period)
+            if cycle != self._cycle:
+                self._close_cycles(cycle)
+            self._cycle_bits += bits
             if fate is FrameFate.DELIVER:
                 self._frames += 1
                 delivered.append(slot)
@@ -162,21 +189,18 @@ class Wire(Generic[T]):
                 self._corrupt += 1
         return delivered
 
-    def _count(self, slot: WireSlot[Queued[T]]) -> None:
-        self._bits += slot.bits
-        self._per_id[slot.arbitration_id] = self._per_id.get(slot.arbitration_id, 0) + 1
-        self._max_queue_delay = max(self._max_queue_delay, slot.queue_delay)
-        cycle = math.floor(slot.start / self.cycle_period_s)
+    def _close_cycles(self, cycle: int) -> None:
+        """A frame starts in control cycle `cycle`: close the current one and any empty ones between."""
         if self._cycle is None:
             self._cycle = cycle
-        elif cycle > self._cycle:
-            # Close the current cycle and any empty ones between it and this frame's cycle.
-            self._completed += cycle - self._cycle
-            self._completed_bits += self._cycle_bits
-            self._max_cycle_bits = max(self._max_cycle_bits, self._cycle_bits)
-            self._last_cycle_bits = self._cycle_bits if cycle == self._cycle + 1 else 0
-            self._cycle, self._cycle_bits = cycle, 0
-        self._cycle_bits += slot.bits
+            return
+        if cycle < self._cycle:
+            return  # a frame stamped in a closed cycle counts in the current one
+        self._completed += cycle - self._cycle
+        self._completed_bits += self._cycle_bits
+        self._max_cycle_bits = max(self._max_cycle_bits, self._cycle_bits)
+        self._last_cycle_bits = self._cycle_bits if cycle == self._cycle + 1 else 0
+        self._cycle, self._cycle_bits = cycle, 0
 
     def stats(self) -> BusStats:
         per_cycle = self.cycle_period_s * self.bitrate
