@@ -29,7 +29,9 @@ class _BoardReference:
     slots: np.ndarray  #: the board's joints in hubo-ref, channel order
     layout: MessageLayout
     limit: int  #: largest |field| the frame carries: counts, or duty percent
+    single: bool  #: a 1-channel board, whose frame carries its target twice
     frame: can.Message  #: refilled every cycle
+    fields: list[int] | None = None  #: the fields the frame carries now (a held posture repeats them)
 
 
 class ReferencePacker:
@@ -43,6 +45,7 @@ class ReferencePacker:
                 np.array([JOINT_SLOTS[j] for j in b.joint_names], dtype=np.intp),
                 layout(cp.REF_BASE + b.number),
                 100 if b.layout is BoardLayout.HAND else bm.MAX_REFERENCE_COUNTS[b.layout],
+                b.layout is BoardLayout.SINGLE,
                 cp.frame_message(cp.REF_BASE + b.number, bytes(layout(cp.REF_BASE + b.number).length)),
             )
             for b in boards
@@ -77,15 +80,17 @@ class ReferencePacker:
         spans = self._spans
         for k, r in enumerate(self._boards):
             c = counts[spans[k] : spans[k + 1]]
-            if max(c, default=0) > r.limit or -min(c, default=0) > r.limit:
-                self._raise_for(values)
-            if r.board.layout is BoardLayout.SINGLE:
-                c.append(c[0])  # Hubo-Ach fills the unused slot with the same target
-            raws = []
-            for v in c:
-                raws.append(-v if v < 0 else v)
-                raws.append(int(v < 0))
-            r.frame.data[:] = r.layout.pack(raws)
+            if c != r.fields:
+                if max(c) > r.limit or -min(c) > r.limit:
+                    self._raise_for(values)
+                r.fields = c
+                if r.single:
+                    c = [c[0], c[0]]  # Hubo-Ach fills the unused slot with the same target
+                raws = []
+                for v in c:
+                    raws.append(-v if v < 0 else v)
+                    raws.append(int(v < 0))
+                r.frame.data[:] = r.layout.pack(raws)
             out.append((r.bus, r.frame))
         return out
 

@@ -24,6 +24,8 @@ from lowlevel.joint_limits import JointLimit
 from lowlevel.joints import HUBO_JOINT_COUNT, JOINT_SLOTS
 from lowlevel.messages import COMPLIANT, ENC_FILTER, REF, REF_FILTER
 
+_MODES = np.array([REF_FILTER, REF, COMPLIANT, ENC_FILTER])
+
 FILTER_LENGTH = 40
 RIGID_RETURN_RAD = 0.0075
 
@@ -84,7 +86,7 @@ class RefFilter:
         if not np.all(np.isfinite(ref[self.active])):
             self.stats.rejected_refs += 1
             return False
-        unknown = ~np.isin(mode, (REF_FILTER, REF, COMPLIANT, ENC_FILTER)) & self.active
+        unknown = ~(mode[:, np.newaxis] == _MODES).any(axis=1) & self.active
         if np.any(unknown):
             self.stats.rejected_refs += 1
             return False

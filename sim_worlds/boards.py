@@ -81,8 +81,11 @@ class MotorBoardSim:
         self.period_s = 0.005
         self._last_ref_time: float | None = None
         self._enc_id = cp.ENC_BASE + board.number
-        self._enc_layout = None if self.is_hand else layout(self._enc_id)
+        self._enc_layout = layout(self._enc_id)
         self._enc_limit = bm.MAX_ENCODER_COUNTS[board.layout]
+        # Per encoder group the board answers: (channel, signal) of each count it carries.
+        groups = cp.HAND_ENCODER_GROUPS if self.is_hand else {0: tuple(range(len(board.joints)))}
+        self._enc_fields = {g: [(k, f"ENC{k}") for k in channels] for g, channels in groups.items()}
         self.channels: list[_Channel] = []
         for drive in board.joints:
             a = m.actuator(drive.joint)
@@ -216,16 +219,18 @@ class MotorBoardSim:
         return self._quantise(ch, self.position(ch) - ch.zero_offset)
 
     def _encoder_reply(self, group: int) -> can.Message:
-        """GET_ENCODER's answer. A position board's counts are packed straight into its compiled
-        layout (round(rad x counts/rad), the counts `cp.encoder_reply` makes of the quantised
-        angle); a hand board's multiplexed reply, or a count its field cannot carry, takes the checked path."""
-        if self._enc_layout is None or group != 0:
-            return cp.encoder_reply(self.board.number, [self._encoder(ch) for ch in self.channels], group)
+        """GET_ENCODER's answer, its counts packed straight into the compiled layout: round(rad x
+        counts/rad), the counts `cp.encoder_reply` makes of the quantised angle. An encoder group
+        the board does not have, or a count its field cannot carry, takes the checked path (which raises)."""
         qpos = self._data.qpos
         counts = [round((float(qpos[ch.qpos_adr]) - ch.zero_offset) * ch.counts_per_rad) for ch in self.channels]
-        if max(counts) > self._enc_limit or -min(counts) > self._enc_limit:
+        fields = self._enc_fields.get(group)
+        if fields is None or max(counts) > self._enc_limit or -min(counts) > self._enc_limit:
             return cp.encoder_reply(self.board.number, [self._encoder(ch) for ch in self.channels], group)
-        return cp.frame_message(self._enc_id, self._enc_layout.pack(counts))
+        if not self.is_hand:
+            return cp.frame_message(self._enc_id, self._enc_layout.pack(counts))
+        values = {"GROUP": group} | {name: counts[k] for k, name in fields}
+        return cp.frame_message(self._enc_id, self._enc_layout.encode(values))
 
     def _current(self, ch: _Channel) -> float:
         drive = bm.drive_of(ch.joint)
