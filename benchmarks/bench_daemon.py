@@ -2,8 +2,9 @@
 
 Starts `hubo-drc sim` and `hubo-drc daemon` as separate processes on their own shared-memory
 prefix, lets them run (`--seconds`, default 60), and reports (benchmarks/RESULTS.md) the daemon's cycle count against the
-200 Hz it must keep, late cycles, p99 and max jitter, lost replies, and the bus utilisation the
-daemon saw, beside the robot's fall status. Run: `python -m benchmarks.bench_daemon`.
+200 Hz deadlines it had (`expected_cycles`), deadlines skipped, late cycles (woke over 1 ms after
+the deadline), p99 and max wake-up jitter, lost replies and the bus utilisation the daemon saw,
+beside the robot's fall status and the machine's load average, which real-time figures depend on. Run: `python -m benchmarks.bench_daemon`.
 """
 
 from __future__ import annotations
@@ -55,6 +56,7 @@ def main() -> None:
         "`hubo-drc daemon` as separate processes on the wall clock, joined by shared-memory channels.",
     )
     prefix = f"bench-{uuid.uuid4().hex[:8]}-"
+    load_before = os.getloadavg()  # real-time figures depend on what else the machine runs
     env = dict(os.environ, MUJOCO_GL="egl")
     cli = [sys.executable, "-m", "executive.cli"]
     with tempfile.TemporaryDirectory() as tmp:
@@ -90,15 +92,21 @@ def main() -> None:
                     process.wait(timeout=30)
             for f in Path("/dev/shm").glob(f"{prefix}*"):
                 f.unlink()
-    expected = round(args.seconds * 200)
+    load_after = os.getloadavg()
+    expected = d["expected_cycles"]
     u = np.array(utilisation) if utilisation else np.zeros((1, 2))
     rows = [
         ("wall time (s)", f"{args.seconds:.0f}"),
-        ("daemon cycles / expected at 200 Hz", f"{d['cycles']}/{expected}"),
-        ("cycle rate kept", f"{d['cycles'] / expected:.3f}"),
-        ("late cycles (deadline missed)", f"{d['late_cycles']}"),
-        ("late cycles, fraction", f"{d['late_cycles'] / max(1, d['cycles']):.3f}"),
-        ("wake-up jitter p99 (ms)", f"{d['jitter_p99_ms']:.3f}"),
+        (
+            "load average (1 min) before / after",
+            f"{load_before[0]:.2f} / {load_after[0]:.2f} on {os.cpu_count()} cores",
+        ),
+        ("daemon cycles / deadlines at 200 Hz", f"{d['cycles']}/{expected}"),
+        ("cycles kept (goal >= 0.999)", f"{d['cycles'] / max(1, expected):.4f}"),
+        ("deadlines skipped (a cycle overran into them)", f"{d['missed_deadlines']}"),
+        ("late cycles (woke > 1 ms after the deadline)", f"{d['late_cycles']}"),
+        ("late cycles, fraction (goal <= 0.001)", f"{d['late_cycles'] / max(1, d['cycles']):.4f}"),
+        ("wake-up jitter p99 (ms, goal <= 1)", f"{d['jitter_p99_ms']:.3f}"),
         ("wake-up jitter max (ms)", f"{d['jitter_max_ms']:.3f}"),
         ("replies lost (all boards)", f"{sum(d['lost_replies'].values())}"),
         ("bus use lower / upper (mean %)", f"{100 * u[:, 0].mean():.1f} / {100 * u[:, 1].mean():.1f}"),
@@ -110,8 +118,9 @@ def main() -> None:
             f"Daemon and simulated robot, {args.seconds:g} s of wall time",
             ("figure", "value"),
             rows,
-            "Cycles kept against the 200 Hz the daemon must keep (the baseline), deadline misses, wake-up jitter, "
-            "lost board replies and bus use as the daemon saw them, beside the robot's fall status.",
+            "Cycles kept against the daemon's own count of 200 Hz deadlines (the baseline), skipped deadlines, late "
+            "wake-ups, jitter, lost board replies and bus use as the daemon saw them, beside the robot's fall status "
+            "and the load average (figures on a shared machine are pessimistic).",
         )
     )
     report.write()

@@ -6,7 +6,7 @@ the executive if it dies (up to `--restarts` times; meanwhile the supervisor hol
 standing), and when the executive finishes, the budget is spent, the user presses Ctrl-C or the
 launcher gets SIGTERM, stops them all cleanly (SIGINT, then SIGKILL after a grace period) and
 removes the channel files. launch.json names a process that failed, its exit code and the last
-line of its log (a Python error's `Type: message`).
+line of its log (a Python error's `Type: message`), and carries hubo-daemon's deadline figures under `daemon`.
 Progress goes to the terminal; every process's output goes to OUT/<name>.log. It supervises
 processes; it runs no robot code itself.
 """
@@ -28,6 +28,7 @@ import yaml
 
 from executive.run_args import add_mission_arguments, default_out_dir, load_checked, resolve_world
 from lowlevel.cli_args import integer, non_negative_seconds
+from lowlevel.daemon_cli import daemon_summary
 from lowlevel.errors import UserError
 
 GRACE_S = 5.0
@@ -279,6 +280,7 @@ def launch(args: argparse.Namespace) -> int:
         "failed_process": failed,
         "prefix": prefix,
         "sim": sim,
+        "daemon": daemon_summary(out / "daemon.json"),
     }
     (out / "launch.json").write_text(json.dumps(summary, indent=2) + "\n")
     print(f"{outcome}: {summary['reason']} (executive started {procs['executive'].starts}x); see {out}")

@@ -3,12 +3,16 @@
 It creates `hubo-ref`, `hubo-state` and `hubo-board-cmd` (owner-only) if they are missing, joins the
 two CAN buses (`hubosim` over shared memory, or any python-can interface by configuration), runs
 the 200 Hz loop with absolute-deadline sleeps until SIGINT/SIGTERM or `--duration`, then prints
-its figures as JSON. It only parses arguments and wires; the loop is `lowlevel.daemon`.
+its figures as JSON (and to `--stats` FILE): cycles against the 200 Hz deadlines, late cycles (woke
+over 1 ms after the deadline), missed deadlines, wake-up jitter p99/max, lost replies, commands.
+It only parses arguments and wires; the loop is `lowlevel.daemon`.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
 from lowlevel.channel import ShmNamespace
 from lowlevel.cli_args import (
@@ -19,6 +23,19 @@ from lowlevel.cli_args import (
     channel_errors,
 )
 from lowlevel.errors import UserError
+
+#: The daemon's real-time figures a launcher reports (`launch.json` under `daemon`).
+SUMMARY_FIELDS = ("cycles", "expected_cycles", "late_cycles", "jitter_p99_ms")
+
+
+def daemon_summary(stats_file: Path) -> dict[str, float] | None:
+    """The daemon's deadline figures from the file its `--stats` wrote when it stopped; None when it
+    wrote none (it was killed, or never started)."""
+    try:
+        figures = json.loads(stats_file.read_text())
+    except (OSError, ValueError):
+        return None
+    return {k: figures[k] for k in SUMMARY_FIELDS if k in figures}
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -204,7 +204,7 @@ POWER_DTYPE: Final = np.dtype([("voltage", "<f8"), ("current", "<f8"), ("power",
 LOOP_DTYPE: Final = np.dtype(
     [
         ("cycles", "<u8"),  # daemon cycles since start
-        ("late_cycles", "<u8"),  # cycles that missed their deadline
+        ("late_cycles", "<u8"),  # real time: cycles that woke over 1 ms after their deadline
         ("ref_wait_cycles", "<u8"),  # cycles that ran without a fresh hubo-ref
         ("max_jitter", "<f8"),  # s, largest |wake-up - deadline| so far
     ],

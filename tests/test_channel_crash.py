@@ -69,10 +69,10 @@ def _verify_forever(
 
 def _put_in_progress(channel: Channel) -> bool:
     """White-box: is the index entry of the next frame marked as being written (odd seqlock)?"""
-    from lowlevel.channel import _E_LOCK, _W_LAST
+    from lowlevel.channel_layout import E_LOCK, W_LAST
 
     words = channel._words
-    return bool(words[channel._entry(words[_W_LAST] + 1) + _E_LOCK] & 1)
+    return bool(words[channel._entry(words[W_LAST] + 1) + E_LOCK] & 1)
 
 
 def test_writers_killed_mid_put_never_poison_the_channel(shm_ns: ShmNamespace) -> None:

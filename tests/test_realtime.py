@@ -120,6 +120,10 @@ def test_sim_and_daemon_processes_keep_the_robot_standing_and_obey_the_console(t
     assert sim["max_tilt_deg"] < 5.0
     # The rate itself is a benchmark figure (benchmarks/bench_daemon.py); here: the loop keeps running.
     assert daemon["cycles"] > 0.25 * 8.0 * 200
+    # The deadline figures are consistent (their values are bench_daemon's, on an idle machine).
+    assert daemon["cycles"] + daemon["missed_deadlines"] == daemon["expected_cycles"] >= 8.0 * 200
+    assert 0 <= daemon["late_cycles"] <= daemon["cycles"]
+    assert 0 <= daemon["jitter_p99_ms"] <= daemon["jitter_max_ms"]
     assert [c["command"] for c in daemon["commands"]] == ["BEEP"]
 
 
@@ -228,6 +232,10 @@ def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_pat
     assert summary["outcome"] == "success" and summary["fell"] is False
     assert summary["executive_starts"] == 2 and summary["executive_exits"][0] == -signal.SIGKILL
     assert all(code is not None for code in summary["exit_codes"].values())
+    d = summary["daemon"]
+    assert set(d) == {"cycles", "expected_cycles", "late_cycles", "jitter_p99_ms"}
+    assert 0 < d["cycles"] <= d["expected_cycles"] and 0 <= d["late_cycles"] <= d["cycles"]
+    assert d["expected_cycles"] >= 6.0 * 200 and d["jitter_p99_ms"] >= 0
     result = json.loads((out / "result.json").read_text())
     assert result["outcome"] == "success" and result["nodes"]
     assert not list(Path("/dev/shm").glob(f"{summary['prefix']}*")), "channel files left behind"
