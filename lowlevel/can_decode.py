@@ -7,7 +7,7 @@ not touch a bus, a clock or a simulator.
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import fields
 from typing import Final
 
@@ -131,11 +131,9 @@ def _decode_status(board: int, v: Mapping[str, float], _dlc: int) -> StatusReply
     b = bm.motor_board(board)
     channels = []
     for k in range(status_blocks(b)):
-        kw = {}
-        for f in fields(ChannelStatus):
-            raw = int(v[f"{STATUS_SIGNALS[f.name]}{k}"])
-            kw[f.name] = raw if f.name in INT_STATUS_FIELDS else bool(raw)
-        channels.append(ChannelStatus(**kw))
+        raw = {f.name: int(v[f"{STATUS_SIGNALS[f.name]}{k}"]) for f in fields(ChannelStatus)}
+        flags = {name: bool(value) for name, value in raw.items() if name not in INT_STATUS_FIELDS}
+        channels.append(ChannelStatus(mode=raw["mode"], home_flag=raw["home_flag"], **flags))
     return StatusReply(board, tuple(channels))
 
 
@@ -157,7 +155,7 @@ def _decode_accel(board: int, v: Mapping[str, float], _dlc: int) -> AccelReply:
     return AccelReply(board, float(v["AX"]), float(v["AY"]), float(v["AZ"]))
 
 
-_DECODERS: Final = {
+_DECODERS: Final[dict[str, Callable[[int, Mapping[str, float], int], Frame]]] = {
     "reference": _decode_reference,
     "command": _decode_command,
     "sensor_request": _decode_sensor_request,

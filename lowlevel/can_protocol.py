@@ -344,7 +344,7 @@ def current_reply(board: int, currents: Sequence[float], temperature: float | No
     if not has_temp and temperature is not None:
         raise CanProtocolError(f"current_reply: {b.name} has no temperature sensor")
     values = {f"CUR{k}": c for k, c in enumerate(currents)}
-    if has_temp:
+    if temperature is not None:
         values["TEMP"] = temperature
     return _encode(CURRENT_BASE + board, values)
 

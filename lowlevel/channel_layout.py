@@ -70,11 +70,12 @@ def validate_name(name: str) -> None:
 
 def format_bytes(n: int) -> str:
     """A byte count for people: 3.2 MB, 30 PB."""
+    size = float(n)
     for unit in ("B", "kB", "MB", "GB", "TB"):
-        if n < 1000:
-            return f"{n:.3g} {unit}"
-        n /= 1000
-    return f"{n:.3g} PB"
+        if size < 1000:
+            return f"{size:.3g} {unit}"
+        size /= 1000
+    return f"{size:.3g} PB"
 
 
 def round8(n: int) -> int:

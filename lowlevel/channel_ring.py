@@ -86,7 +86,9 @@ class ChannelInfo:
 class _Backing(Protocol):
     """Where a channel's bytes live, and how writers exclude each other and readers wait."""
 
-    buffer: bytearray | mmap.mmap
+    @property
+    def buffer(self) -> bytearray | mmap.mmap: ...  # read-only here, so either backing's own type fits
+
     writable: bool
     path: str | None
 

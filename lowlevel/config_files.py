@@ -19,10 +19,11 @@ import reprlib
 import stat
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeAlias, TypeVar
 
 import pydantic
 import yaml
+from pydantic_core import ErrorDetails
 
 from lowlevel.errors import UserError
 
@@ -100,7 +101,10 @@ def shorten_values(message: str, value: Any) -> str:
 
 # YAML 1.2 core-schema floats: PyYAML follows YAML 1.1, where `1e6` and `1.0e6` are strings.
 _YAML12_FLOAT = re.compile(r"^[-+]?(?:\.[0-9]+|[0-9]+(?:\.[0-9]*)?)(?:[eE][-+]?[0-9]+)?$")
-_BaseLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser when PyYAML has it
+if TYPE_CHECKING:
+    _BaseLoader: TypeAlias = yaml.SafeLoader  # the interface both loaders share
+else:
+    _BaseLoader = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser when PyYAML has it
 
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"
@@ -380,7 +384,7 @@ def read_yaml(path: str | Path) -> LoadedYaml:
     return parse_yaml(read_text(path), str(Path(path)))
 
 
-def _expected(err: dict) -> str:
+def _expected(err: ErrorDetails) -> str:
     kind = err["type"]
     ctx = err.get("ctx") or {}
     if kind == "extra_forbidden":

@@ -200,7 +200,7 @@ class Console:
         for name in joints:
             j = s["joint"][JOINT_SLOTS[name]]
             flags = JointStatus(int(j["status"]))
-            shown = [f.name.lower() for f in JointStatus if f in flags]
+            shown = [str(f.name).lower() for f in JointStatus if f in flags]
             lines.append(f"{name:5s} {float(j['pos']):+9.4f} {float(j['ref']):+9.4f}  {' '.join(shown) or '-'}")
         return "\n".join(lines)
 

@@ -258,9 +258,10 @@ class HuboDaemon:
             else:
                 self._take_sensor(route.kind, board, values)
         else:
-            board = self._take_decoded(msg)
-            if board is None:
+            decoded = self._take_decoded(msg)
+            if decoded is None:
                 return
+            board = decoded
         self._replied.add(board)
         left = pending.get(board, 0)
         if left > 1:

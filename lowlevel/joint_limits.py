@@ -33,10 +33,11 @@ def read_joint_limits(mjcf_path: str | Path) -> dict[str, JointLimit]:
     for el in root.iter("joint"):
         name = el.get("name", "")
         key = name[:-3] if name.endswith("_k1") else name
-        if key not in HUBO2PLUS_JOINTS or not el.get("range") or not el.get("user"):
+        span, user = el.get("range"), el.get("user")
+        if key not in HUBO2PLUS_JOINTS or not span or not user:
             continue
-        lo, hi = (float(v) for v in el.get("range").split())
-        vmax, tau = (float(v) for v in el.get("user").split()[:2])
+        lo, hi = (float(v) for v in span.split())
+        vmax, tau = (float(v) for v in user.split()[:2])
         found[key] = JointLimit(lo, hi, vmax, tau)
     missing = [j for j in HUBO2PLUS_JOINTS if j not in found]
     if missing:

@@ -114,7 +114,10 @@ class RefFilter:
         """The board references for this cycle."""
         if self._started_at is None:
             self.start(now_s, measured)
-        in_startup = now_s - self._started_at < self.config.startup_hold_s
+            started_at = now_s
+        else:
+            started_at = self._started_at
+        in_startup = now_s - started_at < self.config.startup_hold_s
         fresh = self._last_ref_at is not None and now_s - self._last_ref_at <= self.config.stale_ref_s
         self.stale = not in_startup and self._last_ref_at is not None and not fresh
         if in_startup or self._last_ref_at is None or self.stale:
