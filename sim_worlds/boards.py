@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
 
 import can
 import numpy as np
@@ -47,37 +46,116 @@ SENSOR_SITES = {
 }
 
 
-@dataclass
-class _Channel:
-    """One joint on a motor board."""
+class _Drives:
+    """Every joint of a rack's motor boards as arrays: what the physics-rate step reads, in one
+    vectorised pass (a Python loop over the joints at 1 kHz was most of the boards' cost)."""
 
-    joint: str
-    actuator: int
-    qpos_adr: int
-    lower: float
-    upper: float
-    counts_per_rad: float
-    tau_max: float
-    kp: float
-    homed: bool
+    def __init__(self, n: int) -> None:
+        self.actuator = np.zeros(n, dtype=np.intp)
+        self.qpos_adr = np.zeros(n, dtype=np.intp)
+        self.counts_per_rad = np.ones(n)
+        self.stall_torque = np.zeros(n)  #: hand joints: N.m at full PWM duty
+        self.kp = np.ones(n)  #: the actuator's position gain
+        self.lower = np.zeros(n)
+        self.upper = np.zeros(n)
+        self.is_hand = np.zeros(n, dtype=bool)
+        self.seg_from = np.zeros(n)
+        self.seg_to = np.zeros(n)
+        self.seg_start = np.zeros(n)
+        self.period = np.full(n, 0.005)  #: the board's phase-locked reference period
+        self.target = np.zeros(n)
+        self.homing_until = np.full(n, -1.0)
+        self.driver_on = np.zeros(n, dtype=bool)
+        self.ctrl_on = np.zeros(n, dtype=bool)
+        self.estop = np.zeros(n, dtype=bool)
+        self.channels: list[_Channel] = []
+        self.modes_changed = True  #: set whenever driver, control, e-stop, homing or period change
+
+    def actuate(self, now_s: float, ctrl: np.ndarray, qpos: np.ndarray) -> None:
+        """The actuators' set points at `now_s`: the same arithmetic, joint by joint, as the boards'
+        firmware loop (interpolate, quantise to counts; PWM duty as torque; limp when not driven)."""
+        if self.modes_changed:
+            self._take_modes()
+        if self._homing:
+            done = np.flatnonzero((self.homing_until >= 0) & (now_s >= self.homing_until))
+            for i in done:
+                ch = self.channels[i]
+                ch.homed, ch.homing_until = True, -1.0
+                ch.seg_from = ch.seg_to = 0.0
+            if len(done):
+                self._take_modes()
+        alpha = np.minimum(np.maximum((now_s - self.seg_start) / self._span, 0.0), 1.0)
+        rad = self.seg_from + (self.seg_to - self.seg_from) * alpha
+        out = np.round(rad * self.counts_per_rad) / self.counts_per_rad
+        if self._any_hand or not self._all_driven:
+            q = qpos[self.qpos_adr]
+            if self._any_hand:
+                # PWM duty -> motor torque: place the servo's set point so kp * error = duty * stall torque.
+                duty = np.minimum(np.maximum(q + self.target * self.stall_torque / self.kp, self._low), self._high)
+                out = np.where(self.is_hand, duty, out)
+            if not self._all_driven:
+                out = np.where(self._driven, out, q)  # limp: the actuator pulls nowhere, only its damping acts
+        ctrl[self.actuator] = out
+
+    def _take_modes(self) -> None:
+        """Recompute what only changes with a command or a homing run: who is driven, who homes."""
+        self.modes_changed = False
+        self._driven = self.driver_on & self.ctrl_on & ~self.estop
+        self._all_driven = bool(self._driven.all())
+        self._any_hand = bool(self.is_hand.any())
+        self._low, self._high = self.lower - 0.5, self.upper + 0.5
+        homing = self.homing_until >= 0
+        self._homing = bool(homing.any())
+        self._span = np.where(homing, HOMING_S, self.period)
+
+
+class _Channel:
+    """One joint on a motor board. What the physics-rate step needs is mirrored, on every write,
+    into the joint's entries of its rack's `_Drives` arrays; reads are plain attributes."""
+
+    _MIRRORED = frozenset({"seg_from", "seg_to", "seg_start", "target", "homing_until", "driver_on", "ctrl_on"})
+    _MODES = frozenset({"homing_until", "driver_on", "ctrl_on"})
+
+    seg_from: float
+    seg_to: float
+    seg_start: float
+    target: float  # position boards: rad; hand boards: PWM duty
+    homing_until: float
     driver_on: bool
     ctrl_on: bool
-    seg_from: float = 0.0
-    seg_to: float = 0.0
-    seg_start: float = 0.0
-    target: float = 0.0  # position boards: rad; hand boards: PWM duty
-    zero_offset: float = 0.0  # rad, set by SET_ENC_ZERO
-    homing_until: float = -1.0
-    pos_error: bool = False
+
+    def __init__(
+        self, drives: _Drives, index: int, joint: str, actuator: int, qpos_adr: int, lower: float, upper: float
+    ) -> None:
+        object.__setattr__(self, "drives", drives)
+        object.__setattr__(self, "index", index)
+        self.joint, self.actuator, self.qpos_adr, self.lower, self.upper = joint, actuator, qpos_adr, lower, upper
+        self.counts_per_rad = float(drives.counts_per_rad[index])
+        self.homed = False
+        self.zero_offset = 0.0  # rad, set by SET_ENC_ZERO
+        self.pos_error = False
+        self.seg_from = self.seg_to = self.seg_start = self.target = 0.0
+        self.homing_until = -1.0
+        self.driver_on = self.ctrl_on = False
+        drives.channels.append(self)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        if name in self._MIRRORED:
+            getattr(self.drives, name)[self.index] = value
+            if name in self._MODES:
+                self.drives.modes_changed = True
 
 
 class MotorBoardSim:
-    def __init__(self, board: MotorBoard, physics: Physics, ready: bool):
+    def __init__(self, board: MotorBoard, physics: Physics, ready: bool, drives: _Drives, first: int):
+        """`board`'s channels are entries first, first + 1, ... of the rack's `drives`."""
         self.board = board
         self.is_hand = board.layout is BoardLayout.HAND
         m = physics.model
         self._data = physics.data
-        self.estop = False
+        self._drives = drives
+        self._slots = slice(first, first + len(board.joints))
         self.period_s = 0.005
         self._last_ref_time: float | None = None
         self._enc_id = cp.ENC_BASE + board.number
@@ -87,29 +165,34 @@ class MotorBoardSim:
         groups = cp.HAND_ENCODER_GROUPS if self.is_hand else {0: tuple(range(len(board.joints)))}
         self._enc_fields = {g: [(k, f"ENC{k}") for k in channels] for g, channels in groups.items()}
         self.channels: list[_Channel] = []
-        for drive in board.joints:
+        for k, drive in enumerate(board.joints):
             a = m.actuator(drive.joint)
             joint_id = int(m.actuator_trnid[a.id, 0])
             lo, hi = m.jnt_range[joint_id]
-            # a hand board's full PWM duty is its finger motor's stall torque (the actuator's user
-            # value), below the gear train's force range; a position board's limit is its force range
-            tau = float(m.actuator_user[a.id, 0]) if self.is_hand else float(m.actuator_forcerange[a.id, 1])
-            ch = _Channel(
-                drive.joint,
-                a.id,
-                int(m.jnt_qposadr[joint_id]),
-                float(lo),
-                float(hi),
-                drive.counts_per_rad,
-                tau,
-                float(m.actuator_gainprm[a.id, 0]),
-                homed=ready,
-                driver_on=ready,
-                ctrl_on=ready,
-            )
+            i = first + k
+            drives.actuator[i], drives.qpos_adr[i] = a.id, int(m.jnt_qposadr[joint_id])
+            drives.counts_per_rad[i] = drive.counts_per_rad
+            ch = _Channel(drives, i, drive.joint, a.id, int(m.jnt_qposadr[joint_id]), float(lo), float(hi))
+            drives.lower[i], drives.upper[i], drives.is_hand[i] = ch.lower, ch.upper, self.is_hand
+            if self.is_hand:
+                # a hand board's full PWM duty is its finger motor's stall torque (the actuator's user
+                # value), below the gear train's force range
+                drives.stall_torque[i] = float(m.actuator_user[a.id, 0])
+                drives.kp[i] = float(m.actuator_gainprm[a.id, 0])
+            ch.homed = ch.driver_on = ch.ctrl_on = ready
             q = float(self._data.ctrl[a.id]) if ready else self.position(ch)
             ch.seg_from = ch.seg_to = ch.target = q
             self.channels.append(ch)
+
+    @property
+    def estop(self) -> bool:
+        """E-stop latched: drivers off until INIT_BOARD."""
+        return bool(self._drives.estop[self._slots.start])
+
+    @estop.setter
+    def estop(self, on: bool) -> None:
+        self._drives.estop[self._slots] = on
+        self._drives.modes_changed = True
 
     def position(self, ch: _Channel) -> float:
         return float(self._data.qpos[ch.qpos_adr])
@@ -128,6 +211,9 @@ class MotorBoardSim:
             measured = now_s - self._last_ref_time
             if PERIOD_LIMITS_S[0] <= measured <= PERIOD_LIMITS_S[1]:
                 self.period_s = measured
+                if measured != self._drives.period[self._slots.start]:
+                    self._drives.period[self._slots] = measured
+                    self._drives.modes_changed = True
         self._last_ref_time = now_s
         for ch, value in zip(self.channels, targets):
             if self.is_hand:
@@ -191,27 +277,6 @@ class MotorBoardSim:
         span = self.period_s if ch.homing_until < 0 else HOMING_S
         alpha = min(1.0, max(0.0, (now_s - ch.seg_start) / span))
         return ch.seg_from + (ch.seg_to - ch.seg_from) * alpha
-
-    def actuate(self, now_s: float) -> None:
-        # Runs for every joint at the physics rate: _interpolated and _quantise are inlined here
-        # (the same arithmetic), and q is read only where it is used.
-        ctrl, qpos = self._data.ctrl, self._data.qpos
-        estop, is_hand, period = self.estop, self.is_hand, self.period_s
-        for ch in self.channels:
-            if ch.homing_until >= 0 and now_s >= ch.homing_until:
-                ch.homed, ch.homing_until = True, -1.0
-                ch.seg_from = ch.seg_to = 0.0
-            if not (ch.driver_on and ch.ctrl_on and not estop):
-                ctrl[ch.actuator] = float(qpos[ch.qpos_adr])  # limp: the actuator pulls nowhere, only its damping acts
-            elif is_hand:
-                # PWM duty -> motor torque: place the servo's set point so kp * error = duty * stall torque.
-                q = float(qpos[ch.qpos_adr])
-                ctrl[ch.actuator] = min(max(q + ch.target * ch.tau_max / ch.kp, ch.lower - 0.5), ch.upper + 0.5)
-            else:
-                span = period if ch.homing_until < 0 else HOMING_S
-                alpha = min(1.0, max(0.0, (now_s - ch.seg_start) / span))
-                rad = ch.seg_from + (ch.seg_to - ch.seg_from) * alpha
-                ctrl[ch.actuator] = round(rad * ch.counts_per_rad) / ch.counts_per_rad
 
     # --- replies -----------------------------------------------------------------------------------
 
@@ -314,7 +379,11 @@ class BoardRack:
     def __init__(self, bus: can.BusABC, bus_index: int, physics: Physics, sensors: SensorSuite, ready: bool = True):
         self.bus = bus
         self.name = f"boards-{bm.BUS_NAMES[bus_index]}"
-        self.motor = {b.number: MotorBoardSim(b, physics, ready) for b in bm.boards_on_bus(bus_index)}
+        boards = bm.boards_on_bus(bus_index)
+        self.drives = _Drives(sum(len(b.joints) for b in boards))
+        firsts = np.cumsum([0] + [len(b.joints) for b in boards]).tolist()
+        self.motor = {b.number: MotorBoardSim(b, physics, ready, self.drives, f) for b, f in zip(boards, firsts)}
+        self._data = physics.data
         self.sensor = {s.number: SensorBoardSim(s, sensors) for s in bm.sensors_on_bus(bus_index)}
         self.frames_rejected = 0
         self._recv_all = hasattr(bus, "recv_all")
@@ -354,8 +423,8 @@ class BoardRack:
         return []
 
     def actuate(self, now_s: float) -> None:
-        for b in self.motor.values():
-            b.actuate(now_s)
+        """Drive every joint of the rack's boards at the physics rate."""
+        self.drives.actuate(now_s, self._data.ctrl, self._data.qpos)
 
     def step(self, now_s: float) -> None:
         """Lock-step: one physics tick of servicing the bus and driving the joints."""
