@@ -75,7 +75,7 @@ class MessageLayout:
         """The signals a frame carries under multiplexer value `mux` (all of them without a multiplexer)."""
         if self.multiplexer is None:
             return self.signals
-        known = sorted({i for s in self.signals if s.mux_ids is not None for i in s.mux_ids})
+        known = self._mux_ids
         if mux not in known:
             raise CodecError(f"{self.name}: expected multiplexer id {' or '.join(map(str, known))}, but got {mux}")
         return tuple(s for s in self.signals if s.mux_ids is None or mux in s.mux_ids)
@@ -99,6 +99,26 @@ class MessageLayout:
     @functools.cached_property
     def _fields(self) -> tuple[tuple[int, int, int], ...]:
         return tuple((s.shift, s.mask, s.sign_bit) for s in self.signals)
+
+    @functools.cached_property
+    def _mux_ids(self) -> tuple[int, ...]:
+        return tuple(sorted({i for s in self.signals if s.mux_ids is not None for i in s.mux_ids}))
+
+    @functools.cached_property
+    def _muxed(self) -> dict[int, MessageLayout]:
+        return {
+            m: MessageLayout(self.frame_id, f"{self.name}[{m}]", self.length, self.active(m), None)
+            for m in self._mux_ids
+        }
+
+    def muxed(self, mux: int) -> MessageLayout:
+        """The layout of the frames sent under multiplexer value `mux`: its signals, the multiplexer
+        first, as a plain layout (so `unpack` reads them at once); CodecError for an unknown id."""
+        sub = self._muxed.get(mux)
+        if sub is None:
+            self.active(mux)  # raises, naming the known ids
+            raise CodecError(f"{self.name} has no multiplexer")
+        return sub
 
     def pack(self, raws: Sequence[int]) -> bytes:
         """Raw integers of every signal, in DBC order (no multiplexer), each within its field, as

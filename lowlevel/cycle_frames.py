@@ -1,4 +1,4 @@
-"""hubo-daemon's per-cycle frame coding: every board's reference from the joint array, replies into arrays.
+"""hubo-daemon's per-cycle frame coding: every board's reference from the joint array, replies read in place.
 
 The frames are the protocol's (`lowlevel.can_protocol`), coded with the DBC's compiled layouts
 and laid out once per board at start-up, so that a cycle allocates no frame objects and looks
@@ -10,6 +10,7 @@ bytes or the same error. It codes frames only: it must not touch a bus, a channe
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Final
 
 import can
 import numpy as np
@@ -20,6 +21,7 @@ from lowlevel.board_map import BoardLayout, MotorBoard, SensorBoard, SensorKind
 from lowlevel.can_codec import MessageLayout
 from lowlevel.can_dbc import layout
 from lowlevel.joints import JOINT_SLOTS
+from lowlevel.messages import JointStatus
 
 
 @dataclass
@@ -104,8 +106,10 @@ class ReferencePacker:
 
 @dataclass(frozen=True)
 class EncoderRoute:
+    """A position board's encoder reply, or one encoder group of a hand board's."""
+
     board: int
-    slots: tuple[int, ...]
+    slots: tuple[int, ...]  #: hubo-state joint slots of the counts the frame carries, in order
     counts_per_rad: tuple[float, ...]
 
 
@@ -115,37 +119,104 @@ class SensorRoute:
     kind: SensorKind
 
 
+# Status signal (without its block digit) -> the hubo-state joint status bit it sets.
+_STATUS_BITS: Final = (
+    ("DRIVER_ON", JointStatus.DRIVER_ON),
+    ("CTRL_ON", JointStatus.CTRL_ON),
+    ("LIMIT", JointStatus.LIMIT_SWITCH),
+    ("BIG_ERR", JointStatus.BIG_ERROR),
+    ("POS_MIN_ERR", JointStatus.POS_ERR),
+    ("POS_MAX_ERR", JointStatus.POS_ERR),
+    ("JAM", JointStatus.JAM),
+    ("ENC_ERR", JointStatus.ENC_ERROR),
+)
+
+
+@dataclass(frozen=True)
+class StatusRoute:
+    """A motor board's status reply: per joint, where its status block's signals are."""
+
+    board: int
+    slots: tuple[int, ...]  #: hubo-state slots of the board's joints
+    blocks: tuple[tuple[tuple[int, int], ...], ...]  #: per joint: (signal index, bit) of each flag
+    homes: tuple[int, ...]  #: per joint: the index of its block's HOME signal
+
+    def joint_bits(self, raws: list[int]) -> list[int]:
+        """hubo-state status bits of each of the board's joints (HOME_FLAG when homed)."""
+        out = []
+        for flags, home in zip(self.blocks, self.homes, strict=True):
+            bits = int(JointStatus.HOME_FLAG) if raws[home] == cp.HOME_OK else 0
+            for index, bit in flags:
+                if raws[index]:
+                    bits |= bit
+            out.append(bits)
+        return out
+
+
+Route = EncoderRoute | SensorRoute | StatusRoute
+
+
 class ReplyReader:
-    """Reads the common replies (position boards' encoders, FT, IMU, accelerometers) straight from
-    their payloads; `read` returns None for any other frame, for the checked decode to handle."""
+    """Reads the replies of a cycle (encoders, hand encoder groups, FT, IMU, accelerometers,
+    status) straight from their payloads; `read` returns None for any frame off that path (a
+    wrong DLC, an unknown encoder group, a remote frame...), for the checked decode to handle."""
 
     def __init__(self, boards: list[MotorBoard], sensors: list[SensorBoard]) -> None:
-        self._routes: dict[int, tuple[MessageLayout, EncoderRoute | SensorRoute]] = {}
+        self._routes: dict[int, tuple[MessageLayout, Route]] = {}
+        self._groups: dict[int, dict[int, tuple[MessageLayout, EncoderRoute]]] = {}
         for b in boards:
-            if b.layout is BoardLayout.HAND:
-                continue  # multiplexed replies: the checked decode reads them
             frame_id = cp.ENC_BASE + b.number
-            route = EncoderRoute(
-                b.number,
-                tuple(JOINT_SLOTS[j] for j in b.joint_names),
-                tuple(d.counts_per_rad for d in b.joints),
+            slots = tuple(JOINT_SLOTS[j] for j in b.joint_names)
+            cprs = tuple(d.counts_per_rad for d in b.joints)
+            if b.layout is BoardLayout.HAND:
+                self._groups[frame_id] = {
+                    g: (
+                        layout(frame_id).muxed(g),
+                        EncoderRoute(b.number, tuple(slots[k] for k in ch), tuple(cprs[k] for k in ch)),
+                    )
+                    for g, ch in cp.HAND_ENCODER_GROUPS.items()
+                }
+            else:
+                self._routes[frame_id] = (layout(frame_id), EncoderRoute(b.number, slots, cprs))
+            status_id = cp.STATUS_BASE + b.number
+            status = layout(status_id)
+            index = {sig.name: i for i, sig in enumerate(status.signals)}
+            blocks = cp.status_blocks(b)
+            per_block = [tuple((index[f"{name}{k}"], int(bit)) for name, bit in _STATUS_BITS) for k in range(blocks)]
+            joint_block = [k if blocks == len(b.joints) else 0 for k in range(len(b.joints))]
+            self._routes[status_id] = (
+                status,
+                StatusRoute(
+                    b.number,
+                    slots,
+                    tuple(per_block[k] for k in joint_block),
+                    tuple(index[f"HOME{k}"] for k in joint_block),
+                ),
             )
-            self._routes[frame_id] = (layout(frame_id), route)
         bases = {SensorKind.FT: cp.FT_BASE, SensorKind.IMU: cp.IMU_BASE, SensorKind.ACCEL: cp.IMU_BASE}
         for s in sensors:
             frame_id = bases[s.kind] + s.sensor_no
             self._routes[frame_id] = (layout(frame_id), SensorRoute(s.number, s.kind))
 
-    def read(self, msg: can.Message) -> tuple[EncoderRoute | SensorRoute, list[float]] | None:
-        """(route, values): encoder positions in rad, or a sensor's physical values in DBC order."""
-        entry = self._routes.get(msg.arbitration_id)
-        if entry is None or msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
+    def read(self, msg: can.Message) -> tuple[Route, list[float] | list[int]] | None:
+        """(route, values): encoder positions in rad, a sensor's physical values in DBC order, or
+        the status bits of each of the board's joints."""
+        if msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame:
             return None
-        compiled, route = entry
+        entry = self._routes.get(msg.arbitration_id)
         data = msg.data
+        if entry is None:
+            groups = self._groups.get(msg.arbitration_id)
+            entry = groups.get(data[0]) if groups is not None and data else None
+            if entry is None:
+                return None
+        compiled, route = entry
         if msg.dlc != compiled.length or len(data) < compiled.length:
             return None
         raws = compiled.unpack(bytes(data[: compiled.length]))
         if isinstance(route, EncoderRoute):
-            return route, [c / k for c, k in zip(raws, route.counts_per_rad, strict=False)]
+            counts = raws[1:] if compiled.signals[0].name == "GROUP" else raws
+            return route, [c / k for c, k in zip(counts, route.counts_per_rad, strict=True)]
+        if isinstance(route, StatusRoute):
+            return route, route.joint_bits(raws)
         return route, [float(s.to_value(r)) for s, r in zip(compiled.signals, raws, strict=True)]

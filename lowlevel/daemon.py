@@ -27,7 +27,7 @@ from lowlevel.ach_status import AchStatus
 from lowlevel.board_map import BoardLayout, SensorKind
 from lowlevel.can_protocol import Command, SensorRequestKind
 from lowlevel.channel import Channel
-from lowlevel.cycle_frames import ReferencePacker, ReplyReader, EncoderRoute
+from lowlevel.cycle_frames import EncoderRoute, ReferencePacker, ReplyReader, StatusRoute
 from lowlevel.joint_limits import JointLimit
 from lowlevel.joints import HUBO_JOINT_COUNT, JOINT_SLOTS, SLOT_NAMES
 from lowlevel.periodic import LoopStats, run_periodic
@@ -255,6 +255,10 @@ class HuboDaemon:
                 for slot, value in zip(route.slots, values, strict=True):
                     pos[slot] = value
                 self._encoders_seen.add(board)
+            elif isinstance(route, StatusRoute):
+                status = self._status
+                for slot, bits in zip(route.slots, values, strict=True):
+                    status[slot] = bits
             else:
                 self._take_sensor(route.kind, board, values)
         else:

@@ -94,13 +94,15 @@ def test_decodes_any_payload_as_cantools(message, data):
 def test_raw_packing_matches_the_value_encoder_on_every_message():
     """The per-cycle packer (raw integers in DBC order) puts each signal where encode does."""
     for m in MESSAGES:
-        if any(s.is_multiplexer for s in m.signals):
-            continue
-        compiled = layout(m.frame_id)
-        raws = [_raw_range(s)[1] for s in m.signals]
-        values = {s.name: _value(s, r) for s, r in zip(m.signals, raws)}
-        assert compiled.pack(raws) == m.encode(values, scaling=True, padding=False, strict=False)
-        assert compiled.unpack(compiled.pack(raws)) == raws
+        mux_ids = sorted({i for s in m.signals if s.multiplexer_ids for i in s.multiplexer_ids})
+        for mux in mux_ids or [None]:
+            # Under a multiplexer value, the layout of the signals that frame carries, multiplexer first.
+            compiled = layout(m.frame_id) if mux is None else layout(m.frame_id).muxed(mux)
+            signals = [s for s in m.signals if s.multiplexer_ids is None or mux in s.multiplexer_ids]
+            raws = [mux if s.is_multiplexer else _raw_range(s)[1] for s in signals]
+            values = {s.name: _value(s, r) for s, r in zip(signals, raws)}
+            assert compiled.pack(raws) == m.encode(values, scaling=True, padding=False, strict=False)
+            assert compiled.unpack(compiled.pack(raws)) == raws
 
 
 def test_a_missing_signal_or_an_unknown_multiplexer_id_is_an_error_naming_it():
