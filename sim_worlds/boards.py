@@ -395,12 +395,13 @@ class BoardRack:
         if not msgs:
             return
         replies: list[can.Message] = []
+        references = self._references
         for msg in msgs:
             # A frame that decodes but asks for what the board cannot answer (an encoder group
             # it does not have) is rejected like a malformed one: the board stays silent.
             try:
-                reference = self._references.get(msg.arbitration_id)
-                if reference is not None and _plain(msg, reference.layout.length):
+                reference = references.get(msg.arbitration_id)
+                if reference is not None and reference.plain(msg):
                     reference.board.on_reference(reference.targets(msg.data), now_s)
                 else:
                     replies.extend(self._handle(cp.decode(msg), now_s))
@@ -441,14 +442,16 @@ class _ReferenceReader:
         self.layout = layout(cp.REF_BASE + board.board.number)
         self._scale = [100.0 if board.is_hand else ch.counts_per_rad for ch in board.channels]
 
+    def plain(self, msg: can.Message) -> bool:
+        """A standard data frame of the layout's length: what the compiled layout reads as is."""
+        length = self.layout.length
+        return not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame) and msg.dlc == length == len(
+            msg.data
+        )
+
     def targets(self, data: bytearray) -> list[float]:
         raws = self.layout.unpack(bytes(data))
         return [(-raws[2 * k] if raws[2 * k + 1] else raws[2 * k]) / scale for k, scale in enumerate(self._scale)]
-
-
-def _plain(msg: can.Message, length: int) -> bool:
-    """A standard data frame of the layout's length: what the compiled layout reads as is."""
-    return not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame) and msg.dlc == length == len(msg.data)
 
 
 def _drain(bus: can.BusABC) -> list[can.Message]:

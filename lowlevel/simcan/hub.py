@@ -23,7 +23,15 @@ from collections.abc import Callable, Iterable, Iterator
 import can
 
 from lowlevel.can_timing import BITRATE
-from lowlevel.simcan.wire import BusFaults, BusStats, FaultInjector, Wire, check_sendable, copy_for_receiver
+from lowlevel.simcan.wire import (
+    BusFaults,
+    BusStats,
+    FaultInjector,
+    FrameFate,
+    Wire,
+    check_sendable,
+    copy_for_receiver,
+)
 
 _default_hub: SimCanHub | None = None
 
@@ -135,7 +143,7 @@ class HubBus:
                             f"{channel}: bus-off (injected); frame 0x{msg.arbitration_id:03X} not sent"
                         )
                     snapshot = copy_for_receiver(msg, 0.0, channel, False)  # the sender may reuse its Message
-                    queued.append((snapshot, injector.fate(msg)))
+                    queued.append((snapshot, injector.fate(msg) if injector.active else FrameFate.DELIVER))
             finally:
                 wire.queue_many(t, queued, port)  # the frames before a refused one are on their way
                 self.cond.notify_all()

@@ -74,6 +74,9 @@ class FaultInjector:
     def __init__(self, faults: BusFaults | None = None) -> None:
         self.faults = faults or BusFaults()
         self._rng = random.Random(self.faults.seed)
+        f = self.faults
+        #: whether any frame can get another fate than DELIVER (bus-off refuses sends before this)
+        self.active = bool(f.silent_boards or f.drop_rate or f.corrupt_rate)
 
     def fate(self, msg: can.Message) -> FrameFate:
         f = self.faults
