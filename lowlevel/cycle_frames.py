@@ -1,10 +1,11 @@
 """hubo-daemon's per-cycle frame coding: every board's reference from the joint array, replies read in place.
 
 The frames are the protocol's (`lowlevel.can_protocol`), coded with the DBC's compiled layouts
-and laid out once per board at start-up, so that a cycle allocates no frame objects and looks
-nothing up by name. Anything off the common path (a value out of a field's range, a multiplexed
-or malformed reply) goes through the checked `lowlevel.can_protocol` path, which gives the same
-bytes or the same error. It codes frames only: it must not touch a bus, a channel or a clock.
+and laid out once per board at start-up, so that a cycle builds no reference frame and no decoded
+frame object, and looks nothing up by name. Anything off the common path (a value out of a
+field's range, a malformed reply, an unknown encoder group) goes through the checked
+`lowlevel.can_protocol` path, which gives the same bytes or the same error. It codes frames
+only: it must not touch a bus, a channel or a clock.
 """
 
 from __future__ import annotations

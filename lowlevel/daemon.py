@@ -7,15 +7,16 @@ board's encoders, the FT, IMU and foot-accelerometer boards, and one board's sta
 startup hold, stale-reference watchdog, limit clamp and max-step check (in RefFilter), late cycles
 counted and never caught up by spinning, lost replies counted per board, a board that stays
 silent flagged. The same code runs in lock-step (`send_phase` / `receive_phase`, stepped by the
-runner around the boards) and in real time (`run`, absolute-deadline sleeps). Must not import
-MuJoCo or `sim_worlds`.
+runner around the boards) and in real time (`run`, absolute-deadline sleeps). The per-cycle frames
+are coded by `lowlevel.cycle_frames` with the DBC's compiled layouts. Must not import MuJoCo or
+`sim_worlds`.
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import can
@@ -273,7 +274,7 @@ class HuboDaemon:
         elif left == 1:
             del pending[board]
 
-    def _take_sensor(self, kind: SensorKind, board: int, values: list[float]) -> None:
+    def _take_sensor(self, kind: SensorKind, board: int, values: Sequence[float]) -> None:
         if kind is SensorKind.FT:
             ft = self._ft[board]
             ft["mx"], ft["my"], ft["fz"] = values

@@ -5,7 +5,8 @@ The channel is the bus name ("hubo-lower", "hubo-upper", or any Ach-style name).
   in-process, lock-step, on the hub's clock;
 - otherwise: cross-process over shared memory, on the wall clock (real-time mode), which is
   what python-can's own tools get: `python -m can.logger -i hubosim -c hubo-lower`.
-Must not import MuJoCo or `sim_worlds`.
+Beyond BusABC, `send_batch` and `recv_all` move a whole cycle's frames in one call (each frame
+still its own frame on the wire). Must not import MuJoCo or `sim_worlds`.
 """
 
 from __future__ import annotations
