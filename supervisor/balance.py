@@ -101,11 +101,26 @@ def signed_distance(polygon: np.ndarray, point: np.ndarray) -> float:
     if inside >= 0.0:
         return inside
     nearest = math.inf
-    for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
         edge = b - a
         t = min(1.0, max(0.0, float(edge @ (p - a)) / float(edge @ edge)))
         nearest = min(nearest, float(np.linalg.norm(p - (a + t * edge))))
     return -nearest
+
+
+def shrunk_distance(polygon: np.ndarray, margin: float, point: np.ndarray) -> float:
+    """`signed_distance(shrink_polygon(polygon, margin), point)` of a CCW convex polygon.
+
+    Shrinking a convex polygon by a margin is eroding it by a disc of that radius, so a point at
+    depth d >= margin inside the polygon is at depth d - margin inside the shrunk one: that case,
+    the usual one, needs no shrunk polygon. A point nearer the edge or outside gets the full
+    computation (the Euclidean distance to the shrunk polygon's edge).
+    """
+    if len(polygon) >= 3:
+        depth = polygon_margin(polygon, point) - margin
+        if depth >= 0.0:
+            return depth
+    return signed_distance(shrink_polygon(polygon, margin), point)
 
 
 def _finite_vector(name: str, value: np.ndarray | Sequence[float], size: int) -> np.ndarray:
@@ -134,7 +149,7 @@ class BalanceGuard:
     def __init__(self, robot: RobotModel, config: BalanceConfig = BalanceConfig()):
         self.robot, self.config = robot, config
         # Its own Pinocchio data, so a check never disturbs the frame placements another user of
-        # the shared model has just computed (the support polygon still uses the robot's own).
+        # the shared model has just computed.
         self._data = robot.model.createData()
         self._mass = robot.mass()
 
@@ -150,12 +165,6 @@ class BalanceGuard:
 
     # --- the model's criteria --------------------------------------------------------------------
 
-    def _sole_height(self, q: np.ndarray, feet: tuple[str, ...]) -> float:
-        # The foot frames sit on the sole's underside; the floor is their mean height (the feet are
-        # level on flat ground; on uneven ground the ZMP is an approximation anyway).
-        self.robot.forward(q)
-        return float(np.mean([self.robot.frame_placement(f).translation[2] for f in feet]))
-
     def check(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, feet: Iterable[str]) -> BalanceReport:
         """Judge the motion sample (q, v, a) (Pinocchio vectors, base included) on the given feet.
 
@@ -168,14 +177,19 @@ class BalanceGuard:
         a = _finite_vector("a", a, model.nv)
         support = _feet(feet)
         cfg = self.config
-        hdot = pin.computeCentroidalMomentumTimeVariation(model, self._data, q, v, a)
-        com = self._data.com[0].copy()
-        vcom = self._data.vcom[0].copy()
-        polygon = self.robot.support_polygon(q, support)
+        data = self._data
+        # One forward pass: the centroidal dynamics' kinematics give the feet's placements too.
+        hdot = pin.computeCentroidalMomentumTimeVariation(model, data, q, v, a)
+        com = data.com[0].copy()
+        vcom = data.vcom[0].copy()
+        pin.updateFramePlacements(model, data)
+        polygon = self.robot.placed_support_polygon(support, data)
         if not support:
             inf = -math.inf
             return BalanceReport((), polygon, com[:2], inf, None, inf, com[:2].copy(), inf)
-        floor_z = self._sole_height(q, support)
+        # The foot frames sit on the sole's underside; the floor is their mean height (the feet are
+        # level on flat ground; on uneven ground the ZMP is an approximation anyway).
+        floor_z = float(np.mean([data.oMf[self.robot.frame_id(f)].translation[2] for f in support]))
         height = float(com[2] - floor_z)
         if height <= 0.0:
             raise ValueError(f"the centre of mass is {height:.3f} m above the soles: not a standing posture")
@@ -190,7 +204,7 @@ class BalanceGuard:
             zmp = np.array(
                 [com[0] - (height * force[0] + ldot[1]) / force[2], com[1] - (height * force[1] - ldot[0]) / force[2]]
             )
-            zmp_margin = signed_distance(shrink_polygon(polygon, cfg.zmp_margin_m), zmp)
+            zmp_margin = shrunk_distance(polygon, cfg.zmp_margin_m, zmp)
 
         omega = math.sqrt(GRAVITY_M_S2 / height)
         capture = com[:2] + vcom[:2] / omega
@@ -198,11 +212,11 @@ class BalanceGuard:
             feet_in_contact=support,
             support_polygon=polygon,
             com_xy=com[:2].copy(),
-            com_margin_m=signed_distance(shrink_polygon(polygon, cfg.static_margin_m), com[:2]),
+            com_margin_m=shrunk_distance(polygon, cfg.static_margin_m, com[:2]),
             zmp_xy=zmp,
             zmp_margin_m=zmp_margin,
             capture_point_xy=capture,
-            capture_margin_m=signed_distance(shrink_polygon(polygon, cfg.capture_margin_m), capture),
+            capture_margin_m=shrunk_distance(polygon, cfg.capture_margin_m, capture),
         )
 
     def supported_motion(
@@ -221,6 +235,10 @@ class BalanceGuard:
         a = _finite_vector("a", a, model.nv).copy()
         support = _feet(feet)
         if not support:
+            return v, a
+        if not (np.any(v[6:]) or np.any(a[6:])):
+            # Joints at rest: the stance feet stay put with the base at rest (the solution below is 0).
+            v[:6] = a[:6] = 0.0
             return v, a
         data = self._data
         pin.computeJointJacobians(model, data, q)

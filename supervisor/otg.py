@@ -261,6 +261,7 @@ class RuckigLimiter:
         self._fallback = False
         self._coasting = False
         self._arrived_moving = False
+        self._resting: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # at rest on the goal
         self._ready = False
         self._settled = False
         self._replanned = False
@@ -312,6 +313,7 @@ class RuckigLimiter:
         self._state_v, self._state_a = v.copy(), a.copy()
         self._request = None
         self._coasting = self._arrived_moving = False
+        self._resting = None
         self._ready = True
         self._settled = False
         self._replanned = False
@@ -356,6 +358,11 @@ class RuckigLimiter:
         # turns -0.0 into 0.0 so the two zeros are one request.
         braking = self._braking(s)
         request = ((target + 0.0).tobytes(), (target_v + 0.0).tobytes(), s, braking.tobytes())
+        if request == self._request and self._resting is not None:
+            # At rest on the goal, with the same goal: every next reference is this one.
+            self._replanned = False
+            q, v, a = self._resting
+            return q.copy(), v.copy(), a.copy()
         if request != self._request:
             self._request = request
             self._coasting = False
@@ -403,6 +410,8 @@ class RuckigLimiter:
         moving_goal = np.count_nonzero(target_v) > 0
         self._arrived_moving = finished and moving_goal and not self._coasting
         self._settled = finished and (self._coasting or not moving_goal)
+        at_rest = self._settled and not (moving_goal or np.any(v) or np.any(a)) and np.array_equal(q, target)
+        self._resting = (q.copy(), v.copy(), a.copy()) if at_rest else None
         return q, v, a
 
     def _braking(self, s: float) -> np.ndarray:

@@ -74,6 +74,7 @@ class Guarantee(enum.IntEnum):
     TORQUE = 5
     OWNERSHIP = 6
     ESTOP = 7
+    BOARD = 8  # a motor board is silent (or its encoder failed): its joints hold where they are
 
 
 REQUEST_HEADER_DTYPE: Final = np.dtype(

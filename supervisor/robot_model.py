@@ -44,80 +44,94 @@ def _joint_user_data(mjcf_path: Path) -> dict[str, tuple[float, float]]:
     """(vmax, tau_max) per MJCF joint, from its `user` attribute."""
     out = {}
     for el in ET.parse(mjcf_path).getroot().iter("joint"):
-        user = el.get("user")
-        if el.get("name") and user:
+        name, user = el.get("name"), el.get("user")
+        if name and user:
             vmax, tau = (float(v) for v in user.split()[:2])
-            out[el.get("name")] = (vmax, tau)
+            out[name] = (vmax, tau)
     return out
 
 
-# Support polygons have a few dozen corners: plain Python on floats beats numpy's per-call overhead
-# (and scipy's qhull) by an order of magnitude at this size, and these run several times a cycle.
-# Points leave numpy once, by `tolist()`: iterating an array row by row costs more than the math.
+# Support polygons have a few dozen corners and run several times a cycle: the hull is Andrew's
+# monotone chain in plain Python (sequential by nature), the per-edge work is vectorised numpy.
+
+
+def _hull_indices(points: np.ndarray) -> list[int]:
+    """Indices of the counter-clockwise convex hull of 2D points (Andrew's monotone chain);
+    repeated points count once and collinear points on an edge are left out."""
+    pts = np.asarray(points, dtype=float)[:, :2].tolist()
+    order = sorted(range(len(pts)), key=lambda i: (pts[i][0], pts[i][1]))
+    unique = [i for k, i in enumerate(order) if k == 0 or pts[i] != pts[order[k - 1]]]
+    if len(unique) <= 2:
+        return unique
+
+    def half(seq: list[int]) -> list[int]:
+        chain: list[int] = []
+        for i in seq:
+            px, py = pts[i]
+            while len(chain) >= 2:
+                (ax, ay), (bx, by) = pts[chain[-2]], pts[chain[-1]]
+                if (bx - ax) * (py - ay) - (by - ay) * (px - ax) > 0:
+                    break
+                chain.pop()
+            chain.append(i)
+        return chain
+
+    return half(unique)[:-1] + half(unique[::-1])[:-1]
 
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull of 2D points (Andrew's monotone chain), as an (n, 2) array."""
-    pts = sorted(set(map(tuple, np.asarray(points, dtype=float)[:, :2].tolist())))
-    if len(pts) <= 2:
-        return np.array(pts, dtype=float).reshape(-1, 2)
-
-    def half(seq: list[tuple[float, float]]) -> list[tuple[float, float]]:
-        chain: list[tuple[float, float]] = []
-        for p in seq:
-            while (
-                len(chain) >= 2
-                and (
-                    (chain[-1][0] - chain[-2][0]) * (p[1] - chain[-2][1])
-                    - (chain[-1][1] - chain[-2][1]) * (p[0] - chain[-2][0])
-                )
-                <= 0
-            ):
-                chain.pop()
-            chain.append(p)
-        return chain
-
-    hull = half(pts)[:-1] + half(pts[::-1])[:-1]
-    return np.array(hull, dtype=float)
+    pts = np.asarray(points, dtype=float)[:, :2]
+    return pts[_hull_indices(pts)].reshape(-1, 2)
 
 
-def _inward_lines(polygon: np.ndarray) -> list[tuple[float, float, float]]:
-    """(nx, ny, c) per edge of a CCW polygon, n the unit inward normal: inside is n . x >= c."""
-    pts = np.asarray(polygon, dtype=float)[:, :2].tolist()
-    lines = []
-    for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1]):
-        ex, ey = bx - ax, by - ay
-        norm = (ex * ex + ey * ey) ** 0.5
-        nx, ny = -ey / norm, ex / norm
-        lines.append((nx, ny, nx * ax + ny * ay))
-    return lines
+def _inward_lines(polygon: np.ndarray) -> np.ndarray:
+    """(nx, ny, c) per edge of a CCW polygon as rows, n the unit inward normal: inside is n . x >= c."""
+    pts = np.asarray(polygon, dtype=float)[:, :2]
+    edge = np.roll(pts, -1, axis=0) - pts
+    normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
+    return np.column_stack([normal, np.einsum("ij,ij->i", normal, pts)])
 
 
 def polygon_margin(polygon: np.ndarray, point: np.ndarray) -> float:
     """Signed distance from `point` to the edge of a CCW convex polygon: positive inside."""
-    px, py = float(point[0]), float(point[1])
-    return min([nx * px + ny * py - c for nx, ny, c in _inward_lines(polygon)])
+    lines = _inward_lines(polygon)
+    return float(np.min(lines[:, 0] * float(point[0]) + lines[:, 1] * float(point[1]) - lines[:, 2]))
+
+
+def encloses(polygon: np.ndarray, points: np.ndarray) -> bool:
+    """True if the CCW polygon is strictly convex and every point lies inside it or on its edges:
+    it is then the convex hull of its vertices together with the points."""
+    poly = np.asarray(polygon, dtype=float)
+    if len(poly) < 3:
+        return False
+    edge = np.roll(poly, -1, axis=0) - poly
+    turn = edge[:, 0] * np.roll(edge[:, 1], -1) - edge[:, 1] * np.roll(edge[:, 0], -1)
+    if not np.all(turn > 0.0):
+        return False
+    # Each point against each edge, by the same cross product the hull's chain tests.
+    rel = np.asarray(points, dtype=float)[None, :, :2] - poly[:, None, :]
+    cross = edge[:, None, 0] * rel[:, :, 1] - edge[:, None, 1] * rel[:, :, 0]
+    return bool(np.all(cross >= 0.0))
 
 
 def shrink_polygon(polygon: np.ndarray, margin: float) -> np.ndarray:
     """The convex polygon moved inward by `margin` on every edge (empty when it vanishes)."""
-    lines = [(nx, ny, c + margin) for nx, ny, c in _inward_lines(polygon)]
-    bounds = [(nx, ny, c - 1e-9) for nx, ny, c in lines]
-    corners = []
-    for (n1x, n1y, c1), (n2x, n2y, c2) in zip(lines[-1:] + lines[:-1], lines):
-        det = n1x * n2y - n1y * n2x
-        if abs(det) < 1e-12:
-            continue
-        x, y = (c1 * n2y - c2 * n1y) / det, (n1x * c2 - n2x * c1) / det
-        for nx, ny, floor in bounds:
-            if not nx * x + ny * y >= floor:  # not "<": a NaN corner is rejected, as all() did
-                break
-        else:
-            corners.append((x, y))
+    lines = _inward_lines(polygon)
+    lines[:, 2] += margin
+    prev = np.roll(lines, 1, axis=0)  # each corner is where the previous edge meets this one
+    det = prev[:, 0] * lines[:, 1] - prev[:, 1] * lines[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = (prev[:, 2] * lines[:, 1] - lines[:, 2] * prev[:, 1]) / det
+        y = (prev[:, 0] * lines[:, 2] - lines[:, 0] * prev[:, 2]) / det
+    corners = np.column_stack([x, y])
+    # A corner outside any moved edge is cut off; a NaN corner fails the comparison and goes too.
+    inside = np.all(corners @ lines[:, :2].T >= lines[:, 2] - 1e-9, axis=1) & (np.abs(det) >= 1e-12)
+    corners = corners[inside]
     if len(corners) < 3:
         return np.zeros((0, 2))
     # Consecutive edges' corners of a convex polygon are already in order, unless an edge vanished.
-    return np.array(corners) if len(corners) == len(lines) else convex_hull(np.array(corners))
+    return corners if len(corners) == len(lines) else convex_hull(corners)
 
 
 class RobotModel:
@@ -149,6 +163,7 @@ class RobotModel:
         self.joints: dict[str, JointInfo] = joints
         self._frame_ids: dict[str, int] = {}  # the model is fixed: frame lookups by name are cached
         self._sole_outline = {foot: self._sole_points(foot) for foot in FEET}
+        self._hull_cache: dict[tuple[str, ...], list[int]] = {}  # feet -> outline points on the hull
 
     # --- configurations ---------------------------------------------------------------------------
 
@@ -213,7 +228,7 @@ class RobotModel:
         fid = self.frame_id(foot)
         joint_of_foot = self.model.frames[fid].parentJoint
         foot_in_joint = self.model.frames[fid].placement
-        pts = []
+        pts: list[np.ndarray] = []
         for obj in self.collision_model.geometryObjects:
             if obj.parentJoint != joint_of_foot:
                 continue
@@ -237,9 +252,29 @@ class RobotModel:
     def support_polygon(self, q: np.ndarray, feet_in_contact: Iterable[str]) -> np.ndarray:
         """Convex hull (world x-y, CCW) of the soles of the feet in contact; empty if none."""
         self.forward(q)
+        return self.placed_support_polygon(feet_in_contact)
+
+    def placed_support_polygon(self, feet_in_contact: Iterable[str], data: pin.Data | None = None) -> np.ndarray:
+        """`support_polygon` at the frame placements already in `data` (the model's own data, as the
+        last `forward` left it, by default): no kinematics of its own.
+
+        The hull's vertices are the outline points it used last time for these feet while they
+        still enclose every outline point (the feet moved a little): the same polygon, without
+        running the hull again.
+        """
+        feet = tuple(feet_in_contact)
+        if not feet:
+            return np.zeros((0, 2))
+        placements = (self.data if data is None else data).oMf
         pts = []
-        for foot in feet_in_contact:
-            oMf = self.frame_placement(foot)
+        for foot in feet:
+            oMf = placements[self.frame_id(foot)]
             # The outline lies in the sole's plane (z = 0 in the foot frame): x-y rotate and shift.
             pts.append(self._sole_outline[foot] @ oMf.rotation[:2, :2].T + oMf.translation[:2])
-        return convex_hull(np.vstack(pts)) if pts else np.zeros((0, 2))
+        points = np.vstack(pts)
+        cached = self._hull_cache.get(feet)
+        if cached is not None and encloses(points[cached], points):
+            return points[cached]
+        indices = _hull_indices(points)
+        self._hull_cache[feet] = indices
+        return points[indices].reshape(-1, 2)

@@ -21,6 +21,7 @@ It answers questions about postures; it never changes a reference.
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
@@ -97,7 +98,50 @@ def _phalanx_capsule(objs: list[pin.GeometryObject], frame: pin.SE3) -> tuple[co
 
 def _excluded_in_mjcf(robot: RobotModel) -> set[frozenset[str]]:
     root = ET.parse(robot.mjcf_path).getroot()
-    return {frozenset((e.get("body1"), e.get("body2"))) for e in root.iter("exclude")}
+    return {frozenset((e.get("body1", ""), e.get("body2", ""))) for e in root.iter("exclude")}
+
+
+def _core(geometry: coal.CollisionGeometry) -> tuple[float, float, int]:
+    """An enclosing capsule of a shape (coal's primitives are centred on their frame): its segment's
+    half-length, its radius and the axis (0, 1, 2) its segment lies on.
+
+    A capsule is its own; a cylinder's segment is its axis, its radius the rim's; a box's segment
+    runs along its longest side, its radius the half-diagonal of the other two; a sphere is a point.
+    """
+    if isinstance(geometry, coal.Capsule):
+        return float(geometry.halfLength), float(geometry.radius), 2
+    if isinstance(geometry, coal.Cylinder):
+        return float(geometry.halfLength), float(geometry.radius), 2
+    if isinstance(geometry, coal.Sphere):
+        return 0.0, float(geometry.radius), 2
+    if isinstance(geometry, coal.Box):
+        half = np.asarray(geometry.halfSide, dtype=float)
+        axis = int(np.argmax(half))
+        return float(half[axis]), float(np.linalg.norm(np.delete(half, axis))), axis
+    raise TypeError(f"no enclosing capsule for {type(geometry).__name__}")
+
+
+def segment_distances(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """Distances between segments p1-q1 and p2-q2, row by row (n x 3 each); a segment may be a point.
+
+    The closest points by clamping (Ericson, Real-Time Collision Detection, 5.1.9), vectorised.
+    """
+    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
+    a = np.einsum("ij,ij->i", d1, d1)
+    e = np.einsum("ij,ij->i", d2, d2)
+    b = np.einsum("ij,ij->i", d1, d2)
+    c = np.einsum("ij,ij->i", d1, r)
+    f = np.einsum("ij,ij->i", d2, r)
+    tiny = 1e-12
+    a_ok, e_ok = a > tiny, e > tiny
+    safe_a, safe_e = np.where(a_ok, a, 1.0), np.where(e_ok, e, 1.0)
+    denom = a * e - b * b
+    s = np.where(denom > tiny, np.clip((b * f - c * e) / np.where(denom > tiny, denom, 1.0), 0.0, 1.0), 0.0)
+    s = np.where(a_ok, s, 0.0)
+    t = np.clip(np.where(e_ok, (b * s + f) / safe_e, 0.0), 0.0, 1.0)
+    # The closest s for that t: the same s unless t was clamped or the second segment is a point.
+    s = np.where(a_ok, np.clip((b * t - c) / safe_a, 0.0, 1.0), 0.0)
+    return np.linalg.norm(p1 + d1 * s[:, None] - p2 - d2 * t[:, None], axis=1)
 
 
 class SelfCollisionGuard:
@@ -163,6 +207,14 @@ class SelfCollisionGuard:
                 gm.addCollisionPair(pin.CollisionPair(i, j))
             self.geometry_data = pin.GeometryData(gm)
         self.pair_names = tuple((body_of[p.first], body_of[p.second]) for p in gm.collisionPairs)
+        pairs = [(p.first, p.second) for p in gm.collisionPairs]
+        self._first = np.array([i for i, _ in pairs], dtype=np.intp)
+        self._second = np.array([j for _, j in pairs], dtype=np.intp)
+        cores = [_core(o.geometry) for o in gm.geometryObjects]
+        self._core_half = np.array([h for h, _, _ in cores])
+        self._core_axis = np.array([axis for _, _, axis in cores], dtype=np.intp)
+        radius = np.array([r for _, r, _ in cores])
+        self._pair_radius = radius[self._first] + radius[self._second]
         # The broad phase reads the same pair list, so filtered pairs stay filtered.
         self._broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(model, gm, self.geometry_data)
 
@@ -188,20 +240,47 @@ class SelfCollisionGuard:
                     return self.pair_names[k]
         return None
 
+    def min_distance(self, q: np.ndarray) -> tuple[float, tuple[str, str]]:
+        """The smallest distance over the checked pairs at q (negative: penetration) and its pair.
+
+        Exact, without computing every pair: the distance between two shapes is at least the gap
+        between capsules enclosing them (their segments' distance minus both radii; for shapes that
+        overlap, their penetration is at most the capsules'). Pairs are computed in order of that
+        bound, and the first pair whose bound reaches the smallest distance found so far ends the
+        search: no pair left can be closer.
+        """
+        model, gm, gd = self.robot.model, self.geometry_model, self.geometry_data
+        pin.updateGeometryPlacements(model, self._data, gm, gd, q)
+        placed = np.array([m.homogeneous for m in gd.oMg])
+        centres = placed[:, :3, 3]
+        half = placed[np.arange(len(placed)), :3, self._core_axis] * self._core_half[:, None]
+        i, j = self._first, self._second
+        gap = segment_distances(centres[i] - half[i], centres[i] + half[i], centres[j] - half[j], centres[j] + half[j])
+        bound = gap - self._pair_radius
+        best, best_k = math.inf, 0
+        for k in np.argsort(bound).tolist():
+            if bound[k] >= best:
+                break
+            d = float(pin.computeDistance(gm, gd, k).min_distance)
+            if d < best:
+                best, best_k = d, k
+        return best, self.pair_names[best_k]
+
     def check(self, q: np.ndarray) -> CollisionReport:
         """Every colliding pair and the smallest distance at q (for status and refusals)."""
         colliding = tuple(self.pair_names[k] for k in self._colliding_pair_indices(q))
-        pin.computeDistances(self.robot.model, self._data, self.geometry_model, self.geometry_data, q)
-        d = np.array([r.min_distance for r in self.geometry_data.distanceResults])
-        k = int(np.argmin(d))
-        return CollisionReport(colliding, float(d[k]), self.pair_names[k])
+        distance, pair = self.min_distance(q)
+        return CollisionReport(colliding, distance, pair)
 
     def check_motion(
-        self, q0: np.ndarray, q1: np.ndarray, max_step_rad: float = 0.02
+        self, q0: np.ndarray, q1: np.ndarray, max_step_rad: float = 0.02, end_checked: bool = False
     ) -> tuple[float, tuple[str, str]] | None:
-        """First colliding point on the joint-space segment q0 -> q1: (fraction, pair), or None."""
+        """First colliding point on the joint-space segment q0 -> q1: (fraction, pair), or None.
+
+        `end_checked`: q1 itself was just found free by `first_collision`, so it is not tested again.
+        """
         steps = max(1, int(np.ceil(np.max(np.abs(q1[7:] - q0[7:])) / max_step_rad)))
-        for s in range(1, steps + 1):
+        for s in range(1, steps if end_checked else steps + 1):
             t = s / steps
             q = pin.interpolate(self.robot.model, q0, q1, t)
             pair = self.first_collision(q)

@@ -127,14 +127,49 @@ class TorqueGuard:
         """
         q, v, a = self._state(q, v, a)
         feet = _feet(feet_in_contact)
+        motor_tau, wrenches = self._motor_torques(q, v, a, feet)
+        return self._report(motor_tau, bool(feet), wrenches)
+
+    def _motor_torques(
+        self, q: np.ndarray, v: np.ndarray, a: np.ndarray, feet: tuple[str, ...]
+    ) -> tuple[np.ndarray, dict[str, tuple[float, ...]]]:
         tau = pin.rnea(self._model, self._data, q, v, a) + self._damping * v
         wrenches: dict[str, tuple[float, ...]] = {}
         if feet:
             jac, gain = self._contacts(q, feet)
             f = gain @ tau[:6]
             tau = tau - jac.T @ f
-            wrenches = {foot: tuple(w) for foot, w in zip(feet, f.reshape(-1, 6).tolist())}
-        return self._report(self._selection @ tau, bool(feet), wrenches)
+            wrenches = {foot: tuple(w) for foot, w in zip(feet, f.reshape(-1, 6).tolist(), strict=True)}
+        return self._selection @ tau, wrenches
+
+    # --- a posture held at rest, under any tilt ---------------------------------------------------
+
+    def gravity_map(self, q: np.ndarray, feet_in_contact: tuple[str, ...]) -> np.ndarray:
+        """(motors x 3) M with the motor torques holding q's joints at rest = M @ g_base.
+
+        g_base is gravity in the base frame. At rest the torques are the gravity terms through the
+        contact split, linear in gravity; the split's weights treat every force direction alike and
+        every moment direction alike, so turning the whole robot turns its contact wrenches with it
+        and leaves the motor torques a function of the joints and g_base alone. Three base
+        orientations with independent g_base give M; `static_report` then judges any tilt exactly.
+        """
+        q = np.array(self._state(q, np.zeros(self._model.nv), np.zeros(self._model.nv))[0])
+        rest = np.zeros(self._model.nv)
+        gravity = np.asarray(self._model.gravity.linear, dtype=float)
+        columns, directions = [], []
+        for rotation in (np.eye(3), pin.utils.rotate("x", np.pi / 2), pin.utils.rotate("y", np.pi / 2)):
+            q[3:7] = pin.Quaternion(rotation).coeffs()
+            columns.append(self._motor_torques(q, rest, rest, _feet(feet_in_contact))[0])
+            directions.append(rotation.T @ gravity)
+        return np.column_stack(columns) @ np.linalg.inv(np.column_stack(directions))
+
+    def static_report(
+        self, gravity_map: np.ndarray, base_rotation: np.ndarray, feet_in_contact: tuple[str, ...]
+    ) -> TorqueReport:
+        """The report of `torques` for the posture of `gravity_map` at rest, its base turned by
+        `base_rotation` (world from base). It carries no contact wrenches."""
+        g_base = np.asarray(base_rotation, dtype=float).T @ np.asarray(self._model.gravity.linear, dtype=float)
+        return self._report(gravity_map @ g_base, bool(feet_in_contact), {})
 
     # --- a sampled motion -------------------------------------------------------------------------
 
@@ -163,7 +198,7 @@ class TorqueGuard:
         lin = np.empty_like(quad)
         const = np.empty_like(quad)
         model, data = self._model, self._data
-        for k, (q, v, acc) in enumerate(zip(qs, vs, accs)):
+        for k, (q, v, acc) in enumerate(zip(qs, vs, accs, strict=True)):
             gravity = pin.computeGeneralizedGravity(model, data, q).copy()
             inertial = pin.rnea(model, data, q, v, acc) - gravity
             damping = self._damping * v
@@ -210,7 +245,7 @@ class TorqueGuard:
         return TorqueReport(
             max_ratio=float(ratios[worst]),
             joint=self._names[worst],
-            torques=dict(zip(self._names, motor_tau.tolist())),
+            torques=dict(zip(self._names, motor_tau.tolist(), strict=True)),
             base_balanced=balanced,
             contact_wrenches=wrenches,
             margin=self.margin,

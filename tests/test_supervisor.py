@@ -106,7 +106,7 @@ def test_a_fast_arm_swing_is_time_scaled_to_keep_torques_within_limits(robot):
         name = "torque_probe"
 
         def step(self, now_s: float) -> None:
-            worst[0] = max(worst[0], float(sup._status["max_torque_ratio"]))
+            worst[0] = max(worst[0], float(sup.status["max_torque_ratio"]))
 
     s.runner.add(Probe(), 0.005, 99)
     s.run(2.0)
