@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from supervisor.robot_model import FEET, RobotModel, polygon_margin, shrink_polygon
+from supervisor.robot_model import FEET, RobotModel, inward_lines, polygon_margin, shrink_polygon
 
 GRAVITY_M_S2 = 9.81
 
@@ -108,25 +108,32 @@ def signed_distance(polygon: np.ndarray, point: np.ndarray) -> float:
     return -nearest
 
 
-def shrunk_distance(polygon: np.ndarray, margin: float, point: np.ndarray) -> float:
-    """`signed_distance(shrink_polygon(polygon, margin), point)` of a CCW convex polygon.
+def _shrunk_distances(polygon: np.ndarray, margins: Sequence[float], points: list[np.ndarray]) -> list[float]:
+    """`signed_distance(shrink_polygon(polygon, margin), point)` for each point and its margin.
 
     Shrinking a convex polygon by a margin is eroding it by a disc of that radius, so a point at
     depth d >= margin inside the polygon is at depth d - margin inside the shrunk one: that case,
-    the usual one, needs no shrunk polygon. A point nearer the edge or outside gets the full
-    computation (the Euclidean distance to the shrunk polygon's edge).
+    the usual one, needs no shrunk polygon, and the depths of all points come from one product
+    with the polygon's edges. A point nearer the edge or outside gets the full computation (the
+    Euclidean distance to the shrunk polygon's edge).
     """
-    if len(polygon) >= 3:
-        depth = polygon_margin(polygon, point) - margin
-        if depth >= 0.0:
-            return depth
-    return signed_distance(shrink_polygon(polygon, margin), point)
+    if len(polygon) < 3:
+        return [-math.inf] * len(points)
+    lines = inward_lines(polygon)
+    out = []
+    for point, margin in zip(points, margins, strict=False):
+        px, py = float(point[0]), float(point[1])
+        depth = min([nx * px + ny * py - c for nx, ny, c in lines]) - margin
+        out.append(depth if depth >= 0.0 else signed_distance(shrink_polygon(polygon, margin), point))
+    return out
 
 
 def _finite_vector(name: str, value: np.ndarray | Sequence[float], size: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+    if np.isfinite(arr).all():
+        return arr
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         raise ValueError(f"{name}[{int(bad[0])}] is {float(arr[bad[0]])!r}: balance needs finite values")
@@ -189,7 +196,7 @@ class BalanceGuard:
             return BalanceReport((), polygon, com[:2], inf, None, inf, com[:2].copy(), inf)
         # The foot frames sit on the sole's underside; the floor is their mean height (the feet are
         # level on flat ground; on uneven ground the ZMP is an approximation anyway).
-        floor_z = float(np.mean([data.oMf[self.robot.frame_id(f)].translation[2] for f in support]))
+        floor_z = sum(float(data.oMf[self.robot.frame_id(f)].translation[2]) for f in support) / len(support)
         height = float(com[2] - floor_z)
         if height <= 0.0:
             raise ValueError(f"the centre of mass is {height:.3f} m above the soles: not a standing posture")
@@ -199,24 +206,25 @@ class BalanceGuard:
         force = np.asarray(hdot.linear) + np.array([0.0, 0.0, self._mass * GRAVITY_M_S2])
         ldot = np.asarray(hdot.angular)
         zmp: np.ndarray | None = None
-        zmp_margin = -math.inf
         if force[2] > _MIN_NORMAL_FORCE_N:
             zmp = np.array(
                 [com[0] - (height * force[0] + ldot[1]) / force[2], com[1] - (height * force[1] - ldot[0]) / force[2]]
             )
-            zmp_margin = shrunk_distance(polygon, cfg.zmp_margin_m, zmp)
-
         omega = math.sqrt(GRAVITY_M_S2 / height)
         capture = com[:2] + vcom[:2] / omega
+        points = [com[:2], capture] if zmp is None else [com[:2], capture, zmp]
+        com_m, capture_m, *zmp_m = _shrunk_distances(
+            polygon, (cfg.static_margin_m, cfg.capture_margin_m, cfg.zmp_margin_m), points
+        )
         return BalanceReport(
             feet_in_contact=support,
             support_polygon=polygon,
             com_xy=com[:2].copy(),
-            com_margin_m=shrunk_distance(polygon, cfg.static_margin_m, com[:2]),
+            com_margin_m=com_m,
             zmp_xy=zmp,
-            zmp_margin_m=zmp_margin,
+            zmp_margin_m=zmp_m[0] if zmp_m else -math.inf,
             capture_point_xy=capture,
-            capture_margin_m=shrunk_distance(polygon, cfg.capture_margin_m, capture),
+            capture_margin_m=capture_m,
         )
 
     def supported_motion(
@@ -244,13 +252,16 @@ class BalanceGuard:
         pin.computeJointJacobians(model, data, q)
         jac = np.vstack([pin.getFrameJacobian(model, data, self.robot.frame_id(f), pin.LOCAL) for f in support])
         base, joints = jac[:, :6], jac[:, 6:]
-        v[:6] = -np.linalg.lstsq(base, joints @ v[6:], rcond=None)[0]
+        # The base columns of a foot's Jacobian are an invertible adjoint: full column rank, so the
+        # least-squares solutions are those of the normal equations, one factorisation for both.
+        base_pinv = np.linalg.solve(base.T @ base, base.T)
+        v[:6] = -base_pinv @ (joints @ v[6:])
         # The feet's spatial acceleration at zero joint-space acceleration: the J_dot v drift term.
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
         drift = np.concatenate(
             [pin.getFrameAcceleration(model, data, self.robot.frame_id(f), pin.LOCAL).vector for f in support]
         )
-        a[:6] = -np.linalg.lstsq(base, joints @ a[6:] + drift, rcond=None)[0]
+        a[:6] = -base_pinv @ (joints @ a[6:] + drift)
         return v, a
 
     # --- the sensors' criterion ------------------------------------------------------------------

@@ -51,8 +51,8 @@ def _joint_user_data(mjcf_path: Path) -> dict[str, tuple[float, float]]:
     return out
 
 
-# Support polygons have a few dozen corners and run several times a cycle: the hull is Andrew's
-# monotone chain in plain Python (sequential by nature), the per-edge work is vectorised numpy.
+# Support polygons have a few dozen corners and run several times a cycle: at this size plain
+# Python on floats beats numpy's per-call overhead, so points leave numpy once, by `tolist()`.
 
 
 def _hull_indices(points: np.ndarray) -> list[int]:
@@ -85,39 +85,27 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return pts[_hull_indices(pts)].reshape(-1, 2)
 
 
-def _inward_lines(polygon: np.ndarray) -> np.ndarray:
-    """(nx, ny, c) per edge of a CCW polygon as rows, n the unit inward normal: inside is n . x >= c."""
-    pts = np.asarray(polygon, dtype=float)[:, :2]
-    edge = np.roll(pts, -1, axis=0) - pts
-    normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.hypot(edge[:, 0], edge[:, 1])[:, None]
-    return np.column_stack([normal, np.einsum("ij,ij->i", normal, pts)])
+def inward_lines(polygon: np.ndarray) -> list[tuple[float, float, float]]:
+    """(nx, ny, c) per edge of a CCW polygon, n the unit inward normal: inside is n . x >= c."""
+    pts = np.asarray(polygon, dtype=float)[:, :2].tolist()
+    lines = []
+    for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True):
+        ex, ey = bx - ax, by - ay
+        norm = (ex * ex + ey * ey) ** 0.5
+        nx, ny = -ey / norm, ex / norm
+        lines.append((nx, ny, nx * ax + ny * ay))
+    return lines
 
 
 def polygon_margin(polygon: np.ndarray, point: np.ndarray) -> float:
     """Signed distance from `point` to the edge of a CCW convex polygon: positive inside."""
-    lines = _inward_lines(polygon)
-    return float(np.min(lines[:, 0] * float(point[0]) + lines[:, 1] * float(point[1]) - lines[:, 2]))
-
-
-def encloses(polygon: np.ndarray, points: np.ndarray) -> bool:
-    """True if the CCW polygon is strictly convex and every point lies inside it or on its edges:
-    it is then the convex hull of its vertices together with the points."""
-    poly = np.asarray(polygon, dtype=float)
-    if len(poly) < 3:
-        return False
-    edge = np.roll(poly, -1, axis=0) - poly
-    turn = edge[:, 0] * np.roll(edge[:, 1], -1) - edge[:, 1] * np.roll(edge[:, 0], -1)
-    if not np.all(turn > 0.0):
-        return False
-    # Each point against each edge, by the same cross product the hull's chain tests.
-    rel = np.asarray(points, dtype=float)[None, :, :2] - poly[:, None, :]
-    cross = edge[:, None, 0] * rel[:, :, 1] - edge[:, None, 1] * rel[:, :, 0]
-    return bool(np.all(cross >= 0.0))
+    px, py = float(point[0]), float(point[1])
+    return min([nx * px + ny * py - c for nx, ny, c in inward_lines(polygon)])
 
 
 def shrink_polygon(polygon: np.ndarray, margin: float) -> np.ndarray:
     """The convex polygon moved inward by `margin` on every edge (empty when it vanishes)."""
-    lines = _inward_lines(polygon)
+    lines = np.array(inward_lines(polygon)).reshape(-1, 3)
     lines[:, 2] += margin
     prev = np.roll(lines, 1, axis=0)  # each corner is where the previous edge meets this one
     det = prev[:, 0] * lines[:, 1] - prev[:, 1] * lines[:, 0]
@@ -163,7 +151,6 @@ class RobotModel:
         self.joints: dict[str, JointInfo] = joints
         self._frame_ids: dict[str, int] = {}  # the model is fixed: frame lookups by name are cached
         self._sole_outline = {foot: self._sole_points(foot) for foot in FEET}
-        self._hull_cache: dict[tuple[str, ...], list[int]] = {}  # feet -> outline points on the hull
 
     # --- configurations ---------------------------------------------------------------------------
 
@@ -256,12 +243,7 @@ class RobotModel:
 
     def placed_support_polygon(self, feet_in_contact: Iterable[str], data: pin.Data | None = None) -> np.ndarray:
         """`support_polygon` at the frame placements already in `data` (the model's own data, as the
-        last `forward` left it, by default): no kinematics of its own.
-
-        The hull's vertices are the outline points it used last time for these feet while they
-        still enclose every outline point (the feet moved a little): the same polygon, without
-        running the hull again.
-        """
+        last `forward` left it, by default): no kinematics of its own."""
         feet = tuple(feet_in_contact)
         if not feet:
             return np.zeros((0, 2))
@@ -272,9 +254,5 @@ class RobotModel:
             # The outline lies in the sole's plane (z = 0 in the foot frame): x-y rotate and shift.
             pts.append(self._sole_outline[foot] @ oMf.rotation[:2, :2].T + oMf.translation[:2])
         points = np.vstack(pts)
-        cached = self._hull_cache.get(feet)
-        if cached is not None and encloses(points[cached], points):
-            return points[cached]
         indices = _hull_indices(points)
-        self._hull_cache[feet] = indices
         return points[indices].reshape(-1, 2)
