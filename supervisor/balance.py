@@ -111,20 +111,31 @@ def signed_distance(polygon: np.ndarray, point: np.ndarray) -> float:
 def _shrunk_distances(polygon: np.ndarray, margins: Sequence[float], points: list[np.ndarray]) -> list[float]:
     """`signed_distance(shrink_polygon(polygon, margin), point)` for each point and its margin.
 
-    Shrinking a convex polygon by a margin is eroding it by a disc of that radius, so a point at
-    depth d >= margin inside the polygon is at depth d - margin inside the shrunk one: that case,
-    the usual one, needs no shrunk polygon, and the depths of all points come from one product
-    with the polygon's edges. A point nearer the edge or outside gets the full computation (the
-    Euclidean distance to the shrunk polygon's edge).
+    While every edge of the polygon keeps some length when all are moved in by the margin, the
+    shrunk polygon has the same edges, moved: a point at depth d >= margin inside the polygon is
+    at depth d - margin inside the shrunk one, with no shrunk polygon built. An edge moved in by m
+    loses m (cot(A/2) + cot(B/2)) of its length, A and B the polygon's angles at its ends. Any
+    other case (a point nearer the edge or outside, an edge that vanishes) is computed in full.
     """
     if len(polygon) < 3:
         return [-math.inf] * len(points)
     lines = inward_lines(polygon)
+    pts = np.asarray(polygon, dtype=float)[:, :2].tolist()
+    lengths = [
+        ((bx - ax) ** 2 + (by - ay) ** 2) ** 0.5 for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True)
+    ]
+    # cot(A/2) at each vertex from the unit directions (ny, -nx) of the edges meeting there.
+    cot_half = []
+    for (n1x, n1y, _), (n2x, n2y, _) in zip(lines[-1:] + lines[:-1], lines, strict=True):
+        cross = n1y * -n2x - -n1x * n2y
+        cot_half.append((1.0 - (n1y * n2y + n1x * n2x)) / cross if cross > 0.0 else math.inf)
+    shrink_per_m = [cot_half[k] + cot_half[(k + 1) % len(lines)] for k in range(len(lines))]
     out = []
     for point, margin in zip(points, margins, strict=False):
         px, py = float(point[0]), float(point[1])
         depth = min([nx * px + ny * py - c for nx, ny, c in lines]) - margin
-        out.append(depth if depth >= 0.0 else signed_distance(shrink_polygon(polygon, margin), point))
+        edges_kept = all(length - margin * k > 1e-9 for length, k in zip(lengths, shrink_per_m, strict=True))
+        out.append(depth if depth >= 0.0 and edges_kept else signed_distance(shrink_polygon(polygon, margin), point))
     return out
 
 
