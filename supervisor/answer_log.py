@@ -17,7 +17,7 @@ class AnswerLog:
         self.missed = 0  # answers overwritten before they were read (the ring is 256 deep)
 
     def new(self) -> list[Answer]:
-        out = []
+        out: list[Answer] = []
         while True:
             got = self._ch.get()
             if got.status is AchStatus.MISSED_FRAME:

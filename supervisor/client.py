@@ -107,7 +107,7 @@ class SupervisorClient:
 
     def answers(self) -> list[Answer]:
         """New answers addressed to this requester, oldest first."""
-        out = []
+        out: list[Answer] = []
         while True:
             got = self._answers.get()
             if got.status not in (AchStatus.OK, AchStatus.MISSED_FRAME) or got.data is None:

@@ -71,17 +71,16 @@ class JointLimits:
             "j_max": positive_vector("j_max", self.j_max, n, names),
             "tau_max": None if self.tau_max is None else positive_vector("tau_max", self.tau_max, n, names),
         }
-        for label in ("q_min", "q_max"):
-            arr = joint_vector(label, getattr(self, label), n, names).copy()
-            arr.flags.writeable = False
-            fields[label] = arr
-        lo, hi = fields["q_min"], fields["q_max"]
+        lo, hi = (joint_vector(label, getattr(self, label), n, names).copy() for label in ("q_min", "q_max"))
+        for label, bound in (("q_min", lo), ("q_max", hi)):
+            bound.flags.writeable = False
+            fields[label] = bound
         bad = np.flatnonzero(lo > hi)
         if bad.size:
             i = int(bad[0])
             raise ValueError(f"{joint_label(i, names)}: q_min {float(lo[i])!r} > q_max {float(hi[i])!r}")
-        for label, arr in fields.items():
-            object.__setattr__(self, label, arr)
+        for label, value in fields.items():
+            object.__setattr__(self, label, value)
         object.__setattr__(self, "names", names)
 
     @property
@@ -181,7 +180,7 @@ def limits_from_mjcf(
         except (IndexError, ValueError):
             raise ValueError(f'{where} needs user="vmax tau", got {elem.get("user")!r}') from None
         cls = class_of(elem)
-        if cls not in class_dynamics:
+        if cls is None or cls not in class_dynamics:
             raise ValueError(f"{where} has class {cls!r}; defaults exist for {sorted(class_dynamics)}")
         dyn = class_dynamics[cls]
         if degrees:
@@ -407,7 +406,7 @@ class RuckigLimiter:
         out.pass_to_input(self._inp)
         self._state_v, self._state_a = v, a
         finished = result == ruckig.Result.Finished
-        moving_goal = np.count_nonzero(target_v) > 0
+        moving_goal = bool(np.count_nonzero(target_v) > 0)
         self._arrived_moving = finished and moving_goal and not self._coasting
         self._settled = finished and (self._coasting or not moving_goal)
         at_rest = self._settled and not (moving_goal or np.any(v) or np.any(a)) and np.array_equal(q, target)
