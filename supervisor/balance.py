@@ -291,13 +291,14 @@ class BalanceGuard:
             "rightFoot": _finite_vector("ft_right", ft_right, 3),
             "leftFoot": _finite_vector("ft_left", ft_left, 3),
         }
-        self.robot.forward(q)
+        model, data = self.robot.model, self._data
+        pin.forwardKinematics(model, data, q)  # the joints' placements; only loaded feet's frames follow
         total, weighted = 0.0, np.zeros(2)
         for foot, (mx, my, fz) in readings.items():
             if fz < self.config.contact_force_n:
                 continue
             local = np.array([my / fz, -mx / fz, 0.0])
-            weighted += fz * self.robot.frame_placement(foot).act(local)[:2]
+            weighted += fz * pin.updateFramePlacement(model, data, self.robot.frame_id(foot)).act(local)[:2]
             total += fz
         return weighted / total if total > 0.0 else None
 

@@ -86,7 +86,7 @@ class ReferenceGuard:
         """Pinocchio q for a 38-joint posture, the base tilted as given (yaw 0, at the origin)."""
         q = self._neutral.copy()
         if tilt != (0.0, 0.0):
-            q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(tilt[0], tilt[1], 0.0)).coeffs()
+            q[3:7] = tilt_quaternion(*tilt)
         q[self._q_dst] = np.asarray(joints, dtype=float)[self._q_src]
         return q
 
@@ -297,6 +297,13 @@ class ReferenceGuard:
             return self.torque.time_scale_for(qs, vs, as_, inputs.feet)
         except TorqueRefusal as err:
             return Breach(Guarantee.TORQUE, str(err), err.report.joint, err.report.max_ratio)
+
+
+def tilt_quaternion(roll: float, pitch: float) -> tuple[float, float, float, float]:
+    """(x, y, z, w) of the base rotation Ry(pitch) Rx(roll), yaw 0 (Pinocchio's rpyToMatrix order)."""
+    sr, cr = math.sin(0.5 * roll), math.cos(0.5 * roll)
+    sp, cp = math.sin(0.5 * pitch), math.cos(0.5 * pitch)
+    return (sr * cp, cr * sp, -sr * sp, cr * cp)
 
 
 def _balance_figures(report: BalanceReport) -> Figures:

@@ -11,6 +11,7 @@ import pytest
 from lowlevel.joints import HOME_POSTURE, HUBO2PLUS_JOINTS
 from sim_worlds.scene import ROBOT_MJCF
 from supervisor.balance import BalanceGuard, signed_distance
+from supervisor.reference_guard import tilt_quaternion
 from supervisor.robot_model import RobotModel, shrink_polygon
 from supervisor.self_collision import SelfCollisionGuard
 from supervisor.torque_guard import TorqueGuard
@@ -91,3 +92,10 @@ def test_balance_margins_are_distances_to_the_shrunk_support_polygon(robot):
             seen_outside |= report.com_margin_m < 0.0
             assert seen_outside or report.com_margin_m >= 0.0
     assert seen_outside  # both branches: points inside and outside the shrunk polygon
+
+
+def test_the_imu_tilt_turns_the_base_as_pinocchios_roll_pitch_yaw_does():
+    rng = np.random.default_rng(6)
+    for roll, pitch in rng.uniform(-0.6, 0.6, size=(20, 2)):
+        expected = pin.Quaternion(pin.rpy.rpyToMatrix(roll, pitch, 0.0)).coeffs()
+        np.testing.assert_allclose(tilt_quaternion(roll, pitch), expected, atol=1e-15)
