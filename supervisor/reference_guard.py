@@ -161,7 +161,8 @@ class ReferenceGuard:
     ) -> Breach | None:
         self.checking = Guarantee.SELF_COLLISION
         pair = self._collision_free(q_next)
-        if pair is None and not np.array_equal(q_next, held):
+        # A step no joint takes further than the motion check's step has no point between its ends.
+        if pair is None and float(np.max(np.abs(np.asarray(q_next) - held))) > self.step_rad:
             hit = self.collision.check_motion(
                 self.configuration(held), self.configuration(q_next), self.step_rad, end_checked=True
             )
