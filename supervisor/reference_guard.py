@@ -219,10 +219,10 @@ class ReferenceGuard:
             self._rest_map = self.torque.gravity_map(self.configuration(q_next), inputs.feet)
             self._rest_key = key
         rotation = pin.rpy.rpyToMatrix(inputs.tilt[0], inputs.tilt[1], 0.0)
-        torque = self.torque.static_report(self._rest_map, rotation, inputs.feet)
-        self.figures = _with_torque(self.figures, torque.max_ratio, torque.joint)
-        if not torque.within_limits:
-            return _over_torque(torque.joint, torque.max_ratio, torque.margin)
+        ratio, joint = self.torque.static_ratio(self._rest_map, rotation)
+        self.figures = _with_torque(self.figures, ratio, joint)
+        if ratio > self.torque.margin:  # TorqueReport.within_limits
+            return _over_torque(joint, ratio, self.torque.margin)
         return None
 
     def _worse_than_holding(self, report: BalanceReport, held: np.ndarray, inputs: Inputs) -> bool:

@@ -151,7 +151,7 @@ class TorqueGuard:
         contact split, linear in gravity; the split's weights treat every force direction alike and
         every moment direction alike, so turning the whole robot turns its contact wrenches with it
         and leaves the motor torques a function of the joints and g_base alone. Three base
-        orientations with independent g_base give M; `static_report` then judges any tilt exactly.
+        orientations with independent g_base give M; `static_ratio` then judges any tilt exactly.
         """
         q = np.array(self._state(q, np.zeros(self._model.nv), np.zeros(self._model.nv))[0])
         rest = np.zeros(self._model.nv)
@@ -163,13 +163,13 @@ class TorqueGuard:
             directions.append(rotation.T @ gravity)
         return np.column_stack(columns) @ np.linalg.inv(np.column_stack(directions))
 
-    def static_report(
-        self, gravity_map: np.ndarray, base_rotation: np.ndarray, feet_in_contact: tuple[str, ...]
-    ) -> TorqueReport:
-        """The report of `torques` for the posture of `gravity_map` at rest, its base turned by
-        `base_rotation` (world from base). It carries no contact wrenches."""
+    def static_ratio(self, gravity_map: np.ndarray, base_rotation: np.ndarray) -> tuple[float, str]:
+        """`max_ratio` and `joint` of `torques` for the posture of `gravity_map` held at rest, its
+        base turned by `base_rotation` (world from base), without building the report."""
         g_base = np.asarray(base_rotation, dtype=float).T @ np.asarray(self._model.gravity.linear, dtype=float)
-        return self._report(gravity_map @ g_base, bool(feet_in_contact), {})
+        ratios = np.abs(gravity_map @ g_base) / self._tau_max
+        worst = int(np.argmax(ratios))
+        return float(ratios[worst]), self._names[worst]
 
     # --- a sampled motion -------------------------------------------------------------------------
 

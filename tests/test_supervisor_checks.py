@@ -47,10 +47,11 @@ def test_torques_held_at_rest_from_the_gravity_map_are_those_of_inverse_dynamics
             rotation = pin.rpy.rpyToMatrix(roll, pitch, 0.0)
             q = robot.configuration(joints, base_quat_xyzw=pin.Quaternion(rotation).coeffs())
             full = guard.torques(q, rest, rest, feet)
-            fast = guard.static_report(gravity_map, rotation, feet)
-            np.testing.assert_allclose(list(fast.torques.values()), list(full.torques.values()), atol=1e-9)
-            assert (fast.joint, fast.within_limits) == (full.joint, full.within_limits)
-            assert fast.max_ratio == pytest.approx(full.max_ratio, abs=1e-12)
+            g_base = rotation.T @ robot.model.gravity.linear
+            np.testing.assert_allclose(gravity_map @ g_base, list(full.torques.values()), atol=1e-9)
+            ratio, joint = guard.static_ratio(gravity_map, rotation)
+            assert joint == full.joint and ratio == pytest.approx(full.max_ratio, abs=1e-12)
+            assert (ratio <= guard.margin) == full.within_limits
 
 
 def test_the_smallest_self_distance_is_the_minimum_over_every_pair(robot):
