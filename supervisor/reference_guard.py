@@ -2,9 +2,10 @@
 and torque, in that order, the first broken guarantee as a refusal naming what and by how much.
 
 It judges, never commands: it changes no group, writes no channel, and must not import MuJoCo.
-What it keeps between cycles is only what makes the same question cheaper without changing its
-answer (see `check_reference`): the last posture found free of self-collision, and the gravity map
-of the posture the robot holds at rest.
+Between cycles it keeps the walk's recent velocities (its torque window), the figures of its last
+check for the status, and what makes the same question cheaper without changing its answer (see
+`check_reference`): the last posture found free of self-collision, the gravity map of the posture
+held at rest, and the self-distance of the last posture it was computed for.
 """
 
 from __future__ import annotations
