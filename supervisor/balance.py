@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from supervisor.robot_model import FEET, RobotModel, polygon_margin, shrink_polygon
+from supervisor.robot_model import FEET, RobotModel, inward_lines, polygon_margin, shrink_polygon
 
 GRAVITY_M_S2 = 9.81
 
@@ -101,17 +101,50 @@ def signed_distance(polygon: np.ndarray, point: np.ndarray) -> float:
     if inside >= 0.0:
         return inside
     nearest = math.inf
-    for a, b in zip(polygon, np.roll(polygon, -1, axis=0)):
+    for a, b in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
         edge = b - a
         t = min(1.0, max(0.0, float(edge @ (p - a)) / float(edge @ edge)))
         nearest = min(nearest, float(np.linalg.norm(p - (a + t * edge))))
     return -nearest
 
 
+def _shrunk_distances(polygon: np.ndarray, margins: Sequence[float], points: list[np.ndarray]) -> list[float]:
+    """`signed_distance(shrink_polygon(polygon, margin), point)` for each point and its margin.
+
+    While every edge of the polygon keeps some length when all are moved in by the margin, the
+    shrunk polygon has the same edges, moved: a point at depth d >= margin inside the polygon is
+    at depth d - margin inside the shrunk one, with no shrunk polygon built. An edge moved in by m
+    loses m (cot(A/2) + cot(B/2)) of its length, A and B the polygon's angles at its ends. Any
+    other case (a point nearer the edge or outside, an edge that vanishes) is computed in full.
+    """
+    if len(polygon) < 3:
+        return [-math.inf] * len(points)
+    lines = inward_lines(polygon)
+    pts = np.asarray(polygon, dtype=float)[:, :2].tolist()
+    lengths = [
+        ((bx - ax) ** 2 + (by - ay) ** 2) ** 0.5 for (ax, ay), (bx, by) in zip(pts, pts[1:] + pts[:1], strict=True)
+    ]
+    # cot(A/2) at each vertex from the unit directions (ny, -nx) of the edges meeting there.
+    cot_half = []
+    for (n1x, n1y, _), (n2x, n2y, _) in zip(lines[-1:] + lines[:-1], lines, strict=True):
+        cross = n1y * -n2x - -n1x * n2y
+        cot_half.append((1.0 - (n1y * n2y + n1x * n2x)) / cross if cross > 0.0 else math.inf)
+    shrink_per_m = [cot_half[k] + cot_half[(k + 1) % len(lines)] for k in range(len(lines))]
+    out = []
+    for point, margin in zip(points, margins, strict=False):
+        px, py = float(point[0]), float(point[1])
+        depth = min([nx * px + ny * py - c for nx, ny, c in lines]) - margin
+        edges_kept = all(length - margin * k > 1e-9 for length, k in zip(lengths, shrink_per_m, strict=True))
+        out.append(depth if depth >= 0.0 and edges_kept else signed_distance(shrink_polygon(polygon, margin), point))
+    return out
+
+
 def _finite_vector(name: str, value: np.ndarray | Sequence[float], size: int) -> np.ndarray:
     arr = np.asarray(value, dtype=float)
     if arr.shape != (size,):
         raise ValueError(f"{name} must have shape ({size},), got {arr.shape}")
+    if np.isfinite(arr).all():
+        return arr
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         raise ValueError(f"{name}[{int(bad[0])}] is {float(arr[bad[0]])!r}: balance needs finite values")
@@ -134,7 +167,7 @@ class BalanceGuard:
     def __init__(self, robot: RobotModel, config: BalanceConfig = BalanceConfig()):
         self.robot, self.config = robot, config
         # Its own Pinocchio data, so a check never disturbs the frame placements another user of
-        # the shared model has just computed (the support polygon still uses the robot's own).
+        # the shared model has just computed.
         self._data = robot.model.createData()
         self._mass = robot.mass()
 
@@ -150,12 +183,6 @@ class BalanceGuard:
 
     # --- the model's criteria --------------------------------------------------------------------
 
-    def _sole_height(self, q: np.ndarray, feet: tuple[str, ...]) -> float:
-        # The foot frames sit on the sole's underside; the floor is their mean height (the feet are
-        # level on flat ground; on uneven ground the ZMP is an approximation anyway).
-        self.robot.forward(q)
-        return float(np.mean([self.robot.frame_placement(f).translation[2] for f in feet]))
-
     def check(self, q: np.ndarray, v: np.ndarray, a: np.ndarray, feet: Iterable[str]) -> BalanceReport:
         """Judge the motion sample (q, v, a) (Pinocchio vectors, base included) on the given feet.
 
@@ -168,14 +195,19 @@ class BalanceGuard:
         a = _finite_vector("a", a, model.nv)
         support = _feet(feet)
         cfg = self.config
-        hdot = pin.computeCentroidalMomentumTimeVariation(model, self._data, q, v, a)
-        com = self._data.com[0].copy()
-        vcom = self._data.vcom[0].copy()
-        polygon = self.robot.support_polygon(q, support)
+        data = self._data
+        # One forward pass: the centroidal dynamics' kinematics give the feet's placements too.
+        hdot = pin.computeCentroidalMomentumTimeVariation(model, data, q, v, a)
+        com = data.com[0].copy()
+        vcom = data.vcom[0].copy()
+        pin.updateFramePlacements(model, data)
+        polygon = self.robot.placed_support_polygon(support, data)
         if not support:
             inf = -math.inf
             return BalanceReport((), polygon, com[:2], inf, None, inf, com[:2].copy(), inf)
-        floor_z = self._sole_height(q, support)
+        # The foot frames sit on the sole's underside; the floor is their mean height (the feet are
+        # level on flat ground; on uneven ground the ZMP is an approximation anyway).
+        floor_z = sum(float(data.oMf[self.robot.frame_id(f)].translation[2]) for f in support) / len(support)
         height = float(com[2] - floor_z)
         if height <= 0.0:
             raise ValueError(f"the centre of mass is {height:.3f} m above the soles: not a standing posture")
@@ -185,24 +217,25 @@ class BalanceGuard:
         force = np.asarray(hdot.linear) + np.array([0.0, 0.0, self._mass * GRAVITY_M_S2])
         ldot = np.asarray(hdot.angular)
         zmp: np.ndarray | None = None
-        zmp_margin = -math.inf
         if force[2] > _MIN_NORMAL_FORCE_N:
             zmp = np.array(
                 [com[0] - (height * force[0] + ldot[1]) / force[2], com[1] - (height * force[1] - ldot[0]) / force[2]]
             )
-            zmp_margin = signed_distance(shrink_polygon(polygon, cfg.zmp_margin_m), zmp)
-
         omega = math.sqrt(GRAVITY_M_S2 / height)
         capture = com[:2] + vcom[:2] / omega
+        points = [com[:2], capture] if zmp is None else [com[:2], capture, zmp]
+        com_m, capture_m, *zmp_m = _shrunk_distances(
+            polygon, (cfg.static_margin_m, cfg.capture_margin_m, cfg.zmp_margin_m), points
+        )
         return BalanceReport(
             feet_in_contact=support,
             support_polygon=polygon,
             com_xy=com[:2].copy(),
-            com_margin_m=signed_distance(shrink_polygon(polygon, cfg.static_margin_m), com[:2]),
+            com_margin_m=com_m,
             zmp_xy=zmp,
-            zmp_margin_m=zmp_margin,
+            zmp_margin_m=zmp_m[0] if zmp_m else -math.inf,
             capture_point_xy=capture,
-            capture_margin_m=signed_distance(shrink_polygon(polygon, cfg.capture_margin_m), capture),
+            capture_margin_m=capture_m,
         )
 
     def supported_motion(
@@ -222,17 +255,24 @@ class BalanceGuard:
         support = _feet(feet)
         if not support:
             return v, a
+        if not (np.any(v[6:]) or np.any(a[6:])):
+            # Joints at rest: the stance feet stay put with the base at rest (the solution below is 0).
+            v[:6] = a[:6] = 0.0
+            return v, a
         data = self._data
         pin.computeJointJacobians(model, data, q)
         jac = np.vstack([pin.getFrameJacobian(model, data, self.robot.frame_id(f), pin.LOCAL) for f in support])
         base, joints = jac[:, :6], jac[:, 6:]
-        v[:6] = -np.linalg.lstsq(base, joints @ v[6:], rcond=None)[0]
+        # The base columns of a foot's Jacobian are an invertible adjoint: full column rank, so the
+        # least-squares solutions are those of the normal equations, one factorisation for both.
+        base_pinv = np.linalg.solve(base.T @ base, base.T)
+        v[:6] = -base_pinv @ (joints @ v[6:])
         # The feet's spatial acceleration at zero joint-space acceleration: the J_dot v drift term.
         pin.forwardKinematics(model, data, q, v, np.zeros(model.nv))
         drift = np.concatenate(
             [pin.getFrameAcceleration(model, data, self.robot.frame_id(f), pin.LOCAL).vector for f in support]
         )
-        a[:6] = -np.linalg.lstsq(base, joints @ a[6:] + drift, rcond=None)[0]
+        a[:6] = -base_pinv @ (joints @ a[6:] + drift)
         return v, a
 
     # --- the sensors' criterion ------------------------------------------------------------------
@@ -251,13 +291,14 @@ class BalanceGuard:
             "rightFoot": _finite_vector("ft_right", ft_right, 3),
             "leftFoot": _finite_vector("ft_left", ft_left, 3),
         }
-        self.robot.forward(q)
+        model, data = self.robot.model, self._data
+        pin.forwardKinematics(model, data, q)  # the joints' placements; only loaded feet's frames follow
         total, weighted = 0.0, np.zeros(2)
         for foot, (mx, my, fz) in readings.items():
             if fz < self.config.contact_force_n:
                 continue
             local = np.array([my / fz, -mx / fz, 0.0])
-            weighted += fz * self.robot.frame_placement(foot).act(local)[:2]
+            weighted += fz * pin.updateFramePlacement(model, data, self.robot.frame_id(foot)).act(local)[:2]
             total += fz
         return weighted / total if total > 0.0 else None
 
