@@ -20,11 +20,12 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -m "not slow" -q
 
+# ruff, and mypy over the layers whose contracts others build on (files listed in pyproject's [tool.mypy]).
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
+	$(BIN)/mypy
 
-# mypy over the layers whose contracts others build on (files listed in pyproject's [tool.mypy]).
 typecheck: $(STAMP)
 	$(BIN)/mypy
 
