@@ -18,12 +18,12 @@ import signal
 from dataclasses import dataclass
 from typing import Any
 
-from executive.skill_leaves import SKILLS
+from executive.skill_catalogue import SKILLS
 
 WHEEL_TOLERANCE_DEG = 5.0  # a wheel is turned when it is this close to the requested angle
 LEVER_SHORT_DEG = 2.0  # a lever is down when it is at most this short of the request (88 of 90: its stop)
 _TURN_KINDS = {"turn_valve": "wheel", "push_lever": "lever"}
-SKILL_KINDS = frozenset(entry.name for entry in SKILLS)
+SKILL_KINDS = frozenset(name for name, _ in SKILLS)
 _REFUSED = re.compile(r"refused \((\w+)")
 
 

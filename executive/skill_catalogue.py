@@ -1,9 +1,11 @@
-"""The skills' descriptions (doc line and typed parameters) as shipped data, read without importing the skills.
+"""The skills' descriptions (doc line, typed parameters, blackboard contract) as shipped data, read
+without importing the skills.
 
 Importing a skill loads Pinocchio, OpenCV and SciPy, which checking a mission (`hubo-drc validate`,
 `nodes`, `schema`) does not need. `CATALOGUE_PATH` holds what `describe_skills` reads from the
 skill classes; a test checks that the shipped file equals a fresh one, and
-`python -m executive.skill_catalogue` writes it again after a skill's parameters change. The tree
+`python -m executive.skill_catalogue` writes it again after a skill's parameters or its
+`blackboard` contract change (`SKILLS` names each skill's class). The tree
 builder imports the class itself and checks it against its description. It describes skills; it
 builds none.
 """
@@ -18,10 +20,23 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from skills.blackboard import BlackboardContract
 from skills.params import REQUIRED, Param
 
 CATALOGUE_PATH = Path(__file__).with_name("skill_catalogue.json")
 REGENERATE = "python -m executive.skill_catalogue"
+
+#: Each skill a mission may name, and its class as module:Class.
+SKILLS: tuple[tuple[str, str], ...] = (
+    ("find_valve", "skills.find_valve:FindValve"),
+    ("approach", "skills.approach:Approach"),
+    ("grasp", "skills.grasp:Grasp"),
+    ("turn_valve", "skills.turn_valve:TurnValve"),
+    ("push_lever", "skills.push_lever:PushLever"),
+    ("release", "skills.release:Release"),
+    ("retreat", "skills.retreat:Retreat"),
+    ("home", "skills.home:Home"),
+)
 
 
 @dataclass(frozen=True)
@@ -31,12 +46,13 @@ class SkillDescription:
     name: str
     doc: str
     params: tuple[Param, ...]
+    blackboard: BlackboardContract
 
 
 def describe_class(name: str, cls: Any) -> SkillDescription:
     """The description of skill class `cls` (imported), registered as `name`."""
     doc = cls.doc or (cls.__doc__ or "").strip().split("\n")[0]
-    return SkillDescription(name, doc, cls.parameters())
+    return SkillDescription(name, doc, cls.parameters(), cls.blackboard)
 
 
 def describe_skills(entries: Iterable[tuple[str, str]]) -> list[SkillDescription]:
@@ -57,7 +73,14 @@ def _param_json(p: Param) -> dict[str, Any]:
 
 
 def catalogue_text(descriptions: Iterable[SkillDescription]) -> str:
-    skills = {d.name: {"doc": d.doc, "params": [_param_json(p) for p in d.params]} for d in descriptions}
+    skills = {
+        d.name: {
+            "doc": d.doc,
+            "params": [_param_json(p) for p in d.params],
+            "blackboard": {k: list(v) for k, v in dataclasses.asdict(d.blackboard).items()},
+        }
+        for d in descriptions
+    }
     return json.dumps({"generated_by": REGENERATE, "skills": skills}, indent=2) + "\n"
 
 
@@ -70,14 +93,13 @@ def load_catalogue(path: Path = CATALOGUE_PATH) -> dict[str, SkillDescription]:
             Param(**{**p, "choices": tuple(p["choices"]), "default": p.get("default", REQUIRED)})
             for p in skill["params"]
         )
-        out[name] = SkillDescription(name, skill["doc"], params)
+        contract = BlackboardContract(**{k: tuple(v) for k, v in skill["blackboard"].items()})
+        out[name] = SkillDescription(name, skill["doc"], params, contract)
     return out
 
 
 def main() -> None:
-    from executive.skill_leaves import SKILLS
-
-    CATALOGUE_PATH.write_text(catalogue_text(describe_skills((e.name, e.cls) for e in SKILLS)))
+    CATALOGUE_PATH.write_text(catalogue_text(describe_skills(SKILLS)))
     print(f"wrote {CATALOGUE_PATH}")
 
 

@@ -28,18 +28,20 @@ from typing import Any, Literal
 import numpy as np
 
 from lowlevel.joints import JOINT_SLOTS
-from perception.tracker import ValveEstimate
-from skills.context import SkillContext
 from motion.footsteps import Footstep, Stance, stance_of
 from motion.leg_ik import FOOT_FRAMES
 from motion.lever_plan import LeverGeometry, PushPlanner
 from motion.odometry import stance_pose
-from skills.params import param
-from skills.skill import Skill, SkillStatus
-from motion.srm import build_srm, choose_stance, lever_arc_path, wheel_rim_path
-from skills.turn_lever import PushLeverParams
+from motion.srm import SparseReachableMap, build_srm, choose_stance, lever_arc_path, wheel_rim_path
 from motion.walker import stance_error
 from motion.walking import WalkStatus
+from perception.tracker import ValveEstimate
+from skills.blackboard import BlackboardContract
+from skills.context import SkillContext
+from skills.params import param
+from skills.push_lever import PushLeverParams
+from skills.skill import Skill, SkillStatus
+from supervisor.client import SupervisorClient
 
 _NECK_FRAME = "Body_NKY"
 #: Lever stances tried after (lever_standoff, lever_lateral) when push_lever's planner finds no hand
@@ -121,7 +123,23 @@ class Approach(Skill):
         "Walk to the stance in front of the valve from which the right hand reaches its path, servoing on the estimate."
     )
     Params = ApproachParams
-    writes = ("stance",)
+    blackboard = BlackboardContract(reads=("valve",), writes=("stance",))
+
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self._srm: SparseReachableMap | None = None
+        self._head: SupervisorClient | None = None  # the head's requester, from the first start
+        self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame
+        self._lever_search: _LeverStanceSearch | None = None
+        self._lever_replanned = False
+        self._wanted: Stance | None = None  # the stance as last seen
+        self._target: Stance | None = None  # the stance the walk goes to
+        self._last_seen = 0.0
+        self._last_step = -2
+        self._corrections = 0
+        self._head_sent = (math.inf, math.inf)
+        self._head_sent_s = -math.inf
+        self._start_stance = Stance(0.0, 0.0, 0.0)
 
     def on_start(self, goal: dict[str, Any]) -> None:
         p = self.params
@@ -132,11 +150,11 @@ class Approach(Skill):
             raise ValueError(f"approach takes only a 'valve' goal key, got {unknown}")
         self._srm = build_srm(self.ctx.robot, "right_arm")
         self._head = self.ctx.client("approach")
-        self._relative: tuple[float, float, float] | None = None  # the stance in the valve's floor frame
-        self._lever_search: _LeverStanceSearch | None = None
+        self._relative = None
+        self._lever_search = None
         self._lever_replanned = False
-        self._wanted: Stance | None = None  # the stance as last seen
-        self._target: Stance | None = None
+        self._wanted = None
+        self._target = None
         self._last_seen = self.started_s
         self._last_step = -2
         self._corrections = 0
@@ -325,7 +343,7 @@ class Approach(Skill):
         return self.fail(reason)
 
     def _release_head(self) -> None:
-        if hasattr(self, "_head"):
+        if self._head is not None:
             self._head.cancel("head")
 
     def on_halt(self) -> None:

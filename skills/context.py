@@ -15,15 +15,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from lowlevel.messages import HUBO_STATE, read_state
+from motion.odometry import Odometry
 from perception.obstacle_map import BodyCapsules
 from perception.valve_detector import ValveTarget
-from motion.odometry import Odometry
 from supervisor.client import SupervisorClient
 from supervisor.robot_model import RobotModel
 
 if TYPE_CHECKING:
-    from perception.valve_perception import ValvePerception
     from motion.walker import Walker
+    from perception.valve_perception import ValvePerception
 
 LogFn = Callable[[str, str], None]  # (level: INFO | WARN | ERROR, message)
 
@@ -66,8 +66,8 @@ def build_context(
     The walker is stepped every control cycle (200 Hz) and perception every `perception.period_s`,
     by the lock-step runner or by the executive process's loop in real time.
     """
-    from perception.valve_perception import ValvePerception
     from motion.walker import Walker
+    from perception.valve_perception import ValvePerception
 
     odometry = Odometry(robot)
     ctx = SkillContext(

@@ -13,6 +13,7 @@ where the valve is only from perception: it must not read the simulator.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -21,11 +22,13 @@ import numpy as np
 
 from lowlevel.joint_limits import read_joint_limits
 from lowlevel.joints import JOINT_SLOTS
-from perception.tracker import ValveEstimate
 from motion.footsteps import Stance
-from skills.params import param
-from skills.skill import Skill, SkillStatus
 from motion.walking import WalkStatus
+from perception.tracker import ValveEstimate
+from skills.blackboard import BlackboardContract
+from skills.params import param
+from skills.phases import PhaseMachine
+from skills.skill import Skill, SkillStatus
 from supervisor.requests import Verdict
 
 HEAD = "head"
@@ -89,6 +92,21 @@ class FindValveParams:
     )
 
 
+class Phase(enum.StrEnum):
+    """The scan's phases: the head to a scan point, a look there, and after an empty scan a body turn."""
+
+    MOVE = "move"  # the head on its way to the next scan point
+    DWELL = "dwell"  # the head still: perception looks
+    TURN = "turn"  # the body turns in place, then the scan begins again
+
+
+TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
+    Phase.MOVE: (Phase.DWELL,),
+    Phase.DWELL: (Phase.MOVE, Phase.TURN),
+    Phase.TURN: (Phase.MOVE,),
+}
+
+
 class FindValve(Skill):
     name = "find_valve"
     doc = (
@@ -96,13 +114,19 @@ class FindValve(Skill):
         "scan, until perception holds a confident valve estimate."
     )
     Params = FindValveParams
-    writes = ("valve",)
+    blackboard = BlackboardContract(writes=("valve",))
 
     def __init__(self, ctx, params: Any = None):
         super().__init__(ctx, params)
         self._client = None
         self._owns_head = False
         self._turn_goal: Stance | None = None
+        self.phases = PhaseMachine(TRANSITIONS, Phase.MOVE)
+        self._handlers = {Phase.MOVE: self._tick_move, Phase.DWELL: self._tick_dwell, Phase.TURN: self._tick_turn}
+        self._index = -1  # the scan point the head is at or on its way to
+        self._target: dict[str, float] = {}  # the head's joints sent
+        self._turned_deg = 0.0
+        self._visited = 0
         p = self.params
         if p.pitch_min > p.pitch_max:
             raise ValueError(
@@ -132,18 +156,17 @@ class FindValve(Skill):
         self._client.answers()  # answers to an earlier run's requests are not this run's
         self.ctx.perception.enabled = True
         self._index = -1
-        self._phase = "move"
-        self._phase_s = self.started_s
-        self._target: dict[str, float] = {}
+        self.phases.restart(Phase.MOVE, self.started_s)
+        self._target = {}
         self._owns_head = False
         self._turned_deg = 0.0
-        self._turn_goal: Stance | None = None
+        self._turn_goal = None
         self._visited = 0
         self._next_point(self.started_s)
 
     def on_tick(self, now_s: float) -> SkillStatus:
         estimate = self.ctx.perception.estimate(now_s)
-        if estimate is not None and self._phase != "turn":
+        if estimate is not None and self.phases.phase is not Phase.TURN:
             return self._found(now_s, estimate)
         refused = self._refusal()
         if refused:
@@ -154,11 +177,7 @@ class FindValve(Skill):
             return self.fail(self._not_found_reason(now_s))
         if self._owns_head:
             self._client.keepalive(HEAD, HEAD_LEASE_S)
-        if self._phase == "move":
-            return self._tick_move(now_s)
-        if self._phase == "dwell":
-            return self._tick_dwell(now_s)
-        return self._tick_turn(now_s)
+        return self._handlers[self.phases.phase](now_s)
 
     def on_halt(self) -> None:
         self._stop_motion()
@@ -168,8 +187,8 @@ class FindValve(Skill):
     def _tick_move(self, now_s: float) -> SkillStatus:
         error = self._head_error_deg()
         if error is not None and error <= self.params.settle_tolerance:
-            self._phase, self._phase_s = "dwell", now_s
-        elif now_s - self._phase_s > MOVE_TIMEOUT_S:
+            self.phases.advance(Phase.DWELL, now_s, "the head at the scan point")
+        elif self.phases.elapsed(now_s) > MOVE_TIMEOUT_S:
             self._release_head()
             yaw, pitch = self._points[self._index]
             return self.fail(
@@ -179,10 +198,10 @@ class FindValve(Skill):
         return SkillStatus.RUNNING
 
     def _tick_dwell(self, now_s: float) -> SkillStatus:
-        looked = now_s - self._phase_s
+        looked = self.phases.elapsed(now_s)
         # A detection here but no confident estimate yet: the valve is in view, so keep looking
         # (up to twice the dwell) rather than move it out of view.
-        seeing = self.ctx.perception.last_update_s >= self._phase_s
+        seeing = self.ctx.perception.last_update_s >= self.phases.since_s
         if looked < self.params.dwell or (seeing and looked < 2.0 * self.params.dwell):
             return SkillStatus.RUNNING
         self._visited += 1
@@ -206,7 +225,7 @@ class FindValve(Skill):
             return self.fail(f"body turn of {step:g} deg could not start: {err}")
         self._turn_goal = goal
         self._turned_deg += step
-        self._phase, self._phase_s = "turn", now_s
+        self.phases.advance(Phase.TURN, now_s, f"an empty scan: the body turns {step:g} deg")
         return SkillStatus.RUNNING
 
     def _tick_turn(self, now_s: float) -> SkillStatus:
@@ -267,7 +286,7 @@ class FindValve(Skill):
         self._index += 1
         yaw, pitch = self._points[self._index]
         self._point_head(yaw, pitch)
-        self._phase, self._phase_s = "move", now_s
+        self.phases.advance(Phase.MOVE, now_s, f"scan point {self._index}")
 
     def _point_head(self, yaw_deg: float, pitch_deg: float) -> None:
         self._target = head_joints(math.radians(yaw_deg), math.radians(pitch_deg))

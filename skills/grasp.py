@@ -30,6 +30,7 @@ supervisor, which may refuse them: a refusal fails the attempt and is reported).
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -38,6 +39,7 @@ import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
+from skills.blackboard import BlackboardContract
 from skills.hand import (
     FINGERS_CLOSED,
     FINGERS_OPEN,
@@ -49,11 +51,31 @@ from skills.hand import (
     rim_angle_clear_of_spokes,
 )
 from skills.params import param
+from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
 
 #: Goal keys the skill takes (all optional): the blackboard's valve (used when perception has no
 #: estimate of its own at the start) and where on the rim to grasp.
 GOAL_KEYS = ("valve", "rim_angle_deg")
+
+
+class Phase(enum.StrEnum):
+    """An attempt's phases; a miss in any of them starts the next attempt at look."""
+
+    LOOK = "look"  # the rim fixed, the pre-grasp posture solved and sent
+    PREGRASP = "pregrasp"  # the hand off the rim; the fingers open there
+    SERVO = "servo"  # PBVS onto the rim
+    CLOSE = "close"  # the fingers close on it
+    PULL = "pull"  # the check pull along the rim's tangent
+
+
+TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
+    Phase.LOOK: (Phase.PREGRASP,),
+    Phase.PREGRASP: (Phase.SERVO, Phase.LOOK),
+    Phase.SERVO: (Phase.CLOSE, Phase.LOOK),
+    Phase.CLOSE: (Phase.PULL, Phase.LOOK),
+    Phase.PULL: (Phase.LOOK,),
+}
 
 
 def rim_of(estimate: ValveEstimate) -> Rim:
@@ -112,7 +134,40 @@ class Grasp(Skill):
         "verify by finger positions and a gentle pull (wrist FT); retry a miss from pre-grasp."
     )
     Params = GraspParams
-    writes = ("grasp",)
+    blackboard = BlackboardContract(reads=("valve",), writes=("grasp",))
+
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self.phases = PhaseMachine(TRANSITIONS, Phase.LOOK)
+        self._handlers = {
+            Phase.LOOK: self._tick_look,
+            Phase.PREGRASP: self._tick_pregrasp,
+            Phase.SERVO: self._tick_servo,
+            Phase.CLOSE: self._tick_close,
+            Phase.PULL: self._tick_pull,
+        }
+        self.phi = math.radians(self.params.rim_angle)
+        self.rim: Rim | None = None
+        self.fallback_rim: Rim | None = None  # the blackboard's sighting, when perception has none
+        self.aimed = False  # True once the rim is fixed for every attempt
+        self.seed_hint: dict[str, float] | None = None
+        self.pregrasp_joints: dict[str, float] | None = None  # the last pre-grasp posture sent
+        self.m: Manipulator | None = None
+        self.first_posture: dict[str, float] | None = None
+        self.attempt = 0
+        self.miss_reasons: list[str] = []
+        self.offset = 0.0  # the attempt's grasp point short of the rim
+        self.standoff = self.params.pregrasp  # the attempt's pre-grasp stand-off
+        self.cmd: pin.SE3 | None = None  # the servo's commanded pose
+        self.offset_m = np.zeros(3)  # what the servo added to the measured pose: its translation
+        self.offset_rotation = np.eye(3)  # and its rotation
+        self.fz0 = 0.0  # the wrist's fz with the fingers closed, before the pull
+        self.fz_peak = 0.0
+        self.closed_at = 0.0  # the rim angle the fingers closed at
+
+    @property
+    def phase(self) -> Phase:
+        return self.phases.phase
 
     def on_start(self, goal: dict[str, Any]) -> None:
         unknown = sorted(set(goal) - set(GOAL_KEYS))
@@ -125,16 +180,16 @@ class Grasp(Skill):
         valve = goal.get("valve")
         if valve is not None and not isinstance(valve, ValveEstimate):
             raise ValueError(f"grasp: goal valve must be a perception ValveEstimate, got {type(valve).__name__}")
-        self.rim: Rim | None = None
+        self.rim = None
         self.fallback_rim = rim_of(valve) if valve is not None and valve.kind == "wheel" else None
-        self.aimed = False  # True once the rim is fixed for every attempt
-        self.seed_hint: dict[str, float] | None = None
-        self.pregrasp_joints: dict[str, float] | None = None  # the last pre-grasp posture sent
+        self.aimed = False
+        self.seed_hint = None
+        self.pregrasp_joints = None
         self.m = Manipulator(self.ctx)
         state = self.ctx.state()
         self.first_posture = None if state is None else dict(self.m.start_seed(state))
         self.attempt = 0
-        self.miss_reasons: list[str] = []
+        self.miss_reasons = []
         self._begin_attempt(self.ctx.clock())
 
     def aim_at(self, rim: Rim, rim_angle_rad: float, seed: dict[str, float] | None = None) -> None:
@@ -146,14 +201,14 @@ class Grasp(Skill):
 
     # --- phases --------------------------------------------------------------------------------------
 
-    def _enter(self, phase: str, now_s: float) -> None:
-        self.phase, self.phase_s = phase, now_s
-
     def _begin_attempt(self, now_s: float) -> None:
         self.attempt += 1
         self.offset = self.params.first_offset if self.attempt == 1 else 0.0
-        self.cmd: pin.SE3 | None = None
-        self._enter("look", now_s)
+        self.cmd = None
+        if self.attempt == 1:
+            self.phases.restart(Phase.LOOK, now_s)
+        else:
+            self.phases.advance(Phase.LOOK, now_s, f"attempt {self.attempt}")
 
     def on_tick(self, now_s: float) -> SkillStatus:
         refused = self.m.poll()
@@ -162,7 +217,7 @@ class Grasp(Skill):
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
-        if now_s - self.phase_s > self.params.phase_timeout:
+        if self.phases.elapsed(now_s) > self.params.phase_timeout:
             return self._miss(f"{self.phase} took longer than {self.params.phase_timeout:g} s", now_s)
         if not self.aimed:
             est = self.ctx.perception.estimate(now_s)
@@ -172,13 +227,13 @@ class Grasp(Skill):
                 self.rim = rim_of(est)
                 if est.spoke_count:
                     self.phi = rim_angle_clear_of_spokes(self.phi, est.angle_rad, est.spoke_count)
-            elif self.fallback_rim is not None and now_s - self.phase_s > 1.0:
+            elif self.fallback_rim is not None and self.phases.elapsed(now_s) > 1.0:
                 self.rim = self.fallback_rim  # perception has nothing now: the blackboard's sighting
             else:
                 return SkillStatus.RUNNING  # nothing seen yet: wait for the wheel (phase timeout)
             self.aimed = True  # from here the arm rises into the camera's view
             self.figures["rim_centre_m"] = str(np.round(self.rim.centre, 3).tolist())
-        return getattr(self, f"_tick_{self.phase}")(now_s, state)
+        return self._handlers[self.phase](now_s, state)
 
     def _grasp_target(self) -> pin.SE3:
         return self.rim.grasp_pose(self.phi, standoff_m=self.offset)
@@ -211,7 +266,7 @@ class Grasp(Skill):
             )
         self.pregrasp_joints = dict(res.joints)
         self.m.send_posture(res, speed_scale=0.6)
-        self._enter("pregrasp", now_s)
+        self.phases.advance(Phase.PREGRASP, now_s, "the pre-grasp posture sent")
         return SkillStatus.RUNNING
 
     def _tick_pregrasp(self, now_s: float, state: np.ndarray) -> SkillStatus:
@@ -222,7 +277,7 @@ class Grasp(Skill):
             # rim would sweep it on opening there
             if float(np.max(finger_positions(state))) < 0.3:
                 self.cmd = self.m.site_pose(state)
-                self._enter("servo", now_s)
+                self.phases.advance(Phase.SERVO, now_s, "at the pre-grasp, the fingers open")
             else:
                 self.m.fingers(FINGERS_OPEN)
         return SkillStatus.RUNNING
@@ -238,9 +293,9 @@ class Grasp(Skill):
             self.offset_rotation = self.cmd.rotation @ measured.rotation.T
             self.figures["servo_error_mm"] = round(float(np.linalg.norm(e[:3])) * 1e3, 2)
             self.figures["servo_error_deg"] = round(math.degrees(float(np.linalg.norm(e[3:]))), 2)
-            self.figures.setdefault("servo_s", round(now_s - self.phase_s, 2))
+            self.figures.setdefault("servo_s", round(self.phases.elapsed(now_s), 2))
             self.m.fingers(FINGERS_CLOSED)
-            self._enter("close", now_s)
+            self.phases.advance(Phase.CLOSE, now_s, "the servo converged")
             return SkillStatus.RUNNING
         self._servo_step(e, state)
         return SkillStatus.RUNNING
@@ -265,7 +320,7 @@ class Grasp(Skill):
         return res is not None
 
     def _tick_close(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if now_s - self.phase_s < self.params.close_time:
+        if self.phases.elapsed(now_s) < self.params.close_time:
             return SkillStatus.RUNNING
         self.figures["finger_positions_rad"] = str(np.round(finger_positions(state), 2).tolist())
         self.fz0 = hand_ft(state)[2]
@@ -274,12 +329,12 @@ class Grasp(Skill):
         # from the servo's last command, not the measured pose: that would drop the sag it took up
         self.cmd = pin.SE3(self.cmd.rotation, self.cmd.translation + self.params.pull * self.rim.tangent(self.phi))
         self._send_cmd(state)
-        self._enter("pull", now_s)
+        self.phases.advance(Phase.PULL, now_s, "the fingers closed")
         return SkillStatus.RUNNING
 
     def _tick_pull(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
-        if now_s - self.phase_s < 0.8:
+        if self.phases.elapsed(now_s) < 0.8:
             return SkillStatus.RUNNING
         self.figures["pull_force_n"] = round(self.fz_peak, 2)
         if self.fz_peak < self.params.min_pull_force:
@@ -329,5 +384,5 @@ class Grasp(Skill):
         return self.fail(why)
 
     def on_halt(self) -> None:
-        if hasattr(self, "m"):
+        if self.m is not None:
             self.m.release_all()

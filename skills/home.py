@@ -57,13 +57,14 @@ class Home(Skill):
         self.groups = _groups_of(self.params.groups)
         self._client = None
         self._owned: set[str] = set()
+        self._requests: dict[int, str] = {}  # request sequence number -> its group
 
     def on_start(self, goal: dict[str, Any]) -> None:
         if goal:
             raise ValueError(f"{self.name}: takes no goal, got {sorted(goal)}")
         self._client = self.ctx.client(self.name)
         self._client.answers()  # an earlier run's answers are not this run's
-        self._requests: dict[int, str] = {}
+        self._requests = {}
         for group in self.groups:
             joints = {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[group]}
             seq = self._client.target(group, joints, self.params.speed_scale, LEASE_S)

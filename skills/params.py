@@ -10,9 +10,9 @@ It checks and converts values; it knows nothing of what a parameter means.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass
 import math
 import typing
+from dataclasses import dataclass
 from typing import Any, Literal
 
 from lowlevel.units import UNITS, UnitError, to_unit

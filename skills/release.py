@@ -18,6 +18,7 @@ through supervisor requests and reads no simulator state.
 
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -30,8 +31,10 @@ from motion.arm_path import PathSearch, timed
 from motion.body_checks import BodyChecks, stand_of
 from motion.clearance import Solid, Solids, ValveShape
 from motion.release_plan import LINE_STEP_M, WAY_HOME_CLEARANCE_M, Move, ReleasePlanner, ReleaseScene
+from skills.blackboard import BlackboardContract
 from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
 from skills.params import param
+from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
 from supervisor.otg import JointLimits, limits_from_mjcf
 from supervisor.requests import GROUPS
@@ -78,11 +81,47 @@ REACH_M = 1.2
 PLAN_EDGES_PER_TICK = 6
 
 
+class Phase(enum.StrEnum):
+    """The release's phases, in order; the way home is a via point or a planned path."""
+
+    OPEN = "open"  # the fingers open on the rim
+    BACKOFF = "backoff"  # the open hand off the rim
+    PLAN = "plan"  # a path home searched over the ticks, the arm held
+    VIA = "via"  # to the via point pulled back towards the body
+    SAFE = "safe"  # the arm to the home posture
+
+
+TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
+    Phase.OPEN: (Phase.BACKOFF,),
+    Phase.BACKOFF: (Phase.PLAN, Phase.VIA),
+    Phase.PLAN: (Phase.SAFE,),
+    Phase.VIA: (Phase.SAFE,),
+    Phase.SAFE: (),
+}
+
+
 class Release(Skill):
     name = "release"
     doc = "Open the right hand, back it off along the palm's normal, and bring the arm to the home posture."
     Params = ReleaseParams
-    reads = ("grasp",)
+    blackboard = BlackboardContract(optional_reads=("grasp",))
+
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self.phases = PhaseMachine(TRANSITIONS, Phase.OPEN)
+        self.m: Manipulator | None = None
+        self._planner: ReleasePlanner | None = None
+        self._limits: JointLimits | None = None
+        self.start_site = np.zeros(3)  # the grasp site where the back-off began
+        self.line_s = 0.0  # how long the line sent takes, settling included
+        self.route_s = 0.0  # how long the way home takes
+        self._route: list[dict[str, float]] = []  # the way home's postures after the back-off
+        self._search_from: ReleaseScene | None = None
+        self._path_search: PathSearch | None = None
+
+    @property
+    def phase(self) -> Phase:
+        return self.phases.phase
 
     def on_start(self, goal: dict[str, Any]) -> None:
         unknown = sorted(set(goal) - {"grasp"})
@@ -92,23 +131,23 @@ class Release(Skill):
         # The arm is this skill's from its start (every tick's poll renews the leases): the skill
         # that handed it over stopped renewing them, and a search over ticks outlasts a lease.
         self.m.held.update(SAFE_GROUPS)
-        self._planner: ReleasePlanner | None = None
-        self._limits: JointLimits | None = None
+        self._planner = None
+        self._limits = None
         self.m.fingers(FINGERS_OPEN)
-        self.phase, self.phase_s = "open", self.ctx.clock()
+        self.phases.restart(Phase.OPEN, self.ctx.clock())
 
     def on_tick(self, now_s: float) -> SkillStatus:
         refused = self.m.poll()
         if refused:
             self.m.release_all()
             # while the way home is planned, the last move sent is the back-off
-            move = "backoff" if self.phase == "plan" else self.phase
+            move = Phase.BACKOFF if self.phase is Phase.PLAN else self.phase
             return self.fail(f"the supervisor refused the {move} motion: {refused[0]}")
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
-        waited = now_s - self.phase_s
-        if self.phase == "open":
+        waited = self.phases.elapsed(now_s)
+        if self.phase is Phase.OPEN:
             widest = float(np.max(finger_positions(state)))
             if widest >= CLEAR_RAD and waited > self.params.open_time:
                 self.m.release_all()
@@ -121,15 +160,15 @@ class Release(Skill):
                 self.figures["open_s"] = round(waited, 2)
                 return self._back_off(now_s, state)
             return SkillStatus.RUNNING
-        if self.phase == "backoff":
+        if self.phase is Phase.BACKOFF:
             if waited >= self.line_s or waited > self.params.phase_timeout:
                 site = self.m.site_pose(state).translation
                 self.figures["backoff_m"] = round(float(np.linalg.norm(site - self.start_site)), 3)
                 return self._way_home(now_s, state)
             return SkillStatus.RUNNING
-        if self.phase == "plan":
+        if self.phase is Phase.PLAN:
             return self._plan_step(now_s)
-        if self.phase == "via":
+        if self.phase is Phase.VIA:
             if waited >= self.line_s or waited > self.params.phase_timeout:
                 self._go_home(now_s)
             return SkillStatus.RUNNING
@@ -180,7 +219,7 @@ class Release(Skill):
         scene = self._scene(now_s, state)
         move = self._plan().back_off(scene, self.params.backoff)
         self.line_s = 0.0
-        self.phase, self.phase_s = "backoff", now_s
+        self.phases.advance(Phase.BACKOFF, now_s, "the fingers open")
         if move is not None:
             self.figures["backoff_way"] = move.name
             self._send_line(move.postures, BACKOFF_SPEED_M_S)
@@ -209,7 +248,7 @@ class Release(Skill):
             self._route = [way.postures[-1]]
             self._taken(way)
             self._send_line(way.postures[:-1], VIA_SPEED_M_S)
-            self.phase, self.phase_s = "via", now_s
+            self.phases.advance(Phase.VIA, now_s, f"home by {way.name}")
             return SkillStatus.RUNNING
         return self._search(now_s, scene, way)
 
@@ -217,7 +256,7 @@ class Release(Skill):
         """Plan the way home from where the arm is, over the next ticks."""
         self._search_from = scene
         self._path_search = search if search is not None else self._plan().search_home(scene, self._home(scene.posture))
-        self.phase, self.phase_s = "plan", now_s
+        self.phases.advance(Phase.PLAN, now_s, "no straight way home: a path searched")
         return self._plan_step(now_s)
 
     def _plan_step(self, now_s: float) -> SkillStatus:
@@ -227,7 +266,7 @@ class Release(Skill):
         if planned is None:
             return SkillStatus.RUNNING
         self.figures["path_edges_judged"] = planned.edges_checked
-        self.figures["plan_s"] = round(now_s - self.phase_s, 2)
+        self.figures["plan_s"] = round(self.phases.elapsed(now_s), 2)
         if planned.why:
             self.figures["path_why"] = planned.why
         if planned.postures is None:
@@ -307,8 +346,8 @@ class Release(Skill):
         times, postures = timed(start, self._route, self._limits, self.params.speed_scale)
         self.m.send_trajectory(times, postures)
         self.route_s = times[-1]
-        self.phase, self.phase_s = "safe", now_s
+        self.phases.advance(Phase.SAFE, now_s, "the way home sent")
 
     def on_halt(self) -> None:
-        if hasattr(self, "m"):
+        if self.m is not None:
             self.m.release_all()

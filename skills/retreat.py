@@ -10,9 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from motion.footsteps import Stance
+from motion.walking import WalkStatus
 from skills.params import param
 from skills.skill import Skill, SkillStatus
-from motion.walking import WalkStatus
 
 
 @dataclass(frozen=True)
@@ -25,6 +26,11 @@ class Retreat(Skill):
     name = "retreat"
     doc = "Step straight back a distance and stand."
     Params = RetreatParams
+
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self._from = Stance(0.0, 0.0, 0.0)  # where the step back began
+        self._target = Stance(0.0, 0.0, 0.0)
 
     def on_start(self, goal: dict[str, Any]) -> None:
         if goal:

@@ -6,7 +6,8 @@ built with a `SkillContext` (what it may read and whom it may ask to move) and i
 the robot only by motion requests to the supervisor. `halt()` must leave the robot safe: motion
 stopped, groups released, nothing left half-commanded. A finished skill says why (`reason`) and
 what it measured (`figures`); what it hands to the next skill goes in `outputs` (the executive
-copies them to the blackboard). This module holds the contract only: no skill lives here.
+copies the keys its `blackboard` contract writes to the blackboard, and passes the keys it reads as
+its goal). This module holds the contract only: no skill lives here.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
+from skills.blackboard import BlackboardContract
 from skills.context import SkillContext
 from skills.params import Param, make_params, params_of
 
@@ -30,13 +32,14 @@ class SkillStatus(enum.Enum):
 
 
 class Skill(ABC):
-    """Base class: subclasses set `name`, `Params`, `doc` and implement `on_start`, `on_tick`, `on_halt`."""
+    """Base class: subclasses set `name`, `Params`, `doc`, `blackboard` and implement `on_start`,
+    `on_tick`, `on_halt`; every attribute a run uses exists from `__init__`, so `halt` may run in any
+    state."""
 
     name: ClassVar[str]
     doc: ClassVar[str] = ""
     Params: ClassVar[type]
-    reads: ClassVar[tuple[str, ...]] = ()  # blackboard keys it takes as its goal
-    writes: ClassVar[tuple[str, ...]] = ()  # blackboard keys it fills in `outputs`
+    blackboard: ClassVar[BlackboardContract] = BlackboardContract()
 
     def __init__(self, ctx: SkillContext, params: Any = None):
         self.ctx = ctx

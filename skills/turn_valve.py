@@ -1,5 +1,5 @@
 """The `turn_valve` skill: turn a handwheel counter-clockwise by a requested angle in grasp - turn -
-release - regrasp cycles (a lever is handed to `skills.turn_lever.PushLever`).
+release - regrasp cycles (a lever is handed to `skills.push_lever.PushLever`).
 
 Each turn step moves the held grasp site along the rim's circle, as far as the waist and the arm
 reach (the whole-body IK, solved point by point along the arc, stops where it cannot follow) or
@@ -40,15 +40,17 @@ anything but the fingers' friction, or write hubo-ref.
 
 from __future__ import annotations
 
+import enum
 import math
-from dataclasses import dataclass
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
+from skills.blackboard import BlackboardContract
 from skills.grasp import Grasp, rim_of
 from skills.hand import (
     FINGERS_CLOSED,
@@ -60,8 +62,9 @@ from skills.hand import (
     rim_angle_clear_of_spokes,
 )
 from skills.params import param
+from skills.phases import PhaseMachine
+from skills.push_lever import PushLever
 from skills.skill import Skill, SkillStatus
-from skills.turn_lever import PushLever
 
 ARC_STEP_RAD = math.radians(3.0)  # IK points along the arc
 #: Goal keys (all optional): the blackboard's valve, and grasp's output when the rim is held already.
@@ -92,6 +95,31 @@ LAG_PRIOR_RAD = math.radians(3.0)
 LAG_MAX_RAD = math.radians(15.0)
 #: After a slip the regrasp closes the fingers this much further (as a share of closed), up to closed.
 GRIP_STEP = 0.3
+
+
+class Phase(enum.StrEnum):
+    """The turn's phases; a cycle is grasp -> rest -> plan -> turning -> letgo -> rest -> backoff."""
+
+    LOOK = "look"  # a valve estimate to count the turn by (a lever is handed to push_lever)
+    LEVER = "lever"  # push_lever runs the rest
+    GRASP = "grasp"  # the grasp skill runs, the rim seen before the arm rose
+    REST = "rest"  # the hand still: the angle read at rest
+    PLAN = "plan"  # the arc solved and sent
+    TURNING = "turning"  # the hand along the rim
+    LETGO = "letgo"  # the fingers open on the rim
+    BACKOFF = "backoff"  # the open hand off the rim, then a regrasp or the end
+
+
+TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
+    Phase.LOOK: (Phase.LEVER, Phase.REST),
+    Phase.LEVER: (),
+    Phase.GRASP: (Phase.REST,),
+    Phase.REST: (Phase.PLAN, Phase.GRASP, Phase.LETGO, Phase.BACKOFF),
+    Phase.PLAN: (Phase.TURNING,),
+    Phase.TURNING: (Phase.PLAN, Phase.LETGO),
+    Phase.LETGO: (Phase.REST,),
+    Phase.BACKOFF: (Phase.GRASP,),
+}
 
 
 def _wrap(angle: float, period: float) -> float:
@@ -153,32 +181,27 @@ class TurnValve(Skill):
         "slip -> regrasp; a lever is pushed by push_lever."
     )
     Params = TurnValveParams
-    reads = ("grasp",)
+    blackboard = BlackboardContract(reads=("valve",), optional_reads=("grasp",))
 
-    def on_start(self, goal: dict[str, Any]) -> None:
-        unknown = sorted(set(goal) - set(GOAL_KEYS))
-        if unknown:
-            raise ValueError(f"turn_valve: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)} (optional)")
-        self.valve = goal.get("valve")
-        if self.valve is not None and not isinstance(self.valve, ValveEstimate):
-            raise ValueError(
-                f"turn_valve: goal valve must be a perception ValveEstimate, got {type(self.valve).__name__}"
-            )
-        self.held = goal.get("grasp")
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self.phases = PhaseMachine(TRANSITIONS, Phase.LOOK)
+        self._handlers = {
+            Phase.PLAN: self._tick_plan,
+            Phase.TURNING: self._tick_turning,
+            Phase.LETGO: self._tick_letgo,
+            Phase.BACKOFF: self._tick_backoff,
+            Phase.REST: self._tick_rest,
+        }
+        self.m: Manipulator | None = None
+        self._clear(None, None)
+
+    def _clear(self, valve: ValveEstimate | None, held: Mapping[str, Any] | None) -> None:
+        """Every figure of the turn at its start (a run's goal: the valve, the rim held already)."""
+        self.valve = valve
+        self.held = held
         self.rim: Rim | None = None
-        self.m = Manipulator(self.ctx)
         self.grip = self.params.finger_force_scale  # the fingers' target while turning, a share of closed
-        if self.held is not None:
-            missing = (
-                [k for k in HELD_KEYS if k not in self.held] if isinstance(self.held, Mapping) else list(HELD_KEYS)
-            )
-            if missing:
-                raise ValueError(f"turn_valve: goal grasp must be grasp's output, missing {', '.join(missing)}")
-            self.rim = Rim.of(self.held["centre"], self.held["normal"], self.held["radius_m"])
-            # the grasp's groups pass to this skill at once: their leases run out a second after
-            # the grasp's last word, and a hand left to its lease stops gripping
-            self.m.held |= set(self.m.arm_groups)
-            self._grip()
         self.delegate: Skill | None = None
         self.child: Grasp | None = None
         self.pregrasp_joints: dict[str, float] | None = None  # the first grasp's, the regrasps' IK seed
@@ -205,7 +228,34 @@ class TurnValve(Skill):
         self.hand_ratio = 0.95  # the wheel's turn per rad of the hand's travel
         self.done = ""  # the success reason, once the turn is read within tolerance (the hand backs off)
         self.holding = False  # the fingers closed on the rim after a grasp, the arc not yet turned
-        self.phase, self.phase_s = "look", self.ctx.clock()
+        self.plan: dict[str, float] = {}  # the arc sent: where it began, how long, what was seen then
+        self.fz0 = 0.0  # the wrist's fz as the arc began
+
+    @property
+    def phase(self) -> Phase:
+        return self.phases.phase
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        unknown = sorted(set(goal) - set(GOAL_KEYS))
+        if unknown:
+            raise ValueError(f"turn_valve: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)} (optional)")
+        valve = goal.get("valve")
+        if valve is not None and not isinstance(valve, ValveEstimate):
+            raise ValueError(f"turn_valve: goal valve must be a perception ValveEstimate, got {type(valve).__name__}")
+        held = goal.get("grasp")
+        if held is not None:
+            missing = [k for k in HELD_KEYS if k not in held] if isinstance(held, Mapping) else list(HELD_KEYS)
+            if missing:
+                raise ValueError(f"turn_valve: goal grasp must be grasp's output, missing {', '.join(missing)}")
+        self._clear(valve, held)
+        self.m = Manipulator(self.ctx)
+        if held is not None:
+            self.rim = Rim.of(held["centre"], held["normal"], held["radius_m"])
+            # the grasp's groups pass to this skill at once: their leases run out a second after
+            # the grasp's last word, and a hand left to its lease stops gripping
+            self.m.held |= set(self.m.arm_groups)
+            self._grip()
+        self.phases.restart(Phase.LOOK, self.ctx.clock())
         self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
     def _grip(self) -> None:
@@ -244,7 +294,7 @@ class TurnValve(Skill):
     # --- the cycle ----------------------------------------------------------------------------------
 
     def on_tick(self, now_s: float) -> SkillStatus:
-        if self.delegate is not None:
+        if self.phase is Phase.LEVER:
             status = self.delegate.tick(now_s)
             if status is not SkillStatus.RUNNING:
                 self.figures.update(self.delegate.figures)
@@ -256,18 +306,18 @@ class TurnValve(Skill):
                 )
             return SkillStatus.RUNNING
         self._track_angle(now_s)
-        if self.phase == "grasp":
+        if self.phase is Phase.GRASP:
             self.m.keepalive()  # the grasp reads the answers; the groups it has not taken yet stay ours
             return self._tick_grasp(now_s)
         refused = self.m.poll()
         if refused:
             return self._stop(f"the supervisor refused the {self.phase} motion: {refused[0]}")
-        if self.phase == "look":
+        if self.phase is Phase.LOOK:
             return self._tick_look(now_s)
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
-        return getattr(self, f"_tick_{self.phase}")(now_s, state)
+        return self._handlers[self.phase](now_s, state)
 
     def _tick_look(self, now_s: float) -> SkillStatus:
         est = self.ctx.perception.estimate(now_s)
@@ -277,7 +327,7 @@ class TurnValve(Skill):
         if told_lever and (est is None or est.kind == "lever"):
             return self._delegate_lever()  # push_lever looks for the handle itself, low and to the right
         if est is None:
-            if now_s - self.phase_s > 5.0:
+            if self.phases.elapsed(now_s) > 5.0:
                 return self._stop("no valve in view: perception has no estimate to measure the turn by")
             return SkillStatus.RUNNING
         if est.kind == "lever":
@@ -291,6 +341,7 @@ class TurnValve(Skill):
         self.m.release_all()
         self.delegate = PushLever(self.ctx, {"angle": min(self.params.angle, 90.0)})
         self.delegate.start({} if self.valve is None else {"valve": self.valve})
+        self.phases.advance(Phase.LEVER, self.ctx.clock(), "the valve is a lever")
         return SkillStatus.RUNNING
 
     def _start_grasp(self, now_s: float, standoff: float | None) -> None:
@@ -304,7 +355,7 @@ class TurnValve(Skill):
         if est is not None and est.kind == "wheel" and est.spoke_count:
             phi = rim_angle_clear_of_spokes(phi, est.angle_rad, est.spoke_count)
         self.child.aim_at(self.rim, phi, self.pregrasp_joints)
-        self.phase, self.phase_s = "grasp", now_s
+        self.phases.advance(Phase.GRASP, now_s, "a grasp" if standoff is None else "a regrasp")
 
     def _tick_grasp(self, now_s: float) -> SkillStatus:
         status = self.child.tick(now_s)
@@ -373,7 +424,7 @@ class TurnValve(Skill):
         if not self.min_arc:  # a push again is part of the same cycle
             self.cycles += 1
         self.figures["cycles"] = self.cycles
-        self.phase, self.phase_s = "turning", now_s
+        self.phases.advance(Phase.TURNING, now_s, f"an arc of {math.degrees(arc):.0f} deg sent")
         return SkillStatus.RUNNING
 
     def _commanded(self, pose: pin.SE3) -> pin.SE3:
@@ -386,7 +437,7 @@ class TurnValve(Skill):
 
     def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
-        if now_s - self.phase_s < self.plan["duration"] + 0.6:
+        if self.phases.elapsed(now_s) < self.plan["duration"] + 0.6:
             return SkillStatus.RUNNING
         site = self.m.site_pose(state)
         hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
@@ -402,7 +453,7 @@ class TurnValve(Skill):
                 f"turn_valve: the wheel held the hand on a {math.degrees(self.plan['arc']):.0f} deg "
                 f"arc; pushing {math.degrees(self.min_arc):.0f} deg",
             )
-            self.phase, self.phase_s = "plan", now_s
+            self.phases.advance(Phase.PLAN, now_s, "the wheel held the hand back: push again")
             return SkillStatus.RUNNING
         self.min_arc = 0.0
         self.hand_since_rest += hand
@@ -438,11 +489,11 @@ class TurnValve(Skill):
     def _let_go(self, now_s: float) -> SkillStatus:
         self.holding = False
         self.m.fingers(FINGERS_OPEN)
-        self.phase, self.phase_s = "letgo", now_s
+        self.phases.advance(Phase.LETGO, now_s, "the fingers open")
         return SkillStatus.RUNNING
 
     def _tick_letgo(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if float(np.max(finger_positions(state))) > 0.3 and now_s - self.phase_s < 1.5:
+        if float(np.max(finger_positions(state))) > 0.3 and self.phases.elapsed(now_s) < 1.5:
             return SkillStatus.RUNNING
         self._enter_rest(now_s)
         return SkillStatus.RUNNING
@@ -459,11 +510,11 @@ class TurnValve(Skill):
         else:
             return self._stop("the hand cannot back off the rim (out of reach); the hand is open")
         self.m.send_posture(res, speed_scale=0.6)
-        self.phase, self.phase_s = "backoff", now_s
+        self.phases.advance(Phase.BACKOFF, now_s, "the open hand off the rim")
         return SkillStatus.RUNNING
 
     def _tick_backoff(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if now_s - self.phase_s < 1.0:
+        if self.phases.elapsed(now_s) < 1.0:
             return SkillStatus.RUNNING
         if self.done:
             self.figures["turn_s"] = round(self.elapsed(now_s), 2)
@@ -476,11 +527,11 @@ class TurnValve(Skill):
 
     def _enter_rest(self, now_s: float) -> None:
         self.fresh = []  # only what perception fuses from now on: the arm has stopped moving
-        self.phase, self.phase_s = "rest", now_s
+        self.phases.advance(Phase.REST, now_s, "the hand still: read the angle")
 
     def _tick_rest(self, now_s: float, state: np.ndarray) -> SkillStatus:
         reading = self._rest_reading()
-        if reading is None and now_s - self.phase_s < self.params.rest_timeout:
+        if reading is None and self.phases.elapsed(now_s) < self.params.rest_timeout:
             return SkillStatus.RUNNING
         if self.origin is None:
             return self._at_origin(now_s, reading)
@@ -490,7 +541,7 @@ class TurnValve(Skill):
             # the rim held after a grasp: turn what is left, or let go if the pull turned it
             if turned_deg >= self.params.angle - self.params.tolerance:
                 return self._let_go(now_s)
-            self.phase, self.phase_s = "plan", now_s
+            self.phases.advance(Phase.PLAN, now_s, "the rim held: turn what is left")
             return SkillStatus.RUNNING
         how = "read at rest" if self.confirmed else "by the hand's travel (perception did not confirm it at rest)"
         self.figures.update(turned_deg=round(turned_deg, 1))
@@ -524,7 +575,7 @@ class TurnValve(Skill):
         self.origin = reading
         self.figures["rest_readings"] += 1
         if self.held is not None:
-            self.phase, self.phase_s = "plan", now_s
+            self.phases.advance(Phase.PLAN, now_s, "the rim held already")
         else:
             self._start_grasp(now_s, None)
         return SkillStatus.RUNNING
@@ -595,5 +646,5 @@ class TurnValve(Skill):
             self.delegate.halt()
         if self.child is not None:
             self.child.halt()
-        if hasattr(self, "m"):
+        if self.m is not None:
             self.m.release_all()

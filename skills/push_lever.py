@@ -36,8 +36,8 @@ keeps the lever in view; the right hand's fingers stay as they are) and knows th
 
 from __future__ import annotations
 
+import enum
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -52,7 +52,6 @@ from motion.lever_plan import (
     HAND_POSTURES,
     PALM_FRAME,
     PELVIS_FRAME,
-    PUSH_AXIS_SIGN,
     PUSH_GROUPS,
     RETREAT_M,
     STOP_RAD,
@@ -62,85 +61,67 @@ from motion.lever_plan import (
     PushPlanner,
 )
 from motion.odometry import stance_pose
-from skills.params import param
+from skills.blackboard import BlackboardContract
+from skills.phases import PhaseMachine
+from skills.push_lever_config import (
+    ARRIVE_TOLERANCE_RAD,
+    CLEAR_HAND_M,
+    CONFIRM_S,
+    CONTACT_TURN_RAD,
+    DESCEND_DEPTH_M,
+    FORCE_STEP_FRACTION,
+    LIMIT_MARGIN_RAD,
+    LOOK_DWELL_S,
+    LOOK_GAZES,
+    LOOK_TIMEOUT_S,
+    MOVE_TIMEOUT_S,
+    STALL_PROGRESS_RAD,
+    STOP_SETTLE_S,
+    PushLeverParams,
+)
+from skills.push_lever_senses import LeverSenses
 from skills.skill import Skill, SkillStatus
+from supervisor.client import SupervisorClient
 from supervisor.requests import GROUPS, Verdict
 
-#: Where the head looks for the lever: down and to the right, where a lever within the right hand's
-#: reach is (a level gaze sees over it, and its handle runs out of a straight-ahead image).
-#: A high lever is above that view: the head then looks less far down, in turn (yaw, pitch).
-LOOK_GAZES: tuple[tuple[float, float], ...] = tuple(
-    (math.radians(y), math.radians(p)) for y, p in ((-26.0, 26.0), (-26.0, 10.0), (-20.0, 0.0))
-)
-LOOK_DWELL_S = 1.5  # how long each gaze is held for perception to confirm a lever
-#: hubo-state's fz for a press on the hand along +palm z, as the wrist FT reports it (the sign of
-#: the simulated sensor, sim_worlds/sensors.py, the same as the real Hubo's).
-FZ_SIGN = 1.0
-STANDING_BACK = ("lift", "retreat", "clear", "stand")
-LOOK_TIMEOUT_S = LOOK_DWELL_S * len(LOOK_GAZES)  # no lever in any gaze: fail with nothing moved
-LIMIT_MARGIN_RAD = 1e-3  # IK targets are kept this far inside the joint limits
-#: In the descent, a lever seen turning this much means the hand is on it, whatever the wrist reads
-#: (a lever easier to turn than `contact_force` yields before the force builds up).
-CONTACT_TURN_RAD = math.radians(3.0)
-#: The descent stops this far (m) below the handle's perceived top if neither cue came. A lever that
-#: light yields under the hand at 1-2 N, inside the wrist FT's noise, while the arm hides it from
-#: the head; so the hand holds still there up to CONFIRM_S for perception to look again: turned, the
-#: hand is on it and pushes; seen unturned, the hand missed it; not seen, the skill gives up.
-DESCEND_DEPTH_M = 0.04
-CONFIRM_S = 2.0
-ARRIVE_TOLERANCE_RAD = 0.03  # a posture is reached when every joint is this close
-MOVE_TIMEOUT_S = 12.0  # a posture not reached in this long: the supervisor is holding it back
-FORCE_FILTER = 0.35  # EMA weight of a new FT reading at 20 Hz (the sensor's noise is ~0.5 N)
-STALL_PROGRESS_RAD = math.radians(1.5)  # less progress than this over stall_time: stalled
-FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force more, up to the limit
-#: At the stop the handle holds the hand and the admittance's force builds up: a lever seen at the
-#: stop that has not moved for this long under most of the push force is at it (the stop holds it).
-STOP_SETTLE_S = 0.5
-FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
-#: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
-CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
+
+class Phase(enum.StrEnum):
+    """The push's phases, in order (see the module's docstring); lift to stand is the way back."""
+
+    LOOK = "look"
+    PLAN = "plan"
+    RAISE = "raise"
+    OVER = "over"
+    ABOVE = "above"
+    DESCEND = "descend"
+    CONFIRM = "confirm"
+    PUSH = "push"
+    LIFT = "lift"
+    RETREAT = "retreat"
+    CLEAR = "clear"
+    STAND = "stand"
 
 
-@dataclass(frozen=True)
-class PushLeverParams:
-    angle: float = param(90.0, "Angle to push the lever down to, from horizontal", unit="deg", min=5.0, max=90.0)
-    push_force: float = param(30.0, "Push force the admittance keeps on the handle", unit="N", min=5.0, max=100.0)
-    force_limit: float = param(
-        70.0, "Most force a stalled lever gets before the skill gives up", unit="N", min=10.0, max=150.0
-    )
-    push_speed: float = param(
-        0.06,
-        "Hand speed along the arc with no resistance (the admittance's top speed)",
-        unit="m/s",
-        min=0.005,
-        max=0.15,
-    )
-    pelvis_drop: float = param(
-        0.08,
-        "How far the pelvis lowers over the whole push (if no hand posture reaches "
-        "the arc with it, a deeper crouch is planned)",
-        unit="m",
-        min=0.0,
-        max=0.15,
-    )
-    grip_fraction: float = param(
-        0.7, "Where along the handle the hand pushes (fraction of its length)", unit="1", min=0.6, max=1.0
-    )
-    contact_force: float = param(6.0, "Wrist force that means the hand touched the handle", unit="N", min=2.0, max=30.0)
-    clearance: float = param(
-        0.06, "Height of the hand above the handle before it descends", unit="m", min=0.02, max=0.15
-    )
-    descend_speed: float = param(0.03, "Hand speed down onto the handle", unit="m/s", min=0.005, max=0.1)
-    angle_tolerance: float = param(
-        4.0, "Done when the lever is this close to the requested angle", unit="deg", min=0.5, max=15.0
-    )
-    stall_time: float = param(
-        2.0, "Time without progress at full force that counts as a stall", unit="s", min=0.5, max=10.0
-    )
-    speed_scale: float = param(
-        0.3, "Fraction of the joints' speed limits for the approach and stand-up moves", unit="1", min=0.05, max=1.0
-    )
-    timeout: float = param(60.0, "Longest the whole skill may take", unit="s", min=5.0, max=300.0)
+#: Every phase after look may end in stand: a failure with the hand off the valve stands up at once.
+#: A failure with the hand near the valve lifts off first (descend, confirm, push -> lift); a step of
+#: the way back that is refused or out of reach is skipped (lift -> clear, anything -> stand).
+TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
+    Phase.LOOK: (Phase.PLAN,),
+    Phase.PLAN: (Phase.RAISE, Phase.OVER, Phase.STAND),
+    Phase.RAISE: (Phase.OVER, Phase.STAND),
+    Phase.OVER: (Phase.ABOVE, Phase.STAND),
+    Phase.ABOVE: (Phase.DESCEND, Phase.STAND),
+    Phase.DESCEND: (Phase.PUSH, Phase.CONFIRM, Phase.LIFT, Phase.STAND),
+    Phase.CONFIRM: (Phase.PUSH, Phase.LIFT, Phase.STAND),
+    Phase.PUSH: (Phase.LIFT, Phase.STAND),
+    Phase.LIFT: (Phase.RETREAT, Phase.CLEAR, Phase.STAND),
+    Phase.RETREAT: (Phase.CLEAR, Phase.STAND),
+    Phase.CLEAR: (Phase.STAND,),
+    Phase.STAND: (),
+}
+STANDING_BACK = frozenset({Phase.LIFT, Phase.RETREAT, Phase.CLEAR, Phase.STAND})
+#: Phases that end, on a failure, by standing up straight: the hand is not near the handle yet.
+HAND_CLEAR = frozenset({Phase.PLAN, Phase.RAISE, Phase.OVER, Phase.ABOVE})
 
 
 def _measured_joints(state: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
@@ -154,40 +135,59 @@ class PushLever(Skill):
         "force held near `push_force` by an admittance on the wrist FT; lifts off and stands back up."
     )
     Params = PushLeverParams
-    writes = ("lever_angle_deg",)
+    blackboard = BlackboardContract(reads=("valve",))
 
     # --- life cycle ------------------------------------------------------------------------------
 
-    def on_start(self, goal: dict[str, Any]) -> None:
-        self._client = self.ctx.client(self.name)
-        self._client.answers()  # only answers to this run's requests
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self.phases = PhaseMachine(TRANSITIONS, Phase.LOOK)
+        self._handlers = {
+            Phase.LOOK: self._tick_look,
+            Phase.PLAN: self._tick_plan,
+            Phase.RAISE: self._tick_raise,
+            Phase.OVER: self._tick_over,
+            Phase.ABOVE: self._tick_above,
+            Phase.DESCEND: self._tick_descend,
+            Phase.CONFIRM: self._tick_confirm,
+            Phase.PUSH: self._tick_push,
+            Phase.LIFT: self._tick_lift,
+            Phase.RETREAT: self._tick_retreat,
+            Phase.CLEAR: self._tick_clear,
+            Phase.STAND: self._tick_stand,
+        }
+        self._client: SupervisorClient | None = None
+        self._clear(0.0)
+
+    def _clear(self, now_s: float) -> None:
+        """Every reading and command of a push, as it starts."""
         self._planner: PushPlanner | None = None
-        self._phase = "look"
-        self._phase_s = self.started_s
+        self._lever: LeverGeometry | None = None
+        self._T_odom_robot = pin.SE3.Identity()  # the robot's floor frame as the lever was seen
+        self._radius = 0.0  # where along the handle the hand pushes
+        self._done_rad = 0.0  # the lever's angle that ends the push
+        self._posture0: dict[str, float] = {}  # every joint as the lever was seen
         self._moved = False
         self._gaze = -1
         self._failure: str | None = None
         self._start_posture: dict[str, float] = {}
         self._targets: dict[str, float] = {}
-        self._fz_tare = 0.0
-        self._force = 0.0
-        self._force_sum, self._force_n, self._force_max = 0.0, 0, 0.0
+        self._senses = LeverSenses()
         self._hand, self._pelvis_drop = HAND_POSTURES[0], self.params.pelvis_drop
         self._desired_force = self.params.push_force
-        self._pelvis_z0 = math.nan
-        self._pelvis_min = math.inf
         self._angle_cmd = 0.0
         self._angle_start = 0.0
         self._depth = 0.0
         self._on_handle = 0.0  # where the head looks: the arc's fixed point (0) to the handle (1)
         self._progress = (0.0, 0.0)  # (time, angle) of the last progress
-        self._last_tick = self.started_s
-        self._angle_seen = math.nan  # perception's
-        self._angle_arc = math.nan  # the hand's
-        self._seen_fresh = False
-        self._seen_s = -math.inf
-        self._seen_at_s = -math.inf
+        self._last_tick = now_s
         self._push_end_s = math.inf
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        self._client = self.ctx.client(self.name)
+        self._client.answers()  # only answers to this run's requests
+        self._clear(self.started_s)
+        self.phases.restart(Phase.LOOK, self.started_s)
         unknown = sorted(set(goal) - {"valve"})  # the blackboard's estimate: perception's own is fresher
         if unknown:
             self._failure = f"push_lever takes only a 'valve' goal key, got {unknown}"
@@ -197,21 +197,21 @@ class PushLever(Skill):
             )
 
     def on_halt(self) -> None:
-        if getattr(self, "_moved", False):
+        if self._moved:
             for g in PUSH_GROUPS:
                 self._client.cancel(g)
             self._moved = False
 
     def on_tick(self, now_s: float) -> SkillStatus:
         dt, self._last_tick = now_s - self._last_tick, now_s
-        if self._phase == "look" and self._failure is not None:
+        if self._phase is Phase.LOOK and self._failure is not None:
             return self.fail(self._failure)
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
         refusal = self._refusal()
         if refusal is not None:
-            if self._phase == "stand":
+            if self._phase is Phase.STAND:
                 self.on_halt()
                 return self._finish_failed(
                     f"{self._failure + '; ' if self._failure else ''}while standing up: {refusal}"
@@ -223,11 +223,15 @@ class PushLever(Skill):
                 self._stand_up(now_s, None)
             else:
                 self._abort(now_s, f"the supervisor {refusal}")
-        if self._phase not in ("look", *STANDING_BACK) and self.elapsed(now_s) > self.params.timeout:
+        if (
+            self._phase is not Phase.LOOK
+            and self._phase not in STANDING_BACK
+            and self.elapsed(now_s) > self.params.timeout
+        ):
             self._abort(now_s, f"timed out after {self.params.timeout:g} s at {math.degrees(self._angle()):.1f} deg")
         self._sense(state)
         try:
-            return getattr(self, f"_tick_{self._phase}")(now_s, dt, state)
+            return self._handlers[self._phase](now_s, dt, state)
         except IKError as err:
             if self._phase in STANDING_BACK:
                 # A step of the way back out of reach is skipped, not a failure of the push.
@@ -242,14 +246,14 @@ class PushLever(Skill):
     def _tick_look(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         est = self.ctx.perception.estimate(now_s)
         if est is None or est.kind != "lever" or est.direction is None:
-            gaze = min(int((now_s - self._phase_s) / LOOK_DWELL_S), len(LOOK_GAZES) - 1)
+            gaze = min(int(self.phases.elapsed(now_s) / LOOK_DWELL_S), len(LOOK_GAZES) - 1)
             if gaze != self._gaze:
                 # Only the head moves to look: an arm or a leg moves once the lever is seen.
                 yaw, pitch = LOOK_GAZES[gaze]
                 half = pitch / math.sqrt(2.0)  # NK1 and NK2 turn about the diagonals: equal halves pitch
                 self._client.target("head", {"NKY": yaw, "NK1": half, "NK2": half}, lease_s=LOOK_TIMEOUT_S + 1.0)
                 self._gaze = gaze
-            if now_s - self._phase_s > LOOK_TIMEOUT_S:
+            if self.phases.elapsed(now_s) > LOOK_TIMEOUT_S:
                 self._client.cancel("head")
                 seen = "no confident valve estimate" if est is None else f"the valve seen is a {est.kind}, not a lever"
                 return self.fail(f"{seen} after {LOOK_TIMEOUT_S:g} s: nothing moved")
@@ -261,7 +265,7 @@ class PushLever(Skill):
         self._lever = LeverGeometry.from_estimate(est, T_odom_robot.inverse())
         self._radius = self.params.grip_fraction * self._lever.length_m
         self._angle_start = self._angle_cmd = float(np.clip(est.angle_rad, 0.0, math.pi / 2))
-        self._angle_seen = est.angle_rad
+        self._senses.angle_seen = est.angle_rad
         goal = math.radians(self.params.angle)
         # a goal at the stop is done once the lever is seen at it; any other within the tolerance
         self._done_rad = (
@@ -285,10 +289,10 @@ class PushLever(Skill):
             clearance=self.params.clearance,
             pelvis_drop=self.params.pelvis_drop,
         )
-        self._pelvis_z0 = float(pelvis.translation[2])
+        self._senses.pelvis_z0 = float(pelvis.translation[2])
         self._figure("lever_seen_deg", math.degrees(est.angle_rad))
         self._figure("lever_length_m", self._lever.length_m)
-        return self._go("plan", now_s)
+        return self._go(Phase.PLAN, now_s)
 
     def _tick_plan(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         """One hand posture per tick: a dry run of every pose the push will ask of the IK."""
@@ -310,62 +314,62 @@ class PushLever(Skill):
         raised = self._planner.raised_pose(self._hand)
         if raised is None:
             self._solve(self._planner.back_pose(self._hand), 0.0)
-            return self._go("over", now_s)
+            return self._go(Phase.OVER, now_s)
         self._solve(raised, 0.0)
-        return self._go("raise", now_s)
+        return self._go(Phase.RAISE, now_s)
 
     def _tick_raise(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         self._solve(self._planner.back_pose(self._hand), 0.0)
-        return self._go("over", now_s)
+        return self._go(Phase.OVER, now_s)
 
     def _tick_over(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         self._solve(self._lever.hand_pose(self._angle_cmd, self._radius, -self.params.clearance, self._hand), 0.0)
-        return self._go("above", now_s)
+        return self._go(Phase.ABOVE, now_s)
 
     def _tick_above(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
-        self._fz_tare = float(state["ft"][FT_RIGHT_HAND]["fz"])
-        self._force = 0.0
+        self._senses.fz_tare = float(state["ft"][FT_RIGHT_HAND]["fz"])
+        self._senses.force = 0.0
         self._depth = -self.params.clearance
-        return self._go("descend", now_s)
+        return self._go(Phase.DESCEND, now_s)
 
     def _tick_descend(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
-        turned = self._seen_fresh and self._angle_seen - self._angle_start > CONTACT_TURN_RAD
-        if self._force >= self.params.contact_force or turned:
+        turned = self._senses.seen_fresh and self._senses.angle_seen - self._angle_start > CONTACT_TURN_RAD
+        if self._senses.force >= self.params.contact_force or turned:
             self._figure("contact_depth_mm", 1000.0 * self._depth)
             self._progress = (now_s, self._angle())
-            return self._go("push", now_s)
+            return self._go(Phase.PUSH, now_s)
         if self._depth > DESCEND_DEPTH_M:
-            return self._go("confirm", now_s)
+            return self._go(Phase.CONFIRM, now_s)
         self._depth += self.params.descend_speed * dt
         self._stream(self._angle_cmd, dt)
         return SkillStatus.RUNNING
 
     def _tick_confirm(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         """The hand held DESCEND_DEPTH_M below the handle's top, no contact felt: look again."""
-        if self._seen_fresh and self._angle_seen - self._angle_start > CONTACT_TURN_RAD:
+        if self._senses.seen_fresh and self._senses.angle_seen - self._angle_start > CONTACT_TURN_RAD:
             self._figure("contact_depth_mm", 1000.0 * self._depth)
-            self._figure("contact_by_look_deg", math.degrees(self._angle_seen - self._angle_start))
+            self._figure("contact_by_look_deg", math.degrees(self._senses.angle_seen - self._angle_start))
             self._progress = (now_s, self._angle())
-            return self._go("push", now_s)
+            return self._go(Phase.PUSH, now_s)
         # unturned counts only in a look taken since the hand stopped: one from the descent may
         # predate a light lever's yielding
-        looked = self._seen_fresh and self._seen_at_s >= self._phase_s
-        if looked or now_s - self._phase_s > CONFIRM_S:
+        looked = self._senses.seen_fresh and self._senses.seen_at_s >= self.phases.since_s
+        if looked or self.phases.elapsed(now_s) > CONFIRM_S:
             seen = (
-                f"the lever seen still at {math.degrees(self._angle_seen):.1f} deg"
+                f"the lever seen still at {math.degrees(self._senses.angle_seen):.1f} deg"
                 if looked
                 else f"the lever not seen since the hand stopped ({CONFIRM_S:g} s)"
             )
             self._abort(
                 now_s,
                 f"no contact with the handle {1000 * (self._depth + self.params.clearance):.0f} mm "
-                f"down (wrist force {self._force:.1f} N; {seen})",
+                f"down (wrist force {self._senses.force:.1f} N; {seen})",
             )
             return SkillStatus.RUNNING
         for g in PUSH_GROUPS:
@@ -381,28 +385,26 @@ class PushLever(Skill):
         if angle >= self._done_rad and self._pushed_home(now_s):
             self._figure("angle_turned_deg", math.degrees(angle - self._angle_start))
             return self._go_lift(now_s, None)
-        if self._force > 1.5 * p.force_limit:
-            self._abort(now_s, f"wrist force {self._force:.0f} N beyond 1.5 x the limit {p.force_limit:g} N")
+        if self._senses.force > 1.5 * p.force_limit:
+            self._abort(now_s, f"wrist force {self._senses.force:.0f} N beyond 1.5 x the limit {p.force_limit:g} N")
             return SkillStatus.RUNNING
         if angle - self._progress[1] > STALL_PROGRESS_RAD:
             self._progress = (now_s, angle)
-        elif now_s - self._progress[0] > p.stall_time and self._force > 0.8 * self._desired_force:
+        elif now_s - self._progress[0] > p.stall_time and self._senses.force > 0.8 * self._desired_force:
             if self._desired_force >= p.force_limit:
                 self._abort(
                     now_s,
                     f"the lever did not move at the force limit {p.force_limit:g} N "
-                    f"(measured {self._force:.0f} N, stuck at {math.degrees(angle):.1f} deg)",
+                    f"(measured {self._senses.force:.0f} N, stuck at {math.degrees(angle):.1f} deg)",
                 )
                 return SkillStatus.RUNNING
             self._desired_force = min(p.force_limit, self._desired_force + FORCE_STEP_FRACTION * p.push_force)
             self._progress = (now_s, angle)
         # The admittance: the commanded place on the arc yields to the measured force.
         k_a = p.push_speed / p.push_force
-        speed = float(np.clip(k_a * (self._desired_force - self._force), -p.push_speed, p.push_speed))
+        speed = float(np.clip(k_a * (self._desired_force - self._senses.force), -p.push_speed, p.push_speed))
         self._angle_cmd = float(np.clip(self._angle_cmd + speed * dt / self._radius, self._angle_start, end))
-        self._force_sum += self._force
-        self._force_n += 1
-        self._force_max = max(self._force_max, self._force)
+        self._senses.count_push()
         self._stream(self._angle_cmd, dt)
         return SkillStatus.RUNNING
 
@@ -421,7 +423,7 @@ class PushLever(Skill):
         for orient in (True, False):
             try:
                 self._solve(away, self._drop(), orient=orient)
-                return self._go("retreat", now_s)
+                return self._go(Phase.RETREAT, now_s)
             except IKError as err:
                 miss = err
         self.ctx.log("WARN", f"push_lever: retreat step skipped, whole-body IK failed: {miss}")
@@ -434,14 +436,14 @@ class PushLever(Skill):
         # The hand out to the side while the pelvis rises: from there the arm drops to the start
         # posture without sweeping the wrist across the torso.
         self._solve(pin.SE3(np.eye(3), CLEAR_HAND_M), 0.0, orient=False)
-        return self._go("clear", now_s)
+        return self._go(Phase.CLEAR, now_s)
 
     def _tick_clear(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         self._targets = dict(self._start_posture)
         self._send()
-        return self._go("stand", now_s)
+        return self._go(Phase.STAND, now_s)
 
     def _tick_stand(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
@@ -469,11 +471,15 @@ class PushLever(Skill):
         push force for STOP_SETTLE_S (the stop holds it there)."""
         if self._planner.angle_goal <= math.radians(self.params.angle):
             return True
-        held = now_s - self._progress[0] > STOP_SETTLE_S and self._force > 0.8 * self._desired_force
+        held = now_s - self._progress[0] > STOP_SETTLE_S and self._senses.force > 0.8 * self._desired_force
         return self._angle_cmd >= self._planner.angle_goal - 1e-3 or held
 
-    def _go(self, phase: str, now_s: float) -> SkillStatus:
-        self._phase, self._phase_s = phase, now_s
+    @property
+    def _phase(self) -> Phase:
+        return self.phases.phase
+
+    def _go(self, phase: Phase, now_s: float) -> SkillStatus:
+        self.phases.advance(phase, now_s)
         return SkillStatus.RUNNING
 
     def _go_lift(self, now_s: float, failure: str | None) -> SkillStatus:
@@ -490,7 +496,7 @@ class PushLever(Skill):
                 self.ctx.log("WARN", f"push_lever: lift off skipped, whole-body IK failed: {err}")
                 self._skipped_back_step()
                 return self._stand_up(now_s, None)
-        return self._go("lift", now_s)
+        return self._go(Phase.LIFT, now_s)
 
     def _skipped_back_step(self) -> None:
         self.figures["standing_back_steps_skipped"] = int(self.figures.get("standing_back_steps_skipped", 0)) + 1
@@ -503,14 +509,14 @@ class PushLever(Skill):
         self._push_end_s = min(self._push_end_s, now_s)
         self._targets = dict(self._start_posture)
         self._send()
-        return self._go("stand", now_s)
+        return self._go(Phase.STAND, now_s)
 
     def _abort(self, now_s: float, reason: str) -> None:
         """Fail safely: with the hand near the valve, lift off and stand first; else just stop."""
-        if self._phase in ("look",):
+        if self._phase is Phase.LOOK:
             self._failure = reason
             return
-        if self._phase in ("plan", "raise", "over", "above"):
+        if self._phase in HAND_CLEAR:
             self._stand_up(now_s, reason)
             return
         self._go_lift(now_s, reason)
@@ -559,7 +565,7 @@ class PushLever(Skill):
         err, worst = max((abs(float(q[JOINT_SLOTS[j]]) - v), j) for j, v in self._targets.items())
         if err <= ARRIVE_TOLERANCE_RAD:
             return False
-        if now_s - self._phase_s > MOVE_TIMEOUT_S:
+        if self.phases.elapsed(now_s) > MOVE_TIMEOUT_S:
             if self._phase in STANDING_BACK:
                 # Standing back must end: what the supervisor holds now is where the robot stays.
                 return False
@@ -580,48 +586,25 @@ class PushLever(Skill):
         return None
 
     def _sense(self, state: np.ndarray) -> None:
-        """Filtered push force (N, positive pressing the handle), pelvis height, and the two angles."""
-        fz = float(state["ft"][FT_RIGHT_HAND]["fz"]) - self._fz_tare
-        push = -PUSH_AXIS_SIGN * fz / math.cos(self._hand.tilt_rad) * FZ_SIGN
-        self._force += FORCE_FILTER * (push - self._force)
-        if self._phase == "look":
+        """Filtered push force, pelvis height, and the two angles."""
+        self._senses.feel(float(state["ft"][FT_RIGHT_HAND]["fz"]), self._hand.tilt_rad)
+        if self._phase is Phase.LOOK:
             return
         pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME)
-        self._pelvis_min = min(self._pelvis_min, float(pelvis.translation[2]))
+        self._senses.pelvis_min = min(self._senses.pelvis_min, float(pelvis.translation[2]))
         palm = self._T_odom_robot.inverse() * self.ctx.odometry.frame_pose(state, PALM_FRAME)
-        if self._phase in ("push", "descend", "confirm"):
+        if self._phase in (Phase.PUSH, Phase.DESCEND, Phase.CONFIRM):
             contact = palm.translation + palm.rotation @ CONTACT_IN_PALM
-            self._angle_arc = self._lever.angle_of(contact, self._radius, self._depth)
-        est = self.ctx.perception.estimate(self.ctx.clock())
-        self._seen_fresh = est is not None and est.kind == "lever" and est.age_s < FRESH_S
-        if self._seen_fresh:
-            self._angle_seen, self._seen_s = est.angle_rad, self.ctx.clock()
-            self._seen_at_s = self._seen_s - est.age_s  # when the frame behind it was taken
+            self._senses.angle_arc = self._lever.angle_of(contact, self._radius, self._depth)
+        self._senses.look(self.ctx.perception.estimate(self.ctx.clock()), self.ctx.clock())
 
     def _angle(self) -> float:
-        """The lever's angle: perception's while it sees the lever, else the hand's arc (the hand
-        hides the handle from the head camera for much of the push)."""
-        if self._seen_fresh or not math.isfinite(self._angle_arc):
-            return self._angle_seen if math.isfinite(self._angle_seen) else self._angle_start
-        return self._angle_arc
+        return self._senses.angle(self._angle_start)
 
     def _figure(self, key: str, value: float) -> None:
         self.figures[key] = round(float(value), 4)
 
     def _report(self, now_s: float) -> None:
-        # The lever's final angle: perception's look after the hand let go (nothing hides the
-        # handle then), else the last measure during the push.
-        final = self._angle_seen if self._seen_s >= self._push_end_s else self._angle()
-        self._figure("lever_angle_deg", math.degrees(final))
-        if math.isfinite(self._angle_seen):
-            self._figure("lever_angle_seen_deg", math.degrees(self._angle_seen))
-        if math.isfinite(self._angle_arc):
-            self._figure("lever_angle_arc_deg", math.degrees(self._angle_arc))
-        if self._force_n:
-            self._figure("push_force_mean_n", self._force_sum / self._force_n)
-            self._figure("push_force_max_n", self._force_max)
-        self._figure("force_reached_n", self._desired_force)
-        if math.isfinite(self._pelvis_z0) and math.isfinite(self._pelvis_min):
-            self._figure("pelvis_drop_mm", 1000.0 * (self._pelvis_z0 - self._pelvis_min))
+        for key, value in self._senses.figures(self._angle_start, self._push_end_s, self._desired_force).items():
+            self._figure(key, value)
         self._figure("sim_time_s", now_s - self.started_s)
-        self.outputs["lever_angle_deg"] = self.figures["lever_angle_deg"]

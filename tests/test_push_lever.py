@@ -17,7 +17,7 @@ import pytest
 
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from motion.lever_plan import LeverGeometry, PushPlanner
-from skills.turn_lever import PushLever, PushLeverParams
+from skills.push_lever import PushLever, PushLeverParams
 from supervisor.requests import GROUPS
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
