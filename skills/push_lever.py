@@ -36,7 +36,6 @@ keeps the lever in view; the right hand's fingers stay as they are) and knows th
 
 from __future__ import annotations
 
-import enum
 import math
 from typing import Any
 
@@ -53,8 +52,6 @@ from motion.lever_plan import (
     PALM_FRAME,
     PELVIS_FRAME,
     PUSH_GROUPS,
-    RETREAT_M,
-    STOP_RAD,
     STOP_REACHED_RAD,
     WAYPOINT_TOLERANCE_M,
     LeverGeometry,
@@ -63,9 +60,9 @@ from motion.lever_plan import (
 from motion.odometry import stance_pose
 from skills.blackboard import BlackboardContract
 from skills.phases import PhaseMachine
+from skills.push_lever_back import StandingBack
 from skills.push_lever_config import (
     ARRIVE_TOLERANCE_RAD,
-    CLEAR_HAND_M,
     CONFIRM_S,
     CONTACT_TURN_RAD,
     DESCEND_DEPTH_M,
@@ -79,56 +76,18 @@ from skills.push_lever_config import (
     STOP_SETTLE_S,
     PushLeverParams,
 )
+from skills.push_lever_phases import HAND_CLEAR, STANDING_BACK, TRANSITIONS, Phase
 from skills.push_lever_senses import LeverSenses
 from skills.skill import Skill, SkillStatus
 from supervisor.client import SupervisorClient
 from supervisor.requests import GROUPS, Verdict
 
 
-class Phase(enum.StrEnum):
-    """The push's phases, in order (see the module's docstring); lift to stand is the way back."""
-
-    LOOK = "look"
-    PLAN = "plan"
-    RAISE = "raise"
-    OVER = "over"
-    ABOVE = "above"
-    DESCEND = "descend"
-    CONFIRM = "confirm"
-    PUSH = "push"
-    LIFT = "lift"
-    RETREAT = "retreat"
-    CLEAR = "clear"
-    STAND = "stand"
-
-
-#: Every phase after look may end in stand: a failure with the hand off the valve stands up at once.
-#: A failure with the hand near the valve lifts off first (descend, confirm, push -> lift); a step of
-#: the way back that is refused or out of reach is skipped (lift -> clear, anything -> stand).
-TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
-    Phase.LOOK: (Phase.PLAN,),
-    Phase.PLAN: (Phase.RAISE, Phase.OVER, Phase.STAND),
-    Phase.RAISE: (Phase.OVER, Phase.STAND),
-    Phase.OVER: (Phase.ABOVE, Phase.STAND),
-    Phase.ABOVE: (Phase.DESCEND, Phase.STAND),
-    Phase.DESCEND: (Phase.PUSH, Phase.CONFIRM, Phase.LIFT, Phase.STAND),
-    Phase.CONFIRM: (Phase.PUSH, Phase.LIFT, Phase.STAND),
-    Phase.PUSH: (Phase.LIFT, Phase.STAND),
-    Phase.LIFT: (Phase.RETREAT, Phase.CLEAR, Phase.STAND),
-    Phase.RETREAT: (Phase.CLEAR, Phase.STAND),
-    Phase.CLEAR: (Phase.STAND,),
-    Phase.STAND: (),
-}
-STANDING_BACK = frozenset({Phase.LIFT, Phase.RETREAT, Phase.CLEAR, Phase.STAND})
-#: Phases that end, on a failure, by standing up straight: the hand is not near the handle yet.
-HAND_CLEAR = frozenset({Phase.PLAN, Phase.RAISE, Phase.OVER, Phase.ABOVE})
-
-
 def _measured_joints(state: np.ndarray, names: tuple[str, ...]) -> dict[str, float]:
     return {n: float(state["joint"]["pos"][JOINT_SLOTS[n]]) for n in names}
 
 
-class PushLever(Skill):
+class PushLever(StandingBack, Skill):
     name = "push_lever"
     doc = (
         "Push a lever valve down to `angle` with the right hand's edge, lowering the pelvis, the push "
@@ -408,62 +367,7 @@ class PushLever(Skill):
         self._stream(self._angle_cmd, dt)
         return SkillStatus.RUNNING
 
-    def _tick_lift(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
-        if self._hold(now_s, state):
-            return SkillStatus.RUNNING
-        # Away from the handle (back along the push line) and towards the robot, still crouched.
-        at = self._handle_angle()
-        pose = self._lever.hand_pose(at, self._radius, -self.params.clearance, self._hand)
-        away = pin.SE3(
-            pose.rotation, pose.translation + RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(at))
-        )
-        # Out of reach, the hand's place matters more than its orientation; and with neither, the
-        # hand goes out to the side from here: straight to the start posture it would sweep down
-        # through the handle (world 9: 46 deg more on a light lever, and the robot onto one foot).
-        for orient in (True, False):
-            try:
-                self._solve(away, self._drop(), orient=orient)
-                return self._go(Phase.RETREAT, now_s)
-            except IKError as err:
-                miss = err
-        self.ctx.log("WARN", f"push_lever: retreat step skipped, whole-body IK failed: {miss}")
-        self._skipped_back_step()
-        return self._tick_retreat(now_s, dt, state)
-
-    def _tick_retreat(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
-        if self._hold(now_s, state):
-            return SkillStatus.RUNNING
-        # The hand out to the side while the pelvis rises: from there the arm drops to the start
-        # posture without sweeping the wrist across the torso.
-        self._solve(pin.SE3(np.eye(3), CLEAR_HAND_M), 0.0, orient=False)
-        return self._go(Phase.CLEAR, now_s)
-
-    def _tick_clear(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
-        if self._hold(now_s, state):
-            return SkillStatus.RUNNING
-        self._targets = dict(self._start_posture)
-        self._send()
-        return self._go(Phase.STAND, now_s)
-
-    def _tick_stand(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
-        if self._hold(now_s, state):
-            return SkillStatus.RUNNING
-        self.on_halt()  # release the groups: the supervisor holds the standing posture
-        self._report(now_s)
-        if self._failure is not None:
-            return self.fail(self._failure)
-        return self.succeed(
-            f"lever pushed to {self.figures['lever_angle_deg']:.1f} deg (asked {self.params.angle:g}), "
-            f"mean push {self.figures.get('push_force_mean_n', 0.0):.0f} N, "
-            f"pelvis down {self.figures.get('pelvis_drop_mm', 0.0):.0f} mm, standing again"
-        )
-
     # --- helpers ---------------------------------------------------------------------------------
-
-    def _handle_angle(self) -> float:
-        """Where the handle is, for the hand's way off it: where the push sent the hand, but never
-        past the stop, which holds the handle there."""
-        return min(self._angle_cmd, STOP_RAD)
 
     def _pushed_home(self, now_s: float) -> bool:
         """Whether the push may end at a lever at its goal: any goal but the stop at once; the stop
@@ -482,35 +386,6 @@ class PushLever(Skill):
         self.phases.advance(phase, now_s)
         return SkillStatus.RUNNING
 
-    def _go_lift(self, now_s: float, failure: str | None) -> SkillStatus:
-        self._push_end_s = min(self._push_end_s, now_s)
-        if failure is not None and self._failure is None:
-            self._failure = failure
-        off = self._lever.hand_pose(self._handle_angle(), self._radius, -self.params.clearance, self._hand)
-        try:
-            self._solve(off, self._drop())
-        except IKError:
-            try:  # the hand's place matters more than its orientation to get it off the handle
-                self._solve(off, self._drop(), orient=False)
-            except IKError as err:
-                self.ctx.log("WARN", f"push_lever: lift off skipped, whole-body IK failed: {err}")
-                self._skipped_back_step()
-                return self._stand_up(now_s, None)
-        return self._go(Phase.LIFT, now_s)
-
-    def _skipped_back_step(self) -> None:
-        self.figures["standing_back_steps_skipped"] = int(self.figures.get("standing_back_steps_skipped", 0)) + 1
-
-    def _stand_up(self, now_s: float, why: str | None) -> SkillStatus:
-        """Straight to the start posture (upright, balanced), the rest of the way back skipped;
-        `why` (if any) is the failure the skill reports once standing."""
-        if why is not None:
-            self._failure = why if self._failure is None else f"{self._failure}; {why}"
-        self._push_end_s = min(self._push_end_s, now_s)
-        self._targets = dict(self._start_posture)
-        self._send()
-        return self._go(Phase.STAND, now_s)
-
     def _abort(self, now_s: float, reason: str) -> None:
         """Fail safely: with the hand near the valve, lift off and stand first; else just stop."""
         if self._phase is Phase.LOOK:
@@ -520,10 +395,6 @@ class PushLever(Skill):
             self._stand_up(now_s, reason)
             return
         self._go_lift(now_s, reason)
-
-    def _finish_failed(self, reason: str) -> SkillStatus:
-        self._report(self.ctx.clock())
-        return self.fail(reason)
 
     def _drop(self) -> float:
         span = math.radians(self.params.angle) - self._angle_start

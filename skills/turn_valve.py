@@ -14,13 +14,10 @@ opened on the rim and perception has fused a few fresh detections that agree. Wh
 turns the wheel the tracker lags the motion and the arm hides spokes, so a spoke angle read then
 can be off by tens of degrees; at rest it is good to a degree or two. (Read before the hand backs
 off, not after: backed off towards the camera, the forearm hides every spoke and the detector
-finds no wheel; the back-off's own drag, if any, shows in the next reading.) The tracker's spoke
-angle is known only modulo the spoke pitch, so the reading is unwrapped against the hand's travel
-along the rim since the last reading (scaled by the wheel's turn per hand travel measured in
-earlier arcs), which is good to a few degrees per cycle. Each arc starts where the hand holds the
-rim and is planned to what the last reading says is left plus the arm's lag (the hand ends an arc
-short of its last posture by the deflection that holds the wheel's resistance: a few degrees,
-whatever the arc's length, read after each arc), so the last arc lands on the request; the skill
+finds no wheel; the back-off's own drag, if any, shows in the next reading.) `skills.turn_count`
+unwraps the reading against the hand's travel, good to a few degrees per cycle. Each arc starts
+where the hand holds the rim and is planned to what the last reading says is left plus the arm's
+lag, so the last arc lands on the request; the skill
 succeeds on a reading within `tolerance` (2 deg) of it, short by more another cycle turns the rest,
 or, if perception does not confirm it at rest, on the calibrated hand travel, and it says so, once
 the open hand has backed off the rim.
@@ -29,10 +26,9 @@ A hand that travels while the wheel does not (read at rest) is slipping: the ski
 regrasps, the fingers closed further. Without a reading at rest (on a small or low wheel the arm
 hides most of it from the head) no slip is judged: the angle perception saw while the hand moved
 lags the wheel by tens of degrees and would read as one, so the calibrated hand travel counts and
-the cycle counts as a rest miss. A wheel
-that holds the hand back (too stiff for the arm and wrist) fails the skill safely: the motion is
-stopped, the hand opened, and the reason says how far it got and what the supervisor reported
-about the torques.
+the cycle counts as a rest miss. A wheel that holds the hand back (too stiff for the arm and
+wrist) fails the skill safely: the motion is stopped, the hand opened, and the reason says how far
+it got and what the supervisor reported about the torques.
 
 What it must not do: read the simulator (the valve angle is perception's), hold the rim by
 anything but the fingers' friction, or write hubo-ref.
@@ -43,7 +39,6 @@ from __future__ import annotations
 import enum
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -61,40 +56,20 @@ from skills.hand import (
     hand_ft,
     rim_angle_clear_of_spokes,
 )
-from skills.params import param
 from skills.phases import PhaseMachine
 from skills.push_lever import PushLever
 from skills.skill import Skill, SkillStatus
-
-ARC_STEP_RAD = math.radians(3.0)  # IK points along the arc
-#: Goal keys (all optional): the blackboard's valve, and grasp's output when the rim is held already.
-GOAL_KEYS = ("valve", "grasp")
-HELD_KEYS = ("centre", "normal", "radius_m", "rim_angle_deg")
-#: Back-offs tried after letting go, as shares of regrasp_standoff: as far as the arm reaches from
-#: where the turn left it (at the end of a long arc the elbow is near its range).
-BACKOFF_SHARES = (1.0, 0.6, 0.3)
-#: Fresh detections at rest agree when their spoke angles lie within this of each other: at rest the
-#: tracker settles to well under a degree, and one still converging after the arm moved does not.
-REST_SPREAD_RAD = math.radians(1.5)
-#: The wheel turns only as the hand pushes it: between two readings at rest it turned no less than
-#: this back and no more than the hand's travel plus this (the grasp's check pull and the fingers
-#: opening move it a few degrees). Of the turns a reading allows modulo the spoke pitch, only those
-#: in that window are the wheel's; a slipping hand's travel would otherwise pick a pitch too many.
-REST_MARGIN_RAD = math.radians(12.0)
-#: A stiff wheel holds still until the arm's compliance has built up its resistance torque (60 N on
-#: the rim: about 9 deg of the planned arc lost); an arc shorter than this that left the hand where
-#: it was is pushed again, this much longer, before the wheel counts as stuck.
-SHORT_ARC_RAD = math.radians(20.0)
-PUSH_MORE_RAD = math.radians(10.0)
-#: The arm's and the grip's compliance: the hand ends an arc short of the posture it was sent to,
-#: by the deflection that holds the wheel's resistance (the wheel stops when the push drops below
-#: its friction), whatever the arc's length. The planned arc is what is left plus that lag, read at
-#: rest after each arc (before the first, LAG_PRIOR_RAD: 2.7 deg measured at 15 N on the rim), at
-#: most LAG_MAX_RAD: one reading a few degrees off must not make the last arc overshoot.
-LAG_PRIOR_RAD = math.radians(3.0)
-LAG_MAX_RAD = math.radians(15.0)
-#: After a slip the regrasp closes the fingers this much further (as a share of closed), up to closed.
-GRIP_STEP = 0.3
+from skills.turn_count import TurnCount, wrap
+from skills.turn_valve_config import (
+    ARC_STEP_RAD,
+    BACKOFF_SHARES,
+    GOAL_KEYS,
+    GRIP_STEP,
+    HELD_KEYS,
+    PUSH_MORE_RAD,
+    SHORT_ARC_RAD,
+    TurnValveParams,
+)
 
 
 class Phase(enum.StrEnum):
@@ -120,57 +95,6 @@ TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
     Phase.LETGO: (Phase.REST,),
     Phase.BACKOFF: (Phase.GRASP,),
 }
-
-
-def _wrap(angle: float, period: float) -> float:
-    return (angle + period / 2.0) % period - period / 2.0
-
-
-@dataclass(frozen=True)
-class TurnValveParams:
-    angle: float = param(
-        360.0, "how far to turn, counter-clockwise as seen from the front", unit="deg", min=1.0, max=1080.0
-    )
-    step: float = param(
-        80.0, "the most one grasp turns the wheel (the arm may stop it sooner)", unit="deg", min=10.0, max=150.0
-    )
-    grasp_angle: float = param(
-        -45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0
-    )
-    turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
-    tolerance: float = param(
-        2.0,
-        "turned when the angle read at rest is within this of the requested angle "
-        "(the reading at rest is good to a degree or two; short by more, another cycle "
-        "turns the rest)",
-        unit="deg",
-        min=0.5,
-        max=30.0,
-    )
-    slip_ratio: float = param(
-        0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1", min=0.05, max=0.95
-    )
-    max_cycles: int = param(10, "grasp-turn-release cycles before giving up", min=1, max=30)
-    regrasp_standoff: float = param(0.07, "pre-grasp stand-off for the regrasps", unit="m", min=0.03, max=0.3)
-    rest_detections: int = param(
-        3,
-        "fresh, agreeing detections perception must fuse with the hand at rest "
-        "(the fingers open on the rim) before the angle is read at rest",
-        min=1,
-        max=20,
-    )
-    rest_timeout: float = param(
-        3.0, "longest wait for that reading; without it the hand's travel counts", unit="s", min=0.5, max=30.0
-    )
-    finger_force_scale: float = param(
-        1.0,
-        "the fingers' target while turning, as a share of closed: below 1 the "
-        "finger drive holds them part-open on the rim, a loose grip (for testing "
-        "slip); each slip's regrasp closes them 0.3 further",
-        unit="1",
-        min=0.3,
-        max=1.0,
-    )
 
 
 class TurnValve(Skill):
@@ -207,25 +131,9 @@ class TurnValve(Skill):
         self.pregrasp_joints: dict[str, float] | None = None  # the first grasp's, the regrasps' IK seed
         self.cycles = 0
         self.slips = 0
-        self.spokes = 1
         self.fz_peak = 0.0
-        # perception's spoke angle, each new fused value (time, rad), and unwrapped across them
-        self._last_update_s = -math.inf
-        self.last_angle: float | None = None
-        self.unwrapped = 0.0
-        self.fresh: list[float] = []  # spoke angles fused since the current rest began
-        # the turn, in rad from the first reading at rest: the last reading at rest, and since then
-        # the hand's travel and what it predicts
-        self.origin: float | None = None
-        self.at_rest = 0.0
-        self.hand_since_rest = 0.0
-        self.arc_since_rest = 0.0
-        self.turned = 0.0  # best estimate: the last reading at rest plus the predicted turn since
-        self.hand_turned = 0.0
-        self.confirmed = False  # `turned` is a reading at rest (not a prediction)
+        self.count = TurnCount()  # the turn, from perception's spoke angle and the hand's travel
         self.min_arc = 0.0  # rad: the next arc's least (a short arc the wheel held back, pushed again)
-        self.lag = LAG_PRIOR_RAD  # the planned arc the wheel did not turn (the arm's and grip's compliance)
-        self.hand_ratio = 0.95  # the wheel's turn per rad of the hand's travel
         self.done = ""  # the success reason, once the turn is read within tolerance (the hand backs off)
         self.holding = False  # the fingers closed on the rim after a grasp, the arc not yet turned
         self.plan: dict[str, float] = {}  # the arc sent: where it began, how long, what was seen then
@@ -261,36 +169,6 @@ class TurnValve(Skill):
     def _grip(self) -> None:
         self.m.fingers(FINGERS_CLOSED * self.grip)
 
-    # --- perception's angle -------------------------------------------------------------------------
-
-    def _track_angle(self, now_s: float) -> None:
-        """Follow the spoke angle: unwrapped over the spoke symmetry (for the motion's cross-check)
-        and kept as fresh readings for the rest phase. Only the angle: the rim's place stays what was
-        seen before the arm rose in front of it (see grasp)."""
-        est = self.ctx.perception.estimate(now_s)
-        if est is None or est.kind != "wheel" or est.last_update_s <= self._last_update_s:
-            return
-        self._last_update_s = est.last_update_s
-        self.spokes = est.spoke_count or 1
-        if self.last_angle is not None:
-            self.unwrapped += _wrap(est.angle_rad - self.last_angle, self.period)
-        self.last_angle = est.angle_rad
-        self.fresh.append(est.angle_rad)
-
-    @property
-    def period(self) -> float:
-        return 2.0 * math.pi / max(self.spokes, 1)
-
-    def _rest_reading(self) -> float | None:
-        """The spoke angle at rest, once the last `rest_detections` fresh ones agree, else None."""
-        n = self.params.rest_detections
-        if len(self.fresh) < n:
-            return None
-        last = self.fresh[-1]
-        if max(abs(_wrap(a - last, self.period)) for a in self.fresh[-n:]) > REST_SPREAD_RAD:
-            return None
-        return last
-
     # --- the cycle ----------------------------------------------------------------------------------
 
     def on_tick(self, now_s: float) -> SkillStatus:
@@ -305,7 +183,8 @@ class TurnValve(Skill):
                     else self.fail(self.delegate.reason)
                 )
             return SkillStatus.RUNNING
-        self._track_angle(now_s)
+        # only the spoke angle: the rim's place stays what was seen before the arm rose (see grasp)
+        self.count.track(self.ctx.perception.estimate(now_s))
         if self.phase is Phase.GRASP:
             self.m.keepalive()  # the grasp reads the answers; the groups it has not taken yet stay ours
             return self._tick_grasp(now_s)
@@ -362,14 +241,13 @@ class TurnValve(Skill):
         if status is SkillStatus.RUNNING:
             return status
         if status is SkillStatus.FAILURE:
-            return self.fail(f"grasp failed after {math.degrees(self.turned):.0f} deg turned: {self.child.reason}")
+            return self.fail(
+                f"grasp failed after {math.degrees(self.count.turned):.0f} deg turned: {self.child.reason}"
+            )
         self.held = self.child.outputs["grasp"]
         # the grasp's check pull turned the held wheel along: part of this cycle's hand travel
         pull = math.radians(self.held["pull_travel_deg"])
-        self.hand_since_rest += pull
-        self.arc_since_rest += pull
-        self.hand_turned += pull
-        self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
+        self.count.hand_moved(pull, pull)
         self.pregrasp_joints = self.pregrasp_joints or self.child.pregrasp_joints
         self.m.seed = dict(self.child.m.seed)
         self.m.held |= self.child.m.held
@@ -385,8 +263,8 @@ class TurnValve(Skill):
         site = self.m.site_pose(state)
         # the arc starts where the hand holds the rim: the grasp's check pull moved it along
         phi0 = math.radians(self.held.get("measured_rim_angle_deg", self.held["rim_angle_deg"]))
-        remaining = math.radians(self.params.angle) - self.turned
-        want = min(math.radians(self.params.step), max(remaining + self.lag, self.min_arc))
+        remaining = math.radians(self.params.angle) - self.count.turned
+        want = min(math.radians(self.params.step), max(remaining + self.count.lag, self.min_arc))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
@@ -418,7 +296,7 @@ class TurnValve(Skill):
             "arc": arc,
             "duration": times[-1],
             "site_angle0": self.rim.angle_of(site.translation),
-            "unwrapped0": self.unwrapped,
+            "unwrapped0": self.count.unwrapped,
         }
         self.fz0 = hand_ft(state)[2]
         if not self.min_arc:  # a push again is part of the same cycle
@@ -440,10 +318,10 @@ class TurnValve(Skill):
         if self.phases.elapsed(now_s) < self.plan["duration"] + 0.6:
             return SkillStatus.RUNNING
         site = self.m.site_pose(state)
-        hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
+        hand = wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
         # perception's angle while moving, of the turns its angle allows modulo the spoke pitch the
         # one nearest the hand's travel: logged only (it lags the wheel while the hand moves it)
-        motion = hand + _wrap(self.unwrapped - self.plan["unwrapped0"] - hand, self.period)
+        motion = hand + wrap(self.count.unwrapped - self.plan["unwrapped0"] - hand, self.count.period)
         if hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
             # the arm's compliance took up the whole arc: push again from the same grip, further
             self.min_arc = self.plan["arc"] + PUSH_MORE_RAD
@@ -456,13 +334,10 @@ class TurnValve(Skill):
             self.phases.advance(Phase.PLAN, now_s, "the wheel held the hand back: push again")
             return SkillStatus.RUNNING
         self.min_arc = 0.0
-        self.hand_since_rest += hand
-        self.arc_since_rest += self.plan["arc"]
-        self.hand_turned += hand
-        self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
-        self.confirmed = False
+        self.count.hand_moved(hand, self.plan["arc"])
+        self.count.confirmed = False
         self.figures.update(
-            hand_turned_deg=round(math.degrees(self.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
+            hand_turned_deg=round(math.degrees(self.count.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
         )
         self.ctx.log(
             "INFO",
@@ -482,7 +357,7 @@ class TurnValve(Skill):
             return self._stop(
                 f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
                 f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
-                f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg"
+                f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.count.turned):.0f} deg"
             )
         return self._let_go(now_s)
 
@@ -526,24 +401,24 @@ class TurnValve(Skill):
     # --- reading the angle at rest --------------------------------------------------------------------
 
     def _enter_rest(self, now_s: float) -> None:
-        self.fresh = []  # only what perception fuses from now on: the arm has stopped moving
+        self.count.begin_rest()
         self.phases.advance(Phase.REST, now_s, "the hand still: read the angle")
 
     def _tick_rest(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        reading = self._rest_reading()
+        reading = self.count.rest_reading(self.params.rest_detections)
         if reading is None and self.phases.elapsed(now_s) < self.params.rest_timeout:
             return SkillStatus.RUNNING
-        if self.origin is None:
+        if self.count.origin is None:
             return self._at_origin(now_s, reading)
         self._count_turn(reading, held=self.holding)
-        turned_deg = math.degrees(self.turned)
+        turned_deg = math.degrees(self.count.turned)
         if self.holding:
             # the rim held after a grasp: turn what is left, or let go if the pull turned it
             if turned_deg >= self.params.angle - self.params.tolerance:
                 return self._let_go(now_s)
             self.phases.advance(Phase.PLAN, now_s, "the rim held: turn what is left")
             return SkillStatus.RUNNING
-        how = "read at rest" if self.confirmed else "by the hand's travel (perception did not confirm it at rest)"
+        how = "read at rest" if self.count.confirmed else "by the hand's travel (perception did not confirm it at rest)"
         self.figures.update(turned_deg=round(turned_deg, 1))
         if turned_deg >= self.params.angle - self.params.tolerance:
             over = turned_deg - self.params.angle
@@ -551,7 +426,7 @@ class TurnValve(Skill):
             # the hand backs off before the skill ends: a finger caught on the rim opens only
             # once it is off it (the back-offs between cycles drag the wheel by under 0.1 deg)
             self.done = (
-                f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.hand_turned):.0f} deg) "
+                f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.count.hand_turned):.0f} deg) "
                 f"in {self.cycles} cycle(s), {self.slips} slip(s){past}; the hand is open, off the rim"
             )
             return self._back_off(now_s, state)
@@ -564,15 +439,15 @@ class TurnValve(Skill):
     def _at_origin(self, now_s: float, reading: float | None) -> SkillStatus:
         """The first reading: where the turn is counted from (the newest estimate if none settles)."""
         if reading is None:
-            if self.last_angle is None:
+            if self.count.last_angle is None:
                 return self._stop("no valve in view: perception has no spoke angle to measure the turn by")
             self.ctx.log(
                 "WARN",
                 "turn_valve: perception's spoke angle did not settle before the turn; "
                 "counting from its newest estimate",
             )
-            reading = self.last_angle
-        self.origin = reading
+            reading = self.count.last_angle
+        self.count.origin = reading
         self.figures["rest_readings"] += 1
         if self.held is not None:
             self.phases.advance(Phase.PLAN, now_s, "the rim held already")
@@ -580,52 +455,24 @@ class TurnValve(Skill):
             self._start_grasp(now_s, None)
         return SkillStatus.RUNNING
 
-    def _unwrap(self, reading: float, predicted: float) -> float:
-        """The turn since the origin that `reading` (modulo the spoke pitch) gives: of the turns the
-        wheel can have made since the last reading at rest, the one nearest the prediction."""
-        nearest = predicted + _wrap(reading - self.origin - predicted, self.period)
-        lo, hi = self.at_rest - REST_MARGIN_RAD, self.at_rest + max(self.hand_since_rest, 0.0) + REST_MARGIN_RAD
-        k_lo, k_hi = math.ceil((lo - nearest) / self.period), math.floor((hi - nearest) / self.period)
-        possible = [nearest + k * self.period for k in range(k_lo, k_hi + 1)]
-        return min(possible, key=lambda c: abs(c - predicted)) if possible else nearest
-
     def _count_turn(self, reading: float | None, held: bool = False) -> None:
-        """Take a reading at rest (unwrapped against the hand's travel) or, without one, the hand's
-        travel; after an arc (not `held`, the reading after a grasp's pull) judge slip and
-        recalibrate the arc's lag and the hand's ratio."""
-        predicted = self.at_rest + self.hand_ratio * self.hand_since_rest
-        total = None if reading is None else self._unwrap(reading, predicted)
-        if total is None:
-            self.figures["rest_misses"] += 1
-            wheel = self.hand_ratio * self.hand_since_rest
-        else:
-            self.figures["rest_readings"] += 1
-            wheel = total - self.at_rest
-        # a pull's few degrees of hand travel the grip's compliance may take up whole: not a slip
-        slipped = not held and total is not None and wheel < self.params.slip_ratio * self.hand_since_rest
-        if slipped:
+        """Count the turn at rest (see `TurnCount.count`); a slip closes the regrasp's fingers further."""
+        counted = self.count.count(reading, held, self.params.slip_ratio)
+        self.figures["rest_readings" if counted.read else "rest_misses"] += 1
+        if counted.slipped:
             self.slips += 1
             self.grip = min(self.grip + GRIP_STEP, 1.0)
             self.figures.update(slips=self.slips, grip=round(self.grip, 2))
             self.ctx.log(
                 "WARN",
-                f"turn_valve: slip: the hand moved {math.degrees(self.hand_since_rest):.0f} deg, "
-                f"the wheel {math.degrees(wheel):.0f} deg; regrasping, the fingers "
+                f"turn_valve: slip: the hand moved {math.degrees(counted.hand_rad):.0f} deg, "
+                f"the wheel {math.degrees(counted.wheel_rad):.0f} deg; regrasping, the fingers "
                 f"{self.grip:.0%} closed",
             )
-        if total is not None:
-            if not held and not slipped and self.arc_since_rest > math.radians(5.0):
-                self.lag = min(max(self.arc_since_rest - wheel, 0.0), LAG_MAX_RAD)
-                self.hand_ratio = min(max(wheel / self.hand_since_rest, 0.5), 1.1)
-            self.at_rest, self.turned, self.confirmed = total, total, True
-        else:
-            self.at_rest = self.turned = self.at_rest + wheel
-            self.confirmed = False
-        self.hand_since_rest = self.arc_since_rest = 0.0
         self.ctx.log(
             "INFO",
             f"turn_valve: at rest after cycle {self.cycles}: "
-            f"{math.degrees(self.turned):.1f} deg turned ({'read' if total is not None else 'predicted'})",
+            f"{math.degrees(self.count.turned):.1f} deg turned ({'read' if counted.read else 'predicted'})",
         )
 
     def _stop(self, why: str) -> SkillStatus:

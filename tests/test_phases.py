@@ -10,7 +10,7 @@ import pytest
 
 from skills.phases import PhaseError, PhaseMachine
 
-PHASED_SKILLS = ("skills.turn_valve", "skills.grasp", "skills.push_lever", "skills.release", "skills.find_valve")
+PHASED_SKILLS = ("skills.turn_valve", "skills.grasp", "skills.push_lever_phases", "skills.release", "skills.find_valve")
 
 
 class Door(enum.StrEnum):
