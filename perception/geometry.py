@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
 ARC_SECTORS = 36  # sectors of a ring hypothesis whose inlier counts are capped separately
 #: A point set whose second principal spread is below this share of its first is a line (or a
 #: point): no plane or circle is determined by it.

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from perception.detections import Detection, LeverDetection, NotFound, WheelDetection
 from perception.geometry import wrap_angle
-from perception.valve_detector import Detection, LeverDetection, NotFound, WheelDetection
 
 
 @dataclass(frozen=True)

@@ -28,9 +28,11 @@ import pinocchio as pin
 
 from lowlevel.ach_status import AchStatus, ChannelError
 from lowlevel.camera_frame import CAMERA_FRAMES, CAMERA_REQUESTS, CameraFrame, CameraFrameError, request_bytes
+from perception.detections import Detection, NotFound, ValveTarget
+from perception.detector_config import DetectorConfig
 from perception.obstacle_map import BodyCapsules, ObstacleMap
 from perception.tracker import TrackerConfig, ValveEstimate, ValveTracker
-from perception.valve_detector import Detection, DetectorConfig, NotFound, ValveDetector, ValveTarget
+from perception.valve_detector import ValveDetector
 
 POSE_HISTORY = 8  # pose samples kept: a frame older than this many steps cannot be placed
 POSE_MATCH_S = 0.002  # a frame this close to one pose sample takes that pose as is

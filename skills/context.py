@@ -16,8 +16,8 @@ import numpy as np
 
 from lowlevel.messages import HUBO_STATE, read_state
 from motion.odometry import Odometry
+from perception.detections import ValveTarget
 from perception.obstacle_map import BodyCapsules
-from perception.valve_detector import ValveTarget
 from supervisor.client import SupervisorClient
 from supervisor.robot_model import RobotModel
 
