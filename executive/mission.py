@@ -8,7 +8,7 @@ types, unknown or missing parameters, wrong types and units, out-of-range values
 blackboard keys or ones read before anything writes them, bad YAML. Whether the world the mission
 names exists and is valid is checked by a `check_world` the caller passes (the mission format
 knows worlds only as a path or a mapping). Loading only reads and checks; building the py_trees
-tree is `executive.tree`'s job.
+tree is `executive.tree`'s job; the checked mission's types are `executive.mission_model`'s.
 """
 
 from __future__ import annotations
@@ -16,22 +16,38 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from executive.mission_model import (
+    BLACKBOARD_TYPES,
+    COMPOSITES,
+    DECORATORS,
+    LEAVES,
+    SCHEMA_VERSION,
+    TOP_KEYS,
+    Mission,
+    Node,
+    WorldCheck,
+    WorldRef,
+)
 from executive.registry import Registry, resolve_params
 from skills.params import Param
 from lowlevel.config_files import ConfigError, KeyPath, LoadedYaml, parse_yaml, read_yaml, short_repr, shorten_values
 from lowlevel.units import UNITS
 
-SCHEMA_VERSION = 1
-COMPOSITES = ("sequence", "selector", "parallel")
-DECORATORS = ("retry", "timeout", "inverter", "repeat", "guard")
-LEAVES = ("skill", "condition", "action")
-BLACKBOARD_TYPES = ("valve_estimate", "stance", "grasp", "number", "bool", "string")
-TOP_KEYS = ("schema_version", "name", "description", "world", "tick_hz", "budget", "parameters", "blackboard", "tree")
+__all__ = [
+    "BLACKBOARD_TYPES",
+    "SCHEMA_VERSION",
+    "Mission",
+    "Node",
+    "WorldCheck",
+    "WorldRef",
+    "load_mission",
+    "load_mission_doc",
+    "mission_from_text",
+]
+
 _NODE_FIELDS = {
     "sequence": ("name", "memory", "children", "budget"),
     "selector": ("name", "memory", "children", "budget"),
@@ -49,50 +65,6 @@ _PARAMETER_TYPES = ("float", "int", "bool", "str", "choice")
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 # What a blackboard key's `initial` may be, by the key's type; structured values start empty.
 _INITIAL_TYPES: dict[str, tuple[type, ...]] = {"number": (int, float), "bool": (bool,), "string": (str,)}
-
-
-@dataclass(frozen=True)
-class WorldRef:
-    """The world a mission names: a file (`path` as written) or an inline mapping (`inline`).
-
-    `at` is where the mission names it (file:line:col), for errors about the world.
-    """
-
-    mission: str  # the mission file
-    at: str
-    mission_dir: Path
-    path: str | None = None
-    inline: LoadedYaml | None = None
-
-
-WorldCheck = Callable[[WorldRef], list[str]]
-
-
-@dataclass
-class Node:
-    """One node of the checked tree; `kind` is a composite, decorator or leaf type."""
-
-    kind: str
-    name: str
-    path: KeyPath
-    children: list[Node] = field(default_factory=list)
-    options: dict[str, Any] = field(default_factory=dict)  # memory, policy, attempts, duration, count
-    leaf: str | None = None  # the registry name for leaves
-    params: dict[str, Any] = field(default_factory=dict)
-    budget_s: float | None = None
-
-
-@dataclass
-class Mission:
-    source: str
-    name: str
-    description: str
-    world: WorldRef | None
-    tick_hz: float
-    budget_s: float
-    parameters: dict[str, Any]
-    blackboard: dict[str, dict[str, Any]]
-    root: Node
 
 
 class _Checker:
