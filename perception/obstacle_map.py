@@ -27,7 +27,7 @@ import numpy as np
 import pinocchio as pin
 from scipy.spatial import cKDTree
 
-from lowlevel.camera_frame import CameraFrame
+from lowlevel.camera_frame import CameraFrame, Intrinsics
 
 
 @dataclass(frozen=True)
@@ -105,16 +105,37 @@ class ObstacleCloud:
         return len(self.points)
 
 
+@dataclass(frozen=True)
+class _PixelGrid:
+    """The pixels a frame is sampled on, and their lines of sight: fixed by the intrinsics and the
+    stride, so computed once per camera rather than per frame."""
+
+    stride: int
+    x_per_z: np.ndarray  # (H', W') camera-frame x / z of each sampled pixel
+    y_per_z: np.ndarray
+
+    @classmethod
+    def of(cls, k: Intrinsics, stride: int) -> _PixelGrid:
+        vv, uu = np.mgrid[0 : k.height : stride, 0 : k.width : stride]
+        return cls(stride, (uu.astype(float) - k.cx) / k.fx, (vv.astype(float) - k.cy) / k.fy)
+
+
 class ObstacleMap:
-    """Voxels the head camera's depth has marked, in the odometry frame."""
+    """Voxels the head camera's depth has marked, in the odometry frame.
+
+    The marks are kept as two arrays, the voxels' packed indices (sorted) and their counts, so a
+    frame's voxels are merged and the body's are forgotten without a Python loop over the map.
+    """
 
     def __init__(self, config: ObstacleMapConfig = ObstacleMapConfig()):
         self.config = config
+        self._grids: dict[Intrinsics, _PixelGrid] = {}
         self.reset()
 
     def reset(self) -> None:
         """Forget everything seen."""
-        self._hits: dict[tuple[int, int, int], int] = {}
+        self._keys = np.zeros(0, np.int64)  # packed voxel indices (`_pack`), ascending
+        self._counts = np.zeros(0, np.int64)  # frames each voxel was marked in
         self.frames = 0
 
     def integrate(self, frame: CameraFrame, T_map_camera: np.ndarray, body: BodyCapsules | None) -> int:
@@ -126,10 +147,13 @@ class ObstacleMap:
             return 0
         c = self.config
         k = frame.intrinsics
-        vv, uu = np.mgrid[0 : k.height : c.pixel_stride, 0 : k.width : c.pixel_stride]
-        z = frame.depth_m[vv, uu].astype(float)
+        grid = self._grids.get(k)
+        if grid is None:
+            grid = self._grids[k] = _PixelGrid.of(k, c.pixel_stride)
+        z = frame.depth_m[:: c.pixel_stride, :: c.pixel_stride].astype(float)
         ok = np.isfinite(z) & (z > 0.0) & (z < c.max_range_m)
-        pts = k.backproject(uu[ok], vv[ok], z[ok])
+        zk = z[ok]
+        pts = np.stack([grid.x_per_z[ok] * zk, grid.y_per_z[ok] * zk, zk], axis=-1)
         pts = pts @ T[:3, :3].T + T[:3, 3]
         pts = pts[pts[:, 2] > c.floor_z_m]
         if len(pts):
@@ -141,32 +165,40 @@ class ObstacleMap:
         self.frames += 1
         if not len(pts):
             return 0
-        keys = _unique_rows(np.floor(pts / c.voxel_m).astype(np.int64))
-        for key in map(tuple, keys.tolist()):
-            self._hits[key] = self._hits.get(key, 0) + 1
-        return len(keys)
+        index = np.floor(pts / c.voxel_m).astype(np.int64)
+        # a voxel too far from the origin to pack (beyond 31 km at 3 cm) is not kept
+        index = index[np.all(np.abs(index) < _HALF_RANGE, axis=1)]
+        if not len(index):
+            return 0
+        new = np.unique(_pack(index))
+        at = np.searchsorted(self._keys, new)
+        known = np.zeros(len(new), bool)
+        inside = at < len(self._keys)
+        known[inside] = self._keys[at[inside]] == new[inside]
+        self._counts[at[known]] += 1
+        self._keys = np.insert(self._keys, at[~known], new[~known])
+        self._counts = np.insert(self._counts, at[~known], 1)
+        return len(new)
 
     def _forget_inside(self, body: BodyCapsules) -> None:
-        if not self._hits:
+        if not len(self._keys):
             return
-        keys = np.array(list(self._hits), dtype=np.int64)
-        centres = (keys + 0.5) * self.config.voxel_m
+        centres = (_unpack(self._keys) + 0.5) * self.config.voxel_m
         # only the voxels in the body's bounding box can be inside it: the capsule distances for
         # the whole map cost more than the rest of a frame
-        near = body.near(centres, 0.0)
-        keys, centres = keys[near], centres[near]
-        if not len(keys):
+        near = np.flatnonzero(body.near(centres, 0.0))
+        if not len(near):
             return
-        inside = body.distance(centres) < 0.0
-        for key in map(tuple, keys[inside].tolist()):
-            del self._hits[key]
+        gone = near[body.distance(centres[near]) < 0.0]
+        self._keys = np.delete(self._keys, gone)
+        self._counts = np.delete(self._counts, gone)
 
     def occupied(self) -> np.ndarray:
         """Centres (M, 3) of the voxels marked in at least `min_hits` frames."""
-        keys = [k for k, n in self._hits.items() if n >= self.config.min_hits]
-        if not keys:
+        keys = self._keys[self._counts >= self.config.min_hits]
+        if not len(keys):
             return np.zeros((0, 3))
-        return (np.array(keys, dtype=float) + 0.5) * self.config.voxel_m
+        return (_unpack(keys) + 0.5) * self.config.voxel_m
 
     def snapshot(
         self, centre: np.ndarray, radius_m: float, exclude: Callable[[np.ndarray], np.ndarray] | None = None
@@ -180,18 +212,19 @@ class ObstacleMap:
         return ObstacleCloud(pts, 0.5 * math.sqrt(3.0) * self.config.voxel_m)
 
     def __len__(self) -> int:
-        return sum(n >= self.config.min_hits for n in self._hits.values())
+        return int(np.count_nonzero(self._counts >= self.config.min_hits))
 
 
-def _unique_rows(keys: np.ndarray) -> np.ndarray:
-    """The distinct rows of an (N, 3) int64 array, in ascending row order (as np.unique(axis=0)
-    gives them): the rows packed into one int64 each, 21 bits a column, since a 1-D unique is
-    an order of magnitude cheaper than the row-wise one. Voxel indices within +-2^20 of the
-    origin (31 km at 3 cm) pack exactly; the columns are offset to be non-negative first."""
-    off = keys + (1 << 20)
-    if off.min(initial=0) < 0 or off.max(initial=0) >= (1 << 21):
-        return np.unique(keys, axis=0)
-    packed = (off[:, 0] << 42) | (off[:, 1] << 21) | off[:, 2]
-    u = np.unique(packed)
-    mask = (1 << 21) - 1
-    return np.stack([(u >> 42) & mask, (u >> 21) & mask, u & mask], axis=1) - (1 << 20)
+#: Voxel indices pack into one int64, 21 bits a column offset to be non-negative: indices within
+#: +-2^20 of the origin (31 km at 3 cm) pack exactly, and packed order is row order.
+_HALF_RANGE = 1 << 20
+_COLUMN = (1 << 21) - 1
+
+
+def _pack(index: np.ndarray) -> np.ndarray:
+    off = index + _HALF_RANGE
+    return (off[:, 0] << 42) | (off[:, 1] << 21) | off[:, 2]
+
+
+def _unpack(packed: np.ndarray) -> np.ndarray:
+    return np.stack([(packed >> 42) & _COLUMN, (packed >> 21) & _COLUMN, packed & _COLUMN], axis=1) - _HALF_RANGE
