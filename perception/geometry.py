@@ -42,6 +42,21 @@ def _unusable(points: np.ndarray, needed: int, what: str = "points") -> NoFit | 
     return None
 
 
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (one 3-vector, or rows of them, broadcast), with the products and
+    differences np.cross forms, so to the last bit its result: np.cross's set-up costs some 15x
+    this arithmetic on one pair of 3-vectors, and a fit takes several per frame."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    return np.stack(
+        [
+            a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+            a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+            a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0],
+        ],
+        axis=-1,
+    )
+
+
 def _finite_rows(points: np.ndarray) -> np.ndarray:
     """Indices of the rows of `points` that are finite and within float range for a fit."""
     p = np.asarray(points, dtype=float)
@@ -130,7 +145,7 @@ def fit_plane_ransac(
         return NoFit(f"{n} usable points, at least 3 needed")
     idx = rng.integers(0, n, size=(hypotheses, 3))
     a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
-    normals = np.cross(b - a, c - a)
+    normals = cross(b - a, c - a)
     norms = np.linalg.norm(normals, axis=1)
     ok = norms > 1e-9
     if containing is not None:
@@ -172,12 +187,12 @@ def plane_basis(normal: np.ndarray, up: np.ndarray) -> tuple[np.ndarray, np.ndar
     u = up - (up @ normal) * normal
     nu = np.linalg.norm(u)
     if nu < 1e-6:  # the plane faces straight up or down: any in-plane direction will do
-        u = np.cross(normal, [1.0, 0.0, 0.0])
+        u = cross(normal, [1.0, 0.0, 0.0])
         if np.linalg.norm(u) < 1e-6:
-            u = np.cross(normal, [0.0, 1.0, 0.0])
+            u = cross(normal, [0.0, 1.0, 0.0])
         nu = np.linalg.norm(u)
     u = u / nu
-    return np.cross(u, normal), u
+    return cross(u, normal), u
 
 
 def circle_geometric(
@@ -332,14 +347,12 @@ def _ring_round(
     if len(a) == 0:
         return None
     u, v = b - a, c - a
-    w = np.cross(u, v)
+    w = cross(u, v)
     w2 = (w * w).sum(1)
     ok = w2 > 1e-12
     a, u, v, w, w2 = a[ok], u[ok], v[ok], w[ok], w2[ok]
     # Circumcentre of the triangle (a, a + u, a + v).
-    centres = a + ((u * u).sum(1)[:, None] * np.cross(v, w) + (v * v).sum(1)[:, None] * np.cross(w, u)) / (
-        2.0 * w2[:, None]
-    )
+    centres = a + ((u * u).sum(1)[:, None] * cross(v, w) + (v * v).sum(1)[:, None] * cross(w, u)) / (2.0 * w2[:, None])
     radii = np.linalg.norm(a - centres, axis=1)
     plausible = (radii >= radius_range[0]) & (radii <= radius_range[1])
     if not plausible.any():
@@ -347,15 +360,16 @@ def _ring_round(
     centres, radii, a = centres[plausible], radii[plausible], a[plausible]
     normals = w[plausible] / np.sqrt(w2[plausible])[:, None]
     e1 = (a - centres) / radii[:, None]
-    e2 = np.cross(normals, e1)
+    e2 = cross(normals, e1)
     # Coordinates of every point in every hypothesis' frame, as three matrix products.
     along = sub @ normals.T - (centres * normals).sum(1)[None, :]
     x = sub @ e1.T - (centres * e1).sum(1)[None, :]
     y = sub @ e2.T - (centres * e2).sum(1)[None, :]
     near = (np.abs(along) < plane_threshold) & (np.abs(np.sqrt(x * x + y * y) - radii[None, :]) < radial_threshold)
-    sector = ((np.arctan2(y, x) + np.pi) * (ARC_SECTORS / (2 * np.pi))).astype(int) % ARC_SECTORS
-    hyp = np.broadcast_to(np.arange(len(radii))[None, :], near.shape)
-    counts = np.bincount(hyp[near] * ARC_SECTORS + sector[near], minlength=len(radii) * ARC_SECTORS)
+    # the sector of each point near each hypothesis only: the others count for nothing
+    _, hyp = np.nonzero(near)
+    sector = ((np.arctan2(y[near], x[near]) + np.pi) * (ARC_SECTORS / (2 * np.pi))).astype(int) % ARC_SECTORS
+    counts = np.bincount(hyp * ARC_SECTORS + sector, minlength=len(radii) * ARC_SECTORS)
     cap = sub_points_per_m * np.abs(normals @ view) * 2.0 * np.pi * radii / ARC_SECTORS
     score = np.minimum(counts.reshape(len(radii), ARC_SECTORS), cap[:, None]).sum(1)
     best = int(np.argmax(score))

@@ -24,6 +24,7 @@ from perception.detections import LeverDetection, ValveTarget
 from perception.detector_config import DetectorConfig
 from perception.geometry import (
     NoFit,
+    cross,
     fit_plane_ransac,
     plane_basis,
     plane_inverse_depth,
@@ -41,7 +42,7 @@ def fit_lever(cand: Candidate, ctx: FrameContext, t: ValveTarget, config: Detect
     evals, evecs = np.linalg.eigh(q.T @ q / len(q))
     axis = evecs[:, 2]
     view = c / np.linalg.norm(c)
-    w = np.cross(axis, view)
+    w = cross(axis, view)
     if not np.linalg.norm(w) > 1e-6:
         return Rejected("lever", 0.0, "seen end-on (its axis along the line of sight)")
     w /= np.linalg.norm(w)
@@ -99,7 +100,7 @@ def fit_lever(cand: Candidate, ctx: FrameContext, t: ValveTarget, config: Detect
     end_point = bar_mean + to_end * d
     # The bar's visible surface (its front face, and the side face turned to the camera) lies
     # in front of and beside the bar's centre line, in proportion to the faces' image widths.
-    side = np.cross(normal, d)
+    side = cross(normal, d)
     if side @ view > 0:
         side = -side
     a_front, a_side = t.handle_width_m * abs(side @ w), t.handle_depth_m * abs(normal @ w)

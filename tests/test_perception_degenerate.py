@@ -22,6 +22,7 @@ from perception.geometry import (
     PlaneFit,
     RingFit,
     circle_geometric,
+    cross,
     fit_plane_ransac,
     fit_ring_ransac,
     plane_inverse_depth,
@@ -228,3 +229,14 @@ def test_the_tracker_rejects_a_non_finite_detection_and_keeps_its_estimate(field
     after = tracker.estimate(0.1)
     np.testing.assert_array_equal(after.centre, before.centre)
     assert after.detections == before.detections
+
+
+def test_the_fits_cross_product_is_numpy_s_to_the_last_bit():
+    """The fits' own cross product (for speed) gives exactly what np.cross gives: one pair, rows,
+    rows against one vector, and integer input."""
+    rng = np.random.default_rng(7)
+    a, b = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-6, 6, size=(500, 1)), rng.normal(size=(500, 3))
+    assert np.array_equal(cross(a, b), np.cross(a, b))
+    assert np.array_equal(cross(a, b[0]), np.cross(a, b[0]))
+    assert np.array_equal(cross(a[3], b[4]), np.cross(a[3], b[4]))
+    assert np.array_equal(cross(b[1], [1, 0, 0]), np.cross(b[1], [1, 0, 0]))
