@@ -15,6 +15,7 @@ from executive.skill_catalogue import SKILLS
 from executive.tree import BuildContext, build_tree
 from executive.validate_cli import default_registry
 from skills.blackboard import BlackboardContract
+from skills.skill import SkillStatus
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -68,3 +69,13 @@ def test_a_catalogue_whose_blackboard_contract_is_stale_is_refused_when_a_tree_b
 def test_a_contract_naming_a_key_without_a_type_is_refused():
     with pytest.raises(ValueError, match="blackboard keys \\['lever_angle_deg'\\] have no type"):
         BlackboardContract(writes=("lever_angle_deg",))
+
+
+def test_every_skill_halts_safely_before_it_ever_started(skill_sim):
+    """A tree may halt a leaf it never ticked: each skill's halt then does nothing and leaves it idle."""
+    sim = skill_sim(world=REPO / "sim_worlds/worlds/valve_wheel.yaml")
+    for name, where in SKILLS:
+        skill = skill_leaves.skill_class(where)(sim.ctx, {})
+        skill.halt()
+        skill.halt()
+        assert skill.status is SkillStatus.INVALID and skill.reason == "", name
