@@ -418,9 +418,9 @@ class PushLever(StandingBack, Skill):
     def _stream(self, angle: float, dt: float) -> None:
         """One step of a followed path: the IK warm-started from the last step, a few iterations.
         The gaze slides from the arc's fixed point onto the handle at the descent's speed over the
-        clearance (2 s by default) and stays there for the push and the way back: a gaze target
-        that jumps as the descent begins swings the head and the waist at once and rocked the
-        lever mission's robot onto one sole."""
+        clearance (2 s by default) and stays there for the push and the way back: the gaze target
+        never jumps, since a jump swings the head and the waist at once, and that swing with the
+        arm out shifts the ZMP towards one sole's edge."""
         self._on_handle = min(1.0, self._on_handle + self.params.descend_speed * dt / self.params.clearance)
         self._solve(self._lever.hand_pose(angle, self._radius, self._depth, self._hand), self._drop(), iterations=30)
 

@@ -31,8 +31,9 @@ class StandingBack:
             pose.rotation, pose.translation + RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(at))
         )
         # Out of reach, the hand's place matters more than its orientation; and with neither, the
-        # hand goes out to the side from here: straight to the start posture it would sweep down
-        # through the handle (world 9: 46 deg more on a light lever, and the robot onto one foot).
+        # hand goes out to the side (clear) from here rather than straight to the start posture:
+        # that line sweeps down through the handle, pushing a light lever on past where the push
+        # left it and loading the robot onto one foot.
         for orient in (True, False):
             try:
                 self._solve(away, self._drop(), orient=orient)
