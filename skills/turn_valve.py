@@ -1,5 +1,5 @@
 """The `turn_valve` skill: turn a handwheel counter-clockwise by a requested angle in grasp - turn -
-release - regrasp cycles (a lever is handed to `skills.turn_lever.PushLever`).
+release - regrasp cycles (a lever is handed to `skills.push_lever.PushLever`).
 
 Each turn step moves the held grasp site along the rim's circle, as far as the waist and the arm
 reach (the whole-body IK, solved point by point along the arc, stops where it cannot follow) or
@@ -14,13 +14,10 @@ opened on the rim and perception has fused a few fresh detections that agree. Wh
 turns the wheel the tracker lags the motion and the arm hides spokes, so a spoke angle read then
 can be off by tens of degrees; at rest it is good to a degree or two. (Read before the hand backs
 off, not after: backed off towards the camera, the forearm hides every spoke and the detector
-finds no wheel; the back-off's own drag, if any, shows in the next reading.) The tracker's spoke
-angle is known only modulo the spoke pitch, so the reading is unwrapped against the hand's travel
-along the rim since the last reading (scaled by the wheel's turn per hand travel measured in
-earlier arcs), which is good to a few degrees per cycle. Each arc starts where the hand holds the
-rim and is planned to what the last reading says is left plus the arm's lag (the hand ends an arc
-short of its last posture by the deflection that holds the wheel's resistance: a few degrees,
-whatever the arc's length, read after each arc), so the last arc lands on the request; the skill
+finds no wheel; the back-off's own drag, if any, shows in the next reading.) `skills.turn_count`
+unwraps the reading against the hand's travel, good to a few degrees per cycle. Each arc starts
+where the hand holds the rim and is planned to what the last reading says is left plus the arm's
+lag, so the last arc lands on the request; the skill
 succeeds on a reading within `tolerance` (2 deg) of it, short by more another cycle turns the rest,
 or, if perception does not confirm it at rest, on the calibrated hand travel, and it says so, once
 the open hand has backed off the rim.
@@ -29,10 +26,9 @@ A hand that travels while the wheel does not (read at rest) is slipping: the ski
 regrasps, the fingers closed further. Without a reading at rest (on a small or low wheel the arm
 hides most of it from the head) no slip is judged: the angle perception saw while the hand moved
 lags the wheel by tens of degrees and would read as one, so the calibrated hand travel counts and
-the cycle counts as a rest miss. A wheel
-that holds the hand back (too stiff for the arm and wrist) fails the skill safely: the motion is
-stopped, the hand opened, and the reason says how far it got and what the supervisor reported
-about the torques.
+the cycle counts as a rest miss. A wheel that holds the hand back (too stiff for the arm and
+wrist) fails the skill safely: the motion is stopped, the hand opened, and the reason says how far
+it got and what the supervisor reported about the torques.
 
 What it must not do: read the simulator (the valve angle is perception's), hold the rim by
 anything but the fingers' friction, or write hubo-ref.
@@ -40,8 +36,8 @@ anything but the fingers' friction, or write hubo-ref.
 
 from __future__ import annotations
 
+import enum
 import math
-from dataclasses import dataclass
 from collections.abc import Mapping
 from typing import Any
 
@@ -49,6 +45,7 @@ import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
+from skills.blackboard import BlackboardContract
 from skills.grasp import Grasp, rim_of
 from skills.hand import (
     FINGERS_CLOSED,
@@ -59,90 +56,45 @@ from skills.hand import (
     hand_ft,
     rim_angle_clear_of_spokes,
 )
-from skills.params import param
+from skills.phases import PhaseMachine
+from skills.push_lever import PushLever
 from skills.skill import Skill, SkillStatus
-from skills.turn_lever import PushLever
-
-ARC_STEP_RAD = math.radians(3.0)  # IK points along the arc
-#: Goal keys (all optional): the blackboard's valve, and grasp's output when the rim is held already.
-GOAL_KEYS = ("valve", "grasp")
-HELD_KEYS = ("centre", "normal", "radius_m", "rim_angle_deg")
-#: Back-offs tried after letting go, as shares of regrasp_standoff: as far as the arm reaches from
-#: where the turn left it (at the end of a long arc the elbow is near its range).
-BACKOFF_SHARES = (1.0, 0.6, 0.3)
-#: Fresh detections at rest agree when their spoke angles lie within this of each other: at rest the
-#: tracker settles to well under a degree, and one still converging after the arm moved does not.
-REST_SPREAD_RAD = math.radians(1.5)
-#: The wheel turns only as the hand pushes it: between two readings at rest it turned no less than
-#: this back and no more than the hand's travel plus this (the grasp's check pull and the fingers
-#: opening move it a few degrees). Of the turns a reading allows modulo the spoke pitch, only those
-#: in that window are the wheel's; a slipping hand's travel would otherwise pick a pitch too many.
-REST_MARGIN_RAD = math.radians(12.0)
-#: A stiff wheel holds still until the arm's compliance has built up its resistance torque (60 N on
-#: the rim: about 9 deg of the planned arc lost); an arc shorter than this that left the hand where
-#: it was is pushed again, this much longer, before the wheel counts as stuck.
-SHORT_ARC_RAD = math.radians(20.0)
-PUSH_MORE_RAD = math.radians(10.0)
-#: The arm's and the grip's compliance: the hand ends an arc short of the posture it was sent to,
-#: by the deflection that holds the wheel's resistance (the wheel stops when the push drops below
-#: its friction), whatever the arc's length. The planned arc is what is left plus that lag, read at
-#: rest after each arc (before the first, LAG_PRIOR_RAD: 2.7 deg measured at 15 N on the rim), at
-#: most LAG_MAX_RAD: one reading a few degrees off must not make the last arc overshoot.
-LAG_PRIOR_RAD = math.radians(3.0)
-LAG_MAX_RAD = math.radians(15.0)
-#: After a slip the regrasp closes the fingers this much further (as a share of closed), up to closed.
-GRIP_STEP = 0.3
+from skills.turn_count import TurnCount, wrap
+from skills.turn_valve_config import (
+    ARC_STEP_RAD,
+    BACKOFF_SHARES,
+    GOAL_KEYS,
+    GRIP_STEP,
+    HELD_KEYS,
+    PUSH_MORE_RAD,
+    SHORT_ARC_RAD,
+    TurnValveParams,
+)
 
 
-def _wrap(angle: float, period: float) -> float:
-    return (angle + period / 2.0) % period - period / 2.0
+class Phase(enum.StrEnum):
+    """The turn's phases; a cycle is grasp -> rest -> plan -> turning -> letgo -> rest -> backoff."""
+
+    LOOK = "look"  # a valve estimate to count the turn by (a lever is handed to push_lever)
+    LEVER = "lever"  # push_lever runs the rest
+    GRASP = "grasp"  # the grasp skill runs, the rim seen before the arm rose
+    REST = "rest"  # the hand still: the angle read at rest
+    PLAN = "plan"  # the arc solved and sent
+    TURNING = "turning"  # the hand along the rim
+    LETGO = "letgo"  # the fingers open on the rim
+    BACKOFF = "backoff"  # the open hand off the rim, then a regrasp or the end
 
 
-@dataclass(frozen=True)
-class TurnValveParams:
-    angle: float = param(
-        360.0, "how far to turn, counter-clockwise as seen from the front", unit="deg", min=1.0, max=1080.0
-    )
-    step: float = param(
-        80.0, "the most one grasp turns the wheel (the arm may stop it sooner)", unit="deg", min=10.0, max=150.0
-    )
-    grasp_angle: float = param(
-        -45.0, "rim angle each grasp aims for, moved to clear the spokes (see grasp)", unit="deg", min=-120.0, max=60.0
-    )
-    turn_rate: float = param(20.0, "the hand's angular speed along the rim", unit="deg/s", min=2.0, max=90.0)
-    tolerance: float = param(
-        2.0,
-        "turned when the angle read at rest is within this of the requested angle "
-        "(the reading at rest is good to a degree or two; short by more, another cycle "
-        "turns the rest)",
-        unit="deg",
-        min=0.5,
-        max=30.0,
-    )
-    slip_ratio: float = param(
-        0.5, "slip: the wheel turned less than this share of the hand's travel", unit="1", min=0.05, max=0.95
-    )
-    max_cycles: int = param(10, "grasp-turn-release cycles before giving up", min=1, max=30)
-    regrasp_standoff: float = param(0.07, "pre-grasp stand-off for the regrasps", unit="m", min=0.03, max=0.3)
-    rest_detections: int = param(
-        3,
-        "fresh, agreeing detections perception must fuse with the hand at rest "
-        "(the fingers open on the rim) before the angle is read at rest",
-        min=1,
-        max=20,
-    )
-    rest_timeout: float = param(
-        3.0, "longest wait for that reading; without it the hand's travel counts", unit="s", min=0.5, max=30.0
-    )
-    finger_force_scale: float = param(
-        1.0,
-        "the fingers' target while turning, as a share of closed: below 1 the "
-        "finger drive holds them part-open on the rim, a loose grip (for testing "
-        "slip); each slip's regrasp closes them 0.3 further",
-        unit="1",
-        min=0.3,
-        max=1.0,
-    )
+TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
+    Phase.LOOK: (Phase.LEVER, Phase.REST),
+    Phase.LEVER: (),
+    Phase.GRASP: (Phase.REST,),
+    Phase.REST: (Phase.PLAN, Phase.GRASP, Phase.LETGO, Phase.BACKOFF),
+    Phase.PLAN: (Phase.TURNING,),
+    Phase.TURNING: (Phase.PLAN, Phase.LETGO),
+    Phase.LETGO: (Phase.REST,),
+    Phase.BACKOFF: (Phase.GRASP,),
+}
 
 
 class TurnValve(Skill):
@@ -153,98 +105,74 @@ class TurnValve(Skill):
         "slip -> regrasp; a lever is pushed by push_lever."
     )
     Params = TurnValveParams
-    reads = ("grasp",)
+    blackboard = BlackboardContract(reads=("valve",), optional_reads=("grasp",))
 
-    def on_start(self, goal: dict[str, Any]) -> None:
-        unknown = sorted(set(goal) - set(GOAL_KEYS))
-        if unknown:
-            raise ValueError(f"turn_valve: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)} (optional)")
-        self.valve = goal.get("valve")
-        if self.valve is not None and not isinstance(self.valve, ValveEstimate):
-            raise ValueError(
-                f"turn_valve: goal valve must be a perception ValveEstimate, got {type(self.valve).__name__}"
-            )
-        self.held = goal.get("grasp")
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self.phases = PhaseMachine(TRANSITIONS, Phase.LOOK)
+        self._handlers = {
+            Phase.PLAN: self._tick_plan,
+            Phase.TURNING: self._tick_turning,
+            Phase.LETGO: self._tick_letgo,
+            Phase.BACKOFF: self._tick_backoff,
+            Phase.REST: self._tick_rest,
+        }
+        self.m: Manipulator | None = None
+        self._clear(None, None)
+
+    def _clear(self, valve: ValveEstimate | None, held: Mapping[str, Any] | None) -> None:
+        """Every figure of the turn at its start (a run's goal: the valve, the rim held already)."""
+        self.valve = valve
+        self.held = held
         self.rim: Rim | None = None
-        self.m = Manipulator(self.ctx)
         self.grip = self.params.finger_force_scale  # the fingers' target while turning, a share of closed
-        if self.held is not None:
-            missing = (
-                [k for k in HELD_KEYS if k not in self.held] if isinstance(self.held, Mapping) else list(HELD_KEYS)
-            )
-            if missing:
-                raise ValueError(f"turn_valve: goal grasp must be grasp's output, missing {', '.join(missing)}")
-            self.rim = Rim.of(self.held["centre"], self.held["normal"], self.held["radius_m"])
-            # the grasp's groups pass to this skill at once: their leases run out a second after
-            # the grasp's last word, and a hand left to its lease stops gripping
-            self.m.held |= set(self.m.arm_groups)
-            self._grip()
         self.delegate: Skill | None = None
         self.child: Grasp | None = None
         self.pregrasp_joints: dict[str, float] | None = None  # the first grasp's, the regrasps' IK seed
         self.cycles = 0
         self.slips = 0
-        self.spokes = 1
         self.fz_peak = 0.0
-        # perception's spoke angle, each new fused value (time, rad), and unwrapped across them
-        self._last_update_s = -math.inf
-        self.last_angle: float | None = None
-        self.unwrapped = 0.0
-        self.fresh: list[float] = []  # spoke angles fused since the current rest began
-        # the turn, in rad from the first reading at rest: the last reading at rest, and since then
-        # the hand's travel and what it predicts
-        self.origin: float | None = None
-        self.at_rest = 0.0
-        self.hand_since_rest = 0.0
-        self.arc_since_rest = 0.0
-        self.turned = 0.0  # best estimate: the last reading at rest plus the predicted turn since
-        self.hand_turned = 0.0
-        self.confirmed = False  # `turned` is a reading at rest (not a prediction)
+        self.count = TurnCount()  # the turn, from perception's spoke angle and the hand's travel
         self.min_arc = 0.0  # rad: the next arc's least (a short arc the wheel held back, pushed again)
-        self.lag = LAG_PRIOR_RAD  # the planned arc the wheel did not turn (the arm's and grip's compliance)
-        self.hand_ratio = 0.95  # the wheel's turn per rad of the hand's travel
         self.done = ""  # the success reason, once the turn is read within tolerance (the hand backs off)
         self.holding = False  # the fingers closed on the rim after a grasp, the arc not yet turned
-        self.phase, self.phase_s = "look", self.ctx.clock()
+        self.plan: dict[str, float] = {}  # the arc sent: where it began, how long, what was seen then
+        self.fz0 = 0.0  # the wrist's fz as the arc began
+
+    @property
+    def phase(self) -> Phase:
+        return self.phases.phase
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        unknown = sorted(set(goal) - set(GOAL_KEYS))
+        if unknown:
+            raise ValueError(f"turn_valve: unknown goal keys {unknown}; it takes {', '.join(GOAL_KEYS)} (optional)")
+        valve = goal.get("valve")
+        if valve is not None and not isinstance(valve, ValveEstimate):
+            raise ValueError(f"turn_valve: goal valve must be a perception ValveEstimate, got {type(valve).__name__}")
+        held = goal.get("grasp")
+        if held is not None:
+            missing = [k for k in HELD_KEYS if k not in held] if isinstance(held, Mapping) else list(HELD_KEYS)
+            if missing:
+                raise ValueError(f"turn_valve: goal grasp must be grasp's output, missing {', '.join(missing)}")
+        self._clear(valve, held)
+        self.m = Manipulator(self.ctx)
+        if held is not None:
+            self.rim = Rim.of(held["centre"], held["normal"], held["radius_m"])
+            # the grasp's groups pass to this skill at once: their leases run out a second after
+            # the grasp's last word, and a hand left to its lease stops gripping
+            self.m.held |= set(self.m.arm_groups)
+            self._grip()
+        self.phases.restart(Phase.LOOK, self.ctx.clock())
         self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
     def _grip(self) -> None:
         self.m.fingers(FINGERS_CLOSED * self.grip)
 
-    # --- perception's angle -------------------------------------------------------------------------
-
-    def _track_angle(self, now_s: float) -> None:
-        """Follow the spoke angle: unwrapped over the spoke symmetry (for the motion's cross-check)
-        and kept as fresh readings for the rest phase. Only the angle: the rim's place stays what was
-        seen before the arm rose in front of it (see grasp)."""
-        est = self.ctx.perception.estimate(now_s)
-        if est is None or est.kind != "wheel" or est.last_update_s <= self._last_update_s:
-            return
-        self._last_update_s = est.last_update_s
-        self.spokes = est.spoke_count or 1
-        if self.last_angle is not None:
-            self.unwrapped += _wrap(est.angle_rad - self.last_angle, self.period)
-        self.last_angle = est.angle_rad
-        self.fresh.append(est.angle_rad)
-
-    @property
-    def period(self) -> float:
-        return 2.0 * math.pi / max(self.spokes, 1)
-
-    def _rest_reading(self) -> float | None:
-        """The spoke angle at rest, once the last `rest_detections` fresh ones agree, else None."""
-        n = self.params.rest_detections
-        if len(self.fresh) < n:
-            return None
-        last = self.fresh[-1]
-        if max(abs(_wrap(a - last, self.period)) for a in self.fresh[-n:]) > REST_SPREAD_RAD:
-            return None
-        return last
-
     # --- the cycle ----------------------------------------------------------------------------------
 
     def on_tick(self, now_s: float) -> SkillStatus:
-        if self.delegate is not None:
+        if self.phase is Phase.LEVER:
             status = self.delegate.tick(now_s)
             if status is not SkillStatus.RUNNING:
                 self.figures.update(self.delegate.figures)
@@ -255,19 +183,20 @@ class TurnValve(Skill):
                     else self.fail(self.delegate.reason)
                 )
             return SkillStatus.RUNNING
-        self._track_angle(now_s)
-        if self.phase == "grasp":
+        # only the spoke angle: the rim's place stays what was seen before the arm rose (see grasp)
+        self.count.track(self.ctx.perception.estimate(now_s))
+        if self.phase is Phase.GRASP:
             self.m.keepalive()  # the grasp reads the answers; the groups it has not taken yet stay ours
             return self._tick_grasp(now_s)
         refused = self.m.poll()
         if refused:
             return self._stop(f"the supervisor refused the {self.phase} motion: {refused[0]}")
-        if self.phase == "look":
+        if self.phase is Phase.LOOK:
             return self._tick_look(now_s)
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
-        return getattr(self, f"_tick_{self.phase}")(now_s, state)
+        return self._handlers[self.phase](now_s, state)
 
     def _tick_look(self, now_s: float) -> SkillStatus:
         est = self.ctx.perception.estimate(now_s)
@@ -277,7 +206,7 @@ class TurnValve(Skill):
         if told_lever and (est is None or est.kind == "lever"):
             return self._delegate_lever()  # push_lever looks for the handle itself, low and to the right
         if est is None:
-            if now_s - self.phase_s > 5.0:
+            if self.phases.elapsed(now_s) > 5.0:
                 return self._stop("no valve in view: perception has no estimate to measure the turn by")
             return SkillStatus.RUNNING
         if est.kind == "lever":
@@ -291,6 +220,7 @@ class TurnValve(Skill):
         self.m.release_all()
         self.delegate = PushLever(self.ctx, {"angle": min(self.params.angle, 90.0)})
         self.delegate.start({} if self.valve is None else {"valve": self.valve})
+        self.phases.advance(Phase.LEVER, self.ctx.clock(), "the valve is a lever")
         return SkillStatus.RUNNING
 
     def _start_grasp(self, now_s: float, standoff: float | None) -> None:
@@ -304,21 +234,20 @@ class TurnValve(Skill):
         if est is not None and est.kind == "wheel" and est.spoke_count:
             phi = rim_angle_clear_of_spokes(phi, est.angle_rad, est.spoke_count)
         self.child.aim_at(self.rim, phi, self.pregrasp_joints)
-        self.phase, self.phase_s = "grasp", now_s
+        self.phases.advance(Phase.GRASP, now_s, "a grasp" if standoff is None else "a regrasp")
 
     def _tick_grasp(self, now_s: float) -> SkillStatus:
         status = self.child.tick(now_s)
         if status is SkillStatus.RUNNING:
             return status
         if status is SkillStatus.FAILURE:
-            return self.fail(f"grasp failed after {math.degrees(self.turned):.0f} deg turned: {self.child.reason}")
+            return self.fail(
+                f"grasp failed after {math.degrees(self.count.turned):.0f} deg turned: {self.child.reason}"
+            )
         self.held = self.child.outputs["grasp"]
         # the grasp's check pull turned the held wheel along: part of this cycle's hand travel
         pull = math.radians(self.held["pull_travel_deg"])
-        self.hand_since_rest += pull
-        self.arc_since_rest += pull
-        self.hand_turned += pull
-        self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
+        self.count.hand_moved(pull, pull)
         self.pregrasp_joints = self.pregrasp_joints or self.child.pregrasp_joints
         self.m.seed = dict(self.child.m.seed)
         self.m.held |= self.child.m.held
@@ -334,8 +263,8 @@ class TurnValve(Skill):
         site = self.m.site_pose(state)
         # the arc starts where the hand holds the rim: the grasp's check pull moved it along
         phi0 = math.radians(self.held.get("measured_rim_angle_deg", self.held["rim_angle_deg"]))
-        remaining = math.radians(self.params.angle) - self.turned
-        want = min(math.radians(self.params.step), max(remaining + self.lag, self.min_arc))
+        remaining = math.radians(self.params.angle) - self.count.turned
+        want = min(math.radians(self.params.step), max(remaining + self.count.lag, self.min_arc))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
@@ -367,13 +296,13 @@ class TurnValve(Skill):
             "arc": arc,
             "duration": times[-1],
             "site_angle0": self.rim.angle_of(site.translation),
-            "unwrapped0": self.unwrapped,
+            "unwrapped0": self.count.unwrapped,
         }
         self.fz0 = hand_ft(state)[2]
         if not self.min_arc:  # a push again is part of the same cycle
             self.cycles += 1
         self.figures["cycles"] = self.cycles
-        self.phase, self.phase_s = "turning", now_s
+        self.phases.advance(Phase.TURNING, now_s, f"an arc of {math.degrees(arc):.0f} deg sent")
         return SkillStatus.RUNNING
 
     def _commanded(self, pose: pin.SE3) -> pin.SE3:
@@ -386,13 +315,13 @@ class TurnValve(Skill):
 
     def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
-        if now_s - self.phase_s < self.plan["duration"] + 0.6:
+        if self.phases.elapsed(now_s) < self.plan["duration"] + 0.6:
             return SkillStatus.RUNNING
         site = self.m.site_pose(state)
-        hand = _wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
+        hand = wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
         # perception's angle while moving, of the turns its angle allows modulo the spoke pitch the
         # one nearest the hand's travel: logged only (it lags the wheel while the hand moves it)
-        motion = hand + _wrap(self.unwrapped - self.plan["unwrapped0"] - hand, self.period)
+        motion = hand + wrap(self.count.unwrapped - self.plan["unwrapped0"] - hand, self.count.period)
         if hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
             # the arm's compliance took up the whole arc: push again from the same grip, further
             self.min_arc = self.plan["arc"] + PUSH_MORE_RAD
@@ -402,16 +331,13 @@ class TurnValve(Skill):
                 f"turn_valve: the wheel held the hand on a {math.degrees(self.plan['arc']):.0f} deg "
                 f"arc; pushing {math.degrees(self.min_arc):.0f} deg",
             )
-            self.phase, self.phase_s = "plan", now_s
+            self.phases.advance(Phase.PLAN, now_s, "the wheel held the hand back: push again")
             return SkillStatus.RUNNING
         self.min_arc = 0.0
-        self.hand_since_rest += hand
-        self.arc_since_rest += self.plan["arc"]
-        self.hand_turned += hand
-        self.turned = self.at_rest + self.hand_ratio * self.hand_since_rest
-        self.confirmed = False
+        self.count.hand_moved(hand, self.plan["arc"])
+        self.count.confirmed = False
         self.figures.update(
-            hand_turned_deg=round(math.degrees(self.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
+            hand_turned_deg=round(math.degrees(self.count.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
         )
         self.ctx.log(
             "INFO",
@@ -431,18 +357,18 @@ class TurnValve(Skill):
             return self._stop(
                 f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "
                 f"{math.degrees(self.plan['arc']):.0f} deg along the rim (turning force "
-                f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.turned):.0f} deg"
+                f"{self.fz_peak:.0f} N{torque}); turned {math.degrees(self.count.turned):.0f} deg"
             )
         return self._let_go(now_s)
 
     def _let_go(self, now_s: float) -> SkillStatus:
         self.holding = False
         self.m.fingers(FINGERS_OPEN)
-        self.phase, self.phase_s = "letgo", now_s
+        self.phases.advance(Phase.LETGO, now_s, "the fingers open")
         return SkillStatus.RUNNING
 
     def _tick_letgo(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if float(np.max(finger_positions(state))) > 0.3 and now_s - self.phase_s < 1.5:
+        if float(np.max(finger_positions(state))) > 0.3 and self.phases.elapsed(now_s) < 1.5:
             return SkillStatus.RUNNING
         self._enter_rest(now_s)
         return SkillStatus.RUNNING
@@ -459,11 +385,11 @@ class TurnValve(Skill):
         else:
             return self._stop("the hand cannot back off the rim (out of reach); the hand is open")
         self.m.send_posture(res, speed_scale=0.6)
-        self.phase, self.phase_s = "backoff", now_s
+        self.phases.advance(Phase.BACKOFF, now_s, "the open hand off the rim")
         return SkillStatus.RUNNING
 
     def _tick_backoff(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if now_s - self.phase_s < 1.0:
+        if self.phases.elapsed(now_s) < 1.0:
             return SkillStatus.RUNNING
         if self.done:
             self.figures["turn_s"] = round(self.elapsed(now_s), 2)
@@ -475,24 +401,24 @@ class TurnValve(Skill):
     # --- reading the angle at rest --------------------------------------------------------------------
 
     def _enter_rest(self, now_s: float) -> None:
-        self.fresh = []  # only what perception fuses from now on: the arm has stopped moving
-        self.phase, self.phase_s = "rest", now_s
+        self.count.begin_rest()
+        self.phases.advance(Phase.REST, now_s, "the hand still: read the angle")
 
     def _tick_rest(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        reading = self._rest_reading()
-        if reading is None and now_s - self.phase_s < self.params.rest_timeout:
+        reading = self.count.rest_reading(self.params.rest_detections)
+        if reading is None and self.phases.elapsed(now_s) < self.params.rest_timeout:
             return SkillStatus.RUNNING
-        if self.origin is None:
+        if self.count.origin is None:
             return self._at_origin(now_s, reading)
         self._count_turn(reading, held=self.holding)
-        turned_deg = math.degrees(self.turned)
+        turned_deg = math.degrees(self.count.turned)
         if self.holding:
             # the rim held after a grasp: turn what is left, or let go if the pull turned it
             if turned_deg >= self.params.angle - self.params.tolerance:
                 return self._let_go(now_s)
-            self.phase, self.phase_s = "plan", now_s
+            self.phases.advance(Phase.PLAN, now_s, "the rim held: turn what is left")
             return SkillStatus.RUNNING
-        how = "read at rest" if self.confirmed else "by the hand's travel (perception did not confirm it at rest)"
+        how = "read at rest" if self.count.confirmed else "by the hand's travel (perception did not confirm it at rest)"
         self.figures.update(turned_deg=round(turned_deg, 1))
         if turned_deg >= self.params.angle - self.params.tolerance:
             over = turned_deg - self.params.angle
@@ -500,7 +426,7 @@ class TurnValve(Skill):
             # the hand backs off before the skill ends: a finger caught on the rim opens only
             # once it is off it (the back-offs between cycles drag the wheel by under 0.1 deg)
             self.done = (
-                f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.hand_turned):.0f} deg) "
+                f"turned {turned_deg:.0f} deg {how} (hand {math.degrees(self.count.hand_turned):.0f} deg) "
                 f"in {self.cycles} cycle(s), {self.slips} slip(s){past}; the hand is open, off the rim"
             )
             return self._back_off(now_s, state)
@@ -513,68 +439,40 @@ class TurnValve(Skill):
     def _at_origin(self, now_s: float, reading: float | None) -> SkillStatus:
         """The first reading: where the turn is counted from (the newest estimate if none settles)."""
         if reading is None:
-            if self.last_angle is None:
+            if self.count.last_angle is None:
                 return self._stop("no valve in view: perception has no spoke angle to measure the turn by")
             self.ctx.log(
                 "WARN",
                 "turn_valve: perception's spoke angle did not settle before the turn; "
                 "counting from its newest estimate",
             )
-            reading = self.last_angle
-        self.origin = reading
+            reading = self.count.last_angle
+        self.count.origin = reading
         self.figures["rest_readings"] += 1
         if self.held is not None:
-            self.phase, self.phase_s = "plan", now_s
+            self.phases.advance(Phase.PLAN, now_s, "the rim held already")
         else:
             self._start_grasp(now_s, None)
         return SkillStatus.RUNNING
 
-    def _unwrap(self, reading: float, predicted: float) -> float:
-        """The turn since the origin that `reading` (modulo the spoke pitch) gives: of the turns the
-        wheel can have made since the last reading at rest, the one nearest the prediction."""
-        nearest = predicted + _wrap(reading - self.origin - predicted, self.period)
-        lo, hi = self.at_rest - REST_MARGIN_RAD, self.at_rest + max(self.hand_since_rest, 0.0) + REST_MARGIN_RAD
-        k_lo, k_hi = math.ceil((lo - nearest) / self.period), math.floor((hi - nearest) / self.period)
-        possible = [nearest + k * self.period for k in range(k_lo, k_hi + 1)]
-        return min(possible, key=lambda c: abs(c - predicted)) if possible else nearest
-
     def _count_turn(self, reading: float | None, held: bool = False) -> None:
-        """Take a reading at rest (unwrapped against the hand's travel) or, without one, the hand's
-        travel; after an arc (not `held`, the reading after a grasp's pull) judge slip and
-        recalibrate the arc's lag and the hand's ratio."""
-        predicted = self.at_rest + self.hand_ratio * self.hand_since_rest
-        total = None if reading is None else self._unwrap(reading, predicted)
-        if total is None:
-            self.figures["rest_misses"] += 1
-            wheel = self.hand_ratio * self.hand_since_rest
-        else:
-            self.figures["rest_readings"] += 1
-            wheel = total - self.at_rest
-        # a pull's few degrees of hand travel the grip's compliance may take up whole: not a slip
-        slipped = not held and total is not None and wheel < self.params.slip_ratio * self.hand_since_rest
-        if slipped:
+        """Count the turn at rest (see `TurnCount.count`); a slip closes the regrasp's fingers further."""
+        counted = self.count.count(reading, held, self.params.slip_ratio)
+        self.figures["rest_readings" if counted.read else "rest_misses"] += 1
+        if counted.slipped:
             self.slips += 1
             self.grip = min(self.grip + GRIP_STEP, 1.0)
             self.figures.update(slips=self.slips, grip=round(self.grip, 2))
             self.ctx.log(
                 "WARN",
-                f"turn_valve: slip: the hand moved {math.degrees(self.hand_since_rest):.0f} deg, "
-                f"the wheel {math.degrees(wheel):.0f} deg; regrasping, the fingers "
+                f"turn_valve: slip: the hand moved {math.degrees(counted.hand_rad):.0f} deg, "
+                f"the wheel {math.degrees(counted.wheel_rad):.0f} deg; regrasping, the fingers "
                 f"{self.grip:.0%} closed",
             )
-        if total is not None:
-            if not held and not slipped and self.arc_since_rest > math.radians(5.0):
-                self.lag = min(max(self.arc_since_rest - wheel, 0.0), LAG_MAX_RAD)
-                self.hand_ratio = min(max(wheel / self.hand_since_rest, 0.5), 1.1)
-            self.at_rest, self.turned, self.confirmed = total, total, True
-        else:
-            self.at_rest = self.turned = self.at_rest + wheel
-            self.confirmed = False
-        self.hand_since_rest = self.arc_since_rest = 0.0
         self.ctx.log(
             "INFO",
             f"turn_valve: at rest after cycle {self.cycles}: "
-            f"{math.degrees(self.turned):.1f} deg turned ({'read' if total is not None else 'predicted'})",
+            f"{math.degrees(self.count.turned):.1f} deg turned ({'read' if counted.read else 'predicted'})",
         )
 
     def _stop(self, why: str) -> SkillStatus:
@@ -595,5 +493,5 @@ class TurnValve(Skill):
             self.delegate.halt()
         if self.child is not None:
             self.child.halt()
-        if hasattr(self, "m"):
+        if self.m is not None:
             self.m.release_all()
