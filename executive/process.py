@@ -101,6 +101,8 @@ def executive_command(args: argparse.Namespace) -> int:
         part = "walker"
         try:
             ctx.walker.step(now)
+            part = "stream player"
+            ctx.player.step(now)
             if cycle[0] % perception_every == 0:
                 part = "perception"
                 ctx.perception.step(now)

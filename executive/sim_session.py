@@ -166,6 +166,7 @@ class SimSession:
         )
         self.runner.add(ctx.perception, ctx.perception.period_s, ORDER_EXECUTIVE)
         self.runner.add(ctx.walker, CONTROL_PERIOD_S, ORDER_EXECUTIVE)
+        self.runner.add(ctx.player, CONTROL_PERIOD_S, ORDER_EXECUTIVE)
         self.skills = ctx
         return ctx
 

@@ -49,6 +49,7 @@ SKILLS: tuple[SkillEntry, ...] = (
     SkillEntry("release", "skills.release:Release", optional_reads=("grasp",)),
     SkillEntry("retreat", "skills.retreat:Retreat"),
     SkillEntry("home", "skills.home:Home"),
+    SkillEntry("throw", "skills.throw:Throw"),
 )
 
 

@@ -5,9 +5,11 @@ pressure of the floor contacts and the support polygon of the soles that carry l
 person checks balance with), the margin of the CoP in that polygon (and its series over time, so a
 result can say which skill brought it closest to the edge), contacts between two robot bodies
 (self-collisions; among them, counted apart too, those of a palm or a finger against the body or
-the other hand: a hand never collides with itself in the model), and actuators at their force limit
-(torque-limit events). It is how a test or a result file judges a run; skills never see it. It
-only observes.
+the other hand: a hand never collides with itself in the model), actuators at their force limit
+(torque-limit events) and each actuator's peak share of its force limit, and, in a world with a
+held ball, the throw: the instant the ball leaves the robot for good, its velocity then, and where
+it first touches the floor. It is how a test or a result file judges a run; skills never see it.
+It only observes.
 """
 
 from __future__ import annotations
@@ -19,13 +21,43 @@ import mujoco
 import numpy as np
 
 from sim_worlds.physics import Physics
-from sim_worlds.scene import FLOOR_GEOM, ROOT_BODY
+from sim_worlds.scene import BALL_BODY, FLOOR_GEOM, ROOT_BODY
 from supervisor.robot_model import convex_hull, polygon_margin
 from supervisor.self_collision import hand_of
 
 _SOLES = ("rightFoot", "leftFoot")
 _LOADED_N = 10.0  # a sole carrying less than this is not part of the support polygon
 _SATURATED = 0.999  # of the actuator's force range
+
+
+@dataclass(frozen=True)
+class BallRelease:
+    """The held ball's flight by ground truth: where and how fast it left the robot, where it landed."""
+
+    time_s: float  # the first cycle with the ball touching nothing of the robot, for good
+    position: np.ndarray  # (3,) world
+    velocity: np.ndarray  # (3,) world, m/s
+    landed_at: np.ndarray | None = None  # (3,) world, its first floor contact after the release
+
+    @property
+    def speed_m_s(self) -> float:
+        return float(np.linalg.norm(self.velocity))
+
+    @property
+    def elevation_deg(self) -> float:
+        return math.degrees(math.atan2(float(self.velocity[2]), float(np.linalg.norm(self.velocity[:2]))))
+
+    def direction_deg(self, heading_deg: float = 0.0) -> float:
+        """Azimuth of the release velocity from `heading_deg` (the robot's start yaw), left positive."""
+        az = math.degrees(math.atan2(float(self.velocity[1]), float(self.velocity[0]))) - heading_deg
+        return (az + 180.0) % 360.0 - 180.0
+
+    @property
+    def distance_m(self) -> float | None:
+        """Horizontal distance from the release point to the first floor contact."""
+        if self.landed_at is None:
+            return None
+        return float(np.linalg.norm(self.landed_at[:2] - self.position[:2]))
 
 
 @dataclass
@@ -58,16 +90,29 @@ class Referee:
         self.hand_contact_cycles = 0
         self.torque_limit_cycles = 0
         self.torque_limit_actuators: dict[str, int] = {}
+        self.peak_force_ratio = np.zeros(m.nu)
         self.cycles = 0
+        has_ball = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, BALL_BODY) >= 0
+        self._ball = m.body(BALL_BODY).id if has_ball else None
+        self._ball_qvel = int(m.jnt_dofadr[m.body_jntadr[self._ball]]) if has_ball else 0
+        self._ball_held = False  # touching the robot in the latest cycle
+        self._ball_flight: BallRelease | None = None  # since the last separation, until it lands
+        self.ball_release: BallRelease | None = None  # the flight that ended on the floor
 
     def step(self, now_s: float) -> None:
         m, d = self._m, self._d
         self.cycles += 1
         total, moment, load = 0.0, np.zeros(2), dict.fromkeys(_SOLES, 0.0)
         pairs = set()
+        ball_on_robot = ball_on_floor = False
         for i in range(d.ncon):
             c = d.contact[i]
             g1, g2 = int(c.geom1), int(c.geom2)
+            if self._ball is not None and self._ball in (m.geom_bodyid[g1], m.geom_bodyid[g2]):
+                other = g2 if m.geom_bodyid[g1] == self._ball else g1
+                ball_on_robot |= bool(self._robot[other])
+                ball_on_floor |= other == self._floor
+                continue
             if self._robot[g1] and self._robot[g2]:
                 pairs.add("-".join(sorted((m.body(m.geom_bodyid[g1]).name, m.body(m.geom_bodyid[g2]).name))))
                 continue
@@ -92,6 +137,11 @@ class Referee:
             for a in np.flatnonzero(saturated):
                 name = m.actuator(int(a)).name
                 self.torque_limit_actuators[name] = self.torque_limit_actuators.get(name, 0) + 1
+        limits = np.abs(m.actuator_forcerange[:, 1])
+        ratio = np.where(self._limited, np.abs(d.actuator_force) / np.where(limits > 0, limits, 1.0), 0.0)
+        np.maximum(self.peak_force_ratio, ratio, out=self.peak_force_ratio)
+        if self._ball is not None:
+            self._follow_ball(now_s, ball_on_robot, ball_on_floor)
         com = d.subtree_com[self._root].copy()
         if total < 1.0:
             self.latest = BalanceTruth(com, None, None, math.nan)
@@ -105,6 +155,26 @@ class Referee:
             self._times.append(now_s)
             self._margins.append(margin)
         self.latest = BalanceTruth(com, cop, polygon, margin)
+
+    def _follow_ball(self, now_s: float, on_robot: bool, on_floor: bool) -> None:
+        """A release is the first cycle the ball touches nothing of the robot; a touch before it
+        lands again cancels it, so the release kept is that of the flight that ends on the floor."""
+        d = self._d
+        if on_robot:
+            self._ball_flight = None
+        elif self._ball_held and self.ball_release is None:
+            vel = d.qvel[self._ball_qvel : self._ball_qvel + 3].copy()
+            self._ball_flight = BallRelease(now_s, d.xpos[self._ball].copy(), vel)
+        if on_floor and self._ball_flight is not None and self.ball_release is None:
+            f = self._ball_flight
+            self.ball_release = BallRelease(f.time_s, f.position, f.velocity, d.xpos[self._ball].copy())
+            self._ball_flight = None
+        self._ball_held = on_robot
+
+    def peak_torque(self) -> tuple[float, str]:
+        """The highest share of its force limit any actuator reached, and that actuator's joint."""
+        a = int(np.argmax(self.peak_force_ratio))
+        return float(self.peak_force_ratio[a]), self._m.actuator(a).name
 
     def min_cop_margin_between(self, start_s: float, end_s: float) -> float | None:
         """The CoP's least margin (m) from the cycle under way at `start_s` to `end_s` (s), None

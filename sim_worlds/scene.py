@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from lowlevel.joints import HOME_POSTURE, HUBO2PLUS_JOINTS
-from sim_worlds.world_file import Ball, Box, Disk, Pipe, Ring, Valve, World
+from sim_worlds.world_file import Ball, Box, Disk, HeldBall, Pipe, Ring, Valve, World
 
 ROBOT_MJCF = Path(__file__).with_name("robots") / "hubo2plus.xml"
 VALVE_JOINT = "valve_hinge"
@@ -31,6 +31,18 @@ WORLD_CONTYPE, WORLD_CONAFFINITY = 1, 6  # see the collision bits in build_hubo2
 STEM_LENGTH_M = 0.12  # valve face to the wall's front face
 VALVE_DAMPING = 0.3  # N m s/rad: the packing's viscous part, on top of the friction
 RIM_SEGMENTS = 24
+BALL_BODY = "ball"
+BALL_GEOM = "ball_geom"
+BALL_TEE = "ball_tee"
+#: A held ball starts centred on the right hand's grasp site with each finger's three knuckles at
+#: these angles (rad), where the fingers and thumb close around a 73 mm ball. The hand's boards
+#: start limp (no duty) and limp fingers let a ball slip out within about half a second, so the
+#: ball also rests on a tee, a thin post with three pegs under it, until the fingers are driven
+#: closed and the arm lifts it off.
+HELD_BALL_GRIP: dict[str, float] = {"RF1": 0.8, "RF2": 1.1, "RF3": 0.75, "RF4": 0.75, "RF5": 1.0}
+TEE_GAP_M = 0.002  # between the ball and the pegs at the start
+TEE_PEG_RADIUS_M = 0.005
+TEE_POST_RADIUS_M = 0.006
 
 
 @dataclass(frozen=True)
@@ -308,7 +320,62 @@ def build_scene(world: World) -> Scene:
     for i, d in enumerate(world.distractors):
         _add_distractor(spec, i, d)
     model = spec.compile()
+    if world.ball is None:
+        return Scene(world, model, _standing_qpos(model), tuple(HUBO2PLUS_JOINTS))
+    # The ball goes where the gripping hand is once the robot stands, so the model is built twice.
+    _add_held_ball(spec, world.ball, _grasp_point(model))
+    model = spec.compile()
     return Scene(world, model, _standing_qpos(model), tuple(HUBO2PLUS_JOINTS))
+
+
+def _grasp_point(model: mujoco.MjModel) -> list[float]:
+    data = mujoco.MjData(model)
+    data.qpos[:] = _standing_qpos(model)
+    mujoco.mj_kinematics(model, data)
+    return data.site("rightGrasp").xpos.tolist()
+
+
+def _add_held_ball(spec: mujoco.MjSpec, ball: HeldBall, at: list[float]) -> None:
+    """A free ball (a solid sphere's inertia) that collides with the floor, the world and both hands,
+    and the tee under it (static world geometry)."""
+    peg_ring = 0.6 * ball.radius_m  # the pegs touch the ball below its centre, inside its outline
+    top = at[2] - math.sqrt((ball.radius_m + TEE_PEG_RADIUS_M) ** 2 - peg_ring**2) - TEE_GAP_M
+    tee = spec.worldbody.add_body(name=BALL_TEE, pos=[at[0], at[1], 0.0])
+    grey = [0.45, 0.45, 0.48, 1.0]
+    _world_geom(
+        tee, type=mujoco.mjtGeom.mjGEOM_CYLINDER, fromto=[0, 0, 0, 0, 0, top], size=[TEE_POST_RADIUS_M, 0, 0], rgba=grey
+    )
+    for k in range(3):
+        a = 2 * math.pi * k / 3
+        _world_geom(
+            tee,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            pos=[peg_ring * math.cos(a), peg_ring * math.sin(a), top],
+            size=[TEE_PEG_RADIUS_M, 0, 0],
+            rgba=grey,
+        )
+        _world_geom(
+            tee,
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=[0, 0, top, peg_ring * math.cos(a), peg_ring * math.sin(a), top],
+            size=[0.003, 0, 0],
+            rgba=grey,
+        )
+    body = spec.worldbody.add_body(name=BALL_BODY, pos=at)
+    body.add_freejoint(name="ball_free")
+    body.mass = ball.mass_kg
+    inertia = 0.4 * ball.mass_kg * ball.radius_m**2
+    body.inertia = [inertia] * 3
+    body.explicitinertial = True
+    body.add_geom(
+        name=BALL_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_SPHERE,
+        size=[ball.radius_m, 0, 0],
+        rgba=_rgba(ball.color),
+        friction=[ball.friction, 0.005, 0.0001],
+        contype=WORLD_CONTYPE,
+        conaffinity=WORLD_CONTYPE | WORLD_CONAFFINITY | 8,
+    )
 
 
 def _standing_qpos(model: mujoco.MjModel) -> np.ndarray:
@@ -316,6 +383,10 @@ def _standing_qpos(model: mujoco.MjModel) -> np.ndarray:
     data = mujoco.MjData(model)
     for name, value in HOME_POSTURE.items():
         data.joint(name).qpos = value
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, BALL_BODY) >= 0:
+        for finger, value in HELD_BALL_GRIP.items():
+            for knuckle in (1, 2, 3):
+                data.joint(f"{finger}_k{knuckle}").qpos = value
     mujoco.mj_kinematics(model, data)
     sole_bottom = min(data.body(foot).xpos[2] for foot in ("rightFoot", "leftFoot"))
     data.qpos[2] -= sole_bottom

@@ -167,6 +167,15 @@ class Bus(_Strict):
         return self
 
 
+class HeldBall(_Strict):
+    """A ball held in the right hand's fingers at the start (a baseball by default: 73 mm, 0.145 kg)."""
+
+    radius_m: Annotated[float, Field(ge=0.025, le=0.045)] = 0.0365
+    mass_kg: Annotated[float, Field(ge=0.05, le=0.3)] = 0.145
+    friction: Annotated[float, Field(ge=0.3, le=2.0)] = 1.0
+    color: Rgb = Field(default_factory=lambda: [0.95, 0.95, 0.9])
+
+
 class World(_Strict):
     """A whole world. `valve: null` builds a world with no valve (for "not found" tests)."""
 
@@ -178,6 +187,7 @@ class World(_Strict):
     distractors: Annotated[list[Distractor], Field(max_length=16)] = Field(default_factory=list)
     sensors: Sensors = Field(default_factory=Sensors)
     bus: Bus = Field(default_factory=Bus)
+    ball: HeldBall | None = None
 
     @model_validator(mode="after")
     def _clear_of_the_robot(self) -> World:
@@ -237,6 +247,7 @@ __all__ = [
     "Ball",
     "Box",
     "Distractor",
+    "HeldBall",
     "load_world",
     "world_from_text",
     "DEFAULT_WORLD_PATH",

@@ -18,6 +18,7 @@ from lowlevel.messages import HUBO_STATE, read_state
 from perception.obstacle_map import BodyCapsules
 from perception.valve_detector import ValveTarget
 from motion.odometry import Odometry
+from motion.stream_player import StreamPlayer
 from supervisor.client import SupervisorClient
 from supervisor.robot_model import RobotModel
 
@@ -42,6 +43,7 @@ class SkillContext:
     perception: ValvePerception
     walker: Walker
     log: LogFn = _quiet
+    player: StreamPlayer = field(default_factory=StreamPlayer)  # streams fast motions at 200 Hz
     _state_channel: Any = field(default=None, init=False, repr=False)
     _clients: dict[str, SupervisorClient] = field(default_factory=dict, init=False, repr=False)
 
@@ -61,9 +63,10 @@ class SkillContext:
 def build_context(
     robot: RobotModel, namespace: Any, target: ValveTarget, clock: Callable[[], float], log: LogFn = _quiet
 ) -> SkillContext:
-    """The context with its services (odometry, perception, walker); the caller steps the last two.
+    """The context with its services (odometry, perception, walker, stream player); the caller
+    steps the last three.
 
-    The walker is stepped every control cycle (200 Hz) and perception every `perception.period_s`,
+    The walker and the stream player are stepped every control cycle (200 Hz) and perception every `perception.period_s`,
     by the lock-step runner or by the executive process's loop in real time.
     """
     from perception.valve_perception import ValvePerception

@@ -1,0 +1,353 @@
+"""The `throw` skill: the first pitch (thesis 0.7), a ball held in the right hand thrown at a
+release speed, elevation and direction, through the thesis's six stages.
+
+- setup: the throw is planned from the measured stance (`motion.throw_plan`, by `keyframe` or
+  `srm`) and judged whole as the supervisor will judge it; a throw the motors or the balance
+  cannot make fails here, with the reason (which joint, how much torque against what limit),
+  before anything moves. Then the fingers close on the ball by their drive.
+- wind-up: both arms to the plan's first posture (the left counter-swings), by supervisor targets;
+- pitch, release, follow-through: the planned arm and finger postures streamed at 200 Hz
+  (`motion.stream_player`); the fingers are told to open at the planned instant, the hand brakes,
+  and the ball leaves by physics;
+- reset: arms home, fingers open.
+The stages are an Enum with their transitions in `_NEXT`. It moves the robot only through
+supervisor requests and reads only hubo-state: where the ball went is the referee's to say.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
+from motion.body_checks import BodyChecks, stand_of
+from motion.keyframes import load_keyframes
+from motion.srm import build_srm
+from motion.stream_player import Score
+from motion.throw_plan import (
+    ARM,
+    COUNTER_ARM,
+    SPEED_SHARE,
+    ThrowPlan,
+    ThrowPlanner,
+    ThrowRefused,
+    ThrowRequest,
+)
+from skills.hand import FINGERS_CLOSED, FINGERS_OPEN, finger_positions, measured_joints
+from skills.params import param
+from skills.skill import Skill, SkillStatus
+from supervisor.requests import GROUPS, Verdict
+
+KEYFRAME_DIR = Path(__file__).resolve().parents[1] / "missions" / "keyframes"
+HAND = "right_hand"
+ARMS = (ARM, COUNTER_ARM)
+LEASE_S = 0.5
+#: The pitch's stream starts this long after the tick that sends it (the player's first sample
+#: must not be due before the supervisor has the arms at rest on the wind-up pose).
+STREAM_LEAD_S = 0.05
+#: The wind-up is reached when every arm joint is this close to its pose (servo sag is ~0.2 deg)
+#: and the supervisor's reference is on it: the stream's first posture must not jump from it.
+WINDUP_TOLERANCE_RAD = math.radians(1.5)
+REFERENCE_TOLERANCE_RAD = 1e-4
+#: The wind-up first lifts the ball off its tee by the elbow alone (the hand rises forward, up and
+#: away from the post), then takes both arms to the wind-up pose: swung straight back from the
+#: tee, the fingers wrapped under the ball catch on the tee's pegs.
+LIFT = {"REB": -1.1}
+#: The fingers open along the fastest profile the supervisor streams unshaped: the stream's
+#: acceleration bound and the fingers' speed, each with the planner's headroom.
+FINGER_OPEN_SPEED_SHARE = SPEED_SHARE
+#: Fingers closed on the ball: every finger slower than this (rad/s) by the measured positions.
+GRIP_STILL_RAD_S = 0.05
+#: The grip: the thumb driven closed at full duty, each of the four fingers against it to this
+#: far past where it touches the ball (the finger drive's duty is 3/rad of that): four fingers at
+#: full duty overpower the one thumb, push it open and squeeze the ball out on the thumb's side.
+FINGER_GRIP_LEAD_RAD = 0.05
+THUMB = "RF1"
+
+
+class Stage(enum.Enum):
+    SETUP = "setup"
+    WIND_UP = "wind-up"
+    PITCH = "pitch"
+    RELEASE = "release"
+    FOLLOW_THROUGH = "follow-through"
+    RESET = "reset"
+
+
+#: The one way through: each stage and the one after it (RESET ends the skill).
+_NEXT: dict[Stage, Stage | None] = {
+    Stage.SETUP: Stage.WIND_UP,
+    Stage.WIND_UP: Stage.PITCH,
+    Stage.PITCH: Stage.RELEASE,
+    Stage.RELEASE: Stage.FOLLOW_THROUGH,
+    Stage.FOLLOW_THROUGH: Stage.RESET,
+    Stage.RESET: None,
+}
+
+
+@dataclass(frozen=True)
+class ThrowParams:
+    method: Literal["keyframe", "srm"] = param(
+        "keyframe", "keyframe: key poses and the velocity line; srm: the line found in the sparse reachable map"
+    )
+    speed: float = param(4.8, "release speed of the hand", unit="m/s", min=0.5, max=8.0)
+    elevation: float = param(40.0, "release direction above the horizontal", unit="deg", min=-10.0, max=80.0)
+    direction: float = param(0.0, "release direction from straight ahead, left positive", unit="deg", min=-45, max=45)
+    keyframes: str = param("pitch", "the key poses (keyframe method): a file of missions/keyframes/, without .yaml")
+    open_lead: float = param(
+        0.12,
+        "the fingers are told to open this long before the planned release: the drive's delay until they let go",
+        unit="s",
+        min=0.0,
+        max=0.2,
+    )
+    counter_swing: float = param(1.0, "share of the right shoulder's swing the left one mirrors", min=0.0, max=1.0)
+    grip_time: float = param(1.0, "longest wait for the fingers to close on the ball", unit="s", min=0.2, max=5.0)
+    windup_speed: float = param(0.4, "fraction of the joint limits for the wind-up and the reset", min=0.05, max=1.0)
+    stage_timeout: float = param(8.0, "longest the wind-up or the reset may take", unit="s", min=1.0, max=60.0)
+    seed: int = param(0, "the srm method's draw of the line's start in the map")
+
+
+class Throw(Skill):
+    name = "throw"
+    doc = "Throw the ball held in the right hand at a release speed, elevation and direction (the first pitch)."
+    Params = ThrowParams
+
+    def __init__(self, ctx, params: Any = None):
+        super().__init__(ctx, params)
+        self.stage = Stage.SETUP
+        self.stage_s = 0.0
+        self.plan: ThrowPlan | None = None
+        self.score: Score | None = None
+        self._client = None
+        self._owned: set[str] = set()
+        self._fingers_before: np.ndarray | None = None
+        self._last_tick_s: float | None = None
+        self._grip: dict[str, float] = {}
+        self._lift: dict[str, float] = {}
+        self._planner_accel = 0.0
+        self.shaped: list[str] = []
+        self._stages = {
+            Stage.SETUP: self._setup,
+            Stage.WIND_UP: self._wind_up,
+            Stage.PITCH: self._pitch,
+            Stage.RELEASE: self._release,
+            Stage.FOLLOW_THROUGH: self._follow_through,
+            Stage.RESET: self._reset,
+        }
+
+    # --- life cycle ----------------------------------------------------------------------------
+
+    def on_start(self, goal: dict[str, Any]) -> None:
+        if goal:
+            raise ValueError(f"{self.name}: takes no goal, got {sorted(goal)}")
+        if self.params.method == "keyframe" and not (KEYFRAME_DIR / f"{self.params.keyframes}.yaml").is_file():
+            known = ", ".join(sorted(p.stem for p in KEYFRAME_DIR.glob("*.yaml")))
+            raise ValueError(f"{self.name}: no keyframe file {self.params.keyframes!r}; known: {known}")
+        self._client = self.ctx.client(self.name)
+        self._client.answers()
+        self.stage, self.stage_s = Stage.SETUP, self.ctx.clock()
+        self.plan, self.score, self._fingers_before, self._last_tick_s = None, None, None, None
+        self.shaped = []
+
+    def on_tick(self, now_s: float) -> SkillStatus:
+        refused = self._poll()
+        if refused is not None:
+            self._stop()
+            return self.fail(f"{self.stage.value}: the supervisor refused: {refused}")
+        state = self.ctx.state()
+        if state is None:
+            return SkillStatus.RUNNING
+        for group in self._owned - set(self.score.groups if self.ctx.player.playing and self.score else ()):
+            self._client.keepalive(group, LEASE_S)
+        return self._stages[self.stage](now_s, state)
+
+    def on_halt(self) -> None:
+        self._stop()
+
+    # --- stages --------------------------------------------------------------------------------
+
+    def _advance(self, now_s: float) -> None:
+        nxt = _NEXT[self.stage]
+        assert nxt is not None
+        self.stage, self.stage_s = nxt, now_s
+        self.ctx.log("INFO", f"{self.name}: {nxt.value}")
+
+    def _setup(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        if self.plan is None:
+            try:
+                self.plan = self._plan(state)
+            except ThrowRefused as err:
+                return self.fail(f"refused before moving: {err}")
+            touching = dict(zip(GROUPS[HAND], map(float, finger_positions(state)), strict=True))
+            self._grip = {j: FINGERS_CLOSED if j == THUMB else v + FINGER_GRIP_LEAD_RAD for j, v in touching.items()}
+            self._send(HAND, self._grip)
+            return SkillStatus.RUNNING
+        fingers = finger_positions(state)
+        dt = now_s - (self._last_tick_s if self._last_tick_s is not None else now_s)
+        still = self._fingers_before is not None and bool(
+            np.all(np.abs(fingers - self._fingers_before) <= GRIP_STILL_RAD_S * dt)
+        )
+        self._fingers_before, self._last_tick_s = fingers, now_s
+        waited = now_s - self.stage_s
+        if (still and waited > 0.3) or waited > self.params.grip_time:
+            self.figures["grip_rad"] = round(float(np.mean(fingers)), 3)
+            arm = {j: measured_joints(state)[j] for j in GROUPS[ARM]}
+            self._lift = {**arm, **LIFT}
+            self._send(ARM, self._lift, self.params.windup_speed)
+            self._advance(now_s)
+        return SkillStatus.RUNNING
+
+    def _wind_up(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        plan = self.plan
+        assert plan is not None
+        measured = measured_joints(state)
+        if self._lift:
+            if max(abs(measured[j] - v) for j, v in self._lift.items()) <= WINDUP_TOLERANCE_RAD:
+                self._lift = {}
+                for group in ARMS:
+                    self._send(group, self._plan_posture(0, group), self.params.windup_speed)
+            elif now_s - self.stage_s > self.params.stage_timeout:
+                self._stop()
+                return self.fail("wind-up: the arm did not lift the ball off its tee")
+            return SkillStatus.RUNNING
+        pose = {j: v for g in ARMS for j, v in self._plan_posture(0, g).items()}
+        worst = max(abs(measured[j] - v) for j, v in pose.items())
+        status = self._client.status()
+        on_pose = status is not None and all(
+            abs(float(status["reference"][JOINT_SLOTS[j]]) - v) <= REFERENCE_TOLERANCE_RAD for j, v in pose.items()
+        )
+        if worst <= WINDUP_TOLERANCE_RAD and on_pose:
+            self.score = self._score(plan, now_s + STREAM_LEAD_S)
+            self.ctx.player.play(self.score, self._client)
+            self.figures["planned_release_s"] = round(self.score.start_s + plan.release_index * plan.period_s, 3)
+            self._advance(now_s)
+            return SkillStatus.RUNNING
+        if now_s - self.stage_s > self.params.stage_timeout:
+            self._stop()
+            return self.fail(f"wind-up: the arms are {math.degrees(worst):.1f} deg from the wind-up pose")
+        return SkillStatus.RUNNING
+
+    def _pitch(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        return self._streamed_stage(now_s, "release")
+
+    def _release(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        return self._streamed_stage(now_s, "follow-through")
+
+    def _follow_through(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        if self.ctx.player.playing:
+            return SkillStatus.RUNNING
+        self._owned -= set(self.score.groups if self.score else ())
+        for group in ARMS:
+            self._send(group, {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[group]}, self.params.windup_speed)
+        self._send(HAND, {j: FINGERS_OPEN for j in GROUPS[HAND]})
+        self._advance(now_s)
+        return SkillStatus.RUNNING
+
+    def _reset(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        measured = measured_joints(state)
+        worst = max(abs(measured[j] - HOME_POSTURE.get(j, 0.0)) for g in ARMS for j in GROUPS[g])
+        if worst <= WINDUP_TOLERANCE_RAD:
+            self._stop()
+            plan = self.plan
+            assert plan is not None
+            v = plan.hand_velocity
+            return self.succeed(
+                f"thrown by {self.params.method} at a planned {np.linalg.norm(v):.2f} m/s, "
+                f"{math.degrees(math.atan2(v[2], np.linalg.norm(v[:2]))):.1f} deg up "
+                f"(peak torque {plan.peak_torque_ratio:.0%} of {plan.peak_torque_joint}'s allowed); arms home"
+            )
+        if now_s - self.stage_s > self.params.stage_timeout:
+            self._stop()
+            return self.fail(f"reset: the arms are {math.degrees(worst):.1f} deg from home")
+        return SkillStatus.RUNNING
+
+    def _streamed_stage(self, now_s: float, until: str) -> SkillStatus:
+        plan, score = self.plan, self.score
+        assert plan is not None and score is not None
+        if now_s >= score.start_s + plan.stages_s[until][0] or not self.ctx.player.playing:
+            self._advance(now_s)
+        return SkillStatus.RUNNING
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def _plan(self, state: np.ndarray) -> ThrowPlan:
+        robot = self.ctx.robot
+        checks = BodyChecks(robot)
+        measured = measured_joints(state)
+        posture = {**measured, **{j: FINGERS_CLOSED for j in GROUPS[HAND]}}
+        posture.update({j: v for j, v in zip(GROUPS[HAND], finger_positions(state), strict=True)})
+        stand = stand_of(state, posture, checks.balance)
+        p = self.params
+        request = ThrowRequest(
+            p.method, p.speed, p.elevation, p.direction, counter_swing=p.counter_swing, open_lead_s=p.open_lead
+        )
+        planner = ThrowPlanner(robot, checks)
+        self._planner_accel = planner.stream_accel
+        if p.method == "keyframe":
+            keyframes = load_keyframes(KEYFRAME_DIR / f"{p.keyframes}.yaml", robot)
+            plan = planner.plan(request, stand, keyframes=keyframes)
+        else:
+            plan = planner.plan(request, stand, srm=build_srm(robot, ARM), seed=p.seed)
+        self.figures.update(
+            {
+                "planned_speed_m_s": round(float(np.linalg.norm(plan.hand_velocity)), 3),
+                "planned_peak_torque_ratio": round(plan.peak_torque_ratio, 3),
+                "planned_peak_torque_joint": plan.peak_torque_joint,
+                "planned_min_balance_margin_m": round(plan.min_balance_margin_m, 4),
+                "slowdown": round(plan.slowdown, 3),
+            }
+        )
+        return plan
+
+    def _plan_posture(self, index: int, group: str) -> dict[str, float]:
+        plan = self.plan
+        assert plan is not None
+        return {j: plan.posture(index)[j] for j in GROUPS[group]}
+
+    def _score(self, plan: ThrowPlan, start_s: float) -> Score:
+        groups = {
+            g: np.array([[row[plan.joint_names.index(j)] for j in GROUPS[g]] for row in plan.positions]) for g in ARMS
+        }
+        grip = np.array([self._grip[j] for j in GROUPS[HAND]])
+        opened = self._opening(plan.period_s, len(plan.positions) - max(plan.open_index, 0))
+        fingers = np.tile(grip, (len(plan.positions), 1))
+        fingers[max(plan.open_index, 0) :] = np.maximum(grip[None, :] - opened[:, None], FINGERS_OPEN)
+        groups[HAND] = fingers
+        return Score(start_s, plan.period_s, groups)
+
+    def _opening(self, period_s: float, samples: int) -> np.ndarray:
+        """How far (rad) the fingers have opened at each sample from the command to open: at the
+        stream's acceleration bound up to the fingers' speed limit (the supervisor's own)."""
+        accel = self._planner_accel
+        speed = FINGER_OPEN_SPEED_SHARE * min(self.ctx.robot.joints[j].vmax for j in GROUPS[HAND])
+        v = np.minimum(accel * period_s * np.arange(1, samples + 1), speed)
+        return np.cumsum(v) * period_s
+
+    def _send(self, group: str, joints: dict[str, float], speed_scale: float = 1.0) -> None:
+        self._client.target(group, joints, speed_scale, LEASE_S)
+        self._owned.add(group)
+
+    def _poll(self) -> str | None:
+        if self._client is None:
+            return None
+        for answer in self._client.answers():
+            if answer.verdict is Verdict.REFUSED and "went quiet" not in answer.detail:
+                return str(answer)
+            if answer.verdict is Verdict.SHAPED:
+                self.shaped.append(str(answer))
+                self.figures["shaped"] = len(self.shaped)
+        return None
+
+    def _stop(self) -> None:
+        self.ctx.player.stop()
+        if self._client is None:
+            return
+        for group in sorted(self._owned):
+            self._client.cancel(group)
+        self._owned.clear()
