@@ -276,6 +276,7 @@ def _execute(
     angle1 = session.valve_angle_deg()
     requested = requested_turn_deg(mission.root)
     sup = session.supervisor
+    throw = referee.throw_figures(world.robot.start.yaw_deg)
     result = RunResult(
         outcome=outcome,
         reason=reason,
@@ -314,6 +315,7 @@ def _execute(
                 "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, executive, registry, now),
             },
             "bus": figures.bus_figures(),
+            **({"throw": throw} if throw is not None else {}),
             "nodes": executive.node_report(),
             "attempts": executive.attempts(),
             "history": executive.history_json(),

@@ -11,8 +11,8 @@ release state to rest. Two ways to find the line and the poses around it:
 - `srm` (0.7.3): the line found in the sparse reachable map and followed by the Jacobian transpose
   (`motion.velocity_line`, eqs 26-28); the wind-up and follow-through poses are where the line's
   first and last joint velocities, kept for half the connecting piece's time, lead back and on.
-The fingers are told to open `open_lead_s` before the line ends; the hand then decelerates, and
-the ball leaves it by physics.
+The fingers are told to open `open_lead_s` before the line ends (negative: after it, for an arm
+whose servos lag its references); the hand then decelerates, and the ball leaves it by physics.
 
 Every sample is judged as the supervisor will judge the streamed reference: joint range and speed,
 the stream's acceleration bound, self-collision, balance (COM and ZMP in the support polygon, the
@@ -66,6 +66,8 @@ MAX_SLOWDOWN = 3.0
 #: line (25 mm) takes a few hundred steps to the line's 0.05 mm tolerance.
 LINE_IK_ITERATIONS = 1000
 MAX_OPEN_LEAD_S = 0.2
+#: An srm throw's connecting pieces (s): into the line from rest, and from it to rest.
+SRM_PIECES_S = (0.4, 0.4)
 
 
 class ThrowRefused(ValueError):
@@ -83,7 +85,7 @@ class ThrowRequest:
     direction_deg: float = 0.0
     counter_swing: float = 1.0  # the left shoulder's pitch mirrors this share of the right's
     line_s: float = DEFAULT_PERIOD_S  # t_e of the velocity line
-    open_lead_s: float = 0.02  # fingers told to open this long before the line ends
+    open_lead_s: float = 0.0  # fingers told to open this long before the line ends (negative: after)
 
     def __post_init__(self) -> None:
         if self.method not in ("keyframe", "srm"):
@@ -91,10 +93,10 @@ class ThrowRequest:
         for name in ("speed_m_s", "elevation_deg", "direction_deg", "counter_swing", "line_s", "open_lead_s"):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f"throw {name} must be finite, got {getattr(self, name)!r}")
-        if self.speed_m_s <= 0 or self.line_s <= 0 or not 0 <= self.open_lead_s <= MAX_OPEN_LEAD_S:
+        if self.speed_m_s <= 0 or self.line_s <= 0 or not abs(self.open_lead_s) <= MAX_OPEN_LEAD_S:
             raise ValueError(
-                f"a throw needs a positive speed and line, and the fingers told to open 0 to {MAX_OPEN_LEAD_S} s "
-                f"before the release (got {self.speed_m_s!r} m/s, {self.line_s!r} s, {self.open_lead_s!r} s)"
+                f"a throw needs a positive speed and line, and the fingers told to open within {MAX_OPEN_LEAD_S} s "
+                f"of the release (got {self.speed_m_s!r} m/s, {self.line_s!r} s, {self.open_lead_s!r} s)"
             )
 
     @property
@@ -234,9 +236,11 @@ class ThrowPlanner:
         keyframes: KeyframeMotion | None = None,
         srm: SparseReachableMap | None = None,
         seed: int = 0,
+        max_draws: int = 60,
     ) -> ThrowPlan:
         """The pitch for `request`, from its wind-up pose; ThrowRefused if no slowing of the
-        pieces around the line keeps every sample within the supervisor's guarantees."""
+        pieces around the line keeps every sample within the supervisor's guarantees (srm: for
+        none of `max_draws` lines drawn from the map, the thesis's redraw of L_d(0))."""
         if request.method == "keyframe":
             if keyframes is None:
                 raise ValueError("a keyframe throw needs its keyframe file")
@@ -244,13 +248,33 @@ class ThrowPlanner:
             line = self._keyframe_line(request, stand, poses["release"])
             windup = np.array([poses["wind-up"][j] for j in ARM_JOINTS])
             follow = np.array([poses["follow-through"][j] for j in ARM_JOINTS])
-            pitch_s, follow_s = times["release"] - times["wind-up"], times["follow-through"] - times["release"]
-        else:
-            if srm is None:
-                raise ValueError("an srm throw needs the right arm's sparse reachable map")
-            line = self._srm_line(request, srm, seed)
-            windup = follow = None
-            pitch_s, follow_s = 0.5, 0.4
+            durations = (times["release"] - times["wind-up"], times["follow-through"] - times["release"])
+            return self._fit(request, stand, line, windup, follow, durations)
+        if srm is None:
+            raise ValueError("an srm throw needs the right arm's sparse reachable map")
+        reasons: dict[str, int] = {}
+        for draw in range(max_draws):
+            try:
+                line = self._srm_line(request, srm, seed + draw)
+                return self._fit(request, stand, line, None, None, SRM_PIECES_S)
+            except ThrowRefused as err:
+                why = str(err).split(" at t = ")[0].split(" would ")[0]
+                reasons[why] = reasons.get(why, 0) + 1
+        summary = ", ".join(f"{n}x {why}" for why, n in sorted(reasons.items(), key=lambda kv: -kv[1])[:4])
+        raise ThrowRefused(
+            f"no throw at {request.speed_m_s:g} m/s from {max_draws} lines drawn from the map (what stopped them: {summary})"
+        )
+
+    def _fit(
+        self,
+        request: ThrowRequest,
+        stand: Stand,
+        line: _Line,
+        windup: np.ndarray | None,
+        follow: np.ndarray | None,
+        durations: tuple[float, float],
+    ) -> ThrowPlan:
+        """The pitch through `line`, its connecting pieces slowed until every sample passes."""
         dq = np.diff(line.postures, axis=0) / self.period_s
         vmax = self._vmax[: len(ARM_JOINTS)]
         if np.any(np.abs(dq) > vmax):
@@ -260,6 +284,7 @@ class ThrowPlanner:
                 f"{abs(dq[k, j]):.2f} rad/s, over its {vmax[j] / SPEED_SHARE:.2f} rad/s"
             )
         hand_v = (line.hand[-1] - line.hand[0]) / request.line_s
+        pitch_s, follow_s = durations
         worst: tuple[float, str] | None = None
         slowdown = 1.0
         while slowdown <= MAX_SLOWDOWN + 1e-9:

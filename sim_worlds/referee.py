@@ -171,6 +171,27 @@ class Referee:
             self._ball_flight = None
         self._ball_held = on_robot
 
+    def throw_figures(self, heading_deg: float) -> dict[str, object] | None:
+        """The throw by ground truth (None in a world without a ball): the release of the flight
+        that ended on the floor, directions from `heading_deg` (the robot's start yaw), and the
+        actuators' peak share of their force limit over the run."""
+        if self._ball is None:
+            return None
+        peak, joint = self.peak_torque()
+        rel = self.ball_release
+        figures: dict[str, object] = {"released": rel is not None}
+        if rel is not None:
+            figures.update(
+                release_time_s=round(rel.time_s, 3),
+                release_speed_m_s=round(rel.speed_m_s, 3),
+                release_elevation_deg=round(rel.elevation_deg, 2),
+                release_direction_deg=round(rel.direction_deg(heading_deg), 2),
+                release_height_m=round(float(rel.position[2]), 3),
+                distance_m=None if rel.distance_m is None else round(rel.distance_m, 3),
+            )
+        figures.update(peak_torque_ratio=round(peak, 3), peak_torque_joint=joint)
+        return figures
+
     def peak_torque(self) -> tuple[float, str]:
         """The highest share of its force limit any actuator reached, and that actuator's joint."""
         a = int(np.argmax(self.peak_force_ratio))

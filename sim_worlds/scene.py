@@ -42,7 +42,7 @@ BALL_TEE = "ball_tee"
 HELD_BALL_GRIP: dict[str, float] = {"RF1": 0.8, "RF2": 1.1, "RF3": 0.75, "RF4": 0.75, "RF5": 1.0}
 TEE_GAP_M = 0.002  # between the ball and the pegs at the start
 TEE_PEG_RADIUS_M = 0.005
-TEE_POST_RADIUS_M = 0.006
+TEE_POST_RADIUS_M = 0.004
 
 
 @dataclass(frozen=True)
@@ -338,7 +338,7 @@ def _grasp_point(model: mujoco.MjModel) -> list[float]:
 def _add_held_ball(spec: mujoco.MjSpec, ball: HeldBall, at: list[float]) -> None:
     """A free ball (a solid sphere's inertia) that collides with the floor, the world and both hands,
     and the tee under it (static world geometry)."""
-    peg_ring = 0.6 * ball.radius_m  # the pegs touch the ball below its centre, inside its outline
+    peg_ring = 0.3 * ball.radius_m  # the pegs touch the ball just off its lowest point
     top = at[2] - math.sqrt((ball.radius_m + TEE_PEG_RADIUS_M) ** 2 - peg_ring**2) - TEE_GAP_M
     tee = spec.worldbody.add_body(name=BALL_TEE, pos=[at[0], at[1], 0.0])
     grey = [0.45, 0.45, 0.48, 1.0]

@@ -54,20 +54,15 @@ STREAM_LEAD_S = 0.05
 #: and the supervisor's reference is on it: the stream's first posture must not jump from it.
 WINDUP_TOLERANCE_RAD = math.radians(1.5)
 REFERENCE_TOLERANCE_RAD = 1e-4
-#: The wind-up first lifts the ball off its tee by the elbow alone (the hand rises forward, up and
-#: away from the post), then takes both arms to the wind-up pose: swung straight back from the
-#: tee, the fingers wrapped under the ball catch on the tee's pegs.
-LIFT = {"REB": -1.1}
 #: The fingers open along the fastest profile the supervisor streams unshaped: the stream's
 #: acceleration bound and the fingers' speed, each with the planner's headroom.
 FINGER_OPEN_SPEED_SHARE = SPEED_SHARE
+#: The grip: every finger driven this far past where it touches the ball. The finger drive gives
+#: a duty of 3/rad of that, so this is full duty from the first cycle, where a target far past the
+#: ball (closed, 1.55 rad) reaches it only along the supervisor's finger ramp.
+GRIP_LEAD_RAD = 0.34
 #: Fingers closed on the ball: every finger slower than this (rad/s) by the measured positions.
 GRIP_STILL_RAD_S = 0.05
-#: The grip: the thumb driven closed at full duty, each of the four fingers against it to this
-#: far past where it touches the ball (the finger drive's duty is 3/rad of that): four fingers at
-#: full duty overpower the one thumb, push it open and squeeze the ball out on the thumb's side.
-FINGER_GRIP_LEAD_RAD = 0.05
-THUMB = "RF1"
 
 
 class Stage(enum.Enum):
@@ -100,10 +95,10 @@ class ThrowParams:
     direction: float = param(0.0, "release direction from straight ahead, left positive", unit="deg", min=-45, max=45)
     keyframes: str = param("pitch", "the key poses (keyframe method): a file of missions/keyframes/, without .yaml")
     open_lead: float = param(
-        0.12,
-        "the fingers are told to open this long before the planned release: the drive's delay until they let go",
+        0.0,
+        "the fingers are told to open this long before the planned release (negative: after it)",
         unit="s",
-        min=0.0,
+        min=-0.2,
         max=0.2,
     )
     counter_swing: float = param(1.0, "share of the right shoulder's swing the left one mirrors", min=0.0, max=1.0)
@@ -129,7 +124,6 @@ class Throw(Skill):
         self._fingers_before: np.ndarray | None = None
         self._last_tick_s: float | None = None
         self._grip: dict[str, float] = {}
-        self._lift: dict[str, float] = {}
         self._planner_accel = 0.0
         self.shaped: list[str] = []
         self._stages = {
@@ -184,8 +178,8 @@ class Throw(Skill):
                 self.plan = self._plan(state)
             except ThrowRefused as err:
                 return self.fail(f"refused before moving: {err}")
-            touching = dict(zip(GROUPS[HAND], map(float, finger_positions(state)), strict=True))
-            self._grip = {j: FINGERS_CLOSED if j == THUMB else v + FINGER_GRIP_LEAD_RAD for j, v in touching.items()}
+            touching = finger_positions(state)
+            self._grip = {j: float(v) + GRIP_LEAD_RAD for j, v in zip(GROUPS[HAND], touching, strict=True)}
             self._send(HAND, self._grip)
             return SkillStatus.RUNNING
         fingers = finger_positions(state)
@@ -197,9 +191,8 @@ class Throw(Skill):
         waited = now_s - self.stage_s
         if (still and waited > 0.3) or waited > self.params.grip_time:
             self.figures["grip_rad"] = round(float(np.mean(fingers)), 3)
-            arm = {j: measured_joints(state)[j] for j in GROUPS[ARM]}
-            self._lift = {**arm, **LIFT}
-            self._send(ARM, self._lift, self.params.windup_speed)
+            for group in ARMS:
+                self._send(group, self._plan_posture(0, group), self.params.windup_speed)
             self._advance(now_s)
         return SkillStatus.RUNNING
 
@@ -207,15 +200,6 @@ class Throw(Skill):
         plan = self.plan
         assert plan is not None
         measured = measured_joints(state)
-        if self._lift:
-            if max(abs(measured[j] - v) for j, v in self._lift.items()) <= WINDUP_TOLERANCE_RAD:
-                self._lift = {}
-                for group in ARMS:
-                    self._send(group, self._plan_posture(0, group), self.params.windup_speed)
-            elif now_s - self.stage_s > self.params.stage_timeout:
-                self._stop()
-                return self.fail("wind-up: the arm did not lift the ball off its tee")
-            return SkillStatus.RUNNING
         pose = {j: v for g in ARMS for j, v in self._plan_posture(0, g).items()}
         worst = max(abs(measured[j] - v) for j, v in pose.items())
         status = self._client.status()
@@ -315,9 +299,10 @@ class Throw(Skill):
             g: np.array([[row[plan.joint_names.index(j)] for j in GROUPS[g]] for row in plan.positions]) for g in ARMS
         }
         grip = np.array([self._grip[j] for j in GROUPS[HAND]])
-        opened = self._opening(plan.period_s, len(plan.positions) - max(plan.open_index, 0))
-        fingers = np.tile(grip, (len(plan.positions), 1))
-        fingers[max(plan.open_index, 0) :] = np.maximum(grip[None, :] - opened[:, None], FINGERS_OPEN)
+        n = len(plan.positions)
+        first = min(max(plan.open_index, 0), n - 1)
+        fingers = np.tile(grip, (n, 1))
+        fingers[first:] = np.maximum(grip[None, :] - self._opening(plan.period_s, n - first)[:, None], FINGERS_OPEN)
         groups[HAND] = fingers
         return Score(start_s, plan.period_s, groups)
 
