@@ -39,6 +39,7 @@ COMMAND_MODULES: dict[str, str] = {
     "daemon": "lowlevel.daemon_cli",
     "console": "lowlevel.console",
     "supervisor": "supervisor.process",
+    "mocap": "executive.mocap_cli",
 }
 
 

@@ -50,6 +50,7 @@ SKILLS: tuple[SkillEntry, ...] = (
     SkillEntry("retreat", "skills.retreat:Retreat"),
     SkillEntry("home", "skills.home:Home"),
     SkillEntry("throw", "skills.throw:Throw"),
+    SkillEntry("play_mocap", "skills.play_mocap:PlayMocap"),
 )
 
 
