@@ -36,6 +36,8 @@ SKILLS: tuple[tuple[str, str], ...] = (
     ("release", "skills.release:Release"),
     ("retreat", "skills.retreat:Retreat"),
     ("home", "skills.home:Home"),
+    ("throw", "skills.throw:Throw"),
+    ("play_mocap", "skills.play_mocap:PlayMocap"),
 )
 
 
