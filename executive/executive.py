@@ -5,7 +5,10 @@ records every node's status transitions (time, node, from, to, the node's feedba
 each node spent RUNNING, and ends the run when the root succeeds or fails, or when the mission's
 budget is spent. `stop(reason)` is the safe stop (budget overrun, Ctrl-C, a fall, a crashed
 skill): the whole tree is halted, so every running skill halts and leaves the robot safe, and the
-supervisor holds the posture it was left in. It ticks and records; the skills move the robot.
+supervisor holds the posture it was left in. Times it records are mission time: the run's clock
+from its first tick, plus the time spent before a restart when it resumes from a checkpoint (a
+`prior`, see executive.checkpoint_resume), whose records and history it carries on. It ticks and
+records; the skills move the robot.
 """
 
 from __future__ import annotations
@@ -14,10 +17,15 @@ import math
 import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import py_trees
 from py_trees.common import Status
+
+from executive.checkpoint_resume import Replay
+
+if TYPE_CHECKING:
+    from executive.checkpoint import Checkpoint
 
 Outcome = Literal["success", "failure", "aborted"]
 
@@ -41,6 +49,10 @@ class NodeRecord:
     ticks: int = 0
     _since: float = math.nan
 
+    def running_until(self, t_s: float) -> float:
+        """Time spent running up to mission time `t_s` (a node still running counts until then)."""
+        return self.running_s + (0.0 if math.isnan(self._since) else max(0.0, t_s - self._since))
+
     def to_json(self) -> dict:
         return {
             "kind": self.kind,
@@ -59,11 +71,22 @@ class ExecutiveResult:
 
 
 def _walk(root: py_trees.behaviour.Behaviour):
+    """Every node with its parent, the mission's nodes only: a Replay stands for the node it wraps."""
     stack = [(root, None)]
     while stack:
         node, parent = stack.pop()
+        if isinstance(node, Replay):
+            stack.append((node.decorated, parent))
+            continue
         yield node, parent
         stack.extend((c, node) for c in reversed(list(node.children)))
+
+
+def _replays(root: py_trees.behaviour.Behaviour):
+    """Each Replay of the tree with the names of the nodes it covers (the wrapped node and below)."""
+    for node in root.iterate():
+        if isinstance(node, Replay):
+            yield node, {n.name for n, _ in _walk(node.decorated)}
 
 
 @dataclass(frozen=True)
@@ -97,6 +120,7 @@ class Executive:
         clock: Callable[[], float],
         on_transition: Callable[[Transition], None] | None = None,
         on_end: Callable[[ExecutiveResult], None] | None = None,
+        prior: Checkpoint | None = None,
     ):
         self.root, self.budget_s, self._clock = root, budget_s, clock
         self._on_transition, self._on_end = on_transition, on_end
@@ -111,6 +135,32 @@ class Executive:
         self.result = ExecutiveResult()
         self.started_s: float | None = None
         self.tree_error: TreeError | None = None  # the exception in the tree that stopped it
+        self.spent_before_s = 0.0  # mission time spent before this start (a resumed run)
+        self._replays = list(_replays(root))
+        if prior is not None:
+            self._carry_on(prior)
+
+    def _carry_on(self, prior: Checkpoint) -> None:
+        """Take over a checkpoint's records and history; the nodes it saw running were cut short."""
+        self.spent_before_s = prior.spent_s
+        self.history = [Transition(**t) for t in prior.history]
+        for name, saved in prior.nodes.items():
+            rec = self.nodes.get(name)
+            if rec is None:
+                continue
+            rec.running_s, rec.ticks = saved.running_s, saved.ticks
+            rec.status = "INVALID" if saved.status == "RUNNING" else saved.status
+            if saved.status == "RUNNING":
+                self.history.append(Transition(prior.spent_s, name, "RUNNING", "INVALID", "the executive restarted"))
+
+    def behaviours(self) -> list[tuple[py_trees.behaviour.Behaviour, str]]:
+        """The mission's nodes with their names, root first."""
+        return list(self._behaviours)
+
+    def mission_time(self, now_s: float) -> float:
+        """Mission time at the run's `now_s`: the time spent over every start of the mission."""
+        start = now_s if self.started_s is None else self.started_s
+        return self.spent_before_s + now_s - start
 
     @property
     def done(self) -> bool:
@@ -121,7 +171,7 @@ class Executive:
             return
         if self.started_s is None:
             self.started_s = now_s
-        if now_s - self.started_s >= self.budget_s:
+        if self.mission_time(now_s) >= self.budget_s:
             self.stop(f"the mission's budget of {self.budget_s:g} s is spent", now_s)
             return
         try:
@@ -132,17 +182,18 @@ class Executive:
             self.tree_error = TreeError(where, f"{type(err).__name__}: {err}", traceback.format_exc())
             self.stop(f"{where} raised {self.tree_error.error}", now_s)
             return
-        self._record(now_s)
+        t = self.mission_time(now_s)
+        self._record(t)
         if self.root.status is Status.SUCCESS:
-            self._end("success", f"{self.root.name} succeeded", now_s)
+            self._end("success", f"{self.root.name} succeeded", t)
         elif self.root.status is Status.FAILURE:
-            self._end("failure", self._failure_reason(), now_s)
+            self._end("failure", self._failure_reason(), t)
 
     def stop(self, reason: str, now_s: float | None = None) -> None:
         """Halt the whole tree (every running skill halts safely) and end the run as aborted."""
         if self.done:
             return
-        now = self._clock() if now_s is None else now_s
+        now = self.mission_time(self._clock() if now_s is None else now_s)
         self.root.stop(Status.INVALID)
         self._record(now)
         self._end("aborted", reason, now)
@@ -165,7 +216,10 @@ class Executive:
         return f"{self.root.name} failed"
 
     def _record(self, now_s: float) -> None:
+        frozen = set().union(*(names for r, names in self._replays if r.replaying))
         for node, name in self._behaviours:
+            if name in frozen:  # finished before the restart and not run since: the checkpoint's record
+                continue
             rec = self.nodes[name]
             new = node.status.name
             if node.status is Status.RUNNING:

@@ -13,6 +13,13 @@ component off the schedule; the run then stops as above, its outcome `aborted` w
 naming the component and the error, and the traceback goes to `error.txt` in the run directory
 (as do those of a skill that raised in the tree, and of anything failing while the result is
 made or the recording closed). A failed supervisor leaves hubo-daemon holding its last hubo-ref.
+
+Every tick of the tree is followed by the checkpoint (OUT/checkpoint.json, with a snapshot of the
+simulation), so a run whose process is killed resumes with `RunOptions.resume` (`hubo-drc run
+--resume OUT`): the bodies put back where they were, the robot's odometry and blackboard restored,
+the finished nodes not run again and the turn cut to what remains; the valve's turn in the result
+is judged from where the valve stood when the mission first began. The world's disturbances are
+pushed at their mission time or when their node first starts (the executive's transitions say).
 It wires and reports; the executive ticks and the skills act.
 """
 
@@ -29,7 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from executive.executive import Executive
+from executive.checkpoint import CHECKPOINT_FILE, SimSnapshot
+from executive.checkpoint_resume import Checkpointer, ResumePlan, restore_blackboard
+from executive.executive import Executive, Transition
 from executive.mission import Mission, Node
 from executive.recording import Recording
 from executive.registry import Registry
@@ -39,6 +48,7 @@ from executive.sim_session import CONTROL_PERIOD_S, LOG_PERIOD_S, SimSession
 from executive.tree import BuildContext, build_tree
 from lowlevel.messages import HUBO_STATE, read_state
 from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER, ComponentFailure, LockstepRunner
+from sim_worlds.physics import DisturbanceSchedule
 from sim_worlds.referee import Referee
 from sim_worlds.world_file import World
 from motion.footsteps import Stance
@@ -56,6 +66,8 @@ class RunOptions:
     out_dir: Path
     rrd: Path | None = None  # default out_dir/recording.rrd
     spawn: bool = False
+    resume: ResumePlan | None = None  # resume from a checkpoint (executive.checkpoint_resume)
+    checkpoint: bool = True  # write out_dir/checkpoint.json after every tick (needs the mission's file)
 
 
 def requested_turn_deg(node: Node) -> float | None:
@@ -132,7 +144,12 @@ def cop_margin_by_skill(referee: Referee, executive: Executive, registry: Regist
             # straight from INVALID: it ended on its first tick
             spans.append((t.node, started.pop(t.node, t.time_s), t.time_s))
     spans += [(node, t0, end_s) for node, t0 in started.items()]
+    # history is in mission time; the referee's clock is this run's (they differ after a restart)
+    shift = executive.mission_time(0.0)
     for node, t0, t1 in spans:
+        t0, t1 = max(0.0, t0 - shift), t1 - shift
+        if t1 < t0:
+            continue
         kind = executive.nodes[node].kind
         spec = registry.get(kind)
         margin = referee.min_cop_margin_between(t0, t1) if spec is not None and spec.kind == "skill" else None
@@ -158,7 +175,7 @@ def run_mission(
         runner = session.runner
         wall0 = time.monotonic()
         try:
-            result = _execute(mission, registry, session, world_source, rrd, progress, stop)
+            result = _execute(mission, registry, session, world_source, rrd, progress, stop, options)
         except Exception as err:  # the run's own wiring or reporting failed: still a result
             runner.failures.append(ComponentFailure.of("mission run", runner.now_s, err))
             failure = runner.failures[0]
@@ -196,8 +213,13 @@ def _execute(
     rrd: Path,
     progress: Callable[[float], None] | None,
     stop: _Signals,
+    options: RunOptions,
 ) -> RunResult:
     recording, world = session.recording, session.world
+    plan = options.resume
+    prior = plan.checkpoint if plan is not None else None
+    if prior is not None and prior.simulation is not None:
+        session.physics.restore(prior.simulation.state)  # before the boards and the daemon read it
 
     def log(level: str, message: str) -> None:
         try:
@@ -208,13 +230,51 @@ def _execute(
 
     ctx = session.attach_skills(log=log)
     clock = ctx.clock
-    root = build_tree(mission, registry, BuildContext(clock=clock, services={"skills": ctx}))
+    if prior is not None:
+        restore_blackboard(mission, prior)
+        if prior.odometry is not None:
+            ctx.odometry.set_stance(Stance(*prior.odometry))
+    tree_mission = plan.mission if plan is not None else mission
+    root = build_tree(
+        tree_mission,
+        registry,
+        BuildContext(clock=clock, services={"skills": ctx}),
+        plan.finished if plan is not None else None,
+    )
     tree_view = TreeView(recording, root)
-    executive = Executive(root, mission.budget_s, clock, on_transition=tree_view.on_transition)
+    runner = session.runner
+    pushes = DisturbanceSchedule(session.physics, list(world.disturbances), prior.spent_s if prior else 0.0)
+    for t in prior.history if prior is not None else ():
+        if t["new"] == "RUNNING":
+            pushes.forget(t["node"])
+
+    def on_transition(t: Transition) -> None:
+        tree_view.on_transition(t)
+        if t.new == "RUNNING":
+            pushes.node_started(t.node, runner.now_s)
+
+    executive = Executive(root, mission.budget_s, clock, on_transition=on_transition, prior=prior)
     referee = Referee(session.physics)
     figures = _Figures(session)
-    runner = session.runner
     runner.add(executive, 1.0 / mission.tick_hz, ORDER_EXECUTIVE + 1)
+    angle0 = session.valve_angle_deg()
+    if prior is not None and prior.simulation is not None:
+        angle0 = prior.simulation.valve_angle0_deg
+    mission_file = Path(mission.source)
+    checkpointer = None
+    if options.checkpoint and mission_file.is_file():
+        checkpointer = Checkpointer(
+            options.out_dir / CHECKPOINT_FILE,
+            mission,
+            mission_file,
+            world.model_dump(mode="json"),
+            world_source,
+            executive,
+            ctx.odometry,
+            prior,
+            lambda: SimSnapshot(state=session.physics.snapshot(), valve_angle0_deg=angle0),
+        )
+        runner.add(checkpointer, 1.0 / mission.tick_hz, ORDER_EXECUTIVE + 2)
     runner.add(referee, CONTROL_PERIOD_S, ORDER_OBSERVER)
     runner.add(figures, CONTROL_PERIOD_S, ORDER_OBSERVER)
     runner.add(CameraView(recording, ctx.perception), ctx.perception.period_s, ORDER_OBSERVER)
@@ -228,7 +288,6 @@ def _execute(
     )
     runner.add(BalanceView(recording, referee, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
     runner.add(StateView(recording, session.namespace, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
-    angle0 = session.valve_angle_deg()
     recording.event(
         0.0,
         f"mission {mission.name!r} in world {world.name!r} ({world_source}), "
@@ -260,6 +319,14 @@ def _execute(
             runner.failures.append(ComponentFailure.of("executive", now, err))
     _hold(runner, session)
     interrupted = stop.received is not None
+    if checkpointer is not None:
+        # the run ended (its outcome follows): the checkpoint says so, and no resume runs it again;
+        # an interrupted run keeps its last tick's checkpoint, to be resumed
+        ended = not interrupted and runner.is_scheduled(checkpointer)
+        try:
+            checkpointer.close(runner.now_s if ended else None)
+        except Exception as err:
+            runner.failures.append(ComponentFailure.of(checkpointer.name, runner.now_s, err))
     tree_error = executive.tree_error
     if tree_error is not None:
         runner.failures.append(
@@ -318,6 +385,14 @@ def _execute(
             "attempts": executive.attempts(),
             "history": executive.history_json(),
             "interrupted": interrupted,
+            "disturbances": pushes.applied,
+            "resumed": None
+            if prior is None
+            else {
+                "starts": prior.starts + 1,
+                "spent_before_s": round(prior.spent_s, 3),
+                "turned_before_deg": prior.turned_deg,
+            },
         },
     )
     return result

@@ -2,8 +2,8 @@
 
 Defined once, so the three commands take the same words with the same checks: the mission file,
 `--world`, `--seed`, `--out` (and for run and launch `--rrd`, `--spawn`). `load_checked` and
-`resolve_world` turn them into a checked mission and its world. It reads and checks; it builds no
-robot and runs nothing.
+`resolve_world` turn them into a checked mission and its world, and `check_disturbances` that the
+world's pushes name nodes the mission has. It reads and checks; it builds no robot and runs nothing.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import argparse
 import datetime as dt
 from pathlib import Path
 
-from executive.mission import Mission, load_mission
+from executive.mission import Mission, Node, load_mission
 from executive.mission_world import mission_world, world_file
 from executive.registry import Registry
 from lowlevel.cli_args import SEED_MAX, existing_file, integer, output_directory, output_file
@@ -91,3 +91,18 @@ def load_checked(path: Path) -> tuple[Mission, Registry]:
         raise UserError(f"{path}: no such mission file")
     registry = default_registry()
     return load_mission(path, registry), registry
+
+
+def mission_node_names(node: Node) -> list[str]:
+    return [node.name, *(n for c in node.children for n in mission_node_names(c))]
+
+
+def check_disturbances(world: World, mission: Mission, source: str) -> None:
+    """Every `at_node` of the world's disturbances names a node of the mission (UserError if not)."""
+    names = mission_node_names(mission.root)
+    for i, d in enumerate(world.disturbances):
+        if d.at_node is not None and d.at_node not in names:
+            raise UserError(
+                f"{source}: disturbances.{i}.at_node: the mission {mission.name!r} has no node {d.at_node!r}; "
+                f"its nodes are {', '.join(names)}"
+            )

@@ -2,18 +2,20 @@
 
 Time is the run's clock (simulated in lock-step), never the wall clock: py_trees' own Timeout reads
 `time.monotonic`, so timeouts and node budgets use `ClockTimeout` here. A node's `budget` becomes a
-ClockTimeout around it. It builds behaviours; it does not tick them.
+ClockTimeout around it. A resumed run names the nodes that finished before the restart: each is
+built inside a `Replay` (executive.checkpoint_resume). It builds behaviours; it does not tick them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 import py_trees
 from py_trees.common import ParallelPolicy, Status
 
+from executive.checkpoint_resume import Replay
 from executive.mission import Mission, Node
 from executive.registry import Registry
 
@@ -46,12 +48,17 @@ class ClockTimeout(py_trees.decorators.Decorator):
         return self.decorated.status
 
 
-def build_tree(mission: Mission, registry: Registry, context: BuildContext) -> py_trees.behaviour.Behaviour:
-    return _build(mission.root, registry, context)
+def build_tree(
+    mission: Mission, registry: Registry, context: BuildContext, finished: Mapping[str, Status] | None = None
+) -> py_trees.behaviour.Behaviour:
+    """The mission's tree; `finished`: the nodes (by name) that report this status once, unrun."""
+    return _build(mission.root, registry, context, finished or {})
 
 
-def _build(node: Node, registry: Registry, ctx: BuildContext) -> py_trees.behaviour.Behaviour:
-    kids = [_build(c, registry, ctx) for c in node.children]
+def _build(
+    node: Node, registry: Registry, ctx: BuildContext, finished: Mapping[str, Status]
+) -> py_trees.behaviour.Behaviour:
+    kids = [_build(c, registry, ctx, finished) for c in node.children]
     k = node.kind
     if k == "sequence":
         b = py_trees.composites.Sequence(node.name, memory=node.options["memory"], children=kids)
@@ -77,4 +84,7 @@ def _build(node: Node, registry: Registry, ctx: BuildContext) -> py_trees.behavi
         b = spec.factory(node.name, dict(node.params), ctx)
     if node.budget_s is not None:
         b = ClockTimeout(f"{node.name} budget", b, node.budget_s, ctx.clock)
+    status = finished.get(b.name, finished.get(node.name))
+    if status is not None:
+        b = Replay(b, status)
     return b

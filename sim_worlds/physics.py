@@ -2,7 +2,9 @@
 
 Everything that touches the robot's body goes through actuator controls written by other
 components (the posture hold now, the simulated motor boards later); this module never decides
-what the robot does. Pushes (`apply_push`) are for disturbance tests: a force on a body for a time.
+what the robot does. Pushes (`apply_push`) are for disturbance tests and a world's `disturbances`:
+a force on a body for a time. `snapshot`/`restore` carry the bodies' state (MuJoCo's integration
+state, less the time) across processes, for a lock-step run resumed from its checkpoint.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import mujoco
 import numpy as np
 
 from sim_worlds.scene import Scene
+from sim_worlds.world_file import Disturbance
 
 
 @dataclass(frozen=True)
@@ -21,6 +24,11 @@ class Push:
     force_n: tuple[float, float, float]
     start_s: float
     duration_s: float
+
+
+#: What a snapshot holds: positions, velocities, actuator activations, warm start, controls, applied
+#: forces, mocap; not the time (the runner that restores it has its own clock).
+SNAPSHOT_STATE = int(mujoco.mjtState.mjSTATE_INTEGRATION) & ~int(mujoco.mjtState.mjSTATE_TIME)
 
 
 class Physics:
@@ -41,6 +49,19 @@ class Physics:
 
     def apply_push(self, push: Push) -> None:
         self._pushes.append((self.model.body(push.body).id, push))
+
+    def snapshot(self) -> list[float]:
+        state = np.empty(mujoco.mj_stateSize(self.model, SNAPSHOT_STATE))
+        mujoco.mj_getState(self.model, self.data, state, SNAPSHOT_STATE)
+        return state.tolist()
+
+    def restore(self, state: list[float]) -> None:
+        """Put the bodies where a snapshot of the same scene had them; ValueError if it does not fit."""
+        size = mujoco.mj_stateSize(self.model, SNAPSHOT_STATE)
+        if len(state) != size:
+            raise ValueError(f"a physics snapshot of {len(state)} values; this scene's has {size}")
+        mujoco.mj_setState(self.model, self.data, np.asarray(state, dtype=float), SNAPSHOT_STATE)
+        mujoco.mj_forward(self.model, self.data)
 
     def step(self, now_s: float) -> None:
         self.data.xfrc_applied[:] = 0.0
@@ -66,3 +87,37 @@ class PostureHold:
 
     def step(self, now_s: float) -> None:
         self._data.ctrl[: len(self._ctrl)] = self._ctrl
+
+
+class DisturbanceSchedule:
+    """A world's `disturbances` as pushes on the physics: each `at_s` one at that mission time, each
+    `at_node` one when that node first starts (the runner that knows the tree says when)."""
+
+    def __init__(self, physics: Physics, disturbances: list[Disturbance], mission_time_s: float = 0.0):
+        """`mission_time_s`: the mission time at this runner's time 0 (a resumed run's time spent);
+        a push that ended before it is not repeated."""
+        self._physics = physics
+        self._by_node: dict[str, list[Disturbance]] = {}
+        self.applied: list[dict] = []
+        for d in disturbances:
+            if d.at_node is not None:
+                self._by_node.setdefault(d.at_node, []).append(d)
+            elif d.at_s + d.duration_s > mission_time_s:
+                self._push(d, d.at_s - mission_time_s)
+
+    def node_names(self) -> set[str]:
+        return set(self._by_node)
+
+    def forget(self, node: str) -> None:
+        """`node` started before this runner did (a resumed run): its pushes were applied then."""
+        self._by_node.pop(node, None)
+
+    def node_started(self, node: str, now_s: float) -> None:
+        for d in self._by_node.pop(node, []):
+            self._push(d, now_s)
+
+    def _push(self, d: Disturbance, start_s: float) -> None:
+        self._physics.apply_push(Push(d.body, tuple(d.force_n), start_s, d.duration_s))
+        self.applied.append(
+            {"body": d.body, "force_n": list(d.force_n), "start_s": round(start_s, 3), "duration_s": d.duration_s}
+        )

@@ -14,15 +14,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from lowlevel.joints import HOME_POSTURE, HUBO2PLUS_JOINTS
-from sim_worlds.world_file import Ball, Box, Disk, Pipe, Ring, Valve, World
+from sim_worlds.world_file import ROBOT_MJCF, Ball, Box, Disk, Pipe, Ring, Valve, World
 
-ROBOT_MJCF = Path(__file__).with_name("robots") / "hubo2plus.xml"
 VALVE_JOINT = "valve_hinge"
 VALVE_BODY = "valve"
 ROOT_BODY = "Body_Hip"

@@ -1,7 +1,8 @@
 """The world file: its schema, defaults, ranges and loading, in one place.
 
 A world file (YAML) fully determines a simulated world: the valve, what it is mounted on, the
-robot's start pose, lighting, distractors, sensor noise and bus faults. Every default and every
+robot's start pose, lighting, distractors, sensor noise, bus faults and disturbances (pushes on
+the robot's bodies, at a time or when a node of the mission starts). Every default and every
 range lives in the models below (the README's table is checked against them by a test); every
 number is finite; nothing may overlap the robot at its start, and the valve must be within its
 reach (`sim_worlds.start_clearance` measures both). This module only describes and validates;
@@ -10,6 +11,8 @@ building the scene is `sim_worlds.scene`'s job.
 
 from __future__ import annotations
 
+import functools
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Annotated, Literal
 
@@ -167,6 +170,42 @@ class Bus(_Strict):
         return self
 
 
+ROBOT_MJCF = Path(__file__).with_name("robots") / "hubo2plus.xml"
+PUSH_FORCE_MAX_N = 500.0
+
+
+@functools.cache
+def robot_bodies() -> tuple[str, ...]:
+    """The robot model's body names (read from its MJCF: no MuJoCo needed to check a world file)."""
+    return tuple(b.get("name") for b in ET.parse(ROBOT_MJCF).iter("body") if b.get("name"))
+
+
+class Disturbance(_Strict):
+    """A push: `force_n` (world frame) on the robot's `body` for `duration_s`, from `at_s` of
+    mission time or from when the mission's node `at_node` first starts (one of the two)."""
+
+    at_s: Annotated[float, Field(ge=0.0, le=3600.0)] | None = None
+    at_node: Annotated[str, Field(min_length=1, max_length=200)] | None = None
+    body: str = "Body_Torso"
+    force_n: Annotated[
+        list[Annotated[float, Field(ge=-PUSH_FORCE_MAX_N, le=PUSH_FORCE_MAX_N)]], Field(min_length=3, max_length=3)
+    ]
+    duration_s: Annotated[float, Field(gt=0.0, le=10.0)] = 0.2
+
+    @model_validator(mode="after")
+    def _when_and_where(self) -> Disturbance:
+        problems: list[tuple[KeyPath, str]] = []
+        if (self.at_s is None) == (self.at_node is None):
+            problems.append(((), "give exactly one of at_s (seconds of mission time) or at_node (a node's name)"))
+        if self.body not in robot_bodies():
+            problems.append(
+                (("body",), f"no body {self.body!r} on the robot; its bodies are {', '.join(robot_bodies())}")
+            )
+        if problems:
+            raise KeyProblems(problems)
+        return self
+
+
 class World(_Strict):
     """A whole world. `valve: null` builds a world with no valve (for "not found" tests)."""
 
@@ -178,6 +217,7 @@ class World(_Strict):
     distractors: Annotated[list[Distractor], Field(max_length=16)] = Field(default_factory=list)
     sensors: Sensors = Field(default_factory=Sensors)
     bus: Bus = Field(default_factory=Bus)
+    disturbances: Annotated[list[Disturbance], Field(max_length=32)] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _clear_of_the_robot(self) -> World:
@@ -201,6 +241,7 @@ def _known_keys() -> dict[KeyPath, list[str]]:
     walk(World, ())
     # Distractors are a tagged union inside a list: their keys are those of every kind.
     known[("distractors",)] = list(dict.fromkeys(k for m in (Disk, Ring, Pipe, Ball, Box) for k in m.model_fields))
+    known[("disturbances",)] = list(Disturbance.model_fields)
     return known
 
 
@@ -231,6 +272,7 @@ __all__ = [
     "Lighting",
     "Sensors",
     "Bus",
+    "Disturbance",
     "Disk",
     "Ring",
     "Pipe",

@@ -208,6 +208,12 @@ class TurnValve(Skill):
         self.phase, self.phase_s = "look", self.ctx.clock()
         self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
+    @property
+    def turned_deg(self) -> float:
+        """The turn measured so far (the resume hook: the executive checkpoints it, and a restarted
+        run asks for what remains of the mission's angle)."""
+        return math.degrees(self.turned)
+
     def _grip(self) -> None:
         self.m.fingers(FINGERS_CLOSED * self.grip)
 
