@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel
+from pydantic_core import to_jsonable_python
 
 from lowlevel.config_files import read_yaml
 from lowlevel.errors import UserError
@@ -79,7 +80,8 @@ class Faults:
         return world.model_copy(update=update)
 
     def digest(self) -> str:
-        return hashlib.sha256(json.dumps(self.sections, sort_keys=True).encode()).hexdigest()[:12]
+        # a section may hold models (the disturbances): digested as their JSON
+        return hashlib.sha256(json.dumps(to_jsonable_python(self.sections), sort_keys=True).encode()).hexdigest()[:12]
 
 
 def parse_seeds(text: str) -> range:

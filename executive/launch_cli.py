@@ -2,11 +2,18 @@
 
 It starts the simulated robot (`hubo-drc sim`), hubo-daemon, the supervisor and the executive on
 one fresh channel prefix, in that order (each waits for what it needs), watches them, restarts
-the executive if it dies (up to `--restarts` times; meanwhile the supervisor holds the robot
-standing), and when the executive finishes, the budget is spent, the user presses Ctrl-C or the
-launcher gets SIGTERM, stops them all cleanly (SIGINT, then SIGKILL after a grace period) and
-removes the channel files. launch.json names a process that failed, its exit code and the last
-line of its log (a Python error's `Type: message`).
+the executive or the supervisor if it dies (each up to `--restarts` times, after
+`--restart-delay`; meanwhile the supervisor, or failing it hubo-daemon, holds the robot standing),
+and when the executive finishes, the budget is spent, the sim or the daemon dies, the user presses
+Ctrl-C or the launcher gets SIGTERM, stops them all cleanly (SIGINT, then SIGKILL after a grace
+period) and removes the channel files. launch.json names a process that failed, its exit code,
+when it died and the last line of its log (a Python error's `Type: message`).
+
+The executive writes OUT/checkpoint.json every tick; a restarted executive resumes from it. The
+launcher reads it too (every watch cycle, 0.2 s) for the mission's clock and the nodes' starts:
+`--kill NAME@WHEN` (repeatable) SIGKILLs process NAME once, WHEN seconds of mission time after the
+executive first started or when node WHEN first starts; the simulated world follows the same file
+for its disturbances (see `hubo-drc sim --mission-clock`).
 Progress goes to the terminal; every process's output goes to OUT/<name>.log. It supervises
 processes; it runs no robot code itself.
 """
@@ -26,13 +33,56 @@ from pathlib import Path
 
 import yaml
 
-from executive.run_args import add_mission_arguments, default_out_dir, load_checked, resolve_world
+from executive.checkpoint import CHECKPOINT_FILE
+from executive.run_args import (
+    add_mission_arguments,
+    check_disturbances,
+    default_out_dir,
+    load_checked,
+    mission_node_names,
+    resolve_world,
+)
 from lowlevel.cli_args import integer, non_negative_seconds
 from lowlevel.errors import UserError
+from sim_worlds.realtime_sim import MissionClock
 
 GRACE_S = 5.0
 START_TIMEOUT_S = 60.0
+WATCH_PERIOD_S = 0.2
 _BOOT_ORDER = ("sim", "daemon", "supervisor", "executive")
+_RESTARTED = ("supervisor", "executive")  # the sim and the daemon are the robot: without them the run ends
+
+
+@dataclass(frozen=True)
+class Kill:
+    """Fault injection: SIGKILL `process` once, at `at_s` of mission time or when node `at_node` starts."""
+
+    process: str
+    at_s: float | None = None
+    at_node: str | None = None
+
+    def __str__(self) -> str:
+        return f"{self.process}@{self.at_node if self.at_node is not None else f'{self.at_s:g}'}"
+
+
+def kill_spec(text: str) -> Kill:
+    """`NAME@WHEN`: NAME one of the launched processes, WHEN seconds (>= 0) or a node's name."""
+    name, at, when = text.partition("@")
+    if not at or not when:
+        raise argparse.ArgumentTypeError(f"expected NAME@WHEN (e.g. executive@30 or supervisor@turn), got {text!r}")
+    if name not in _BOOT_ORDER:
+        raise argparse.ArgumentTypeError(f"{text!r}: no process {name!r}; the processes are {', '.join(_BOOT_ORDER)}")
+    try:
+        float(when)
+    except ValueError:
+        return Kill(name, at_node=when)
+    return Kill(name, at_s=non_negative_seconds(when))
+
+
+def kill_due(kill: Kill, clock: MissionClock) -> bool:
+    if kill.at_node is not None:
+        return kill.at_node in clock.started
+    return clock.spent_s is not None and clock.spent_s >= kill.at_s
 
 
 def restore_sigint() -> None:
@@ -105,10 +155,20 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--restarts", type=integer(0, 1000), default=3, help="how often a dead executive is restarted (default 3)"
     )
     p.add_argument(
-        "--kill-executive-after",
+        "--restart-delay",
         type=non_negative_seconds,
+        default=0.5,
         metavar="S",
-        help="fault injection: SIGKILL the executive once, S s after it started",
+        help="wait S s before restarting a dead executive or supervisor (default 0.5)",
+    )
+    p.add_argument(
+        "--kill",
+        type=kill_spec,
+        action="append",
+        default=[],
+        metavar="NAME@WHEN",
+        help="fault injection, repeatable: SIGKILL NAME (executive, supervisor, daemon or sim) once, WHEN "
+        "seconds of mission time after the executive first started, or when the node named WHEN starts",
     )
     p.set_defaults(handler=launch)
 
@@ -131,10 +191,20 @@ def launch(args: argparse.Namespace) -> int:
         )
     mission, _ = load_checked(args.mission)
     world, source = resolve_world(mission, args.world, args.seed)
+    check_disturbances(world, mission, source)
     restarts = getattr(args, "restarts", 3)  # `hubo-drc run --realtime` has no launcher options
-    kill_after = getattr(args, "kill_executive_after", None)
+    restart_delay = getattr(args, "restart_delay", 0.5)
+    kills: list[Kill] = list(getattr(args, "kill", []))
+    nodes = mission_node_names(mission.root)
+    for kill in kills:
+        if kill.at_node is not None and kill.at_node not in nodes:
+            raise UserError(
+                f"--kill {kill}: the mission {mission.name!r} has no node {kill.at_node!r}; its nodes are {', '.join(nodes)}"
+            )
     out = args.out or default_out_dir()
     out.mkdir(parents=True, exist_ok=True)
+    checkpoint = out / CHECKPOINT_FILE
+    checkpoint.unlink(missing_ok=True)  # a run of its own: never resumed from an earlier launch's
     world_file = out / "world.yaml"
     world_file.write_text(yaml.safe_dump(world.model_dump(mode="json"), sort_keys=False))
     prefix = f"hubo-{uuid.uuid4().hex[:8]}-"
@@ -151,6 +221,8 @@ def launch(args: argparse.Namespace) -> int:
             f"{budget + 60:g}",
             "--out",
             str(out / "sim.json"),
+            "--mission-clock",
+            str(checkpoint),
         ],
         "daemon": ["daemon", "--prefix", prefix, "--duration", f"{budget + 60:g}", "--stats", str(out / "daemon.json")],
         "supervisor": [
@@ -171,6 +243,9 @@ def launch(args: argparse.Namespace) -> int:
             prefix,
             "--out",
             str(out),
+            "--checkpoint",
+            str(checkpoint),
+            "--resume",
         ],
     }
     procs = {name: _Proc(name, argv[name], out / f"{name}.log") for name in _BOOT_ORDER}
@@ -183,6 +258,8 @@ def launch(args: argparse.Namespace) -> int:
 
     previous = {sig: signal.signal(sig, on_signal) for sig in names}
     failed: dict | None = None
+    killed: list[dict] = []  # what --kill did
+    deaths: list[dict] = []  # every death of a restarted process (killed or not)
     progress = sys.stderr.isatty()
     started = time.monotonic()
     outcome, reason = "aborted", ""
@@ -194,52 +271,80 @@ def launch(args: argparse.Namespace) -> int:
         procs["supervisor"].start(env)
         _wait_for(shm / f"{prefix}supervisor-requests", "the supervisor's channels", list(procs.values()))
         procs["executive"].start(env)
-        exec_started, killed_once = time.monotonic(), False
+        watch = MissionClock(checkpoint)
+        pending = list(kills)
+        down_since: dict[str, float] = {}
         print(f"launch: {mission.name} in {world.name} ({source}); logs in {out}", file=sys.stderr)
         while True:
-            time.sleep(0.2)
+            time.sleep(WATCH_PERIOD_S)
             now = time.monotonic() - started
-            ex = procs["executive"]
-            if (
-                kill_after is not None
-                and not killed_once
-                and time.monotonic() - exec_started >= kill_after
-                and ex.alive()
-            ):
-                ex.popen.kill()
-                killed_once = True
+            watch.poll()
+            for kill in [k for k in pending if kill_due(k, watch)]:
+                pending.remove(kill)
+                victim = procs[kill.process]
+                if victim.alive():
+                    victim.popen.kill()
+                    killed.append({"process": kill.process, "when": str(kill), "time_s": round(now, 2)})
+                    print(f"launch: --kill {kill}: SIGKILLed {kill.process} at {now:.1f} s", file=sys.stderr)
             if stop_requested[0]:
                 outcome, reason = "aborted", f"interrupted ({stop_requested[0]})"
                 break
             if now > budget + 30.0:
                 outcome, reason = "aborted", f"the mission's budget of {budget:g} s is spent"
                 break
-            others = [p for n, p in procs.items() if n != "executive" and not p.alive()]
+            others = [p for n, p in procs.items() if n not in _RESTARTED and not p.alive()]
             if others:
                 dead = others[0]
-                failed = {"process": dead.name, "exit_code": dead.popen.returncode, "error": last_log_line(dead.log)}
+                failed = {
+                    "process": dead.name,
+                    "exit_code": dead.popen.returncode,
+                    "time_s": round(now, 2),
+                    "error": last_log_line(dead.log),
+                }
                 outcome, reason = (
                     "failure",
-                    f"{dead.name} exited with {dead.popen.returncode}: {failed['error']} (see {dead.log})",
+                    f"{dead.name} exited with {dead.popen.returncode} at {now:.1f} s: {failed['error']} "
+                    f"(see {dead.log}); everything else was stopped",
                 )
                 break
-            if not ex.alive():
+            ex = procs["executive"]
+            if not ex.alive() and ex.name not in down_since:
                 code = ex.popen.returncode
-                ex.exits.append(code)
                 if code in (0, 1):
+                    ex.exits.append(code)
                     outcome = "success" if code == 0 else "failure"
                     reason = "the executive finished"
                     break
-                if ex.starts > restarts:
-                    failed = {"process": ex.name, "exit_code": code, "error": last_log_line(ex.log)}
-                    outcome, reason = (
-                        "failure",
-                        f"the executive died {ex.starts} times (last exit {code}: {failed['error']})",
-                    )
-                    break
-                print(f"launch: executive exited with {code}: restarting it", file=sys.stderr)
-                ex.start(env)
-                exec_started = time.monotonic()
+            gave_up = None
+            for name in _RESTARTED:
+                proc = procs[name]
+                if proc.alive():
+                    continue
+                if name not in down_since:
+                    down_since[name] = now
+                    proc.exits.append(proc.popen.returncode)
+                    deaths.append({"process": name, "exit_code": proc.popen.returncode, "time_s": round(now, 2)})
+                    if proc.starts > restarts:
+                        gave_up = proc
+                        break
+                    print(f"launch: {name} exited with {proc.popen.returncode}: restarting it", file=sys.stderr)
+                if now - down_since[name] >= restart_delay:
+                    del down_since[name]
+                    proc.start(env)
+                    next(d for d in reversed(deaths) if d["process"] == name)["restarted_s"] = round(now, 2)
+            if gave_up is not None:
+                code = gave_up.exits[-1]
+                failed = {
+                    "process": gave_up.name,
+                    "exit_code": code,
+                    "time_s": round(now, 2),
+                    "error": last_log_line(gave_up.log),
+                }
+                outcome, reason = (
+                    "failure",
+                    f"the {gave_up.name} died {gave_up.starts} times (last exit {code} at {now:.1f} s: {failed['error']})",
+                )
+                break
             if progress:
                 states = " ".join(f"{n}:{'up' if p.alive() else 'down'}" for n, p in procs.items())
                 sys.stderr.write(f"\rlaunch: {now:6.1f} s  {states}   ")
@@ -275,6 +380,9 @@ def launch(args: argparse.Namespace) -> int:
         "fell": bool(sim.get("fell")),
         "executive_starts": procs["executive"].starts,
         "executive_exits": procs["executive"].exits,
+        "supervisor_starts": procs["supervisor"].starts,
+        "kills": killed,
+        "deaths": deaths,
         "exit_codes": codes,
         "failed_process": failed,
         "prefix": prefix,

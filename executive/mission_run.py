@@ -119,15 +119,21 @@ class _Figures:
             for i, name in enumerate(("lower", "upper"))
         }
 
-    def bus_figures(self) -> dict:
-        out = {}
+    def bus_figures(self, daemon) -> dict:
+        """Per bus: frames on the wire, dropped, corrupted and lost (both: every frame that did not
+        arrive whole), utilisation; and the replies hubo-daemon waited for in vain, by board."""
+        out: dict = {}
         for i, name in enumerate(("lower", "upper")):
             u = np.array(self.util[i]) if self.util[i] else np.zeros(1)
+            counts = self.bus.get(name, {})
             out[name] = {
-                **self.bus.get(name, {}),
+                **counts,
+                "frames_lost": counts.get("frames_dropped", 0) + counts.get("frames_corrupt", 0),
                 "utilisation_mean_pct": round(100 * float(u.mean()), 1),
                 "utilisation_max_pct": round(100 * float(u.max()), 1),
             }
+        health = daemon.health.items() if daemon is not None else ()
+        out["lost_replies"] = {f"0x{n:02X}": h.lost_replies for n, h in health if h.lost_replies}
         return out
 
 
@@ -380,7 +386,7 @@ def _execute(
                 **referee.figures(),
                 "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, executive, registry, now),
             },
-            "bus": figures.bus_figures(),
+            "bus": figures.bus_figures(session.low_level.daemon if session.low_level is not None else None),
             "nodes": executive.node_report(),
             "attempts": executive.attempts(),
             "history": executive.history_json(),

@@ -7,6 +7,12 @@ mission's budget or the end of the tree stop it; a stop halts the tree (the skil
 groups) and the supervisor holds the robot. If this process dies instead, its leases expire and
 the supervisor holds the robot standing just the same. It writes result.json when given --out.
 
+With `--checkpoint FILE` it writes the checkpoint (executive.checkpoint) after every tick of the
+tree, on a thread of its own so the 200 Hz loop never waits on the disk; with `--resume` too it
+first carries on from that file when there is one and its mission had not ended (the finished
+nodes not run again, the odometry and blackboard restored, the turn cut to what remains): what
+`hubo-drc launch` does when it restarts a dead executive.
+
 An exception in a part of the loop (walker, perception, the executive) stops the loop as a
 signal would: the tree is halted, so the skills release their groups and the supervisor holds,
 the outcome is `aborted` with the part and the error as the reason, and its traceback goes to
@@ -24,7 +30,7 @@ from pathlib import Path
 
 from executive.run_args import add_mission_arguments, load_checked, resolve_world
 from lowlevel.channel import ShmNamespace
-from lowlevel.cli_args import DEFAULT_MODEL, add_prefix_argument
+from lowlevel.cli_args import DEFAULT_MODEL, add_prefix_argument, output_file
 from lowlevel.errors import UserError
 
 CHANNEL_WAIT_S = 20.0
@@ -44,7 +50,30 @@ def register(sub: argparse._SubParsersAction) -> None:
         out_help="write result.json into this directory (default: none written)",
     )
     add_prefix_argument(p)
+    p.add_argument("--checkpoint", type=output_file, metavar="FILE", help="write the checkpoint here every tick")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="carry on from --checkpoint FILE when it holds an unfinished run of this mission",
+    )
     p.set_defaults(handler=executive_command)
+
+
+def _resume_plan(args: argparse.Namespace, mission):
+    """The plan to carry on from --checkpoint with --resume, or None (no checkpoint yet, or a finished one)."""
+    from executive.checkpoint import load_checkpoint
+    from executive.checkpoint_resume import resume_plan
+
+    if not args.resume:
+        return None
+    if args.checkpoint is None:
+        raise UserError("--resume needs --checkpoint FILE: the checkpoint to carry on from")
+    if not args.checkpoint.exists():
+        return None
+    checkpoint = load_checkpoint(args.checkpoint)
+    if checkpoint.done:
+        return None
+    return resume_plan(mission, Path(args.mission), checkpoint, str(args.checkpoint))
 
 
 def wait_for_channels(ns: ShmNamespace, names: tuple[str, ...], timeout_s: float) -> None:
@@ -62,17 +91,21 @@ def wait_for_channels(ns: ShmNamespace, names: tuple[str, ...], timeout_s: float
 
 
 def executive_command(args: argparse.Namespace) -> int:
+    from executive.checkpoint_resume import Checkpointer, restore_blackboard
     from executive.executive import Executive, Transition
     from executive.sim_session import CONTROL_PERIOD_S, valve_target
     from executive.tree import BuildContext, build_tree
     from lowlevel.messages import HUBO_STATE
     from lowlevel.periodic import LoopStats, run_periodic, stop_on_signals
+    from motion.footsteps import Stance
     from skills.context import build_context
     from supervisor.requests import REQUESTS
     from supervisor.robot_model import RobotModel
 
     mission, registry = load_checked(args.mission)
-    world, _ = resolve_world(mission, args.world, args.seed)
+    world, source = resolve_world(mission, args.world, args.seed)
+    plan = _resume_plan(args, mission)
+    prior = plan.checkpoint if plan is not None else None
     ns = ShmNamespace(prefix=args.prefix)
     wait_for_channels(ns, (HUBO_STATE, REQUESTS, "camera-head", "camera-head-request"), CHANNEL_WAIT_S)
     start = time.monotonic()
@@ -88,8 +121,34 @@ def executive_command(args: argparse.Namespace) -> int:
             log("INFO", f"{t.node}: {t.new.lower()}" + (f" ({t.message})" if t.message else ""))
 
     ctx = build_context(RobotModel(DEFAULT_MODEL), ns, valve_target(world), clock, log)
-    root = build_tree(mission, registry, BuildContext(clock=clock, services={"skills": ctx}))
-    executive = Executive(root, mission.budget_s, clock, on_transition=on_transition)
+    if prior is not None:
+        restore_blackboard(mission, prior)
+        if prior.odometry is not None:
+            ctx.odometry.set_stance(Stance(*prior.odometry))
+        log(
+            "INFO",
+            f"resuming from {args.checkpoint} (start {prior.starts + 1}): {prior.spent_s:.1f} s spent, "
+            f"{prior.turned_deg:.0f} deg turned, finished: {', '.join(plan.finished) or 'nothing'}",
+        )
+    root = build_tree(
+        plan.mission if plan is not None else mission,
+        registry,
+        BuildContext(clock=clock, services={"skills": ctx}),
+        plan.finished if plan is not None else None,
+    )
+    executive = Executive(root, mission.budget_s, clock, on_transition=on_transition, prior=prior)
+    checkpointer = None
+    if args.checkpoint is not None:
+        checkpointer = Checkpointer(
+            args.checkpoint,
+            mission,
+            Path(args.mission),
+            world.model_dump(mode="json"),
+            source,
+            executive,
+            ctx.odometry,
+            prior,
+        )
     stop = stop_on_signals()
     perception_every = max(1, round(ctx.perception.period_s / CONTROL_PERIOD_S))
     tick_every = max(1, round(1.0 / mission.tick_hz / CONTROL_PERIOD_S))
@@ -107,6 +166,9 @@ def executive_command(args: argparse.Namespace) -> int:
             if cycle[0] % tick_every == 0:
                 part = "executive"
                 executive.step(now)
+                if checkpointer is not None:
+                    part = "checkpoint"
+                    checkpointer.step(now)
         except Exception as err:  # the process stops safely, as on a signal, and says why
             failure.append((f"{part} failed at {now:.3f} s: {type(err).__name__}: {err}", traceback.format_exc()))
             stop.set()
@@ -126,6 +188,14 @@ def executive_command(args: argparse.Namespace) -> int:
             )
     elif not executive.done:
         executive.stop("stopped by a signal", clock())
+    if checkpointer is not None:
+        # a run the tree or its budget ended is done; one stopped by a signal or a failure keeps its
+        # last tick's checkpoint, to be resumed
+        ended = not failure and executive.result.reason != "stopped by a signal"
+        try:
+            checkpointer.close(clock() if ended else None)
+        except Exception as err:
+            failure.append((f"checkpoint failed: {type(err).__name__}: {err}", traceback.format_exc()))
     if executive.tree_error is not None:
         e = executive.tree_error
         failure.append((f"{e.node} failed at {executive.result.end_s:.3f} s: {e.error}", e.traceback))
@@ -148,6 +218,9 @@ def executive_command(args: argparse.Namespace) -> int:
                     "wall_time_s": round(clock(), 3),
                     "loop": loop.figures(),
                     "nodes": executive.node_report(),
+                    "resumed": None
+                    if prior is None
+                    else {"starts": prior.starts + 1, "spent_before_s": round(prior.spent_s, 3)},
                     "history": executive.history_json(),
                     "events": events,
                     **extra,

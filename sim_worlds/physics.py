@@ -116,6 +116,10 @@ class DisturbanceSchedule:
         for d in self._by_node.pop(node, []):
             self._push(d, now_s)
 
+    def push_now(self, d: Disturbance, now_s: float) -> None:
+        """`d` from `now_s` (a runner that learns the mission time late, in real time)."""
+        self._push(d, now_s)
+
     def _push(self, d: Disturbance, start_s: float) -> None:
         self._physics.apply_push(Push(d.body, tuple(d.force_n), start_s, d.duration_s))
         self.applied.append(

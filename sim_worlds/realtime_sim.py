@@ -6,19 +6,43 @@ requests on its shared-memory channels (rendering on the CPU takes tens of ms, w
 then catches up). Ticks run on absolute
 deadlines; when a tick is late the physics catches up (the world does not wait), at most a few
 steps at a time, and the late ticks are counted. At the end it writes a result (fall or not).
-It parses arguments and runs the loop; the parts are `sim_worlds.scene/physics/boards`.
+The world's disturbances follow the mission: with `--mission-clock FILE` (the executive's
+checkpoint, which `hubo-drc launch` passes) it reads the file twice a second for the mission time
+and the nodes that have started, so a push comes up to about 0.5 s after its time or its node's
+start; without it, `at_s` counts from the sim's start and `at_node` never fires. It parses
+arguments and runs the loop; the parts are `sim_worlds.scene/physics/boards`.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+from pathlib import Path
 
 from lowlevel.channel import ShmNamespace
 from lowlevel.cli_args import add_duration_argument, add_prefix_argument, channel_errors, existing_file, output_file
 from sim_worlds.world_file import DEFAULT_WORLD_PATH, load_world
 
 MAX_CATCH_UP_STEPS = 5
+MISSION_CLOCK_PERIOD_S = 0.5
+
+
+class MissionClock:
+    """The mission's time and started nodes, as the executive's checkpoint file last said."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.spent_s: float | None = None
+        self.started: set[str] = set()
+
+    def poll(self) -> None:
+        try:
+            data = json.loads(self.path.read_text())
+        except (OSError, ValueError):  # not written yet (it is replaced whole, never torn)
+            return
+        self.spent_s = float(data.get("spent_s", 0.0))
+        self.started |= {t["node"] for t in data.get("history", []) if t.get("new") == "RUNNING"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -32,6 +56,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_prefix_argument(p)
     add_duration_argument(p)
     p.add_argument("--out", type=output_file, help="write the result here as JSON")
+    p.add_argument(
+        "--mission-clock",
+        type=Path,
+        metavar="FILE",
+        help="the executive's checkpoint: the world's disturbances follow its mission time and node starts",
+    )
     p.set_defaults(handler=sim_command)
 
 
@@ -46,7 +76,7 @@ def sim_command(args: argparse.Namespace) -> int:
     from sim_worlds.boards import BoardRack
     from sim_worlds.camera import CAMERA_FRAME_PERIOD_S, CameraComponent, HeadCamera, create_camera_channels
     from sim_worlds.fall_detector import FallDetector
-    from sim_worlds.physics import Physics
+    from sim_worlds.physics import DisturbanceSchedule, Physics
     from sim_worlds.robot_stack import bus_faults
     from sim_worlds.scene import build_scene
     from sim_worlds.sensors import SensorSuite
@@ -62,6 +92,10 @@ def sim_command(args: argparse.Namespace) -> int:
             for i, name in enumerate(bm.BUS_NAMES)
         ]
     falls = FallDetector(physics)
+    clock = MissionClock(args.mission_clock) if args.mission_clock is not None else None
+    # following the mission, a push at a time waits for the mission's clock; alone, the sim's own
+    timed = [d for d in world.disturbances if d.at_s is not None and clock is not None]
+    pushes = DisturbanceSchedule(physics, [d for d in world.disturbances if d not in timed])
     camera = HeadCamera(physics.model, physics.data, world.sensors, np.random.default_rng(world.seed + 1000))
     with channel_errors("sim"):
         camera_component = CameraComponent(
@@ -70,6 +104,7 @@ def sim_command(args: argparse.Namespace) -> int:
     stop = stop_on_signals()
     dt = physics.timestep_s
     camera_every = round(CAMERA_FRAME_PERIOD_S / dt)
+    clock_every = round(MISSION_CLOCK_PERIOD_S / dt)
     start = time.monotonic()
     steps = late = 0
     try:
@@ -90,6 +125,13 @@ def sim_command(args: argparse.Namespace) -> int:
                     falls.step(t)
                 if steps % camera_every == 0:
                     camera_component.step(t)
+                if clock is not None and steps % clock_every == 0:
+                    clock.poll()
+                    for node in clock.started & pushes.node_names():
+                        pushes.node_started(node, t)
+                    for d in [d for d in timed if clock.spent_s is not None and clock.spent_s >= d.at_s]:
+                        timed.remove(d)
+                        pushes.push_now(d, t)
                 steps += 1
             next_tick = start + steps * dt
             pause = next_tick - time.monotonic()
@@ -110,6 +152,7 @@ def sim_command(args: argparse.Namespace) -> int:
         "late_ticks": late,
         "max_tilt_deg": round(falls.max_tilt_seen_deg, 3),
         "camera_frames": camera_component.captures,
+        "disturbances": pushes.applied,
     }
     report_figures(result, args.out)
     return 1 if fall else 0

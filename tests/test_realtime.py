@@ -198,7 +198,8 @@ def test_killing_the_requester_leaves_the_robot_standing(tmp_path):
 
 @pytest.mark.slow
 def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_path):
-    """`hubo-drc launch`: four processes; the executive SIGKILLed mid-mission is restarted and finishes."""
+    """`hubo-drc launch`: four processes; the executive SIGKILLed mid-mission is restarted, resumes
+    from its checkpoint and finishes."""
     mission = tmp_path / "stand.yaml"
     mission.write_text(
         f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\n"
@@ -214,8 +215,8 @@ def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_pat
             str(mission),
             "--out",
             str(out),
-            "--kill-executive-after",
-            "2",
+            "--kill",
+            "executive@2",
         ],
         cwd=REPO,
         capture_output=True,
@@ -230,4 +231,6 @@ def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_pat
     assert all(code is not None for code in summary["exit_codes"].values())
     result = json.loads((out / "result.json").read_text())
     assert result["outcome"] == "success" and result["nodes"]
+    assert result["resumed"]["starts"] == 2 and result["resumed"]["spent_before_s"] >= 2.0
+    assert summary["kills"][0]["process"] == "executive" and summary["deaths"][0]["exit_code"] == -signal.SIGKILL
     assert not list(Path("/dev/shm").glob(f"{summary['prefix']}*")), "channel files left behind"

@@ -1,0 +1,117 @@
+"""Whole missions under faults, in lock-step, judged by the simulator's ground truth (executive.judge).
+
+A wheel mission whose process is SIGKILLed mid-turn and resumed with `hubo-drc run --resume`
+turns the wheel the mission's 360 deg in total, within the judge's 5 deg, without a fall. The
+short runs check what the longer ones (and `benchmarks/bench_faults.py`, the fault campaign) rely
+on: a lossy bus counted frame by frame in result.json, and a push applied when its node starts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from executive.checkpoint import load_checkpoint
+from executive.judge import judge
+from executive.mission_run import RunOptions, run_mission
+from executive.run_cli import load_checked, resolve_world
+from lowlevel.errors import UserError
+from sim_worlds.world_file import Bus, Disturbance
+
+REPO = Path(__file__).resolve().parents[1]
+ENV = dict(os.environ, PYTHONPATH=str(REPO), MUJOCO_GL="egl")
+
+
+def _stand_mission(tmp_path: Path, seconds: float) -> Path:
+    mission = tmp_path / "stand.yaml"
+    mission.write_text(
+        f"schema_version: 1\nname: stand\nworld: {REPO}/sim_worlds/worlds/valve_wheel.yaml\nbudget: 1 min\n"
+        f"tree:\n  action: {{wait: , name: stand_still, params: {{duration: {seconds:g} s}}}}\n"
+    )
+    return mission
+
+
+def _run(mission_file: Path, tmp_path: Path, **world_update) -> dict:
+    mission, registry = load_checked(mission_file)
+    world, source = resolve_world(mission, None, None)
+    world = world.model_copy(update=world_update)
+    run_mission(mission, registry, world, source, RunOptions(tmp_path))
+    return json.loads((tmp_path / "result.json").read_text())
+
+
+def test_a_lossy_bus_counts_every_lost_frame_in_the_result(tmp_path):
+    result = _run(_stand_mission(tmp_path, 3.0), tmp_path, bus=Bus(drop_rate=0.01, corrupt_rate=0.001))
+    assert result["outcome"] == "success" and not result["fell"]
+    for name in ("lower", "upper"):
+        bus = result["bus"][name]
+        sent, dropped, corrupt = bus["frames_sent"], bus["frames_dropped"], bus["frames_corrupt"]
+        # binomial counts: within 5 sigma of 1 % and 0.1 % of the frames on the wire
+        assert abs(dropped - 0.01 * sent) < 5 * (0.01 * sent) ** 0.5, bus
+        assert 0 < corrupt < 0.001 * sent + 5 * (0.001 * sent) ** 0.5, bus
+        assert bus["frames_lost"] == dropped + corrupt
+    lost = result["bus"]["lost_replies"]
+    assert sum(lost.values()) > 0  # the daemon noticed the replies that never came
+
+
+def test_a_push_at_a_nodes_start_is_applied_then(tmp_path):
+    push = Disturbance(at_node="stand_still", body="Body_Torso", force_n=[40.0, 0.0, 0.0], duration_s=0.2)
+    late = Disturbance(at_s=1.5, body="Body_Torso", force_n=[0.0, 40.0, 0.0], duration_s=0.2)
+    result = _run(_stand_mission(tmp_path, 3.0), tmp_path, disturbances=[push, late])
+    assert result["outcome"] == "success" and not result["fell"]
+    applied = result["disturbances"]
+    assert [a["force_n"] for a in applied] == [[0.0, 40.0, 0.0], [40.0, 0.0, 0.0]]
+    assert applied[0]["start_s"] == pytest.approx(1.5) and applied[1]["start_s"] < 0.1  # the node's first tick
+    assert result["max_tilt_deg"] > 0.2  # the pushes moved the robot (standing still tilts less)
+
+
+@pytest.mark.slow
+def test_a_wheel_mission_killed_mid_turn_and_resumed_turns_the_full_request(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "executive.cli", "run", "missions/valve_wheel.yaml", "--out", str(out)],
+        env=ENV,
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 1800
+        while time.monotonic() < deadline and proc.poll() is None:
+            try:
+                saved = load_checkpoint(out)
+                if saved.nodes["turn"].status == "RUNNING" and saved.turned_deg >= 60.0:
+                    break  # a cycle or more turned: the hand is on the rim or about to be
+            except UserError:
+                pass
+            time.sleep(0.5)
+        assert proc.poll() is None, "the run ended before the turn got going"
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    killed = load_checkpoint(out)
+    assert killed.nodes["turn"].status == "RUNNING" and 60.0 <= killed.turned_deg < 360.0
+    done = subprocess.run(
+        [sys.executable, "-m", "executive.cli", "run", "--resume", str(out)],
+        env=ENV,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=1800,
+    )
+    result = json.loads((out / "result.json").read_text())
+    verdict = judge(result)
+    assert verdict.ok, (verdict.reasons, done.stdout[-2000:])
+    assert abs(result["valve"]["turned_deg"] - 360.0) <= 5.0  # ground truth, over both runs
+    assert not result["fell"] and result["resumed"]["starts"] == 2
+    # the nodes that had finished were not run again: after the restart only the turn and what follows it ran
+    restart = result["resumed"]["spent_before_s"]
+    again = {h["node"] for h in result["history"] if h["t"] >= restart and h["to"] == "running"}
+    assert again.isdisjoint({"find", "walk_up", "find_again", "still_seen", "grasp_rim"}), again
+    assert "turn" in again
