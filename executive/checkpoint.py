@@ -53,6 +53,15 @@ class SimSnapshot(BaseModel):
     valve_angle0_deg: float | None
 
 
+class TurnRest(BaseModel):
+    """turn_valve's last reading at rest: the mission's turn then, and perception's spoke angle."""
+
+    model_config = ConfigDict(extra="forbid")
+    turned_deg: float  # the turn of the mission (over every run) at that reading
+    spoke_rad: float  # perception's spoke angle then (modulo the pitch)
+    pitch_rad: float = Field(gt=0.0)  # the spoke pitch: 2 pi / spokes
+
+
 class Checkpoint(BaseModel):
     model_config = ConfigDict(extra="forbid")
     format: Literal["hubo-drc checkpoint"] = CHECKPOINT_FORMAT
@@ -69,6 +78,7 @@ class Checkpoint(BaseModel):
     history: list[dict[str, Any]]
     blackboard: dict[str, Any]  # encoded with `encode`
     turned_deg: float  # the valve turn the robot measured (turn_valve's reading), over every run
+    turn_rest: TurnRest | None = None  # the last reading at rest of it
     odometry: tuple[float, float, float] | None  # the stance (x m, y m, yaw rad) in the odometry frame
     simulation: SimSnapshot | None = None
 

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING, Literal
 import py_trees
 from py_trees.common import Status
 
-from executive.checkpoint_resume import Replay
+from executive.checkpoint_resume import LetGoFirst, Replay
 
 if TYPE_CHECKING:
     from executive.checkpoint import Checkpoint
@@ -71,12 +71,16 @@ class ExecutiveResult:
 
 
 def _walk(root: py_trees.behaviour.Behaviour):
-    """Every node with its parent, the mission's nodes only: a Replay stands for the node it wraps."""
+    """Every node with its parent: a Replay stands for the node it wraps; a LetGoFirst's release and
+    node are its parent's children."""
     stack = [(root, None)]
     while stack:
         node, parent = stack.pop()
         if isinstance(node, Replay):
             stack.append((node.decorated, parent))
+            continue
+        if isinstance(node, LetGoFirst):
+            stack.extend((c, parent) for c in reversed(list(node.children)))
             continue
         yield node, parent
         stack.extend((c, node) for c in reversed(list(node.children)))

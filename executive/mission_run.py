@@ -237,16 +237,10 @@ def _execute(
     ctx = session.attach_skills(log=log)
     clock = ctx.clock
     if prior is not None:
-        restore_blackboard(mission, prior)
+        restore_blackboard(mission, plan)
         if prior.odometry is not None:
             ctx.odometry.set_stance(Stance(*prior.odometry))
-    tree_mission = plan.mission if plan is not None else mission
-    root = build_tree(
-        tree_mission,
-        registry,
-        BuildContext(clock=clock, services={"skills": ctx}),
-        plan.finished if plan is not None else None,
-    )
+    root = build_tree(mission, registry, BuildContext(clock=clock, services={"skills": ctx}), plan)
     tree_view = TreeView(recording, root)
     runner = session.runner
     pushes = DisturbanceSchedule(session.physics, list(world.disturbances), prior.spent_s if prior else 0.0)

@@ -122,7 +122,7 @@ def executive_command(args: argparse.Namespace) -> int:
 
     ctx = build_context(RobotModel(DEFAULT_MODEL), ns, valve_target(world), clock, log)
     if prior is not None:
-        restore_blackboard(mission, prior)
+        restore_blackboard(mission, plan)
         if prior.odometry is not None:
             ctx.odometry.set_stance(Stance(*prior.odometry))
         log(
@@ -130,12 +130,7 @@ def executive_command(args: argparse.Namespace) -> int:
             f"resuming from {args.checkpoint} (start {prior.starts + 1}): {prior.spent_s:.1f} s spent, "
             f"{prior.turned_deg:.0f} deg turned, finished: {', '.join(plan.finished) or 'nothing'}",
         )
-    root = build_tree(
-        plan.mission if plan is not None else mission,
-        registry,
-        BuildContext(clock=clock, services={"skills": ctx}),
-        plan.finished if plan is not None else None,
-    )
+    root = build_tree(mission, registry, BuildContext(clock=clock, services={"skills": ctx}), plan)
     executive = Executive(root, mission.budget_s, clock, on_transition=on_transition, prior=prior)
     checkpointer = None
     if args.checkpoint is not None:

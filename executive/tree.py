@@ -2,20 +2,21 @@
 
 Time is the run's clock (simulated in lock-step), never the wall clock: py_trees' own Timeout reads
 `time.monotonic`, so timeouts and node budgets use `ClockTimeout` here. A node's `budget` becomes a
-ClockTimeout around it. A resumed run names the nodes that finished before the restart: each is
-built inside a `Replay` (executive.checkpoint_resume). It builds behaviours; it does not tick them.
+ClockTimeout around it. A resumed run's plan (executive.checkpoint_resume) names the nodes that
+finished before the restart, each built inside a `Replay`, and those to run after a release of the
+valve, inside a `LetGoFirst`. It builds behaviours; it does not tick them.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import py_trees
 from py_trees.common import ParallelPolicy, Status
 
-from executive.checkpoint_resume import Replay
+from executive.checkpoint_resume import RELEASE_LEAF, TURN_LEAF, LetGoFirst, MeasureTurn, Replay, ResumePlan
 from executive.mission import Mission, Node
 from executive.registry import Registry
 
@@ -49,16 +50,16 @@ class ClockTimeout(py_trees.decorators.Decorator):
 
 
 def build_tree(
-    mission: Mission, registry: Registry, context: BuildContext, finished: Mapping[str, Status] | None = None
+    mission: Mission, registry: Registry, context: BuildContext, plan: ResumePlan | None = None
 ) -> py_trees.behaviour.Behaviour:
-    """The mission's tree; `finished`: the nodes (by name) that report this status once, unrun."""
-    return _build(mission.root, registry, context, finished or {})
+    """The mission's tree (`plan`: resumed from a checkpoint, the plan's mission is built)."""
+    if plan is None:
+        return _build(mission.root, registry, context, None)
+    return _build(plan.mission.root, registry, context, plan)
 
 
-def _build(
-    node: Node, registry: Registry, ctx: BuildContext, finished: Mapping[str, Status]
-) -> py_trees.behaviour.Behaviour:
-    kids = [_build(c, registry, ctx, finished) for c in node.children]
+def _build(node: Node, registry: Registry, ctx: BuildContext, plan: ResumePlan | None) -> py_trees.behaviour.Behaviour:
+    kids = [_build(c, registry, ctx, plan) for c in node.children]
     k = node.kind
     if k == "sequence":
         b = py_trees.composites.Sequence(node.name, memory=node.options["memory"], children=kids)
@@ -82,9 +83,30 @@ def _build(
     else:
         spec = registry.get(node.leaf)
         b = spec.factory(node.name, dict(node.params), ctx)
+    leaf = b
     if node.budget_s is not None:
         b = ClockTimeout(f"{node.name} budget", b, node.budget_s, ctx.clock)
-    status = finished.get(b.name, finished.get(node.name))
+    return b if plan is None else _resumed(node, b, leaf, registry, ctx, plan)
+
+
+def _resumed(node: Node, b, leaf, registry: Registry, ctx: BuildContext, plan: ResumePlan):
+    """`b` as a resumed run builds it: replayed if it had finished; after letting go if it had the hand on the valve."""
+    status = plan.finished.get(b.name, plan.finished.get(node.name))
     if status is not None:
-        b = Replay(b, status)
-    return b
+        return Replay(b, status)
+    if node.name not in plan.let_go_first:
+        return b
+    before = [registry.get(RELEASE_LEAF).factory(f"{node.name}: let go first", {}, ctx)]
+    if node.leaf == TURN_LEAF and plan.checkpoint.turn_rest is not None:
+
+        def set_angle(angle_deg: float) -> None:
+            leaf.skill = type(leaf.skill)(ctx.services["skills"], {**node.params, "angle": angle_deg})
+
+        skills = ctx.services["skills"]
+        total = plan.totals[node.name]
+        before.append(
+            MeasureTurn(
+                f"{node.name}: measure the turn", skills.perception, ctx.clock, plan.checkpoint, total, set_angle
+            )
+        )
+    return LetGoFirst(b, *before)

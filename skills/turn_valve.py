@@ -214,6 +214,15 @@ class TurnValve(Skill):
         run asks for what remains of the mission's angle)."""
         return math.degrees(self.turned)
 
+    @property
+    def rest_reading(self) -> tuple[float, float, float] | None:
+        """The last reading at rest: (the turn then in deg, perception's spoke angle then in rad, the
+        spoke pitch in rad); None before the first (the resume hook: a restarted run measures the
+        turn since by perception's spoke angle against it)."""
+        if getattr(self, "origin", None) is None:
+            return None
+        return math.degrees(self.at_rest), self.origin + self.at_rest, self.period
+
     def _grip(self) -> None:
         self.m.fingers(FINGERS_CLOSED * self.grip)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import os
 import signal
 import subprocess
@@ -20,13 +21,15 @@ from executive import builtin_leaves
 from executive.checkpoint import (
     CHECKPOINT_FILE,
     Checkpoint,
+    NodeState,
+    TurnRest,
     decode,
     encode,
     file_digest,
     load_checkpoint,
     write_checkpoint,
 )
-from executive.checkpoint_resume import Checkpointer, resume_plan
+from executive.checkpoint_resume import Checkpointer, restore_blackboard, resume_plan, turned_by_spoke
 from executive.executive import Executive
 from executive.mission import load_mission
 from executive.registry import LeafSpec, Registry
@@ -101,8 +104,7 @@ def _mission_file(tmp_path: Path, budget: str = "1 min") -> Path:
 def _start(registry, mission_file, out, robot, plan=None):
     mission = load_mission(mission_file, registry)
     clock = Clock()
-    tree_mission = plan.mission if plan is not None else mission
-    root = build_tree(tree_mission, registry, BuildContext(clock=clock), plan.finished if plan else None)
+    root = build_tree(mission, registry, BuildContext(clock=clock), plan)
     prior = plan.checkpoint if plan is not None else None
     ex = Executive(root, mission.budget_s, clock, prior=prior)
     cp = Checkpointer(out / CHECKPOINT_FILE, mission, mission_file, {}, "test", ex, Odometry(robot), prior)
@@ -181,7 +183,7 @@ def test_a_changed_or_other_mission_is_not_resumed(registry, tmp_path, robot):
         resume_plan(mission, mission_file, saved, "cp.json")
 
 
-def test_a_turn_resumes_with_what_remains_of_the_missions_angle():
+def test_a_turn_resumes_with_what_remains_of_the_missions_angle_and_takes_the_rim_again():
     path = REPO / "missions" / "valve_wheel.yaml"
     registry = default_registry()
     mission = load_mission(path, registry)
@@ -193,19 +195,36 @@ def test_a_turn_resumes_with_what_remains_of_the_missions_angle():
         world_source="test",
         spent_s=120.0,
         starts=1,
-        nodes={},
+        nodes={"turn": NodeState(kind="turn_valve", parent="valve_task", status="RUNNING", running_s=30.0, ticks=600)},
         history=[],
-        blackboard={},
+        blackboard=encode({"stance": Stance(0.5, 0.0, 0.0), "grasp": {"hand": "right", "rim_angle_deg": -45.0}}),
         turned_deg=150.0,
         odometry=None,
     )
     plan = resume_plan(mission, path, saved, "test")
+    # the hold of the rim the grasp left moved with the turn: the restarted turn takes the rim again
+    assert plan.stale == {"grasp"}
+    assert plan.let_go_first == {"turn"} and plan.totals == {"turn": 360.0}  # let go, measure, turn the rest
+    restore_blackboard(mission, plan)
+    reader = py_trees.blackboard.Client(name="reader")
+    for key in ("stance", "grasp"):
+        reader.register_key(key, access=py_trees.common.Access.READ)
+    assert reader.stance == Stance(0.5, 0.0, 0.0) and not reader.exists("grasp")
 
     def turn(node):
         return node if node.leaf == "turn_valve" else next((t for c in node.children if (t := turn(c))), None)
 
     assert turn(mission.root).params["angle"] == 360.0
     assert turn(plan.mission.root).params["angle"] == pytest.approx(210.0)
+
+
+def test_the_turn_since_the_last_reading_at_rest_is_unwrapped_against_the_skills_estimate():
+    pitch = 2 * math.pi / 3
+    rest = TurnRest(turned_deg=160.0, spoke_rad=0.5, pitch_rad=pitch)
+    # the skill predicted 70 deg more since its reading; the spoke angle says 75 (or 75 - 120, 75 + 120)
+    assert turned_by_spoke(rest, 230.0, 0.5 + math.radians(75.0)) == pytest.approx(235.0)
+    assert turned_by_spoke(rest, 230.0, 0.5 + math.radians(75.0 - 360.0)) == pytest.approx(235.0)
+    assert turned_by_spoke(rest, 160.0, 0.5 - math.radians(2.0)) == pytest.approx(158.0)
 
 
 def test_blackboard_values_round_trip():

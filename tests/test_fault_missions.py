@@ -47,7 +47,7 @@ def _run(mission_file: Path, tmp_path: Path, **world_update) -> dict:
 
 
 def test_a_lossy_bus_counts_every_lost_frame_in_the_result(tmp_path):
-    result = _run(_stand_mission(tmp_path, 3.0), tmp_path, bus=Bus(drop_rate=0.01, corrupt_rate=0.001))
+    result = _run(_stand_mission(tmp_path, 2.0), tmp_path, bus=Bus(drop_rate=0.01, corrupt_rate=0.001))
     assert result["outcome"] == "success" and not result["fell"]
     for name in ("lower", "upper"):
         bus = result["bus"][name]
@@ -63,7 +63,7 @@ def test_a_lossy_bus_counts_every_lost_frame_in_the_result(tmp_path):
 def test_a_push_at_a_nodes_start_is_applied_then(tmp_path):
     push = Disturbance(at_node="stand_still", body="Body_Torso", force_n=[40.0, 0.0, 0.0], duration_s=0.2)
     late = Disturbance(at_s=1.5, body="Body_Torso", force_n=[0.0, 40.0, 0.0], duration_s=0.2)
-    result = _run(_stand_mission(tmp_path, 3.0), tmp_path, disturbances=[push, late])
+    result = _run(_stand_mission(tmp_path, 2.0), tmp_path, disturbances=[push, late])
     assert result["outcome"] == "success" and not result["fell"]
     applied = result["disturbances"]
     assert [a["force_n"] for a in applied] == [[0.0, 40.0, 0.0], [40.0, 0.0, 0.0]]
