@@ -152,7 +152,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_mission_arguments(p, recording=False)
     p.add_argument(
-        "--restarts", type=integer(0, 1000), default=3, help="how often a dead executive is restarted (default 3)"
+        "--restarts",
+        type=integer(0, 1000),
+        default=3,
+        help="how often a dead executive or supervisor is restarted (default 3 each)",
     )
     p.add_argument(
         "--restart-delay",

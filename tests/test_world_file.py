@@ -9,6 +9,7 @@ import pytest
 
 from sim_worlds import random_world as rw
 from sim_worlds.random_world import random_world
+from lowlevel.errors import UserError
 from sim_worlds.world_file import KNOWN_KEYS, ConfigError, World, load_world, world_from_text
 
 REPO = Path(__file__).resolve().parents[1]
@@ -128,3 +129,41 @@ def test_random_worlds_stay_in_their_documented_ranges():
             dist = sum((a - b) ** 2 for a, b in zip(d.position, v.position)) ** 0.5
             assert dist >= rw.DISTRACTOR_CLEARANCE_M
     assert kinds == {"wheel", "lever"}
+
+
+def test_a_disturbance_is_a_push_at_a_time_or_at_a_nodes_start():
+    w = world_from_text(
+        "disturbances:\n  - {at_node: turn, force_n: [40, 0, 0]}\n  - {at_s: 12.5, body: Body_Hip, force_n: [0, -30, 0], duration_s: 0.5}\n"
+    )
+    first, second = w.disturbances
+    assert (first.at_node, first.body, first.duration_s) == ("turn", "Body_Torso", 0.2)
+    assert (second.at_s, second.body, second.force_n) == (12.5, "Body_Hip", [0.0, -30.0, 0.0])
+
+
+@pytest.mark.parametrize(
+    ("entry", "says"),
+    [
+        ("{force_n: [40, 0, 0]}", "disturbances.0: give exactly one of at_s"),
+        ("{at_s: 1, at_node: turn, force_n: [40, 0, 0]}", "give exactly one of at_s"),
+        ("{at_s: 1, body: Body_Tail, force_n: [40, 0, 0]}", "disturbances.0.body: no body 'Body_Tail' on the robot"),
+        ("{at_s: 1, force_n: [900, 0, 0]}", "disturbances.0.force_n.0"),
+        ("{at_s: 1, force_n: [40, 0]}", "disturbances.0.force_n"),
+        ("{at_s: -1, force_n: [40, 0, 0]}", "disturbances.0.at_s"),
+        ("{at_s: 1, force_n: [40, 0, 0], duration_s: 0}", "disturbances.0.duration_s"),
+        ("{at_s: 1, force_n: [40, 0, 0], push: hard}", "disturbances.0.push"),
+    ],
+)
+def test_a_bad_disturbance_is_named_with_its_line(entry, says):
+    found = problems(f"disturbances:\n  - {entry}\n")
+    assert any(says in p for p in found), found
+    assert all(":2:" in p for p in found), found  # the line of the entry
+
+
+def test_a_disturbance_at_a_node_the_mission_lacks_is_refused_before_the_run():
+    from executive.run_args import check_disturbances, load_checked
+
+    mission, _ = load_checked(REPO / "missions" / "stand.yaml")
+    world = world_from_text("disturbances:\n  - {at_node: turn, force_n: [40, 0, 0]}\n")
+    with pytest.raises(UserError, match="disturbances.0.at_node: the mission 'stand' has no node 'turn'"):
+        check_disturbances(world, mission, "w.yaml")
+    check_disturbances(world_from_text("disturbances:\n  - {at_node: stand_still, force_n: [1, 0, 0]}\n"), mission, "w")
