@@ -57,8 +57,8 @@ LET_GO_FIRST = ("turn_valve", "push_lever")
 RELEASE_LEAF = "release"
 #: MeasureTurn: fresh spoke angles that must agree (within REST_SPREAD_DEG), and how long it waits
 #: for them before it falls back on the checkpoint's turn.
-REST_READINGS = 3
-REST_SPREAD_DEG = 1.5
+REST_READINGS = 5
+REST_SPREAD_DEG = 1.0
 MEASURE_TIMEOUT_S = 8.0
 
 
@@ -144,8 +144,10 @@ class MeasureTurn(py_trees.behaviour.Behaviour):
             abs(math.degrees(_wrap(a - recent[-1], self._rest.pitch_rad))) <= REST_SPREAD_DEG for a in recent
         )
         if agree:
-            turned = turned_by_spoke(self._rest, self._estimate_deg, recent[-1])
-            how = "by perception's spoke angle"
+            # the mean of the agreeing readings, each taken near the newest (they differ by under the pitch)
+            spoke = recent[-1] + sum(_wrap(a - recent[-1], self._rest.pitch_rad) for a in recent) / len(recent)
+            turned = turned_by_spoke(self._rest, self._estimate_deg, spoke)
+            how = f"by perception's spoke angle ({len(recent)} readings at rest)"
         elif now - self._t0 >= MEASURE_TIMEOUT_S:
             turned, how = self._estimate_deg, "as the checkpoint had it (perception's spoke angle did not settle)"
         else:
