@@ -2,7 +2,9 @@
 
 Time is the run's clock (simulated in lock-step), never the wall clock: py_trees' own Timeout reads
 `time.monotonic`, so timeouts and node budgets use `ClockTimeout` here. A node's `budget` becomes a
-ClockTimeout around it. It builds behaviours; it does not tick them.
+ClockTimeout around it. A resumed run's plan (executive.checkpoint_resume) names the nodes that
+finished before the restart, each built inside a `Replay`, and those to run after a release of the
+valve, inside a `LetGoFirst`. It builds behaviours; it does not tick them.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ from typing import Any
 import py_trees
 from py_trees.common import ParallelPolicy, Status
 
+from executive.checkpoint_resume import RELEASE_LEAF, TURN_LEAF, LetGoFirst, MeasureTurn, Replay, ResumePlan
 from executive.mission import Mission, Node
 from executive.registry import Registry
 
@@ -46,12 +49,17 @@ class ClockTimeout(py_trees.decorators.Decorator):
         return self.decorated.status
 
 
-def build_tree(mission: Mission, registry: Registry, context: BuildContext) -> py_trees.behaviour.Behaviour:
-    return _build(mission.root, registry, context)
+def build_tree(
+    mission: Mission, registry: Registry, context: BuildContext, plan: ResumePlan | None = None
+) -> py_trees.behaviour.Behaviour:
+    """The mission's tree (`plan`: resumed from a checkpoint, the plan's mission is built)."""
+    if plan is None:
+        return _build(mission.root, registry, context, None)
+    return _build(plan.mission.root, registry, context, plan)
 
 
-def _build(node: Node, registry: Registry, ctx: BuildContext) -> py_trees.behaviour.Behaviour:
-    kids = [_build(c, registry, ctx) for c in node.children]
+def _build(node: Node, registry: Registry, ctx: BuildContext, plan: ResumePlan | None) -> py_trees.behaviour.Behaviour:
+    kids = [_build(c, registry, ctx, plan) for c in node.children]
     k = node.kind
     if k == "sequence":
         b = py_trees.composites.Sequence(node.name, memory=node.options["memory"], children=kids)
@@ -75,6 +83,30 @@ def _build(node: Node, registry: Registry, ctx: BuildContext) -> py_trees.behavi
     else:
         spec = registry.get(node.leaf)
         b = spec.factory(node.name, dict(node.params), ctx)
+    leaf = b
     if node.budget_s is not None:
         b = ClockTimeout(f"{node.name} budget", b, node.budget_s, ctx.clock)
-    return b
+    return b if plan is None else _resumed(node, b, leaf, registry, ctx, plan)
+
+
+def _resumed(node: Node, b, leaf, registry: Registry, ctx: BuildContext, plan: ResumePlan):
+    """`b` as a resumed run builds it: replayed if it had finished; after letting go if it had the hand on the valve."""
+    status = plan.finished.get(b.name, plan.finished.get(node.name))
+    if status is not None:
+        return Replay(b, status)
+    if node.name not in plan.let_go_first:
+        return b
+    before = [registry.get(RELEASE_LEAF).factory(f"{node.name}: let go first", {}, ctx)]
+    if node.leaf == TURN_LEAF and plan.checkpoint.turn_rest is not None:
+
+        def set_angle(angle_deg: float) -> None:
+            leaf.skill = type(leaf.skill)(ctx.services["skills"], {**node.params, "angle": angle_deg})
+
+        skills = ctx.services["skills"]
+        total = plan.totals[node.name]
+        before.append(
+            MeasureTurn(
+                f"{node.name}: measure the turn", skills.perception, ctx.clock, plan.checkpoint, total, set_angle
+            )
+        )
+    return LetGoFirst(b, *before)

@@ -166,6 +166,22 @@ class TurnValve(Skill):
         self.phases.restart(Phase.LOOK, self.ctx.clock())
         self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
+    @property
+    def turned_deg(self) -> float:
+        """The turn measured so far (the resume hook: the executive checkpoints it, and a restarted
+        run asks for what remains of the mission's angle)."""
+        return math.degrees(self.count.turned)
+
+    @property
+    def rest_reading(self) -> tuple[float, float, float] | None:
+        """The last reading at rest: (the turn then in deg, perception's spoke angle then in rad, the
+        spoke pitch in rad); None before the first (the resume hook: a restarted run measures the
+        turn since by perception's spoke angle against it)."""
+        c = self.count
+        if c.origin is None:
+            return None
+        return math.degrees(c.at_rest), c.origin + c.at_rest, c.period
+
     def _grip(self) -> None:
         self.m.fingers(FINGERS_CLOSED * self.grip)
 
