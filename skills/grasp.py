@@ -151,6 +151,8 @@ class Grasp(Skill):
         self.fallback_rim: Rim | None = None  # the blackboard's sighting, when perception has none
         self.aimed = False  # True once the rim is fixed for every attempt
         self.seed_hint: dict[str, float] | None = None
+        self.pull_sense = 1.0  # the check pull's sense along the rim: +1 counter-clockwise, the turn's
+        self.spokes_before: tuple[float, int] | None = None  # (spoke angle, count) before the hand touched
         self.pregrasp_joints: dict[str, float] | None = None  # the last pre-grasp posture sent
         self.m: Manipulator | None = None
         self.first_posture: dict[str, float] | None = None
@@ -184,6 +186,8 @@ class Grasp(Skill):
         self.fallback_rim = rim_of(valve) if valve is not None and valve.kind == "wheel" else None
         self.aimed = False
         self.seed_hint = None
+        self.pull_sense = 1.0
+        self.spokes_before = None
         self.pregrasp_joints = None
         self.m = Manipulator(self.ctx)
         state = self.ctx.state()
@@ -192,12 +196,17 @@ class Grasp(Skill):
         self.miss_reasons = []
         self._begin_attempt(self.ctx.clock())
 
-    def aim_at(self, rim: Rim, rim_angle_rad: float, seed: dict[str, float] | None = None) -> None:
+    def aim_at(
+        self, rim: Rim, rim_angle_rad: float, seed: dict[str, float] | None = None, pull_sense: float = 1.0
+    ) -> None:
         """Grasp this rim (seen by the caller before the arm hid it) at this rim angle instead of
         perception's estimate; `seed`, a posture near the pre-grasp (an earlier grasp's
-        `pregrasp_joints`), helps the IK out of wherever the arm is now."""
+        `pregrasp_joints`), helps the IK out of wherever the arm is now. `pull_sense` -1 makes the
+        check pull clockwise: it turns a held wheel back, for a caller with less left to turn than
+        a pull would turn it."""
         self.rim, self.phi, self.aimed = rim, rim_angle_rad, True
         self.seed_hint = seed
+        self.pull_sense = pull_sense
 
     # --- phases --------------------------------------------------------------------------------------
 
@@ -227,6 +236,9 @@ class Grasp(Skill):
                 self.rim = rim_of(est)
                 if est.spoke_count:
                     self.phi = rim_angle_clear_of_spokes(self.phi, est.angle_rad, est.spoke_count)
+                    # the wheel's angle before the hand touches it: the check pull turns a held
+                    # wheel, and whoever counts the turn from the grasp on must count that too
+                    self.spokes_before = (est.angle_rad, est.spoke_count)
             elif self.fallback_rim is not None and self.phases.elapsed(now_s) > 1.0:
                 self.rim = self.fallback_rim  # perception has nothing now: the blackboard's sighting
             else:
@@ -327,7 +339,8 @@ class Grasp(Skill):
         self.fz_peak = 0.0
         self.closed_at = self.rim.angle_of(self.m.site_pose(state).translation)
         # from the servo's last command, not the measured pose: that would drop the sag it took up
-        self.cmd = pin.SE3(self.cmd.rotation, self.cmd.translation + self.params.pull * self.rim.tangent(self.phi))
+        pull = self.pull_sense * self.params.pull * self.rim.tangent(self.phi)
+        self.cmd = pin.SE3(self.cmd.rotation, self.cmd.translation + pull)
         self._send_cmd(state)
         self.phases.advance(Phase.PULL, now_s, "the fingers closed")
         return SkillStatus.RUNNING
@@ -357,6 +370,11 @@ class Grasp(Skill):
             "rim_angle_deg": math.degrees(self.phi),
             "measured_rim_angle_deg": math.degrees(held_at),
             "pull_travel_deg": math.degrees(travel),
+            **(
+                {}
+                if self.spokes_before is None
+                else {"spoke_angle_before_deg": math.degrees(self.spokes_before[0]), "spokes": self.spokes_before[1]}
+            ),
             **self.rim.as_dict(),
             "finger_positions_rad": fingers.tolist(),
             "pull_force_n": self.fz_peak,

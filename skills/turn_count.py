@@ -18,10 +18,11 @@ from perception.tracker import ValveEstimate
 #: Fresh detections at rest agree when their spoke angles lie within this of each other: at rest the
 #: tracker settles to well under a degree, and one still converging after the arm moved does not.
 REST_SPREAD_RAD = math.radians(1.5)
-#: The wheel turns only as the hand pushes it: between two readings at rest it turned no less than
-#: this back and no more than the hand's travel plus this (the grasp's check pull and the fingers
-#: opening move it a few degrees). Of the turns a reading allows modulo the spoke pitch, only those
-#: in that window are the wheel's; a slipping hand's travel would otherwise pick a pitch too many.
+#: The wheel turns only as the hand pushes it: between two readings at rest it turned no further back
+#: than the hand's travel (a check pull against the turn) less this, and no further on than the
+#: hand's travel plus this (the grasp's check pull and the fingers opening move it a few degrees).
+#: Of the turns a reading allows modulo the spoke pitch, only those in that window are the wheel's;
+#: a slipping hand's travel would otherwise pick a pitch too many.
 REST_MARGIN_RAD = math.radians(12.0)
 #: The arm's and the grip's compliance: the hand ends an arc short of the posture it was sent to,
 #: by the deflection that holds the wheel's resistance (the wheel stops when the push drops below
@@ -110,7 +111,8 @@ class TurnCount:
         """The turn since the origin that `reading` (modulo the spoke pitch) gives: of the turns the
         wheel can have made since the last reading at rest, the one nearest the prediction."""
         nearest = predicted + wrap(reading - self.origin - predicted, self.period)
-        lo, hi = self.at_rest - REST_MARGIN_RAD, self.at_rest + max(self.hand_since_rest, 0.0) + REST_MARGIN_RAD
+        lo = self.at_rest + min(self.hand_since_rest, 0.0) - REST_MARGIN_RAD  # a pull against the turn
+        hi = self.at_rest + max(self.hand_since_rest, 0.0) + REST_MARGIN_RAD
         k_lo, k_hi = math.ceil((lo - nearest) / self.period), math.floor((hi - nearest) / self.period)
         possible = [nearest + k * self.period for k in range(k_lo, k_hi + 1)]
         return min(possible, key=lambda c: abs(c - predicted)) if possible else nearest

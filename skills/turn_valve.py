@@ -59,7 +59,7 @@ from skills.hand import (
 from skills.phases import PhaseMachine
 from skills.push_lever import PushLever
 from skills.skill import Skill, SkillStatus
-from skills.turn_count import TurnCount, wrap
+from skills.turn_count import LAG_MAX_RAD, TurnCount, wrap
 from skills.turn_valve_config import (
     ARC_STEP_RAD,
     BACKOFF_SHARES,
@@ -163,6 +163,15 @@ class TurnValve(Skill):
             # the grasp's last word, and a hand left to its lease stops gripping
             self.m.held |= set(self.m.arm_groups)
             self._grip()
+            if "spoke_angle_before_deg" in held:
+                # the grasp's check pull turned the wheel before this skill began: the turn counts
+                # from the grasp's reading before the hand touched the rim, the pull being the
+                # first rest's hand travel
+                self.count.origin = math.radians(held["spoke_angle_before_deg"])
+                self.count.spokes = int(held.get("spokes", 1))
+                pull = math.radians(held["pull_travel_deg"])
+                self.count.hand_moved(pull, pull)
+                self.holding = True
         self.phases.restart(Phase.LOOK, self.ctx.clock())
         self.figures.update(cycles=0, slips=0, regrasps=0, rest_readings=0, rest_misses=0)
 
@@ -233,7 +242,12 @@ class TurnValve(Skill):
         est = self.ctx.perception.estimate(now_s)
         if est is not None and est.kind == "wheel" and est.spoke_count:
             phi = rim_angle_clear_of_spokes(phi, est.angle_rad, est.spoke_count)
-        self.child.aim_at(self.rim, phi, self.pregrasp_joints)
+        # the check pull turns a held wheel by up to its length along the rim; with less than that
+        # (and the tolerance) left, a pull with the turn would overshoot what no arc can take back,
+        # so it pulls against it and the next arc turns the little more
+        left = math.radians(self.params.angle) - self.count.turned
+        pull_turn = self.child.params.pull / self.rim.radius_m + math.radians(self.params.tolerance)
+        self.child.aim_at(self.rim, phi, self.pregrasp_joints, pull_sense=-1.0 if left < pull_turn else 1.0)
         self.phases.advance(Phase.GRASP, now_s, "a grasp" if standoff is None else "a regrasp")
 
     def _tick_grasp(self, now_s: float) -> SkillStatus:
@@ -265,6 +279,13 @@ class TurnValve(Skill):
         phi0 = math.radians(self.held.get("measured_rim_angle_deg", self.held["rim_angle_deg"]))
         remaining = math.radians(self.params.angle) - self.count.turned
         want = min(math.radians(self.params.step), max(remaining + self.count.lag, self.min_arc))
+        # The arc that ends the turn stops on the hand's measured travel along the rim, not on the
+        # planned arc: the wheel follows the hand at a steady share of its travel, while the arm's
+        # lag behind the plan varies with the grip and the arc. It is planned long enough for the
+        # hand to get there; the hand stops once it has.
+        finishing = want < math.radians(self.params.step) and not self.min_arc
+        if finishing:
+            want = min(math.radians(self.params.step), remaining + LAG_MAX_RAD)
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
@@ -297,6 +318,8 @@ class TurnValve(Skill):
             "duration": times[-1],
             "site_angle0": self.rim.angle_of(site.translation),
             "unwrapped0": self.count.unwrapped,
+            "stop_hand": remaining / self.count.hand_ratio if finishing else math.inf,
+            "stopped_s": math.inf,
         }
         self.fz0 = hand_ft(state)[2]
         if not self.min_arc:  # a push again is part of the same cycle
@@ -315,14 +338,21 @@ class TurnValve(Skill):
 
     def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
-        if self.phases.elapsed(now_s) < self.plan["duration"] + 0.6:
-            return SkillStatus.RUNNING
         site = self.m.site_pose(state)
         hand = wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
+        if hand >= self.plan["stop_hand"] and self.plan["stopped_s"] == math.inf:
+            for g in self.m.arm_groups:  # the supervisor stops the arm where it is and holds it
+                self.m.client.cancel(g)
+            self.m.held -= set(self.m.arm_groups)
+            self.plan["stopped_s"] = now_s
+        stopped = self.plan["stopped_s"] < math.inf
+        wait = now_s - self.plan["stopped_s"] if stopped else self.phases.elapsed(now_s) - self.plan["duration"]
+        if wait < 0.6:  # the arm settles, the wheel with it
+            return SkillStatus.RUNNING
         # perception's angle while moving, of the turns its angle allows modulo the spoke pitch the
         # one nearest the hand's travel: logged only (it lags the wheel while the hand moves it)
         motion = hand + wrap(self.count.unwrapped - self.plan["unwrapped0"] - hand, self.count.period)
-        if hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
+        if not stopped and hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
             # the arm's compliance took up the whole arc: push again from the same grip, further
             self.min_arc = self.plan["arc"] + PUSH_MORE_RAD
             self.figures["pushes_again"] = self.figures.get("pushes_again", 0) + 1
@@ -334,7 +364,8 @@ class TurnValve(Skill):
             self.phases.advance(Phase.PLAN, now_s, "the wheel held the hand back: push again")
             return SkillStatus.RUNNING
         self.min_arc = 0.0
-        self.count.hand_moved(hand, self.plan["arc"])
+        # a stopped arc was sent only as far as the hand went: its lag is not the arm's
+        self.count.hand_moved(hand, hand if stopped else self.plan["arc"])
         self.count.confirmed = False
         self.figures.update(
             hand_turned_deg=round(math.degrees(self.count.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
@@ -344,7 +375,7 @@ class TurnValve(Skill):
             f"turn_valve: cycle {self.cycles}: planned {math.degrees(self.plan['arc']):.0f} deg, "
             f"hand {math.degrees(hand):.0f} deg, seen moving {math.degrees(motion):.0f} deg",
         )
-        if hand < 0.3 * self.plan["arc"]:
+        if not stopped and hand < 0.3 * self.plan["arc"]:
             status = self.m.client.status()
             torque = (
                 ""

@@ -9,6 +9,8 @@ import pytest
 from executive.sim_session import CONTROL_PERIOD_S
 from sim_worlds.lockstep import ORDER_OBSERVER
 from sim_worlds.referee import Referee
+from skills.find_valve import FindValve
+from skills.grasp import Grasp
 from skills.hand import finger_positions
 from skills.release import Release
 from skills.turn_valve import TurnValve
@@ -158,3 +160,23 @@ def test_release_goes_home_around_a_small_high_wheel(skill_sim):
     assert rel.figures["way_home"].startswith("via"), rel.figures
     assert_released(sim, rel, before)
     assert not rel.refusals, rel.refusals
+
+
+@pytest.mark.slow  # a few minutes of wall time
+def test_a_grasp_handed_over_counts_the_turn_of_its_check_pull(skill_sim):
+    """As the missions run it: grasp is its own node and turn_valve takes the rim held. On a small
+    wheel the grasp's 2 cm check pull turns the wheel by about 10 deg before turn_valve starts; the
+    turn still counts from the wheel's angle before the hand touched it, and the last regrasp's pull
+    does not push it past the request."""
+    sim = skill_sim(text=WHEEL.format(radius=0.12, height=0.9, x=1.1))
+    assert sim.run(FindValve(sim.ctx), timeout_s=30).succeeded
+    grasp = sim.run(Grasp(sim.ctx), timeout_s=40)
+    assert grasp.succeeded, grasp.reason
+    pulled = sim.truth.valve_angle_deg()
+    assert pulled > 4.0, pulled  # the case this covers: the pull turned the held wheel
+    run = sim.run(TurnValve(sim.ctx, {"angle": "170 deg"}), {"grasp": grasp.outputs["grasp"]}, timeout_s=150)
+    assert run.succeeded, run.reason
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 170.0) <= 5.0, (pulled, truth, run.figures)
+    assert abs(run.figures["turned_deg"] - truth) <= 3.0, (truth, run.figures)
+    assert not run.fell and run.max_torque_ratio < 1.0
