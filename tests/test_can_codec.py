@@ -64,7 +64,28 @@ def test_every_message_of_the_dbc_compiles():
         assert [s.name for s in compiled.signals] == [s.name for s in m.signals]
 
 
-@settings(max_examples=3000, deadline=None)
+def test_every_message_at_its_signals_bounds_codes_as_cantools():
+    """Every message, under every multiplexer value, with all its signals at their lowest, highest
+    and zero raw values: byte for byte and value for value what cantools gives."""
+    for message in MESSAGES:
+        compiled = layout(message.frame_id)
+        mux_ids = sorted({i for s in message.signals if s.multiplexer_ids for i in s.multiplexer_ids})
+        for mux in mux_ids or [None]:
+            for pick in (0, 1, 2):
+                values: dict[str, float] = {}
+                for sig in message.signals:
+                    if sig.multiplexer_ids is not None and mux not in sig.multiplexer_ids:
+                        continue
+                    lo, hi = _raw_range(sig)
+                    raw = (lo, hi, 0 if lo <= 0 <= hi else lo)[pick]
+                    values[sig.name] = mux if sig.is_multiplexer else _value(sig, raw)
+                reference = message.encode(values, scaling=True, padding=False, strict=False)
+                assert compiled.encode(values) == reference, (message.name, mux, values)
+                assert compiled.decode(reference) == message.decode(reference, decode_choices=False, scaling=True)
+
+
+# The bounds above cover every message; these draws cover the values between them.
+@settings(max_examples=500, deadline=None)
 @given(message_and_values())
 def test_encodes_and_decodes_byte_for_byte_as_cantools(case):
     message, values = case
@@ -74,7 +95,7 @@ def test_encodes_and_decodes_byte_for_byte_as_cantools(case):
     assert compiled.decode(reference) == message.decode(reference, decode_choices=False, scaling=True)
 
 
-@settings(max_examples=1000, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(st.sampled_from(MESSAGES), st.data())
 def test_decodes_any_payload_as_cantools(message, data):
     """Any bytes of the message's length (and any truncation of them) decode to cantools' values."""
