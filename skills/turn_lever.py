@@ -54,7 +54,6 @@ from motion.lever_plan import (
     PELVIS_FRAME,
     PUSH_AXIS_SIGN,
     PUSH_GROUPS,
-    RETREAT_M,
     STOP_RAD,
     STOP_REACHED_RAD,
     WAYPOINT_TOLERANCE_M,
@@ -97,8 +96,6 @@ FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force m
 #: stop that has not moved for this long under most of the push force is at it (the stop holds it).
 STOP_SETTLE_S = 0.5
 FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
-#: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
-CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
 
 
 @dataclass(frozen=True)
@@ -410,11 +407,7 @@ class PushLever(Skill):
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         # Away from the handle (back along the push line) and towards the robot, still crouched.
-        at = self._handle_angle()
-        pose = self._lever.hand_pose(at, self._radius, -self.params.clearance, self._hand)
-        away = pin.SE3(
-            pose.rotation, pose.translation + RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(at))
-        )
+        away = self._planner.away_pose(self._handle_angle(), self._hand)
         # Out of reach, the hand's place matters more than its orientation; and with neither, the
         # hand goes out to the side from here: straight to the start posture it would sweep down
         # through the handle (world 9: 46 deg more on a light lever, and the robot onto one foot).
@@ -431,9 +424,11 @@ class PushLever(Skill):
     def _tick_retreat(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
-        # The hand out to the side while the pelvis rises: from there the arm drops to the start
-        # posture without sweeping the wrist across the torso.
-        self._solve(pin.SE3(np.eye(3), CLEAR_HAND_M), 0.0, orient=False)
+        # The hand out to the side, still crouched: the legs then rise with the hand clear of the
+        # hip and the thigh, and the arm drops to the start posture without sweeping the wrist
+        # across the torso (the pelvis rising while the hand is still beside the thigh brings the
+        # hip into the fingers).
+        self._solve(self._planner.clear_pose(), self._drop(), orient=False)
         return self._go("clear", now_s)
 
     def _tick_clear(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -480,7 +475,7 @@ class PushLever(Skill):
         self._push_end_s = min(self._push_end_s, now_s)
         if failure is not None and self._failure is None:
             self._failure = failure
-        off = self._lever.hand_pose(self._handle_angle(), self._radius, -self.params.clearance, self._hand)
+        off = self._planner.lift_pose(self._handle_angle(), self._hand)
         try:
             self._solve(off, self._drop())
         except IKError:
