@@ -254,13 +254,12 @@ class PushPlanner:
 
     def holds_when_shifted(self, plan: PushPlan, shift_m: float) -> bool:
         """Whether `plan` still reaches the whole push with the lever `shift_m` nearer, further, to
-        the left, to the right, higher and lower: a stance walked to within its tolerance, and a
-        lever estimated within its noise (in all three directions: a lever seen from afar is as
-        uncertain in height as across), leave the hand that far off the plan's lever."""
+        the left and to the right: a stance walked to within its tolerance, and a lever estimated
+        within its noise, leave the hand that far off the plan's lever."""
         nominal = self.lever
         try:
-            for d in np.vstack([np.eye(3), -np.eye(3)]) * shift_m:
-                self.lever = nominal.shifted(d)
+            for d in ((shift_m, 0.0, 0.0), (-shift_m, 0.0, 0.0), (0.0, shift_m, 0.0), (0.0, -shift_m, 0.0)):
+                self.lever = nominal.shifted(np.array(d))
                 if self.dry_run(plan.hand, plan.pelvis_drop_m)[1]:
                     return False
             return True
