@@ -53,6 +53,10 @@ def test_the_lever_is_pushed_home_from_the_stance_approach_chose(skill_sim, seed
     pelvis = sim.session.physics.data.body("Body_Hip").xpos[:2]
     planned = planned_pelvis(seed, walk.figures["lever_standoff_m"], walk.figures["lever_lateral_m"])
     off = float(np.linalg.norm(pelvis - planned))
+    if sim.ctx.perception.estimate(sim.now_s) is None:
+        # as the mission's lever_in_view: close up a high lever can be above the head's view
+        again = sim.run(FindValve(sim.ctx, {}), timeout_s=60)
+        assert again.succeeded, again.reason
     push = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=120)
     truth = sim.truth.valve_angle_deg()
     print(
