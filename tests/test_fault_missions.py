@@ -1,7 +1,7 @@
 """Whole missions under faults, in lock-step, judged by the simulator's ground truth (executive.judge).
 
 A wheel mission whose process is SIGKILLed mid-turn and resumed with `hubo-drc run --resume`
-turns the wheel the mission's 360 deg in total, within the judge's 5 deg, without a fall. The
+turns the wheel the whole request in total, within the judge's 5 deg, without a fall. The
 short runs check what the longer ones (and `benchmarks/bench_faults.py`, the fault campaign) rely
 on: a lossy bus counted frame by frame in result.json, and a push applied when its node starts.
 """
@@ -71,11 +71,25 @@ def test_a_push_at_a_nodes_start_is_applied_then(tmp_path):
     assert result["max_tilt_deg"] > 0.2  # the pushes moved the robot (standing still tilts less)
 
 
+def _wheel_mission(tmp_path: Path, turn_deg: float) -> Path:
+    """The shipped wheel mission with its `turn` parameter set (the world by absolute path)."""
+    text = (REPO / "missions" / "valve_wheel.yaml").read_text()
+    text = text.replace(
+        "world: ../sim_worlds/worlds/valve_wheel.yaml", f"world: {REPO}/sim_worlds/worlds/valve_wheel.yaml"
+    )
+    text = text.replace("value: 360,", f"value: {turn_deg:g},")
+    mission = tmp_path / "valve_wheel.yaml"
+    mission.write_text(text)
+    return mission
+
+
 @pytest.mark.slow
 def test_a_wheel_mission_killed_mid_turn_and_resumed_turns_the_full_request(tmp_path):
+    """The shipped wheel mission, asked for 150 deg (two grasps' worth) to keep it short."""
     out = tmp_path / "run"
+    request = 150.0
     proc = subprocess.Popen(
-        [sys.executable, "-m", "executive.cli", "run", "missions/valve_wheel.yaml", "--out", str(out)],
+        [sys.executable, "-m", "executive.cli", "run", str(_wheel_mission(tmp_path, request)), "--out", str(out)],
         env=ENV,
         cwd=REPO,
         stdout=subprocess.DEVNULL,
@@ -96,7 +110,7 @@ def test_a_wheel_mission_killed_mid_turn_and_resumed_turns_the_full_request(tmp_
     finally:
         proc.wait()
     killed = load_checkpoint(out)
-    assert killed.nodes["turn"].status == "RUNNING" and 60.0 <= killed.turned_deg < 360.0
+    assert killed.nodes["turn"].status == "RUNNING" and 60.0 <= killed.turned_deg < request
     done = subprocess.run(
         [sys.executable, "-m", "executive.cli", "run", "--resume", str(out)],
         env=ENV,
@@ -108,7 +122,7 @@ def test_a_wheel_mission_killed_mid_turn_and_resumed_turns_the_full_request(tmp_
     result = json.loads((out / "result.json").read_text())
     verdict = judge(result)
     assert verdict.ok, (verdict.reasons, done.stdout[-2000:])
-    assert abs(result["valve"]["turned_deg"] - 360.0) <= 5.0  # ground truth, over both runs
+    assert abs(result["valve"]["turned_deg"] - request) <= 5.0  # ground truth, over both runs
     assert not result["fell"] and result["resumed"]["starts"] == 2
     # the nodes that had finished were not run again: after the restart only the turn and what follows it ran
     restart = result["resumed"]["spent_before_s"]

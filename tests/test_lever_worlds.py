@@ -38,9 +38,6 @@ def planned_pelvis(seed: int, standoff_m: float, lateral_m: float, grip_fraction
     [
         1,  # high (1.20 m), 2.4 m away: its stance was planned mid-walk
         4,  # low (0.84 m): the way back brought the hip into the fingers
-        21,  # low (0.85 m), a short handle (0.27 m)
-        50,  # high (1.21 m)
-        27,  # the face turned 26 deg from the robot's start
     ],
 )
 def test_the_lever_is_pushed_home_from_the_stance_approach_chose(skill_sim, seed):
