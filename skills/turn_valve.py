@@ -59,7 +59,7 @@ from skills.hand import (
 from skills.phases import PhaseMachine
 from skills.push_lever import PushLever
 from skills.skill import Skill, SkillStatus
-from skills.turn_count import LAG_MAX_RAD, TurnCount, wrap
+from skills.turn_count import TurnCount, wrap
 from skills.turn_valve_config import (
     ARC_STEP_RAD,
     BACKOFF_SHARES,
@@ -279,13 +279,6 @@ class TurnValve(Skill):
         phi0 = math.radians(self.held.get("measured_rim_angle_deg", self.held["rim_angle_deg"]))
         remaining = math.radians(self.params.angle) - self.count.turned
         want = min(math.radians(self.params.step), max(remaining + self.count.lag, self.min_arc))
-        # The arc that ends the turn stops on the hand's measured travel along the rim, not on the
-        # planned arc: the wheel follows the hand at a steady share of its travel, while the arm's
-        # lag behind the plan varies with the grip and the arc. It is planned long enough for the
-        # hand to get there; the hand stops once it has.
-        finishing = want < math.radians(self.params.step) and not self.min_arc
-        if finishing:
-            want = min(math.radians(self.params.step), remaining + LAG_MAX_RAD)
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
@@ -318,8 +311,6 @@ class TurnValve(Skill):
             "duration": times[-1],
             "site_angle0": self.rim.angle_of(site.translation),
             "unwrapped0": self.count.unwrapped,
-            "stop_hand": remaining / self.count.hand_ratio if finishing else math.inf,
-            "stopped_s": math.inf,
         }
         self.fz0 = hand_ft(state)[2]
         if not self.min_arc:  # a push again is part of the same cycle
@@ -338,21 +329,14 @@ class TurnValve(Skill):
 
     def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
+        if self.phases.elapsed(now_s) < self.plan["duration"] + 0.6:
+            return SkillStatus.RUNNING
         site = self.m.site_pose(state)
         hand = wrap(self.rim.angle_of(site.translation) - self.plan["site_angle0"], 2.0 * math.pi)
-        if hand >= self.plan["stop_hand"] and self.plan["stopped_s"] == math.inf:
-            for g in self.m.arm_groups:  # the supervisor stops the arm where it is and holds it
-                self.m.client.cancel(g)
-            self.m.held -= set(self.m.arm_groups)
-            self.plan["stopped_s"] = now_s
-        stopped = self.plan["stopped_s"] < math.inf
-        wait = now_s - self.plan["stopped_s"] if stopped else self.phases.elapsed(now_s) - self.plan["duration"]
-        if wait < 0.6:  # the arm settles, the wheel with it
-            return SkillStatus.RUNNING
         # perception's angle while moving, of the turns its angle allows modulo the spoke pitch the
         # one nearest the hand's travel: logged only (it lags the wheel while the hand moves it)
         motion = hand + wrap(self.count.unwrapped - self.plan["unwrapped0"] - hand, self.count.period)
-        if not stopped and hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
+        if hand < 0.3 * self.plan["arc"] and self.plan["arc"] < SHORT_ARC_RAD:
             # the arm's compliance took up the whole arc: push again from the same grip, further
             self.min_arc = self.plan["arc"] + PUSH_MORE_RAD
             self.figures["pushes_again"] = self.figures.get("pushes_again", 0) + 1
@@ -364,8 +348,7 @@ class TurnValve(Skill):
             self.phases.advance(Phase.PLAN, now_s, "the wheel held the hand back: push again")
             return SkillStatus.RUNNING
         self.min_arc = 0.0
-        # a stopped arc was sent only as far as the hand went: its lag is not the arm's
-        self.count.hand_moved(hand, hand if stopped else self.plan["arc"])
+        self.count.hand_moved(hand, self.plan["arc"])
         self.count.confirmed = False
         self.figures.update(
             hand_turned_deg=round(math.degrees(self.count.hand_turned), 1), peak_turn_force_n=round(self.fz_peak, 1)
@@ -375,7 +358,7 @@ class TurnValve(Skill):
             f"turn_valve: cycle {self.cycles}: planned {math.degrees(self.plan['arc']):.0f} deg, "
             f"hand {math.degrees(hand):.0f} deg, seen moving {math.degrees(motion):.0f} deg",
         )
-        if not stopped and hand < 0.3 * self.plan["arc"]:
+        if hand < 0.3 * self.plan["arc"]:
             status = self.m.client.status()
             torque = (
                 ""
