@@ -278,7 +278,11 @@ class TurnValve(Skill):
         # the arc starts where the hand holds the rim: the grasp's check pull moved it along
         phi0 = math.radians(self.held.get("measured_rim_angle_deg", self.held["rim_angle_deg"]))
         remaining = math.radians(self.params.angle) - self.count.turned
-        want = min(math.radians(self.params.step), max(remaining + self.count.lag, self.min_arc))
+        # The arm's lag behind the plan is measured on the long arcs and is shorter on the short
+        # one that ends the turn: that arc adds half of it, since a wheel turned short takes one
+        # more cycle and a wheel turned past the request cannot be turned back.
+        lag = self.count.lag if remaining + self.count.lag >= math.radians(self.params.step) else self.count.lag / 2
+        want = min(math.radians(self.params.step), max(remaining + lag, self.min_arc))
         seed = self.m.start_seed(state)
         T = self.m.ik.robot_from_odom(state)
         results, times, t = [], [], 0.0
