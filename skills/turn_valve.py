@@ -7,26 +7,21 @@ what is left to turn; the postures go to the supervisor as one timed trajectory 
 grasp takes the rim perception saw before the arm rose in front of it, at a rim angle clear of the
 spokes.
 
-The angle turned is read at rest, by perception's spoke angle: before the first grasp, after every
-grasp (the fingers closed on the rim, the hand still: the grasp's check pull turns a held wheel by
-some share of its 1-2 cm, which only a reading tells), and after every arc, once the fingers have
-opened on the rim and perception has fused a few fresh detections that agree. While the hand
-turns the wheel the tracker lags the motion and the arm hides spokes, so a spoke angle read then
-can be off by tens of degrees; at rest it is good to a degree or two. (Read before the hand backs
-off, not after: backed off towards the camera, the forearm hides every spoke and the detector
-finds no wheel; the back-off's own drag, if any, shows in the next reading.) `skills.turn_count`
-unwraps the reading against the hand's travel, good to a few degrees per cycle. Each arc starts
-where the hand holds the rim and is planned to what the last reading says is left plus the arm's
-lag, so the last arc lands on the request; the skill
-succeeds on a reading within `tolerance` (2 deg) of it, short by more another cycle turns the rest,
-or, if perception does not confirm it at rest, on the calibrated hand travel, and it says so, once
-the open hand has backed off the rim.
+The angle turned is read at rest, by perception's spoke angle, counted from before the hand first
+touched the rim (a grasp handed over brings its reading from then: its check pull has turned the
+wheel already): after every grasp (the check pull turns a held wheel), and after every arc, once
+the fingers have opened on the rim and a few fresh detections agree. While the hand turns the wheel
+the tracker lags and the arm hides spokes; at rest the reading is good to a degree or two. (Read
+before the hand backs off: backed off towards the camera, the forearm hides every spoke.)
+`skills.turn_count` unwraps it against the hand's travel. Each arc starts where the hand holds the
+rim and is planned to what is left plus the arm's lag (half of it on the last, short arc: a wheel
+turned past the request cannot be turned back); the skill succeeds on a reading within `tolerance`
+(2 deg), turns the rest in another cycle if short by more, and falls back on the calibrated hand
+travel, saying so, when perception does not confirm it at rest.
 
 A hand that travels while the wheel does not (read at rest) is slipping: the skill lets go and
-regrasps, the fingers closed further. Without a reading at rest (on a small or low wheel the arm
-hides most of it from the head) no slip is judged: the angle perception saw while the hand moved
-lags the wheel by tens of degrees and would read as one, so the calibrated hand travel counts and
-the cycle counts as a rest miss. A wheel that holds the hand back (too stiff for the arm and
+regrasps, the fingers closed further. Without a reading at rest no slip is judged (the angle seen
+while the hand moved lags the wheel and would read as one): the hand's travel counts, a rest miss. A wheel that holds the hand back (too stiff for the arm and
 wrist) fails the skill safely: the motion is stopped, the hand opened, and the reason says how far
 it got and what the supervisor reported about the torques.
 
@@ -36,7 +31,6 @@ anything but the fingers' friction, or write hubo-ref.
 
 from __future__ import annotations
 
-import enum
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -59,6 +53,7 @@ from skills.hand import (
 from skills.phases import PhaseMachine
 from skills.push_lever import PushLever
 from skills.skill import Skill, SkillStatus
+from skills.turn_valve_phases import TRANSITIONS, Phase
 from skills.turn_count import TurnCount, wrap
 from skills.turn_valve_config import (
     ARC_STEP_RAD,
@@ -70,31 +65,6 @@ from skills.turn_valve_config import (
     SHORT_ARC_RAD,
     TurnValveParams,
 )
-
-
-class Phase(enum.StrEnum):
-    """The turn's phases; a cycle is grasp -> rest -> plan -> turning -> letgo -> rest -> backoff."""
-
-    LOOK = "look"  # a valve estimate to count the turn by (a lever is handed to push_lever)
-    LEVER = "lever"  # push_lever runs the rest
-    GRASP = "grasp"  # the grasp skill runs, the rim seen before the arm rose
-    REST = "rest"  # the hand still: the angle read at rest
-    PLAN = "plan"  # the arc solved and sent
-    TURNING = "turning"  # the hand along the rim
-    LETGO = "letgo"  # the fingers open on the rim
-    BACKOFF = "backoff"  # the open hand off the rim, then a regrasp or the end
-
-
-TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
-    Phase.LOOK: (Phase.LEVER, Phase.REST),
-    Phase.LEVER: (),
-    Phase.GRASP: (Phase.REST,),
-    Phase.REST: (Phase.PLAN, Phase.GRASP, Phase.LETGO, Phase.BACKOFF),
-    Phase.PLAN: (Phase.TURNING,),
-    Phase.TURNING: (Phase.PLAN, Phase.LETGO),
-    Phase.LETGO: (Phase.REST,),
-    Phase.BACKOFF: (Phase.GRASP,),
-}
 
 
 class TurnValve(Skill):
