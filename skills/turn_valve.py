@@ -228,9 +228,8 @@ class TurnValve(Skill):
         est = self.ctx.perception.estimate(now_s)
         if est is not None and est.kind == "wheel" and est.spoke_count:
             phi = rim_angle_clear_of_spokes(phi, est.angle_rad, est.spoke_count)
-        # the check pull turns a held wheel by up to its length along the rim; with less than that
-        # (and the tolerance) left, a pull with the turn would overshoot what no arc can take back,
-        # so it pulls against it and the next arc turns the little more
+        # the check pull turns a held wheel by up to its length along the rim: with less left than
+        # that, it pulls against the turn (no arc takes an overshoot back) and the next arc turns on
         left = math.radians(self.params.angle) - self.count.turned
         pull_turn = self.child.params.pull / self.rim.radius_m + math.radians(self.params.tolerance)
         self.child.aim_at(self.rim, phi, self.pregrasp_joints, pull_sense=-1.0 if left < pull_turn else 1.0)
