@@ -35,7 +35,8 @@ PUSH_GROUPS: tuple[str, ...] = ("legs", "waist", "right_arm", "head")
 #: The gaze's weight against the hand's place (1): on the arc's fixed point for the way in, and
 #: less on the handle once the hand is on it, where the neck turns the camera at no cost to the
 #: hand and, where the neck runs out, the waist and the pelvis must not be pulled off the hand's
-#: target for it (world 1's way in missed by 20-23 mm at 0.1 on the handle).
+#: target for it (a gaze weighted as the arc's, on a high lever at the arm's reach, pulls the hand
+#: 2 cm off the handle).
 GAZE_COST_ARC = 0.1
 GAZE_COST_HANDLE = 0.03
 PALM_FRAME = "rightPalm"
@@ -104,8 +105,8 @@ DESCENT_GAZE_STEPS = (1.0 / 3.0, 2.0 / 3.0)  # the dry run's descent poses, by h
 #: The way in's poses (raised, pulled back, above the handle) are waypoints in free space: 2 cm off
 #: one still leaves the hand clear of the handle (it passes `clearance`, 6 cm, above it). A high
 #: lever's way in is at the arm's reach, and the arc's tolerance there turned down hand postures
-#: whose arc the IK follows to the millimetre (world 1's lever at 1.2 m: 11-20 mm off). push_lever
-#: refuses to send any pose further off than this.
+#: whose arc the IK follows to the millimetre, as their way in misses by 1-2 cm. push_lever refuses
+#: to send any pose further off than this.
 WAYPOINT_TOLERANCE_M = 0.02
 #: How far the hand backs off towards the robot before standing up: the fingers, pointing into the
 #: valve's face, must be clear of the handle before the hand drops past it.
