@@ -3,12 +3,10 @@ the whole-body IK over the whole push.
 
 `LeverGeometry` is a lever as the push sees it, in the robot frame. `PushPlanner` holds the push's
 whole-body IK for one lever seen from one stance: the poses of the way in (raised, pulled back,
-above the handle), of the arc and of the way back (lift, away, clear, stand), and dry runs of them,
-one (hand posture, crouch) candidate at a time, every posture and every move between two judged by
-the supervisor's own checks (motion/body_checks.py: self-collision of the whole body, fingers
-included, static balance, holding torque), so a plan the supervisor would refuse is never sent.
-push_lever plans with it at the lever and then moves along its poses; approach plans with it to
-choose a stance from which the whole push is reachable.
+above the handle) and of the arc, and dry runs of them, one (hand posture, crouch) candidate at a
+time, with the supervisor's self-collision guard between consecutive postures. push_lever plans
+with it at the lever and then moves along its poses; approach plans with it to choose a stance
+from which the whole push is reachable.
 
 It only computes: it sends nothing, reads no channel and never the simulator.
 """
@@ -17,17 +15,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from itertools import pairwise
 from dataclasses import dataclass, replace
 
 import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
-from motion.body_checks import BodyChecks, Stand
 from motion.ik import IKResult, WholeBodyIK
-from supervisor.requests import GROUPS
 from supervisor.robot_model import RobotModel
+from supervisor.self_collision import SelfCollisionGuard
 
 #: The groups the push moves: the legs lower the pelvis, the waist and the arm follow the arc, the
 #: head keeps the lever in the camera's view (the only way to see it turn).
@@ -117,13 +113,6 @@ RETREAT_M = 0.20
 #: against the torso).
 RAISE_ABOVE_SHOULDER_M = 0.12
 SHOULDER_FRAME = "Body_RSP"
-#: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder):
-#: out beside the hip, from where the arm drops to the standing posture outside the thigh.
-CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
-#: The supervisor moves each group on its own trajectory, so between two postures the legs may
-#: arrive before or after the arm: a move sent as groups is judged along the straight line and
-#: along both of these orders (the legs carry the hip and the thigh under the hand).
-LEADING_GROUP = "legs"
 
 
 @dataclass(frozen=True)
@@ -216,7 +205,6 @@ class PushPlanner:
         grip_fraction: float,
         clearance: float,
         pelvis_drop: float,
-        checks: BodyChecks | None = None,
     ) -> None:
         self.lever = lever
         self.radius = grip_fraction * lever.length_m
@@ -224,9 +212,7 @@ class PushPlanner:
         self.angle_goal = arc_end(angle_goal)  # the arc's end: past the stop for a goal at it
         self._posture = dict(posture)
         self.ik = WholeBodyIK(robot, groups=PUSH_GROUPS)
-        self.checks = checks if checks is not None else BodyChecks(robot)
-        self._stand = Stand({k: v for k, v in self._posture.items() if k in robot.joints})
-        self._start = {j: float(self._posture.get(j, 0.0)) for g in PUSH_GROUPS for j in GROUPS[g]}
+        self._guard = SelfCollisionGuard(robot)
         self.ik.reset(self._posture)
         self._pelvis0 = self.ik.configuration.get_transform_frame_to_world(PELVIS_FRAME)
         self._shoulder_z = float(self.ik.configuration.get_transform_frame_to_world(SHOULDER_FRAME).translation[2])
@@ -289,44 +275,6 @@ class PushPlanner:
         above = self.lever.hand_pose(self.angle_start, self.radius, -self.clearance, hand)
         return pin.SE3(above.rotation, above.translation + RETREAT_M * self.lever.normal)
 
-    def lift_pose(self, angle: float, hand: HandPosture) -> pin.SE3:
-        """Off the handle at `angle`: `clearance` back along the push line."""
-        return self.lever.hand_pose(angle, self.radius, -self.clearance, hand)
-
-    def away_pose(self, angle: float, hand: HandPosture) -> pin.SE3:
-        """From the lift, away from the handle (back along the push line) and towards the robot: the
-        fingers, pointing into the face, leave the handle before the hand drops past it."""
-        lift = self.lift_pose(angle, hand)
-        away = self.lever.normal - 0.5 * self.lever.push_direction(angle)
-        return pin.SE3(lift.rotation, lift.translation + RETREAT_M * away)
-
-    @staticmethod
-    def clear_pose() -> pin.SE3:
-        """Where the hand waits beside the hip while the robot stands up (its position only counts)."""
-        return pin.SE3(np.eye(3), CLEAR_HAND_M.copy())
-
-    @property
-    def start_posture(self) -> dict[str, float]:
-        """The push groups' joints at the stance: where the way back ends."""
-        return dict(self._start)
-
-    def move_problem(self, start: Mapping[str, float], end: Mapping[str, float], grouped: bool) -> str | None:
-        """Why the supervisor would refuse the move `start` -> `end` (push groups' joints), or None.
-
-        A streamed step is judged along the straight line; a move `grouped` (one target per group,
-        each on its own trajectory) also with the legs arriving first and last."""
-        legs = GROUPS[LEADING_GROUP]
-        paths = [[start, end]]
-        if grouped and any(abs(start[j] - end[j]) > 1e-6 for j in legs):
-            paths.append([start, {**start, **{j: end[j] for j in legs}}, end])
-            paths.append([start, {**end, **{j: start[j] for j in legs}}, end])
-        for path in paths:
-            for a, b in pairwise(path):
-                problem = self.checks.motion_problem(self._stand, a, b)
-                if problem is not None:
-                    return problem
-        return None
-
     def reach(
         self,
         hand: pin.SE3,
@@ -368,18 +316,16 @@ class PushPlanner:
         """The worst hand position error (m) of the IK down the arc with this hand posture (the
         pelvis lowering), and why the push cannot be done so ("" if it can): a pose of the way in
         (raised, back, above, the descent) missed by over WAYPOINT_TOLERANCE_M, the arc by over
-        PLAN_TOLERANCE_M, or a posture or a move between two of the way in, the arc and the way
-        back (lift, away, clear, stand) that the supervisor would refuse. A pose of the way back out
-        of reach is skipped, as push_lever skips it. Nothing is sent."""
+        PLAN_TOLERANCE_M, or a self-collision on the way between poses as the supervisor's guard
+        would see it. Nothing is sent."""
         self.reset()
         g, r, a0 = self.lever, self.radius, self.angle_start
-        # (name, pose, pelvis drop, iterations, tolerance, gaze angle, gaze on the handle, grouped)
         way_in = [
             ("raised", self.raised_pose(hand)),
             ("pulled back", self.back_pose(hand)),
             ("above the handle", g.hand_pose(a0, r, -self.clearance, hand)),
         ]
-        poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M, a0, 0.0, True) for name, p in way_in if p is not None]
+        poses = [(name, p, 0.0, 300, WAYPOINT_TOLERANCE_M, a0, 0.0) for name, p in way_in if p is not None]
         # the descent, the head sliding onto the handle as the skill streams it
         poses += [
             (
@@ -390,7 +336,6 @@ class PushPlanner:
                 WAYPOINT_TOLERANCE_M,
                 a0,
                 w,
-                False,
             )
             for w in DESCENT_GAZE_STEPS
         ]
@@ -405,44 +350,20 @@ class PushPlanner:
                 PLAN_TOLERANCE_M,
                 a0 + span * k / steps,
                 1.0,
-                False,
             )
             for k in range(steps + 1)
         ]
         worst = 0.0
-        prev = dict(self._start)
-        for name, pose, drop, iterations, tolerance, angle, on_handle, grouped in poses:
-            res = self.reach(pose, drop, iterations, angle=angle, on_handle=on_handle)
-            if res.position_error_m > tolerance:
-                return max(worst, res.position_error_m), f"{name} {1000 * res.position_error_m:.0f} mm off"
+        q_prev = self.ik.model.full_configuration(self.ik.q)
+        for name, pose, drop, iterations, tolerance, angle, on_handle in poses:
+            error = self.reach(pose, drop, iterations, angle=angle, on_handle=on_handle).position_error_m
+            if error > tolerance:
+                return max(worst, error), f"{name} {1000 * error:.0f} mm off"
             if name == "the arc":
-                worst = max(worst, res.position_error_m)
-            problem = self.move_problem(prev, res.joints, grouped)
-            if problem is not None:
-                return worst, f"{name}: the supervisor would refuse it ({problem})"
-            prev = res.joints
-        problem = self._way_back(hand, pelvis_drop, prev)
-        return worst, problem or ""
-
-    def _way_back(self, hand: HandPosture, pelvis_drop: float, prev: dict[str, float]) -> str | None:
-        """The way back after the whole arc, as push_lever sends it: why the supervisor would refuse
-        a step of it, or None."""
-        at = min(self.angle_goal, STOP_RAD)  # the stop holds the handle there
-        steps = [
-            ("the lift", self.lift_pose(at, hand), (True, False)),
-            ("the way away", self.away_pose(at, hand), (True, False)),
-            ("the clear", self.clear_pose(), (False,)),
-        ]
-        for name, pose, orients in steps:
-            for orient in orients:
-                res = self.reach(pose, pelvis_drop, 300, orient=orient, angle=at, on_handle=1.0)
-                if res.position_error_m <= WAYPOINT_TOLERANCE_M:
-                    break
-            else:
-                continue  # out of reach: push_lever skips this step
-            problem = self.move_problem(prev, res.joints, grouped=True)
-            if problem is not None:
-                return f"{name}: the supervisor would refuse it ({problem})"
-            prev = res.joints
-        problem = self.move_problem(prev, self._start, grouped=True)
-        return None if problem is None else f"standing up: the supervisor would refuse it ({problem})"
+                worst = max(worst, error)
+            q = self.ik.model.full_configuration(self.ik.q)
+            hit = self._guard.check_motion(q_prev, q)
+            if hit is not None:
+                return worst, f"{hit[1][0]}-{hit[1][1]} would collide"
+            q_prev = q
+        return worst, ""

@@ -161,13 +161,6 @@ class Approach(Skill):
         self._head_sent = (math.inf, math.inf)
         self._head_sent_s = -math.inf
         self._start_stance = self.ctx.odometry.stance
-        # A stance is chosen for the robot as it will stand there (and as push_lever plans from
-        # it), so the pelvis's offset from the feet and the posture are read now, standing, not
-        # during the walk: mid-step the pelvis is over the leading foot, up to half a step from
-        # the point between the soles, and the IK would hold the feet where the step has them.
-        state = self.ctx.state()
-        self._standing = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in self.ctx.robot.joints}
-        self._standing_offset = self._feet_offset()
 
     # --- geometry ------------------------------------------------------------------------------------
 
@@ -210,7 +203,7 @@ class Approach(Skill):
                     *(o for o in LEVER_STANCES_AFTER if o != (p.lever_standoff, p.lever_lateral)),
                 )
                 self._lever_search = _LeverStanceSearch(
-                    self.ctx, self._standing, est, self._valve_frame(est), offsets, p.lever_grip_fraction
+                    self.ctx, est, self._valve_frame(est), offsets, p.lever_grip_fraction
                 )
             found = self._lever_search.step()
             if found is None:
@@ -234,7 +227,7 @@ class Approach(Skill):
                 raise _NoStance(f"no stance within {p.standoff_min:g}-{p.standoff_max:g} m reaches the valve's path")
             self.figures["srm_score"] = round(best.score, 3)
             pelvis = Stance(best.x, best.y, best.yaw)
-        offset = self._standing_offset
+        offset = self._feet_offset()
         stance = pelvis.compose(offset.x, offset.y, offset.yaw)
         return self._valve_frame(est).relative(stance)
 
@@ -371,13 +364,13 @@ class _LeverStanceSearch:
     def __init__(
         self,
         ctx: SkillContext,
-        posture: dict[str, float],
         est: ValveEstimate,
         valve_frame: Stance,
         offsets: tuple[tuple[float, float], ...],
         grip_fraction: float,
     ) -> None:
-        self._posture = dict(posture)
+        state = ctx.state()
+        self._posture = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in ctx.robot.joints}
         self._from = ctx.odometry.stance
         self._robot, self._est, self._frame = ctx.robot, est, valve_frame
         self._offsets, self._grip_fraction = list(offsets), grip_fraction

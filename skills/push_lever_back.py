@@ -9,9 +9,11 @@ state, the lever's geometry, the push's command and the targets sent, and moves 
 from __future__ import annotations
 
 import numpy as np
+import pinocchio as pin
 
 from motion.ik import IKError
-from motion.lever_plan import STOP_RAD
+from motion.lever_plan import RETREAT_M, STOP_RAD
+from skills.push_lever_config import CLEAR_HAND_M
 from skills.push_lever_phases import Phase
 from skills.skill import SkillStatus
 
@@ -23,7 +25,11 @@ class StandingBack:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
         # Away from the handle (back along the push line) and towards the robot, still crouched.
-        away = self._planner.away_pose(self._handle_angle(), self._hand)
+        at = self._handle_angle()
+        pose = self._lever.hand_pose(at, self._radius, -self.params.clearance, self._hand)
+        away = pin.SE3(
+            pose.rotation, pose.translation + RETREAT_M * (self._lever.normal - 0.5 * self._lever.push_direction(at))
+        )
         # Out of reach, the hand's place matters more than its orientation; and with neither, the
         # hand goes out to the side (clear) from here rather than straight to the start posture:
         # that line sweeps down through the handle, pushing a light lever on past where the push
@@ -41,11 +47,9 @@ class StandingBack:
     def _tick_retreat(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
         if self._hold(now_s, state):
             return SkillStatus.RUNNING
-        # The hand out to the side, still crouched: the legs then rise with the hand clear of the
-        # hip and the thigh, and the arm drops to the start posture without sweeping the wrist
-        # across the torso (the pelvis rising while the hand is still beside the thigh brings the
-        # hip into the fingers).
-        self._solve(self._planner.clear_pose(), self._drop(), orient=False)
+        # The hand out to the side while the pelvis rises: from there the arm drops to the start
+        # posture without sweeping the wrist across the torso.
+        self._solve(pin.SE3(np.eye(3), CLEAR_HAND_M), 0.0, orient=False)
         return self._go(Phase.CLEAR, now_s)
 
     def _tick_clear(self, now_s: float, dt: float, state: np.ndarray) -> SkillStatus:
@@ -77,7 +81,7 @@ class StandingBack:
         self._push_end_s = min(self._push_end_s, now_s)
         if failure is not None and self._failure is None:
             self._failure = failure
-        off = self._planner.lift_pose(self._handle_angle(), self._hand)
+        off = self._lever.hand_pose(self._handle_angle(), self._radius, -self.params.clearance, self._hand)
         try:
             self._solve(off, self._drop())
         except IKError:

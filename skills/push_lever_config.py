@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
 
 from skills.params import param
 
@@ -43,6 +44,8 @@ FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force m
 #: stop that has not moved for this long under most of the push force is at it (the stop holds it).
 STOP_SETTLE_S = 0.5
 FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
+#: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
+CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])
 
 
 @dataclass(frozen=True)

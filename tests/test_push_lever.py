@@ -19,7 +19,6 @@ from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from motion.lever_plan import LeverGeometry, PushPlanner
 from skills.push_lever import PushLever, PushLeverParams
 from supervisor.requests import GROUPS
-from tests.test_lever_plan import planned
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
 
@@ -232,29 +231,3 @@ def test_a_lever_is_pushed_onto_its_stop(skill_sim):
     assert run.figures["lever_angle_deg"] >= 88.0 and abs(run.figures["lever_angle_deg"] - truth) <= 2.0, run.figures
     assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
     assert run.max_torque_ratio < 1.0
-
-
-@pytest.mark.slow  # the stance's plan, then a whole push and the way back: minutes of wall time
-@pytest.mark.parametrize("height_m, length_m", [(0.84, 0.28), (1.18, 0.31)])
-def test_a_low_or_a_high_lever_is_pushed_home_and_the_supervisor_refuses_nothing(skill_sim, robot, height_m, length_m):
-    """A low lever (its stop at the thigh) and a high one (at the arm's reach), the robot standing
-    where approach's first stance that plans the push puts it: the push reaches the stop (88 deg
-    or more by ground truth), the way back lifts off, clears the hand past the hip and stands up,
-    and the supervisor refuses nothing on the way (the plan was judged by its own checks)."""
-    (standoff, lateral), _, plan = planned(robot, height_m, length_m)
-    pivot_x, pivot_y = 1.5, 0.1
-    text = (
-        lever_world()
-        .replace("[1.5, 0.1, 1.0]", f"[{pivot_x}, {pivot_y}, {height_m}]")
-        .replace("handle_length_m: 0.33", f"handle_length_m: {length_m}")
-        .replace("x: 1.05, y: 0.15", f"x: {pivot_x - standoff:.3f}, y: {pivot_y - 0.7 * length_m + lateral:.3f}")
-    )
-    sim = skill_sim(text=text)
-    run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=120)
-    truth = sim.truth.valve_angle_deg()
-    print(f"\n{height_m} m lever from {(standoff, lateral)}: {run.reason}; truth {truth:.1f} deg; {run.figures}")
-    assert run.succeeded, (run.reason, truth, run.figures)
-    assert truth >= 88.0, (truth, run.figures)
-    assert run.refusals == [], run.refusals
-    assert pelvis_height(sim) > STANDING_PELVIS_M and hand_to_handle_m(sim) > 0.1
-    assert not run.fell
