@@ -28,7 +28,8 @@ from motion.leg_ik import FOOT_FRAMES
 from lowlevel.joints import JOINT_SLOTS
 from motion.odometry import Odometry
 from motion.swing import min_jerk
-from motion.walking import WalkingConfig, WalkingController, WalkingOutput, WalkStatus
+from motion.walking import WalkingController
+from motion.walking_types import WalkingConfig, WalkingOutput, WalkStatus
 from supervisor.client import SupervisorClient
 from supervisor.requests import StreamPlan, Verdict
 from supervisor.robot_model import RobotModel

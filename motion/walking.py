@@ -16,145 +16,33 @@ Two model-based corrections make a stiff position-controlled robot do what the p
 
 Where the robot is comes from dead reckoning: the feet are where the plan put them (they do not
 slip on flat ground). A new target (`retarget`) re-plans from the next step on; `stop` finishes
-the step under way, closes the feet side by side and stands. The controller computes targets
-only: it never writes hubo-ref or talks to the supervisor (its caller sends the targets).
+the step under way, closes the feet side by side and stands. The controller plans and times;
+the model-based parts (COM placement, the swing leg's gain, servo sag) are `motion.walking_body`'s,
+its data `motion.walking_types`'. It computes targets only: it never writes hubo-ref or talks to
+the supervisor (its caller sends the targets).
 """
 
 from __future__ import annotations
 
-import enum
 import math
-from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
 
 from lowlevel.joints import HUBO2PLUS_JOINTS, JOINT_SLOTS
 from lowlevel.messages import FT_LEFT_FOOT, FT_RIGHT_FOOT, HUBO_STATE_DTYPE
-from motion.footsteps import (
-    SIDES,
-    Footstep,
-    FootstepLimits,
-    Side,
-    Stance,
-    feet_of,
-    other,
-    plan_footsteps,
-    stance_of,
-    wrap_angle,
-)
-from motion.leg_ik import FOOT_FRAMES, LEG_JOINTS, LegIK
-from motion.swing import SwingProfile, min_jerk, placed_pose, swing_acceleration, swing_pose
-from motion.zmp_preview import GRAVITY_M_S2, PreviewController, SupportPhase, ZmpReference, preview_gains
+from motion.footsteps import SIDES, Footstep, Side, Stance, other, plan_footsteps, stance_of, wrap_angle
+from motion.leg_ik import FOOT_FRAMES, LEG_JOINTS
+from motion.swing import min_jerk, placed_pose, swing_acceleration, swing_pose
+from motion.walking_body import WalkingBody, rot2
+from motion.walking_types import ScheduledStep, WalkingConfig, WalkingOutput, WalkStatus
+from motion.zmp_preview import PreviewController, SupportPhase, ZmpReference, preview_gains
 from supervisor.robot_model import RobotModel, convex_hull
 
 LEG_JOINT_NAMES: tuple[str, ...] = LEG_JOINTS["right"] + LEG_JOINTS["left"]
 #: Below this normal force (N) a foot's FT reading carries no centre of pressure (the supervisor's figure).
 CONTACT_FORCE_N = 30.0
 _COM_ITERATIONS = 1  # warm-started from the last cycle, whose offset changes by well under 1 mm a cycle
-_GAIN_ITERATIONS = 8
-_GAIN_STEP_M = 1e-3
-
-
-class WalkStatus(enum.Enum):
-    """What the walk is doing, for the skill that drives it and the supervisor."""
-
-    STOPPED = "stopped"  # standing still over the last stance; a new target starts a walk
-    WALKING = "walking"  # stepping toward the target stance
-    STOPPING = "stopping"  # no more steps to plan: finishing the last ones and settling
-
-
-@dataclass(frozen=True)
-class WalkingConfig:
-    """Timing, posture, gains and corrections of the walk.
-
-    single_support_s / double_support_s: Hubo2+ walks slowly, ~1 s per step; 0.2 s of double
-      support lets the ZMP slide between the feet without a jump in the COM's acceleration.
-    start_hold_s: the ZMP stays where the robot stands this long before its first shift. A plan
-      enters the preview window all at once when a walk starts; the COM, at rest, cannot already be
-      moving as the plan would like, and the shorter the hold the harder the first correction: 1.2 s
-      keeps that transient under 1 cm of planned ZMP.
-    final_transition_s / settle_s: after the last step the ZMP slides to the middle of the feet,
-      then the COM settles over it before the walk reports STOPPED.
-    pelvis_height_m: pelvis (Body_Hip) height above the soles while walking, 1.6 cm below the home
-      posture's: at home height the trailing leg straightens out of reach at a 0.15 m step.
-    zmp_inward_m: how far inside the sole's middle (toward the other foot) the ZMP is planned in
-      single support. The COM sways less, and so does the pelvis: with the ZMP at the sole's middle
-      the swing leg's hip ends 0.1 m beside its foot and the ankle roll (+-11 deg) runs out.
-    preview_s, q_error, r_jerk: Kajita's preview settings (see zmp_preview.preview_gains).
-    leg_stiffness_nm_per_rad: the leg servos' position gain (the MJCF's leg actuators, kp 2500),
-      for the sag correction; 0 turns it off (in simulation the robot then falls within 9 s of a
-      0.9 m walk: the stance hip and ankle roll give ~0.01 rad as the swing foot unloads).
-    swing_momentum: take the swing leg's predicted ZMP shift out of the preview's reference (without
-      it the real ZMP swings +-5 cm fore and aft at every step, and the same walk falls within 7 s).
-    """
-
-    single_support_s: float = 0.8
-    double_support_s: float = 0.2
-    start_hold_s: float = 1.2
-    final_transition_s: float = 0.6
-    settle_s: float = 1.0
-    pelvis_height_m: float = 0.80
-    zmp_inward_m: float = 0.045
-    dt_s: float = 0.005
-    preview_s: float = 1.6
-    q_error: float = 1.0
-    r_jerk: float = 1e-6
-    leg_stiffness_nm_per_rad: float = 2500.0
-    swing_momentum: bool = True
-    limits: FootstepLimits = field(default_factory=FootstepLimits)
-    swing: SwingProfile = field(default_factory=SwingProfile)
-
-    def __post_init__(self) -> None:
-        for name in (
-            "single_support_s",
-            "double_support_s",
-            "final_transition_s",
-            "pelvis_height_m",
-            "dt_s",
-            "preview_s",
-            "q_error",
-            "r_jerk",
-        ):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"walking config {name} must be positive and finite, got {value}")
-        for name in ("start_hold_s", "settle_s", "zmp_inward_m", "leg_stiffness_nm_per_rad"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                raise ValueError(f"walking config {name} must be finite and not negative, got {value}")
-
-
-@dataclass(frozen=True)
-class ScheduledStep:
-    """One footstep in time: double support from `start_s`, the swing from `swing_s` to `end_s`."""
-
-    index: int
-    footstep: Footstep  # where the swing foot lands
-    lift_off: Footstep  # where it leaves from
-    stance: Footstep  # the foot it stands on meanwhile
-    start_s: float
-    swing_s: float
-    end_s: float
-
-
-@dataclass(frozen=True)
-class WalkingOutput:
-    """What one cycle of the walk asks for, and what the supervisor's ZMP guard checks it against."""
-
-    time_s: float
-    status: WalkStatus
-    step_index: int  # the step under way (0-based), -1 when none is
-    steps_total: int  # steps in the plan (past and future)
-    support: tuple[Side, ...]  # feet meant to be on the floor now
-    joints: dict[str, float]  # the 12 leg joint targets, by Hubo-Ach name (rad)
-    planned_zmp: np.ndarray  # (2,) world x-y: the ZMP the planned motion makes (pendulum + swing leg)
-    zmp_reference: np.ndarray  # (2,) where the footsteps want the ZMP
-    support_polygon: np.ndarray  # (n, 2) world x-y hull of the planned support soles, CCW
-    com: np.ndarray  # (3,) planned centre of mass (world)
-    measured_zmp: np.ndarray | None  # (2,) from the foot FT sensors on the planned feet; None unloaded
-    pelvis: pin.SE3  # planned pelvis pose (world)
-    feet: dict[Side, pin.SE3]  # planned foot frames (world)
 
 
 def _check_state(state: np.ndarray | None) -> np.ndarray:
@@ -167,11 +55,6 @@ def _check_state(state: np.ndarray | None) -> np.ndarray:
 
 def _yaw_of(rotation: np.ndarray) -> float:
     return math.atan2(rotation[1, 0], rotation[0, 0])
-
-
-def _rot2(yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s], [s, c]])
 
 
 class WalkingController:
@@ -188,12 +71,10 @@ class WalkingController:
         if not isinstance(initial_stance, Stance):
             raise ValueError(f"walking: initial_stance must be a Stance, got {initial_stance!r}")
         self.robot, self.config = robot, config
-        self.ik = LegIK(robot)
-        self._data = robot.model.createData()  # our own, so the per-cycle work leaves the shared model's alone
-        self._mass = robot.mass()
         self._initial_stance = initial_stance
         self._sole_outline = {side: self._outline(side) for side in SIDES}
         self._zmp_point = {side: self._support_point(side) for side in SIDES}
+        self.body = WalkingBody(robot, config, self._zmp_point)
         self._polygons: dict[tuple[Footstep, ...], np.ndarray] = {}
         self._status = WalkStatus.STOPPED
         self._feet: dict[Side, Footstep] = {}  # where the feet stood when the controller started
@@ -207,7 +88,6 @@ class WalkingController:
         self._samples = 0
         self._now: float | None = None
         self._settled_s = -math.inf
-        self._upper_body: dict[str, float] = {}
         self._measured_pelvis_height = config.pelvis_height_m
         self._pelvis_com_offset = np.zeros(2)
         self.com_height_m = math.nan  # known once the first step() has read the robot
@@ -227,14 +107,11 @@ class WalkingController:
         inward = -1.0 if side == "left" else 1.0
         return 0.5 * (outline.min(axis=0) + outline.max(axis=0)) + np.array([0.0, inward * self.config.zmp_inward_m])
 
-    def _foot_point(self, foot: Footstep) -> np.ndarray:
-        return np.array([foot.x, foot.y]) + _rot2(foot.yaw) @ self._zmp_point[foot.side]
-
     def _polygon(self, feet: list[Footstep]) -> np.ndarray:
         """Hull of the soles of `feet` (world x-y); cached, since it changes only when a foot lands or lifts."""
         key = tuple(feet)
         if key not in self._polygons:
-            pts = [np.array([f.x, f.y]) + _rot2(f.yaw) @ p for f in feet for p in self._sole_outline[f.side]]
+            pts = [np.array([f.x, f.y]) + rot2(f.yaw) @ p for f in feet for p in self._sole_outline[f.side]]
             self._polygons = {key: convex_hull(np.array(pts))}
         return self._polygons[key]
 
@@ -370,11 +247,13 @@ class WalkingController:
             start, swing_at = end, end + cfg.double_support_s
         # Each step's double support slides the ZMP onto its stance foot; the end, between the feet.
         phases = [
-            SupportPhase(st.swing_s - cfg.double_support_s, cfg.double_support_s, tuple(self._foot_point(st.stance)))
+            SupportPhase(
+                st.swing_s - cfg.double_support_s, cfg.double_support_s, tuple(self.body.foot_point(st.stance))
+            )
             for st in new_steps
         ]
         end = new_steps[-1].end_s if new_steps else (start if i >= 0 else cut)
-        centre = 0.5 * (self._foot_point(feet["right"]) + self._foot_point(feet["left"]))
+        centre = 0.5 * (self.body.foot_point(feet["right"]) + self.body.foot_point(feet["left"]))
         phases.append(SupportPhase(end, cfg.final_transition_s, (float(centre[0]), float(centre[1]))))
         self._ref = self._ref.continued(cut if i < 0 else kept[-1].end_s, phases)
         self._steps = kept + new_steps
@@ -392,7 +271,7 @@ class WalkingController:
             s = np.linspace(0.0, 1.0, n + 1)
             for st in steps:
                 acc = swing_acceleration(st.lift_off, st.footstep, s, cfg.single_support_s, cfg.swing)
-                rot = _rot2(st.stance.yaw)
+                rot = rot2(st.stance.yaw)
                 gain = self._swing_gain[st.footstep.side]
                 # The gain is taken in the stance foot's frame; the accelerations are the world's.
                 local = np.column_stack([acc[:, :2] @ rot, acc[:, 2]])
@@ -401,111 +280,6 @@ class WalkingController:
         order = np.argsort(times, kind="stable")
         return ZmpReference(np.asarray(times)[order], np.asarray(shifts)[order])
 
-    # --- the robot model --------------------------------------------------------------------------
-
-    def _configuration(self, legs: dict[str, float], pelvis: pin.SE3) -> np.ndarray:
-        return self.robot.configuration(
-            {**self._upper_body, **legs}, pelvis.translation, pin.Quaternion(pelvis.rotation).coeffs()
-        )
-
-    def _com(self, q: np.ndarray) -> np.ndarray:
-        return pin.centerOfMass(self.robot.model, self._data, q).copy()
-
-    def _com_ik(
-        self,
-        com_xy: np.ndarray,
-        pelvis_rot: np.ndarray,
-        height: float,
-        feet: dict[Side, pin.SE3],
-        offset: np.ndarray,
-        iterations: int,
-    ) -> tuple[dict[str, float], pin.SE3, np.ndarray, np.ndarray]:
-        """Leg joints with the pelvis placed so the whole-body COM lands on `com_xy`.
-
-        `offset` is the pelvis's guess relative to the COM; returns (legs, pelvis, com, new offset).
-        """
-        pelvis_xy = com_xy + offset
-        for _ in range(iterations):
-            pelvis = pin.SE3(pelvis_rot, np.array([pelvis_xy[0], pelvis_xy[1], height]))
-            legs = self.ik.solve(pelvis, feet["right"], feet["left"])
-            com = self._com(self._configuration(legs, pelvis))
-            # The pelvis carries most of the mass with it: moving it by the COM error converges fast.
-            pelvis_xy = pelvis_xy + (com_xy - com[:2])
-        return legs, pelvis, com, pelvis.translation[:2] - com[:2]
-
-    def _swing_gain_of(self, side: Side) -> np.ndarray:
-        """(2, 3): ZMP shift per unit swing-foot acceleration (stance-foot frame), the COM held still.
-
-        The linearised centroidal angular momentum of the legs and upper body exchanging motion,
-        at mid-swing of a step in place: dp = (-dL_y, dL_x) / (M g), dL = A_G(q) dq/dx_foot. (It
-        varies by a third between a trailing and a leading swing foot; sampling it along the swing
-        changed neither the walk's ZMP margins nor its stride in simulation, so one posture serves.)
-        """
-        cfg = self.config
-        stance, swing = feet_of(Stance(0.0, 0.0, 0.0), cfg.limits)
-        if side == "right":
-            stance, swing = swing, stance
-        feet = {stance.side: placed_pose(stance), side: placed_pose(swing)}
-        feet[side].translation = feet[side].translation + np.array([0.0, 0.0, cfg.swing.height_m])
-        com_xy = self._foot_point(stance)
-        rot = np.eye(3)
-        legs, pelvis, _, offset = self._com_ik(com_xy, rot, cfg.pelvis_height_m, feet, np.zeros(2), _GAIN_ITERATIONS)
-        q0 = self._configuration(legs, pelvis)
-        centroidal = pin.computeCentroidalMap(self.robot.model, self._data, q0)
-        gain = np.zeros((2, 3))
-        for axis in range(3):
-            moved = dict(feet)
-            moved[side] = pin.SE3(feet[side].rotation, feet[side].translation + _GAIN_STEP_M * np.eye(3)[axis])
-            legs1, pelvis1, _, _ = self._com_ik(com_xy, rot, cfg.pelvis_height_m, moved, offset, _GAIN_ITERATIONS)
-            dq = pin.difference(self.robot.model, q0, self._configuration(legs1, pelvis1)) / _GAIN_STEP_M
-            momentum = centroidal @ dq
-            gain[:, axis] = np.array([-momentum[4], momentum[3]]) / (self._mass * GRAVITY_M_S2)
-        return gain
-
-    def _sag(
-        self,
-        legs: dict[str, float],
-        pelvis: pin.SE3,
-        support: tuple[Side, ...],
-        feet: dict[Side, pin.SE3],
-        zmp: np.ndarray,
-        com_acc: np.ndarray,
-    ) -> dict[str, float]:
-        """How far each leg servo will give under the planned load (rad): its torque over the stiffness.
-
-        Static torques of the planned posture, the ground carrying the robot's weight and the
-        COM's planned acceleration at the planned ZMP, shared between the support feet.
-        """
-        k = self.config.leg_stiffness_nm_per_rad
-        if k <= 0.0:
-            return {n: 0.0 for n in legs}
-        model, data = self.robot.model, self._data
-        q = self._configuration(legs, pelvis)
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
-        tau = pin.rnea(model, data, q, np.zeros(model.nv), np.zeros(model.nv))
-        force = self._mass * np.array([com_acc[0], com_acc[1], GRAVITY_M_S2])
-        for side, (share, cop) in self._load_shares(support, feet, zmp).items():
-            fid = self.robot.frame_id(FOOT_FRAMES[side])
-            f = share * force
-            lx, ly, lz = np.array([cop[0], cop[1], 0.0]) - data.oMf[fid].translation
-            moment = (ly * f[2] - lz * f[1], lz * f[0] - lx * f[2], lx * f[1] - ly * f[0])
-            wrench = np.concatenate([f, moment])
-            tau -= pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED).T @ wrench
-        return {n: float(tau[self.robot.joints[n].v_indices[0]]) / k for n in legs}
-
-    def _load_shares(
-        self, support: tuple[Side, ...], feet: dict[Side, pin.SE3], zmp: np.ndarray
-    ) -> dict[Side, tuple[float, np.ndarray]]:
-        """Each support foot's share of the load and its centre of pressure, so that together they make `zmp`."""
-        if len(support) == 1:
-            return {support[0]: (1.0, zmp)}
-        pts = {side: feet[side].translation[:2] + feet[side].rotation[:2, :2] @ self._zmp_point[side] for side in SIDES}
-        axis = pts["left"] - pts["right"]
-        alpha = float(np.clip((zmp - pts["right"]) @ axis / (axis @ axis), 0.0, 1.0))
-        residual = zmp - (pts["right"] + alpha * axis)
-        return {"right": (1.0 - alpha, pts["right"] + residual), "left": (alpha, pts["left"] + residual)}
-
     # --- the cycle --------------------------------------------------------------------------------
 
     def _initialise(self, now: float, state: np.ndarray) -> None:
@@ -513,20 +287,20 @@ class WalkingController:
         joints = {n: float(state["joint"]["pos"][JOINT_SLOTS[n]]) for n in HUBO2PLUS_JOINTS}
         if not all(math.isfinite(v) for v in joints.values()):
             raise ValueError("walking: the measured joint positions are not finite")
-        self._upper_body = {n: v for n, v in joints.items() if n not in LEG_JOINT_NAMES}
+        self.body.upper_body = {n: v for n, v in joints.items() if n not in LEG_JOINT_NAMES}
         q = self.robot.configuration(joints)  # pelvis at the origin, upright
-        pin.framesForwardKinematics(self.robot.model, self._data, q)
+        pin.framesForwardKinematics(self.robot.model, self.body.data, q)
         local_feet = {}
         for side in SIDES:
-            m = self._data.oMf[self.robot.frame_id(FOOT_FRAMES[side])]
+            m = self.body.data.oMf[self.robot.frame_id(FOOT_FRAMES[side])]
             local_feet[side] = Footstep(side, float(m.translation[0]), float(m.translation[1]), _yaw_of(m.rotation))
         local = stance_of(local_feet["right"], local_feet["left"], self.config.limits)
         for side in SIDES:
             self._feet[side] = Footstep.at(side, self._initial_stance.compose(*local.relative(local_feet[side].pose)))
         self._measured_pelvis_height = -float(
-            np.mean([self._data.oMf[self.robot.frame_id(FOOT_FRAMES[s])].translation[2] for s in SIDES])
+            np.mean([self.body.data.oMf[self.robot.frame_id(FOOT_FRAMES[s])].translation[2] for s in SIDES])
         )
-        com_local = self._com(q)
+        com_local = self.body.com(q)
         dx, dy, _ = local.relative(Stance(float(com_local[0]), float(com_local[1]), 0.0))
         com_world = self._initial_stance.compose(dx, dy)
         px, py, _ = local.relative(Stance(0.0, 0.0, 0.0))
@@ -538,7 +312,7 @@ class WalkingController:
         gains = preview_gains(self.com_height_m, cfg.dt_s, cfg.preview_s, cfg.q_error, cfg.r_jerk)
         self._preview = PreviewController.at_rest(gains, (com_world.x, com_world.y))
         self._ref = ZmpReference([now], np.array([[com_world.x, com_world.y]]))
-        self._swing_gain = {side: self._swing_gain_of(side) for side in SIDES}
+        self._swing_gain = {side: self.body.swing_gain(side) for side in SIDES}
         self._t0, self._samples, self._now, self._settled_s = now, 0, now, now
 
     def _advance_preview(self, now: float) -> None:
@@ -609,11 +383,11 @@ class WalkingController:
         pendulum = self._preview.state()
         yaw_r, yaw_l = _yaw_of(feet["right"].rotation), _yaw_of(feet["left"].rotation)
         pelvis_rot = pin.utils.rpyToMatrix(0.0, 0.0, yaw_r + 0.5 * wrap_angle(yaw_l - yaw_r))
-        legs, pelvis, com, self._pelvis_com_offset = self._com_ik(
+        legs, pelvis, com, self._pelvis_com_offset = self.body.com_ik(
             pendulum.position, pelvis_rot, self._pelvis_height(t), feet, self._pelvis_com_offset, _COM_ITERATIONS
         )
         planned_zmp = pendulum.zmp + self._swing_shift.sample(t)
-        sag = self._sag(legs, pelvis, support, feet, planned_zmp, pendulum.acceleration)
+        sag = self.body.sag(legs, pelvis, support, feet, planned_zmp, pendulum.acceleration)
         placed = self._placed_feet(t)
         return WalkingOutput(
             time_s=t,

@@ -23,7 +23,7 @@ import numpy as np
 from lowlevel.joint_limits import read_joint_limits
 from lowlevel.joints import JOINT_SLOTS
 from motion.footsteps import Stance
-from motion.walking import WalkStatus
+from motion.walking_types import WalkStatus
 from perception.tracker import ValveEstimate
 from skills.blackboard import BlackboardContract
 from skills.params import param

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from motion.footsteps import Stance
-from motion.walking import WalkStatus
+from motion.walking_types import WalkStatus
 from skills.params import param
 from skills.skill import Skill, SkillStatus
 

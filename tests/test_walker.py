@@ -18,7 +18,7 @@ from lowlevel.joints import HOME_POSTURE
 from sim_worlds.world_file import world_from_text
 from motion.footsteps import Stance
 from motion.walker import stance_error
-from motion.walking import WalkStatus
+from motion.walking_types import WalkStatus
 from supervisor.client import SupervisorClient
 from supervisor.requests import GROUP_NAMES, GROUPS, Guarantee, StreamPlan, Verdict
 

@@ -30,7 +30,8 @@ from sim_worlds.robot_stack import CONTROL_PERIOD_S
 from sim_worlds.scene import ROBOT_MJCF
 from sim_worlds.world_file import world_from_text
 from motion.footsteps import Stance, feet_of, stance_of, wrap_angle
-from motion.walking import LEG_JOINT_NAMES, WalkingConfig, WalkingController, WalkingOutput, WalkStatus
+from motion.walking import LEG_JOINT_NAMES, WalkingController
+from motion.walking_types import WalkingConfig, WalkingOutput, WalkStatus
 from supervisor.robot_model import RobotModel, polygon_margin
 
 #: The daemon holds the measured posture for its first 0.8 s; the walk begins once it listens.
