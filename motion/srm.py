@@ -6,9 +6,8 @@ collision-free samples, and for each the end-effector's position and orientation
 the joint values. Query: "the nearest known pose within distance d" through a KD-tree
 (scipy.spatial.cKDTree), optionally the best-oriented one among those within d. The map lives in
 the robot frame of `motion.ik` (the origin on the floor under the pelvis, x forward, z up).
-Maps are cached on disk (default ~/.cache/hubo-drc/srm, or $HUBO_DRC_SRM_CACHE, or an argument),
-keyed by a hash of the MJCF file's contents, the chain, the frame, the static posture, the
-collision inflation, the seed and the sample count: a changed model can never load a stale map.
+Maps are cached on disk (default ~/.cache/hubo-drc/srm, or $HUBO_DRC_SRM_CACHE, or an argument)
+by `motion.srm_cache`, keyed by a hash of everything the samples depend on.
 
 Uses: seeding IK with a known posture near the target, the thesis's velocity line (0.5.3), and
 choosing where to stand in front of a valve so that the whole rim path (or the lever's arc) is
@@ -17,12 +16,7 @@ inside the map with margin. What it must not do: move the robot or send requests
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
-import os
-import tempfile
-import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,25 +27,17 @@ from scipy.spatial import cKDTree
 
 from lowlevel.joints import HOME_POSTURE
 from motion.ik import joints_of_groups, robot_frame_configuration
+from motion.srm_cache import CachedSamples, cache_dir, cache_key, load_cached, write_atomically
 from supervisor.robot_model import RobotModel
 from supervisor.self_collision import SelfCollisionGuard
 
-CACHE_ENV = "HUBO_DRC_SRM_CACHE"
-DEFAULT_CACHE_DIR = Path("~/.cache/hubo-drc/srm")
 #: End-effector of each arm chain unless told otherwise: the palm centre.
 DEFAULT_FRAMES: dict[str, str] = {"right_arm": "rightPalm", "left_arm": "leftPalm"}
-_FORMAT = 1  # bumped when the stored layout changes, so old cache files stop matching
 
 # Where the margin probes a path point: the point itself and six points `margin` away along the
 # robot's axes (a stance misplaced by the walk, or a valve seen a little off, moves the path by
 # about that much in any direction).
 _PROBES = np.vstack([np.zeros(3), np.eye(3), -np.eye(3)])
-
-
-def cache_dir(override: str | Path | None = None) -> Path:
-    """The SRM cache directory: the argument, else $HUBO_DRC_SRM_CACHE, else ~/.cache/hubo-drc/srm."""
-    chosen = override if override is not None else os.environ.get(CACHE_ENV) or DEFAULT_CACHE_DIR
-    return Path(chosen).expanduser()
 
 
 @dataclass(frozen=True)
@@ -154,33 +140,6 @@ class SparseReachableMap:
         return self.distances(points, d) < d
 
 
-def _cache_key(
-    robot: RobotModel,
-    joint_names: Sequence[str],
-    frame: str,
-    static: Mapping[str, float],
-    inflation_scale: float,
-    seed: int,
-    samples: int,
-) -> str:
-    h = hashlib.sha256()
-    h.update(f"srm-format-{_FORMAT}\n".encode())
-    h.update(Path(robot.mjcf_path).read_bytes())
-    h.update(
-        json.dumps(
-            {
-                "joints": list(joint_names),
-                "frame": frame,
-                "seed": seed,
-                "samples": samples,
-                "static": sorted((k, round(float(v), 12)) for k, v in static.items()),
-                "inflation": round(inflation_scale, 12),
-            }
-        ).encode()
-    )
-    return h.hexdigest()
-
-
 def build_srm(
     robot: RobotModel,
     chain: str | Sequence[str] = "right_arm",
@@ -213,7 +172,7 @@ def build_srm(
     guard = guard or SelfCollisionGuard(robot)
     if guard.robot is not robot:
         raise ValueError("the collision guard was built for another robot model")
-    key = _cache_key(robot, joint_names, frame, static_posture, guard.scale, seed, samples)
+    key = cache_key(robot, joint_names, frame, static_posture, guard.scale, seed, samples)
     path = cache_dir(cache) / f"srm-{name}-{key[:24]}.npz"
     static_q = robot_frame_configuration(robot, {k: v for k, v in static_posture.items() if k not in joint_names})
     q_idx = [robot.joints[j].q_indices[0] for j in joint_names]
@@ -223,13 +182,9 @@ def build_srm(
             name, joint_names, frame, static_q, positions, quats, values, samples, seed, key, q_idx
         )
 
-    if use_cache and path.exists():
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                if str(z["key"]) == key:
-                    return made(z["positions"], z["quaternions"], z["joint_values"])
-        except (OSError, ValueError, KeyError, zipfile.BadZipFile):
-            pass  # an unreadable cache file is rebuilt and replaced, never trusted
+    cached = load_cached(path, key) if use_cache else None
+    if cached is not None:
+        return made(cached.positions, cached.quaternions, cached.joint_values)
 
     lower = np.array([robot.joints[j].lower for j in joint_names])
     upper = np.array([robot.joints[j].upper for j in joint_names])
@@ -249,27 +204,8 @@ def build_srm(
         quats.append(pin.Quaternion(oMf.rotation).coeffs().copy())
     srm = made(np.array(positions).reshape(-1, 3), np.array(quats).reshape(-1, 4), draws[kept])
     if use_cache:
-        _write_atomically(path, srm)
+        write_atomically(path, key, CachedSamples(srm.positions, srm.quaternions, srm.joint_values))
     return srm
-
-
-def _write_atomically(path: Path, srm: SparseReachableMap) -> None:
-    """Write to a temporary file and rename it: a reader never sees half a map."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(
-                f,
-                key=np.array(srm.key),
-                positions=srm.positions,
-                quaternions=srm.quaternions,
-                joint_values=srm.joint_values,
-            )
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # --- where to stand ------------------------------------------------------------------------------

@@ -12,7 +12,6 @@ from lowlevel.joints import HOME_POSTURE
 from sim_worlds.scene import ROBOT_MJCF
 from motion.ik import WholeBodyIK, robot_frame_configuration
 from motion.srm import (
-    CACHE_ENV,
     SparseReachableMap,
     build_srm,
     choose_stance,
@@ -21,6 +20,7 @@ from motion.srm import (
     to_robot_frame,
     wheel_rim_path,
 )
+from motion.srm_cache import CACHE_ENV
 from supervisor.robot_model import RobotModel
 
 SAMPLES = 3000
