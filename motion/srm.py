@@ -172,9 +172,11 @@ def build_srm(
     guard = guard or SelfCollisionGuard(robot)
     if guard.robot is not robot:
         raise ValueError("the collision guard was built for another robot model")
-    key = cache_key(robot, joint_names, frame, static_posture, guard.scale, seed, samples)
-    path = cache_dir(cache) / f"srm-{name}-{key[:24]}.npz"
     static_q = robot_frame_configuration(robot, {k: v for k, v in static_posture.items() if k not in joint_names})
+    # The samples are the guard's verdicts on the robot model's kinematics, drawn by this function.
+    code = (type(guard), type(robot), build_srm)
+    key = cache_key(robot, joint_names, frame, static_posture, guard.scale, seed, samples, static_q=static_q, code=code)
+    path = cache_dir(cache) / f"srm-{name}-{key[:24]}.npz"
     q_idx = [robot.joints[j].q_indices[0] for j in joint_names]
 
     def made(positions: np.ndarray, quats: np.ndarray, values: np.ndarray) -> SparseReachableMap:

@@ -1,24 +1,33 @@
 """The on-disk cache of sparse reachable maps: where it lives, the key a map is filed under, reading and writing.
 
-A map is filed under a key that hashes what its samples depend on: the MJCF file's contents, the
-chain, the frame, the static posture, the collision inflation, the seed and the sample count, so
-a changed model can never load a stale map. Files are written to a temporary name and renamed, so
-a reader never sees half a map; an unreadable file is reported as absent, never trusted. What it
-must not do: build maps or judge samples (that is `motion.srm`'s); it files and fetches arrays.
+A map is filed under a key that hashes everything its samples depend on, so no change can load a
+map built before it: the MJCF file's contents; the chain, the frame, the static posture and the
+configuration it makes; the collision inflation, the seed and the sample count; the source of the
+code that decides which draws are kept and where they land (the modules of the self-collision
+guard's class and of the robot model's, and the builder function); and the Pinocchio and coal
+versions. Code is keyed by its source text, not by a version constant, because a constant is
+only as fresh as the last person who remembered to bump it: any edit to the guard is a new key.
+Files are written to a temporary name and renamed, so a reader never sees half a map; an
+unreadable file is reported as absent, never trusted. What it must not do: build maps or judge
+samples (that is `motion.srm`'s); it files and fetches arrays.
 """
 
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
+import sys
 import tempfile
 import zipfile
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import coal
 import numpy as np
+import pinocchio as pin
 
 from supervisor.robot_model import RobotModel
 
@@ -42,6 +51,22 @@ def cache_dir(override: str | Path | None = None) -> Path:
     return Path(chosen).expanduser()
 
 
+def code_sources(code: Sequence[type | Callable[..., object]]) -> list[str]:
+    """The source texts a map's samples depend on: for a class, every module of its MRO (a guard's
+    verdicts come from its module's helpers as much as from its methods); for a function, itself."""
+    seen: set[str] = set()
+    texts = []
+    for obj in code:
+        if not isinstance(obj, type):
+            texts.append(inspect.getsource(obj))
+            continue
+        for cls in obj.__mro__:
+            if cls.__module__ != "builtins" and cls.__module__ not in seen:
+                seen.add(cls.__module__)
+                texts.append(inspect.getsource(sys.modules[cls.__module__]))
+    return texts
+
+
 def cache_key(
     robot: RobotModel,
     joint_names: Sequence[str],
@@ -50,8 +75,12 @@ def cache_key(
     inflation_scale: float,
     seed: int,
     samples: int,
+    *,
+    static_q: np.ndarray,
+    code: Sequence[type | Callable[..., object]],
 ) -> str:
-    """The hex digest a map with these inputs is filed under."""
+    """The hex digest a map with these inputs is filed under; `code` holds the classes and functions
+    whose source decides the samples (see `code_sources`)."""
     h = hashlib.sha256()
     h.update(f"srm-format-{_FORMAT}\n".encode())
     h.update(Path(robot.mjcf_path).read_bytes())
@@ -64,9 +93,14 @@ def cache_key(
                 "samples": samples,
                 "static": sorted((k, round(float(v), 12)) for k, v in static.items()),
                 "inflation": round(inflation_scale, 12),
+                "pinocchio": pin.__version__,
+                "coal": coal.__version__,
             }
         ).encode()
     )
+    h.update(np.ascontiguousarray(static_q, dtype=np.float64).tobytes())
+    for text in code_sources(code):
+        h.update(hashlib.sha256(text.encode()).digest())
     return h.hexdigest()
 
 

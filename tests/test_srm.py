@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
@@ -21,7 +24,9 @@ from motion.srm import (
     wheel_rim_path,
 )
 from motion.srm_cache import CACHE_ENV
+from supervisor import self_collision
 from supervisor.robot_model import RobotModel
+from supervisor.self_collision import SelfCollisionGuard
 
 SAMPLES = 3000
 
@@ -148,6 +153,45 @@ def test_the_cache_is_keyed_by_model_chain_seed_and_samples(robot, guard, tmp_pa
     monkeypatch.setenv(CACHE_ENV, str(tmp_path / "env"))
     build_srm(robot, "right_arm", 300, seed=3, guard=guard)
     assert len(list((tmp_path / "env").glob("*.npz"))) == 1
+
+
+def guard_from_source(robot: RobotModel, source: str, name: str, tmp_path, monkeypatch) -> SelfCollisionGuard:
+    """A self-collision guard whose module is `source`, imported from a file of its own."""
+    path = tmp_path / f"{name}.py"
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, name, module)  # dataclasses look their module up while it loads
+    spec.loader.exec_module(module)
+    return module.SelfCollisionGuard(robot)
+
+
+def test_a_changed_guard_cannot_load_a_map_the_old_one_built(robot, guard, tmp_path, monkeypatch):
+    """The key holds the guard's source: the same code files the same map, an edited guard another."""
+    source = Path(self_collision.__file__).read_text()
+    edited = source.replace(
+        "_HAND_PARTS = (", "_HAND_PARTS = (  # any edit, even one the verdicts may not show, is a new key\n    "
+    )
+    assert edited != source
+    a = build_srm(robot, "right_arm", 200, seed=3, guard=guard, cache=tmp_path)
+    same = build_srm(
+        robot,
+        "right_arm",
+        200,
+        seed=3,
+        guard=guard_from_source(robot, source, "guard_copy", tmp_path, monkeypatch),
+        cache=tmp_path,
+    )
+    assert same.key == a.key and len(list(tmp_path.glob("srm-*.npz"))) == 1
+    changed = build_srm(
+        robot,
+        "right_arm",
+        200,
+        seed=3,
+        guard=guard_from_source(robot, edited, "guard_edited", tmp_path, monkeypatch),
+        cache=tmp_path,
+    )
+    assert changed.key != a.key and len(list(tmp_path.glob("srm-*.npz"))) == 2
 
 
 @pytest.mark.parametrize(
