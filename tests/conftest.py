@@ -8,11 +8,16 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+import uuid  # noqa: E402
+from collections.abc import Iterator  # noqa: E402
+
 import pytest  # noqa: E402
 
+from lowlevel.channel import MemoryNamespace, ShmNamespace  # noqa: E402
 from sim_worlds.scene import ROBOT_MJCF  # noqa: E402
 from supervisor.robot_model import RobotModel  # noqa: E402
 from supervisor.self_collision import SelfCollisionGuard  # noqa: E402
+from tests.channel_helpers import Namespace, unlink_all  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -25,3 +30,17 @@ def robot() -> RobotModel:
 def guard(robot: RobotModel) -> SelfCollisionGuard:
     """The supervisor's self-collision guard on that model."""
     return SelfCollisionGuard(robot)
+
+
+@pytest.fixture
+def shm_ns() -> Iterator[ShmNamespace]:
+    """A shared-memory channel namespace of its own (a fresh prefix), emptied afterwards."""
+    ns = ShmNamespace(prefix=f"test-{uuid.uuid4().hex[:12]}-")
+    yield ns
+    unlink_all(ns)
+
+
+@pytest.fixture(params=["shm", "memory"])
+def ns(request: pytest.FixtureRequest, shm_ns: ShmNamespace) -> Namespace:
+    """Each channel backing in turn: shared memory, then in-process memory."""
+    return shm_ns if request.param == "shm" else MemoryNamespace()
