@@ -10,27 +10,16 @@ import multiprocessing.connection
 import os
 import signal
 import time
-import uuid
 import zlib
-from collections.abc import Iterator
 
-import pytest
 
 from lowlevel.ach_status import AchStatus
 from lowlevel.channel import Channel, ShmNamespace
+from tests.channel_helpers import FORK
 
-FORK = multiprocessing.get_context("fork")
 FRAMES, FRAME_SIZE = 4, 256 * 1024  # data area 1 MiB: puts take long enough to be caught midway
 SIZES = (64 * 1024, 300 * 1024, 1024 * 1024 - 8, 5000)  # includes messages far above frame_size
 KILLS = 60
-
-
-@pytest.fixture
-def shm_ns() -> Iterator[ShmNamespace]:
-    ns = ShmNamespace(prefix=f"test-{uuid.uuid4().hex[:12]}-")
-    yield ns
-    for name in ns.list():
-        ns.unlink(name)
 
 
 def _checked_frame(tag: int, size: int) -> bytes:
