@@ -32,11 +32,12 @@ The gains (`AnkleGains()` defaults) and how they were chosen:
   with Kp = 2, +-0.23 rad/s at 8 Hz with Kd = 0.1 s, against +-0.01 rad/s with these gains. In
   the thesis's model these gains raise the resonance to 1.3 Hz and its damping to 0.14; in the
   simulation's, to 2.6 Hz and 0.21.
-- What they buy (seed 0, pushes on the torso; falls start at): 40 N backward from 0.48 s of push
-  to 0.565 s, 45 N forward from 0.55 s to 0.75 s, 40 N forward from 0.87 s to beyond 1.5 s;
-  0.1 s pushes from 140 N to 153 N forward, from 122 N to 125 N backward. Modest, because the
-  stiff servos already make the robot one rigid body on its soles: there is little compliance in
-  the ankles left to correct.
+- What they buy (pushes on the torso of the robot standing at home, the windows
+  tests/test_ankle_balance.py pushes in; falls start at): 40 N backward from 0.48 s of push to
+  0.565 s, 45 N forward from 0.55 s to 0.75 s, 40 N forward from 0.87 s to beyond 1.5 s; 0.1 s
+  pushes from 140 N to 153 N forward, from 122 N to 125 N backward. Modest, because the stiff
+  servos already make the robot one rigid body on its soles: there is little compliance in the
+  ankles left to correct.
 - In roll, in double support, equal ankle rolls mostly slide the pelvis sideways (the legs form
   a parallelogram): the tilt moves 0.19 rad per rad of offset and resonates at 4 Hz, so the same
   margins allow Kp = 2, Kd = 0.05 s (gain margin 2.75, modulus margin 0.58). In double support it
