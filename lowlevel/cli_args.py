@@ -167,6 +167,17 @@ def add_model_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_rt_priority_argument(p: argparse.ArgumentParser, default: int) -> None:
+    p.add_argument(
+        "--rt-priority",
+        type=integer(0, 99),
+        default=default,
+        metavar="N",
+        help=f"run the control loop as SCHED_FIFO at priority N, 1-99 (0: an ordinary task; default {default}); "
+        "where the kernel refuses, the loop runs unprotected and its figures say why",
+    )
+
+
 def add_stats_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stats", type=output_file, help="also write the figures as JSON to this file")
 

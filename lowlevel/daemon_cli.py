@@ -19,16 +19,18 @@ from lowlevel.cli_args import (
     add_duration_argument,
     add_model_argument,
     add_prefix_argument,
+    add_rt_priority_argument,
     add_stats_argument,
     channel_errors,
 )
 from lowlevel.errors import UserError
+from lowlevel.realtime import DAEMON_PRIORITY, enter_realtime
 
 #: The daemon's real-time figures a launcher reports (`launch.json` under `daemon`).
-SUMMARY_FIELDS = ("cycles", "expected_cycles", "late_cycles", "jitter_p99_ms")
+SUMMARY_FIELDS = ("cycles", "expected_cycles", "late_cycles", "jitter_p99_ms", "missed_deadlines", "scheduling")
 
 
-def daemon_summary(stats_file: Path) -> dict[str, float] | None:
+def daemon_summary(stats_file: Path) -> dict[str, object] | None:
     """The daemon's deadline figures from the file its `--stats` wrote when it stopped; None when it
     wrote none (it was killed, or never started)."""
     try:
@@ -48,6 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--interface", default="hubosim", help="python-can interface of the buses (default hubosim)")
     add_duration_argument(p)
     add_model_argument(p)
+    add_rt_priority_argument(p, DAEMON_PRIORITY)
     add_stats_argument(p)
     p.set_defaults(handler=daemon_command)
 
@@ -78,6 +81,7 @@ def daemon_command(args: argparse.Namespace) -> int:
     try:
         daemon = HuboDaemon(buses, ref, state, cmd, limits, DaemonConfig())
         stop = stop_on_signals()
+        scheduling = enter_realtime(args.rt_priority, lock_memory=True)
         daemon.run(stop, duration_s=args.duration)
     finally:
         for bus in buses.values():
@@ -89,6 +93,7 @@ def daemon_command(args: argparse.Namespace) -> int:
         "silent_boards": [f"0x{n:02X}" for n, h in daemon.health.items() if h.silent],
         "stale_ref_cycles": daemon.filter.stats.stale_cycles,
         "commands": [vars(c) for c in daemon.commands],
+        "scheduling": scheduling.figures(),
     }
     report_figures(figures, args.stats)
     return 0

@@ -122,13 +122,15 @@ class HeadCamera:
         self._renderer.close()
 
 
-class _Namespace(Protocol):
+class CameraNamespace(Protocol):
+    """Where camera channels are made: a shared-memory or in-process channel namespace."""
+
     def create(
         self, name: str, frame_count: int = ..., frame_size: int = ..., *, mode: int = ..., exist_ok: bool = ...
     ) -> Channel: ...
 
 
-def create_camera_channels(namespace: _Namespace, intrinsics: Intrinsics) -> tuple[Channel, Channel]:
+def create_camera_channels(namespace: CameraNamespace, intrinsics: Intrinsics) -> tuple[Channel, Channel]:
     """(frames, requests) channels of a camera of this resolution, created or reopened."""
     frames = namespace.create(
         CAMERA_FRAMES, FRAMES_IN_CHANNEL, frame_nbytes(intrinsics.width, intrinsics.height), exist_ok=True
@@ -159,10 +161,19 @@ class CameraComponent:
 
     def step(self, now_s: float) -> None:
         self._pending |= self._drain_requests()
-        if not self._pending:
+        if not self._pending or not self._idle():
             return
         self._pending = False
-        frame = self._camera.capture(now_s)
+        self._capture(now_s)
+
+    def _idle(self) -> bool:
+        """Whether a capture may start now (one rendering off the physics thread may still be busy)."""
+        return True
+
+    def _capture(self, now_s: float) -> None:
+        self._publish(self._camera.capture(now_s))
+
+    def _publish(self, frame: CameraFrame) -> None:
         self.latest = frame
         self.captures += 1
         if self._frames is not None:

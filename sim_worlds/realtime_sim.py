@@ -2,8 +2,8 @@
 
 Physics at 1 kHz with the motor and sensor boards on the shared-memory CAN buses, so hubo-daemon,
 in its own process, drives it exactly as it would drive the robot; the head camera answers frame
-requests on its shared-memory channels (rendering on the CPU takes tens of ms, which the physics
-then catches up). Ticks run on absolute
+requests on its shared-memory channels, rendering a copy of the state on its own thread (tens of
+ms on the CPU) while the physics thread, real-time where the kernel allows, goes on. Ticks run on absolute
 deadlines; when a tick is late the physics catches up (the world does not wait), at most a few
 steps at a time, and the late ticks are counted. At the end it writes a result (fall or not).
 The world's disturbances follow the mission: with `--mission-clock FILE` (the executive's
@@ -21,7 +21,15 @@ import time
 from pathlib import Path
 
 from lowlevel.channel import ShmNamespace
-from lowlevel.cli_args import add_duration_argument, add_prefix_argument, channel_errors, existing_file, output_file
+from lowlevel.cli_args import (
+    add_duration_argument,
+    add_prefix_argument,
+    add_rt_priority_argument,
+    channel_errors,
+    existing_file,
+    output_file,
+)
+from lowlevel.realtime import SIM_PRIORITY, enter_realtime
 from sim_worlds.world_file import DEFAULT_WORLD_PATH, load_world
 
 MAX_CATCH_UP_STEPS = 5
@@ -55,6 +63,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--world", type=existing_file, default=DEFAULT_WORLD_PATH, help="world file")
     add_prefix_argument(p)
     add_duration_argument(p)
+    add_rt_priority_argument(p, SIM_PRIORITY)
     p.add_argument("--out", type=output_file, help="write the result here as JSON")
     p.add_argument(
         "--mission-clock",
@@ -74,7 +83,8 @@ def sim_command(args: argparse.Namespace) -> int:
     from lowlevel.periodic import report_figures, stop_on_signals
     from lowlevel.simcan import SimCanBus
     from sim_worlds.boards import BoardRack
-    from sim_worlds.camera import CAMERA_FRAME_PERIOD_S, CameraComponent, HeadCamera, create_camera_channels
+    from sim_worlds.camera import CAMERA_FRAME_PERIOD_S
+    from sim_worlds.camera_worker import CameraWorker
     from sim_worlds.fall_detector import FallDetector
     from sim_worlds.physics import DisturbanceSchedule, Physics
     from sim_worlds.robot_stack import bus_faults
@@ -96,12 +106,17 @@ def sim_command(args: argparse.Namespace) -> int:
     # following the mission, a push at a time waits for the mission's clock; alone, the sim's own
     timed = [d for d in world.disturbances if d.at_s is not None and clock is not None]
     pushes = DisturbanceSchedule(physics, [d for d in world.disturbances if d not in timed])
-    camera = HeadCamera(physics.model, physics.data, world.sensors, np.random.default_rng(world.seed + 1000))
     with channel_errors("sim"):
-        camera_component = CameraComponent(
-            camera, *create_camera_channels(ShmNamespace(prefix=args.prefix), camera.intrinsics)
+        camera = CameraWorker(
+            physics.model,
+            physics.data,
+            world.sensors,
+            np.random.default_rng(world.seed + 1000),
+            ShmNamespace(prefix=args.prefix),
         )
     stop = stop_on_signals()
+    # The camera's worker thread was made first, so it stays an ordinary task.
+    scheduling = enter_realtime(args.rt_priority)
     dt = physics.timestep_s
     camera_every = round(CAMERA_FRAME_PERIOD_S / dt)
     clock_every = round(MISSION_CLOCK_PERIOD_S / dt)
@@ -124,7 +139,7 @@ def sim_command(args: argparse.Namespace) -> int:
                 if steps % 5 == 0:
                     falls.step(t)
                 if steps % camera_every == 0:
-                    camera_component.step(t)
+                    camera.step(t)
                 if clock is not None and steps % clock_every == 0:
                     clock.poll()
                     for node in clock.started & pushes.node_names():
@@ -151,8 +166,9 @@ def sim_command(args: argparse.Namespace) -> int:
         "wall_time_s": round(wall, 3),
         "late_ticks": late,
         "max_tilt_deg": round(falls.max_tilt_seen_deg, 3),
-        "camera_frames": camera_component.captures,
+        "camera_frames": camera.captures,
         "disturbances": pushes.applied,
+        "scheduling": scheduling.figures(),
     }
     report_figures(result, args.out)
     return 1 if fall else 0

@@ -15,10 +15,12 @@ from lowlevel.cli_args import (
     add_duration_argument,
     add_model_argument,
     add_prefix_argument,
+    add_rt_priority_argument,
     add_stats_argument,
     channel_errors,
 )
 from lowlevel.errors import UserError
+from lowlevel.realtime import SUPERVISOR_PRIORITY, enter_realtime
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-ankle-balance", action="store_true", help="switch the ankle balance controller off")
     add_duration_argument(p)
     add_model_argument(p)
+    add_rt_priority_argument(p, SUPERVISOR_PRIORITY)
     add_stats_argument(p)
     p.set_defaults(handler=supervisor_command)
 
@@ -64,6 +67,7 @@ def supervisor_command(args: argparse.Namespace) -> int:
     config = SupervisorConfig(limiter=args.limiter, ankle_balance=not args.no_ankle_balance)
     supervisor = Supervisor(model, channels, config)
     stop = stop_on_signals()
+    scheduling = enter_realtime(args.rt_priority)
     loop = run_periodic(supervisor.step, config.period_s, stop, args.duration, stats=LoopStats())
     report_figures(
         {
@@ -75,6 +79,7 @@ def supervisor_command(args: argparse.Namespace) -> int:
             "last_fault": supervisor.stats.last_fault,
             "last_refusal": supervisor.stats.last_refusal,
             "last_veto": supervisor.stats.last_veto,
+            "scheduling": scheduling.figures(),
         },
         args.stats,
     )
