@@ -3,7 +3,7 @@
 Hubo-Ach's daemon ran as a real-time task so that the 200 Hz control cycle never waits behind
 the camera, the planner or the logger. On Linux the same is asked of the kernel here: the calling
 thread moves to SCHED_FIFO at a priority (the daemon above the supervisor above the simulated
-robot, since each depends on the one before keeping its clock), and the daemon's pages are locked
+robot), and the daemon's pages are locked
 so a cycle never waits on a page fault. Where the kernel refuses (no CAP_SYS_NICE, a container
 without real-time budget), the thread stays as it was and the refusal is reported, never raised:
 the process still runs, only its deadlines are no longer protected. It changes scheduling only;
@@ -18,9 +18,11 @@ import os
 from dataclasses import dataclass
 from typing import Final
 
-#: The priorities `launch` starts its processes with (1-99, higher runs first): hubo-daemon's cycle
-#: carries every reference to the boards, the supervisor's feeds it, the simulated robot's physics
-#: answers them; the executive and the camera's rendering stay ordinary tasks.
+#: The priorities the real-time processes start with (1-99, higher runs first): hubo-daemon's cycle
+#: carries every reference to the boards, the supervisor's feeds it, and the simulated robot's
+#: physics answers them (it stands in for hardware, which keeps its clock whatever the robot's
+#: software does). The executive and the camera's rendering stay ordinary tasks: they plan and
+#: see at their own pace and must never take the CPU from the loops below them.
 DAEMON_PRIORITY: Final = 80
 SUPERVISOR_PRIORITY: Final = 70
 SIM_PRIORITY: Final = 60

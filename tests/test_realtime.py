@@ -149,11 +149,16 @@ def test_can_logger_records_the_running_stack_to_a_standard_log(tmp_path):
             stderr=subprocess.DEVNULL,
             preexec_fn=restore_sigint,
         )
-        time.sleep(3.0)
+        # python-can's logger takes seconds to start on a loaded machine: record until it has
+        # written frames, not for a fixed time.
+        _wait_for_file(log, timeout_s=30.0)
+        deadline = time.monotonic() + 10.0
+        while log.stat().st_size < 20_000 and time.monotonic() < deadline:
+            time.sleep(0.2)
         logger.send_signal(signal.SIGINT)
         logger.wait(timeout=20)
 
-    run_stack(tmp_path, 6.0, record)
+    run_stack(tmp_path, 15.0, record)
     frames = list(can.LogReader(str(log)))
     ids = {m.arbitration_id for m in frames}
     assert 0x10 + 0x02 in ids  # the reference frame of JMC2 (right knee)
@@ -176,6 +181,7 @@ arm = {j: HOME_POSTURE.get(j, 0.0) for j in ("RSP", "RSR", "RSY", "REB", "RWY", 
 arm["RSP"] = -1.2
 while True:  # a skill streaming its target at 20 Hz until it is killed
     c.target("right_arm", arm, speed_scale=0.3, lease_s=0.3)
+    print("streaming", flush=True)
     time.sleep(0.05)
 """
 
@@ -188,8 +194,9 @@ def test_killing_the_requester_leaves_the_robot_standing(tmp_path):
             tmp_path / "sup.log",
         )
         _wait_for_channel(prefix, "supervisor-status", timeout_s=90.0)
-        req = subprocess.Popen([sys.executable, "-c", REQUESTER, prefix], cwd=REPO)
-        time.sleep(2.0)
+        req = subprocess.Popen([sys.executable, "-c", REQUESTER, prefix], cwd=REPO, stdout=subprocess.PIPE, text=True)
+        assert req.stdout is not None and req.stdout.readline() == "streaming\n"  # its start can take seconds
+        time.sleep(1.0)
         req.kill()  # SIGKILL mid-motion: its lease runs out, the supervisor holds the arm
         assert sup.wait(timeout=60) == 0, (tmp_path / "sup.log").read_text()
 
@@ -234,7 +241,9 @@ def test_launch_restarts_a_killed_executive_and_stops_everything_cleanly(tmp_pat
     assert summary["executive_starts"] == 2 and summary["executive_exits"][0] == -signal.SIGKILL
     assert all(code is not None for code in summary["exit_codes"].values())
     d = summary["daemon"]
-    assert set(d) == {"cycles", "expected_cycles", "late_cycles", "jitter_p99_ms"}
+    assert set(d) == {"cycles", "expected_cycles", "late_cycles", "jitter_p99_ms", "missed_deadlines", "scheduling"}
+    assert d["scheduling"]["policy"] in ("SCHED_FIFO", "SCHED_OTHER")
+    assert d["scheduling"]["policy"] == "SCHED_FIFO" or d["scheduling"]["refused"]  # granted, or says why not
     assert 0 < d["cycles"] <= d["expected_cycles"] and 0 <= d["late_cycles"] <= d["cycles"]
     assert d["expected_cycles"] >= 6.0 * 200 and d["jitter_p99_ms"] >= 0
     result = json.loads((out / "result.json").read_text())
