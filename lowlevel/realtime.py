@@ -3,11 +3,10 @@
 Hubo-Ach's daemon ran as a real-time task so that the 200 Hz control cycle never waits behind
 the camera, the planner or the logger. On Linux the same is asked of the kernel here: the calling
 thread moves to SCHED_FIFO at a priority (the daemon above the supervisor above the simulated
-robot), and the daemon's pages are locked
-so a cycle never waits on a page fault. Where the kernel refuses (no CAP_SYS_NICE, a container
-without real-time budget), the thread stays as it was and the refusal is reported, never raised:
-the process still runs, only its deadlines are no longer protected. It changes scheduling only;
-it starts no thread and times nothing.
+robot), and the daemon's pages are locked so a cycle never waits on a page fault. Where the
+kernel refuses (no CAP_SYS_NICE, a container without real-time budget), the thread stays as it
+was and the refusal is reported, never raised: the process still runs, only its deadlines are no
+longer protected. It changes scheduling only; it starts no thread and times nothing.
 """
 
 from __future__ import annotations
