@@ -1,7 +1,8 @@
 """The `play_mocap` skill: a BVH motion-capture clip played on the robot's arms, balanced and free
 of self-collision (thesis 0.7.2), through the supervisor.
 
-Stages (an Enum, transitions in `_NEXT`): map (the clip read, mapped onto the arms and filtered
+Stages (a `skills.phases.PhaseMachine`, transitions in `TRANSITIONS`; the groups owned through
+`skills.streamed_groups`): map (the clip read, mapped onto the arms and filtered
 by the supervisor's own checks in `motion.mocap_retarget`, before anything moves), lead-in (both
 arms to the clip's first played posture by supervisor targets), play (the clip streamed at 200 Hz
 by `motion.stream_player`), home (the arms back to the home posture). The feet stay planted: the
@@ -26,30 +27,31 @@ from motion.mocap_retarget import MappedMotion, MocapError, MocapRetargeter, loa
 from motion.stream_player import Score
 from skills.hand import measured_joints
 from skills.params import param
+from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
-from supervisor.requests import GROUPS, Verdict
+from skills.streamed_groups import StreamedGroups
+from supervisor.requests import GROUPS
 
 REPO = Path(__file__).resolve().parents[1]
 ARMS = ("right_arm", "left_arm")
-LEASE_S = 0.5
 PERIOD_S = 0.005
 STREAM_LEAD_S = 0.05
 TOLERANCE_RAD = math.radians(1.5)
 REFERENCE_TOLERANCE_RAD = 1e-4
 
 
-class Stage(enum.Enum):
+class Stage(enum.StrEnum):
     MAP = "map"
     LEAD_IN = "lead-in"
     PLAY = "play"
     HOME = "home"
 
 
-_NEXT: dict[Stage, Stage | None] = {
-    Stage.MAP: Stage.LEAD_IN,
-    Stage.LEAD_IN: Stage.PLAY,
-    Stage.PLAY: Stage.HOME,
-    Stage.HOME: None,
+TRANSITIONS: dict[Stage, tuple[Stage, ...]] = {
+    Stage.MAP: (Stage.LEAD_IN,),
+    Stage.LEAD_IN: (Stage.PLAY,),
+    Stage.PLAY: (Stage.HOME,),
+    Stage.HOME: (),
 }
 
 
@@ -68,12 +70,10 @@ class PlayMocap(Skill):
 
     def __init__(self, ctx, params: Any = None):
         super().__init__(ctx, params)
-        self.stage = Stage.MAP
-        self.stage_s = 0.0
+        self.phases = PhaseMachine(TRANSITIONS, Stage.MAP)
         self.motion: MappedMotion | None = None
         self.score: Score | None = None
-        self._client = None
-        self._owned: set[str] = set()
+        self.groups: StreamedGroups | None = None
         self._stages = {
             Stage.MAP: self._map,
             Stage.LEAD_IN: self._lead_in,
@@ -91,31 +91,29 @@ class PlayMocap(Skill):
             raise ValueError(f"{self.name}: takes no goal, got {sorted(goal)}")
         if not self.clip_path.is_file():
             raise ValueError(f"{self.name}: no clip {self.params.clip!r} (looked at {self.clip_path})")
-        self._client = self.ctx.client(self.name)
-        self._client.answers()
-        self.stage, self.stage_s = Stage.MAP, self.ctx.clock()
+        self.groups = StreamedGroups(self.ctx, self.name)
+        self.phases.restart(Stage.MAP, self.ctx.clock())
         self.motion, self.score = None, None
 
+    @property
+    def stage(self) -> Stage:
+        return self.phases.phase
+
     def on_tick(self, now_s: float) -> SkillStatus:
-        for answer in self._client.answers():
-            if answer.verdict is Verdict.REFUSED and "went quiet" not in answer.detail:
-                self._stop()
-                return self.fail(f"{self.stage.value}: the supervisor refused: {answer}")
+        groups = self.groups
+        assert groups is not None
+        refused = groups.poll()
+        if refused is not None:
+            self._stop()
+            return self.fail(f"{self.stage.value}: the supervisor refused: {refused}")
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
-        streaming = set(self.score.groups) if self.score is not None and self.ctx.player.playing else set()
-        for group in self._owned - streaming:
-            self._client.keepalive(group, LEASE_S)
+        groups.keepalive()
         return self._stages[self.stage](now_s, state)
 
     def on_halt(self) -> None:
         self._stop()
-
-    def _advance(self, now_s: float) -> None:
-        nxt = _NEXT[self.stage]
-        assert nxt is not None
-        self.stage, self.stage_s = nxt, now_s
 
     def _first(self) -> dict[str, dict[str, float]]:
         assert self.motion is not None
@@ -138,14 +136,15 @@ class PlayMocap(Skill):
         self.outputs["mocap"] = self.motion.report.as_dict()
         for group, joints in self._first().items():
             self._send(group, joints)
-        self._advance(now_s)
+        self.phases.advance(Stage.LEAD_IN, now_s, "the clip mapped and filtered")
         return SkillStatus.RUNNING
 
     def _lead_in(self, now_s: float, state: np.ndarray) -> SkillStatus:
         pose = {j: v for joints in self._first().values() for j, v in joints.items()}
         measured = measured_joints(state)
         worst = max(abs(measured[j] - v) for j, v in pose.items())
-        status = self._client.status()
+        assert self.groups is not None
+        status = self.groups.client.status()
         on_pose = status is not None and all(
             abs(float(status["reference"][JOINT_SLOTS[j]]) - v) <= REFERENCE_TOLERANCE_RAD for j, v in pose.items()
         )
@@ -160,20 +159,21 @@ class PlayMocap(Skill):
                 for g in ARMS
             }
             self.score = Score(now_s + STREAM_LEAD_S, PERIOD_S, groups)
-            self.ctx.player.play(self.score, self._client)
-            self._advance(now_s)
-        elif now_s - self.stage_s > self.params.stage_timeout:
+            self.groups.play(self.score)
+            self.phases.advance(Stage.PLAY, now_s, "at rest on the clip's first posture")
+        elif self.phases.elapsed(now_s) > self.params.stage_timeout:
             self._stop()
             return self.fail(f"lead-in: the arms are {math.degrees(worst):.1f} deg from the clip's first posture")
         return SkillStatus.RUNNING
 
     def _play(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if self.ctx.player.playing:
+        assert self.groups is not None
+        if self.groups.playing:
             return SkillStatus.RUNNING
-        self._owned -= set(ARMS)
+        self.groups.hand_back(ARMS)
         for group in ARMS:
             self._send(group, {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[group]})
-        self._advance(now_s)
+        self.phases.advance(Stage.HOME, now_s, "the clip played")
         return SkillStatus.RUNNING
 
     def _home(self, now_s: float, state: np.ndarray) -> SkillStatus:
@@ -187,19 +187,17 @@ class PlayMocap(Skill):
                 f"played {r.frames if r else 0} frames: {sum(r.shaped.values()) if r else 0} shaped, "
                 f"{sum(r.refused.values()) if r else 0} refused; largest RMS error {worst_rms[1]:.1f} deg ({worst_rms[0]})"
             )
-        if now_s - self.stage_s > self.params.stage_timeout:
+        if self.phases.elapsed(now_s) > self.params.stage_timeout:
             self._stop()
             return self.fail(f"home: the arms are {math.degrees(worst):.1f} deg from home")
         return SkillStatus.RUNNING
 
     def _send(self, group: str, joints: dict[str, float]) -> None:
-        self._client.target(group, joints, self.params.speed_scale, LEASE_S)
-        self._owned.add(group)
+        assert self.groups is not None
+        self.groups.send(group, joints, self.params.speed_scale)
 
     def _stop(self) -> None:
-        self.ctx.player.stop()
-        if self._client is None:
+        if self.groups is None:
+            self.ctx.player.stop()
             return
-        for group in sorted(self._owned):
-            self._client.cancel(group)
-        self._owned.clear()
+        self.groups.release_all()

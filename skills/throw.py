@@ -10,8 +10,9 @@ release speed, elevation and direction, through the thesis's six stages.
   (`motion.stream_player`); the fingers are told to open at the planned instant, the hand brakes,
   and the ball leaves by physics;
 - reset: arms home, fingers open.
-The stages are an Enum with their transitions in `_NEXT`. It moves the robot only through
-supervisor requests and reads only hubo-state: where the ball went is the referee's to say.
+The stages run on a `skills.phases.PhaseMachine` (one way through, in `TRANSITIONS`); the groups
+are owned through `skills.streamed_groups`. It moves the robot only through supervisor requests
+and reads only hubo-state: where the ball went is the referee's to say.
 """
 
 from __future__ import annotations
@@ -40,13 +41,14 @@ from motion.throw_plan import (
 )
 from skills.hand import FINGERS_CLOSED, FINGERS_OPEN, finger_positions, measured_joints
 from skills.params import param
+from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
-from supervisor.requests import GROUPS, Verdict
+from skills.streamed_groups import StreamedGroups
+from supervisor.requests import GROUPS
 
 KEYFRAME_DIR = Path(__file__).resolve().parents[1] / "missions" / "keyframes"
 HAND = "right_hand"
 ARMS = (ARM, COUNTER_ARM)
-LEASE_S = 0.5
 #: The pitch's stream starts this long after the tick that sends it (the player's first sample
 #: must not be due before the supervisor has the arms at rest on the wind-up pose).
 STREAM_LEAD_S = 0.05
@@ -65,7 +67,7 @@ GRIP_LEAD_RAD = 0.34
 GRIP_STILL_RAD_S = 0.05
 
 
-class Stage(enum.Enum):
+class Stage(enum.StrEnum):
     SETUP = "setup"
     WIND_UP = "wind-up"
     PITCH = "pitch"
@@ -75,13 +77,13 @@ class Stage(enum.Enum):
 
 
 #: The one way through: each stage and the one after it (RESET ends the skill).
-_NEXT: dict[Stage, Stage | None] = {
-    Stage.SETUP: Stage.WIND_UP,
-    Stage.WIND_UP: Stage.PITCH,
-    Stage.PITCH: Stage.RELEASE,
-    Stage.RELEASE: Stage.FOLLOW_THROUGH,
-    Stage.FOLLOW_THROUGH: Stage.RESET,
-    Stage.RESET: None,
+TRANSITIONS: dict[Stage, tuple[Stage, ...]] = {
+    Stage.SETUP: (Stage.WIND_UP,),
+    Stage.WIND_UP: (Stage.PITCH,),
+    Stage.PITCH: (Stage.RELEASE,),
+    Stage.RELEASE: (Stage.FOLLOW_THROUGH,),
+    Stage.FOLLOW_THROUGH: (Stage.RESET,),
+    Stage.RESET: (),
 }
 
 
@@ -115,17 +117,14 @@ class Throw(Skill):
 
     def __init__(self, ctx, params: Any = None):
         super().__init__(ctx, params)
-        self.stage = Stage.SETUP
-        self.stage_s = 0.0
+        self.phases = PhaseMachine(TRANSITIONS, Stage.SETUP)
         self.plan: ThrowPlan | None = None
         self.score: Score | None = None
-        self._client = None
-        self._owned: set[str] = set()
+        self.groups: StreamedGroups | None = None
         self._fingers_before: np.ndarray | None = None
         self._last_tick_s: float | None = None
         self._grip: dict[str, float] = {}
         self._planner_accel = 0.0
-        self.shaped: list[str] = []
         self._stages = {
             Stage.SETUP: self._setup,
             Stage.WIND_UP: self._wind_up,
@@ -143,22 +142,32 @@ class Throw(Skill):
         if self.params.method == "keyframe" and not (KEYFRAME_DIR / f"{self.params.keyframes}.yaml").is_file():
             known = ", ".join(sorted(p.stem for p in KEYFRAME_DIR.glob("*.yaml")))
             raise ValueError(f"{self.name}: no keyframe file {self.params.keyframes!r}; known: {known}")
-        self._client = self.ctx.client(self.name)
-        self._client.answers()
-        self.stage, self.stage_s = Stage.SETUP, self.ctx.clock()
+        self.groups = StreamedGroups(self.ctx, self.name)
+        self.phases.restart(Stage.SETUP, self.ctx.clock())
         self.plan, self.score, self._fingers_before, self._last_tick_s = None, None, None, None
-        self.shaped = []
+
+    @property
+    def stage(self) -> Stage:
+        return self.phases.phase
+
+    @property
+    def shaped(self) -> list[str]:
+        """The supervisor's SHAPED answers to this run's requests."""
+        return self.groups.shaped if self.groups is not None else []
 
     def on_tick(self, now_s: float) -> SkillStatus:
-        refused = self._poll()
+        groups = self.groups
+        assert groups is not None
+        refused = groups.poll()
+        if groups.shaped:
+            self.figures["shaped"] = len(groups.shaped)
         if refused is not None:
             self._stop()
             return self.fail(f"{self.stage.value}: the supervisor refused: {refused}")
         state = self.ctx.state()
         if state is None:
             return SkillStatus.RUNNING
-        for group in self._owned - set(self.score.groups if self.ctx.player.playing and self.score else ()):
-            self._client.keepalive(group, LEASE_S)
+        groups.keepalive()
         return self._stages[self.stage](now_s, state)
 
     def on_halt(self) -> None:
@@ -166,11 +175,9 @@ class Throw(Skill):
 
     # --- stages --------------------------------------------------------------------------------
 
-    def _advance(self, now_s: float) -> None:
-        nxt = _NEXT[self.stage]
-        assert nxt is not None
-        self.stage, self.stage_s = nxt, now_s
-        self.ctx.log("INFO", f"{self.name}: {nxt.value}")
+    def _advance(self, to: Stage, now_s: float, why: str) -> None:
+        self.phases.advance(to, now_s, why)
+        self.ctx.log("INFO", f"{self.name}: {to.value}")
 
     def _setup(self, now_s: float, state: np.ndarray) -> SkillStatus:
         if self.plan is None:
@@ -188,12 +195,12 @@ class Throw(Skill):
             np.all(np.abs(fingers - self._fingers_before) <= GRIP_STILL_RAD_S * dt)
         )
         self._fingers_before, self._last_tick_s = fingers, now_s
-        waited = now_s - self.stage_s
+        waited = self.phases.elapsed(now_s)
         if (still and waited > 0.3) or waited > self.params.grip_time:
             self.figures["grip_rad"] = round(float(np.mean(fingers)), 3)
             for group in ARMS:
                 self._send(group, self._plan_posture(0, group), self.params.windup_speed)
-            self._advance(now_s)
+            self._advance(Stage.WIND_UP, now_s, "the fingers closed on the ball")
         return SkillStatus.RUNNING
 
     def _wind_up(self, now_s: float, state: np.ndarray) -> SkillStatus:
@@ -202,35 +209,38 @@ class Throw(Skill):
         measured = measured_joints(state)
         pose = {j: v for g in ARMS for j, v in self._plan_posture(0, g).items()}
         worst = max(abs(measured[j] - v) for j, v in pose.items())
-        status = self._client.status()
+        assert self.groups is not None
+        status = self.groups.client.status()
         on_pose = status is not None and all(
             abs(float(status["reference"][JOINT_SLOTS[j]]) - v) <= REFERENCE_TOLERANCE_RAD for j, v in pose.items()
         )
         if worst <= WINDUP_TOLERANCE_RAD and on_pose:
             self.score = self._score(plan, now_s + STREAM_LEAD_S)
-            self.ctx.player.play(self.score, self._client)
+            self.groups.play(self.score)
             self.figures["planned_release_s"] = round(self.score.start_s + plan.release_index * plan.period_s, 3)
-            self._advance(now_s)
+            self._advance(Stage.PITCH, now_s, "at rest on the wind-up pose: the pitch streamed")
             return SkillStatus.RUNNING
-        if now_s - self.stage_s > self.params.stage_timeout:
+        if self.phases.elapsed(now_s) > self.params.stage_timeout:
             self._stop()
             return self.fail(f"wind-up: the arms are {math.degrees(worst):.1f} deg from the wind-up pose")
         return SkillStatus.RUNNING
 
     def _pitch(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        return self._streamed_stage(now_s, "release")
+        return self._streamed_stage(now_s, Stage.RELEASE)
 
     def _release(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        return self._streamed_stage(now_s, "follow-through")
+        return self._streamed_stage(now_s, Stage.FOLLOW_THROUGH)
 
     def _follow_through(self, now_s: float, state: np.ndarray) -> SkillStatus:
-        if self.ctx.player.playing:
+        groups = self.groups
+        assert groups is not None
+        if groups.playing:
             return SkillStatus.RUNNING
-        self._owned -= set(self.score.groups if self.score else ())
+        groups.hand_back(self.score.groups if self.score else ())
         for group in ARMS:
             self._send(group, {j: HOME_POSTURE.get(j, 0.0) for j in GROUPS[group]}, self.params.windup_speed)
         self._send(HAND, {j: FINGERS_OPEN for j in GROUPS[HAND]})
-        self._advance(now_s)
+        self._advance(Stage.RESET, now_s, "the stream ended")
         return SkillStatus.RUNNING
 
     def _reset(self, now_s: float, state: np.ndarray) -> SkillStatus:
@@ -246,16 +256,16 @@ class Throw(Skill):
                 f"{math.degrees(math.atan2(v[2], np.linalg.norm(v[:2]))):.1f} deg up "
                 f"(peak torque {plan.peak_torque_ratio:.0%} of {plan.peak_torque_joint}'s allowed); arms home"
             )
-        if now_s - self.stage_s > self.params.stage_timeout:
+        if self.phases.elapsed(now_s) > self.params.stage_timeout:
             self._stop()
             return self.fail(f"reset: the arms are {math.degrees(worst):.1f} deg from home")
         return SkillStatus.RUNNING
 
-    def _streamed_stage(self, now_s: float, until: str) -> SkillStatus:
+    def _streamed_stage(self, now_s: float, until: Stage) -> SkillStatus:
         plan, score = self.plan, self.score
         assert plan is not None and score is not None
-        if now_s >= score.start_s + plan.stages_s[until][0] or not self.ctx.player.playing:
-            self._advance(now_s)
+        if now_s >= score.start_s + plan.stages_s[until.value][0] or not self.ctx.player.playing:
+            self._advance(until, now_s, "on the plan's clock")
         return SkillStatus.RUNNING
 
     # --- helpers -------------------------------------------------------------------------------
@@ -315,24 +325,11 @@ class Throw(Skill):
         return np.cumsum(v) * period_s
 
     def _send(self, group: str, joints: dict[str, float], speed_scale: float = 1.0) -> None:
-        self._client.target(group, joints, speed_scale, LEASE_S)
-        self._owned.add(group)
-
-    def _poll(self) -> str | None:
-        if self._client is None:
-            return None
-        for answer in self._client.answers():
-            if answer.verdict is Verdict.REFUSED and "went quiet" not in answer.detail:
-                return str(answer)
-            if answer.verdict is Verdict.SHAPED:
-                self.shaped.append(str(answer))
-                self.figures["shaped"] = len(self.shaped)
-        return None
+        assert self.groups is not None
+        self.groups.send(group, joints, speed_scale)
 
     def _stop(self) -> None:
-        self.ctx.player.stop()
-        if self._client is None:
+        if self.groups is None:
+            self.ctx.player.stop()
             return
-        for group in sorted(self._owned):
-            self._client.cancel(group)
-        self._owned.clear()
+        self.groups.release_all()
