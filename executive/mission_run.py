@@ -47,12 +47,13 @@ from executive.run_views import BalanceView, CameraView, ObstacleView, StateView
 from executive.sim_session import CONTROL_PERIOD_S, LOG_PERIOD_S, SimSession
 from executive.tree import BuildContext, build_tree
 from lowlevel.messages import HUBO_STATE, read_state
-from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER, ComponentFailure, LockstepRunner
+from sim_worlds.lockstep import ORDER_EXECUTIVE, ORDER_OBSERVER, Component, ComponentFailure, LockstepRunner
 from sim_worlds.physics import DisturbanceSchedule
 from sim_worlds.referee import Referee
 from sim_worlds.world_file import World
 from motion.footsteps import Stance
 from motion.odometry import stance_pose
+from skills.context import SkillContext
 from supervisor.answer_log import AnswerLog
 from supervisor.requests import Guarantee, Verdict
 
@@ -68,6 +69,9 @@ class RunOptions:
     spawn: bool = False
     resume: ResumePlan | None = None  # resume from a checkpoint (executive.checkpoint_resume)
     checkpoint: bool = True  # write out_dir/checkpoint.json after every tick (needs the mission's file)
+    #: more views of the run in its recording: each makes a component (stepped every `period_s`
+    #: after the physics, as the other views are) from the recording and the skills' context
+    views: tuple[Callable[[Recording, SkillContext], tuple[Component, float]], ...] = ()
 
 
 def requested_turn_deg(node: Node) -> float | None:
@@ -288,6 +292,9 @@ def _execute(
     )
     runner.add(BalanceView(recording, referee, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
     runner.add(StateView(recording, session.namespace, session.supervisor), LOG_PERIOD_S, ORDER_OBSERVER)
+    for make_view in options.views:
+        view, period_s = make_view(recording, ctx)
+        runner.add(view, period_s, ORDER_OBSERVER)
     recording.event(
         0.0,
         f"mission {mission.name!r} in world {world.name!r} ({world_source}), "

@@ -75,6 +75,11 @@ class StreamPlayer:
     def playing(self) -> bool:
         return self._score is not None
 
+    @property
+    def score(self) -> Score | None:
+        """The score under way (None when nothing plays)."""
+        return self._score
+
     def play(self, score: Score, client: SupervisorClient) -> None:
         """Start `score` (replacing any under way) with the groups owned by `client`'s requester."""
         self._score, self._client, self.sent = score, client, 0

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
+from lowlevel.joints import HOME_POSTURE
 from motion.body_checks import BodyChecks, stand_of
 from motion.mocap_retarget import MappedMotion, MocapError, MocapRetargeter, load_bvh, resample
 from motion.stream_player import Score
@@ -37,7 +37,6 @@ ARMS = ("right_arm", "left_arm")
 PERIOD_S = 0.005
 STREAM_LEAD_S = 0.05
 TOLERANCE_RAD = math.radians(1.5)
-REFERENCE_TOLERANCE_RAD = 1e-4
 
 
 class Stage(enum.StrEnum):
@@ -141,14 +140,8 @@ class PlayMocap(Skill):
 
     def _lead_in(self, now_s: float, state: np.ndarray) -> SkillStatus:
         pose = {j: v for joints in self._first().values() for j, v in joints.items()}
-        measured = measured_joints(state)
-        worst = max(abs(measured[j] - v) for j, v in pose.items())
         assert self.groups is not None
-        status = self.groups.client.status()
-        on_pose = status is not None and all(
-            abs(float(status["reference"][JOINT_SLOTS[j]]) - v) <= REFERENCE_TOLERANCE_RAD for j, v in pose.items()
-        )
-        if worst <= TOLERANCE_RAD and on_pose:
+        if self.groups.on_pose(state, pose, TOLERANCE_RAD):
             assert self.motion is not None
             samples = resample(self.motion, PERIOD_S)
             cols = {j: k for k, j in enumerate(self.motion.joint_names)}
@@ -163,7 +156,12 @@ class PlayMocap(Skill):
             self.phases.advance(Stage.PLAY, now_s, "at rest on the clip's first posture")
         elif self.phases.elapsed(now_s) > self.params.stage_timeout:
             self._stop()
-            return self.fail(f"lead-in: the arms are {math.degrees(worst):.1f} deg from the clip's first posture")
+            measured = measured_joints(state)
+            worst = max(abs(measured[j] - v) for j, v in pose.items())
+            return self.fail(
+                f"lead-in: the arms are {math.degrees(worst):.1f} deg from the clip's first posture "
+                "(or the boards do not follow the supervisor)"
+            )
         return SkillStatus.RUNNING
 
     def _play(self, now_s: float, state: np.ndarray) -> SkillStatus:

@@ -14,6 +14,10 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
+import numpy as np
+
+from lowlevel.joints import JOINT_SLOTS
+from lowlevel.ref_filter import RefFilterConfig
 from motion.stream_player import Score
 from skills.context import SkillContext
 from supervisor.requests import Verdict
@@ -21,6 +25,8 @@ from supervisor.requests import Verdict
 #: A lease the skill renews every tick (20 Hz and up): long enough to ride out a slow tick, short
 #: enough that a skill which died leaves its groups to the supervisor within half a second.
 LEASE_S = 0.5
+#: A reference the supervisor holds is passed to the boards as it is: on it to this (rad).
+REFERENCE_TOLERANCE_RAD = 1e-4
 
 
 class StreamedGroups:
@@ -43,6 +49,30 @@ class StreamedGroups:
     def streamed(self) -> set[str]:
         """The groups the player streams now (none once the score has ended)."""
         return set(self.score.groups) if self.score is not None and self.playing else set()
+
+    def on_pose(self, state: np.ndarray, pose: Mapping[str, float], tolerance_rad: float) -> bool:
+        """Every joint of `pose` at rest on it under the supervisor's control: measured within
+        `tolerance_rad`, the supervisor's reference on it, the daemon past its startup hold (it
+        runs `loop.cycles` cycles of `period_s`) and the motor boards following the supervisor's
+        reference (hubo-state's board references). A stream must start only then: while the low
+        level holds its own posture (its startup hold, a board's fault) the arm does not follow the
+        supervisor, and a score started meanwhile is played in the references alone, the arm
+        jumping to the score when the hold ends (at its motors' force limit, rocking the body),
+        even when the pose is the posture the robot started in."""
+        status = self.client.status()
+        hold = RefFilterConfig()
+        if status is None or int(state["loop"]["cycles"]) * hold.period_s < hold.startup_hold_s:
+            return False
+        slots = [JOINT_SLOTS[j] for j in pose]
+        target = np.array(list(pose.values()))
+        supervisor = np.asarray(status["reference"], float)[slots]
+        boards = np.asarray(state["joint"]["ref"], float)[slots]
+        measured = np.asarray(state["joint"]["pos"], float)[slots]
+        return bool(
+            np.all(np.abs(measured - target) <= tolerance_rad)
+            and np.all(np.abs(supervisor - target) <= REFERENCE_TOLERANCE_RAD)
+            and np.all(np.abs(boards - supervisor) <= REFERENCE_TOLERANCE_RAD)
+        )
 
     def send(self, group: str, joints: Mapping[str, float], speed_scale: float = 1.0) -> None:
         """A supervisor target for `group` (the supervisor's own trajectory generation gets there)."""

@@ -25,7 +25,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
+from lowlevel.joints import HOME_POSTURE
 from motion.body_checks import BodyChecks, stand_of
 from motion.keyframes import load_keyframes
 from motion.srm import build_srm
@@ -55,7 +55,6 @@ STREAM_LEAD_S = 0.05
 #: The wind-up is reached when every arm joint is this close to its pose (servo sag is ~0.2 deg)
 #: and the supervisor's reference is on it: the stream's first posture must not jump from it.
 WINDUP_TOLERANCE_RAD = math.radians(1.5)
-REFERENCE_TOLERANCE_RAD = 1e-4
 #: The fingers open along the fastest profile the supervisor streams unshaped: the stream's
 #: acceleration bound and the fingers' speed, each with the planner's headroom.
 FINGER_OPEN_SPEED_SHARE = SPEED_SHARE
@@ -210,11 +209,7 @@ class Throw(Skill):
         pose = {j: v for g in ARMS for j, v in self._plan_posture(0, g).items()}
         worst = max(abs(measured[j] - v) for j, v in pose.items())
         assert self.groups is not None
-        status = self.groups.client.status()
-        on_pose = status is not None and all(
-            abs(float(status["reference"][JOINT_SLOTS[j]]) - v) <= REFERENCE_TOLERANCE_RAD for j, v in pose.items()
-        )
-        if worst <= WINDUP_TOLERANCE_RAD and on_pose:
+        if self.groups.on_pose(state, pose, WINDUP_TOLERANCE_RAD):
             self.score = self._score(plan, now_s + STREAM_LEAD_S)
             self.groups.play(self.score)
             self.figures["planned_release_s"] = round(self.score.start_s + plan.release_index * plan.period_s, 3)

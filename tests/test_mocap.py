@@ -1,12 +1,17 @@
 """Motion capture: the shipped BVH clip read with bvhio, mapped onto the arms, filtered by the
-supervisor's checks, and played by the play_mocap skill on the lock-step stack."""
+supervisor's checks, and played by the play_mocap skill on the lock-step stack and by the
+`hubo-drc mocap` command."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
+import rerun.chunk as rc
+
+from executive.cli import main
 
 from lowlevel.joints import HOME_POSTURE
 from motion.body_checks import Stand
@@ -81,3 +86,18 @@ def test_play_mocap_plays_the_clip_balanced_and_free_of_self_collision(skill_sim
     assert run.refusals == []
     assert referee.self_collision_cycles == 0 and referee.min_cop_margin_m > 0.0
     assert run.outputs["mocap"]["frames"] == 120
+
+
+@pytest.mark.slow
+def test_the_mocap_command_plays_the_clip_standing_with_the_person_in_the_recording(tmp_path):
+    out = tmp_path / "mocap"
+    assert main(["mocap", str(CLIP), "--out", str(out)]) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["outcome"] == "success" and result["fell"] is False, result["reason"]
+    referee = result["referee"]
+    assert referee["torque_limit_cycles"] == 0 and referee["self_collision_cycles"] == 0
+    assert result["supervisor"]["refusals"] == {}
+    # the person is drawn in the run's one recording, in the 3D world beside the robot
+    entities = {chunk.entity_path for chunk in rc.RrdReader(out / "recording.rrd").stream()}
+    assert "/world/human/skeleton" in entities and "/world/bodies/Body_Hip" in entities
+    assert sorted(p.name for p in out.glob("*.rrd")) == ["recording.rrd"]
