@@ -5,7 +5,9 @@ Each throw is the `throw` skill on the whole lock-step stack in the pitch world 
 ball's release speed, elevation and direction against the request (the baseline, the same in every
 throw), the throws with no actuator at its force limit (the thesis lost one throw in ten to
 over-torque; the goal is all of them), falls, and the throws whose ball left during the pitch
-(not dropped before it). Run: `python -m benchmarks.bench_throw [--throws N] [--method keyframe|srm]`.
+(not dropped before it). Run: `python -m benchmarks.bench_throw [--throws N] [--method keyframe|srm]
+[--workers K]` (or `python -m benchmarks bench_throw`); the throws are independent, so K processes
+share them (the figures are the same for any K: each throw is deterministic for its seed).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import math  # noqa: E402
+from concurrent.futures import ProcessPoolExecutor  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -66,6 +69,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--throws", type=int, default=20, help="how many throws (seeds 0..N-1)")
     ap.add_argument("--method", choices=sorted(THESIS), default="keyframe")
+    ap.add_argument("--workers", type=int, default=2, help="processes sharing the throws")
     args = ap.parse_args()
     speed, elevation = THESIS[args.method]
     report = Report(
@@ -73,7 +77,11 @@ def main() -> None:
         f"{args.throws} throws by `{args.method}` at the thesis's {speed} m/s and {elevation:g} deg, one seed each "
         "(sensor noise differs), on the lock-step stack; every figure from the simulator's ground truth.",
     )
-    rows = [one_throw(seed, args.method, speed, elevation) for seed in range(args.throws)]
+    seeds = range(args.throws)
+    with ProcessPoolExecutor(max_workers=max(1, args.workers)) as pool:
+        rows = list(
+            pool.map(one_throw, seeds, [args.method] * len(seeds), [speed] * len(seeds), [elevation] * len(seeds))
+        )
     for r in rows:
         print(
             f"seed {r['seed']}: {r['outcome']}, {r['speed']:.2f} m/s, {r['elevation']:.1f} deg, "
@@ -98,6 +106,7 @@ def main() -> None:
                 "speed m/s (mean ± sd)",
                 "speed / requested",
                 "elevation deg (mean ± sd)",
+                "elevation - requested deg",
                 "direction deg (mean ± sd)",
                 "distance m (mean)",
             ),
@@ -109,6 +118,7 @@ def main() -> None:
                     stat(speeds),
                     f"{np.mean(speeds) / speed:.3f}" if len(speeds) else "-",
                     stat(elevations),
+                    f"{np.mean(elevations) - elevation:+.1f}" if len(elevations) else "-",
                     stat(np.array([r["direction"] for r in released])),
                     f"{np.nanmean([r['distance'] for r in released]):.2f}" if released else "-",
                 )
