@@ -97,6 +97,8 @@ def test_the_mocap_command_plays_the_clip_standing_with_the_person_in_the_record
     referee = result["referee"]
     assert referee["torque_limit_cycles"] == 0 and referee["self_collision_cycles"] == 0
     assert result["supervisor"]["refusals"] == {}
+    figures = result["attempts"][0]["figures"]  # the skill's: frames, RMS error per joint, why shaped
+    assert figures["frames"] == 120 and figures["frames_refused"] == 0 and "rms_error_deg_REB" in figures
     # the person is drawn in the run's one recording, in the 3D world beside the robot
     entities = {chunk.entity_path for chunk in rc.RrdReader(out / "recording.rrd").stream()}
     assert "/world/human/skeleton" in entities and "/world/bodies/Body_Hip" in entities
