@@ -62,6 +62,8 @@ LEVER_REPLAN_M = 0.8
 #: How far off its estimate a lever may be for a stance's plan to count: the stance tolerance and
 #: the estimate's noise together.
 LEVER_PLAN_SHIFT_M = 0.02
+#: A walk given up is waited for this long at most to stop (finish its step, close the feet).
+STOP_WAIT_S = 5.0
 #: The push the lever stance is planned for: push_lever's defaults (the whole 90 deg arc).
 _PUSH = PushLeverParams()
 
@@ -140,6 +142,7 @@ class Approach(Skill):
         self._head_sent = (math.inf, math.inf)
         self._head_sent_s = -math.inf
         self._start_stance = Stance(0.0, 0.0, 0.0)
+        self._failing: tuple[str, float] | None = None  # the reason given up for, and when
 
     def on_start(self, goal: dict[str, Any]) -> None:
         p = self.params
@@ -161,6 +164,7 @@ class Approach(Skill):
         self._head_sent = (math.inf, math.inf)
         self._head_sent_s = -math.inf
         self._start_stance = self.ctx.odometry.stance
+        self._failing = None
 
     # --- geometry ------------------------------------------------------------------------------------
 
@@ -254,6 +258,11 @@ class Approach(Skill):
 
     def on_tick(self, now_s: float) -> SkillStatus:
         p, walker = self.params, self.ctx.walker
+        if self._failing is not None:
+            reason, since = self._failing
+            if walker.status is WalkStatus.STOPPED or walker.error or now_s - since > STOP_WAIT_S:
+                return self.fail(reason)
+            return SkillStatus.RUNNING
         if now_s - self.started_s > p.budget:
             return self._give_up(f"not at the valve after the {p.budget:g} s budget")
         if walker.error:
@@ -339,8 +348,14 @@ class Approach(Skill):
         return SkillStatus.RUNNING
 
     def _give_up(self, reason: str) -> SkillStatus:
+        """Fail once the robot stands: a walk given up mid-step finishes its step and closes the
+        feet first, since until then one foot carries the robot and the supervisor judges every
+        motion of the next skill (a head scan to find the valve again) on that foot alone."""
         self.on_halt()
-        return self.fail(reason)
+        if self.ctx.walker.status is WalkStatus.STOPPED or self.ctx.walker.error:
+            return self.fail(reason)
+        self._failing = (reason, self.ctx.clock())
+        return SkillStatus.RUNNING
 
     def _release_head(self) -> None:
         if self._head is not None:

@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from skills.approach import LEVER_STANCES_AFTER, Approach
+from skills.find_valve import FindValve
+from motion.walking_types import WalkStatus
 from motion.footsteps import Stance
 from motion.lever_plan import HAND_POSTURES
 from skills.retreat import Retreat
@@ -77,6 +79,19 @@ def test_no_valve_in_view_fails_as_lost(skill_sim):
     assert not run.succeeded and not run.fell
     assert run.reason.startswith("valve lost: no fresh estimate for 1.")
     assert run.sim_time_s < 3.0
+
+
+@pytest.mark.slow  # a few seconds of walking: over 20 s of wall time
+def test_an_approach_given_up_mid_walk_leaves_the_robot_standing_for_the_next_skill(skill_sim):
+    """Out of budget mid-step, approach fails only once the walk has closed the feet, so the skill
+    that comes next (find_valve again, as the missions retry) moves on both feet, not refused on one."""
+    sim = skill_sim(text=valve_world(2.2))
+    run = sim.run(Approach(sim.ctx, {"budget": "3 s"}), timeout_s=20)
+    assert not run.succeeded and run.reason.startswith("not at the valve after the 3 s budget"), run.reason
+    assert sim.ctx.walker.status is WalkStatus.STOPPED
+    assert run.sim_time_s > 3.2  # the walk was under way when the budget ran out, and was let finish its step
+    again = sim.run(FindValve(sim.ctx, {}), timeout_s=30)
+    assert again.succeeded and again.refusals == [], (again.reason, again.refusals)
 
 
 def test_bad_parameters_are_refused_before_anything_moves(skill_sim):
