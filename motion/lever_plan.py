@@ -305,8 +305,8 @@ class PushPlanner:
         it (1), and in between on the line from one to the other, so the head never jumps.
 
         The handle's middle where it is: from 0.3 m a 0.39 m handle fills most of the image, and a
-        gaze off its middle runs the grip out of the frame, where the detector does not take a lever
-        (world 9: not seen for the whole push)."""
+        gaze off its middle runs the grip out of the frame, and a lever whose grip is out of the frame
+        is not taken by the detector: it would go unseen for the whole push."""
         w = float(np.clip(on_handle, 0.0, 1.0))
         arc = self.lever.pivot + 0.5 * self.radius * self.lever.handle(math.pi / 4)
         handle = self.lever.pivot + 0.5 * self.lever.length_m * self.lever.handle(angle)
