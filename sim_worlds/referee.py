@@ -22,7 +22,7 @@ import numpy as np
 
 from sim_worlds.physics import Physics
 from sim_worlds.scene import BALL_BODY, FLOOR_GEOM, ROOT_BODY
-from supervisor.robot_model import convex_hull, polygon_margin
+from supervisor.robot_model import hull_indices, convex_hull, polygon_margin
 from supervisor.self_collision import hand_of
 
 _SOLES = ("rightFoot", "leftFoot")
@@ -79,6 +79,18 @@ class Referee:
         self._robot = np.array([m.body_rootid[m.geom_bodyid[g]] == self._root for g in range(m.ngeom)])
         self._soles = {m.body(b).id: b for b in _SOLES}
         self._sole_geoms = {b: [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(b).id] for b in _SOLES}
+        # Per sole: its box geoms and their bottom corners in each box's frame, so a cycle takes the
+        # corners of every box in one array operation.
+        self._sole_boxes = {
+            b: np.array([g for g in geoms if m.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX], dtype=np.intp)
+            for b, geoms in self._sole_geoms.items()
+        }
+        signs = np.array([[sx, sy, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
+        self._sole_offsets = {b: m.geom_size[g][:, None, :] * signs for b, g in self._sole_boxes.items()}
+        self._sole_outline = {b: _outline(m, boxes, self._sole_offsets[b]) for b, boxes in self._sole_boxes.items()}
+        # Which geoms a contact is sorted by: a robot body's, the floor, a sole (its name) or the ball.
+        self._geom_body = m.geom_bodyid.astype(np.intp)
+        self._geom_sole = [self._soles.get(int(self._geom_body[g])) for g in range(m.ngeom)]
         self._limited = np.array([bool(m.actuator_forcelimited[a]) for a in range(m.nu)])
         self._force = np.zeros(6)
         self.latest: BalanceTruth | None = None
@@ -105,26 +117,36 @@ class Referee:
         total, moment, load = 0.0, np.zeros(2), dict.fromkeys(_SOLES, 0.0)
         pairs = set()
         ball_on_robot = ball_on_floor = False
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = int(c.geom1), int(c.geom2)
-            if self._ball is not None and self._ball in (m.geom_bodyid[g1], m.geom_bodyid[g2]):
-                other = g2 if m.geom_bodyid[g1] == self._ball else g1
-                ball_on_robot |= bool(self._robot[other])
-                ball_on_floor |= other == self._floor
-                continue
-            if self._robot[g1] and self._robot[g2]:
-                pairs.add("-".join(sorted((m.body(m.geom_bodyid[g1]).name, m.body(m.geom_bodyid[g2]).name))))
-                continue
-            if self._floor not in (g1, g2):
-                continue
-            body = self._soles.get(int(m.geom_bodyid[g2 if g1 == self._floor else g1]))
-            if body is None:
-                continue
-            mujoco.mj_contactForce(m, d, i, self._force)
-            total += self._force[0]
-            moment += self._force[0] * c.pos[:2]
-            load[body] += self._force[0]
+        ncon = d.ncon
+        if ncon:
+            # Sorted in arrays first: most contacts are the soles' on the floor, and a Python loop
+            # over every contact's struct costs more than the figures made of them.
+            con = d.contact
+            g1, g2 = con.geom1, con.geom2
+            robot, body_of = self._robot, self._geom_body
+            b1, b2 = body_of[g1], body_of[g2]
+            if self._ball is not None:
+                ball = (b1 == self._ball) | (b2 == self._ball)
+                for i in np.flatnonzero(ball):
+                    other = int(g2[i] if b1[i] == self._ball else g1[i])
+                    ball_on_robot |= bool(robot[other])
+                    ball_on_floor |= other == self._floor
+            else:
+                ball = np.zeros(ncon, dtype=bool)
+            both = robot[g1] & robot[g2] & ~ball
+            for i in np.flatnonzero(both):
+                pairs.add("-".join(sorted((m.body(int(b1[i])).name, m.body(int(b2[i])).name))))
+            floor = self._floor
+            on_floor = ~ball & ~both & ((g1 == floor) | (g2 == floor))
+            sole_of, pos, normal = self._geom_sole, con.pos, self._normal_forces(con.efc_address)
+            for i in np.flatnonzero(on_floor):
+                body = sole_of[int(g2[i] if g1[i] == floor else g1[i])]
+                if body is None:
+                    continue
+                f = normal[i] if normal is not None else self._contact_force(int(i))
+                total += f
+                moment += f * pos[i, :2]
+                load[body] += f
         if pairs:
             self.self_collision_cycles += 1
             if any(hand_of(body) for p in pairs for body in p.split("-")):
@@ -155,6 +177,18 @@ class Referee:
             self._times.append(now_s)
             self._margins.append(margin)
         self.latest = BalanceTruth(com, cop, polygon, margin)
+
+    def _normal_forces(self, efc_address: np.ndarray) -> np.ndarray | None:
+        """Every contact's normal force, as `mj_contactForce` gives it, in one array: with elliptic
+        cones it is the constraint force of the contact's first row (none for a contact without
+        rows); None with pyramidal cones, whose normal force takes `mj_contactForce`'s decoding."""
+        if self._m.opt.cone != mujoco.mjtCone.mjCONE_ELLIPTIC:
+            return None
+        return np.where(efc_address >= 0, self._d.efc_force[np.maximum(efc_address, 0)], 0.0)
+
+    def _contact_force(self, i: int) -> float:
+        mujoco.mj_contactForce(self._m, self._d, i, self._force)
+        return self._force[0]
 
     def _follow_ball(self, now_s: float, on_robot: bool, on_floor: bool) -> None:
         """A release is the first cycle the ball touches nothing of the robot; a touch before it
@@ -207,16 +241,13 @@ class Referee:
 
     def _sole_corners(self, body: str) -> np.ndarray:
         """The sole boxes' bottom corners, world x-y."""
-        m, d = self._m, self._d
-        pts = []
-        for g in self._sole_geoms[body]:
-            if m.geom_type[g] != mujoco.mjtGeom.mjGEOM_BOX:
-                continue
-            half, rot, pos = m.geom_size[g], d.geom_xmat[g].reshape(3, 3), d.geom_xpos[g]
-            for sx in (-1, 1):
-                for sy in (-1, 1):
-                    pts.append((pos + rot @ (half * np.array([sx, sy, -1.0])))[:2])
-        return np.array(pts) if pts else d.body(body).xpos[None, :2].copy()
+        d = self._d
+        boxes = self._sole_boxes[body]
+        if not len(boxes):
+            return d.body(body).xpos[None, :2].copy()
+        rot = d.geom_xmat[boxes].reshape(-1, 1, 3, 3)
+        corners = d.geom_xpos[boxes][:, None, :] + (rot @ self._sole_offsets[body][..., None])[..., 0]
+        return corners[..., :2].reshape(-1, 2)[self._sole_outline[body]]
 
     def figures(self) -> dict[str, object]:
         return {
@@ -227,3 +258,26 @@ class Referee:
             "torque_limit_cycles": self.torque_limit_cycles,
             "torque_limit_actuators": dict(sorted(self.torque_limit_actuators.items())),
         }
+
+
+def _outline(m: mujoco.MjModel, boxes: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Which of a sole's box corners (`offsets`: per box, its bottom corners in the box frame) are
+    corners of the sole's outline. When every bottom lies in one plane parallel to the foot's x-y
+    plane, the outline's corners are the same in any pose (the projection to the floor is affine),
+    so the hull of the soles in contact needs only these; otherwise every corner is kept."""
+    every = np.arange(offsets.shape[0] * offsets.shape[1])
+    if not len(boxes):
+        return every
+    rot = np.array([_quat_mat(m.geom_quat[g]) for g in boxes])[:, None]
+    local = m.geom_pos[boxes][:, None, :] + (rot @ offsets[..., None])[..., 0]
+    z = local[..., 2]
+    tilted = np.abs(rot[:, 0, 2, :2]).max() > 1e-9
+    if tilted or np.ptp(z) > 1e-9:
+        return every
+    return np.array(sorted(hull_indices(local[..., :2].reshape(-1, 2))), dtype=np.intp)
+
+
+def _quat_mat(quat: np.ndarray) -> np.ndarray:
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)

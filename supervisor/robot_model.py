@@ -55,7 +55,7 @@ def _joint_user_data(mjcf_path: Path) -> dict[str, tuple[float, float]]:
 # Python on floats beats numpy's per-call overhead, so points leave numpy once, by `tolist()`.
 
 
-def _hull_indices(points: np.ndarray) -> list[int]:
+def hull_indices(points: np.ndarray) -> list[int]:
     """Indices of the counter-clockwise convex hull of 2D points (Andrew's monotone chain);
     repeated points count once and collinear points on an edge are left out."""
     pts = np.asarray(points, dtype=float)[:, :2].tolist()
@@ -82,7 +82,7 @@ def _hull_indices(points: np.ndarray) -> list[int]:
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull of 2D points (Andrew's monotone chain), as an (n, 2) array."""
     pts = np.asarray(points, dtype=float)[:, :2]
-    return pts[_hull_indices(pts)].reshape(-1, 2)
+    return pts[hull_indices(pts)].reshape(-1, 2)
 
 
 def inward_lines(polygon: np.ndarray) -> list[tuple[float, float, float]]:
@@ -254,5 +254,5 @@ class RobotModel:
             # The outline lies in the sole's plane (z = 0 in the foot frame): x-y rotate and shift.
             pts.append(self._sole_outline[foot] @ oMf.rotation[:2, :2].T + oMf.translation[:2])
         points = np.vstack(pts)
-        indices = _hull_indices(points)
+        indices = hull_indices(points)
         return points[indices].reshape(-1, 2)
