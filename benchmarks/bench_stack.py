@@ -1,10 +1,13 @@
-"""Lock-step stack cost: the standing robot with skills attached, per component, against bare physics.
+"""Lock-step stack cost: the standing robot with skills attached, per component, against its floor.
 
 Builds the `skill_sim` stack (physics, boards, CAN buses, hubo-daemon, supervisor, head camera,
 perception, walker) on `valve_wheel.yaml`, lets it settle, then times every scheduled component's
-`step` over SIM_SECONDS of standing. Reports (benchmarks/RESULTS.md) wall seconds per simulated second per component and
-the whole stack's wall time as a ratio to bare `mj_step` on a copy of the same settled state,
-measured in the same process. It changes nothing in the stack; it only wraps `step` with a timer.
+`step` over SIM_SECONDS of standing, in wall time and in CPU time (the process's, render threads
+included: on a shared machine wall time counts the other processes too). The floor it is measured
+against, in the same process: bare `mj_step` at 1 kHz on a copy of the settled state plus the head
+camera's RGB and depth renders, as many as the stack's camera made (the rate perception asks for).
+Reports (benchmarks/RESULTS.md) seconds per simulated second per component and the stack's ratio
+to the floor. It changes nothing in the stack; it only wraps `step` with timers.
 Run: `python -m benchmarks.bench_stack`.
 """
 
@@ -19,31 +22,62 @@ from collections import Counter  # noqa: E402
 from collections.abc import Callable  # noqa: E402
 
 import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
 
-from benchmarks.bench_sim import mj_step_seconds  # noqa: E402
 from benchmarks.results import Report, Table  # noqa: E402
 from executive.pytest_plugin import SkillSim  # noqa: E402
+from sim_worlds.camera import HEAD_CAMERA  # noqa: E402
 from sim_worlds.world_file import load_world  # noqa: E402
 
 WORLD = "sim_worlds/worlds/valve_wheel.yaml"
 SIM_SECONDS = 5.0
 
 
-def _timed(step: Callable[[float], None], name: str, spent: Counter) -> Callable[[float], None]:
-    def run(now_s: float) -> None:
-        t0 = time.perf_counter()
-        step(now_s)
-        spent[name] += time.perf_counter() - t0
+class _Clock:
+    """Wall (perf_counter) and CPU (process_time) seconds spent, by name."""
 
-    return run
+    def __init__(self) -> None:
+        self.wall: Counter = Counter()
+        self.cpu: Counter = Counter()
+
+    def timed(self, step: Callable[[float], None], name: str) -> Callable[[float], None]:
+        wall, cpu = self.wall, self.cpu
+
+        def run(now_s: float) -> None:
+            w0, c0 = time.perf_counter(), time.process_time()
+            step(now_s)
+            cpu[name] += time.process_time() - c0
+            wall[name] += time.perf_counter() - w0
+
+        return run
 
 
-def _bare_physics(sim: SkillSim, seconds: float) -> float:
-    """Wall time of mj_step alone from the settled state, controls held (a copy; the stack is untouched)."""
+def _floor(sim: SkillSim, seconds: float, renders: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(wall, CPU) of bare mj_step for `seconds` from the settled state (a copy: the stack is
+    untouched), and of `renders` RGB + depth renders of the head camera from it."""
     m = sim.session.physics.model
     d = mujoco.MjData(m)
     mujoco.mj_copyData(d, m, sim.session.physics.data)
-    return mj_step_seconds(m, d, seconds)
+    n = round(seconds / m.opt.timestep)
+    w0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(n):
+        mujoco.mj_step(m, d)
+    physics = (time.perf_counter() - w0, time.process_time() - c0)
+    cam = m.camera(HEAD_CAMERA).id
+    width, height = (int(x) for x in m.cam_resolution[cam])
+    rgb, depth = np.empty((height, width, 3), np.uint8), np.empty((height, width), np.float32)
+    with mujoco.Renderer(m, height, width) as r:
+        r.update_scene(d, camera=cam)
+        r.render(out=rgb)  # the first render sets the context up: not a frame perception waits for
+        w0, c0 = time.perf_counter(), time.process_time()
+        for _ in range(renders):
+            r.update_scene(d, camera=cam)
+            r.render(out=rgb)
+            r.enable_depth_rendering()
+            r.render(out=depth)
+            r.disable_depth_rendering()
+        camera = (time.perf_counter() - w0, time.process_time() - c0)
+    return physics, camera
 
 
 def main() -> None:
@@ -54,29 +88,51 @@ def main() -> None:
         f"walker) standing on {WORLD}; MuJoCo {mujoco.__version__}.",
     )
     sim = SkillSim(load_world(WORLD))
-    spent: Counter = Counter()
+    clock = _Clock()
     for entry in sim.session.runner._entries:
         c = entry.component
-        c.step = _timed(c.step, getattr(c, "name", type(c).__name__), spent)
-    t0 = time.perf_counter()
+        c.step = clock.timed(c.step, getattr(c, "name", type(c).__name__))
+    captures0 = sim.session.camera.captures
+    w0, c0 = time.perf_counter(), time.process_time()
     sim.advance(SIM_SECONDS)
-    stack = time.perf_counter() - t0
-    bare = _bare_physics(sim, SIM_SECONDS)
+    stack, stack_cpu = time.perf_counter() - w0, time.process_time() - c0
+    renders = sim.session.camera.captures - captures0
+    (bare, bare_cpu), (render, render_cpu) = _floor(sim, SIM_SECONDS, renders)
     sim.close()
-    other = stack - sum(spent.values())
-    rows = [(name, f"{t / SIM_SECONDS:.3f}", f"{t / stack:.1%}") for name, t in spent.most_common()]
-    rows.append(("(runner, scheduling)", f"{other / SIM_SECONDS:.3f}", f"{other / stack:.1%}"))
-    rows.append(("**whole stack**", f"**{stack / SIM_SECONDS:.3f}** ({SIM_SECONDS / stack:.2f}x real time)", "100 %"))
+    floor, floor_cpu = bare + render, bare_cpu + render_cpu
+    s = SIM_SECONDS
+
+    def row(name: str, wall: float, cpu: float) -> tuple[str, str, str, str]:
+        return (name, f"{wall / s:.3f}", f"{cpu / s:.3f}", f"{cpu / stack_cpu:.1%}")
+
+    rows = [row(name, clock.wall[name], cpu) for name, cpu in clock.cpu.most_common()]
+    rows.append(row("(runner, scheduling)", stack - sum(clock.wall.values()), stack_cpu - sum(clock.cpu.values())))
     rows.append(
-        ("bare `mj_step` (baseline)", f"{bare / SIM_SECONDS:.3f}", f"stack = {stack / bare:.2f}x physics alone")
+        (
+            "**whole stack**",
+            f"**{stack / s:.3f}** ({s / stack:.2f}x real time)",
+            f"**{stack_cpu / s:.3f}** ({s / stack_cpu:.2f}x real time)",
+            "100 %",
+        )
+    )
+    rows.append(row("bare `mj_step` at 1 kHz", bare, bare_cpu))
+    rows.append(row(f"bare head-camera renders, RGB + depth ({renders / s:g} Hz)", render, render_cpu))
+    rows.append(
+        (
+            "**floor** (baseline: bare physics + renders)",
+            f"{floor / s:.3f} (stack = {stack / floor:.2f}x floor)",
+            f"{floor_cpu / s:.3f} (stack = {stack_cpu / floor_cpu:.2f}x floor)",
+            f"{floor_cpu / stack_cpu:.1%}",
+        )
     )
     report.add(
         Table(
-            f"Standing {SIM_SECONDS:g} s simulated: wall seconds per simulated second, per component",
-            ("component", "wall s / sim s", "share"),
+            f"Standing {s:g} s simulated: seconds per simulated second, per component",
+            ("component", "wall s / sim s", "CPU s / sim s", "share of the stack's CPU"),
             rows,
-            "Every scheduled component's `step` timed in the lock-step runner after the stack settles; the baseline "
-            "is bare `mj_step` from a copy of the same settled state, in the same process.",
+            "Every scheduled component's `step` timed in the lock-step runner after the stack settles, wall and "
+            "CPU time (the process's); the baseline is the floor: bare `mj_step` from a copy of the same settled "
+            "state plus as many head-camera renders (RGB and depth) as the stack's camera made, in the same process.",
         )
     )
     report.write()
