@@ -10,7 +10,8 @@ Motor boards behave like Hubo's JMCs:
   controlled is limp (its actuator pulls nowhere), as a motor with its driver off is;
 - they report encoders, currents (torque / (Kt x gear ratio)) and status flags (homed, control on,
   limit, big error, e-stop); hand boards take PWM duties, which become finger torques.
-Sensor boards answer FT, IMU and foot-accelerometer requests with noisy readings.
+Sensor boards (`sim_worlds.sensor_boards`) answer FT, IMU and foot-accelerometer requests with
+noisy readings.
 It touches the simulation only through actuator controls, and reads it only through sensors and
 joint positions, like the hardware it stands for.
 """
@@ -25,10 +26,11 @@ import numpy as np
 
 from lowlevel import board_map as bm
 from lowlevel import can_protocol as cp
-from lowlevel.board_map import BoardLayout, MotorBoard, SensorBoard, SensorKind
+from lowlevel.board_map import BoardLayout, MotorBoard
 from lowlevel.can_dbc import layout
-from lowlevel.can_protocol import ChannelStatus, Command, SensorRequestKind
+from lowlevel.can_protocol import ChannelStatus, Command
 from sim_worlds.physics import Physics
+from sim_worlds.sensor_boards import SensorBoardSim
 from sim_worlds.sensors import SensorSuite
 
 HOMING_S = 2.0  # a homing run: the joint drives to its index and settles there
@@ -36,14 +38,6 @@ BIG_ERROR_RAD = 0.15  # |reference - position| that raises BIG_ERROR
 LIMIT_SWITCH_RAD = math.radians(0.5)  # within this of a range end, the limit switch reads pressed
 MOTOR_KT_NM_PER_A = 0.05  # motor torque constant, made up like the drive-train table
 PERIOD_LIMITS_S = (0.002, 0.02)  # phase lock holds periods in this band; outside it, the last one
-SENSOR_SITES = {
-    0x30: "rightFootFT",
-    0x31: "leftFootFT",
-    0x35: "rightPalmFT",
-    0x36: "leftPalmFT",
-    0x33: "rightFootAcc",
-    0x34: "leftFootAcc",
-}
 
 
 class _Drives:
@@ -68,6 +62,9 @@ class _Drives:
         self.driver_on = np.zeros(n, dtype=bool)
         self.ctrl_on = np.zeros(n, dtype=bool)
         self.estop = np.zeros(n, dtype=bool)
+        self.homed = np.zeros(n, dtype=bool)
+        self.zero_offset = np.zeros(n)  #: rad, set by SET_ENC_ZERO
+        self.pos_error = np.zeros(n, dtype=bool)
         self.channels: list[_Channel] = []
         self.modes_changed = True  #: set whenever driver, control, e-stop, homing or period change
 
@@ -97,6 +94,27 @@ class _Drives:
                 out = np.where(self._driven, out, q)  # limp: the actuator pulls nowhere, only its damping acts
         ctrl[self.actuator] = out
 
+    def take_references(self, index: np.ndarray, values: np.ndarray, now_s: float) -> None:
+        """Position joints `index` get reference `values` (rad) at `now_s`: the same arithmetic,
+        joint by joint, as `MotorBoardSim.on_reference`'s (a range check, then, on a joint that moves
+        and is not homing, a new segment from where the interpolation stands to the clamped
+        reference), in one pass over every board's joints of a bus cycle."""
+        ref = values + self.zero_offset[index]
+        lower, upper = self.lower[index], self.upper[index]
+        self.pos_error[index] = ~((lower <= ref) & (ref <= upper))
+        homing_until = self.homing_until[index]
+        take = self.homed[index] & self.driver_on[index] & self.ctrl_on[index] & ~self.estop[index]
+        take &= ~(homing_until > now_s)
+        if not take.any():
+            return
+        index = index[take]
+        seg_from, seg_to, homing_until = self.seg_from[index], self.seg_to[index], homing_until[take]
+        span = np.where(homing_until < 0, self.period[index], HOMING_S)
+        alpha = np.minimum(np.maximum((now_s - self.seg_start[index]) / span, 0.0), 1.0)
+        self.seg_from[index] = seg_from + (seg_to - seg_from) * alpha
+        self.seg_to[index] = np.minimum(np.maximum(ref[take], lower[take]), upper[take])
+        self.seg_start[index] = now_s
+
     def _take_modes(self) -> None:
         """Recompute what only changes with a command or a homing run: who is driven, who homes."""
         self.modes_changed = False
@@ -109,42 +127,48 @@ class _Drives:
         self._span = np.where(homing, HOMING_S, self.period)
 
 
+def _backed(name: str, kind: type, mode: bool = False) -> property:
+    """A joint's field kept in its rack's `_Drives` array `name` (a mode: a write flags the modes)."""
+
+    def get(ch: _Channel) -> object:
+        return kind(getattr(ch.drives, name)[ch.index])
+
+    def put(ch: _Channel, value: object) -> None:
+        getattr(ch.drives, name)[ch.index] = value
+        if mode:
+            ch.drives.modes_changed = True
+
+    return property(get, put)
+
+
 class _Channel:
-    """One joint on a motor board. What the physics-rate step needs is mirrored, on every write,
-    into the joint's entries of its rack's `_Drives` arrays; reads are plain attributes."""
+    """One joint on a motor board. What the physics-rate step and the batched references need
+    lives in the joint's entries of its rack's `_Drives` arrays; these attributes read and write them."""
 
-    _MIRRORED = frozenset({"seg_from", "seg_to", "seg_start", "target", "homing_until", "driver_on", "ctrl_on"})
-    _MODES = frozenset({"homing_until", "driver_on", "ctrl_on"})
-
-    seg_from: float
-    seg_to: float
-    seg_start: float
-    target: float  # position boards: rad; hand boards: PWM duty
-    homing_until: float
-    driver_on: bool
-    ctrl_on: bool
+    seg_from = _backed("seg_from", float)
+    seg_to = _backed("seg_to", float)
+    seg_start = _backed("seg_start", float)
+    target = _backed("target", float)  # position boards: rad; hand boards: PWM duty
+    homing_until = _backed("homing_until", float, mode=True)
+    driver_on = _backed("driver_on", bool, mode=True)
+    ctrl_on = _backed("ctrl_on", bool, mode=True)
+    homed = _backed("homed", bool)
+    zero_offset = _backed("zero_offset", float)  # rad, set by SET_ENC_ZERO
+    pos_error = _backed("pos_error", bool)
 
     def __init__(
         self, drives: _Drives, index: int, joint: str, actuator: int, qpos_adr: int, lower: float, upper: float
     ) -> None:
-        object.__setattr__(self, "drives", drives)
-        object.__setattr__(self, "index", index)
+        self.drives, self.index = drives, index
         self.joint, self.actuator, self.qpos_adr, self.lower, self.upper = joint, actuator, qpos_adr, lower, upper
         self.counts_per_rad = float(drives.counts_per_rad[index])
         self.homed = False
-        self.zero_offset = 0.0  # rad, set by SET_ENC_ZERO
+        self.zero_offset = 0.0
         self.pos_error = False
         self.seg_from = self.seg_to = self.seg_start = self.target = 0.0
         self.homing_until = -1.0
         self.driver_on = self.ctrl_on = False
         drives.channels.append(self)
-
-    def __setattr__(self, name: str, value: object) -> None:
-        object.__setattr__(self, name, value)
-        if name in self._MIRRORED:
-            getattr(self.drives, name)[self.index] = value
-            if name in self._MODES:
-                self.drives.modes_changed = True
 
 
 class MotorBoardSim:
@@ -156,6 +180,7 @@ class MotorBoardSim:
         self._data = physics.data
         self._drives = drives
         self._slots = slice(first, first + len(board.joints))
+        self.index = np.arange(first, first + len(board.joints))  #: the board's joints in the rack's drives
         self.period_s = 0.005
         self._last_ref_time: float | None = None
         self._enc_id = cp.ENC_BASE + board.number
@@ -207,6 +232,16 @@ class MotorBoardSim:
 
     def on_reference(self, targets: Sequence[float], now_s: float) -> None:
         """A reference frame's targets (rad, or PWM duty on a hand board), in channel order."""
+        self.note_reference(now_s)
+        if self.is_hand:
+            for ch, value in zip(self.channels, targets):
+                ch.target = value if self.moving(ch) else 0.0
+            return
+        values = np.asarray(targets, dtype=float)[: len(self.channels)]
+        self._drives.take_references(self.index[: len(values)], values, now_s)
+
+    def note_reference(self, now_s: float) -> None:
+        """A reference frame came at `now_s`: the phase lock measures the period from the last one."""
         if self._last_ref_time is not None:
             measured = now_s - self._last_ref_time
             if PERIOD_LIMITS_S[0] <= measured <= PERIOD_LIMITS_S[1]:
@@ -215,17 +250,6 @@ class MotorBoardSim:
                     self._drives.period[self._slots] = measured
                     self._drives.modes_changed = True
         self._last_ref_time = now_s
-        for ch, value in zip(self.channels, targets):
-            if self.is_hand:
-                ch.target = value if self.moving(ch) else 0.0
-                continue
-            ref = value + ch.zero_offset
-            ch.pos_error = not (ch.lower <= ref <= ch.upper)
-            if not self.moving(ch) or ch.homing_until > now_s:
-                continue  # refused: the joint is not homed, its driver is off, or control is off
-            ch.seg_from = self._interpolated(ch, now_s)
-            ch.seg_to = min(max(ref, ch.lower), ch.upper)
-            ch.seg_start = now_s
 
     def on_command(self, frame: cp.CommandFrame, now_s: float) -> list[can.Message]:
         c, p = frame.command, frame.param
@@ -330,49 +354,6 @@ def _merge(statuses: list[ChannelStatus]) -> ChannelStatus:
     )
 
 
-class SensorBoardSim:
-    def __init__(self, board: SensorBoard, sensors: SensorSuite):
-        self.board, self._sensors = board, sensors
-        self._offset = np.zeros(3)
-        base = cp.FT_BASE if board.kind is SensorKind.FT else cp.IMU_BASE
-        self._reply_id = base + board.sensor_no
-        self._layout = layout(self._reply_id)
-        # Where each signal saturates, in DBC order (the order the reply packs them).
-        self._limits = [(s.minimum, s.maximum) for s in self._layout.signals]
-
-    def on_request(self, req: cp.SensorRequest) -> list[can.Message]:
-        n = self.board.number
-        if req.request is SensorRequestKind.NULL:
-            self._offset = np.asarray(self._raw())
-            if self.board.kind is SensorKind.FT:
-                self._offset[2] = 0.0  # nulling an FT keeps the load it carries: only moments re-zero
-            return []
-        if self.board.kind is SensorKind.IMU:
-            imu = self._sensors.imu()
-            values = [imu.tilt_x, imu.tilt_y, imu.rate_x, imu.rate_y]
-        else:
-            raw, offset = self._raw(), self._offset
-            values = [raw[0] - float(offset[0]), raw[1] - float(offset[1]), raw[2] - float(offset[2])]
-        clipped = self._saturate(values)
-        if not all(math.isfinite(v) for v in clipped):
-            reply = {SensorKind.FT: cp.ft_reply, SensorKind.ACCEL: cp.accel_reply, SensorKind.IMU: cp.imu_reply}
-            return [reply[self.board.kind](n, *clipped)]  # raises, naming the signal that is not finite
-        raws = [s.to_raw(v) for s, v in zip(self._layout.signals, clipped, strict=True)]
-        return [cp.frame_message(self._reply_id, self._layout.pack(raws))]
-
-    def _saturate(self, values: list[float]) -> list[float]:
-        """A real sensor clips at the end of its range; so does this one, at the frame's."""
-        return [min(max(v, lo), hi) for (lo, hi), v in zip(self._limits, values, strict=True)]
-
-    def _raw(self) -> tuple[float, float, float]:
-        if self.board.kind is SensorKind.FT:
-            r = self._sensors.ft(SENSOR_SITES[self.board.number])
-            return (r.mx, r.my, r.fz)
-        if self.board.kind is SensorKind.ACCEL:
-            return self._sensors.foot_accelerometer(SENSOR_SITES[self.board.number])
-        return (0.0, 0.0, 0.0)
-
-
 class BoardRack:
     """Every board on one bus, behind one bus node: `service` answers frames, `actuate` drives joints."""
 
@@ -396,17 +377,20 @@ class BoardRack:
             return
         replies: list[can.Message] = []
         references = self._references
+        batch = _ReferenceBatch(self.drives, now_s)
         for msg in msgs:
             # A frame that decodes but asks for what the board cannot answer (an encoder group
             # it does not have) is rejected like a malformed one: the board stays silent.
             try:
                 reference = references.get(msg.arbitration_id)
                 if reference is not None and reference.plain(msg):
-                    reference.board.on_reference(reference.targets(msg.data), now_s)
+                    batch.add(reference.board, reference.targets(msg.data))
                 else:
+                    batch.flush()  # a command acts after the references before it, as it came
                     replies.extend(self._handle(cp.decode(msg), now_s))
             except cp.CanProtocolError:
                 self.frames_rejected += 1
+        batch.flush()
         if replies:
             self.bus.send_batch(replies)
 
@@ -431,6 +415,34 @@ class BoardRack:
         """Lock-step: one physics tick of servicing the bus and driving the joints."""
         self.service(now_s)
         self.actuate(now_s)
+
+
+class _ReferenceBatch:
+    """The plain reference frames of one service call, applied to the position boards' joints in
+    one `_Drives.take_references` pass (the frames of a cycle touch each board once: a board's
+    second frame first applies what came before it). Hand boards take theirs at once."""
+
+    def __init__(self, drives: _Drives, now_s: float) -> None:
+        self._drives, self._now_s = drives, now_s
+        self._boards: list[MotorBoardSim] = []
+        self._values: list[float] = []
+
+    def add(self, board: MotorBoardSim, targets: list[float]) -> None:
+        if board.is_hand:
+            board.on_reference(targets, self._now_s)
+            return
+        if board in self._boards:
+            self.flush()
+        board.note_reference(self._now_s)
+        self._boards.append(board)
+        self._values.extend(targets[: len(board.channels)])
+
+    def flush(self) -> None:
+        if not self._boards:
+            return
+        index = np.concatenate([b.index for b in self._boards])
+        self._drives.take_references(index, np.array(self._values), self._now_s)
+        self._boards, self._values = [], []
 
 
 class _ReferenceReader:
