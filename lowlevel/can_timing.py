@@ -287,6 +287,17 @@ class BusTimeline(Generic[T]):
         slots: list[WireSlot[T]] = []
         arrivals, ready, bitrate = self._arrivals, self._ready, self.bitrate
         busy = self.busy_until
+        if arrivals and not ready and arrivals[-1][0] <= max(busy, arrivals[0][0]):
+            # Every frame is waiting when the bus next goes idle (one node's batch, the lock-step
+            # case): the whole queue goes out in arbitration order, the order the heap gives.
+            busy = max(busy, arrivals[0][0])
+            for priority, _, t, bits, item in sorted((p, seq, t, bits, item) for t, p, seq, bits, item in arrivals):
+                end = busy + bits / bitrate
+                slots.append(WireSlot(busy, end, bits, priority >> 1, t, item))
+                busy = end
+            arrivals.clear()
+            self.busy_until = busy
+            return slots
         while arrivals or ready:
             if not ready and arrivals[0][0] > busy:
                 busy = arrivals[0][0]  # the bus was idle until this frame came
