@@ -196,14 +196,31 @@ def stuff_bit_count(value: int, nbits: int) -> int:
 @functools.lru_cache(maxsize=8192)
 def data_frame_bits_with_ifs(arbitration_id: int, data: bytes) -> int:
     # Every frame on a simulated bus is timed, and frames whose payload changes every cycle
-    # (encoders, FT) miss the cache: the stuffed length is counted on integers, not bit strings.
+    # (encoders, FT) miss the cache: the CRC and the stuff bits are counted in one pass over the
+    # bytes, from the header's CRC and stuffing state (the same for every frame of that id and DLC).
     if not 0 <= arbitration_id <= 0x7FF or len(data) > 8:
         return frame_bits(arbitration_id, data).length_with_ifs  # raises, naming the field
-    header = arbitration_id << 7 | len(data)  # SOF, identifier, RTR, IDE, r0 (all 0 but the id), DLC
-    crc = _crc15_bytes(data, _header_crc(f"0{header:018b}"))
-    nbits = 19 + 8 * len(data) + 15
-    value = (header << 8 * len(data) | int.from_bytes(data, "big")) << 15 | crc
-    return nbits + stuff_bit_count(value, nbits) + TRAILER_BITS + INTERFRAME_BITS
+    crc, state, added = _header_state(arbitration_id << 7 | len(data))
+    crc_table, table = _CRC_TABLE, _STUFF_TABLE[8]
+    for byte in data:
+        crc = ((crc << 8) & 0x7FFF) ^ crc_table[((crc >> 7) ^ byte) & 0xFF]
+        n, state = table[state][byte]
+        added += n
+    n, state = _STUFF_TABLE[7][state][crc >> 8]  # the 15-bit CRC: its top 7 bits, then its low byte
+    added += n + table[state][crc & 0xFF][0]
+    return 19 + 8 * len(data) + 15 + added + TRAILER_BITS + INTERFRAME_BITS
+
+
+@functools.lru_cache(maxsize=4096)
+def _header_state(header: int) -> tuple[int, int, int]:
+    """(CRC, stuffing state, stuff bits so far) after SOF, identifier, RTR, IDE, r0 and DLC: the
+    19 bits `header` (all 0 but the identifier and the DLC) spells, SOF first."""
+    crc = _header_crc(f"0{header:018b}")
+    added, state = _STUFF_TABLE[3][0][header >> 16]
+    for shift in (8, 0):
+        n, state = _STUFF_TABLE[8][state][header >> shift & 0xFF]
+        added += n
+    return crc, state, added
 
 
 def corrupted_frame_bits(msg: can.Message) -> int:
