@@ -105,21 +105,22 @@ def polygon_margin(polygon: np.ndarray, point: np.ndarray) -> float:
 
 def shrink_polygon(polygon: np.ndarray, margin: float) -> np.ndarray:
     """The convex polygon moved inward by `margin` on every edge (empty when it vanishes)."""
-    lines = np.array(inward_lines(polygon)).reshape(-1, 3)
-    lines[:, 2] += margin
-    prev = np.roll(lines, 1, axis=0)  # each corner is where the previous edge meets this one
-    det = prev[:, 0] * lines[:, 1] - prev[:, 1] * lines[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = (prev[:, 2] * lines[:, 1] - lines[:, 2] * prev[:, 1]) / det
-        y = (prev[:, 0] * lines[:, 2] - lines[:, 0] * prev[:, 2]) / det
-    corners = np.column_stack([x, y])
-    # A corner outside any moved edge is cut off; a NaN corner fails the comparison and goes too.
-    inside = np.all(corners @ lines[:, :2].T >= lines[:, 2] - 1e-9, axis=1) & (np.abs(det) >= 1e-12)
-    corners = corners[inside]
+    lines = [(nx, ny, c + margin) for nx, ny, c in inward_lines(polygon)]
+    corners = []
+    for k, (nx, ny, c) in enumerate(lines):
+        px, py, pc = lines[k - 1]  # each corner is where the previous edge meets this one
+        det = px * ny - py * nx
+        if abs(det) < 1e-12:
+            continue  # parallel edges: no corner (and none that is not NaN)
+        x, y = (pc * ny - c * py) / det, (px * c - nx * pc) / det
+        # A corner outside any moved edge is cut off.
+        if all(x * ax + y * ay >= ac - 1e-9 for ax, ay, ac in lines):
+            corners.append((x, y))
     if len(corners) < 3:
         return np.zeros((0, 2))
     # Consecutive edges' corners of a convex polygon are already in order, unless an edge vanished.
-    return corners if len(corners) == len(lines) else convex_hull(corners)
+    out = np.array(corners)
+    return out if len(corners) == len(lines) else convex_hull(out)
 
 
 class RobotModel:
