@@ -127,39 +127,44 @@ class _Drives:
         self._span = np.where(homing, HOMING_S, self.period)
 
 
-def _backed(name: str, kind: type, mode: bool = False) -> property:
-    """A joint's field kept in its rack's `_Drives` array `name` (a mode: a write flags the modes)."""
+def _backed(name: str, kind: type) -> property:
+    """A joint's field kept only in its rack's `_Drives` array `name`: written for every joint of a
+    cycle at once (`_Drives.take_references`), read by a status reply now and then."""
 
     def get(ch: _Channel) -> object:
         return kind(getattr(ch.drives, name)[ch.index])
 
     def put(ch: _Channel, value: object) -> None:
         getattr(ch.drives, name)[ch.index] = value
-        if mode:
-            ch.drives.modes_changed = True
 
     return property(get, put)
 
 
 class _Channel:
-    """One joint on a motor board. What the physics-rate step and the batched references need
-    lives in the joint's entries of its rack's `_Drives` arrays; these attributes read and write them."""
+    """One joint on a motor board. What the physics-rate step and a cycle's references need is in
+    the joint's entries of its rack's `_Drives` arrays: the segment and the range error live only
+    there; what changes only with a command (modes, homing, zero offset) or a hand's duty is a plain
+    attribute, mirrored into the arrays on every write, as replies read it every cycle."""
+
+    _MIRRORED = frozenset({"target", "homing_until", "driver_on", "ctrl_on", "homed", "zero_offset"})
+    _MODES = frozenset({"homing_until", "driver_on", "ctrl_on"})
 
     seg_from = _backed("seg_from", float)
     seg_to = _backed("seg_to", float)
     seg_start = _backed("seg_start", float)
-    target = _backed("target", float)  # position boards: rad; hand boards: PWM duty
-    homing_until = _backed("homing_until", float, mode=True)
-    driver_on = _backed("driver_on", bool, mode=True)
-    ctrl_on = _backed("ctrl_on", bool, mode=True)
-    homed = _backed("homed", bool)
-    zero_offset = _backed("zero_offset", float)  # rad, set by SET_ENC_ZERO
     pos_error = _backed("pos_error", bool)
+    target: float  # position boards: rad; hand boards: PWM duty
+    homing_until: float
+    driver_on: bool
+    ctrl_on: bool
+    homed: bool
+    zero_offset: float  # rad, set by SET_ENC_ZERO
 
     def __init__(
         self, drives: _Drives, index: int, joint: str, actuator: int, qpos_adr: int, lower: float, upper: float
     ) -> None:
-        self.drives, self.index = drives, index
+        object.__setattr__(self, "drives", drives)
+        object.__setattr__(self, "index", index)
         self.joint, self.actuator, self.qpos_adr, self.lower, self.upper = joint, actuator, qpos_adr, lower, upper
         self.counts_per_rad = float(drives.counts_per_rad[index])
         self.homed = False
@@ -169,6 +174,13 @@ class _Channel:
         self.homing_until = -1.0
         self.driver_on = self.ctrl_on = False
         drives.channels.append(self)
+
+    def __setattr__(self, name: str, value: object) -> None:
+        object.__setattr__(self, name, value)
+        if name in self._MIRRORED:
+            getattr(self.drives, name)[self.index] = value
+            if name in self._MODES:
+                self.drives.modes_changed = True
 
 
 class MotorBoardSim:
