@@ -7,7 +7,8 @@ included: on a shared machine wall time counts the other processes too). The flo
 against, in the same process: bare `mj_step` at 1 kHz on a copy of the settled state plus the head
 camera's RGB and depth renders, as many as the stack's camera made (the rate perception asks for).
 Reports (benchmarks/RESULTS.md) seconds per simulated second per component and the stack's ratio
-to the floor. It changes nothing in the stack; it only wraps `step` with timers.
+to the floor, and the top entries of a cProfile of more standing. It changes nothing in the stack;
+it only wraps `step` with timers.
 Run: `python -m benchmarks.bench_stack`.
 """
 
@@ -17,6 +18,8 @@ import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
+import cProfile  # noqa: E402
+import pstats  # noqa: E402
 import time  # noqa: E402
 from collections import Counter  # noqa: E402
 from collections.abc import Callable  # noqa: E402
@@ -31,6 +34,8 @@ from sim_worlds.world_file import load_world  # noqa: E402
 
 WORLD = "sim_worlds/worlds/valve_wheel.yaml"
 SIM_SECONDS = 5.0
+PROFILE_SECONDS = 1.0  # of standing under cProfile, after the timed run
+PROFILE_TOP = 15
 
 
 class _Clock:
@@ -89,15 +94,18 @@ def main() -> None:
     )
     sim = SkillSim(load_world(WORLD))
     clock = _Clock()
-    for entry in sim.session.runner._entries:
-        c = entry.component
-        c.step = clock.timed(c.step, getattr(c, "name", type(c).__name__))
+    steps = [(entry.component, entry.component.step) for entry in sim.session.runner._entries]
+    for c, step in steps:
+        c.step = clock.timed(step, getattr(c, "name", type(c).__name__))
     captures0 = sim.session.camera.captures
     w0, c0 = time.perf_counter(), time.process_time()
     sim.advance(SIM_SECONDS)
     stack, stack_cpu = time.perf_counter() - w0, time.process_time() - c0
     renders = sim.session.camera.captures - captures0
     (bare, bare_cpu), (render, render_cpu) = _floor(sim, SIM_SECONDS, renders)
+    for c, step in steps:
+        c.step = step  # untimed again: the profile sees no timers
+    profile = _profile(sim, PROFILE_SECONDS)
     sim.close()
     floor, floor_cpu = bare + render, bare_cpu + render_cpu
     s = SIM_SECONDS
@@ -135,7 +143,44 @@ def main() -> None:
             "state plus as many head-camera renders (RGB and depth) as the stack's camera made, in the same process.",
         )
     )
+    report.add(profile)
     report.write()
+
+
+def _profile(sim: SkillSim, seconds: float) -> Table:
+    """The functions the standing stack spends its CPU in: cProfile (on CPU time) over `seconds`."""
+    profiler = cProfile.Profile(time.process_time)
+    profiler.enable()
+    sim.advance(seconds)
+    profiler.disable()
+    stats = pstats.Stats(profiler)
+    entries = stats.stats  # type: ignore[attr-defined]
+    total = sum(tt for _, _, tt, _, _ in entries.values())
+    top = sorted(entries.items(), key=lambda e: e[1][2], reverse=True)[:PROFILE_TOP]
+    rows = [
+        (
+            f"`{_where(file, line, name)}`",
+            calls,
+            f"{1e6 * tt / max(calls, 1):.1f}",
+            f"{tt / total:.1%}",
+            f"{cum / total:.1%}",
+        )
+        for (file, line, name), (_, calls, tt, cum, _) in top
+    ]
+    return Table(
+        f"Where the CPU goes: cProfile of {seconds:g} s more standing, top {PROFILE_TOP} by own time",
+        ("function", "calls", "own µs a call", "own share", "with callees"),
+        rows,
+        "Own time excludes the functions a function calls; shares are of the profiled CPU time (cProfile's "
+        "per-call overhead inflates many small calls against few large ones, such as mj_step).",
+    )
+
+
+def _where(file: str, line: int, name: str) -> str:
+    if file == "~":
+        return name  # a built-in
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    return f"{os.path.relpath(file, root) if file.startswith(root) else os.path.basename(file)}:{line} {name}"
 
 
 if __name__ == "__main__":
