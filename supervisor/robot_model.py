@@ -55,7 +55,7 @@ def _joint_user_data(mjcf_path: Path) -> dict[str, tuple[float, float]]:
 # Python on floats beats numpy's per-call overhead, so points leave numpy once, by `tolist()`.
 
 
-def _hull_indices(points: np.ndarray) -> list[int]:
+def hull_indices(points: np.ndarray) -> list[int]:
     """Indices of the counter-clockwise convex hull of 2D points (Andrew's monotone chain);
     repeated points count once and collinear points on an edge are left out."""
     pts = np.asarray(points, dtype=float)[:, :2].tolist()
@@ -82,7 +82,7 @@ def _hull_indices(points: np.ndarray) -> list[int]:
 def convex_hull(points: np.ndarray) -> np.ndarray:
     """Counter-clockwise convex hull of 2D points (Andrew's monotone chain), as an (n, 2) array."""
     pts = np.asarray(points, dtype=float)[:, :2]
-    return pts[_hull_indices(pts)].reshape(-1, 2)
+    return pts[hull_indices(pts)].reshape(-1, 2)
 
 
 def inward_lines(polygon: np.ndarray) -> list[tuple[float, float, float]]:
@@ -105,21 +105,22 @@ def polygon_margin(polygon: np.ndarray, point: np.ndarray) -> float:
 
 def shrink_polygon(polygon: np.ndarray, margin: float) -> np.ndarray:
     """The convex polygon moved inward by `margin` on every edge (empty when it vanishes)."""
-    lines = np.array(inward_lines(polygon)).reshape(-1, 3)
-    lines[:, 2] += margin
-    prev = np.roll(lines, 1, axis=0)  # each corner is where the previous edge meets this one
-    det = prev[:, 0] * lines[:, 1] - prev[:, 1] * lines[:, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        x = (prev[:, 2] * lines[:, 1] - lines[:, 2] * prev[:, 1]) / det
-        y = (prev[:, 0] * lines[:, 2] - lines[:, 0] * prev[:, 2]) / det
-    corners = np.column_stack([x, y])
-    # A corner outside any moved edge is cut off; a NaN corner fails the comparison and goes too.
-    inside = np.all(corners @ lines[:, :2].T >= lines[:, 2] - 1e-9, axis=1) & (np.abs(det) >= 1e-12)
-    corners = corners[inside]
+    lines = [(nx, ny, c + margin) for nx, ny, c in inward_lines(polygon)]
+    corners = []
+    for k, (nx, ny, c) in enumerate(lines):
+        px, py, pc = lines[k - 1]  # each corner is where the previous edge meets this one
+        det = px * ny - py * nx
+        if abs(det) < 1e-12:
+            continue  # parallel edges: no corner (and none that is not NaN)
+        x, y = (pc * ny - c * py) / det, (px * c - nx * pc) / det
+        # A corner outside any moved edge is cut off.
+        if all(x * ax + y * ay >= ac - 1e-9 for ax, ay, ac in lines):
+            corners.append((x, y))
     if len(corners) < 3:
         return np.zeros((0, 2))
     # Consecutive edges' corners of a convex polygon are already in order, unless an edge vanished.
-    return corners if len(corners) == len(lines) else convex_hull(corners)
+    out = np.array(corners)
+    return out if len(corners) == len(lines) else convex_hull(out)
 
 
 class RobotModel:
@@ -254,5 +255,5 @@ class RobotModel:
             # The outline lies in the sole's plane (z = 0 in the foot frame): x-y rotate and shift.
             pts.append(self._sole_outline[foot] @ oMf.rotation[:2, :2].T + oMf.translation[:2])
         points = np.vstack(pts)
-        indices = _hull_indices(points)
+        indices = hull_indices(points)
         return points[indices].reshape(-1, 2)
