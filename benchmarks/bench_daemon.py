@@ -44,6 +44,13 @@ def _open_when_made(namespace: ShmNamespace, daemon: subprocess.Popen) -> Channe
             time.sleep(0.2)
 
 
+def _policy(figures: dict) -> str:
+    """How the kernel scheduled a process's loop, as its figures say (SCHED_FIFO 80, or why not)."""
+    sched = figures.get("scheduling", {})
+    text = f"{sched.get('policy', '?')} {sched.get('priority', '')}".strip()
+    return f"{text} ({sched['refused']})" if sched.get("refused") else text
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=60.0)
@@ -101,6 +108,7 @@ def main() -> None:
             "load average (1 min) before / after",
             f"{load_before[0]:.2f} / {load_after[0]:.2f} on {os.cpu_count()} cores",
         ),
+        ("daemon / sim scheduling", f"{_policy(d)} / {_policy(s)}"),
         ("daemon cycles / deadlines at 200 Hz", f"{d['cycles']}/{expected}"),
         ("cycles kept (goal >= 0.999)", f"{d['cycles'] / max(1, expected):.4f}"),
         ("deadlines skipped (a cycle overran into them)", f"{d['missed_deadlines']}"),
