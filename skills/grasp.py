@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -80,6 +81,29 @@ TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
 
 def rim_of(estimate: ValveEstimate) -> Rim:
     return Rim.of(estimate.centre, estimate.normal, estimate.size_m)
+
+
+def seat_on(rim: Rim, measured: pin.SE3, phi: float) -> dict[str, Any]:
+    """Where the closed hand sits on the rim against the grasp pose at its rim angle `phi`: out of
+    the face, out along the radius, and the rotation in the site's frame. The fingers' pull puts the
+    tube a few millimetres from any fixed seat, by the hand's posture and the rim's curve; an arc
+    commanded through the grasp pose instead presses the arm against the rim all along it."""
+    pose = rim.grasp_pose(phi)
+    d = measured.translation - pose.translation
+    return {
+        "seat_standoff_m": float(d @ rim.normal),
+        "seat_radial_m": float(d @ rim.radial(phi)),
+        "seat_rotation": pin.log3(pose.rotation.T @ measured.rotation).tolist(),
+    }
+
+
+def seated_pose(rim: Rim, phi: float, held: Mapping[str, Any]) -> pin.SE3:
+    """The grasp site holding the rim at `phi` as grasp's output `held` was seated on it (the seat
+    turns with the hand along the rim; no seat given, the grasp pose)."""
+    pose = rim.grasp_pose(phi, held.get("seat_radial_m", 0.0), held.get("seat_standoff_m", 0.0))
+    return pin.SE3(
+        pose.rotation @ pin.exp3(np.asarray(held.get("seat_rotation", (0.0, 0.0, 0.0)), float)), pose.translation
+    )
 
 
 @dataclass(frozen=True)
@@ -337,13 +361,22 @@ class Grasp(Skill):
         self.figures["finger_positions_rad"] = str(np.round(finger_positions(state), 2).tolist())
         self.fz0 = hand_ft(state)[2]
         self.fz_peak = 0.0
-        self.closed_at = self.rim.angle_of(self.m.site_pose(state).translation)
-        # from the servo's last command, not the measured pose: that would drop the sag it took up
+        measured = self.m.site_pose(state)
+        self.closed_at = self.rim.angle_of(measured.translation)
+        # the closing fingers pull the hand onto the tube wherever it sat: the pull starts from
+        # where they put it (the servo's sag added), so that the arm does not pull it back
+        relaxed = self._relaxed(measured)
         pull = self.pull_sense * self.params.pull * self.rim.tangent(self.phi)
-        self.cmd = pin.SE3(self.cmd.rotation, self.cmd.translation + pull)
+        self.cmd = pin.SE3(relaxed.rotation, relaxed.translation + pull)
         self._send_cmd(state)
         self.phases.advance(Phase.PULL, now_s, "the fingers closed")
         return SkillStatus.RUNNING
+
+    def _relaxed(self, measured: pin.SE3) -> pin.SE3:
+        """The command that holds the hand at `measured` without pushing: the measured pose with the
+        sag the servo took up added (a command short of the hand's seat on the rim loads the stiff
+        arm against the wheel, and the wheel's reaction moves the robot's centre of pressure)."""
+        return pin.SE3(self.offset_rotation @ measured.rotation, measured.translation + self.offset_m)
 
     def _tick_pull(self, now_s: float, state: np.ndarray) -> SkillStatus:
         self.fz_peak = max(self.fz_peak, abs(hand_ft(state)[2] - self.fz0))
@@ -365,6 +398,14 @@ class Grasp(Skill):
         # must count this too
         travel = math.remainder(held_at - self.closed_at, 2.0 * math.pi)
         self.figures["pull_travel_deg"] = round(math.degrees(travel), 1)
+        # the rim held still by its resistance: the arm lets go of the pull's load, the wheel stays
+        self.cmd = self._relaxed(site)
+        self._send_cmd(state)
+        seat = seat_on(self.rim, site, held_at)
+        self.figures.update(
+            seat_standoff_mm=round(1e3 * float(seat["seat_standoff_m"]), 1),
+            seat_radial_mm=round(1e3 * float(seat["seat_radial_m"]), 1),
+        )
         self.outputs["grasp"] = {
             "hand": self.m.hand,
             "rim_angle_deg": math.degrees(self.phi),
@@ -381,6 +422,7 @@ class Grasp(Skill):
             "attempts": self.attempt,
             "command_offset_m": self.offset_m.tolist(),
             "command_rotation": pin.log3(self.offset_rotation).tolist(),
+            **seat,
         }
         return self.succeed(
             f"rim held at {math.degrees(self.phi):.0f} deg after {self.attempt} attempt(s), pull {self.fz_peak:.1f} N"

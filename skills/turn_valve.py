@@ -1,11 +1,10 @@
 """The `turn_valve` skill: turn a handwheel counter-clockwise by a requested angle in grasp - turn -
 release - regrasp cycles (a lever is handed to `skills.push_lever.PushLever`).
 
-Each turn step moves the held grasp site along the rim's circle, as far as the waist and the arm
-reach (the whole-body IK, solved point by point along the arc, stops where it cannot follow) or
-what is left to turn; the postures go to the supervisor as one timed trajectory per group. Each
-grasp takes the rim perception saw before the arm rose in front of it, at a rim angle clear of the
-spokes.
+Each turn step moves the held grasp site along the rim's circle, seated on it as the grasp left it,
+as far as the waist and the arm reach (the whole-body IK, solved point by point, stops where it
+cannot follow) or what is left to turn, as one timed trajectory per group. Each grasp takes the
+rim perception saw before the arm rose in front of it, at a rim angle clear of the spokes.
 
 The angle turned is read at rest, by perception's spoke angle, counted from before the hand first
 touched the rim (a grasp handed over brings its reading from then: its check pull has turned the
@@ -21,9 +20,10 @@ travel, saying so, when perception does not confirm it at rest.
 
 A hand that travels while the wheel does not (read at rest) is slipping: the skill lets go and
 regrasps, the fingers closed further. Without a reading at rest no slip is judged (the angle seen
-while the hand moved lags the wheel and would read as one): the hand's travel counts, a rest miss. A wheel that holds the hand back (too stiff for the arm and
-wrist) fails the skill safely: the motion is stopped, the hand opened, and the reason says how far
-it got and what the supervisor reported about the torques.
+while the hand moved lags the wheel and would read as one): the hand's travel counts, a rest
+miss. A wheel that holds the hand back (too stiff for the arm and wrist) fails the skill safely:
+the motion is stopped, the hand opened, and the reason says how far it got and what the
+supervisor reported about the torques.
 
 What it must not do: read the simulator (the valve angle is perception's), hold the rim by
 anything but the fingers' friction, or write hubo-ref.
@@ -40,7 +40,7 @@ import pinocchio as pin
 
 from perception.tracker import ValveEstimate
 from skills.blackboard import BlackboardContract
-from skills.grasp import Grasp, rim_of
+from skills.grasp import Grasp, rim_of, seated_pose
 from skills.hand import (
     FINGERS_CLOSED,
     FINGERS_OPEN,
@@ -276,7 +276,7 @@ class TurnValve(Skill):
             phi = phi0 + want * k / n
             res = self.m.ik.solve(
                 seed,
-                self._commanded(self.rim.grasp_pose(phi)),
+                self._commanded(phi),
                 T,
                 self.rim.centre,
                 max_iterations=150 if k == 1 else 80,
@@ -308,12 +308,14 @@ class TurnValve(Skill):
         self.phases.advance(Phase.TURNING, now_s, f"an arc of {math.degrees(arc):.0f} deg sent")
         return SkillStatus.RUNNING
 
-    def _commanded(self, pose: pin.SE3) -> pin.SE3:
-        """The pose to command for the grasp site to be at `pose`: with what the grasp's servo
-        added to take up the arm's sag (without it the arm sags off the held rim, which holds it
-        up: the arm then pushes on the wheel and the wheel on the robot)."""
-        offset = np.asarray(self.held.get("command_offset_m", (0.0, 0.0, 0.0)), float)
-        rotation = pin.exp3(np.asarray(self.held.get("command_rotation", (0.0, 0.0, 0.0)), float))
+    def _commanded(self, phi: float) -> pin.SE3:
+        """The pose to command for the grasp site to hold the rim at `phi` as the grasp left it
+        seated there (its seat against the grasp pose, which turns with the hand), with what the
+        grasp's servo added to take up the arm's sag (without it the arm sags off the held rim,
+        which holds it up: the arm then pushes on the wheel and the wheel on the robot)."""
+        pose, zero = seated_pose(self.rim, phi, self.held), (0.0, 0.0, 0.0)
+        offset = np.asarray(self.held.get("command_offset_m", zero), float)
+        rotation = pin.exp3(np.asarray(self.held.get("command_rotation", zero), float))
         return pin.SE3(rotation @ pose.rotation, pose.translation + offset)
 
     def _tick_turning(self, now_s: float, state: np.ndarray) -> SkillStatus:
@@ -349,13 +351,9 @@ class TurnValve(Skill):
         )
         if hand < 0.3 * self.plan["arc"]:
             status = self.m.client.status()
+            joint = "" if status is None else bytes(status["torque_joint"]).decode(errors="replace") or "a joint"
             torque = (
-                ""
-                if status is None
-                else (
-                    f"; peak torque {float(status['max_torque_ratio']):.2f}x of "
-                    f"{bytes(status['torque_joint']).decode(errors='replace') or 'a joint'}'s limit"
-                )
+                "" if status is None else f"; peak torque {float(status['max_torque_ratio']):.2f}x of {joint}'s limit"
             )
             return self._stop(
                 f"the wheel does not move: the hand got {math.degrees(hand):.0f} of "

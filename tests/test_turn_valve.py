@@ -102,10 +102,7 @@ robot: {{start: {{x: {x}, y: 0.0, yaw_deg: 0.0}}}}
     "radius, height, x",
     [
         (0.19, 1.02, 1.1),
-        # measured: turned 150.4 deg, but 28 N still pull the robot towards this wheel early in the
-        # first arc (the command offset the grasp measured at the arc's start fits less well as a
-        # small, high rim's arc folds the arm): the CoP margin falls to 3.5 mm
-        pytest.param(0.144, 1.13, 1.1, marks=pytest.mark.xfail(strict=True, reason="CoP 3.5 mm from the toes")),
+        (0.144, 1.13, 1.1),  # small and high: the arc folds the arm, the seat matters most
     ],
 )
 def test_the_fingers_turn_a_22_n_wheel_to_the_angle_with_the_cop_inside(skill_sim, radius, height, x):
