@@ -55,6 +55,13 @@ from skills.params import param
 from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
 
+#: The servo's command leads the measured grasp site by at most this: the arm's sag under its own
+#: weight is 2-4 mm at the hand (what the servo converges with), and a lead beyond it is the
+#: integration winding up against something the hand touches (the tube, a spoke), which the stiff
+#: arm (about 3 N per mm at the hand) turns into a push on the wheel: unbounded, 40-55 N, the
+#: robot's CoP onto its heels or one sole unloaded.
+MAX_LEAD_M = 0.008
+MAX_LEAD_RAD = math.radians(4.0)
 #: Goal keys the skill takes (all optional): the blackboard's valve (used when perception has no
 #: estimate of its own at the start) and where on the rim to grasp.
 GOAL_KEYS = ("valve", "rim_angle_deg")
@@ -333,18 +340,24 @@ class Grasp(Skill):
             self.m.fingers(FINGERS_CLOSED)
             self.phases.advance(Phase.CLOSE, now_s, "the servo converged")
             return SkillStatus.RUNNING
-        self._servo_step(e, state)
+        self._servo_step(e, measured, state)
         return SkillStatus.RUNNING
 
-    def _servo_step(self, e: np.ndarray, state: np.ndarray) -> None:
+    def _servo_step(self, e: np.ndarray, measured: pin.SE3, state: np.ndarray) -> None:
         """v = -lambda e, integrated into the commanded pose (the integration takes up the arm's
-        sag under gravity, which a command from the measured pose would never close)."""
+        sag under gravity, which a command from the measured pose would never close), the command
+        kept within MAX_LEAD_M and MAX_LEAD_RAD of the measured pose."""
         dt = 1.0 / 20.0
         v = -self.params.servo_gain * e
         speed = float(np.linalg.norm(v[:3]))
         if speed > self.params.max_speed:
             v = v * (self.params.max_speed / speed)
-        self.cmd = pin.SE3(pin.exp3(v[3:] * dt) @ self.cmd.rotation, self.cmd.translation + v[:3] * dt)
+        t = self.cmd.translation + v[:3] * dt
+        lead = t - measured.translation
+        lead *= min(1.0, MAX_LEAD_M / max(float(np.linalg.norm(lead)), 1e-12))
+        turn = pin.log3(pin.exp3(v[3:] * dt) @ self.cmd.rotation @ measured.rotation.T)
+        turn *= min(1.0, MAX_LEAD_RAD / max(float(np.linalg.norm(turn)), 1e-12))
+        self.cmd = pin.SE3(pin.exp3(turn) @ measured.rotation, measured.translation + lead)
         self._send_cmd(state)
 
     def _send_cmd(self, state: np.ndarray) -> bool:
