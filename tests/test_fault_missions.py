@@ -104,7 +104,7 @@ def test_a_wheel_mission_killed_mid_turn_and_resumed_turns_the_full_request(tmp_
                     break  # a cycle or more turned: the hand is on the rim or about to be
             except UserError:
                 pass
-            time.sleep(0.5)
+            time.sleep(0.05)  # the kill lands within a tick or two of the turn passing 60 deg
         assert proc.poll() is None, "the run ended before the turn got going"
         proc.send_signal(signal.SIGKILL)
     finally:
