@@ -12,6 +12,7 @@ longer protected. It changes scheduling only; it starts no thread and times noth
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import errno
 import os
 from dataclasses import dataclass
@@ -40,12 +41,7 @@ class Scheduling:
     refused: str = ""  #: why a request was refused, empty when all was granted
 
     def figures(self) -> dict[str, object]:
-        return {
-            "policy": self.policy,
-            "priority": self.priority,
-            "memory_locked": self.memory_locked,
-            "refused": self.refused,
-        }
+        return dataclasses.asdict(self)
 
 
 def _lock_memory() -> str:
