@@ -318,11 +318,19 @@ def play(
     robot: RobotModel | None = None,
     lease_s: float | None = None,
 ) -> dict[str, int]:
-    """Send the motion through a SupervisorClient: one TRAJECTORY per group, all in the same cycle.
+    """Send the motion through a SupervisorClient: one TRAJECTORY moving every group of the
+    motion together (the supervisor judges the whole-body path they make, not each group's
+    against the others frozen).
 
     The lease covers the whole motion (plus a second) so the groups are not released half way;
-    returns each group's request sequence number, to match the supervisor's answers.
+    returns each group's request sequence number (the one request's), to match the supervisor's answers.
     """
     traj = motion.trajectory(start, period_s, robot)
     lease = motion.duration_s + 1.0 if lease_s is None else lease_s
-    return {g: client.trajectory(g, *traj.for_group(g), lease_s=lease) for g in motion.groups}
+    groups = tuple(motion.groups)
+    times = traj.for_group(groups[0])[0]
+    for g in groups[1:]:
+        traj.for_group(g)  # every group's joints are in the trajectory
+    postures = traj.postures([j for g in groups for j in GROUPS[g]])
+    seq = client.trajectory(groups[0], times, postures, lease_s=lease, with_groups=groups[1:])
+    return dict.fromkeys(groups, seq)

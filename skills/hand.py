@@ -288,15 +288,18 @@ class Manipulator:
 
     def send_trajectory(self, times: Sequence[float], postures: Sequence[Mapping[str, float]]) -> None:
         """The arm groups through `postures` (joints by name, every arm group's) at `times` (s from
-        now): the supervisor moves along the straight joint-space lines between them."""
-        for g in self.arm_groups:
-            self.client.trajectory(
-                g,
-                times,
-                [{j: self.ik.within_limits(j, p[j]) for j in GROUPS[g]} for p in postures],
-                lease_s=self.lease_s,
-            )
-            self.held.add(g)
+        now), as one request: the supervisor judges and moves them together along the straight
+        joint-space lines between the postures, the path the planner judged."""
+        groups = self.arm_groups
+        joints = [j for g in groups for j in GROUPS[g]]
+        self.client.trajectory(
+            groups[0],
+            times,
+            [{j: self.ik.within_limits(j, p[j]) for j in joints} for p in postures],
+            lease_s=self.lease_s,
+            with_groups=groups[1:],
+        )
+        self.held.update(groups)
         self.seed = {**(self.seed or {}), **{j: postures[-1][j] for g in self.arm_groups for j in GROUPS[g]}}
 
     def fingers(self, value: float, speed_scale: float = 1.0) -> None:

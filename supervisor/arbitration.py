@@ -214,7 +214,33 @@ class Arbiter:
         problem = self.validate(req, group)
         if problem is not None:
             return self.refuse(req.seq, req.requester, problem, group, stop)
+        if req.with_groups:
+            if req.kind is not RequestKind.TRAJECTORY:
+                with_groups = Breach(Guarantee.INPUT, f"with_groups is for a TRAJECTORY, not a {req.kind.name}")
+                return self.refuse(req.seq, req.requester, with_groups, group, stop)
+            for other in req.with_groups:
+                problem = self._companion_problem(now_s, req, other)
+                if problem is not None:
+                    return self.refuse(req.seq, req.requester, problem)
         return None
+
+    def _companion_problem(self, now_s: float, req: MotionRequest, group: str) -> Breach | None:
+        """What keeps `group` from moving with a trajectory of another group: unknown, owned by
+        another requester, driven by a silent board, or its points out of range."""
+        if group not in GROUPS:
+            return Breach(
+                Guarantee.INPUT, f"unknown joint group {group!r} in with_groups; groups: {', '.join(GROUP_NAMES)}"
+            )
+        g = self.groups[group]
+        if g.owner and g.owner != req.requester and now_s < g.lease_until:
+            return Breach(
+                Guarantee.OWNERSHIP, f"{group} is owned by {g.owner!r} for {g.lease_until - now_s:.2f} s more", g.owner
+            )
+        blocked = self.silent_joint(group)
+        if blocked is not None:
+            joint, board = blocked
+            return Breach(Guarantee.BOARD, f"board {board} is silent (no encoder for {joint}): {group} holds", board)
+        return self.validate(req, group)
 
     def set_silent(self, silent: dict[str, str]) -> list[Answer]:
         """The joints silent boards drive now (joint -> board): a group with a newly silent joint
@@ -283,11 +309,11 @@ class Arbiter:
                 return Breach(Guarantee.INPUT, f"at most {MAX_POINTS} points")
         return None
 
-    def postures_of(self, req: MotionRequest, group: str) -> list[np.ndarray]:
-        """The request's points as whole-body postures: the group's joints from the request, the
-        others where they are headed."""
+    def postures_of(self, req: MotionRequest, groups: tuple[str, ...]) -> list[np.ndarray]:
+        """The request's points as whole-body postures: the moving groups' joints from the
+        request, the others where they are headed."""
         assert req.postures is not None  # validated
-        idx = GROUP_INDEX[group]
+        idx = np.concatenate([GROUP_INDEX[g] for g in groups])
         path = []
         for p in req.postures[:, SLOTS[idx]]:
             full = self.goal.copy()

@@ -53,10 +53,21 @@ class SupervisorClient:
         speed_scale: float = 1.0,
         lease_s: float = 0.5,
         plan: StreamPlan | None = None,
+        with_groups: tuple[str, ...] = (),
     ) -> int:
         self._seq += 1
         req = MotionRequest(
-            self.requester, kind, group, times, postures, speed_scale, lease_s, self._seq, self._clock(), plan
+            self.requester,
+            kind,
+            group,
+            times,
+            postures,
+            speed_scale,
+            lease_s,
+            self._seq,
+            self._clock(),
+            plan,
+            with_groups,
         )
         status = self._requests.put(req.to_bytes())
         if status is not AchStatus.OK:
@@ -70,9 +81,15 @@ class SupervisorClient:
         )
 
     def trajectory(
-        self, group: str, times: Sequence[float], postures: Sequence[Mapping[str, float]], lease_s: float = 0.5
+        self,
+        group: str,
+        times: Sequence[float],
+        postures: Sequence[Mapping[str, float]],
+        lease_s: float = 0.5,
+        with_groups: Sequence[str] = (),
     ) -> int:
-        """A timed sequence of postures (times in s from the start, increasing)."""
+        """A timed sequence of postures (times in s from the start, increasing) for `group` and
+        the groups `with_groups` names, judged and played together as one whole-body path."""
         return self._send(
             RequestKind.TRAJECTORY,
             group,
@@ -80,6 +97,7 @@ class SupervisorClient:
             np.array([posture_vector(dict(p)) for p in postures]),
             1.0,
             lease_s,
+            with_groups=tuple(with_groups),
         )
 
     def stream(

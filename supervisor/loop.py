@@ -328,7 +328,9 @@ class Supervisor:
         group = req.group
         if req.kind is RequestKind.STREAM:
             return self.streams.take(now_s, req, group, self._inputs(), self._measured)
-        path = arb.postures_of(req, group)
+        # A trajectory's companions move with it: their path is judged and played as one.
+        moving = (group, *(g for g in dict.fromkeys(req.with_groups) if g != group))
+        path = arb.postures_of(req, moving)
         static_balance = self.streams.walk_plan() is None
         held = arb.reference
         breach = self.guard.check_path([held, *path], self._inputs(), static_balance)
@@ -343,8 +345,9 @@ class Supervisor:
         scale = self.guard.trajectory_time_scale(held, req.times, np.array(path), self._inputs())
         if isinstance(scale, Breach):
             return arb.refuse(req.seq, req.requester, scale, group)
-        arb.take_trajectory(now_s, req, group, path, scale)
-        detail = f"{group}: {len(path)} points over {req.times[-1]:.2f} s"
+        for g in moving:
+            arb.take_trajectory(now_s, req, g, path, scale)
+        detail = f"{' + '.join(moving)}: {len(path)} points over {req.times[-1]:.2f} s"
         if scale < 1.0:
             return Answer(
                 req.seq,

@@ -2,7 +2,10 @@
 
 A request (channel `supervisor-requests`) is a header plus its points, one fixed binary layout:
 - TARGET: one posture for a joint group, reached at `speed_scale` x the joints' limits;
-- TRAJECTORY: up to MAX_POINTS timed postures for a group (times from the start, increasing);
+- TRAJECTORY: up to MAX_POINTS timed postures for a group (times from the start, increasing),
+  and for the groups `with_groups` names, which move with it: the supervisor judges the one
+  whole-body path they make together and plays them on one clock (judged one group at a time,
+  an arm's path would be checked against a head or waist frozen where it starts);
 - STREAM: this cycle's posture for a group, taken as the next reference after the checks, with a
   short lease (a pattern generator streaming at 200 Hz, e.g. walking); it carries a `StreamPlan`
   block: the planned ZMP, the planned support polygon and the pelvis tilt the posture means to
@@ -85,7 +88,7 @@ REQUEST_HEADER_DTYPE: Final = np.dtype(
         ("kind", "<u2"),
         ("group", "<i2"),
         ("n_points", "<u2"),
-        ("_pad", "<u2"),
+        ("with_groups", "<u2"),  # TRAJECTORY: bit k set, GROUP_NAMES[k] moves with `group`
         ("speed_scale", "<f8"),
         ("lease_s", "<f8"),  # how long the group stays owned without a new request
     ],
@@ -210,6 +213,7 @@ class MotionRequest:
     seq: int = 0
     time: float = 0.0
     plan: StreamPlan | None = None  # STREAM only
+    with_groups: tuple[str, ...] = ()  # TRAJECTORY only: the other groups the points move
 
     def to_bytes(self) -> bytes:
         n = 0 if self.postures is None else len(self.postures)
@@ -221,6 +225,10 @@ class MotionRequest:
         head["kind"] = int(self.kind)
         head["group"] = GROUP_NAMES.index(self.group) if self.group in GROUP_NAMES else -1
         head["n_points"], head["speed_scale"], head["lease_s"] = n, self.speed_scale, self.lease_s
+        unknown = [g for g in self.with_groups if g not in GROUP_NAMES]
+        if unknown:
+            raise MessageError(f"{REQUESTS}: unknown joint groups {unknown} in with_groups; groups: {GROUP_NAMES}")
+        head["with_groups"] = sum(1 << GROUP_NAMES.index(g) for g in set(self.with_groups))
         points = np.zeros(n, POINT_DTYPE)
         if n:
             points["t"] = self.times
@@ -263,6 +271,11 @@ class MotionRequest:
             seq=int(head["seq"]),
             time=float(head["time"]),
             plan=plan,
+            with_groups=tuple(
+                GROUP_NAMES[k] if k < len(GROUP_NAMES) else f"#{k}"
+                for k in range(16)
+                if int(head["with_groups"]) >> k & 1
+            ),
         )
 
 

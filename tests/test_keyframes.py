@@ -177,12 +177,12 @@ class RecordingClient:
     def __init__(self):
         self.sent = []
 
-    def trajectory(self, group, times, postures, lease_s=0.5):
-        self.sent.append((group, times, postures, lease_s))
+    def trajectory(self, group, times, postures, lease_s=0.5, with_groups=()):
+        self.sent.append(((group, *with_groups), times, postures, lease_s))
         return len(self.sent)
 
 
-def test_play_sends_one_trajectory_per_group_leased_for_the_whole_motion():
+def test_play_sends_one_trajectory_moving_every_group_leased_for_the_whole_motion():
     m = keyframes_from_text(
         "name: look\ngroups: [right_arm, head]\nkeyframes:\n"
         "  - {time_s: 1.0, joints: {RSP: -0.4, NKY: 0.3}}\n"
@@ -191,11 +191,11 @@ def test_play_sends_one_trajectory_per_group_leased_for_the_whole_motion():
     start = {**HOME_ARM, "NKY": 0.0, "NK1": 0.0, "NK2": 0.0}
     client = RecordingClient()
     seqs = play(client, m, start, period_s=0.05)
-    assert seqs == {"right_arm": 1, "head": 2}
-    for group, times, postures, lease in client.sent:
-        assert lease >= m.duration_s and times[-1] == 2.0 and len(times) == len(postures) == 40
-        assert all(tuple(p) == GROUPS[group] for p in postures)
-    _, times, postures, _ = client.sent[1]
+    assert seqs == {"right_arm": 1, "head": 1} and len(client.sent) == 1
+    groups, times, postures, lease = client.sent[0]
+    assert groups == ("right_arm", "head")
+    assert lease >= m.duration_s and times[-1] == 2.0 and len(times) == len(postures) == 40
+    assert all(tuple(p) == GROUPS["right_arm"] + GROUPS["head"] for p in postures)
     at = {t: postures[int(np.argmin(np.abs(np.array(times) - t)))]["NKY"] for t in (1.0, 2.0)}
     assert at[1.0] == pytest.approx(0.3) and at[2.0] == pytest.approx(-0.3)
 

@@ -168,3 +168,50 @@ def test_status_reports_margins_and_owners(robot):
     assert bytes(st["owners"][6]) == b"test"
     # The foot FT sensors' centre of pressure agrees with the model's ZMP for a robot standing still.
     assert st["zmp_disagreement_m"] < 0.02
+
+
+def test_groups_moving_together_are_judged_as_one_whole_body_path(robot):
+    """An arm raised to the face while the head turns back: the arm's path alone, against the head
+    held where it starts, ends in the neck (refused, nothing moves); sent as one trajectory with the
+    head, the whole-body path clears, is accepted and both groups arrive together."""
+    s, sup, c = robot()
+    head0 = {"NKY": -0.32, "NK1": 0.42, "NK2": 0.25}
+    head1 = {"NKY": 0.0, "NK1": 0.0, "NK2": 0.0}
+    raised = arm(RSP=-1.51, RSR=-0.10, RSY=0.47, REB=-2.17)
+    assert answer_to(c, s, c.target("head", head0, lease_s=20.0)).verdict is Verdict.ACCEPTED
+    s.run(2.0)
+    start = arm()
+    t = np.linspace(0.1, 4.0, 40)
+    x = t / t[-1]
+
+    def between(a: dict[str, float], b: dict[str, float], k: float) -> dict[str, float]:
+        return {j: a[j] + k * (b[j] - a[j]) for j in a}
+
+    arm_alone = answer_to(c, s, c.trajectory("right_arm", t, [between(start, raised, k) for k in x], lease_s=20.0))
+    assert arm_alone.verdict is Verdict.REFUSED and arm_alone.guarantee is Guarantee.SELF_COLLISION
+    assert "NK2" in arm_alone.subject
+    s.run(0.5)
+    assert s.physics.data.joint("RSP").qpos[0] == pytest.approx(HOME_POSTURE.get("RSP", 0.0), abs=0.02)
+
+    together = [{**between(start, raised, k), **between(head0, head1, k)} for k in x]
+    a = answer_to(c, s, c.trajectory("right_arm", t, together, lease_s=20.0, with_groups=("head",)))
+    assert a.verdict in (Verdict.ACCEPTED, Verdict.SHAPED), a
+    assert "right_arm + head" in a.detail
+    s.run(t[-1] / (a.amount if a.verdict is Verdict.SHAPED else 1.0) + 1.0)
+    for j, v in {**raised, **head1}.items():
+        assert s.physics.data.joint(j).qpos[0] == pytest.approx(v, abs=0.03), j
+    assert sup.stats.vetoed_references == 0 and not s.falls.fell
+
+
+def test_a_companion_group_owned_by_another_requester_refuses_the_whole_trajectory(robot):
+    s, sup, c = robot()
+    other = SupervisorClient.open("gaze", s.namespace, clock=lambda: s.runner.now_s)
+    assert answer_to(other, s, other.target("head", {"NKY": 0.2, "NK1": 0.0, "NK2": 0.0}, lease_s=20.0)).verdict is (
+        Verdict.ACCEPTED
+    )
+    t = [0.5, 1.0]
+    points = [{**arm(RSP=-0.2 * k), "NKY": 0.0, "NK1": 0.0, "NK2": 0.0} for k in (1, 2)]
+    a = answer_to(c, s, c.trajectory("right_arm", t, points, lease_s=5.0, with_groups=("head",)))
+    assert a.verdict is Verdict.REFUSED and a.guarantee is Guarantee.OWNERSHIP and a.subject == "gaze"
+    s.run(1.5)
+    assert s.physics.data.joint("RSP").qpos[0] == pytest.approx(HOME_POSTURE.get("RSP", 0.0), abs=0.02)

@@ -38,7 +38,7 @@ def take(arb: Arbiter, now_s: float, req: MotionRequest) -> None:
     """What the supervisor does with an admitted target once its checks pass."""
     assert arb.admit(now_s, req) is None
     assert req.group is not None
-    arb.take_target(now_s, req, req.group, arb.postures_of(req, req.group)[-1])
+    arb.take_target(now_s, req, req.group, arb.postures_of(req, (req.group,))[-1])
 
 
 def test_an_owned_group_is_refused_to_another_requester_until_its_lease_runs_out(arbiter):
@@ -151,3 +151,44 @@ def test_a_hold_tells_only_the_owners_of_moving_groups(arbiter):
     assert [a.requester for a in told] == ["grasp"]
     assert told[0].detail == "motion of right_arm stopped: RSR and Body_Torso touch"
     np.testing.assert_array_equal(arbiter.goal, arbiter.reference)
+
+
+def trajectory(requester: str, with_groups: tuple[str, ...], **joints: float) -> MotionRequest:
+    return MotionRequest(
+        requester,
+        RequestKind.TRAJECTORY,
+        "right_arm",
+        np.array([0.5]),
+        posture(**joints),
+        seq=9,
+        with_groups=with_groups,
+    )
+
+
+def test_a_trajectory_s_companion_groups_cross_the_wire_and_are_admitted_like_its_own(arbiter):
+    req = trajectory("release", ("waist", "head"), RSP=-0.2, WST=0.1, NKY=0.1)
+    back = MotionRequest.from_bytes(req.to_bytes())
+    assert back.with_groups == ("waist", "head") and back.group == "right_arm"
+    assert arbiter.admit(0.0, back) is None
+    path = arbiter.postures_of(back, ("right_arm", "waist", "head"))
+    wst, nky = HUBO2PLUS_JOINTS.index("WST"), HUBO2PLUS_JOINTS.index("NKY")
+    assert path[-1][wst] == pytest.approx(0.1) and path[-1][nky] == pytest.approx(0.1)
+    assert arbiter.postures_of(back, ("right_arm",))[-1][wst] == 0.0  # alone, the waist holds
+
+
+def test_a_bad_companion_group_refuses_the_whole_request_naming_it(arbiter):
+    far = arbiter.admit(0.0, trajectory("release", ("head",), NKY=5.0))
+    assert far is not None and far.guarantee is Guarantee.JOINT_LIMITS and far.subject == "NKY"
+    take(arbiter, 0.0, target("gaze", group="head", NKY=0.1, lease_s=2.0))
+    owned = arbiter.admit(0.5, trajectory("release", ("head",)))
+    assert owned is not None and owned.guarantee is Guarantee.OWNERSHIP and owned.subject == "gaze"
+    arbiter.set_silent({"WST": "BNO0"})
+    silent = arbiter.admit(3.0, trajectory("release", ("waist",)))
+    assert silent is not None and silent.guarantee is Guarantee.BOARD and "BNO0" in silent.detail
+    as_target = MotionRequest("release", RequestKind.TARGET, "right_arm", np.zeros(1), posture(), with_groups=("head",))
+    refused = arbiter.admit(3.0, as_target)
+    assert refused is not None and refused.guarantee is Guarantee.INPUT and "TRAJECTORY" in refused.detail
+    unknown = MotionRequest.from_bytes(trajectory("release", ()).to_bytes())
+    unknown = MotionRequest(**{**unknown.__dict__, "with_groups": ("#15",)})
+    bad = arbiter.admit(3.0, unknown)
+    assert bad is not None and bad.guarantee is Guarantee.INPUT and "#15" in bad.detail
