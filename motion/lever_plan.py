@@ -39,12 +39,13 @@ PALM_FRAME = "rightPalm"
 PELVIS_FRAME = "Body_Hip"
 #: The lever valve's stop: the handle pushed straight down. A goal at or past STOP_REACHED_RAD is
 #: the stop itself: the push plans its arc STOP_OVERTRAVEL_RAD past it, so the hand's compliance
-#: and the angle's measuring error cannot leave the handle short of it (the stop holds the handle
+#: (the arm lags its command by up to about 5 deg of arc under a 30 N push) and the angle's
+#: measuring error (about 2 deg) cannot leave the handle short of it (the stop holds the handle
 #: and the push's admittance holds the force there), and the lever counts as at its stop from
 #: STOP_REACHED_RAD, the stop less what perception's angle is good to.
 STOP_RAD = math.pi / 2
 STOP_REACHED_RAD = math.radians(88.0)
-STOP_OVERTRAVEL_RAD = math.radians(3.0)
+STOP_OVERTRAVEL_RAD = math.radians(6.0)
 
 
 def arc_end(angle_goal: float) -> float:

@@ -21,7 +21,7 @@ it without a self-collision is kept; none: FAILURE, nothing moved) -> raise (a h
 below and behind it) -> over (hand pulled back above the handle) -> above (hand over the contact
 point) -> descend (until the wrist FT sees contact, or perception sees the lever start to turn) ->
 confirm (4 cm down and neither: the hand holds still for perception to look again) -> push (a
-goal at the lever's stop, 88 deg or more, is pushed along an arc planned 3 deg past the stop, and
+goal at the lever's stop, 88 deg or more, is pushed along an arc planned 6 deg past the stop, and
 is done once the lever is measured at 88 deg or more and the hand has run that arc or the stop has
 held it under the push force; any other goal is done within `angle_tolerance`) ->
 lift (hand off along the push line) -> retreat (hand back towards the robot) -> clear -> stand
@@ -74,6 +74,7 @@ from skills.push_lever_config import (
     MOVE_TIMEOUT_S,
     STALL_PROGRESS_RAD,
     STOP_SETTLE_S,
+    ARC_RUN_TOLERANCE_RAD,
     PushLeverParams,
 )
 from skills.push_lever_phases import HAND_CLEAR, STANDING_BACK, TRANSITIONS, Phase
@@ -371,12 +372,15 @@ class PushLever(StandingBack, Skill):
 
     def _pushed_home(self, now_s: float) -> bool:
         """Whether the push may end at a lever at its goal: any goal but the stop at once; the stop
-        once the hand has run its arc past it, or the lever has held the hand under most of the
-        push force for STOP_SETTLE_S (the stop holds it there)."""
+        once the hand, as measured, has run its arc past it, or the lever has held the hand under
+        most of the push force for STOP_SETTLE_S (the stop holds it there). The command having run
+        the arc is not enough: under the push force the arm lags its command by a few degrees of
+        arc, which would leave the handle short of the stop."""
         if self._planner.angle_goal <= math.radians(self.params.angle):
             return True
         held = now_s - self._progress[0] > STOP_SETTLE_S and self._senses.force > 0.8 * self._desired_force
-        return self._angle_cmd >= self._planner.angle_goal - 1e-3 or held
+        hand = self._senses.angle_arc
+        return (math.isfinite(hand) and hand >= self._planner.angle_goal - ARC_RUN_TOLERANCE_RAD) or held
 
     @property
     def _phase(self) -> Phase:

@@ -3,10 +3,13 @@ then the start posture, standing upright; a step that is refused or out of reach
 
 `StandingBack` is a part of `skills.push_lever.PushLever` (a mixin: it runs on the skill's own
 state, the lever's geometry, the push's command and the targets sent, and moves through its
-`_solve`, `_send`, `_hold` and `_go`). It decides nothing about the push itself.
+`_solve`, `_send`, `_hold` and `_go`). It decides nothing about the push itself, but for its
+outcome: once standing, a lever seen short of the push's goal fails the skill.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
@@ -66,6 +69,16 @@ class StandingBack:
         self._report(now_s)
         if self._failure is not None:
             return self.fail(self._failure)
+        # Seen at rest, the hand off it, the lever's angle is good to about a degree: better than
+        # the hand's arc or a look past the arm while pushing. Short of the goal, the push failed
+        # (and can be tried again from where the lever is), whatever the push's own measure said.
+        seen = self._senses.angle_seen
+        if self._senses.seen_fresh and seen < self._done_rad:
+            return self.fail(
+                f"the lever is seen at {math.degrees(seen):.2f} deg once the hand is off it, short of "
+                f"{math.degrees(self._done_rad):.1f} deg (asked {self.params.angle:g}; the push measured "
+                f"{self.figures.get('angle_turned_deg', 0.0) + math.degrees(self._angle_start):.1f} deg): standing again"
+            )
         return self.succeed(
             f"lever pushed to {self.figures['lever_angle_deg']:.1f} deg (asked {self.params.angle:g}), "
             f"mean push {self.figures.get('push_force_mean_n', 0.0):.0f} N, "

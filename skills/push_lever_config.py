@@ -43,6 +43,7 @@ FORCE_STEP_FRACTION = 0.25  # a stalled lever gets this fraction of push_force m
 #: At the stop the handle holds the hand and the admittance's force builds up: a lever seen at the
 #: stop that has not moved for this long under most of the push force is at it (the stop holds it).
 STOP_SETTLE_S = 0.5
+ARC_RUN_TOLERANCE_RAD = math.radians(1.0)  # the hand within this of its arc's end has run the arc
 FRESH_S = 0.5  # a lever estimate older than this is not a look at the lever now
 #: Where the hand waits while the robot stands up (robot frame: ahead, right, below the shoulder).
 CLEAR_HAND_M = np.array([0.20, -0.40, 0.80])

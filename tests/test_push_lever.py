@@ -191,7 +191,7 @@ def test_a_goal_it_does_not_take_fails_before_anything_moves(skill_sim):
 
 
 def test_the_push_plans_past_the_stop_and_only_a_goal_at_the_stop(robot):
-    """A goal at the stop (88 deg or more) gets an arc 3 deg past it, which the stop absorbs; a goal
+    """A goal at the stop (88 deg or more) gets an arc 6 deg past it, which the stop absorbs; a goal
     short of the stop is planned to the goal itself."""
     lever = LeverGeometry(
         np.array([0.45, -0.05, 0.2]),
@@ -215,7 +215,7 @@ def test_the_push_plans_past_the_stop_and_only_a_goal_at_the_stop(robot):
             ).angle_goal
         )
 
-    assert planned(90.0) == pytest.approx(93.0) and planned(88.0) == pytest.approx(93.0)
+    assert planned(90.0) == pytest.approx(96.0) and planned(88.0) == pytest.approx(96.0)
     assert planned(60.0) == pytest.approx(60.0)
 
 
