@@ -236,12 +236,17 @@ def test_ctrl_c_keeps_the_finished_worlds_and_says_how_to_resume(tmp_path):
         env=env,
         cwd=REPO,
     )
-    first = out / "worlds" / "seed0" / "entry.json"
-    deadline = time.monotonic() + 300
-    while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.2)
+    # Interrupted once the second world has started (the first is judged by then, with one job):
+    # waiting for the first world's files instead races the second, short world to its end.
+    assert proc.stdout is not None
+    seen = []
+    for line in proc.stdout:
+        seen.append(line)
+        if line.strip().startswith("started seed1"):
+            break
     proc.send_signal(signal.SIGINT)
-    stdout, stderr = proc.communicate(timeout=120)
+    rest, stderr = proc.communicate(timeout=120)
+    stdout = "".join(seen) + rest
     assert proc.returncode == 1, stderr
     assert [w["id"] for w in _worlds(out)] == ["seed0"]
     assert json.loads((out / "campaign.json").read_text())["totals"]["complete"] is False
