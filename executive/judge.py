@@ -124,7 +124,7 @@ def judge(result: dict[str, Any]) -> Verdict:
             f"an actuator at its force limit in {referee['torque_limit_cycles']} cycles "
             f"({_top(referee.get('torque_limit_actuators', {}))})",
             Cause.FORCE_LIMIT,
-            (None, None),
+            _most_cycles(referee.get("torque_limit_cycles_by_skill", {})),
         )
     kind = _valve_kind(result)
     if kind is not None and valve["requested_deg"] is not None:
@@ -215,6 +215,12 @@ def _culprit(result: dict[str, Any]) -> tuple[str | None, str | None]:
         if t["to"] == "failure":
             last_any = (kind, t["node"])
     return last_skill or last_any or (None, None)
+
+
+def _most_cycles(by_skill: dict[str, int]) -> tuple[str | None, str | None]:
+    """The skill that ran while most of the cycles counted happened (None if none did)."""
+    kind, cycles = max(by_skill.items(), key=lambda kv: kv[1], default=(None, 0))
+    return (kind, None) if cycles > 0 else (None, None)
 
 
 def _last_skill(result: dict[str, Any]) -> tuple[str | None, str | None]:

@@ -141,10 +141,9 @@ class _Figures:
         return out
 
 
-def cop_margin_by_skill(referee: Referee, executive: Executive, registry: Registry, end_s: float) -> dict[str, float]:
-    """The referee's least CoP margin (m) while each skill ran, by skill name, over all its runs
-    (the executive's history says when each skill's node ran)."""
-    least: dict[str, float] = {}
+def skill_spans(executive: Executive, registry: Registry, end_s: float) -> list[tuple[str, float, float]]:
+    """(skill kind, start, end) of every run of a skill's node, on the referee's clock (the
+    executive's history says when each node ran, in mission time; after a restart the two differ)."""
     started: dict[str, float] = {}
     spans = []
     for t in executive.history:
@@ -154,18 +153,33 @@ def cop_margin_by_skill(referee: Referee, executive: Executive, registry: Regist
             # straight from INVALID: it ended on its first tick
             spans.append((t.node, started.pop(t.node, t.time_s), t.time_s))
     spans += [(node, t0, end_s) for node, t0 in started.items()]
-    # history is in mission time; the referee's clock is this run's (they differ after a restart)
     shift = executive.mission_time(0.0)
+    out = []
     for node, t0, t1 in spans:
         t0, t1 = max(0.0, t0 - shift), t1 - shift
-        if t1 < t0:
-            continue
         kind = executive.nodes[node].kind
         spec = registry.get(kind)
-        margin = referee.min_cop_margin_between(t0, t1) if spec is not None and spec.kind == "skill" else None
+        if t1 >= t0 and spec is not None and spec.kind == "skill":
+            out.append((kind, t0, t1))
+    return out
+
+
+def cop_margin_by_skill(referee: Referee, spans: list[tuple[str, float, float]]) -> dict[str, float]:
+    """The referee's least CoP margin (m) while each skill ran, by skill name, over all its runs."""
+    least: dict[str, float] = {}
+    for kind, t0, t1 in spans:
+        margin = referee.min_cop_margin_between(t0, t1)
         if margin is not None:
             least[kind] = round(min(least.get(kind, math.inf), margin), 4)
     return dict(sorted(least.items()))
+
+
+def torque_limit_cycles_by_skill(referee: Referee, spans: list[tuple[str, float, float]]) -> dict[str, int]:
+    """The cycles with an actuator at its force limit while each skill ran, by skill name."""
+    cycles: dict[str, int] = {}
+    for kind, t0, t1 in spans:
+        cycles[kind] = cycles.get(kind, 0) + referee.torque_limit_cycles_between(t0, t1)
+    return dict(sorted(cycles.items()))
 
 
 def run_mission(
@@ -351,6 +365,7 @@ def _execute(
     requested = requested_turn_deg(mission.root)
     sup = session.supervisor
     throw = referee.throw_figures(world.robot.start.yaw_deg)
+    spans = skill_spans(executive, registry, now)
     result = RunResult(
         outcome=outcome,
         reason=reason,
@@ -386,7 +401,8 @@ def _execute(
             },
             "referee": {
                 **referee.figures(),
-                "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, executive, registry, now),
+                "min_cop_margin_by_skill_m": cop_margin_by_skill(referee, spans),
+                "torque_limit_cycles_by_skill": torque_limit_cycles_by_skill(referee, spans),
             },
             "bus": figures.bus_figures(session.low_level.daemon if session.low_level is not None else None),
             **({"throw": throw} if throw is not None else {}),

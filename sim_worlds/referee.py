@@ -97,6 +97,7 @@ class Referee:
         self.min_cop_margin_m = math.inf
         self._times: list[float] = []  # every cycle with support: when, and the CoP's margin then
         self._margins: list[float] = []
+        self._saturated_times: list[float] = []  # every cycle with an actuator at its force limit
         self.self_collision_cycles = 0
         self.self_collision_pairs: dict[str, int] = {}
         self.hand_contact_cycles = 0
@@ -156,6 +157,7 @@ class Referee:
         saturated = self._limited & (np.abs(d.actuator_force) >= _SATURATED * np.abs(m.actuator_forcerange[:, 1]))
         if saturated.any():
             self.torque_limit_cycles += 1
+            self._saturated_times.append(now_s)
             for a in np.flatnonzero(saturated):
                 name = m.actuator(int(a)).name
                 self.torque_limit_actuators[name] = self.torque_limit_actuators.get(name, 0) + 1
@@ -238,6 +240,11 @@ class Referee:
         lo = max(int(np.searchsorted(t, start_s, "right")) - 1, 0)
         hi = int(np.searchsorted(t, end_s, "right"))
         return float(min(self._margins[lo:hi])) if hi > lo else None
+
+    def torque_limit_cycles_between(self, start_s: float, end_s: float) -> int:
+        """The cycles from `start_s` to `end_s` (s, both included) with an actuator at its force limit."""
+        t = np.asarray(self._saturated_times)
+        return int(np.searchsorted(t, end_s, "right") - np.searchsorted(t, start_s, "left"))
 
     def _sole_corners(self, body: str) -> np.ndarray:
         """The sole boxes' bottom corners, world x-y."""

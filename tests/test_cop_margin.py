@@ -1,5 +1,5 @@
-"""result.json's least centre-of-pressure margin per skill: the referee's series of margins cut by
-the executive's history of which skill ran when."""
+"""result.json's least centre-of-pressure margin and force-limit cycles per skill: the referee's
+series cut by the executive's history of which skill ran when."""
 
 from __future__ import annotations
 
@@ -50,6 +50,25 @@ def test_the_result_gives_the_least_cop_margin_of_each_skill_that_ran(tmp_path):
     # standing still at home: the centre of pressure well inside the soles, and no lower than the
     # run's least (which also covers the wait and the hold after the mission)
     assert referee["min_cop_margin_m"] <= by_skill["home"] and by_skill["home"] > 0.03
+    assert referee["torque_limit_cycles_by_skill"] == {"home": 0}
+
+
+def test_the_referee_counts_force_limit_cycles_in_a_window():
+    """An arm actuator driven far from where the arm is saturates: the cycles are counted in the
+    window they fell in, and only there."""
+    physics = Physics(build_scene(world_from_text("valve: null\n")))
+    m, d = physics.model, physics.data
+    referee = Referee(physics)
+    rsp = m.actuator("RSP").id
+    for k in range(30):
+        d.ctrl[rsp] = -2.5 if 10 <= k < 20 else d.qpos[m.jnt_qposadr[m.joint("RSP").id]]
+        mujoco.mj_step(m, d)
+        referee.step(0.001 * k)
+    saturated = referee.torque_limit_cycles
+    assert saturated >= 5 and referee.torque_limit_actuators.get("RSP") == saturated
+    assert referee.torque_limit_cycles_between(0.010, 0.029) == saturated
+    assert referee.torque_limit_cycles_between(0.0, 0.0095) == 0
+    assert referee.torque_limit_cycles_between(0.0, 0.029) == saturated
 
 
 def _every_sole_corner(m: mujoco.MjModel, d: mujoco.MjData) -> np.ndarray:

@@ -94,6 +94,17 @@ def test_any_actuator_at_its_force_limit_fails_the_run(stand):
     verdict = judge(stand)
     assert not verdict.ok and verdict.causes == (Cause.FORCE_LIMIT,)
     assert verdict.reasons == ("an actuator at its force limit in 1 cycles (RKN 1)",)
+    assert verdict.failure.skill is None  # an older result: no cycles by skill
+
+
+def test_a_force_limit_is_laid_to_the_skill_that_ran_through_most_of_its_cycles(stand):
+    stand["referee"]["torque_limit_cycles"] = 29
+    stand["referee"]["torque_limit_actuators"] = {"RSP": 18, "RWP": 15}
+    stand["referee"]["torque_limit_cycles_by_skill"] = {"grasp": 4, "turn_valve": 25, "release": 0}
+    verdict = judge(stand)
+    assert verdict.causes == (Cause.FORCE_LIMIT,) and verdict.failure.skill == "turn_valve"
+    stand["referee"]["torque_limit_cycles_by_skill"] = {"grasp": 0}  # between skills only
+    assert judge(stand).failure.skill is None
 
 
 def test_refusals_are_counted_but_do_not_fail_a_run(stand):
