@@ -17,6 +17,7 @@ import json
 import sys
 from pathlib import Path
 
+from benchmarks.bench_missions import out_dir
 from benchmarks.results import BENCHMARKS_DIR, Report, Table
 from executive.campaign_report import rate_text, wilson_95
 from executive.campaign_store import load_campaign
@@ -43,15 +44,6 @@ def campaign_argv(argv: list[str]) -> list[str]:
     return args
 
 
-def _out(args: list[str]) -> Path:
-    for i, a in enumerate(args):
-        if a == "--out":
-            return Path(args[i + 1])
-        if a.startswith("--out="):
-            return Path(a.split("=", 1)[1])
-    raise ValueError("no --out")
-
-
 def _result(out: Path, result: str | None) -> dict:
     path = out / result if result else None
     return json.loads(path.read_text()) if path is not None and path.exists() else {}
@@ -65,7 +57,7 @@ def _lost(result: dict) -> int:
 def main(argv: list[str]) -> int:
     args = campaign_argv(argv)
     code = hubo_drc(args)
-    out = _out(args)
+    out = out_dir(args)
     campaign = load_campaign(out)
     t = campaign.totals
     rows, lost_total, pushes_total, sent_total = [], 0, 0, 0

@@ -43,7 +43,7 @@ def campaign_argv(argv: list[str]) -> list[str]:
 
 
 def out_dir(args: list[str]) -> Path:
-    """The campaign's OUT from its argument list (as `campaign_argv` made it)."""
+    """A campaign's OUT from its `hubo-drc campaign` argument list (the default OUT without one)."""
     for k, a in enumerate(args):
         if a == "--out":
             return Path(args[k + 1])
