@@ -191,9 +191,9 @@ class Arbiter:
             )
         group = req.group
         g = self.groups[group]
-        if g.owner and g.owner != req.requester and now_s < g.lease_until:
-            owned = f"{group} is owned by {g.owner!r} for {g.lease_until - now_s:.2f} s more"
-            return self.refuse(req.seq, req.requester, Breach(Guarantee.OWNERSHIP, owned, g.owner))
+        owned = self._owned_by_another(now_s, req, group)
+        if owned is not None:
+            return self.refuse(req.seq, req.requester, owned)
         if req.kind is RequestKind.CANCEL:
             self.hold_group(group)
             g.release()
@@ -206,10 +206,8 @@ class Arbiter:
             return self.refuse(
                 req.seq, req.requester, Breach(Guarantee.ESTOP, "the supervisor is e-stopped; send RESET first")
             )
-        blocked = self.silent_joint(group)
-        if blocked is not None:
-            joint, board = blocked
-            silent = Breach(Guarantee.BOARD, f"board {board} is silent (no encoder for {joint}): {group} holds", board)
+        silent = self._silent_board(group)
+        if silent is not None:
             return self.refuse(req.seq, req.requester, silent, group, stop)
         problem = self.validate(req, group)
         if problem is not None:
@@ -231,16 +229,21 @@ class Arbiter:
             return Breach(
                 Guarantee.INPUT, f"unknown joint group {group!r} in with_groups; groups: {', '.join(GROUP_NAMES)}"
             )
+        return self._owned_by_another(now_s, req, group) or self._silent_board(group) or self.validate(req, group)
+
+    def _owned_by_another(self, now_s: float, req: MotionRequest, group: str) -> Breach | None:
         g = self.groups[group]
         if g.owner and g.owner != req.requester and now_s < g.lease_until:
-            return Breach(
-                Guarantee.OWNERSHIP, f"{group} is owned by {g.owner!r} for {g.lease_until - now_s:.2f} s more", g.owner
-            )
+            owned = f"{group} is owned by {g.owner!r} for {g.lease_until - now_s:.2f} s more"
+            return Breach(Guarantee.OWNERSHIP, owned, g.owner)
+        return None
+
+    def _silent_board(self, group: str) -> Breach | None:
         blocked = self.silent_joint(group)
-        if blocked is not None:
-            joint, board = blocked
-            return Breach(Guarantee.BOARD, f"board {board} is silent (no encoder for {joint}): {group} holds", board)
-        return self.validate(req, group)
+        if blocked is None:
+            return None
+        joint, board = blocked
+        return Breach(Guarantee.BOARD, f"board {board} is silent (no encoder for {joint}): {group} holds", board)
 
     def set_silent(self, silent: dict[str, str]) -> list[Answer]:
         """The joints silent boards drive now (joint -> board): a group with a newly silent joint
