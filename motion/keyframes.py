@@ -100,14 +100,17 @@ class JointTrajectory:
         cols = [self.joint_names.index(j) for j in names]
         return [{j: float(row[c]) for j, c in zip(names, cols)} for row in self.positions]
 
-    def for_group(self, group: str) -> tuple[list[float], list[dict[str, float]]]:
-        """(times, postures) of one group, the arguments of `SupervisorClient.trajectory`."""
-        if group not in GROUPS:
-            raise ValueError(f"unknown joint group {group!r}; groups: {', '.join(GROUP_NAMES)}")
-        missing = [j for j in GROUPS[group] if j not in self.joint_names]
-        if missing:
-            raise ValueError(f"the trajectory does not move {group} (no {', '.join(missing)})")
-        return [float(t) for t in self.times_s], self.postures(GROUPS[group])
+    def for_groups(self, groups: Sequence[str]) -> tuple[list[float], list[dict[str, float]]]:
+        """(times, postures) of the groups' joints, the arguments of `SupervisorClient.trajectory`."""
+        joints: list[str] = []
+        for group in groups:
+            if group not in GROUPS:
+                raise ValueError(f"unknown joint group {group!r}; groups: {', '.join(GROUP_NAMES)}")
+            missing = [j for j in GROUPS[group] if j not in self.joint_names]
+            if missing:
+                raise ValueError(f"the trajectory does not move {group} (no {', '.join(missing)})")
+            joints += GROUPS[group]
+        return [float(t) for t in self.times_s], self.postures(joints)
 
 
 class QuinticSpline:
@@ -328,9 +331,6 @@ def play(
     traj = motion.trajectory(start, period_s, robot)
     lease = motion.duration_s + 1.0 if lease_s is None else lease_s
     groups = tuple(motion.groups)
-    times = traj.for_group(groups[0])[0]
-    for g in groups[1:]:
-        traj.for_group(g)  # every group's joints are in the trajectory
-    postures = traj.postures([j for g in groups for j in GROUPS[g]])
+    times, postures = traj.for_groups(groups)
     seq = client.trajectory(groups[0], times, postures, lease_s=lease, with_groups=groups[1:])
     return dict.fromkeys(groups, seq)
