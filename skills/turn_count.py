@@ -24,12 +24,13 @@ REST_SPREAD_RAD = math.radians(1.5)
 #: Of the turns a reading allows modulo the spoke pitch, only those in that window are the wheel's;
 #: a slipping hand's travel would otherwise pick a pitch too many.
 REST_MARGIN_RAD = math.radians(12.0)
-#: The arm's and the grip's compliance: the hand ends an arc short of the posture it was sent to,
-#: by the deflection that holds the wheel's resistance (the wheel stops when the push drops below
-#: its friction), whatever the arc's length. The planned arc is what is left plus that lag, read at
-#: rest after each arc (before the first, LAG_PRIOR_RAD: 2.7 deg measured at 15 N on the rim), at
-#: most LAG_MAX_RAD: one reading a few degrees off must not make the last arc overshoot.
-LAG_PRIOR_RAD = math.radians(3.0)
+#: The arm's and the grip's compliance: the hand ends an arc off the posture it was sent to, by the
+#: deflection that holds the wheel's resistance (the wheel stops when the push drops below its
+#: friction), whatever the arc's length: short of it on most arcs and past it on some. The planned
+#: arc is what is left plus that lag, read at rest after each arc, of either sign, within LAG_MAX_RAD: one
+#: reading a few degrees off must not make the last arc overshoot. Before the first reading there
+#: is no telling which way the arm errs: no lag.
+LAG_PRIOR_RAD = 0.0
 LAG_MAX_RAD = math.radians(15.0)
 #: Arcs shorter than this do not recalibrate the lag and the turn per hand travel: a few degrees of
 #: travel are the grip's compliance more than the wheel's turn.
@@ -129,7 +130,7 @@ class TurnCount:
         result = RestCount(total is not None, wheel, self.hand_since_rest, slipped)
         if total is not None:
             if not held and not slipped and self.arc_since_rest > CALIBRATION_ARC_RAD:
-                self.lag = min(max(self.arc_since_rest - wheel, 0.0), LAG_MAX_RAD)
+                self.lag = min(max(self.arc_since_rest - wheel, -LAG_MAX_RAD), LAG_MAX_RAD)
                 self.hand_ratio = min(max(wheel / self.hand_since_rest, 0.5), 1.1)
             self.at_rest, self.turned, self.confirmed = total, total, True
         else:
