@@ -2,7 +2,8 @@
 by the fingers' friction, and checked.
 
 Sequence, per attempt: the hand to a pre-grasp pose standing off the rim at the grasp point (an IK
-posture sent as targets); then PBVS to the grasp pose: s is the grasp site's pose, measured from
+posture, reached by a way judged against the perceived valve and obstacles and by the supervisor's
+checks: `skills.arm_route`); then PBVS to the grasp pose: s is the grasp site's pose, measured from
 the joints in the odometry frame, s* the grasp pose on the rim, e = s - s* as (t, theta u), and the
 commanded pose moves by v = -lambda e (L = I for a pose error in the same frame, so L+ e = e), its
 speed capped. The head keeps the valve in view through the IK's gaze task. Then the fingers close,
@@ -40,6 +41,8 @@ import numpy as np
 import pinocchio as pin
 
 from perception.tracker import ValveEstimate
+from motion.body_checks import BodyChecks
+from skills.arm_route import RouteTo, arm_limits
 from skills.blackboard import BlackboardContract
 from skills.hand import (
     FINGERS_CLOSED,
@@ -54,6 +57,8 @@ from skills.hand import (
 from skills.params import param
 from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
+from skills.surroundings import surroundings
+from supervisor.otg import JointLimits
 
 #: The servo's command leads the measured grasp site by at most this: the arm's sag under its own
 #: weight is 2-4 mm at the hand (what the servo converges with), and a lead beyond it is the
@@ -62,6 +67,13 @@ from skills.skill import Skill, SkillStatus
 #: robot's CoP onto its heels or one sole unloaded.
 MAX_LEAD_M = 0.008
 MAX_LEAD_RAD = math.radians(4.0)
+#: The way to the pre-grasp goes at this share of the joints' speed, acceleration and jerk limits.
+ROUTE_SPEED_SCALE = 0.6
+#: The fingers close on the rim at this share of their speed: at full speed they strike the tube,
+#: and the blow, passed on by the stiff arm to the wheel and back into the robot, swings the centre
+#: of pressure by several centimetres within a few hundredths of a second. At half speed they are
+#: closed within close_time all the same.
+CLOSE_SPEED_SCALE = 0.5
 #: Goal keys the skill takes (all optional): the blackboard's valve (used when perception has no
 #: estimate of its own at the start) and where on the rim to grasp.
 GOAL_KEYS = ("valve", "rim_angle_deg")
@@ -70,7 +82,8 @@ GOAL_KEYS = ("valve", "rim_angle_deg")
 class Phase(enum.StrEnum):
     """An attempt's phases; a miss in any of them starts the next attempt at look."""
 
-    LOOK = "look"  # the rim fixed, the pre-grasp posture solved and sent
+    LOOK = "look"  # the rim fixed, the pre-grasp posture solved
+    ROUTE = "route"  # the way to it judged (searched, where the straight one is not clear) and sent
     PREGRASP = "pregrasp"  # the hand off the rim; the fingers open there
     SERVO = "servo"  # PBVS onto the rim
     CLOSE = "close"  # the fingers close on it
@@ -78,7 +91,8 @@ class Phase(enum.StrEnum):
 
 
 TRANSITIONS: dict[Phase, tuple[Phase, ...]] = {
-    Phase.LOOK: (Phase.PREGRASP,),
+    Phase.LOOK: (Phase.ROUTE,),
+    Phase.ROUTE: (Phase.PREGRASP, Phase.LOOK),
     Phase.PREGRASP: (Phase.SERVO, Phase.LOOK),
     Phase.SERVO: (Phase.CLOSE, Phase.LOOK),
     Phase.CLOSE: (Phase.PULL, Phase.LOOK),
@@ -172,6 +186,7 @@ class Grasp(Skill):
         self.phases = PhaseMachine(TRANSITIONS, Phase.LOOK)
         self._handlers = {
             Phase.LOOK: self._tick_look,
+            Phase.ROUTE: self._tick_route,
             Phase.PREGRASP: self._tick_pregrasp,
             Phase.SERVO: self._tick_servo,
             Phase.CLOSE: self._tick_close,
@@ -186,6 +201,9 @@ class Grasp(Skill):
         self.spokes_before: tuple[float, int] | None = None  # (spoke angle, count) before the hand touched
         self.pregrasp_joints: dict[str, float] | None = None  # the last pre-grasp posture sent
         self.m: Manipulator | None = None
+        self._body: BodyChecks | None = None  # the supervisor's checks, built for the first route
+        self._limits: JointLimits | None = None
+        self.route: RouteTo | None = None  # the way to the pre-grasp being judged
         self.first_posture: dict[str, float] | None = None
         self.attempt = 0
         self.miss_reasons: list[str] = []
@@ -308,8 +326,21 @@ class Grasp(Skill):
                 f"{self.params.pregrasp:g} m off the rim, is out of the arm's reach"
             )
         self.pregrasp_joints = dict(res.joints)
-        self.m.send_posture(res, speed_scale=0.6)
-        self.phases.advance(Phase.PREGRASP, now_s, "the pre-grasp posture sent")
+        if self._body is None:
+            self._body, self._limits = BodyChecks(self.ctx.robot), arm_limits(self.m)
+        around = surroundings(self.ctx, self.m, state, now_s)
+        self.route = RouteTo(self.m, self._body, around, state, res.joints, ROUTE_SPEED_SCALE, self._limits)
+        self.phases.advance(Phase.ROUTE, now_s, "the pre-grasp posture solved")
+        return self._tick_route(now_s, state)
+
+    def _tick_route(self, now_s: float, state: np.ndarray) -> SkillStatus:
+        route = self.route.step()
+        if route is None:
+            return SkillStatus.RUNNING
+        if isinstance(route, str):
+            return self._miss(f"no way to the pre-grasp: {route}", now_s)
+        self.figures.update(pregrasp_way=route.name, pregrasp_clearance_m=round(route.clearance_m, 3))
+        self.phases.advance(Phase.PREGRASP, now_s, f"the way to the pre-grasp sent ({route.name})")
         return SkillStatus.RUNNING
 
     def _tick_pregrasp(self, now_s: float, state: np.ndarray) -> SkillStatus:
@@ -337,7 +368,7 @@ class Grasp(Skill):
             self.figures["servo_error_mm"] = round(float(np.linalg.norm(e[:3])) * 1e3, 2)
             self.figures["servo_error_deg"] = round(math.degrees(float(np.linalg.norm(e[3:]))), 2)
             self.figures.setdefault("servo_s", round(self.phases.elapsed(now_s), 2))
-            self.m.fingers(FINGERS_CLOSED)
+            self.m.fingers(FINGERS_CLOSED, speed_scale=CLOSE_SPEED_SCALE)
             self.phases.advance(Phase.CLOSE, now_s, "the servo converged")
             return SkillStatus.RUNNING
         self._servo_step(e, measured, state)

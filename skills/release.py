@@ -29,13 +29,13 @@ import pinocchio as pin
 from lowlevel.joints import HOME_POSTURE
 from motion.arm_path import PathSearch, timed
 from motion.body_checks import BodyChecks, stand_of
-from motion.clearance import Solid, Solids, ValveShape
 from motion.release_plan import LINE_STEP_M, WAY_HOME_CLEARANCE_M, Move, ReleasePlanner, ReleaseScene
 from skills.blackboard import BlackboardContract
 from skills.hand import FINGERS_OPEN, PELVIS_FRAME, Manipulator, finger_positions, measured_joints
 from skills.params import param
 from skills.phases import PhaseMachine
 from skills.skill import Skill, SkillStatus
+from skills.surroundings import surroundings
 from supervisor.otg import JointLimits, limits_from_mjcf
 from supervisor.requests import GROUPS
 
@@ -65,17 +65,6 @@ class ReleaseParams:
 BACKOFF_SPEED_M_S = 0.06
 VIA_SPEED_M_S = 0.08
 LINE_SETTLE_S = 0.4
-#: Obstacle-map voxels this near the valve's solid are the valve itself and the estimate's error
-#: (m). Those about a wheel's axis within MOUNT_BEYOND_RIM_M of its rim, from behind it to
-#: WORKED_IN_FRONT_M in front, are its wall, panel or stand, and the space the hand has just turned
-#: it in, known free: the fingers wrap behind the rim, 2-3 cm from a wall or panel, where the map
-#: cannot tell the mount from the rim. The valve is judged by its estimate; what stands further
-#: out (a box beside the wheel, half a metre from its axis) stays an obstacle.
-VALVE_VOXELS_M = 0.06
-MOUNT_BEYOND_RIM_M = 0.15
-WORKED_IN_FRONT_M = 0.25
-#: Voxels farther than this from the pelvis are out of the arm's reach (m).
-REACH_M = 1.2
 #: The planner judges about this many edges a tick (about 7 ms of CPU each with the supervisor's
 #: checks: some 40 ms of a 20 Hz tick), the arm held still meanwhile: a thousand edges take 8 s so.
 PLAN_EDGES_PER_TICK = 6
@@ -200,10 +189,11 @@ class Release(Skill):
 
     def _scene(self, now_s: float, state: np.ndarray) -> ReleaseScene:
         """Where the arm is and what is around it (the IK's robot frame), and how the robot stands."""
-        _, shape_robot, solids = self._surroundings(now_s, state)
+        around = surroundings(self.ctx, self.m, state, now_s)
+        self.figures["obstacle_voxels"] = around.voxels
         here = measured_joints(state)
         site = self.m.ik.robot_from_odom(state) * self.m.site_pose(state)
-        return ReleaseScene(here, site, shape_robot, solids, stand_of(state, here, self._plan().body.balance))
+        return ReleaseScene(here, site, around.valve, around.solids, stand_of(state, here, self._plan().body.balance))
 
     def _send_line(self, line: list[dict[str, float]], speed_m_s: float) -> None:
         """Send the line's postures as one trajectory; the phase ends LINE_SETTLE_S after its last."""
@@ -298,37 +288,6 @@ class Release(Skill):
         fingers) as they are."""
         safe = {j for g in SAFE_GROUPS for j in GROUPS[g]}
         return {j: (HOME_POSTURE.get(j, 0.0) if j in safe else v) for j, v in posture.items()}
-
-    def _surroundings(self, now_s: float, state: np.ndarray) -> tuple[ValveShape | None, ValveShape | None, Solid]:
-        """The valve's solid as perception saw it (odometry frame; None without an estimate), the
-        same in the IK's robot frame, and there the valve with what else the head camera saw within
-        reach: what the arm must keep clear of. One estimate and one pelvis FK per planning step."""
-        shape = self._valve_shape(now_s)
-        T = self.m.ik.robot_from_odom(state)
-        pelvis = self.ctx.odometry.frame_pose(state, PELVIS_FRAME).translation
-        exclude = (
-            None
-            if shape is None
-            else (
-                lambda pts: (
-                    (shape.distance(pts) < VALVE_VOXELS_M) | shape.around(pts, MOUNT_BEYOND_RIM_M, WORKED_IN_FRONT_M)
-                )
-            )
-        )
-        seen = self.ctx.perception.obstacles.snapshot(pelvis, REACH_M, exclude)
-        self.figures["obstacle_voxels"] = len(seen)
-        cloud = seen.moved(T)
-        shape_robot = None if shape is None else shape.moved(T)
-        return shape, shape_robot, Solids((cloud,) if shape_robot is None else (shape_robot, cloud))
-
-    def _valve_shape(self, now_s: float) -> ValveShape | None:
-        """The valve's solid as perception last saw it (odometry frame), None without an estimate.
-
-        The tracker's estimate, however old: the valve does not move, and an arm close to it hides it."""
-        est = self.ctx.perception.tracker.estimate(now_s)
-        if est is None or (est.kind == "lever" and est.direction is None):
-            return None
-        return ValveShape.of_estimate(est)
 
     def _towards_valve(self, state: np.ndarray, scene: ReleaseScene) -> np.ndarray:
         """A lever has no face normal: the horizontal way from the pelvis to the hand (robot frame)."""

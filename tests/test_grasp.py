@@ -8,14 +8,18 @@ import math
 import numpy as np
 import pytest
 
+from executive.sim_session import CONTROL_PERIOD_S
+from sim_worlds.lockstep import ORDER_OBSERVER
+from sim_worlds.referee import Referee
 from skills.grasp import Grasp
 
 #: The default wheel (r 0.19 m at 1.02 m), the robot standing with its centre 0.5 m ahead.
-FRONT_OF_WHEEL = """
+WHEEL_AHEAD = """
 name: in_front_of_wheel
-valve: {{type: wheel, position: [1.6, 0.0, 1.02], yaw_deg: 180, radius_m: 0.19, resistance_n: {resistance}}}
+valve: {{type: wheel, position: [1.6, 0.0, {height}], yaw_deg: 180, radius_m: {radius}, resistance_n: {resistance}}}
 robot: {{start: {{x: 1.1, y: 0.0, yaw_deg: 0.0}}}}
 """
+FRONT_OF_WHEEL = WHEEL_AHEAD.replace("{height}", "1.02").replace("{radius}", "0.19")
 
 
 def rim_distance_m(sim) -> float:
@@ -71,6 +75,35 @@ def test_every_attempt_missing_fails_with_the_reasons(skill_sim):
     assert "closed on nothing" in run.reason and "1 attempts" in run.reason
     assert "pull did not load the wrist" in run.reason
     assert not run.fell
+
+
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
+def test_the_way_up_to_a_wheel_above_the_shoulder_leaves_it_untouched(skill_sim):
+    """A small wheel at 1.20 m (the top of random_world's range): the pre-grasp posture's straight
+    joint-space profile swings the hand up through the rim, so the way there is judged against the
+    perceived wheel and planned around it; the wheel does not move until the servo brings the hand
+    onto it, and no actuator reaches its force limit."""
+    sim = skill_sim(text=WHEEL_AHEAD.format(resistance=15, height=1.20, radius=0.145))
+    before = sim.truth.valve_angle_deg()
+    moved: list[float] = []
+
+    class Watched(Grasp):
+        def on_tick(self, now_s):
+            status = super().on_tick(now_s)
+            if self.phase.value in ("look", "route", "pregrasp"):
+                moved.append(abs(sim.truth.valve_angle_deg() - before))
+            return status
+
+    referee = Referee(sim.session.physics)
+    sim.session.runner.add(referee, CONTROL_PERIOD_S, ORDER_OBSERVER)
+    run = sim.run(Watched(sim.ctx), timeout_s=40)
+    figures = referee.figures()
+    assert run.succeeded, run.reason
+    assert moved and max(moved) < 0.5, max(moved)
+    assert figures["torque_limit_cycles"] == 0, figures
+    assert figures["self_collision_cycles"] == 0, figures
+    assert run.figures["pregrasp_clearance_m"] > 0.0, run.figures
+    assert not run.refusals, run.refusals
 
 
 def test_bad_parameters_and_goals_are_refused(skill_sim):
