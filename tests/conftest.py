@@ -20,6 +20,13 @@ from supervisor.self_collision import SelfCollisionGuard  # noqa: E402
 from tests.channel_helpers import Namespace, unlink_all  # noqa: E402
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """The slow end-to-end runs first, in their files' order, then the rest: with two workers, a
+    mission of minutes that starts last is the whole suite's tail, while the many short tests fill
+    in around the long ones."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture(scope="module")
 def robot() -> RobotModel:
     """The Hubo2+ model the supervisor and skills use (Pinocchio, from the MJCF)."""
