@@ -5,7 +5,7 @@ thing standing beside it.
 The valve is perception's estimate (a wheel as its solid disk, rim tube included; a lever as a
 capsule along its handle); what else the head camera saw is perception's obstacle map (voxels,
 `perception.obstacle_map.ObstacleCloud`); `Solids` is the union of such solids. The arm is a
-handful of its frames (elbow, wrist, palm, grasp site, finger tips) and points along the forearm;
+handful of its frames (elbow, wrist, palm, grasp site, fingers) and points along the upper arm and forearm;
 the move is the straight line in joint space between two postures, which the supervisor follows
 when it is sent as a trajectory.
 It computes distances only: it sends nothing and reads no simulator state.
@@ -21,7 +21,9 @@ from typing import Protocol
 import numpy as np
 import pinocchio as pin
 
-#: The arm's points judged, per hand: the elbow, and the hand where it is widest and reaches furthest.
+#: The arm's points judged, per hand: the elbow, and the hand where it is widest and reaches
+#: furthest, each finger at its middle joint as well as its tip (an open hand beside a rim tube
+#: has the tube between its palm and its finger tips, centimetres from both).
 ARM_FRAMES = {
     side: (
         f"Body_{s}EP",
@@ -32,12 +34,21 @@ ARM_FRAMES = {
         f"{side}IndexTip",
         f"{side}MiddleTip",
         f"{side}PinkyTip",
+        f"{side}ThumbMedial",
+        f"{side}IndexMedial",
+        f"{side}MiddleMedial",
+        f"{side}PinkyMedial",
     )
     for side, s in (("right", "R"), ("left", "L"))
 }
-#: Points this many along the forearm (elbow to wrist, both ends excluded): a box's corner can
-#: meet the forearm's middle (0.2 m long) where neither end comes near it.
-FOREARM_POINTS = 3
+#: Links judged along their length as well, per hand: (name, from frame, to frame), each at
+#: LINK_POINTS points between its ends (both excluded): a box's corner or a rim can meet the middle
+#: of a forearm (0.2 m) or an upper arm (0.16 m) where neither end comes near it.
+ARM_LINKS = {
+    side: (("upper arm", f"Body_{s}SY", f"Body_{s}EP"), ("forearm", f"Body_{s}EP", f"Body_{s}WP"))
+    for side, s in (("right", "R"), ("left", "L"))
+}
+LINK_POINTS = 3
 #: A wheel's rim tube and a lever's handle, as thick as the largest the worlds have (m): the
 #: estimate does not measure them.
 WHEEL_HALF_THICKNESS_M = 0.02
@@ -147,18 +158,25 @@ def sweep(
     data: the caller's own `robot.model.createData()` to compute in (making one costs tens of ms,
     far more than a sweep: a planner judging many moves keeps one).
     """
-    frames = ARM_FRAMES[hand]
-    names = (*frames, *(f"forearm {k + 1}/{FOREARM_POINTS + 1}" for k in range(FOREARM_POINTS)))
+    frames, links = ARM_FRAMES[hand], ARM_LINKS[hand]
+    names = (
+        *frames,
+        *(f"{link} {k + 1}/{LINK_POINTS + 1}" for link, _, _ in links for k in range(LINK_POINTS)),
+    )
     ids = [robot.frame_id(f) for f in frames]
-    along = np.arange(1, FOREARM_POINTS + 1)[:, None] / (FOREARM_POINTS + 1)
+    ends = [(robot.frame_id(a), robot.frame_id(b)) for _, a, b in links]
+    along = np.arange(1, LINK_POINTS + 1)[:, None] / (LINK_POINTS + 1)
     a, b = ik_model.configuration(start), ik_model.configuration(end)
     data = robot.model.createData() if data is None else data
     at = np.linspace(0.0, 1.0, samples)
     pts = []
     for s in at:
         pin.framesForwardKinematics(robot.model, data, ik_model.full_configuration(a + s * (b - a)))
-        p = np.array([data.oMf[i].translation for i in ids])
-        pts.append(np.vstack([p, p[0] + along * (p[1] - p[0])]))
+        p = [np.array([data.oMf[i].translation for i in ids])]
+        for i, j in ends:
+            pa, pb = data.oMf[i].translation, data.oMf[j].translation
+            p.append(pa + along * (pb - pa))
+        pts.append(np.vstack(p))
     d = solid.distance(np.concatenate(pts))  # one query for the whole move, not one per sample
     k = int(np.argmin(d))
     return Sweep(float(d[k]), float(at[k // len(names)]), names[k % len(names)])
