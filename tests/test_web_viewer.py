@@ -10,6 +10,8 @@ frame, and the time series' lines. The screenshot is kept beside the test's file
 from __future__ import annotations
 
 import base64
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -109,6 +111,10 @@ def served_recording(tmp_path_factory):
         ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        # `python -m rerun_cli` runs the native viewer as its child: the whole group is stopped
+        # at the end, or the viewer outlives the wrapper and serves on, a core busy, for the rest
+        # of the suite
+        start_new_session=True,
     )
     try:
         deadline = time.monotonic() + 60.0
@@ -122,7 +128,7 @@ def served_recording(tmp_path_factory):
         proxy = urllib.parse.quote(f"rerun+http://localhost:{grpc}/proxy", safe="")
         yield f"http://127.0.0.1:{web}?url={proxy}", tmp, _frame_colour(tmp / "run" / "recording.rrd")
     finally:
-        server.terminate()
+        os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
 
 
