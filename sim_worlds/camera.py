@@ -175,11 +175,13 @@ class CameraComponent:
 
     def _publish(self, frame: CameraFrame) -> None:
         self.latest = frame
-        self.captures += 1
         if self._frames is not None:
             status = self._frames.put(frame.to_bytes())
             if status is not AchStatus.OK:
                 raise RuntimeError(f"{CAMERA_FRAMES}: put failed with {status.name}")
+        # counted once the frame is out: a worker thread's count read before its put would send a
+        # reader to an empty channel
+        self.captures += 1
 
     def _drain_requests(self) -> bool:
         if self._requests is None:
