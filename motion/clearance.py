@@ -180,3 +180,18 @@ def sweep(
     d = solid.distance(np.concatenate(pts))  # one query for the whole move, not one per sample
     k = int(np.argmin(d))
     return Sweep(float(d[k]), float(at[k // len(names)]), names[k % len(names)])
+
+
+def route_clearance(
+    robot,
+    ik_model,
+    postures: list[Mapping[str, float]],
+    solid: Solid,
+    hand: str = "right",
+    data: pin.Data | None = None,
+) -> float:
+    """The nearest the arm comes to `solid` on the joint-space lines through `postures` (m)."""
+    return min(
+        sweep(robot, ik_model, a, b, solid, hand, data=data).clearance_m
+        for a, b in zip(postures, postures[1:], strict=False)
+    )

@@ -29,7 +29,7 @@ import pinocchio as pin
 
 from motion.arm_path import ArmPathPlanner, PathRequest, PathSearch
 from motion.body_checks import BodyChecks, Stand
-from motion.clearance import Solid, ValveShape, sweep
+from motion.clearance import Solid, ValveShape, route_clearance
 from motion.ik import IKModel
 
 #: The way home must keep every point judged of the arm this far from the valve's solid and from
@@ -92,10 +92,7 @@ class ReleasePlanner:
 
     def clearance(self, solid: Solid, postures: list[Mapping[str, float]]) -> float:
         """The nearest the arm comes to `solid` on the joint-space moves through `postures` (m)."""
-        return min(
-            sweep(self.robot, self.ik_model, a, b, solid, self.hand, data=self._data).clearance_m
-            for a, b in zip(postures, postures[1:], strict=False)
-        )
+        return route_clearance(self.robot, self.ik_model, postures, solid, self.hand, self._data)
 
     def refused(self, stand: Stand, postures: list[Mapping[str, float]]) -> str | None:
         """What the supervisor would refuse on the joint-space moves through `postures`, or None."""

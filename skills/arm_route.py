@@ -17,7 +17,7 @@ import numpy as np
 
 from motion.arm_path import ArmPathPlanner, PathRequest, PathSearch, timed
 from motion.body_checks import BodyChecks, stand_of
-from motion.clearance import sweep
+from motion.clearance import route_clearance, sweep
 from skills.hand import Manipulator, measured_joints
 from skills.surroundings import Surroundings
 from supervisor.otg import JointLimits, limits_from_mjcf
@@ -96,10 +96,8 @@ class RouteTo:
         self.m.send_trajectory(times, postures)
         n = len(planned.postures)
         pl = self._planner
-        route = [self.start, *planned.postures]
-        nearest = min(
-            sweep(pl.robot, pl.ik_model, a, b, self.solids, self.m.hand, data=pl.data).clearance_m
-            for a, b in zip(route, route[1:], strict=False)
+        nearest = route_clearance(
+            pl.robot, pl.ik_model, [self.start, *planned.postures], self.solids, self.m.hand, pl.data
         )
         return Route(
             "direct" if n == 1 else f"a planned path ({n} joint-space lines)", times[-1], nearest, planned.edges_checked
