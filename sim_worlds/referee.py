@@ -77,7 +77,6 @@ class Referee:
         self._floor = m.geom(FLOOR_GEOM).id
         self._root = m.body(ROOT_BODY).id
         self._robot = np.array([m.body_rootid[m.geom_bodyid[g]] == self._root for g in range(m.ngeom)])
-        self._soles = {m.body(b).id: b for b in _SOLES}
         self._sole_geoms = {b: [g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(b).id] for b in _SOLES}
         # Per sole: its box geoms and their bottom corners in each box's frame, so a cycle takes the
         # corners of every box in one array operation.
@@ -90,7 +89,9 @@ class Referee:
         self._sole_outline = {b: _outline(m, boxes, self._sole_offsets[b]) for b, boxes in self._sole_boxes.items()}
         # Which geoms a contact is sorted by: a robot body's, the floor, a sole (its name) or the ball.
         self._geom_body = m.geom_bodyid.astype(np.intp)
-        self._geom_sole = [self._soles.get(int(self._geom_body[g])) for g in range(m.ngeom)]
+        # Per geom: the index in _SOLES of the sole it belongs to, or -1.
+        sole_index = {m.body(b).id: k for k, b in enumerate(_SOLES)}
+        self._geom_sole = np.array([sole_index.get(int(self._geom_body[g]), -1) for g in range(m.ngeom)])
         self._limited = np.array([bool(m.actuator_forcelimited[a]) for a in range(m.nu)])
         self._force = np.zeros(6)
         self.latest: BalanceTruth | None = None
@@ -115,7 +116,7 @@ class Referee:
     def step(self, now_s: float) -> None:
         m, d = self._m, self._d
         self.cycles += 1
-        total, moment, load = 0.0, np.zeros(2), dict.fromkeys(_SOLES, 0.0)
+        total, moment, load = 0.0, np.zeros(2), np.zeros(len(_SOLES))
         pairs = set()
         ball_on_robot = ball_on_floor = False
         ncon = d.ncon
@@ -139,15 +140,15 @@ class Referee:
                 pairs.add("-".join(sorted((m.body(int(b1[i])).name, m.body(int(b2[i])).name))))
             floor = self._floor
             on_floor = ~ball & ~both & ((g1 == floor) | (g2 == floor))
-            sole_of, pos, normal = self._geom_sole, con.pos, self._normal_forces(con.efc_address)
-            for i in np.flatnonzero(on_floor):
-                body = sole_of[int(g2[i] if g1[i] == floor else g1[i])]
-                if body is None:
-                    continue
-                f = normal[i] if normal is not None else self._contact_force(int(i))
-                total += f
-                moment += f * pos[i, :2]
-                load[body] += f
+            index = np.flatnonzero(on_floor)
+            sole = self._geom_sole[np.where(g1[index] == floor, g2[index], g1[index])]
+            index, sole = index[sole >= 0], sole[sole >= 0]
+            if len(index):
+                normal = self._normal_forces(con.efc_address)
+                f = normal[index] if normal is not None else np.array([self._contact_force(int(i)) for i in index])
+                total = float(f.sum())
+                moment = f @ con.pos[index, :2]
+                load = np.bincount(sole, weights=f, minlength=len(_SOLES))
         if pairs:
             self.self_collision_cycles += 1
             if any(hand_of(body) for p in pairs for body in p.split("-")):
@@ -171,7 +172,7 @@ class Referee:
             self.latest = BalanceTruth(com, None, None, math.nan)
             return
         cop = moment / total
-        corners = [self._sole_corners(b) for b, fz in load.items() if fz >= _LOADED_N]
+        corners = [self._sole_corners(b) for b, fz in zip(_SOLES, load, strict=True) if fz >= _LOADED_N]
         polygon = convex_hull(np.vstack(corners)) if corners else None
         margin = polygon_margin(polygon, cop) if polygon is not None else math.nan
         if math.isfinite(margin):

@@ -72,11 +72,13 @@ def test_a_push_at_a_nodes_start_is_applied_then(tmp_path):
 
 
 def _wheel_mission(tmp_path: Path, turn_deg: float) -> Path:
-    """The shipped wheel mission with its `turn` parameter set (the world by absolute path)."""
+    """The shipped wheel mission with its `turn` parameter set, on the default world with the
+    robot already standing where walk_up would put it (the walk is the wheel mission test's)."""
+    world = (REPO / "sim_worlds" / "worlds" / "valve_wheel.yaml").read_text()
+    assert "start: {x: 0.0, y: 0.0, yaw_deg: 0.0}" in world
+    (tmp_path / "near_wheel.yaml").write_text(world.replace("start: {x: 0.0,", "start: {x: 1.1,"))
     text = (REPO / "missions" / "valve_wheel.yaml").read_text()
-    text = text.replace(
-        "world: ../sim_worlds/worlds/valve_wheel.yaml", f"world: {REPO}/sim_worlds/worlds/valve_wheel.yaml"
-    )
+    text = text.replace("world: ../sim_worlds/worlds/valve_wheel.yaml", f"world: {tmp_path / 'near_wheel.yaml'}")
     text = text.replace("value: 360,", f"value: {turn_deg:g},")
     mission = tmp_path / "valve_wheel.yaml"
     mission.write_text(text)

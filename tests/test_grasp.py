@@ -28,8 +28,11 @@ def rim_distance_m(sim) -> float:
     site = d.site("rightGrasp").xpos
     centre = sim.truth.valve_position()
     rel = site - centre
-    radial = math.hypot(rel[1], rel[2])  # the face is the world's y-z plane (the wheel faces -x)
-    return math.hypot(radial - sim.world.valve.radius_m, rel[0])
+    yaw = math.radians(sim.world.valve.yaw_deg)
+    axis = np.array([math.cos(yaw), math.sin(yaw), 0.0])  # the wheel's axis, out of its face
+    axial = float(rel @ axis)
+    radial = float(np.linalg.norm(rel - axial * axis))
+    return math.hypot(radial - sim.world.valve.radius_m, axial)
 
 
 @pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
