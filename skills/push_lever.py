@@ -37,6 +37,7 @@ keeps the lever in view; the right hand's fingers stay as they are) and knows th
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -45,6 +46,7 @@ import pinocchio as pin
 from lowlevel.joints import JOINT_SLOTS
 from lowlevel.messages import FT_RIGHT_HAND
 from motion.footsteps import Stance
+from motion.arm_path import timed
 from motion.ik import IKError
 from motion.lever_plan import (
     CONTACT_IN_PALM,
@@ -81,6 +83,7 @@ from skills.push_lever_phases import HAND_CLEAR, STANDING_BACK, TRANSITIONS, Pha
 from skills.push_lever_senses import LeverSenses
 from skills.skill import Skill, SkillStatus
 from supervisor.client import SupervisorClient
+from supervisor.otg import JointLimits, limits_from_mjcf
 from supervisor.requests import GROUPS, Verdict
 
 
@@ -122,6 +125,7 @@ class PushLever(StandingBack, Skill):
     def _clear(self, now_s: float) -> None:
         """Every reading and command of a push, as it starts."""
         self._planner: PushPlanner | None = None
+        self._limits: JointLimits | None = None  # the push groups' speed limits, for timed postures
         self._lever: LeverGeometry | None = None
         self._T_odom_robot = pin.SE3.Identity()  # the robot's floor frame as the lever was seen
         self._radius = 0.0  # where along the handle the hand pushes
@@ -405,8 +409,10 @@ class PushLever(StandingBack, Skill):
         frac = (self._angle_cmd - self._angle_start) / span if span > 0 else 0.0
         return self._pelvis_drop * float(np.clip(frac, 0.0, 1.0))
 
-    def _solve(self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True) -> None:
-        """The planner's `reach`, then the targets are sent; a pose out of reach raises IKError."""
+    def _solve(
+        self, hand: pin.SE3, drop: float, iterations: int = 300, orient: bool = True, stream: bool = False
+    ) -> None:
+        """The planner's `reach`, then the targets are sent (`_send`); a pose out of reach raises IKError."""
         res = self._planner.reach(hand, drop, iterations, orient, angle=self._angle_cmd, on_handle=self._on_handle)
         if res.position_error_m > WAYPOINT_TOLERANCE_M:
             raise IKError(f"the hand pose is {1000 * res.position_error_m:.0f} mm out of reach")
@@ -417,7 +423,7 @@ class PushLever(StandingBack, Skill):
             for g in PUSH_GROUPS
             for j, v in res.group_targets()[g].items()
         }
-        self._send()
+        self._send(stream)
 
     def _stream(self, angle: float, dt: float) -> None:
         """One step of a followed path: the IK warm-started from the last step, a few iterations.
@@ -426,11 +432,42 @@ class PushLever(StandingBack, Skill):
         never jumps, since a jump swings the head and the waist at once, and that swing with the
         arm out shifts the ZMP towards one sole's edge."""
         self._on_handle = min(1.0, self._on_handle + self.params.descend_speed * dt / self.params.clearance)
-        self._solve(self._lever.hand_pose(angle, self._radius, self._depth, self._hand), self._drop(), iterations=30)
+        self._solve(
+            self._lever.hand_pose(angle, self._radius, self._depth, self._hand),
+            self._drop(),
+            iterations=30,
+            stream=True,
+        )
 
-    def _send(self) -> None:
-        for g in PUSH_GROUPS:
-            self._client.target(g, {j: self._targets[j] for j in GROUPS[g]}, speed_scale=self.params.speed_scale)
+    def _send(self, stream: bool = False) -> None:
+        """The targets to the supervisor. A posture moves every push group at once, so it goes as
+        one timed trajectory of the whole body's straight joint-space line: the line the supervisor
+        judges is the one played (per-group targets are each judged with the others where they
+        stand, and each group's profile reaches its target in its own time). A followed path's
+        step, a few millimetres from the last, goes as per-group targets the profiles retarget
+        smoothly each tick."""
+        if stream:
+            for g in PUSH_GROUPS:
+                self._client.target(g, {j: self._targets[j] for j in GROUPS[g]}, speed_scale=self.params.speed_scale)
+        else:
+            # Timed from the supervisor's reference, where its playback starts: the measured
+            # posture lags it under load, and a line timed from there would open with a jump.
+            status = self._client.status()
+            start = (
+                self._targets
+                if status is None
+                else {j: float(status["reference"][JOINT_SLOTS[j]]) for j in self._targets}
+            )
+            scale = self.params.speed_scale
+            if self._limits is None:
+                # The supervisor's profiles at a speed scale s run at s of the speed, s^2 of the
+                # acceleration and s^3 of the jerk limits (`timed` scales all three by s): the
+                # line is timed as gently, since the accelerations of the whole body are what
+                # moves the ZMP.
+                full = limits_from_mjcf(self.ctx.robot.mjcf_path, list(self._targets))
+                self._limits = replace(full, a_max=full.a_max * scale, j_max=full.j_max * scale**2)
+            times, postures = timed(start, [self._targets], self._limits, scale)
+            self._client.trajectory(PUSH_GROUPS[0], times, postures, with_groups=PUSH_GROUPS[1:])
         self._moved = True
 
     def _hold(self, now_s: float, state: np.ndarray) -> bool:

@@ -15,9 +15,12 @@ import math
 import numpy as np
 import pytest
 
+from executive.sim_session import CONTROL_PERIOD_S
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
 from motion.lever_plan import LeverGeometry, PushPlanner
+from sim_worlds.lockstep import ORDER_OBSERVER
 from skills.push_lever import PushLever, PushLeverParams
+from skills.push_lever_phases import Phase
 from supervisor.requests import GROUPS
 
 STANDING_PELVIS_M = 0.70  # below this the robot is crouched or down, not standing
@@ -219,12 +222,48 @@ def test_the_push_plans_past_the_stop_and_only_a_goal_at_the_stop(robot):
     assert planned(60.0) == pytest.approx(60.0)
 
 
+class PhaseReferences:
+    """Every control cycle: the skill's phase and the supervisor's reference (all joints)."""
+
+    name = "phase_references"
+
+    def __init__(self, sim, skill: PushLever) -> None:
+        self._supervisor, self._skill = sim.session.supervisor, skill
+        self.samples: list[tuple[Phase, np.ndarray]] = []
+
+    def step(self, now_s: float) -> None:
+        self.samples.append((self._skill.phases.phase, self._supervisor.arbiter.reference.copy()))
+
+    def line_spread(self, phase: Phase) -> float:
+        """Within `phase`, the most two moving joints' shares of their way differ at one cycle:
+        0 on the whole body's straight joint-space line, up to 1 when one joint arrives before
+        another has set off."""
+        refs = np.array([q for p, q in self.samples if p is phase])
+        way = refs[-1] - refs[0]
+        moving = np.abs(way) > 0.05
+        assert moving.sum() >= 2, f"fewer than two joints move in {phase}"
+        share = (refs[:, moving] - refs[0, moving]) / way[moving]
+        return float(np.max(share.max(axis=1) - share.min(axis=1)))
+
+
 @pytest.mark.slow  # a few minutes of wall time
 def test_a_lever_is_pushed_onto_its_stop(skill_sim):
     """Asked for 90 deg, the push goes on until the lever is at its stop (at least 88 deg by
-    ground truth, the skill's own measure agreeing), then the robot stands up again."""
+    ground truth, the skill's own measure agreeing), then the robot stands up again. Its
+    postures (raised, behind and above the handle, standing) move the legs, waist, arm and head
+    along the one whole-body line the supervisor judged: every joint's share of its way within
+    0.1 of the others' at each cycle (the supervisor's profiles track the line with a lag of
+    their own; as per-group targets, 0.15-0.27)."""
     sim = skill_sim(text=lever_world(resistance_n=12.0))
-    run = sim.run(PushLever(sim.ctx, {"angle": "90 deg"}), timeout_s=90)
+    skill = PushLever(sim.ctx, {"angle": "90 deg"})
+    lines = PhaseReferences(sim, skill)
+    sim.session.runner.add(lines, CONTROL_PERIOD_S, ORDER_OBSERVER)
+    run = sim.run(skill, timeout_s=90)
+    moves = (Phase.RAISE, Phase.OVER, Phase.ABOVE, Phase.STAND)
+    postures = [p for p in moves if any(seen is p for seen, _ in lines.samples)]
+    assert len(postures) >= 3, postures
+    for phase in postures:
+        assert lines.line_spread(phase) < 0.1, (phase, lines.line_spread(phase))
     truth = sim.truth.valve_angle_deg()
     assert run.succeeded, (run.reason, truth, run.figures)
     assert truth >= 88.0, (truth, run.figures)
