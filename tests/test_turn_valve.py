@@ -149,7 +149,7 @@ def test_a_grasp_handed_over_counts_the_turn_of_its_check_pull(skill_sim):
     wheel the grasp's 2 cm check pull turns the wheel by about 10 deg before turn_valve starts; the
     turn still counts from the wheel's angle before the hand touched it, and the last regrasp's pull
     does not push it past the request."""
-    sim = skill_sim(text=WHEEL.format(radius=0.12, height=0.9, x=1.1))
+    sim = skill_sim(text=WHEEL.format(radius=0.12, height=0.9, yaw=180.0, lateral=0.0))
     assert sim.run(FindValve(sim.ctx), timeout_s=30).succeeded
     grasp = sim.run(Grasp(sim.ctx), timeout_s=40)
     assert grasp.succeeded, grasp.reason
