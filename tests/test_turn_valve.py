@@ -42,6 +42,24 @@ def arm_ghosts(sim) -> int:
     return int(sum(between))
 
 
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
+def test_one_cycle_turns_the_wheel_by_the_angle_then_release_clears(skill_sim):
+    sim = skill_sim(text=FRONT_OF_WHEEL.format(resistance=15))
+    ref = referee(sim)
+    run = sim.run(TurnValve(sim.ctx, {"angle": "60 deg"}), timeout_s=40)
+    assert run.succeeded, run.reason
+    assert not run.fell
+    assert run.max_torque_ratio <= 1.0
+    truth = sim.truth.valve_angle_deg()
+    assert abs(truth - 60.0) <= 5.0, (truth, run.figures)
+    assert abs(run.figures["turned_deg"] - truth) <= 2.0, (truth, run.figures)  # the skill's own reading
+    assert run.figures["cycles"] == 1
+    assert ref.min_cop_margin_m >= 0.01, ref.min_cop_margin_m
+    assert ref.torque_limit_cycles == 0, ref.torque_limit_actuators
+    assert_released(sim, sim.run(Release(sim.ctx), timeout_s=20), truth)
+    assert arm_ghosts(sim) == 0
+
+
 @pytest.mark.slow  # about a minute of wall time
 def test_a_slipping_grip_is_regrasped_firmer(skill_sim):
     """A loose grip (fingers at 40 % of closed) slides along the rim: the reading at rest shows the
@@ -98,12 +116,12 @@ def test_a_22_n_wheel_turns_150_deg_then_release_gets_home_untouched(
     skill_sim, radius, height, yaw, lateral, cycles, straight_home_blocked
 ):
     """The DRC's stiffest wheel (22 N on the rim) held by 10 N fingers, across random_world's
-    sizes, heights and face yaws: 150 deg (in two grasps where the arcs allow), no slip, ended within 5 deg of the
-    request by ground truth, the skill's reading within 3 deg of it. Then release: the fingers
-    open, the hand off the rim and the wound-up arm home with no refusal, letting go does not
-    drag the wheel, and perception's obstacle map keeps no ghost of the arm. Throughout, the
-    true centre of pressure at least 1 cm inside the support polygon, no self-contact and no
-    actuator at its force limit."""
+    sizes, heights and face yaws: 150 deg (in two grasps where the arcs allow), no slip, ended
+    within 5 deg of the request by ground truth, the skill's reading within 3 deg of it. Then
+    release: the fingers open, the hand off the rim and the wound-up arm home with no refusal,
+    letting go does not drag the wheel, and perception's obstacle map keeps no ghost of the arm.
+    Throughout, the true centre of pressure at least 1 cm inside the support polygon, no
+    self-contact and no actuator at its force limit."""
     sim = skill_sim(text=WHEEL.format(radius=radius, height=height, yaw=yaw, lateral=lateral))
     ref = referee(sim)
     run = sim.run(TurnValve(sim.ctx, {"angle": "150 deg"}), timeout_s=120)
@@ -141,6 +159,27 @@ def test_bad_parameters_and_goals_are_refused(skill_sim):
         TurnValve(sim.ctx).start({"grasp": {"centre": [0, 0, 1]}})
     with pytest.raises(ValueError, match="unknown goal keys"):
         Release(sim.ctx).start({"hand": "left"})
+
+
+SMALL_HIGH_WHEEL = """
+name: small_high_wheel
+valve: {type: wheel, position: [1.6, 0.0, 1.13], yaw_deg: 180, radius_m: 0.144, resistance_n: 7}
+robot: {start: {x: 1.1, y: 0.0, yaw_deg: 0.0}}
+"""
+
+
+@pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
+def test_release_goes_home_around_a_small_high_wheel(skill_sim):
+    # A small wheel high up: after a turn the waist is 60 deg round and the arm folded, and the straight
+    # joint-space way home swings the open hand back through the rim (it dragged the wheel 40 deg).
+    sim = skill_sim(text=SMALL_HIGH_WHEEL)
+    assert sim.run(TurnValve(sim.ctx, {"angle": "70 deg"}), timeout_s=40).succeeded
+    before = sim.truth.valve_angle_deg()
+    rel = sim.run(Release(sim.ctx), timeout_s=20)
+    assert rel.figures["direct_clearance_m"] < 0.0  # straight home would hit the wheel
+    assert rel.figures["way_home"].startswith("via"), rel.figures
+    assert_released(sim, rel, before)
+    assert not rel.refusals, rel.refusals
 
 
 @pytest.mark.slow  # a few minutes of wall time
