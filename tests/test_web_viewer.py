@@ -1,23 +1,32 @@
 """A run's recording opens in rerun's web viewer (the one that ships with rerun-sdk) in a browser.
 
-The test records a short stand, serves it with `rerun --serve-web` on free localhost ports, opens
-the page in headless Chromium (Debian's `chromium`, software WebGL) at 1600x1000 and waits until the
+The test records a short stand, serves the web viewer with `rerun --serve-web` and the recording
+over plain HTTP on free localhost ports, opens the page in headless Chromium (Debian's `chromium`,
+software WebGL) at 1600x1000 with the recording's address in `?url=`, and waits until the
 blueprint's views are drawn: the 3D world on its dark background with no sheet of obstacle voxels
 in front of the valve, the behaviour tree's labels in their status colours, the head camera's
 frame, and the time series' lines. The screenshot is kept beside the test's files.
+
+The recording goes by HTTP, not by `rerun --serve-web FILE`'s gRPC proxy (the README's command for a
+person): the viewer and what it draws are the same, but that proxy keeps most of a core busy for as
+long as it serves (two thirds to nine tenths of one, with or without a viewer connected), which on a
+2-core machine halves the speed of the browser and of every other test running beside it.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import os
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 import urllib.parse
 import urllib.request
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import cv2
@@ -87,6 +96,18 @@ def _frame_colour(rrd: Path) -> tuple[int, int, int]:
     raise AssertionError(f"no camera frame in {rrd}")
 
 
+class _CorsFiles(SimpleHTTPRequestHandler):
+    """The recording for the viewer, whose page is on another port: the browser fetches across ports
+    only from a server that allows it (CORS)."""
+
+    def end_headers(self) -> None:
+        self.send_header("Access-Control-Allow-Origin", "*")
+        super().end_headers()
+
+    def log_message(self, format: str, *args: object) -> None:
+        pass
+
+
 @pytest.fixture(scope="module")
 def served_recording(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("web")
@@ -96,24 +117,16 @@ def served_recording(tmp_path_factory):
         "budget: 1 min\ntree:\n  action: {wait: , params: {duration: 2 s}}\n"
     )
     assert main(["run", str(mission), "--out", str(tmp / "run")]) == 0
-    web, grpc = _free_port(), _free_port()
+    files = ThreadingHTTPServer(("127.0.0.1", 0), functools.partial(_CorsFiles, directory=str(tmp / "run")))
+    threading.Thread(target=files.serve_forever, daemon=True).start()
+    recording = f"http://127.0.0.1:{files.server_address[1]}/recording.rrd"
+    web = _free_port()
     server = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "rerun_cli",
-            "--serve-web",
-            "--web-viewer-port",
-            str(web),
-            "--port",
-            str(grpc),
-            str(tmp / "run" / "recording.rrd"),
-        ],
+        [sys.executable, "-m", "rerun_cli", "--serve-web", "--web-viewer-port", str(web), recording],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
-        # `python -m rerun_cli` runs the native viewer as its child: the whole group is stopped
-        # at the end, or the viewer outlives the wrapper and serves on, a core busy, for the rest
-        # of the suite
+        # `python -m rerun_cli` runs the native server as its child: the whole group is stopped at
+        # the end, or the server outlives the wrapper for the rest of the suite
         start_new_session=True,
     )
     try:
@@ -125,11 +138,12 @@ def served_recording(tmp_path_factory):
             except OSError:
                 assert server.poll() is None and time.monotonic() < deadline, "rerun --serve-web did not come up"
                 time.sleep(0.5)
-        proxy = urllib.parse.quote(f"rerun+http://localhost:{grpc}/proxy", safe="")
-        yield f"http://127.0.0.1:{web}?url={proxy}", tmp, _frame_colour(tmp / "run" / "recording.rrd")
+        url = f"http://127.0.0.1:{web}?url={urllib.parse.quote(recording, safe='')}"
+        yield url, tmp, _frame_colour(tmp / "run" / "recording.rrd")
     finally:
         os.killpg(server.pid, signal.SIGTERM)
         server.wait(timeout=30)
+        files.shutdown()
 
 
 def test_a_run_opens_in_the_web_viewer_with_every_view_drawn(served_recording):
