@@ -18,7 +18,7 @@ run: $(STAMP)
 	$(BIN)/hubo-drc run
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -m "not slow" -q
+	$(BIN)/python -m pytest -n 2 --dist worksteal -m "not slow" -q
 
 # ruff, and mypy over the layers whose contracts others build on (files listed in pyproject's [tool.mypy]).
 lint: $(STAMP)
@@ -30,7 +30,7 @@ typecheck: $(STAMP)
 	$(BIN)/mypy
 
 test-all: $(STAMP)
-	$(BIN)/python -m pytest -n 2 -q --durations=15
+	$(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=15
 
 # Writes benchmarks/RESULTS.md, a stamped section per benchmark; BENCH="can ik" runs only those.
 BENCH ?=

@@ -21,9 +21,12 @@ from tests.channel_helpers import Namespace, unlink_all  # noqa: E402
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """The slow end-to-end runs first, in their files' order, then the rest: with two workers, a
-    mission of minutes that starts last is the whole suite's tail, while the many short tests fill
-    in around the long ones."""
+    """The slow end-to-end runs first, in their files' order, then the rest: a mission of minutes
+    that starts last is the whole suite's tail, while the many short tests fill in around the long
+    ones. The Makefile runs two workers with xdist's work stealing: the first worker is dealt the
+    first half of this order (every slow test), the second the rest, and a worker that runs dry
+    takes half of what the other has left from its end, so the slow tests end up split between
+    both. xdist's default `load` never moves a test once dealt and leaves all of them on one."""
     items.sort(key=lambda item: item.get_closest_marker("slow") is None)
 
 
