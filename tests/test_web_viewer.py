@@ -16,6 +16,7 @@ long as it serves (two thirds to nine tenths of one, with or without a viewer co
 from __future__ import annotations
 
 import base64
+import contextlib
 import functools
 import os
 import signal
@@ -27,6 +28,7 @@ import time
 import urllib.parse
 import urllib.request
 from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
+from collections.abc import Iterator
 from pathlib import Path
 
 import cv2
@@ -108,6 +110,19 @@ class _CorsFiles(SimpleHTTPRequestHandler):
         pass
 
 
+@contextlib.contextmanager
+def _on_one_core() -> Iterator[None]:
+    """Processes started inside run on one core (they inherit this process's affinity, which is
+    restored after). Software WebGL renders on every core it is given, and the suite runs other
+    tests beside this one, real-time stacks among them that miss their deadlines without a core."""
+    cores = os.sched_getaffinity(0)
+    os.sched_setaffinity(0, {max(cores)})
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, cores)
+
+
 @pytest.fixture(scope="module")
 def served_recording(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("web")
@@ -148,11 +163,14 @@ def served_recording(tmp_path_factory):
 
 def test_a_run_opens_in_the_web_viewer_with_every_view_drawn(served_recording):
     url, tmp, frame_rgb = served_recording
-    with sync_api.sync_playwright() as p:
-        browser = p.chromium.launch(
-            executable_path=str(CHROMIUM),
-            args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
-        )
+    with _on_one_core():
+        p = sync_api.sync_playwright().start()
+    try:
+        with _on_one_core():
+            browser = p.chromium.launch(
+                executable_path=str(CHROMIUM),
+                args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
+            )
         try:
             page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
             page.goto(url, wait_until="commit")
@@ -170,6 +188,8 @@ def test_a_run_opens_in_the_web_viewer_with_every_view_drawn(served_recording):
                 time.sleep(3.0)
         finally:
             browser.close()
+    finally:
+        p.stop()
     (tmp / "web_viewer.png").write_bytes(png)
     assert img.shape == (HEIGHT, WIDTH, 3)
     assert all(views.values()), f"{views}; screenshot: {tmp / 'web_viewer.png'}"
