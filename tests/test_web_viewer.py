@@ -9,8 +9,8 @@ frame, and the time series' lines. The screenshot is kept beside the test's file
 
 The recording goes by HTTP, not by `rerun --serve-web FILE`'s gRPC proxy (the README's command for a
 person): the viewer and what it draws are the same, but that proxy keeps most of a core busy for as
-long as it serves (two thirds to nine tenths of one, with or without a viewer connected), which on a
-2-core machine halves the speed of the browser and of every other test running beside it.
+long as it serves (two thirds to nine tenths of one, with or without a viewer connected), a core
+taken on a 2-core machine from the browser and from every other test running beside this one.
 """
 
 from __future__ import annotations
@@ -27,8 +27,8 @@ import threading
 import time
 import urllib.parse
 import urllib.request
-from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from collections.abc import Iterator
+from http.server import SimpleHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
 import cv2
@@ -112,9 +112,10 @@ class _CorsFiles(SimpleHTTPRequestHandler):
 
 @contextlib.contextmanager
 def _on_one_core() -> Iterator[None]:
-    """Processes started inside run on one core (they inherit this process's affinity, which is
-    restored after). Software WebGL renders on every core it is given, and the suite runs other
-    tests beside this one, real-time stacks among them that miss their deadlines without a core."""
+    """Processes started inside, and theirs, run on one core (they inherit this process's
+    affinity, which is restored after). Software WebGL renders on every core it is given, and the
+    suite runs other tests beside this one, real-time stacks among them that miss their deadlines
+    without a core."""
     cores = os.sched_getaffinity(0)
     os.sched_setaffinity(0, {max(cores)})
     try:
@@ -163,14 +164,13 @@ def served_recording(tmp_path_factory):
 
 def test_a_run_opens_in_the_web_viewer_with_every_view_drawn(served_recording):
     url, tmp, frame_rgb = served_recording
-    with _on_one_core():
+    with _on_one_core():  # playwright's driver, which starts the browser
         p = sync_api.sync_playwright().start()
     try:
-        with _on_one_core():
-            browser = p.chromium.launch(
-                executable_path=str(CHROMIUM),
-                args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
-            )
+        browser = p.chromium.launch(
+            executable_path=str(CHROMIUM),
+            args=["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox"],
+        )
         try:
             page = browser.new_page(viewport={"width": WIDTH, "height": HEIGHT})
             page.goto(url, wait_until="commit")
