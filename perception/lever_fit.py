@@ -165,8 +165,9 @@ def _ends_along(
 
 def _window(
     ctx: FrameContext, centre: np.ndarray, radius_m: float, max_samples: int = 40
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(u, v, camera points) of valid-depth pixels of a square image window around a 3D point."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int] | None:
+    """(u, v, camera points) of valid-depth pixels of a square image window around a 3D point,
+    on a grid of at most `max_samples` a side, and the grid's step in pixels."""
     k = ctx.frame.intrinsics
     u0, v0 = k.project(centre[None])[0]
     if not (np.isfinite(u0) and np.isfinite(v0) and abs(u0) < 1e6 and abs(v0) < 1e6):
@@ -181,7 +182,7 @@ def _window(
     zz = ctx.frame.depth_m[vv, uu]
     ok = zz > 0.0
     uu, vv = uu[ok], vv[ok]
-    return uu, vv, k.backproject(uu, vv, zz[ok])
+    return uu, vv, k.backproject(uu, vv, zz[ok]), step
 
 
 def _hub_evidence(
@@ -192,7 +193,7 @@ def _hub_evidence(
     win = _window(ctx, end, 0.04)
     if win is None:
         return 0.0
-    uu, vv, p = win
+    uu, vv, p, _ = win
     rel = p - end
     behind = rel @ view
     ahead = rel @ outward
@@ -202,6 +203,17 @@ def _hub_evidence(
     return float(((behind[patch] > -0.01) & (behind[patch] < 0.045)).mean())
 
 
+#: The mount's window, at most this many pixels a side: a coarse grid first (the image's own
+#: pixels beyond about 1 m, every other one nearer), then, too few on the mount, the image's own
+#: pixels down to about 0.25 m (the window is 2 x 0.11 m x fx / depth across, fx 433 px).
+MOUNT_COARSE_SAMPLES = 50
+MOUNT_FINE_SAMPLES = 200
+#: Fewest mount pixels a plane is fitted to, at each pass: the plane is held to contain the
+#: handle's direction, so it has two unknowns (its turn about the handle and its offset); the
+#: coarse grid's 30 samples stand for 120 of the image's pixels at its step of 2.
+MOUNT_MIN_PIXELS = {MOUNT_COARSE_SAMPLES: 30, MOUNT_FINE_SAMPLES: 15}
+
+
 def _mount_normal(
     ctx: FrameContext, face_point: np.ndarray, d: np.ndarray, view: np.ndarray
 ) -> tuple[np.ndarray, float]:
@@ -209,16 +221,33 @@ def _mount_normal(
 
     Fitted twice: the stem, from the hub back to the mount, stands in front of the mount
     and shows from above or aside; the second fit leaves out the pixels near where the first
-    puts it (by image distance, which depth noise does not move).
+    puts it (by image distance, which depth noise does not move). The window is read on a
+    coarse grid first; where that leaves too few pixels on the mount for a plane, it is read
+    again at full resolution: a mount seen edge-on (a stand's plate from well off its face)
+    covers a sliver of the window, and the band left out around the stem takes most of it.
     """
     fallback = -view - (-view @ d) * d
     if not np.linalg.norm(fallback) > 1e-6:
         fallback = -view  # a handle along the line of sight: the face is the one seen
     fallback = fallback / np.linalg.norm(fallback)
-    win = _window(ctx, face_point, 0.11, max_samples=50)
+    for samples in (MOUNT_COARSE_SAMPLES, MOUNT_FINE_SAMPLES):
+        found, step = _fit_mount(ctx, face_point, d, view, fallback, samples)
+        if found is not None:
+            return found
+        if step == 1:
+            break  # the grid was the image's own pixels already
+    return fallback, 0.0
+
+
+def _fit_mount(
+    ctx: FrameContext, face_point: np.ndarray, d: np.ndarray, view: np.ndarray, fallback: np.ndarray, samples: int
+) -> tuple[tuple[np.ndarray, float] | None, int]:
+    """One pass of `_mount_normal` on a grid of at most `samples` pixels a side, and the grid's
+    step; None when the mount shows too few pixels on that grid (or none of it fits a plane)."""
+    win = _window(ctx, face_point, 0.11, max_samples=samples)
     if win is None:
-        return fallback, 0.0
-    uu, vv, p = win
+        return (fallback, 0.0), 1  # the window is off the image: a finer grid sees no more of it
+    uu, vv, p, step = win
     k = ctx.frame.intrinsics
     rel = p - face_point
     behind = rel @ view
@@ -229,8 +258,9 @@ def _mount_normal(
     # stay inside it, clear of its side faces, off the handle and the hub, and off the
     # sector below the pivot where the stand's post (a face 2 cm behind the plate) shows.
     base = (lateral > 0.045) & (lateral < 0.11) & (behind > 0.03) & (behind < 0.4) & ~below & (ctx.mask[vv, uu] == 0)
-    if base.sum() < 30:
-        return fallback, 0.0
+    least = MOUNT_MIN_PIXELS[samples]
+    if base.sum() < least:
+        return None, step
     z = float(np.median(p[base, 2]))
     # As tight as the depth noise allows.
     threshold = 0.002 + 3.0 * depth_noise_at_1m(ctx.frame.depth_m, uu, vv) * z * z
@@ -240,14 +270,14 @@ def _mount_normal(
         # The handle turns in the face: the mount's plane contains its direction.
         plane = fit_plane_ransac(p[keep], threshold, ctx.rng, containing=d)
         if isinstance(plane, NoFit):
-            return fallback, 0.0
+            return None, step
         inverse = plane_inverse_depth(p[keep][plane.inliers])
         if isinstance(inverse, NoFit):
-            return fallback, 0.0
+            return None, step
         n, _ = inverse
         n = n if n @ view < 0 else -n
         stem = k.project(np.stack([face_point, face_point - 0.18 * n]))  # a straight segment in the image too
         keep = base & (distance_to_polyline(pixels, stem) > 0.035 * k.fx / z)
-        if keep.sum() < 30:
-            return fallback, 0.0
-    return n, ramp(float(plane.inliers.mean()), 0.3, 0.5)
+        if keep.sum() < least:
+            return None, step
+    return (n, ramp(float(plane.inliers.mean()), 0.3, 0.5)), step

@@ -283,6 +283,44 @@ def test_yawed_30_deg(kind, yaw_off):
     assert e.depth_mm <= (2.0 if kind == "wheel" else 4.0)
 
 
+def test_a_lever_on_a_stand_is_found_close_up_from_far_off_its_face():
+    """Walking up to a lever from well off its face, the stand's plate shows nearly edge-on: a
+    sliver of the mount's window, most of it in the band left out around the stem. From about
+    1 m at 57 deg off the face normal (the lever's face turned 21 deg, the robot coming from the
+    side it is turned away from), on a 5 x 5 grid of stances 3 cm apart, the head on the pivot,
+    the lever is found in at least 23 of the 25 views, its face normal within 4 deg (8 of them
+    were lost when the mount's pixels were read on a coarse grid only, and a walk along such a
+    path lost the lever for good)."""
+    yaw = math.radians(-159.0)
+    valve = _valve("lever", yaw_deg=-159.0, mount="stand", position=[2.15, -0.37, 1.15], handle_length_m=0.34)
+    start = {"x": 1.286, "y": 0.264, "yaw_deg": 21.4}
+    world = World.model_validate({"seed": 1, "valve": valve, "robot": {"start": start}}, strict=False)
+    scene = build_scene(world)
+    data = mujoco.MjData(scene.model)
+    camera = HeadCamera(scene.model, data, world.sensors, np.random.default_rng(5))
+    detector = ValveDetector(ValveTarget(tuple(RED), kind="lever"))
+    truth = np.array([math.cos(yaw), math.sin(yaw), 0.0])
+    heading = math.radians(start["yaw_deg"])
+    normal_errors, lost = [], []
+    for dx in np.linspace(-0.06, 0.06, 5):
+        for dy in np.linspace(-0.06, 0.06, 5):
+            scene.reset(data)
+            data.joint("root").qpos[:2] += (dx, dy)  # the robot's free joint: x, y first
+            camera_at = data.joint("root").qpos[:2] + CAMERA_X_M * np.array([math.cos(heading), math.sin(heading)])
+            d = np.array(valve["position"]) - np.array([*camera_at, CAMERA_Z_M])
+            data.joint("NKY").qpos = math.atan2(d[1], d[0]) - heading
+            data.joint("NK1").qpos = data.joint("NK2").qpos = math.atan2(-d[2], math.hypot(d[0], d[1])) / math.sqrt(2)
+            mujoco.mj_forward(scene.model, data)
+            det = detector.detect(camera.capture(1.0), camera.pose())
+            if isinstance(det, NotFound):
+                lost.append((round(dx, 2), round(dy, 2), det.reason))
+            else:
+                normal_errors.append(math.degrees(math.acos(min(1.0, float(det.normal_world() @ truth)))))
+    camera.close()
+    assert len(lost) <= 2, lost
+    assert max(normal_errors) <= 4.0, sorted(normal_errors)
+
+
 def test_no_valve_in_view_is_not_found_with_a_reason():
     distractors = [
         _around("disk", [0.0, 0.0, 0.0], BLUE, radius_m=0.15),
