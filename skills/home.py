@@ -59,6 +59,9 @@ class Home(Skill):
         self._owned: set[str] = set()
         self._requests: dict[int, str] = {}  # request sequence number -> its group
 
+    def moves_legs(self) -> bool:
+        return "legs" in self.groups
+
     def on_start(self, goal: dict[str, Any]) -> None:
         if goal:
             raise ValueError(f"{self.name}: takes no goal, got {sorted(goal)}")

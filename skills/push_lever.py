@@ -147,6 +147,9 @@ class PushLever(StandingBack, Skill):
         self._last_tick = now_s
         self._push_end_s = math.inf
 
+    def moves_legs(self) -> bool:
+        return True  # the pelvis lowers: PUSH_GROUPS hold the legs
+
     def on_start(self, goal: dict[str, Any]) -> None:
         self._client = self.ctx.client(self.name)
         self._client.answers()  # only answers to this run's requests

@@ -17,9 +17,15 @@ from abc import ABC, abstractmethod
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
+from motion.walking_types import WalkStatus
 from skills.blackboard import BlackboardContract
 from skills.context import SkillContext
 from skills.params import Param, make_params, params_of
+
+#: How long a skill that moves the legs waits, before it starts, for a walk under way to stand:
+#: a skill halted mid-walk (a selector's higher-priority child succeeding) stops its walk at the
+#: end of the step under way, and until the feet are closed the walker owns the legs.
+WALK_STOP_WAIT_S = 5.0
 
 
 class SkillStatus(enum.Enum):
@@ -51,6 +57,7 @@ class Skill(ABC):
         self.outputs: dict[str, Any] = {}
         self.figures: dict[str, float | int | str] = {}
         self.started_s = 0.0
+        self._waiting_goal: dict[str, Any] | None = None  # a start put off until the walk stands
 
     @classmethod
     def parameters(cls) -> tuple[Param, ...]:
@@ -59,14 +66,20 @@ class Skill(ABC):
     # --- the life cycle the executive and the tests drive -----------------------------------------
 
     def start(self, goal: Mapping[str, Any] | None = None) -> None:
+        """Start; a skill that moves the legs while a walk is under way starts once it stands."""
         self.status, self.reason = SkillStatus.RUNNING, ""
         self.outputs, self.figures = {}, {}
         self.started_s = self.ctx.clock()
+        self._waiting_goal = None
+        if self.moves_legs() and self._walking():
+            self._waiting_goal = dict(goal or {})
+            self.ctx.log("INFO", f"{self.name}: waits for the walk under way to stand before moving the legs")
+            return
         self.on_start(dict(goal or {}))
 
     def tick(self, now_s: float) -> SkillStatus:
         if self.status is SkillStatus.RUNNING:
-            self.status = self.on_tick(now_s)
+            self.status = self.on_tick(now_s) if self._waiting_goal is None else self._start_once_standing(now_s)
             if self.status is not SkillStatus.RUNNING:
                 self.ctx.log(
                     "INFO" if self.status is SkillStatus.SUCCESS else "WARN",
@@ -77,12 +90,34 @@ class Skill(ABC):
     def halt(self) -> None:
         """Stop now and leave the robot safe; safe to call in any state, more than once."""
         was_running = self.status is SkillStatus.RUNNING
+        self._waiting_goal = None
         self.on_halt()
         if was_running:
             self.status = SkillStatus.INVALID
             self.reason = self.reason or "halted"
 
+    def _walking(self) -> bool:
+        walker = getattr(self.ctx, "walker", None)
+        return walker is not None and walker.status is not WalkStatus.STOPPED
+
+    def _start_once_standing(self, now_s: float) -> SkillStatus:
+        if self._walking():
+            if now_s - self.started_s > WALK_STOP_WAIT_S:
+                return self.fail(
+                    f"the walk under way did not stand within {WALK_STOP_WAIT_S:g} s; the legs were not free"
+                )
+            return SkillStatus.RUNNING
+        goal, self._waiting_goal = self._waiting_goal or {}, None
+        self.figures["waited_for_walk_s"] = round(now_s - self.started_s, 3)
+        self.started_s = now_s  # the skill's own time (its budget, its timeouts) starts here
+        self.on_start(goal)
+        return SkillStatus.RUNNING
+
     # --- for subclasses -----------------------------------------------------------------------------
+
+    def moves_legs(self) -> bool:
+        """Whether the skill asks the supervisor for the legs itself (not through the walker)."""
+        return False
 
     def succeed(self, reason: str) -> SkillStatus:
         self.reason = reason

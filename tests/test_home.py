@@ -7,6 +7,8 @@ import math
 import pytest
 
 from lowlevel.joints import HOME_POSTURE, JOINT_SLOTS
+from motion.footsteps import Stance
+from motion.walking_types import WalkStatus
 from skills.home import Home
 from supervisor.requests import GROUPS
 
@@ -56,6 +58,20 @@ def test_home_of_named_groups_only(sim):
     assert run.succeeded, run.reason
     assert abs(measured_deg(sim, "NKY")) < 3.0
     assert abs(measured_deg(sim, "LSP") - math.degrees(-0.6)) < 3.0  # the arm was not asked
+
+
+def test_home_of_the_legs_waits_for_a_walk_left_finishing_its_step(sim):
+    """A skill halted mid-walk (find_valve's body turn, when a selector's condition comes true)
+    stops its walk at the end of the step under way; until the feet close the walker owns the
+    legs. Home started then waits for the walk to stand, and is not refused the legs."""
+    walker, here = sim.ctx.walker, sim.ctx.odometry.stance
+    walker.walk_to(Stance(here.x + 0.3, here.y, here.yaw))
+    sim.advance(1.5)
+    assert walker.status is not WalkStatus.STOPPED and walker.step_index >= 0
+    walker.stop()
+    run = sim.run(Home(sim.ctx), timeout_s=20)
+    assert run.succeeded and not run.refusals and not run.fell, (run.reason, run.refusals)
+    assert run.figures["waited_for_walk_s"] > 0.0 and walker.status is WalkStatus.STOPPED and not walker.error
 
 
 def test_home_fails_with_the_supervisors_refusal(sim):
