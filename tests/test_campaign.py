@@ -26,6 +26,7 @@ from lowlevel.errors import UserError
 
 REPO = Path(__file__).resolve().parents[1]
 BLINK = str(REPO / "tests" / "data" / "campaign_blink.yaml")
+STAND_3S = str(REPO / "tests" / "data" / "campaign_stand_3s.yaml")
 #: Fields of a world's entry that depend on the machine, the pool or --keep-recordings, not on the run.
 _PLACE_FIELDS = ("wall_time_s", "host", "recording")
 
@@ -228,8 +229,9 @@ def test_the_ray_pool_gives_the_local_pool_s_report(local_campaign, tmp_path):
 def test_ctrl_c_keeps_the_finished_worlds_and_says_how_to_resume(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    args = ["campaign", STAND_3S, "--seeds", "0-1", "--jobs", "1", "--out", str(out)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "executive.cli", "campaign", BLINK, "--seeds", "0-1", "--jobs", "1", "--out", str(out)],
+        [sys.executable, "-m", "executive.cli", *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -237,7 +239,8 @@ def test_ctrl_c_keeps_the_finished_worlds_and_says_how_to_resume(tmp_path):
         cwd=REPO,
     )
     # Interrupted once the second world has started (the first is judged by then, with one job):
-    # waiting for the first world's files instead races the second, short world to its end.
+    # waiting for the first world's files instead races the second world to its end, and so does
+    # a world shorter than a loaded machine's pause between the line and the signal (a blink).
     assert proc.stdout is not None
     seen = []
     for line in proc.stdout:
