@@ -56,8 +56,8 @@ LEVER_STANCES_AFTER: tuple[tuple[float, float], ...] = (
     (0.40, 0.36),
     (0.35, 0.36),
 )
-#: Within this of a lever stance chosen from further away, the stance is planned again from the
-#: closer look.
+#: Within this of a lever stance chosen from further away (or mid-step), the stance is planned
+#: again from the closer look once the walk there stands.
 LEVER_REPLAN_M = 0.8
 #: How far off its estimate a lever may be for a stance's plan to count: the stance tolerance and
 #: the estimate's noise together.
@@ -268,6 +268,11 @@ class Approach(Skill):
         if walker.error:
             return self._give_up(f"walk failed: {walker.error}")
         est = self.ctx.perception.estimate(now_s)
+        if est is None and self._lever_replanned and self._relative is None:
+            # Planning again standing close up, the lever can be out of the camera's view (its
+            # handle runs out of the image): it does not move, and the tracker's last estimate
+            # is the closest look there was.
+            est = self.ctx.perception.tracker.estimate(now_s)
         if est is not None:
             self._last_seen = now_s
             self._look_at(now_s, est)
@@ -280,8 +285,6 @@ class Approach(Skill):
                 return SkillStatus.RUNNING
             wanted = self._valve_frame(est).compose(*self._relative)
             self._wanted = wanted
-            if self._replan_lever_close_up(wanted):
-                return SkillStatus.RUNNING
         elif self._wanted is not None and stance_error(self.ctx.odometry.stance, self._wanted)[0] <= p.blind_range:
             # Close up the valve can leave the camera's view (a lever's handle runs out of the image):
             # the last sighting, a step or two away, is better than giving up at the door.
@@ -297,6 +300,8 @@ class Approach(Skill):
             return SkillStatus.RUNNING
         step = walker.step_index
         if walker.status is WalkStatus.STOPPED:
+            if self._replan_lever_standing(wanted):
+                return SkillStatus.RUNNING
             here = self.ctx.odometry.stance
             dist, dyaw = stance_error(here, wanted)
             self.figures.update(final_error_m=round(dist, 4), final_error_deg=round(dyaw, 2))
@@ -321,21 +326,24 @@ class Approach(Skill):
                 return self._walk(wanted)
         return SkillStatus.RUNNING
 
-    def _replan_lever_close_up(self, wanted: Stance) -> bool:
-        """A lever stance chosen from afar is planned again, once, from within LEVER_REPLAN_M of it.
+    def _replan_lever_standing(self, wanted: Stance) -> bool:
+        """A lever stance chosen from afar or mid-step is planned again, once, standing within
+        LEVER_REPLAN_M of it (a correction walk then takes the robot to the new one).
 
         From 2.4 m the lever's height and length are a few centimetres off (sigma 13 mm), and a
         stance planned from them leaves push_lever, planning again with its close look, missing the
-        arc by 10-20 mm. The walk goes on to the old stance while the new plan is made.
+        arc by 10-20 mm. Standing, because the plan is made for the posture push_lever will start
+        from: mid-step the pelvis sways over the support foot and the swing leg is folded, and a
+        stance planned then puts the standing pelvis several centimetres from the one planned for.
         """
         if self.params.placement != "lever" or self._lever_replanned:
             return False
         if stance_error(self.ctx.odometry.stance, wanted)[0] > LEVER_REPLAN_M:
             return False
         self._lever_replanned = True
-        if self._lever_search is not None and self._lever_search.planned_within(LEVER_REPLAN_M):
+        if self._lever_search is not None and self._lever_search.planned_standing_within(LEVER_REPLAN_M):
             return False
-        self._relative, self._lever_search = None, None
+        self._relative, self._lever_search, self._target = None, None, None
         self.figures["lever_replanned"] = True
         return True
 
@@ -387,6 +395,7 @@ class _LeverStanceSearch:
         state = ctx.state()
         self._posture = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in ctx.robot.joints}
         self._from = ctx.odometry.stance
+        self._standing = ctx.walker.status is WalkStatus.STOPPED
         self._robot, self._est, self._frame = ctx.robot, est, valve_frame
         self._offsets, self._grip_fraction = list(offsets), grip_fraction
         self._index = -1
@@ -397,9 +406,9 @@ class _LeverStanceSearch:
         self._fallback: tuple[int, Stance] | None = None
         self._misses: list[str] = []
 
-    def planned_within(self, distance_m: float) -> bool:
-        """Whether the plan was made within `distance_m` of the stance it chose."""
-        return self._pelvis is not None and stance_error(self._from, self._pelvis)[0] <= distance_m
+    def planned_standing_within(self, distance_m: float) -> bool:
+        """Whether the plan was made standing, within `distance_m` of the stance it chose."""
+        return self._standing and self._pelvis is not None and stance_error(self._from, self._pelvis)[0] <= distance_m
 
     @property
     def offset(self) -> tuple[float, float]:

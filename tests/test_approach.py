@@ -11,11 +11,15 @@ import math
 import numpy as np
 import pytest
 
-from skills.approach import LEVER_STANCES_AFTER, Approach
+from skills.approach import LEVER_PLAN_SHIFT_M, LEVER_STANCES_AFTER, Approach
 from skills.find_valve import FindValve
 from motion.walking_types import WalkStatus
 from motion.footsteps import Stance
-from motion.lever_plan import HAND_POSTURES
+from lowlevel.joints import JOINT_SLOTS
+from motion.lever_plan import HAND_POSTURES, LeverGeometry, PushPlanner
+from motion.odometry import stance_pose
+from perception.tracker import ValveEstimate
+from skills.push_lever import PushLeverParams
 from skills.retreat import Retreat
 from motion.walker import stance_error
 
@@ -119,7 +123,8 @@ def test_retreat_steps_back(skill_sim):
 def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):
     """placement lever: from the default offset push_lever's planner reaches no low lever's arc
     (0.82 m high, 0.36 m handle, as random world 0's), so approach takes the first alternative that
-    reaches it, and the pelvis ends that far out from the face and beside the grip point (referee)."""
+    reaches it, and the pelvis ends that far out from the face and beside the grip point (referee),
+    within the 2 cm the plan was made to hold for."""
     sim = skill_sim(
         text="valve: {type: lever, position: [1.5, 0.1, 0.82], yaw_deg: 180, handle_length_m: 0.36, "
         "resistance_n: 14, color: [0.95, 0.55, 0.05], mount: stand}"
@@ -136,9 +141,58 @@ def test_placement_lever_plans_a_stance_a_low_lever_s_push_reaches(skill_sim):
         f"lever placement {chosen}: pelvis {1000 * err:.0f} mm from it; {run.sim_time_s:.1f} s sim, "
         f"{run.wall_time_s:.0f} s wall; figures {run.figures}"
     )
-    assert err < 0.05, pelvis
+    assert err < LEVER_PLAN_SHIFT_M, pelvis
     assert abs(math.degrees(sim.truth.stance().yaw)) < 4.0
     assert run.refusals == []
+
+
+@pytest.mark.slow  # two minutes of wall time: in make test-all (CI), not make test
+def test_a_far_high_lever_s_stance_is_planned_for_the_pelvis_standing(skill_sim):
+    """A lever at the top of the range (1.2 m high, 2.4 m away, its face 11 deg off square): the
+    stance planned from afar is planned again close up, standing, so the pelvis ends where the
+    plan put it (within the 2 cm it was made to hold for; planned mid-step, the pelvis swayed over
+    the support foot ended 7 cm off and push_lever's own plan missed the handle by 2 cm), and
+    push_lever's planner, on the true lever from where the robot stands, reaches the whole push."""
+    lever = {"position": [2.426, -0.356, 1.199], "yaw_deg": 168.71, "handle_length_m": 0.311}
+    sim = skill_sim(
+        text=f"valve: {{type: lever, position: {lever['position']}, yaw_deg: {lever['yaw_deg']}, "
+        f"handle_length_m: {lever['handle_length_m']}, resistance_n: 14, color: [0.1, 0.65, 0.2], mount: wall}}"
+    )
+    assert sim.run(FindValve(sim.ctx, {}), timeout_s=30).succeeded  # as the lever mission starts
+    run = sim.run(Approach(sim.ctx, {"placement": "lever"}), timeout_s=120)
+    assert run.succeeded and run.figures["lever_replanned"], (run.reason, run.figures)
+    yaw = math.radians(lever["yaw_deg"])
+    normal = np.array([math.cos(yaw), math.sin(yaw)])
+    handle = np.array([-normal[1], normal[0]])  # z x normal: the handle at 0 deg
+    grip = np.array(lever["position"][:2]) + 0.7 * lever["handle_length_m"] * handle
+    standoff, lateral = run.figures["lever_standoff_m"], run.figures["lever_lateral_m"]
+    planned = grip + standoff * normal - lateral * handle
+    pelvis = sim.session.physics.data.body("Body_Hip").xpos
+    err = float(np.hypot(*(pelvis[:2] - planned)))
+    print(f"far high lever: stance ({standoff}, {lateral}), pelvis {1000 * err:.0f} mm from it; figures {run.figures}")
+    assert err < LEVER_PLAN_SHIFT_M, (pelvis, planned)
+    here = sim.truth.stance()
+    truth = ValveEstimate(
+        "lever", np.array(lever["position"]), np.eye(3) * 1e-6, np.array([*normal, 0.0]), lever["handle_length_m"],
+        0.0, 0.01, None, np.array([*handle, 0.0]), 10, 0.0, 0.0, 1.0,
+    )  # fmt: skip
+    hip = sim.session.physics.data.body("Body_Hip")
+    robot = stance_pose(Stance(float(hip.xpos[0]), float(hip.xpos[1]), here.yaw))
+    state = sim.ctx.state()
+    posture = {j: float(state["joint"]["pos"][JOINT_SLOTS[j]]) for j in sim.ctx.robot.joints}
+    push = PushLeverParams()
+    planner = PushPlanner(
+        sim.ctx.robot, posture, LeverGeometry.from_estimate(truth, robot.inverse()), angle_start=0.0,
+        angle_goal=math.radians(push.angle), grip_fraction=push.grip_fraction, clearance=push.clearance,
+        pelvis_drop=push.pelvis_drop,
+    )  # fmt: skip
+    plans = []
+    while not planner.exhausted and not plans:
+        plan = planner.try_next()
+        if plan is not None:
+            plans.append(plan)
+    assert plans, "push_lever's planner reaches the true lever's push from no hand posture"
+    assert run.refusals == [] and not run.fell
 
 
 def test_placement_lever_on_a_wheel_fails_and_does_not_walk(skill_sim):
