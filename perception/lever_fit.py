@@ -231,7 +231,7 @@ def _mount_normal(
         fallback = -view  # a handle along the line of sight: the face is the one seen
     fallback = fallback / np.linalg.norm(fallback)
     for samples in (MOUNT_COARSE_SAMPLES, MOUNT_FINE_SAMPLES):
-        found, step = _fit_mount(ctx, face_point, d, view, fallback, samples)
+        found, step = _fit_mount(ctx, face_point, d, view, samples)
         if found is not None:
             return found
         if step == 1:
@@ -240,13 +240,13 @@ def _mount_normal(
 
 
 def _fit_mount(
-    ctx: FrameContext, face_point: np.ndarray, d: np.ndarray, view: np.ndarray, fallback: np.ndarray, samples: int
+    ctx: FrameContext, face_point: np.ndarray, d: np.ndarray, view: np.ndarray, samples: int
 ) -> tuple[tuple[np.ndarray, float] | None, int]:
     """One pass of `_mount_normal` on a grid of at most `samples` pixels a side, and the grid's
     step; None when the mount shows too few pixels on that grid (or none of it fits a plane)."""
     win = _window(ctx, face_point, 0.11, max_samples=samples)
     if win is None:
-        return (fallback, 0.0), 1  # the window is off the image: a finer grid sees no more of it
+        return None, 1  # the window is off the image: a finer grid sees no more of it
     uu, vv, p, step = win
     k = ctx.frame.intrinsics
     rel = p - face_point
@@ -264,7 +264,7 @@ def _fit_mount(
     z = float(np.median(p[base, 2]))
     # As tight as the depth noise allows.
     threshold = 0.002 + 3.0 * depth_noise_at_1m(ctx.frame.depth_m, uu, vv) * z * z
-    keep, plane, n = base, None, fallback
+    keep, plane = base, None
     pixels = np.stack([uu, vv], axis=1).astype(float)
     for _ in range(2):
         # The handle turns in the face: the mount's plane contains its direction.
