@@ -3,8 +3,12 @@
 The odometry frame is where the robot started (its stance then is the origin, unless told
 otherwise); walking moves the stance by dead reckoning (the feet stay where they were put), and
 nothing else does. A body frame's pose in that frame comes from the measured joints and the IMU
-tilt: the measured feet are put at the stance, so the head camera, the hands and the valve seen
-through the camera are all in one frame that drifts with the feet, not with the simulator's truth.
+tilt, hung from the feet on the floor: both measured feet put at the stance while both stand, the
+planted foot put where it was placed while the other swings (the swing foot's measured place
+runs a whole step ahead of where it lifted off, and the body with it: placed by the midpoint of
+the feet, the head camera would be reckoned up to a step length behind where it is, and what it
+sees that far nearer than it stands). So the head camera, the hands and the valve seen through
+the camera are all in one frame that drifts with the feet, not with the simulator's truth.
 It reckons poses; it does not walk, detect or command anything.
 """
 
@@ -63,16 +67,20 @@ class Odometry:
         self.robot = robot
         self._data = robot.model.createData()
         self._stance = stance
+        self._planted: Footstep | None = None  # the one foot on the floor mid-step, as placed
 
     @property
     def stance(self) -> Stance:
         return self._stance
 
-    def set_stance(self, stance: Stance) -> None:
-        """Walking's dead reckoning: the feet now stand at `stance`."""
+    def set_stance(self, stance: Stance, planted: Footstep | None = None) -> None:
+        """Walking's dead reckoning: the feet now stand at `stance`; `planted`, mid-step, is the one
+        foot on the floor (where it was placed) while the other swings, None while both stand."""
         if not isinstance(stance, Stance):
             raise ValueError(f"odometry: expected a Stance, got {stance!r}")
-        self._stance = stance
+        if planted is not None and not isinstance(planted, Footstep):
+            raise ValueError(f"odometry: expected the planted foot as a Footstep, got {planted!r}")
+        self._stance, self._planted = stance, planted
 
     def _measured(self, state: np.ndarray) -> pin.SE3:
         """Forward kinematics of the measured posture; returns T_odom_model (the model's origin in odom)."""
@@ -82,12 +90,19 @@ class Odometry:
         q = self.robot.configuration(joints)
         q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(roll, pitch, 0.0)).coeffs()
         pin.framesForwardKinematics(self.robot.model, self._data, q)
-        feet = {}
-        for side, frame in FOOT_FRAMES.items():
-            m = self._data.oMf[self.robot.frame_id(frame)]
-            feet[side] = Footstep(side, float(m.translation[0]), float(m.translation[1]), _yaw_of(m.rotation))
+        soles = {side: self._data.oMf[self.robot.frame_id(frame)] for side, frame in FOOT_FRAMES.items()}
+        feet = {
+            side: Footstep(side, float(m.translation[0]), float(m.translation[1]), _yaw_of(m.rotation))
+            for side, m in soles.items()
+        }
+        planted = self._planted
+        if planted is not None:
+            m = soles[planted.side]
+            T_model_foot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, _yaw_of(m.rotation)), m.translation.copy())
+            T_odom_foot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, planted.yaw), np.array([planted.x, planted.y, 0.0]))
+            return T_odom_foot * T_model_foot.inverse()
         local = stance_of(feet["right"], feet["left"])
-        sole_z = float(np.mean([self._data.oMf[self.robot.frame_id(f)].translation[2] for f in FOOT_FRAMES.values()]))
+        sole_z = float(np.mean([m.translation[2] for m in soles.values()]))
         T_model_stance = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, local.yaw), np.array([local.x, local.y, sole_z]))
         return stance_pose(self._stance) * T_model_stance.inverse()
 

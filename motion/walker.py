@@ -130,7 +130,7 @@ class Walker:
             self._end(f"walking failed: {err}")
             return
         self.last = out
-        self.odometry.set_stance(controller.stance())
+        self.odometry.set_stance(controller.stance(), controller.planted_foot())
         if out.status is WalkStatus.STOPPED:
             self._end("")
             return

@@ -153,6 +153,16 @@ class WalkingController:
         feet = self._placed_feet(self._now)
         return stance_of(feet["right"], feet["left"], self.config.limits)
 
+    def planted_foot(self) -> Footstep | None:
+        """The one foot on the floor while the other swings, where it was placed; None while both
+        stand (the body is then placed by both feet, as `stance`)."""
+        self._require_initialised("planted_foot")
+        t = self._now
+        for st in self._steps:
+            if st.swing_s <= t < st.end_s:
+                return self._placed_feet(t)[st.stance.side]
+        return None
+
     # --- requests ---------------------------------------------------------------------------------
 
     def start(self, target: Stance) -> None:

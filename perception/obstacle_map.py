@@ -9,10 +9,16 @@ edge of a moving arm mark a voxel once. Space the robot's body fills is free: a 
 body's capsules is forgotten (the body swept through it), which also clears a mark the arm left in
 a frame its own filter missed.
 
+Space the camera sees through is free as well: a voxel whose whole image, in a frame, shows
+depth returns farther than it by more than `see_through_m` is forgotten (projective clearing, a
+ray cast from each pixel's return back to the camera without walking the rays). A frame placed a
+few centimetres wrong (dead reckoning over a walk drifts, the pelvis sways) marks a fixture where
+it is not, and from then on the arm would plan around a wall standing in front of the real one;
+the frames taken from where the robot now stands see through such marks and clear them. A thing
+taken away is cleared the same way.
+
 The valve is in the map like anything else the camera sees; a caller that judges its distance to
 the valve by the estimate leaves out what lies within the valve's solid (`snapshot(exclude=...)`).
-The map does not clear space the camera looks through (no ray casting): a thing taken away stays
-in it; the worlds' valves and fixtures do not move.
 
 It must not know about the simulator, valves or skills; it stores marks and answers distances.
 """
@@ -25,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
+from scipy.ndimage import minimum_filter
 from scipy.spatial import cKDTree
 
 from lowlevel.camera_frame import CameraFrame, Intrinsics
@@ -38,9 +45,12 @@ class ObstacleMapConfig:
     floor_z_m: float = 0.04  # returns this low are the floor
     min_hits: int = 2  # frames a voxel must be marked in to count as occupied
     self_margin_m: float = 0.05  # the body's capsules widened by this for the returns dropped as the robot's
+    # a voxel is seen through when every return over its image is this much farther than its centre:
+    # its half diagonal (2.6 cm), the depth noise at the range (mm) and a walking frame's pose error
+    see_through_m: float = 0.08
 
     def __post_init__(self) -> None:
-        for name in ("voxel_m", "max_range_m", "self_margin_m", "floor_z_m"):
+        for name in ("voxel_m", "max_range_m", "self_margin_m", "floor_z_m", "see_through_m"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0.0) or (name in ("voxel_m", "max_range_m") and v == 0.0):
                 raise ValueError(f"obstacle map: {name} must be a finite, positive distance, got {v!r}")
@@ -156,6 +166,7 @@ class ObstacleMap:
         pts = np.stack([grid.x_per_z[ok] * zk, grid.y_per_z[ok] * zk, zk], axis=-1)
         pts = pts @ T[:3, :3].T + T[:3, 3]
         pts = pts[pts[:, 2] > c.floor_z_m]
+        self._forget_seen_through(z, k, T)
         if len(pts):
             near = np.flatnonzero(body.near(pts, c.self_margin_m))
             keep = np.ones(len(pts), bool)
@@ -179,6 +190,40 @@ class ObstacleMap:
         self._keys = np.insert(self._keys, at[~known], new[~known])
         self._counts = np.insert(self._counts, at[~known], 1)
         return len(new)
+
+    def _forget_seen_through(self, z: np.ndarray, k: Intrinsics, T: np.ndarray) -> None:
+        """Forget the voxels this frame sees through: each voxel in front of the camera is
+        projected onto the sampled depth grid `z` and kept unless every sample over its image (a
+        window as wide as the voxel looks, at least the sample under its centre) is a return
+        farther than its centre by `see_through_m`. A sample with no return (NaN, 0) or out of the
+        image keeps the voxels over it: what the camera did not measure it did not see through."""
+        if not len(self._keys):
+            return
+        c = self.config
+        centres = (_unpack(self._keys) + 0.5) * c.voxel_m
+        p = (centres - T[:3, 3]) @ T[:3, :3]  # camera frame: x right, y down, z along the view
+        depth = p[:, 2]
+        front = np.flatnonzero((depth > 0.05) & (depth < c.max_range_m))
+        if not len(front):
+            return
+        d = depth[front]
+        u = (k.fx * p[front, 0] / d + k.cx) / c.pixel_stride
+        v = (k.fy * p[front, 1] / d + k.cy) / c.pixel_stride
+        rows, cols = z.shape
+        # the window's half width in samples: the voxel's image (fx * edge / depth px) over the stride
+        half = np.ceil(0.5 * k.fx * c.voxel_m / d / c.pixel_stride).astype(int)
+        half = np.minimum(half, len(_WINDOW_MIN) - 1)
+        ui, vi = np.rint(u).astype(int), np.rint(v).astype(int)
+        inside = (ui - half >= 0) & (ui + half < cols) & (vi - half >= 0) & (vi + half < rows)
+        measured = np.where(np.isfinite(z) & (z > 0.0), z, 0.0)
+        nearest = np.zeros(len(front))
+        for h in np.unique(half[inside]):
+            sel = inside & (half == h)
+            nearest[sel] = _WINDOW_MIN[h](measured)[vi[sel], ui[sel]]
+        gone = front[inside & (nearest > d + c.see_through_m)]
+        if len(gone):
+            self._keys = np.delete(self._keys, gone)
+            self._counts = np.delete(self._counts, gone)
 
     def _forget_inside(self, body: BodyCapsules) -> None:
         if not len(self._keys):
@@ -214,6 +259,15 @@ class ObstacleMap:
     def __len__(self) -> int:
         return int(np.count_nonzero(self._counts >= self.config.min_hits))
 
+
+def _window_min(half: int) -> Callable[[np.ndarray], np.ndarray]:
+    size = 2 * half + 1
+    return lambda grid: minimum_filter(grid, size=size, mode="constant", cval=0.0)
+
+
+#: Min filters of the sampled depth grid, by the window's half width in samples (a voxel close to
+#: the camera looks wider than the widest: its centre's window of 4 samples each way stands for it).
+_WINDOW_MIN = tuple(_window_min(h) for h in range(5))
 
 #: Voxel indices pack into one int64, 21 bits a column offset to be non-negative: indices within
 #: +-2^20 of the origin (31 km at 3 cm) pack exactly, and packed order is row order.

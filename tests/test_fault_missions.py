@@ -1,6 +1,8 @@
 """Whole missions under faults, in lock-step, judged by the simulator's ground truth (executive.judge).
 
-A wheel mission whose process is SIGKILLed mid-turn and resumed with `hubo-drc run --resume`
+The shipped wheel and lever missions on their own worlds under the fault campaign's faults
+(benchmarks/faults.yaml: a lossy bus on both buses and a 40 N push on the torso as the hand starts
+turning the valve) are OK by the judge, every lost frame counted and the push applied. A wheel mission whose process is SIGKILLed mid-turn and resumed with `hubo-drc run --resume`
 turns the wheel the whole request in total, within the judge's 5 deg, without a fall. The
 short runs check what the longer ones (and `benchmarks/bench_faults.py`, the fault campaign) rely
 on: a lossy bus counted frame by frame in result.json, and a push applied when its node starts.
@@ -18,6 +20,8 @@ from pathlib import Path
 
 import pytest
 
+from benchmarks.bench_faults import FAULTS
+from executive.campaign_worlds import load_faults
 from executive.checkpoint import load_checkpoint
 from executive.judge import judge
 from executive.mission_run import RunOptions, run_mission
@@ -69,6 +73,25 @@ def test_a_push_at_a_nodes_start_is_applied_then(tmp_path):
     assert [a["force_n"] for a in applied] == [[0.0, 40.0, 0.0], [40.0, 0.0, 0.0]]
     assert applied[0]["start_s"] == pytest.approx(1.5) and applied[1]["start_s"] < 0.1  # the node's first tick
     assert result["max_tilt_deg"] > 0.2  # the pushes moved the robot (standing still tilts less)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("mission", "hand_node"), [("valve_wheel", "turn"), ("valve_lever", "push_down")])
+def test_the_shipped_missions_come_through_a_lossy_bus_and_a_push_on_the_valve(tmp_path, mission, hand_node):
+    mission_file = REPO / "missions" / f"{mission}.yaml"
+    loaded, registry = load_checked(mission_file)
+    world, source = resolve_world(loaded, None, None)
+    run_mission(loaded, registry, load_faults(FAULTS).apply(world), source, RunOptions(tmp_path))
+    result = json.loads((tmp_path / "result.json").read_text())
+    verdict = judge(result)
+    assert verdict.ok, verdict.reasons
+    for name in ("lower", "upper"):
+        bus = result["bus"][name]
+        assert bus["frames_dropped"] > 0.005 * bus["frames_sent"] and bus["frames_corrupt"] > 0, bus
+        assert bus["frames_lost"] == bus["frames_dropped"] + bus["frames_corrupt"]
+    (push,) = result["disturbances"]  # the other push's node is not in this mission
+    hand_on_valve = next(h["t"] for h in result["history"] if h["node"] == hand_node and h["to"] == "running")
+    assert push["force_n"] == [40.0, 0.0, 0.0] and push["start_s"] == pytest.approx(hand_on_valve, abs=0.1)
 
 
 def _wheel_mission(tmp_path: Path, turn_deg: float) -> Path:

@@ -1,4 +1,4 @@
-"""Faults injected by `hubo-drc launch --kill`: a killed supervisor, a dead daemon; the mission clock the sim and the launcher follow.
+"""Faults injected by `hubo-drc launch --kill`: a killed supervisor, a dead daemon or sim; the mission clock the sim and the launcher follow.
 
 The killed executive is in test_realtime. These run the four real processes on the wall clock of a
 shared, loaded machine: they judge outcomes (who died, who was restarted, fell or not), with
@@ -71,13 +71,14 @@ def test_a_killed_supervisor_leaves_the_daemon_holding_and_its_restart_takes_ove
 
 
 @pytest.mark.slow
-def test_a_dead_daemon_stops_everything_and_launch_json_says_who_and_when(tmp_path):
+@pytest.mark.parametrize("victim", ["daemon", "sim"])
+def test_a_dead_daemon_or_sim_stops_everything_and_launch_json_says_who_and_when(tmp_path, victim):
     out = tmp_path / "launch"
-    proc, summary = _launch(_stand(tmp_path, 60.0), out, "--kill", "daemon@2")
+    proc, summary = _launch(_stand(tmp_path, 60.0), out, "--kill", f"{victim}@2")
     assert proc.returncode == 1
-    assert summary["outcome"] == "failure" and "daemon exited with -9" in summary["reason"]
+    assert summary["outcome"] == "failure" and f"{victim} exited with -9" in summary["reason"]
     failed = summary["failed_process"]
-    assert failed["process"] == "daemon" and failed["exit_code"] == -signal.SIGKILL
+    assert failed["process"] == victim and failed["exit_code"] == -signal.SIGKILL
     assert failed["time_s"] >= summary["kills"][0]["time_s"]
     assert summary["wall_time_s"] < 120  # stopped, not waited out to the mission's end
     assert all(code is not None for code in summary["exit_codes"].values())  # every process was stopped

@@ -1,6 +1,6 @@
 """The obstacle map: what the head camera's depth saw, in the odometry frame, less the floor and the robot.
 
-The map-level tests feed it frames built here (a wall of known depth); the in-the-loop test runs
+The map-level tests feed it frames built here (a wall of known depth, a pole before a wall); the in-the-loop test runs
 the real camera and stack on a world with a box beside the valve and checks the map against the
 world file's geometry.
 """
@@ -58,10 +58,69 @@ def test_space_the_body_fills_is_forgotten():
         m.integrate(wall_frame(1.0, seq), T_LOOK_AHEAD, FAR_BODY)
     before = len(m)
     arm = BodyCapsules(np.array([[1.0, 0.0, 0.9]]), np.array([[1.0, 0.0, 1.1]]), np.array([0.1]))
-    m.integrate(wall_frame(2.9, 3), T_LOOK_AHEAD, arm)  # nothing new in range; the arm stands in the wall
+    m.integrate(wall_frame(1.0, 3), T_LOOK_AHEAD, arm)  # the arm stands in the wall: its returns are dropped
     occ = m.occupied()
     assert 0 < len(occ) < before
     assert np.all(arm.distance(occ) >= 0.0)
+
+
+def _look_ahead_from(x_m: float, y_m: float = 0.0) -> np.ndarray:
+    """T_LOOK_AHEAD with the camera at (x_m, y_m) along the odometry frame."""
+    T = T_LOOK_AHEAD.copy()
+    T[:2, 3] = (x_m, y_m)
+    return T
+
+
+K_HEAD = Intrinsics.from_fovy(58.0, 640, 480)  # the head camera's size: the map's default stride is for it
+
+
+def _frame(depth: np.ndarray, seq: int) -> CameraFrame:
+    return CameraFrame(0.2 * seq, seq, np.zeros((*depth.shape, 3), np.uint8), depth.astype(np.float32), K_HEAD)
+
+
+def test_a_wall_marked_from_a_misplaced_frame_is_cleared_by_the_frames_that_see_through_it():
+    """Frames placed 0.3 m wrong (dead reckoning drifted over a walk) mark a wall that is not
+    there; the frames taken where the robot stands see the real wall behind those marks and clear
+    them, and the real wall stays."""
+    m = ObstacleMap()
+    wall = np.full((K_HEAD.height, K_HEAD.width), 1.2)
+    for seq in range(2):
+        m.integrate(_frame(wall, seq), _look_ahead_from(-0.3), FAR_BODY)  # the wall marked at 0.9 m
+    assert len(m) > 100 and np.all(np.abs(m.occupied()[:, 0] - 0.9) < m.config.voxel_m)
+    for seq in range(2, 4):
+        m.integrate(_frame(wall, seq), _look_ahead_from(0.0), FAR_BODY)  # where it stands: 1.2 m
+    occ = m.occupied()
+    real, phantom = occ[np.abs(occ[:, 0] - 1.2) < m.config.voxel_m], occ[np.abs(occ[:, 0] - 0.9) < m.config.voxel_m]
+    assert len(real) > 100 and len(real) + len(phantom) == len(occ)
+    # what is left of the wrong wall is outside the view from where the robot stands (0.1 m in from its edges)
+    half_w, half_h = 0.9 * K_HEAD.cx / K_HEAD.fx, 0.9 * K_HEAD.cy / K_HEAD.fy
+    in_view = (np.abs(phantom[:, 1]) < half_w - 0.1) & (np.abs(phantom[:, 2] - 1.0) < half_h - 0.1)
+    assert not np.any(in_view), phantom[in_view]
+
+
+def test_a_thin_pole_before_a_wall_stays_when_seen_from_beside_where_it_was_marked():
+    """Seeing through is judged over a voxel's whole image: a pole 2.5 cm wide, 0.8 m ahead of
+    a wall, is still in the map after a frame taken 2 cm to the side (a walking frame's pose
+    error), and a frame without returns (NaN depth) sees nothing through."""
+    fx, cx = K_HEAD.fx, K_HEAD.cx
+
+    def pole_frame(camera_y: float, seq: int) -> CameraFrame:
+        depth = np.full((K_HEAD.height, K_HEAD.width), 1.6)
+        # the pole stands at y = 0 (odometry); the camera's x runs along -y
+        u0, u1 = (cx + fx * (camera_y + sign * 0.0125) / 0.8 for sign in (-1.0, 1.0))
+        depth[:, int(np.ceil(u0)) : int(np.floor(u1)) + 1] = 0.8
+        return _frame(depth, seq)
+
+    m = ObstacleMap()
+    for seq in range(2):
+        m.integrate(pole_frame(0.0, seq), _look_ahead_from(0.0), FAR_BODY)
+    on_pole = lambda occ: occ[np.abs(occ[:, 0] - 0.8) < m.config.voxel_m]  # noqa: E731
+    before = len(on_pole(m.occupied()))
+    assert before >= 10
+    m.integrate(pole_frame(0.02, 2), _look_ahead_from(0.0, 0.02), FAR_BODY)
+    assert len(on_pole(m.occupied())) == before
+    m.integrate(_frame(np.full((K_HEAD.height, K_HEAD.width), np.nan), 3), _look_ahead_from(0.0), FAR_BODY)
+    assert len(on_pole(m.occupied())) == before
 
 
 def test_body_capsules_and_clouds_measure_distances():

@@ -169,6 +169,8 @@ def test_no_body_is_drawn_further_than_the_deadband_from_the_truth_and_a_body_at
 K = Intrinsics.from_fovy(58.0, 64, 48)
 # The OpenCV camera looking along +x from 1 m up (x right = -y, y down = -z), as in the map's tests.
 T_LOOK_AHEAD = np.array([[0.0, 0.0, 1.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0]])
+# ... and the other way, along -x (x right = +y, y down = -z): the wall ahead is behind it.
+T_LOOK_BACK = np.array([[0.0, 0.0, -1.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, -1.0, 0.0, 1.0], [0.0, 0.0, 0.0, 1.0]])
 FAR_BODY = BodyCapsules(np.array([[-5.0, 0.0, 0.0]]), np.array([[-5.0, 0.0, 1.0]]), np.array([0.1]))
 
 
@@ -213,13 +215,13 @@ def test_the_obstacle_map_is_shown_whole_while_only_the_blocks_that_change_are_l
     m.integrate(_wall(1.0, 1), T_LOOK_AHEAD, FAR_BODY)
     view.step(1.0)
     first = m.occupied() + T_world_odom[:3, 3]
-    m.integrate(_wall(1.5, 2), T_LOOK_AHEAD, FAR_BODY)  # a second wall behind: new blocks, the first wall's unchanged
-    m.integrate(_wall(1.5, 3), T_LOOK_AHEAD, FAR_BODY)
+    m.integrate(_wall(1.5, 2), T_LOOK_BACK, FAR_BODY)  # a second wall behind: new blocks, the first wall's unchanged
+    m.integrate(_wall(1.5, 3), T_LOOK_BACK, FAR_BODY)
     view.step(2.0)
     second = m.occupied() + T_world_odom[:3, 3]
     # the robot's arm sweeps through the near wall: the map forgets the voxels inside it
     arm = BodyCapsules(np.array([[1.0, -1.0, 0.4]]), np.array([[1.0, 1.0, 1.6]]), np.array([0.12]))
-    m.integrate(_wall(2.9, 4), T_LOOK_AHEAD, arm)
+    m.integrate(_wall(1.5, 4), T_LOOK_BACK, arm)
     view.step(3.0)
     third = m.occupied() + T_world_odom[:3, 3]
     recording.close()

@@ -17,6 +17,7 @@ from executive.sim_session import SimSession
 from lowlevel.joints import HOME_POSTURE
 from sim_worlds.world_file import world_from_text
 from motion.footsteps import Stance
+from motion.odometry import stance_pose
 from motion.walker import stance_error
 from motion.walking_types import WalkStatus
 from supervisor.client import SupervisorClient
@@ -74,6 +75,36 @@ def test_walks_half_a_metre_forward_through_the_supervisor(skill_sim):
 
 
 @pytest.mark.slow  # over 20 s of wall time: in make test-all (CI), not make test
+def test_the_head_camera_is_reckoned_where_it_is_all_through_a_walk(skill_sim):
+    """What the camera sees mid-step is placed by the camera's pose then: reckoned from the planted
+    foot while the other swings, it stays within 2 cm and 1 deg of the truth on a walk that steps
+    forward, sideways and turns (hung from the midpoint of the feet it ran up to 14 cm behind)."""
+    sim = skill_sim(text=EMPTY_WORLD)
+    T_world_odom = stance_pose(sim.truth.odom_to_world(Stance(0.0, 0.0, 0.0)))
+    camera = sim.session.physics.data.cam("head_camera")
+    worst_m, worst_deg = 0.0, 0.0
+
+    def compare() -> None:
+        nonlocal worst_m, worst_deg
+        state = sim.ctx.state()
+        T = T_world_odom.homogeneous @ sim.ctx.odometry.camera_pose(state)
+        worst_m = max(worst_m, float(np.linalg.norm(T[:3, 3] - camera.xpos)))
+        view_true = -camera.xmat.reshape(3, 3)[:, 2]  # a MuJoCo camera looks along its -z
+        worst_deg = max(worst_deg, math.degrees(math.acos(min(1.0, float(T[:3, 2] @ view_true)))))
+
+    target = Stance(0.6, 0.1, math.radians(30.0))
+    sim.ctx.walker.walk_to(target)
+    runner, t0 = sim.session.runner, sim.now_s
+    while runner.now_s - t0 < 25.0 and not sim.session.falls.fell:
+        runner.step_once()
+        compare()
+        if sim.ctx.walker.status is WalkStatus.STOPPED and runner.now_s - t0 > 1.0:
+            break
+    run_for(sim, 0.05)  # the supervisor takes the walker's CANCEL
+    assert_reached(sim, target, tol_m=0.03, tol_deg=2.0)
+    assert worst_m < 0.02 and worst_deg < 1.0, (worst_m, worst_deg)
+
+
 def test_turns_sixty_degrees_in_place(skill_sim):
     sim = skill_sim(text=EMPTY_WORLD)
     target = Stance(0.0, 0.0, math.radians(60.0))
