@@ -144,6 +144,9 @@ class Approach(Skill):
         self._start_stance = Stance(0.0, 0.0, 0.0)
         self._failing: tuple[str, float] | None = None  # the reason given up for, and when
 
+    def stands_first(self) -> bool:
+        return False  # it moves the robot by walking, which the supervisor judges by the walk's own plan
+
     def on_start(self, goal: dict[str, Any]) -> None:
         p = self.params
         if p.standoff_min >= p.standoff_max:

@@ -32,6 +32,9 @@ class Retreat(Skill):
         self._from = Stance(0.0, 0.0, 0.0)  # where the step back began
         self._target = Stance(0.0, 0.0, 0.0)
 
+    def stands_first(self) -> bool:
+        return False  # it moves the robot by walking, which the supervisor judges by the walk's own plan
+
     def on_start(self, goal: dict[str, Any]) -> None:
         if goal:
             raise ValueError(f"retreat takes no goal keys, got {sorted(goal)}")

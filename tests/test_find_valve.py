@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from lowlevel.messages import FT_LEFT_FOOT, FT_RIGHT_FOOT
 from skills.find_valve import FindValve, scan_points
 from motion.footsteps import Stance
 from supervisor.requests import GROUP_NAMES
@@ -61,6 +62,33 @@ def test_valve_to_the_side_is_found_by_the_head_scan(skill_sim):
     assert run.figures["body_turn_deg"] == 0.0
     assert centre_error_mm(sim, run.outputs["valve"]) < 40.0
     assert not run.fell and not run.refusals
+
+
+def test_a_scan_started_on_one_foot_waits_for_both_feet_to_carry_the_robot(skill_sim):
+    """A walk gone quiet mid-step (its process stopped: the supervisor holds the legs with the
+    swing foot in the air) leaves the robot on one foot until it tips onto the other, and the
+    supervisor refuses any motion judged on that one foot. find_valve started then (the valve
+    off to the side, out of view) waits until both feet carry the robot, then scans and finds it
+    with no refusal."""
+    sim = skill_sim(text=valve_world(65.0))
+    runner, walker = sim.session.runner, sim.ctx.walker
+    walker.walk_to(Stance(0.4, 0.0, 0.0))
+    t0 = sim.now_s
+    while sim.now_s - t0 < 2.0 or min(_foot_loads(sim)) > 5.0:  # the second step's swing
+        assert sim.now_s - t0 < 10.0, "the walk never lifted a foot"
+        runner.step_once()
+    runner.remove(walker)  # the walker goes quiet mid-step
+    sim.ctx.perception.reset()  # nothing seen yet: the head must scan
+    run = sim.run(FindValve(sim.ctx), timeout_s=30)
+    report("on one foot", sim, run)
+    assert run.succeeded and not run.fell, run.reason
+    assert [r for r in run.refusals if "'walker' went quiet" not in r] == []  # the scan's own: none
+    assert run.figures["waited_to_stand_s"] > 0.3
+
+
+def _foot_loads(sim) -> tuple[float, float]:
+    fz = sim.ctx.state()["ft"]["fz"]
+    return float(fz[FT_RIGHT_FOOT]), float(fz[FT_LEFT_FOOT])
 
 
 def test_no_valve_fails_after_the_scan_with_what_it_scanned(skill_sim):

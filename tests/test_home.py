@@ -71,7 +71,7 @@ def test_home_of_the_legs_waits_for_a_walk_left_finishing_its_step(sim):
     walker.stop()
     run = sim.run(Home(sim.ctx), timeout_s=20)
     assert run.succeeded and not run.refusals and not run.fell, (run.reason, run.refusals)
-    assert run.figures["waited_for_walk_s"] > 0.0 and walker.status is WalkStatus.STOPPED and not walker.error
+    assert run.figures["waited_to_stand_s"] > 0.0 and walker.status is WalkStatus.STOPPED and not walker.error
 
 
 def test_home_fails_with_the_supervisors_refusal(sim):
