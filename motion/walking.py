@@ -237,6 +237,13 @@ class WalkingController:
             # Steps still waiting out their start hold are dropped, with their part of the reference;
             # after the last step has landed, the slide to the middle of the feet is kept.
             cut = now if len(kept) < len(self._steps) else max(now, self._ref.end_s)
+            pending = self._steps[len(kept) :]
+            if target is None and pending and now > pending[0].swing_s - cfg.double_support_s - cfg.start_hold_s:
+                # A stop once the next weight shift is inside the hold before it: the preview is
+                # already moving the COM for it, and a reference pulled back to the middle at once
+                # would throw the planned ZMP far outside the feet. The shift onto the stance foot
+                # is kept (no foot lifts), then the ZMP slides back between the feet.
+                cut = max(now, pending[0].swing_s)
             start = now
             feet = self._placed_feet(now)
             first_swing = None

@@ -138,6 +138,21 @@ def test_stop_finishes_the_step_and_stands(skill_sim):
     assert legs_owner(sim) == ""
 
 
+@pytest.mark.parametrize("after_s", [0.1, 0.9, 1.1])
+def test_a_stop_before_the_first_step_stands_where_it_started(skill_sim, after_s):
+    """A walk stopped during its start hold (a skill given up as soon as it began walking) is not
+    refused: the weight shift the walk has begun is finished, no foot lifts, and the robot stands
+    where it started (a reference pulled back at once threw the planned ZMP up to 29 cm outside
+    the feet, and the supervisor refused the walk)."""
+    sim = skill_sim(text=EMPTY_WORLD)
+    walker = sim.ctx.walker
+    walker.walk_to(Stance(1.0, 0.0, 0.0))
+    walk_until_stopped(sim, 10.0, {after_s: walker.stop})
+    assert walker.error == "" and not sim.session.falls.fell
+    assert not [a for a in sim.supervisor.stats.history if a.verdict is Verdict.REFUSED]
+    assert assert_reached(sim, Stance(0.0, 0.0, 0.0), tol_m=0.01, tol_deg=0.5)
+
+
 def test_bad_targets_raise_and_nothing_moves(skill_sim):
     sim = skill_sim(text=EMPTY_WORLD)
     walker = sim.ctx.walker
