@@ -13,6 +13,7 @@ import argparse
 import datetime as dt
 import os
 import shlex
+import signal
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -79,6 +80,10 @@ def campaign_command(args: argparse.Namespace) -> int:
     from executive.campaign_progress import make_progress
     from executive.campaign_report import rate_text
 
+    # Ctrl-C keeps the finished worlds however the campaign was started: one run in the background
+    # of a shell without job control (nohup ... &, some CI runners) inherits SIGINT ignored, and
+    # would run on through the SIGINT it is sent.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     request = _request(args)
     out = request.out
     jobs = args.jobs

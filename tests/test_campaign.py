@@ -26,7 +26,7 @@ from lowlevel.errors import UserError
 
 REPO = Path(__file__).resolve().parents[1]
 BLINK = str(REPO / "tests" / "data" / "campaign_blink.yaml")
-STAND_8S = str(REPO / "tests" / "data" / "campaign_stand_8s.yaml")
+STAND_3S = str(REPO / "tests" / "data" / "campaign_stand_3s.yaml")
 #: Fields of a world's entry that depend on the machine, the pool or --keep-recordings, not on the run.
 _PLACE_FIELDS = ("wall_time_s", "host", "recording")
 
@@ -229,7 +229,7 @@ def test_the_ray_pool_gives_the_local_pool_s_report(local_campaign, tmp_path):
 def test_ctrl_c_keeps_the_finished_worlds_and_says_how_to_resume(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    args = ["campaign", STAND_8S, "--seeds", "0-1", "--jobs", "1", "--out", str(out)]
+    args = ["campaign", STAND_3S, "--seeds", "0-1", "--jobs", "1", "--out", str(out)]
     proc = subprocess.Popen(
         [sys.executable, "-m", "executive.cli", *args],
         stdout=subprocess.PIPE,
@@ -237,6 +237,8 @@ def test_ctrl_c_keeps_the_finished_worlds_and_says_how_to_resume(tmp_path):
         text=True,
         env=env,
         cwd=REPO,
+        # as started in the background of a shell without job control: SIGINT inherited ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     # Interrupted once the second world has started (the first is judged by then, with one job):
     # waiting for the first world's files instead races the second world to its end, and so does
