@@ -91,16 +91,16 @@ class Odometry:
         q[3:7] = pin.Quaternion(pin.rpy.rpyToMatrix(roll, pitch, 0.0)).coeffs()
         pin.framesForwardKinematics(self.robot.model, self._data, q)
         soles = {side: self._data.oMf[self.robot.frame_id(frame)] for side, frame in FOOT_FRAMES.items()}
-        feet = {
-            side: Footstep(side, float(m.translation[0]), float(m.translation[1]), _yaw_of(m.rotation))
-            for side, m in soles.items()
-        }
         planted = self._planted
         if planted is not None:
             m = soles[planted.side]
             T_model_foot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, _yaw_of(m.rotation)), m.translation.copy())
             T_odom_foot = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, planted.yaw), np.array([planted.x, planted.y, 0.0]))
             return T_odom_foot * T_model_foot.inverse()
+        feet = {
+            side: Footstep(side, float(m.translation[0]), float(m.translation[1]), _yaw_of(m.rotation))
+            for side, m in soles.items()
+        }
         local = stance_of(feet["right"], feet["left"])
         sole_z = float(np.mean([m.translation[2] for m in soles.values()]))
         T_model_stance = pin.SE3(pin.utils.rpyToMatrix(0.0, 0.0, local.yaw), np.array([local.x, local.y, sole_z]))
