@@ -221,11 +221,14 @@ class HuboDaemon:
             if number in self._expected:
                 health.lost_replies += pending.get(number, 0)
             health.silent_cycles = 0 if number in self._replied else health.silent_cycles + 1
-        # References start once every board that answers has reported its encoders: the filter
-        # starts from the measured posture, and a joint read as 0 would be driven to 0.
+        # References start, and hubo-state is published, once every board that answers has
+        # reported its encoders: the filter starts from the measured posture, and the supervisor
+        # takes the first hubo-state as its first reference; a joint whose first reply was lost
+        # would read 0, and be driven there.
         if not self._have_encoders:
             self._have_encoders = all(n in self._encoders_seen or self.health[n].silent for n in self.boards)
-        self._publish(now_s)
+        if self._have_encoders:
+            self._publish(now_s)
         self.cycles += 1
 
     def cycle(self, now_s: float) -> None:

@@ -146,3 +146,24 @@ def test_a_silent_board_is_flagged_while_the_cycle_keeps_its_rate(stack):
     assert st["joint"]["status"][JOINT_SLOTS["LWP"]] & JointStatus.ENC_ERROR
     assert not st["joint"]["status"][JOINT_SLOTS["RWP"]] & JointStatus.ENC_ERROR
     assert not s.falls.fell
+
+
+def test_hubo_state_is_published_only_once_every_answering_board_has_reported_its_encoders(stack):
+    """On a lossy bus a board's first replies can be lost; a hubo-state published before then
+    reads its joints as 0, and the supervisor would take that as the robot's posture and drive
+    them there (a knee straightened at the first walk). Every hubo-state published reads every
+    joint where the robot stands (within 5 deg of its posture half a second later, as it settles)."""
+    s, ll, _ = stack(world_from_text("seed: 0\nbus: {drop_rate: 0.3}\n"))
+    ch = ll.open_channels().state
+    seen = []
+    for _ in range(100):  # 0.1 s: the first replies, lost or not
+        s.runner.step_once()
+        st = read_state(ch)
+        if st is not None:
+            seen.append(st["joint"]["pos"].copy())
+    s.run(0.5)
+    later = read_state(ch)["joint"]["pos"]
+    assert seen, "no hubo-state in the first 0.1 s"
+    active = read_state(ch)["joint"]["active"].astype(bool)
+    worst = max(float(np.max(np.abs(p - later)[active])) for p in seen)
+    assert np.degrees(worst) < 5.0, f"a published joint read {np.degrees(worst):.1f} deg off where it stood"
