@@ -212,14 +212,15 @@ class ObstacleMap:
         rows, cols = z.shape
         # the window's half width in samples: the voxel's image (fx * edge / depth px) over the stride
         half = np.ceil(0.5 * k.fx * c.voxel_m / d / c.pixel_stride).astype(int)
-        half = np.minimum(half, len(_WINDOW_MIN) - 1)
+        half = np.minimum(half, MAX_WINDOW_HALF)
         ui, vi = np.rint(u).astype(int), np.rint(v).astype(int)
         inside = (ui - half >= 0) & (ui + half < cols) & (vi - half >= 0) & (vi + half < rows)
         measured = np.where(np.isfinite(z) & (z > 0.0), z, 0.0)
         nearest = np.zeros(len(front))
         for h in np.unique(half[inside]):
             sel = inside & (half == h)
-            nearest[sel] = _WINDOW_MIN[h](measured)[vi[sel], ui[sel]]
+            window = minimum_filter(measured, size=2 * int(h) + 1, mode="constant", cval=0.0)
+            nearest[sel] = window[vi[sel], ui[sel]]
         gone = front[inside & (nearest > d + c.see_through_m)]
         if len(gone):
             self._keys = np.delete(self._keys, gone)
@@ -260,14 +261,10 @@ class ObstacleMap:
         return int(np.count_nonzero(self._counts >= self.config.min_hits))
 
 
-def _window_min(half: int) -> Callable[[np.ndarray], np.ndarray]:
-    size = 2 * half + 1
-    return lambda grid: minimum_filter(grid, size=size, mode="constant", cval=0.0)
+#: The widest window (half width, in samples) a voxel is judged over: a voxel close to the camera
+#: looks wider, and its centre's window of this many samples each way stands for it.
+MAX_WINDOW_HALF = 4
 
-
-#: Min filters of the sampled depth grid, by the window's half width in samples (a voxel close to
-#: the camera looks wider than the widest: its centre's window of 4 samples each way stands for it).
-_WINDOW_MIN = tuple(_window_min(h) for h in range(5))
 
 #: Voxel indices pack into one int64, 21 bits a column offset to be non-negative: indices within
 #: +-2^20 of the origin (31 km at 3 cm) pack exactly, and packed order is row order.
